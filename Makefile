@@ -1,0 +1,34 @@
+# Everything a fresh machine with Python 3.11 and make needs.
+PYTHON ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: demo table1 test test-all bench clean
+
+$(STAMP): pyproject.toml
+	@command -v $(PYTHON) >/dev/null || { echo "need $(PYTHON) on PATH (set PYTHON=...)"; exit 1; }
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+# The main job.
+demo: $(STAMP)
+	$(BIN)/etasmc-sitl table1
+
+table1: $(STAMP)
+	$(BIN)/etasmc-sitl table1
+
+# The default suite (slow end-to-end runs excluded; `make test-all` runs them too).
+test: $(STAMP)
+	$(BIN)/python -m pytest -m "not slow"
+
+test-all: $(STAMP)
+	$(BIN)/python -m pytest
+
+bench: $(STAMP)
+	$(BIN)/python benchmarks/table1.py
+
+clean:
+	rm -rf $(VENV) build *.egg-info
