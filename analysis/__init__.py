@@ -1,0 +1,1 @@
+"""pandas analysis of run folders: Table 1 from any run, comparisons, figures, reports."""

@@ -1,0 +1,171 @@
+"""One loader for every TOML file of the project: scenario, mission, study, wind.
+
+Files are read into frozen dataclasses that validate themselves in `__post_init__`. `build()` turns a
+mapping into such a dataclass, recursing into nested dataclass fields, and rejects unknown keys with
+a message that names the key, where it was found and the keys accepted (in the spirit of
+python-control's `unknown parameter` check). `to_toml()` writes a resolved configuration back.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import types
+import typing
+from fractions import Fraction
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+import tomli_w
+
+from etasmc_sitl.errors import ConfigError
+
+T = TypeVar("T")
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """Read a TOML file; a missing or malformed file is a ConfigError naming the file."""
+    p = Path(path)
+    try:
+        with p.open("rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: no such file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML: {exc}") from None
+
+
+def build(cls: type[T], mapping: Any, where: str, section: str = "") -> T:
+    """Build dataclass `cls` from `mapping`, rejecting unknown keys. Errors read
+    "<where> [<section>]: <what was wrong>", `where` naming the file, `section` the TOML table."""
+    where_full = f"{where} [{section}]" if section else where
+    if not isinstance(mapping, dict):
+        raise ConfigError(f"{where_full}: expected a table, got {type(mapping).__name__} {mapping!r}")
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    unknown = sorted(set(mapping) - set(fields))
+    if unknown:
+        raise ConfigError(
+            f"{where_full}: unknown key{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))}; "
+            f"accepted: {', '.join(sorted(fields))}"
+        )
+    hints = typing.get_type_hints(cls)
+    kwargs: dict[str, Any] = {}
+    for name, value in mapping.items():
+        target = _dataclass_in(hints.get(name))
+        if target is not None and isinstance(value, dict):
+            value = build(target, value, where, f"{section}.{name}" if section else name)
+        kwargs[name] = value
+    missing = [
+        n for n, f in fields.items()
+        if n not in kwargs and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+    ]
+    if missing:
+        raise ConfigError(f"{where_full}: missing required key{'s' if len(missing) > 1 else ''} {', '.join(map(repr, missing))}")
+    try:
+        return cls(**kwargs)
+    except ConfigError as exc:
+        msg = str(exc)
+        raise type(exc)(msg if msg.startswith(where) else f"{where_full}: {msg}") from None
+
+
+def _dataclass_in(hint: Any) -> type | None:
+    if dataclasses.is_dataclass(hint):
+        return hint
+    if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union:
+        for arg in typing.get_args(hint):
+            if dataclasses.is_dataclass(arg):
+                return arg
+    return None
+
+
+def to_plain(obj: Any) -> Any:
+    """A dataclass (possibly nested, with numpy arrays) as plain TOML-writable Python values."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        out = {}
+        for f in dataclasses.fields(obj):
+            if not f.init:
+                continue
+            v = to_plain(getattr(obj, f.name))
+            if v is not None:
+                out[f.name] = v
+        return out
+    if isinstance(obj, np.ndarray):
+        return to_plain(obj.tolist())
+    if isinstance(obj, (list, tuple)):
+        return [to_plain(v) for v in obj]
+    if isinstance(obj, dict):
+        return {k: to_plain(v) for k, v in obj.items() if v is not None}
+    if isinstance(obj, Fraction):
+        return f"{obj.numerator}/{obj.denominator}"
+    if isinstance(obj, (np.floating, np.integer, np.bool_)):
+        return obj.item()
+    if hasattr(obj, "value") and hasattr(type(obj), "__members__"):  # Enum
+        return obj.value
+    return obj
+
+
+def to_toml(obj: Any, header: str = "") -> str:
+    text = tomli_w.dumps(to_plain(obj))
+    if header:
+        text = "".join(f"# {line}\n" for line in header.splitlines()) + "\n" + text
+    return text
+
+
+# --- validators used by the dataclasses -------------------------------------------------------------
+
+def positive(name: str, value: Any, *, allow_zero: bool = False) -> float:
+    """A finite positive number (or >= 0 with allow_zero); otherwise ConfigError naming the key."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} = {value!r}: expected a number") from None
+    ok = math.isfinite(v) and (v >= 0 if allow_zero else v > 0)
+    if not ok:
+        raise ConfigError(f"{name} = {value!r}: expected a finite number {'>= 0' if allow_zero else '> 0'}")
+    return v
+
+
+def in_range(name: str, value: Any, lo: float, hi: float, *, lo_open: bool = True, hi_open: bool = True) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} = {value!r}: expected a number") from None
+    ok_lo = v > lo if lo_open else v >= lo
+    ok_hi = v < hi if hi_open else v <= hi
+    if not (math.isfinite(v) and ok_lo and ok_hi):
+        raise ConfigError(
+            f"{name} = {value!r}: expected a number in {'(' if lo_open else '['}{lo}, {hi}{')' if hi_open else ']'}"
+        )
+    return v
+
+
+def array(name: str, value: Any, shape: tuple[int | None, ...], *, positive_entries: bool = False,
+          nonnegative: bool = False) -> np.ndarray:
+    """A numeric array of the given shape (None = any length); ConfigError naming the key otherwise."""
+    try:
+        a = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} = {value!r}: expected an array of numbers of shape {_shape(shape)}") from None
+    if a.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, a.shape)):
+        raise ConfigError(f"{name}: shape {a.shape} given, expected {_shape(shape)}")
+    if not np.all(np.isfinite(a)):
+        raise ConfigError(f"{name} = {value!r}: every entry must be finite")
+    if positive_entries and not np.all(a > 0):
+        raise ConfigError(f"{name} = {value!r}: every entry must be > 0")
+    if nonnegative and not np.all(a >= 0):
+        raise ConfigError(f"{name} = {value!r}: every entry must be >= 0")
+    a.setflags(write=False)
+    return a
+
+
+def _shape(shape: tuple[int | None, ...]) -> str:
+    return "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
+
+
+def choice(name: str, value: Any, accepted: typing.Iterable[str]) -> str:
+    accepted = list(accepted)
+    if value not in accepted:
+        raise ConfigError(f"{name} = {value!r}: accepted values are {', '.join(map(repr, accepted))}")
+    return value

@@ -1,0 +1,143 @@
+"""The paper's two baselines, as pure steps with the same shape as `proposed.step`.
+
+Algorithm 37 (Nair et al.), event-triggered SMC consensus:
+    ut = q^eta - K1 sw(S) - K2 S,  S = xt - integral q^eta (same surface (8)),
+    event when |held - ideal| > rho_b.
+    Its design rule needs the disturbance bound D: lambda_min(K1) > D and rho_b < lambda_min(K1) - D.
+    The configuration states D and two design factors, and K1, rho_b are derived from them here:
+    K1 = k1_factor * D (k1_factor > 1), rho_b = rho_b_fraction * (K1 - D) (0 < fraction < 1).
+    No observer, no adaptation. The paper writes its trigger as `|e| <= rho_b` (the condition that
+    holds between events); the event is its violation.
+    Switching: the paper's sign(); the same `sign | tanh(beta S)` choice as the proposed law is offered,
+    because with sign() every zero crossing of S flips the held sign and fires (ALGORITHM.md item 7).
+
+Algorithm 27 (Zhu et al.), event-triggered consensus:
+    ut = gamma q(t_k)^alpha,  e = q(t_k)^alpha - q(t)^alpha,
+    event when |e| >= (eps / n^((1-beta)/2))^(1/beta) |q|^(alpha/beta),  alpha in (0,1), beta in (0,1].
+    Our copy's `(...)^(1/beta)` on e is garbled; with beta = 1 (the default) every reading agrees.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from fractions import Fraction
+from typing import NamedTuple
+
+import numpy as np
+
+from etasmc_sitl.config import choice, in_range, positive
+from etasmc_sitl.errors import ConfigError
+from etasmc_sitl.laws.power import fracpow, odd_ratio
+from etasmc_sitl.laws.proposed import SWITCHING, StepOut, switch
+from etasmc_sitl.laws.trigger import zoh_trigger
+
+
+@dataclass(frozen=True)
+class Alg37Params:
+    disturbance_bound: float = 0.866     # D: the stated bound on |d_i| the design needs
+    k1_factor: float = 1.5               # K1 = k1_factor * D, > 1 by the rule lambda_min(K1) > D
+    rho_b_fraction: float = 0.5          # rho_b = fraction * (K1 - D), in (0, 1) by rho_b < K1 - D
+    K2: float = 0.08
+    mu: float = 0.1
+    eta: str = "5/7"
+    switching: str = "tanh"
+    beta: float = 10.0
+
+    def __post_init__(self) -> None:
+        positive("disturbance_bound", self.disturbance_bound)
+        v = positive("k1_factor", self.k1_factor)
+        if v <= 1:
+            raise ConfigError(
+                f"k1_factor = {self.k1_factor!r}: must be > 1 (Algorithm 37's rule lambda_min(K1) > D)")
+        in_range("rho_b_fraction", self.rho_b_fraction, 0.0, 1.0)
+        positive("K2", self.K2)
+        positive("mu", self.mu)
+        object.__setattr__(self, "_eta", odd_ratio("eta", self.eta))
+        choice("switching", self.switching, SWITCHING)
+        positive("beta", self.beta)
+
+    @property
+    def K1(self) -> float:
+        return self.k1_factor * self.disturbance_bound
+
+    @property
+    def rho_b(self) -> float:
+        return self.rho_b_fraction * (self.K1 - self.disturbance_bound)
+
+    @property
+    def eta_value(self) -> float:
+        return float(self._eta)
+
+
+@dataclass(frozen=True)
+class Alg27Params:
+    gamma: float = 1.0
+    alpha: str = "5/7"
+    eps: float = 0.35
+    beta: float = 1.0
+    mu: float = 0.1
+
+    def __post_init__(self) -> None:
+        positive("gamma", self.gamma)
+        object.__setattr__(self, "_alpha", odd_ratio("alpha", self.alpha, 0.0, 1.0))
+        positive("eps", self.eps)
+        in_range("beta", self.beta, 0.0, 1.0, hi_open=False)
+        positive("mu", self.mu)
+
+    @property
+    def alpha_value(self) -> float:
+        return float(self._alpha)
+
+    @property
+    def alpha_fraction(self) -> Fraction:
+        return self._alpha
+
+    def threshold_factor(self, n: int) -> float:
+        """(eps / n^((1-beta)/2))^(1/beta)."""
+        return (self.eps / n ** ((1 - self.beta) / 2)) ** (1 / self.beta)
+
+
+class SmcMemory(NamedTuple):
+    integral: np.ndarray
+    held: np.ndarray
+    started: np.ndarray
+
+
+class HoldMemory(NamedTuple):
+    held: np.ndarray      # for Alg 27: the held q^alpha
+    started: np.ndarray
+
+
+def alg37_init(xt0: np.ndarray) -> SmcMemory:
+    xt0 = np.asarray(xt0, dtype=float)
+    return SmcMemory(np.zeros_like(xt0), np.zeros_like(xt0), np.zeros(xt0.shape[:-1], dtype=bool))
+
+
+def alg37_step(params: Alg37Params, memory: SmcMemory, xt: np.ndarray, q: np.ndarray,
+               dt_s: float) -> tuple[StepOut, SmcMemory]:
+    q_eta = fracpow(q, params.eta_value)
+    S = xt - memory.integral
+    ideal = q_eta - params.K1 * switch(S, params.switching, params.beta) - params.K2 * S
+    applied, event, e_norm = zoh_trigger(memory.held, ideal, params.rho_b, memory.started)
+    rho = np.full(xt.shape[:-1], params.K1)
+    new = SmcMemory(memory.integral + q_eta * dt_s, applied, np.ones_like(memory.started))
+    return StepOut(ideal, applied, event, e_norm, S, rho), new
+
+
+def alg27_init(xt0: np.ndarray) -> HoldMemory:
+    xt0 = np.asarray(xt0, dtype=float)
+    return HoldMemory(np.zeros_like(xt0), np.zeros(xt0.shape[:-1], dtype=bool))
+
+
+def alg27_step(params: Alg27Params, memory: HoldMemory, xt: np.ndarray, q: np.ndarray,
+               dt_s: float) -> tuple[StepOut, HoldMemory]:
+    del dt_s  # memoryless between events
+    q_alpha = fracpow(q, params.alpha_value)
+    n = q.shape[-1]
+    threshold = params.threshold_factor(n) * np.linalg.norm(q, axis=-1) ** (params.alpha_value / params.beta)
+    held_q, event, e_norm = zoh_trigger(memory.held, q_alpha, threshold, memory.started, inclusive=True)
+    ideal = params.gamma * q_alpha
+    applied = params.gamma * held_q
+    zeros = np.zeros(xt.shape[:-1])
+    out = StepOut(ideal, applied, event, e_norm, np.full_like(xt, np.nan), zeros)
+    return out, HoldMemory(held_q, np.ones_like(memory.started))

@@ -1,0 +1,170 @@
+"""The proposed law: event-triggered adaptive sliding-mode consensus with a disturbance observer.
+
+Symbols (paper equation numbers; ALGORITHM.md items 1-7):
+- xt   relative state x_i - x0 + delta_i (36); q the consensus term (7), computed by `graph.consensus_term`
+- S    integral sliding surface (8): S = xt - integral q^eta; `integral` is that integral, integrated from
+       the continuously evaluated q (not the held one), as dS/dt = dxt/dt - q^eta in (21)
+- rho  adaptive switching gain (10): rho = K0 + K1 |xt| + K2 |xt|^2 + tau
+- K    the gains K_j (11): dK_j/dt = |S| |xt|^j - alpha_j K_j, K_j(0) > 0, one set per follower
+- xh, dh, G  the adaptive multivariable disturbance observer (4)-(5) on the relative dynamics:
+       dxh/dt = -k1 E/|E|^(1/2) - k2 E + dh + ut,  ddh/dt = -k3 E/|E| - k4 E,  E = xh - xt,
+       k1 = c1 G^(1/2), k2 = c2 G, k3 = c3 G, k4 = c4 G^2,  dG/dt = |E| - alpha_g G.
+       |E| is never exactly zero in floating point but can underflow the divisions; they are guarded by
+       `observer_eps` (|E| + eps in the denominators), which changes nothing measurable.
+       ut fed to the observer is the control actually applied (held), which is what drives the plant.
+- ideal control (13): ut = q^eta - rho sw(S) - Lambda S - dh, sw = sign or tanh(beta S) (item 7)
+- event trigger (14)-(16): applied = ideal sampled at the last event and held; event when |held - ideal| > tau.
+
+`step` is pure: arrays and memory in, (output, new memory) out; memory advances by one explicit Euler
+step of length dt_s, the integration the fixed-step study uses (1 ms in the paper).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from fractions import Fraction
+from typing import NamedTuple
+
+import numpy as np
+
+from etasmc_sitl.config import array, choice, positive
+from etasmc_sitl.errors import ConfigError
+from etasmc_sitl.laws.power import fracpow, odd_ratio
+from etasmc_sitl.laws.trigger import zoh_trigger
+
+SWITCHING = ("tanh", "sign")
+
+
+@dataclass(frozen=True)
+class ProposedParams:
+    tau: float = 0.35                      # event threshold and the constant of (10)
+    Lambda: list[float] | float = 0.08     # diag of the reaching-law gain, scalar or (n,)
+    mu: float = 0.1
+    eta: str = "5/7"
+    alpha: list[float] = field(default_factory=lambda: [0.1, 0.1, 0.1])   # alpha_0..2 of (11)
+    K_init: list[float] = field(default_factory=lambda: [0.25, 0.05, 0.01])  # K_0..2(0)
+    c1: float = 0.3
+    c2: float = 0.3
+    c3: float = 0.5
+    c4: float = 0.5
+    alpha_g: float = 0.1
+    G_init: float = 0.25
+    switching: str = "tanh"
+    beta: float = 10.0                     # slope of tanh(beta S); unused with "sign"
+    observer_eps: float = 1e-9
+
+    def __post_init__(self) -> None:
+        positive("tau", self.tau)
+        lam = np.atleast_1d(array("Lambda", self.Lambda, (None,) if np.ndim(self.Lambda) else (), positive_entries=True))
+        object.__setattr__(self, "_lambda", lam)
+        positive("mu", self.mu)
+        object.__setattr__(self, "_eta", odd_ratio("eta", self.eta))
+        array("alpha", self.alpha, (3,), positive_entries=True)
+        array("K_init", self.K_init, (3,), positive_entries=True)
+        for name in ("c1", "c2", "c3", "c4", "alpha_g", "G_init", "beta", "observer_eps"):
+            positive(name, getattr(self, name))
+        choice("switching", self.switching, SWITCHING)
+        check_observer_gains(self.c1, self.c2, self.c3, self.c4)
+
+    @property
+    def eta_value(self) -> float:
+        return float(self._eta)
+
+    @property
+    def eta_fraction(self) -> Fraction:
+        return self._eta
+
+    @property
+    def lambda_diag(self) -> np.ndarray:
+        return self._lambda
+
+
+def check_observer_gains(c1: float, c2: float, c3: float, c4: float) -> None:
+    """Condition (6): 9 c1^2 c2^2 + 8 c2^2 c3 < 4 c3 c4, else ConfigError with both sides."""
+    lhs = 9 * c1**2 * c2**2 + 8 * c2**2 * c3
+    rhs = 4 * c3 * c4
+    if not lhs < rhs:
+        raise ConfigError(
+            f"observer gains c1={c1}, c2={c2}, c3={c3}, c4={c4} break condition (6): "
+            f"9 c1^2 c2^2 + 8 c2^2 c3 = {lhs:.6g} must be < 4 c3 c4 = {rhs:.6g}"
+        )
+
+
+class ProposedMemory(NamedTuple):
+    integral: np.ndarray  # (..., N, n)  integral of q^eta, so S = xt - integral
+    K: np.ndarray         # (..., N, 3)
+    xh: np.ndarray        # (..., N, n)
+    dh: np.ndarray        # (..., N, n)
+    G: np.ndarray         # (..., N)
+    held: np.ndarray      # (..., N, n)
+    started: np.ndarray   # (..., N) bool: an event has happened (the first sample always fires)
+
+
+class StepOut(NamedTuple):
+    ideal: np.ndarray     # (..., N, n)
+    applied: np.ndarray   # (..., N, n)
+    event: np.ndarray     # (..., N) bool
+    e_norm: np.ndarray    # (..., N) |held - ideal| compared with the threshold
+    S: np.ndarray         # (..., N, n)
+    rho: np.ndarray       # (..., N)
+
+
+def init_memory(params: ProposedParams, xt0: np.ndarray) -> ProposedMemory:
+    """Memory at t = 0: integral 0 (so S(0) = xt(0)), K(0), observer started on the state, dh = 0."""
+    xt0 = np.asarray(xt0, dtype=float)
+    lead = xt0.shape[:-1]
+    return ProposedMemory(
+        integral=np.zeros_like(xt0),
+        K=np.broadcast_to(np.asarray(params.K_init, dtype=float), lead + (3,)).copy(),
+        xh=xt0.copy(),
+        dh=np.zeros_like(xt0),
+        G=np.full(lead, float(params.G_init)),
+        held=np.zeros_like(xt0),
+        started=np.zeros(lead, dtype=bool),
+    )
+
+
+def switch(S: np.ndarray, switching: str, beta: float) -> np.ndarray:
+    return np.tanh(beta * S) if switching == "tanh" else np.sign(S)
+
+
+def observer_derivatives(params: ProposedParams, xh: np.ndarray, dh: np.ndarray, G: np.ndarray,
+                         xt: np.ndarray, ut: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Right-hand sides of (4)-(5): (dxh/dt, ddh/dt, dG/dt)."""
+    E = xh - xt
+    En = np.linalg.norm(E, axis=-1)[..., None]
+    Gc = G[..., None]
+    k1, k2, k3, k4 = params.c1 * np.sqrt(Gc), params.c2 * Gc, params.c3 * Gc, params.c4 * Gc**2
+    eps = params.observer_eps
+    dxh = -k1 * E / np.sqrt(En + eps) - k2 * E + dh + ut
+    ddh = -k3 * E / (En + eps) - k4 * E
+    dG = En[..., 0] - params.alpha_g * G
+    return dxh, ddh, dG
+
+
+def step(params: ProposedParams, memory: ProposedMemory, xt: np.ndarray, q: np.ndarray,
+         dt_s: float) -> tuple[StepOut, ProposedMemory]:
+    """One sample of the proposed law for every follower: (output at t, memory at t + dt_s)."""
+    eta = params.eta_value
+    q_eta = fracpow(q, eta)
+    S = xt - memory.integral
+    xn = np.linalg.norm(xt, axis=-1)
+    K = memory.K
+    rho = K[..., 0] + K[..., 1] * xn + K[..., 2] * xn**2 + params.tau
+    ideal = q_eta - rho[..., None] * switch(S, params.switching, params.beta) - params.lambda_diag * S - memory.dh
+    applied, event, e_norm = zoh_trigger(memory.held, ideal, params.tau, memory.started)
+
+    Sn = np.linalg.norm(S, axis=-1)
+    xpow = np.stack((np.ones_like(xn), xn, xn**2), axis=-1)
+    dK = Sn[..., None] * xpow - np.asarray(params.alpha) * K
+    dxh, ddh, dG = observer_derivatives(params, memory.xh, memory.dh, memory.G, xt, applied)
+    new = ProposedMemory(
+        integral=memory.integral + q_eta * dt_s,
+        K=K + dK * dt_s,
+        xh=memory.xh + dxh * dt_s,
+        dh=memory.dh + ddh * dt_s,
+        G=memory.G + dG * dt_s,
+        held=applied,
+        started=np.ones_like(memory.started),
+    )
+    return StepOut(ideal, applied, event, e_norm, S, rho), new

@@ -1,0 +1,275 @@
+"""The compiled engine: the laws of `etasmc_sitl.laws` fused with the plant into one numba loop.
+
+Same equations, same order of evaluation and the same explicit Euler steps as `engine._simulate_numpy`
+(which steps the pure numpy laws); tests/numerics/test_engines.py checks they agree sample by sample.
+A batch of B scenarios of one algorithm runs per call (`prange` over scenarios); the graph of each
+scenario is a CSR matrix of the coupling H = Omega (L + B), so the cost is O(N + edges) per step.
+
+Two modes: `simulate_recorded` keeps every sample of one scenario (for table1 and plots);
+`run_batch_stats` keeps only the per-follower statistics of Table 1 (for sweeps and benchmarks).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from etasmc_sitl.numerics.scenario import Scenario
+
+PROPOSED, ALG37, ALG27 = 0, 1, 2
+CODES = {"proposed": PROPOSED, "alg37": ALG37, "alg27": ALG27}
+N_PARAMS = 24
+N_STATS = 8  # events, min_gap, max_gap, min_gap_after_transient, sum|xt|, max|xt|, max sdot at events, unused
+_NJIT = dict(cache=True, fastmath=False, nogil=True)
+
+
+def pack_params(scenario: Scenario, algorithm: str) -> np.ndarray:
+    """The algorithm's parameters as the flat float vector the kernel reads."""
+    p = np.zeros(N_PARAMS)
+    if algorithm == "proposed":
+        a = scenario.proposed
+        lam = np.broadcast_to(a.lambda_diag, (3,))
+        p[:19] = [a.tau, lam[0], lam[1], lam[2], a.eta_value, *a.alpha, *a.K_init, a.c1, a.c2, a.c3, a.c4,
+                  a.alpha_g, a.G_init, 1.0 if a.switching == "tanh" else 0.0, a.beta]
+        p[19] = a.observer_eps
+    elif algorithm == "alg37":
+        a = scenario.alg37
+        p[:6] = [a.eta_value, a.K1, a.K2, a.rho_b, 1.0 if a.switching == "tanh" else 0.0, a.beta]
+    else:
+        a = scenario.alg27
+        p[:4] = [a.alpha_value, a.gamma, a.threshold_factor(3), a.beta]
+    return p
+
+
+def csr_coupling(H: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    rows, cols = np.nonzero(H)
+    indptr = np.zeros(H.shape[0] + 1, dtype=np.int64)
+    np.add.at(indptr, rows + 1, 1)
+    return np.cumsum(indptr), cols.astype(np.int64), H[rows, cols].astype(float)
+
+
+def mu_of(scenario: Scenario, algorithm: str) -> float:
+    return {"proposed": scenario.proposed.mu, "alg37": scenario.alg37.mu, "alg27": scenario.alg27.mu}[algorithm]
+
+
+def dist_params(scenario: Scenario) -> np.ndarray:
+    d = scenario.disturbance
+    return np.array([d.amplitude, d.w1_rad_s, d.w2_rad_s])
+
+
+@numba.njit(**_NJIT)
+def _fracpow(x, eta):
+    if x > 0.0:
+        return x ** eta
+    if x < 0.0:
+        return -((-x) ** eta)
+    return 0.0
+
+
+@numba.njit(**_NJIT)
+def _sw(s, tanh_mode, beta):
+    if tanh_mode:
+        return math.tanh(beta * s)
+    if s > 0.0:
+        return 1.0
+    if s < 0.0:
+        return -1.0
+    return 0.0
+
+
+@numba.njit(**_NJIT)
+def _scenario_loop(alg, P, indptr, indices, weights, xt0, dist, T, dt, transient_samples,
+                   stats, rec, rec_flags, rec_scalars):
+    """One scenario. rec (T, N, 3, 10) and rec_flags (T, N) / rec_scalars (T, N, 4) are zero-size
+    when not recording. rec channels: xt, S, K, dh, q, ideal, applied; scalars: rho, G, e_norm, thr."""
+    N = xt0.shape[0]
+    record = rec.shape[0] > 0
+    xt = xt0.copy()
+    integ = np.zeros((N, 3))
+    K = np.zeros((N, 3))
+    xh = xt0.copy()
+    dh = np.zeros((N, 3))
+    G = np.zeros(N)
+    held = np.zeros((N, 3))
+    q = np.zeros((N, 3))
+    last = np.full(N, -1, dtype=np.int64)
+    ideal = np.zeros(3)
+    S = np.zeros(3)
+    qe = np.zeros(3)
+    E = np.zeros(3)
+    if alg == PROPOSED:
+        for i in range(N):
+            K[i, 0], K[i, 1], K[i, 2] = P[8], P[9], P[10]
+            G[i] = P[16]
+    for i in range(N):
+        stats[i, 0] = 0.0
+        stats[i, 1] = np.inf
+        stats[i, 2] = 0.0
+        stats[i, 3] = np.inf
+        stats[i, 4] = 0.0
+        stats[i, 5] = 0.0
+        stats[i, 6] = 0.0
+    amp, w1, w2 = dist[0], dist[1], dist[2]
+    for k in range(T):
+        t = k * dt
+        sa, ca, sb, cb = math.sin(w1 * t), math.cos(w1 * t), math.sin(w2 * t), math.cos(w2 * t)
+        d0, d1, d2 = amp * (ca + sb), amp * (sa + cb), amp * (sa + sb)
+        for i in range(N):
+            for c in range(3):
+                acc = 0.0
+                for p in range(indptr[i], indptr[i + 1]):
+                    acc += weights[p] * xt[indices[p], c]
+                q[i, c] = -acc
+        for i in range(N):
+            xn = math.sqrt(xt[i, 0] ** 2 + xt[i, 1] ** 2 + xt[i, 2] ** 2)
+            rho = 0.0
+            thr = 0.0
+            if alg == PROPOSED:
+                tau, eta = P[0], P[4]
+                tanh_mode, beta = P[17] > 0.5, P[18]
+                rho = K[i, 0] + K[i, 1] * xn + K[i, 2] * xn * xn + tau
+                for c in range(3):
+                    qe[c] = _fracpow(q[i, c], eta)
+                    S[c] = xt[i, c] - integ[i, c]
+                    ideal[c] = qe[c] - rho * _sw(S[c], tanh_mode, beta) - P[1 + c] * S[c] - dh[i, c]
+                thr = tau
+            elif alg == ALG37:
+                eta, K1, K2, tanh_mode, beta = P[0], P[1], P[2], P[4] > 0.5, P[5]
+                rho = K1
+                for c in range(3):
+                    qe[c] = _fracpow(q[i, c], eta)
+                    S[c] = xt[i, c] - integ[i, c]
+                    ideal[c] = qe[c] - K1 * _sw(S[c], tanh_mode, beta) - K2 * S[c]
+                thr = P[3]
+            else:
+                alpha = P[0]
+                qn = math.sqrt(q[i, 0] ** 2 + q[i, 1] ** 2 + q[i, 2] ** 2)
+                thr = P[2] * qn ** (alpha / P[3])
+                for c in range(3):
+                    ideal[c] = _fracpow(q[i, c], alpha)  # trigger on q^alpha; control = gamma * held
+            e2 = 0.0
+            for c in range(3):
+                e2 += (held[i, c] - ideal[c]) ** 2
+            e_norm = math.sqrt(e2)
+            if alg == ALG27:
+                event = e_norm >= thr or last[i] < 0
+            else:
+                event = e_norm > thr or last[i] < 0
+            if record:
+                for c in range(3):
+                    rec[k, i, c, 0] = xt[i, c]
+                    rec[k, i, c, 4] = q[i, c]
+                    rec[k, i, c, 5] = ideal[c] * (P[1] if alg == ALG27 else 1.0)
+                    if alg != ALG27:
+                        rec[k, i, c, 1] = S[c]
+                    if alg == PROPOSED:
+                        rec[k, i, c, 2] = K[i, c]
+                        rec[k, i, c, 3] = dh[i, c]
+                rec_scalars[k, i, 0] = rho
+                rec_scalars[k, i, 1] = G[i]
+                rec_scalars[k, i, 2] = e_norm
+                rec_scalars[k, i, 3] = thr
+            if event:
+                for c in range(3):
+                    held[i, c] = ideal[c]
+                if last[i] >= 0:
+                    gap = (k - last[i]) * dt
+                    if gap < stats[i, 1]:
+                        stats[i, 1] = gap
+                    if gap > stats[i, 2]:
+                        stats[i, 2] = gap
+                    if k >= transient_samples and gap < stats[i, 3]:
+                        stats[i, 3] = gap
+                last[i] = k
+                stats[i, 0] += 1.0
+                if record:
+                    rec_flags[k, i] = True
+            stats[i, 4] += xn
+            if xn > stats[i, 5]:
+                stats[i, 5] = xn
+            # memory updates (explicit Euler), with the control now applied
+            if alg == PROPOSED:
+                Sn = math.sqrt(S[0] ** 2 + S[1] ** 2 + S[2] ** 2)
+                K0, K1, K2 = K[i, 0], K[i, 1], K[i, 2]
+                K[i, 0] = K0 + (Sn - P[5] * K0) * dt
+                K[i, 1] = K1 + (Sn * xn - P[6] * K1) * dt
+                K[i, 2] = K2 + (Sn * xn * xn - P[7] * K2) * dt
+                Gi = G[i]
+                k1, k2, k3, k4 = P[11] * math.sqrt(Gi), P[12] * Gi, P[13] * Gi, P[14] * Gi * Gi
+                for c in range(3):
+                    E[c] = xh[i, c] - xt[i, c]
+                En = math.sqrt(E[0] ** 2 + E[1] ** 2 + E[2] ** 2)
+                eps = P[19]
+                sq = math.sqrt(En + eps)
+                for c in range(3):
+                    dxh = -k1 * E[c] / sq - k2 * E[c] + dh[i, c] + held[i, c]
+                    ddh = -k3 * E[c] / (En + eps) - k4 * E[c]
+                    xh[i, c] += dxh * dt
+                    dh[i, c] += ddh * dt
+                    integ[i, c] += qe[c] * dt
+                G[i] = Gi + (En - P[15] * Gi) * dt
+            elif alg == ALG37:
+                for c in range(3):
+                    integ[i, c] += qe[c] * dt
+            if record:
+                for c in range(3):
+                    rec[k, i, c, 6] = held[i, c] * (P[1] if alg == ALG27 else 1.0)
+        gain = P[1] if alg == ALG27 else 1.0
+        for i in range(N):
+            xt[i, 0] += (gain * held[i, 0] + d0) * dt
+            xt[i, 1] += (gain * held[i, 1] + d1) * dt
+            xt[i, 2] += (gain * held[i, 2] + d2) * dt
+
+
+@numba.njit(parallel=True, cache=True, nogil=True)
+def _batch(alg, P, indptr, indices, weights, xt0, dist, T, dt, transient_samples, stats):
+    B = xt0.shape[0]
+    empty4 = np.zeros((0, 1, 3, 10))
+    emptyf = np.zeros((0, 1), dtype=np.bool_)
+    emptys = np.zeros((0, 1, 4))
+    for b in numba.prange(B):
+        _scenario_loop(alg, P[b], indptr[b], indices[b], weights[b], xt0[b], dist[b], T, dt,
+                       transient_samples, stats[b], empty4, emptyf, emptys)
+
+
+def run_batch_stats(algorithm: str, params: np.ndarray, indptr: np.ndarray, indices: np.ndarray,
+                    weights: np.ndarray, xt0: np.ndarray, dist: np.ndarray, n_samples: int, dt_s: float,
+                    transient_s: float = 2.0) -> np.ndarray:
+    """Statistics (B, N, N_STATS) for a batch of B scenarios of one algorithm.
+
+    params (B, N_PARAMS); indptr (B, N+1), indices/weights (B, nnz_max) (pad with zeros); xt0 (B, N, 3);
+    dist (B, 3) = amplitude, w1, w2. Columns: events, min gap s, max gap s, min gap after transient s,
+    sum |xt| (divide by n_samples for the mean), max |xt|.
+    """
+    B, N = xt0.shape[0], xt0.shape[1]
+    stats = np.zeros((B, N, N_STATS))
+    _batch(CODES[algorithm], np.ascontiguousarray(params, float), np.ascontiguousarray(indptr, np.int64),
+           np.ascontiguousarray(indices, np.int64), np.ascontiguousarray(weights, float),
+           np.ascontiguousarray(xt0, float), np.ascontiguousarray(dist, float), int(n_samples), float(dt_s),
+           int(round(transient_s / dt_s)), stats)
+    return stats
+
+
+def simulate_recorded(scenario: Scenario, algorithm: str):
+    """Every sample of one algorithm on one scenario, as an `engine.RunRecord`."""
+    from etasmc_sitl.numerics.engine import RunRecord, initial_relative_state
+
+    T, dt = scenario.time.n_samples, scenario.time.dt_s
+    N = scenario.n_followers
+    H = scenario.graph.graph.coupling(mu_of(scenario, algorithm))
+    indptr, indices, weights = csr_coupling(H)
+    rec = np.full((T, N, 3, 10), np.nan)
+    flags = np.zeros((T, N), dtype=np.bool_)
+    scal = np.zeros((T, N, 4))
+    stats = np.zeros((N, N_STATS))
+    P = pack_params(scenario, algorithm)
+    _scenario_loop(CODES[algorithm], P, indptr, indices, weights, initial_relative_state(scenario),
+                   dist_params(scenario), T, dt, int(round(2.0 / dt)), stats, rec, flags, scal)
+    t = np.arange(T) * dt
+    x0, u0 = scenario.leader.position_velocity(t)
+    G = scal[..., 1] if algorithm == "proposed" else np.full((T, N), np.nan)
+    return RunRecord(algorithm, dt, t, x0, u0, scenario.disturbance.at(t), rec[..., 0], rec[..., 1], scal[..., 0],
+                     rec[..., 2], rec[..., 3], G, rec[..., 4], rec[..., 5], rec[..., 6], flags, scal[..., 2],
+                     scal[..., 3])

@@ -1,0 +1,154 @@
+"""The numerical study of the paper: run the three algorithms on a scenario, compute Table 1 and the
+Theorem 1 / Theorem 2 figures, and write a run folder."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from etasmc_sitl.errors import ConfigError
+from etasmc_sitl.laws.bounds import theorem1_omega, theorem2_gamma
+from etasmc_sitl.laws.power import fracpow
+from etasmc_sitl.laws.proposed import switch
+from etasmc_sitl.numerics.engine import ALGORITHMS, RunRecord, simulate
+from etasmc_sitl.numerics.scenario import Scenario
+from etasmc_sitl.runlog.stats import TABLE1_COLUMNS, follower_stats
+
+log = logging.getLogger(__name__)
+
+# The paper's Table 1, per follower 1..5: events, max gap s, min gap s, mean consensus error m.
+PAPER_TABLE1 = {
+    "proposed": ([128, 112, 118, 105, 129], [0.727, 0.617, 0.766, 0.894, 0.824],
+                 [0.018, 0.060, 0.053, 0.063, 0.017], [0.0512, 0.0370, 0.0513, 0.0537, 0.0593]),
+    "alg27": ([392, 355, 335, 297, 295], [0.466, 0.376, 0.456, 0.854, 0.598],
+              [0.005, 0.006, 0.006, 0.015, 0.013], [0.3199, 0.2691, 0.4388, 0.5361, 0.4591]),
+    "alg37": ([336, 351, 324, 325, 331], [0.401, 0.352, 0.393, 0.409, 0.407],
+              [0.025, 0.015, 0.020, 0.014, 0.081], [0.1185, 0.0854, 0.1065, 0.0931, 0.1286]),
+}
+TRANSIENT_S = 2.0
+
+
+def paper_table1() -> pd.DataFrame:
+    rows = []
+    for alg, (ev, mx, mn, err) in PAPER_TABLE1.items():
+        for i in range(5):
+            rows.append({"algorithm": alg, "follower": i + 1, "events": ev[i], "max_inter_event_s": mx[i],
+                         "min_inter_event_s": mn[i], "mean_consensus_error_m": err[i]})
+    return pd.DataFrame(rows)
+
+
+@dataclass
+class StudyResult:
+    scenario: Scenario
+    records: dict[str, RunRecord]
+    table1: pd.DataFrame          # exactly TABLE1_COLUMNS
+    zeno: pd.DataFrame            # per follower of the proposed law: bound, gaps, violations
+    theorem1_omega: float
+
+
+def zeno_check(scenario: Scenario, rec: RunRecord) -> pd.DataFrame:
+    """Theorem 2's bound per event of the proposed law, against the measured gaps."""
+    p = scenario.proposed
+    graph = scenario.graph.graph
+    omega_norm = float(np.max(p.mu / (graph.n_neighbours + 1)))
+    lpb_norm = float(np.linalg.norm(graph.l_plus_b, 2))
+    q_eta = fracpow(rec.q, p.eta_value)
+    sw = switch(rec.S, p.switching, p.beta)
+    rows = []
+    for i in range(rec.n_followers):
+        ev = rec.event[:, i]
+        idx = np.flatnonzero(ev)
+        if p.switching == "tanh":
+            gamma = theorem2_gamma(eta=p.eta_value, n=3, omega_norm=omega_norm, lpb_norm=lpb_norm, beta=p.beta,
+                                   lambda_norm=float(np.max(p.lambda_diag)), q_eta=q_eta[:, i], rho=rec.rho[:, i],
+                                   sw=sw[:, i], S=rec.S[:, i], dh=rec.dh[:, i], d=rec.disturbance,
+                                   lambda_diag=p.lambda_diag, dt_s=rec.dt_s, events=ev)
+            bound_k = p.tau / gamma
+        else:  # sign(): the bound's beta is infinite, the bound is zero
+            bound_k = np.zeros(idx.size)
+        gaps = np.diff(rec.t_s[idx])
+        violations = int(np.sum(gaps < bound_k[:-1] - 1e-12))
+        after = gaps[rec.t_s[idx[1:]] > TRANSIENT_S]
+        rows.append({
+            "follower": i + 1,
+            "inter_event_bound_s": float(bound_k.min()) if bound_k.size else np.nan,
+            "min_inter_event_s": float(gaps.min()) if gaps.size else np.nan,
+            "min_inter_event_after_transient_s": float(after.min()) if after.size else np.nan,
+            "min_gap_samples_after_transient": int(round(after.min() / rec.dt_s)) if after.size else -1,
+            "events_before_transient": int(np.sum(rec.t_s[idx] < TRANSIENT_S)),
+            "gaps_below_their_bound": violations,
+        })
+    return pd.DataFrame(rows)
+
+
+def run_study(scenario: Scenario, *, engine: str = "numba", algorithms: tuple[str, ...] = ALGORITHMS) -> StudyResult:
+    unknown = [a for a in algorithms if a not in ALGORITHMS]
+    if unknown:
+        raise ConfigError(f"algorithms {unknown}: accepted are {', '.join(ALGORITHMS)}")
+    records = {alg: simulate(scenario, alg, engine) for alg in algorithms}
+    rows = []
+    zeno = None
+    for alg, rec in records.items():
+        err = np.linalg.norm(rec.xt, axis=-1)
+        for i in range(rec.n_followers):
+            s = follower_stats(rec.event[:, i], err[:, i], rec.t_s, transient_s=TRANSIENT_S)
+            rows.append({"algorithm": alg, "follower": i + 1, **s})
+    table = pd.DataFrame(rows)
+    omega = np.nan
+    if "proposed" in records:
+        zeno = zeno_check(scenario, records["proposed"])
+        bound = dict(zip(zeno["follower"], zeno["inter_event_bound_s"]))
+        table["inter_event_bound_s"] = [bound[f] if a == "proposed" else np.nan
+                                        for a, f in zip(table["algorithm"], table["follower"])]
+        K_star = np.nanmax(records["proposed"].K, axis=(0, 1))
+        omega = theorem1_omega(np.asarray(scenario.proposed.alpha), K_star, scenario.proposed.lambda_diag)
+    else:
+        table["inter_event_bound_s"] = np.nan
+    return StudyResult(scenario, records, table[TABLE1_COLUMNS], zeno if zeno is not None else pd.DataFrame(),
+                       omega)
+
+
+def default_out_dir(kind: str) -> Path:
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S-%f")
+    return Path("runs") / f"{kind}-{stamp}"
+
+
+def side_by_side(table: pd.DataFrame) -> pd.DataFrame:
+    """Our Table 1 beside the paper's (for the 5-follower study)."""
+    paper = paper_table1().rename(columns={c: f"paper_{c}" for c in
+                                           ("events", "max_inter_event_s", "min_inter_event_s",
+                                            "mean_consensus_error_m")})
+    return table.merge(paper, on=["algorithm", "follower"], how="left")
+
+
+def write_run(result: StudyResult, out: Path, *, plots: bool = True) -> None:
+    """Write table1.csv, zeno.csv, config.toml, timeseries.parquet and the figures into `out`."""
+    from etasmc_sitl.runlog.records import write_timeseries
+
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.toml").write_text(result.scenario.to_toml())
+    result.table1.to_csv(out / "table1.csv", index=False)
+    result.zeno.to_csv(out / "zeno.csv", index=False)
+    summary = {"theorem1_omega": result.theorem1_omega, "switching": result.scenario.proposed.switching,
+               "beta": result.scenario.proposed.beta, "alg37_K1": result.scenario.alg37.K1,
+               "alg37_rho_b": result.scenario.alg37.rho_b}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    delta = np.asarray(result.scenario.followers.delta, float)
+    if plots:
+        from concurrent.futures import ThreadPoolExecutor
+
+        from analysis import figures
+
+        # parquet encoding releases the GIL: write it on the second core while the figures render
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            written = pool.submit(write_timeseries, out / "timeseries.parquet", list(result.records.values()), delta)
+            figures.study_figures(result.records, delta, result.scenario, out)
+            written.result()
+    else:
+        write_timeseries(out / "timeseries.parquet", list(result.records.values()), delta)

@@ -1,0 +1,66 @@
+"""Run records on disk: the numerical study's `timeseries.parquet` and helpers to write and read them.
+
+Long format, one row per (algorithm, sample, follower). Signals are float32 (7 significant digits,
+plenty for metres and m/s, half the disk); time is float64.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from etasmc_sitl.numerics.engine import RunRecord
+
+XYZ = ("x", "y", "z")
+
+
+def _vec(prefix: str, a: np.ndarray) -> dict[str, np.ndarray]:
+    return {f"{prefix}_{c}": a[..., k].reshape(-1).astype(np.float32) for k, c in enumerate(XYZ)}
+
+
+def record_table(rec: RunRecord, delta: np.ndarray) -> pa.Table:
+    T, N = rec.event.shape
+    cols: dict[str, np.ndarray] = {
+        "algorithm": np.full(T * N, rec.algorithm),
+        "follower": np.tile(np.arange(1, N + 1, dtype=np.int16), T),
+        "t_s": np.repeat(rec.t_s, N),
+    }
+    pos = rec.position(delta)
+    cols |= {c: pos[..., k].reshape(-1).astype(np.float32) for k, c in enumerate(XYZ)}
+    cols |= _vec("xt", rec.xt) | _vec("S", rec.S)
+    cols["rho"] = rec.rho.reshape(-1).astype(np.float32)
+    cols |= {f"K{j}": rec.K[..., j].reshape(-1).astype(np.float32) for j in range(3)}
+    cols |= _vec("dh", rec.dh)
+    cols["G"] = rec.G.reshape(-1).astype(np.float32)
+    cols |= _vec("q", rec.q) | _vec("ideal", rec.ideal) | _vec("applied", rec.applied)
+    cols["event"] = rec.event.reshape(-1)
+    cols["e_norm"] = rec.e_norm.reshape(-1).astype(np.float32)
+    cols["threshold"] = rec.threshold.reshape(-1).astype(np.float32)
+    cols |= _vec("leader", np.repeat(rec.leader_pos, N, axis=0).reshape(T, N, 3))
+    cols |= _vec("d", np.repeat(rec.disturbance, N, axis=0).reshape(T, N, 3))
+    table = pa.table(cols)
+    return table.set_column(0, "algorithm", pa.array(cols["algorithm"]).dictionary_encode())
+
+
+def write_timeseries(path: Path, records: list[RunRecord], delta: np.ndarray) -> None:
+    """Write every record to one parquet file, one row group per algorithm, flushed as each is written."""
+    writer = None
+    try:
+        for rec in records:
+            table = record_table(rec, delta)
+            if writer is None:
+                writer = pq.ParquetWriter(path, table.schema, compression="lz4")
+            writer.write_table(table)
+    finally:
+        if writer is not None:
+            writer.close()
+
+
+def read_timeseries(path: Path) -> pd.DataFrame:
+    df = pd.read_parquet(path)
+    df["algorithm"] = df["algorithm"].astype(str)
+    return df

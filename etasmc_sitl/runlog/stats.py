@@ -1,0 +1,39 @@
+"""Table 1 statistics from sampled event flags and consensus errors: one implementation for every run
+(numerical or SITL, in memory or read back from a run folder)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+TABLE1_COLUMNS = ["algorithm", "follower", "events", "max_inter_event_s", "min_inter_event_s",
+                  "mean_consensus_error_m", "inter_event_bound_s"]
+
+
+def event_gaps_s(event: np.ndarray, t_s: np.ndarray) -> np.ndarray:
+    """Gaps between consecutive events of one follower; event (T,) bool, t_s (T,)."""
+    return np.diff(t_s[np.flatnonzero(event)])
+
+
+def follower_stats(event: np.ndarray, err_m: np.ndarray, t_s: np.ndarray, *, transient_s: float = 2.0) -> dict:
+    """Statistics of one follower. err_m is |xt_i(t)| per sample; its plain mean over the samples is the
+    paper's "mean consensus error" (the samples are uniform in the numerical study)."""
+    idx = np.flatnonzero(event)
+    gaps = np.diff(t_s[idx])
+    # gaps whose end lies after the transient, including the one that straddles it
+    after = gaps[t_s[idx[1:]] > transient_s] if idx.size > 1 else gaps
+    return {
+        "events": int(idx.size),
+        "max_inter_event_s": float(gaps.max()) if gaps.size else np.nan,
+        "min_inter_event_s": float(gaps.min()) if gaps.size else np.nan,
+        "mean_consensus_error_m": float(np.mean(err_m)),
+        "max_consensus_error_m": float(np.max(err_m)),
+        "min_inter_event_after_transient_s": float(after.min()) if after.size else np.nan,
+    }
+
+
+def table1_frame(rows: list[dict]) -> pd.DataFrame:
+    df = pd.DataFrame(rows)
+    if "inter_event_bound_s" not in df:
+        df["inter_event_bound_s"] = np.nan
+    return df
