@@ -1,0 +1,806 @@
+"""PX4's behaviour over MAVLink 2 for one simulated vehicle, with no sockets and no clock of its own.
+
+`Px4Shim` sits between a `Vehicle` (plant + inner loops) and a MAVLink byte stream:
+
+    shim.receive(datagram, wall_s)   bytes in: parsed, handled at once (commands, params, setpoints)
+    shim.step(duration_s, wall_s)    advance the vehicle, run the commander (mode logic, failsafes,
+                                     auto-disarm) and schedule telemetry
+    shim.drain()                     bytes out: [(message bytes, is_heartbeat), ...]
+
+All of PX4's timeouts (COM_OF_LOSS_T, COM_DISARM_LAND, COM_DISARM_PRFLT) and stream rates are on the
+vehicle clock (`vehicle.time_s`), as PX4 does under PX4_SIM_SPEED_FACTOR; heartbeats are sent at
+least once per wall-clock second (`wall_s`) whatever the speed factor, so a ground station never
+drops the link. Every datagram is parsed on its own (a frame never spans datagrams), so a
+truncated frame cannot swallow the next good one; malformed bytes and unknown messages are counted
+in `counters` and otherwise ignored.
+
+Frames: the plant works in its own NED frame; the vehicle's local frame (LOCAL_POSITION_NED,
+offboard setpoints) has its origin where the vehicle was created, as PX4's EKF origin is where it
+booted; `world_offset_ned_m` takes plant coordinates to the world frame whose origin is
+`reference` (lat, lon, alt), used for GLOBAL_POSITION_INT and HOME_POSITION.
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from etasmc_sitl.errors import ConfigError, EtasmcError
+from etasmc_sitl.plant.interface import Guidance, Setpoint, Vehicle, VehicleState
+from etasmc_sitl.shim.geo import GeoReference
+from etasmc_sitl.shim.modes import FlightMode, LandedState, OffboardLossAction
+from etasmc_sitl.shim.params import SHIM_PARAMS, ParamSpec, ParamTable, ParamType
+
+_log = logging.getLogger(__name__)
+
+COMPONENT_ID = mavlink.MAV_COMP_ID_AUTOPILOT1
+FORCE_MAGIC = 21196.0            # COMPONENT_ARM_DISARM param2: skip checks / disarm in air
+PX4_VERSION = (1, 15, 0)         # reported in AUTOPILOT_VERSION (firmware type: release)
+
+# type_mask bits of SET_POSITION_TARGET_LOCAL_NED
+_IGN_X, _IGN_Y, _IGN_Z = 1 << 0, 1 << 1, 1 << 2
+_IGN_VX, _IGN_VY, _IGN_VZ = 1 << 3, 1 << 4, 1 << 5
+_IGN_YAW, _IGN_YAW_RATE = 1 << 10, 1 << 11
+_POS_BITS = _IGN_X | _IGN_Y | _IGN_Z
+_VEL_BITS = _IGN_VX | _IGN_VY | _IGN_VZ
+
+
+class Sensor(enum.Enum):
+    """Sensors with a SYS_STATUS bit, a preflight check and a MAV_CMD_INJECT_FAILURE unit."""
+
+    GYRO = (mavlink.FAILURE_UNIT_SENSOR_GYRO, mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO)
+    ACCEL = (mavlink.FAILURE_UNIT_SENSOR_ACCEL, mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL)
+    MAG = (mavlink.FAILURE_UNIT_SENSOR_MAG, mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG)
+    BARO = (mavlink.FAILURE_UNIT_SENSOR_BARO, mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE)
+    GPS = (mavlink.FAILURE_UNIT_SENSOR_GPS, mavlink.MAV_SYS_STATUS_SENSOR_GPS)
+
+    @property
+    def failure_unit(self) -> int:
+        return self.value[0]
+
+    @property
+    def status_bit(self) -> int:
+        return self.value[1]
+
+
+_SENSOR_BY_UNIT = {s.failure_unit: s for s in Sensor}
+
+# Streams this shim can send, with their default rates in Hz of vehicle time (0 = only on request).
+DEFAULT_STREAM_RATES_HZ: dict[int, float] = {
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: 20.0,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 20.0,
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0,
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
+    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 5.0,
+    mavlink.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+    mavlink.MAVLINK_MSG_ID_ALTITUDE: 0.0,
+    mavlink.MAVLINK_MSG_ID_ODOMETRY: 0.0,
+    mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 0.0,
+    mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: 0.0,
+}
+HEARTBEAT_RATE_HZ = 1.0
+HEARTBEAT_MAX_WALL_GAP_S = 1.0
+MAX_STREAM_RATE_HZ = 250.0
+
+
+@dataclass(slots=True)
+class ShimCounters:
+    """What came in and went out; nothing here is ever fatal."""
+
+    rx_datagrams: int = 0
+    rx_bytes: int = 0
+    rx_messages: int = 0
+    rx_bad: int = 0            # undecodable bytes / frames (bad prefix, CRC, length)
+    rx_ignored: int = 0        # well-formed messages this shim does not handle
+    rx_foreign: int = 0        # well-formed messages addressed to another system/component
+    commands: int = 0
+    setpoints: int = 0
+    tx_messages: int = 0
+
+
+@dataclass(slots=True)
+class _OffboardInput:
+    setpoint: Setpoint | None = None
+    last_rx_s: float = -math.inf
+
+
+@dataclass(slots=True)
+class _Stream:
+    interval_s: float            # <= 0: off
+    next_s: float = 0.0
+
+
+def _vehicle_params(vehicle: Vehicle) -> dict[str, float]:
+    params = getattr(vehicle, "params", None)
+    if params is None:
+        return {}
+    if callable(params):
+        params = params()
+    return {str(k): float(v) for k, v in dict(params).items()}
+
+
+class Px4Shim:
+    """One vehicle's PX4: commander, navigator modes, offboard, failsafe, telemetry, params."""
+
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        *,
+        sysid: int,
+        reference: GeoReference = GeoReference(),
+        world_offset_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        params: dict[str, float] | None = None,
+        stream_rates_hz: dict[int, float] | None = None,
+    ) -> None:
+        if not (1 <= int(sysid) <= 254):
+            raise ConfigError(f"sysid must be in 1..254, got {sysid!r}")
+        self.vehicle = vehicle
+        self.sysid = int(sysid)
+        self.reference = reference
+        self.counters = ShimCounters()
+        self._tx = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=COMPONENT_ID)
+        self._rx = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=COMPONENT_ID)
+        self._rx.robust_parsing = True
+        self._out: list[tuple[bytes, bool]] = []
+
+        # parameters: the shim's own, then the vehicle's PX4-named ones
+        self._vehicle_param_names = set()
+        specs: list[ParamSpec] = list(SHIM_PARAMS)
+        own = {s.name for s in specs}
+        for name, value in _vehicle_params(vehicle).items():
+            if name in own:
+                continue
+            is_int = float(value).is_integer() and name.endswith(("_EN", "_ACT", "_MODE", "_TYPE"))
+            specs.append(ParamSpec(name, ParamType.INT32 if is_int else ParamType.REAL32, float(value)))
+            self._vehicle_param_names.add(name)
+        specs.append(ParamSpec("MAV_SYS_ID", ParamType.INT32, self.sysid, 1, 254, "system id (read only here)"))
+        self.params = ParamTable(specs)
+        for name, value in (params or {}).items():
+            if name not in self.params:
+                raise ConfigError(f"unknown parameter {name!r}; known: {', '.join(self.params.names)}")
+            self.set_param(name, value)
+
+        st0 = vehicle.state()
+        self._origin_plant_ned_m = st0.pos_ned_m          # local (0,0,0) in plant coordinates
+        self._world_offset = tuple(float(v) for v in world_offset_ned_m)
+        self._t0_s = st0.time_s
+
+        self.mode = FlightMode.AUTO_LOITER
+        self._failed: set[Sensor] = set()
+        self._offboard = _OffboardInput()
+        self._armed_at_s: float | None = None
+        self._landed_since_s: float | None = None
+        self._has_flown = False
+        self._takeoff_alt_m = self.params.get("MIS_TAKEOFF_ALT")
+        self._last_landed = st0.landed
+        self._state = st0
+
+        rates = dict(DEFAULT_STREAM_RATES_HZ)
+        rates.update(stream_rates_hz or {})
+        self._default_rates = dict(rates)
+        self._streams: dict[int, _Stream] = {}
+        for msg_id, hz in rates.items():
+            self._set_stream_rate(msg_id, hz)
+        self._hb_next_s = -math.inf
+        self._hb_last_wall_s = -math.inf
+
+    # ================================================================== public API
+    @property
+    def armed(self) -> bool:
+        return self._state.armed
+
+    @property
+    def time_s(self) -> float:
+        return self.vehicle.time_s
+
+    @property
+    def local_origin_world_ned_m(self) -> tuple[float, float, float]:
+        """Where this vehicle's local (0, 0, 0) sits in the world frame."""
+        return tuple(o + w for o, w in zip(self._origin_plant_ned_m, self._world_offset))
+
+    def set_param(self, name: str, value: float) -> float:
+        """Set a parameter (the vehicle's own ones are written through); returns the stored value."""
+        stored = self.params.set(name, value)
+        if name in self._vehicle_param_names:
+            setter = getattr(self.vehicle, "set_param", None)
+            if setter is not None:
+                try:
+                    setter(name, stored)
+                except EtasmcError as exc:
+                    _log.warning("vehicle refused %s=%s: %s", name, stored, exc)
+        return stored
+
+    def inject_failure(self, sensor: Sensor, *, failed: bool = True) -> None:
+        """Make a sensor unhealthy (or healthy again): SYS_STATUS, GPS fix and the arming checks follow."""
+        if failed:
+            self._failed.add(sensor)
+        else:
+            self._failed.discard(sensor)
+
+    def preflight_failures(self) -> list[str]:
+        """Reasons arming would be denied now (empty when armable), as PX4 words them."""
+        reasons = [f"Preflight Fail: {s.name.lower()} sensor unhealthy" for s in Sensor if s in self._failed]
+        if not self._state.landed:
+            reasons.append("Arming denied: vehicle not landed")
+        if self.mode is FlightMode.OFFBOARD and not self.offboard_available():
+            reasons.append("Arming denied: no offboard setpoints")
+        if self.mode in (FlightMode.MANUAL, FlightMode.ALTCTL, FlightMode.POSCTL, FlightMode.STABILIZED,
+                         FlightMode.ACRO):
+            reasons.append("Arming denied: manual control lost")
+        return reasons
+
+    def offboard_available(self) -> bool:
+        """PX4's 'offboard control signal': a setpoint arrived within COM_OF_LOSS_T (vehicle time)."""
+        return self.time_s - self._offboard.last_rx_s <= self.params.get("COM_OF_LOSS_T")
+
+    def receive(self, datagram: bytes, wall_s: float = 0.0) -> None:
+        """Parse one UDP datagram and handle every message in it."""
+        c = self.counters
+        c.rx_datagrams += 1
+        c.rx_bytes += len(datagram)
+        rx = self._rx
+        try:
+            msgs = rx.parse_buffer(datagram) or []
+        except Exception:   # pymavlink raises more than MAVError on hostile input
+            msgs = []
+            c.rx_bad += 1
+        # a frame never spans datagrams: drop whatever partial frame is left
+        if rx.buf_len():
+            c.rx_bad += 1
+        rx.buf = bytearray()
+        rx.buf_index = 0
+        rx.expected_length = mavlink.HEADER_LEN_V1 + 2
+        for msg in msgs:
+            if isinstance(msg, mavlink.MAVLink_bad_data) or msg.get_type() in ("BAD_DATA", "UNKNOWN"):
+                c.rx_bad += 1
+                continue
+            c.rx_messages += 1
+            try:
+                self._handle(msg, wall_s)
+            except Exception:   # never let one message take the vehicle down
+                _log.exception("sysid %d: error handling %s", self.sysid, msg.get_type())
+                c.rx_bad += 1
+
+    def step(self, duration_s: float, wall_s: float) -> None:
+        """Advance the vehicle by `duration_s` of vehicle time, then run `update`."""
+        if duration_s > 0.0:
+            self.vehicle.advance(duration_s)
+        self.update(wall_s)
+
+    def update(self, wall_s: float) -> None:
+        """Commander tick at the vehicle's current time, then due telemetry."""
+        self._state = st = self.vehicle.state()
+        now = st.time_s
+        self._commander(st, now)
+        self._telemetry(st, now, wall_s)
+
+    def drain(self) -> list[tuple[bytes, bool]]:
+        """Everything queued for sending since the last drain: (bytes, is_heartbeat)."""
+        out, self._out = self._out, []
+        return out
+
+    # ================================================================== commander
+    def _commander(self, st: VehicleState, now: float) -> None:
+        # takeoff finished -> Hold (PX4 switches to AUTO_LOITER at the takeoff altitude)
+        if self.mode is FlightMode.AUTO_TAKEOFF and st.armed and not st.landed:
+            height = self._height_m(st)
+            reached = height >= self._takeoff_alt_m - self.params.get("NAV_MC_ALT_RAD") and abs(st.vel_ned_m_s[2]) < 0.3
+            if st.guidance is Guidance.HOLD or reached:
+                # the plant keeps climbing to the target and holds there itself
+                self._set_mode(FlightMode.AUTO_LOITER, "Takeoff complete, holding")
+        # offboard loss failsafe
+        if self.mode is FlightMode.OFFBOARD and not self.offboard_available():
+            action = OffboardLossAction.from_param(int(self.params.get("COM_OBL_RC_ACT")))
+            if action is OffboardLossAction.LAND:
+                self._enter_land("Failsafe: offboard signal lost, landing")
+            elif action is OffboardLossAction.DISARM:
+                self._set_mode(FlightMode.AUTO_LOITER, "Failsafe: offboard signal lost, disarming")
+                self._disarm(st, "offboard loss")
+            else:
+                self._enter_hold("Failsafe: offboard signal lost, holding")
+        # landed detector bookkeeping and auto-disarm
+        if st.armed:
+            if not st.landed:
+                self._has_flown = True
+                self._landed_since_s = None
+            elif self._landed_since_s is None:
+                self._landed_since_s = now
+            t_land = self.params.get("COM_DISARM_LAND")
+            t_prflt = self.params.get("COM_DISARM_PRFLT")
+            if st.landed and self._has_flown and t_land > 0 and now - self._landed_since_s >= t_land:
+                self._disarm(st, "auto-disarm after landing")
+            elif (st.landed and not self._has_flown and t_prflt > 0 and self._armed_at_s is not None
+                  and now - self._armed_at_s >= t_prflt and self.mode is not FlightMode.AUTO_TAKEOFF):
+                self._disarm(st, "auto-disarm: no takeoff")
+        self._last_landed = st.landed
+
+    def _height_m(self, st: VehicleState) -> float:
+        return -(st.pos_ned_m[2] - self._origin_plant_ned_m[2])
+
+    def _set_mode(self, mode: FlightMode, text: str | None = None) -> None:
+        if mode is not self.mode:
+            self.mode = mode
+            if text:
+                self._statustext(mavlink.MAV_SEVERITY_INFO, text)
+            self._queue_heartbeat()       # report the change at once
+
+    def _enter_hold(self, text: str | None = None) -> None:
+        st = self.vehicle.state()
+        if st.armed and not st.landed:
+            self.vehicle.set_guidance(Guidance.HOLD)
+        elif st.armed:
+            self.vehicle.set_guidance(Guidance.GROUND)
+        self._set_mode(FlightMode.AUTO_LOITER, text)
+
+    def _enter_land(self, text: str | None = None) -> None:
+        st = self.vehicle.state()
+        if st.armed:
+            self.vehicle.set_guidance(Guidance.LAND)
+        self._set_mode(FlightMode.AUTO_LAND, text)
+
+    def _enter_takeoff(self, alt_m: float) -> None:
+        self._takeoff_alt_m = alt_m
+        st = self.vehicle.state()
+        if st.armed:
+            self.vehicle.set_guidance(Guidance.TAKEOFF, takeoff_alt_m=alt_m)
+        self._set_mode(FlightMode.AUTO_TAKEOFF)
+
+    def _enter_offboard(self) -> None:
+        st = self.vehicle.state()
+        if self._offboard.setpoint is not None:
+            self.vehicle.set_setpoint(self._offboard.setpoint)
+        if st.armed:
+            self.vehicle.set_guidance(Guidance.OFFBOARD)
+        self._set_mode(FlightMode.OFFBOARD)
+
+    def _arm(self, force: bool) -> tuple[int, str | None]:
+        st = self.vehicle.state()
+        if st.armed:
+            return mavlink.MAV_RESULT_ACCEPTED, None
+        failures = [] if force else self.preflight_failures()
+        if failures:
+            return mavlink.MAV_RESULT_DENIED, failures[0]
+        try:
+            self.vehicle.arm()
+        except EtasmcError as exc:
+            return mavlink.MAV_RESULT_DENIED, f"Arming denied: {exc}"
+        self._armed_at_s = st.time_s
+        self._has_flown = False
+        self._landed_since_s = None
+        # the selected mode takes over
+        if self.mode is FlightMode.AUTO_TAKEOFF:
+            self.vehicle.set_guidance(Guidance.TAKEOFF, takeoff_alt_m=self._takeoff_alt_m)
+        elif self.mode is FlightMode.OFFBOARD:
+            self._enter_offboard()
+        elif self.mode is FlightMode.AUTO_LAND:
+            self.vehicle.set_guidance(Guidance.LAND)
+        else:
+            self.vehicle.set_guidance(Guidance.GROUND)
+        self._state = self.vehicle.state()
+        self._statustext(mavlink.MAV_SEVERITY_INFO, "Armed by external command")
+        self._queue_heartbeat()
+        return mavlink.MAV_RESULT_ACCEPTED, None
+
+    def _disarm(self, st: VehicleState, why: str) -> None:
+        self.vehicle.disarm()
+        self._armed_at_s = None
+        self._landed_since_s = None
+        self._state = self.vehicle.state()
+        self._statustext(mavlink.MAV_SEVERITY_INFO, f"Disarmed ({why})")
+        self._queue_heartbeat()
+
+    # ================================================================== message handling
+    def _for_me(self, target_system: int, target_component: int | None = None) -> bool:
+        if target_system not in (0, self.sysid):
+            return False
+        return target_component is None or target_component in (0, COMPONENT_ID)
+
+    def _handle(self, msg: Any, wall_s: float) -> None:
+        mid = msg.get_msgId()
+        if mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+            return
+        handler = _HANDLERS.get(mid)
+        if handler is None:
+            self.counters.rx_ignored += 1
+            return
+        handler(self, msg)
+
+    def _on_command_long(self, msg: Any) -> None:
+        if not self._for_me(msg.target_system, msg.target_component):
+            self.counters.rx_foreign += 1
+            return
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        self._command(msg.command, params, msg.get_srcSystem(), msg.get_srcComponent())
+
+    def _on_command_int(self, msg: Any) -> None:
+        if not self._for_me(msg.target_system, msg.target_component):
+            self.counters.rx_foreign += 1
+            return
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x * 1e-7, msg.y * 1e-7, msg.z)
+        self._command(msg.command, params, msg.get_srcSystem(), msg.get_srcComponent())
+
+    def _command(self, command: int, p: tuple[float, ...], src_sys: int, src_comp: int) -> None:
+        self.counters.commands += 1
+        after: list[Any] = []
+        result, text = self._dispatch_command(command, p, after)
+        self._queue(self._tx.command_ack_encode(command, result, 0, 0, src_sys, src_comp))
+        if text:
+            sev = mavlink.MAV_SEVERITY_INFO if result == mavlink.MAV_RESULT_ACCEPTED else mavlink.MAV_SEVERITY_CRITICAL
+            self._statustext(sev, text)
+        for msg_id in after:     # REQUEST_MESSAGE answers follow the ACK
+            self._send_message(msg_id, self.vehicle.state())
+
+    def _dispatch_command(self, command: int, p: tuple[float, ...], after: list[int]) -> tuple[int, str | None]:
+        A, D, T, U = (mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED,
+                      mavlink.MAV_RESULT_TEMPORARILY_REJECTED, mavlink.MAV_RESULT_UNSUPPORTED)
+        st = self.vehicle.state()
+        if command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            force = abs(p[1] - FORCE_MAGIC) < 0.5
+            if p[0] >= 0.5:
+                return self._arm(force)
+            if not st.armed:
+                return A, None
+            if not st.landed and not force:
+                return D, "Disarming denied: not landed"
+            self._disarm(st, "external command")
+            return A, None
+        if command == mavlink.MAV_CMD_NAV_TAKEOFF:
+            alt_amsl = p[6]
+            if math.isfinite(alt_amsl):
+                home_alt = self.reference.to_global(self.local_origin_world_ned_m)[2]
+                alt = alt_amsl - home_alt
+                if alt <= 0.0:
+                    return D, f"Takeoff denied: altitude {alt_amsl:.1f} m AMSL is not above home"
+            else:
+                alt = self.params.get("MIS_TAKEOFF_ALT")
+            if alt <= 0.0:
+                return D, "Takeoff denied: MIS_TAKEOFF_ALT is 0"
+            self._enter_takeoff(alt)
+            return A, None
+        if command == mavlink.MAV_CMD_NAV_LAND:
+            self._enter_land()
+            return A, None
+        if command == mavlink.MAV_CMD_DO_SET_MODE:
+            return self._set_mode_command(p)
+        if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            msg_id, interval_us = int(p[0]), p[1]
+            if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+                return A, None
+            if msg_id not in self._default_rates:
+                return D, None
+            if interval_us < 0:
+                hz = 0.0
+            elif interval_us == 0:
+                hz = self._default_rates[msg_id]
+            else:
+                hz = 1e6 / interval_us
+            self._set_stream_rate(msg_id, hz)
+            return A, None
+        if command == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            msg_id = int(p[0])
+            if msg_id in self._default_rates or msg_id in (mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                                                           mavlink.MAVLINK_MSG_ID_HEARTBEAT):
+                after.append(msg_id)
+                return A, None
+            return D, None
+        if command == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            after.append(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+            return A, None
+        if command == mavlink.MAV_CMD_GET_HOME_POSITION:
+            after.append(mavlink.MAVLINK_MSG_ID_HOME_POSITION)
+            return A, None
+        if command == mavlink.MAV_CMD_INJECT_FAILURE:
+            if int(self.params.get("SYS_FAILURE_EN")) != 1:
+                return D, "Failure injection disabled (SYS_FAILURE_EN)"
+            sensor = _SENSOR_BY_UNIT.get(int(p[0]))
+            ftype = int(p[1])
+            if sensor is None or ftype not in (mavlink.FAILURE_TYPE_OK, mavlink.FAILURE_TYPE_OFF):
+                return U, None
+            self.inject_failure(sensor, failed=ftype == mavlink.FAILURE_TYPE_OFF)
+            return A, f"Failure injected: {sensor.name.lower()} {'off' if ftype else 'ok'}"
+        return U, None
+
+    def _set_mode_command(self, p: tuple[float, ...]) -> tuple[int, str | None]:
+        A, D, T = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+        base = int(p[0]) if math.isfinite(p[0]) else 0
+        if not base & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return D, "Mode change denied: only PX4 custom modes are supported"
+        main = int(p[1]) if math.isfinite(p[1]) else -1
+        sub = int(p[2]) if math.isfinite(p[2]) else 0
+        mode = FlightMode.from_main_sub(main, sub)
+        if mode is None:
+            return D, f"Mode change denied: unknown mode main {main} sub {sub}"
+        if mode is self.mode:
+            return A, None
+        if mode is FlightMode.AUTO_LOITER:
+            self._enter_hold()
+            return A, None
+        if mode is FlightMode.AUTO_LAND:
+            self._enter_land()
+            return A, None
+        if mode is FlightMode.AUTO_TAKEOFF:
+            self._enter_takeoff(self.params.get("MIS_TAKEOFF_ALT"))
+            return A, None
+        if mode is FlightMode.OFFBOARD:
+            if not self.offboard_available():
+                return T, "Switching to Offboard is currently not available"
+            self._enter_offboard()
+            return A, None
+        return T, f"Switching to {mode.name} is currently not available"
+
+    def _on_set_position_target_local_ned(self, msg: Any) -> None:
+        if not self._for_me(msg.target_system, msg.target_component):
+            self.counters.rx_foreign += 1
+            return
+        sp = self._setpoint_from(msg)
+        if sp is None:
+            self.counters.rx_ignored += 1
+            return
+        self.counters.setpoints += 1
+        self._offboard.setpoint = sp
+        self._offboard.last_rx_s = self.time_s
+        if self.mode is FlightMode.OFFBOARD:
+            self.vehicle.set_setpoint(sp)
+            st = self.vehicle.state()
+            if st.armed and st.guidance is not Guidance.OFFBOARD:
+                self.vehicle.set_guidance(Guidance.OFFBOARD)
+
+    def _setpoint_from(self, msg: Any) -> Setpoint | None:
+        """SET_POSITION_TARGET_LOCAL_NED -> a plant-frame Setpoint, as PX4's mavlink receiver reads it."""
+        mask = msg.type_mask
+        frame = msg.coordinate_frame
+        if frame not in (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_OFFSET_NED,
+                         mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED):
+            return None
+        use_pos = (mask & _POS_BITS) != _POS_BITS
+        use_vel = (mask & _VEL_BITS) != _VEL_BITS
+        yaw = None if mask & _IGN_YAW else msg.yaw
+        yaw_rate = None if mask & _IGN_YAW_RATE else msg.yaw_rate
+        if not (use_pos or use_vel or yaw is not None or yaw_rate is not None):
+            return None
+        st = self.vehicle.state()
+        body = frame in (mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED)
+        offset = frame in (mavlink.MAV_FRAME_LOCAL_OFFSET_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED)
+        cy, sy = math.cos(st.yaw_rad), math.sin(st.yaw_rad)
+
+        def rotate(v: tuple[float, float, float]) -> tuple[float, float, float]:
+            return (cy * v[0] - sy * v[1], sy * v[0] + cy * v[1], v[2]) if body else v
+
+        pos = vel = None
+        if use_pos:
+            p = rotate((msg.x, msg.y, msg.z))
+            if offset or body:
+                base = st.pos_ned_m
+            else:
+                base = self._origin_plant_ned_m
+            cur = st.pos_ned_m
+            # axes the mask ignores keep the current position
+            pos = tuple(
+                (cur[i] if mask & (1 << i) else base[i] + p[i]) for i in range(3)
+            )
+        if use_vel:
+            v = rotate((msg.vx, msg.vy, msg.vz))
+            vel = tuple(0.0 if mask & (1 << (3 + i)) else v[i] for i in range(3))
+        if yaw is not None and body:
+            yaw = st.yaw_rad + yaw
+        if not use_pos and not use_vel:
+            # yaw only: hold where we are
+            pos = st.pos_ned_m
+        return Setpoint(pos_ned_m=pos, vel_ned_m_s=vel, yaw_rad=yaw, yaw_rate_rad_s=yaw_rate)
+
+    def _on_param_request_list(self, msg: Any) -> None:
+        if not self._for_me(msg.target_system, msg.target_component):
+            self.counters.rx_foreign += 1
+            return
+        for name in self.params.names:
+            self._send_param(name)
+
+    def _on_param_request_read(self, msg: Any) -> None:
+        if not self._for_me(msg.target_system, msg.target_component):
+            self.counters.rx_foreign += 1
+            return
+        if msg.param_index >= 0:
+            name = self.params.name_at(msg.param_index)
+        else:
+            name = _param_name(msg.param_id)
+        if name is None or name not in self.params:
+            self.counters.rx_ignored += 1
+            return
+        self._send_param(name)
+
+    def _on_param_set(self, msg: Any) -> None:
+        if not self._for_me(msg.target_system, msg.target_component):
+            self.counters.rx_foreign += 1
+            return
+        name = _param_name(msg.param_id)
+        if name not in self.params:
+            self.counters.rx_ignored += 1
+            self._statustext(mavlink.MAV_SEVERITY_WARNING, f"unknown param: {name}")
+            return
+        if name != "MAV_SYS_ID":
+            try:
+                self.set_param(name, self.params.from_wire(name, msg.param_value))
+            except ConfigError:
+                self.counters.rx_ignored += 1
+        self._send_param(name)
+
+    def _on_timesync(self, msg: Any) -> None:
+        if msg.tc1 == 0:
+            now_ns = int(self.time_s * 1e9)
+            self._queue(self._tx.timesync_encode(now_ns, msg.ts1))
+
+    # ================================================================== telemetry
+    def _set_stream_rate(self, msg_id: int, hz: float) -> None:
+        hz = min(max(hz, 0.0), MAX_STREAM_RATE_HZ)
+        interval = 1.0 / hz if hz > 0.0 else 0.0
+        old = self._streams.get(msg_id)
+        self._streams[msg_id] = _Stream(interval, old.next_s if old else 0.0)
+
+    def _telemetry(self, st: VehicleState, now: float, wall_s: float) -> None:
+        if now >= self._hb_next_s or wall_s - self._hb_last_wall_s >= HEARTBEAT_MAX_WALL_GAP_S:
+            self._queue_heartbeat(st)
+            self._hb_last_wall_s = wall_s
+            self._hb_next_s = now + 1.0 / HEARTBEAT_RATE_HZ
+        for msg_id, stream in self._streams.items():
+            if stream.interval_s > 0.0 and now >= stream.next_s:
+                self._send_message(msg_id, st)
+                nxt = stream.next_s + stream.interval_s
+                stream.next_s = nxt if nxt > now else now + stream.interval_s
+
+    def _queue(self, msg: Any, heartbeat: bool = False) -> None:
+        self._out.append((msg.pack(self._tx), heartbeat))
+        self.counters.tx_messages += 1
+
+    def _queue_heartbeat(self, st: VehicleState | None = None) -> None:
+        st = st or self.vehicle.state()
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if st.armed:
+            base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        if self.mode.is_auto or self.mode is FlightMode.OFFBOARD:
+            base |= (mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+                     | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED)
+        status = mavlink.MAV_STATE_ACTIVE if st.armed else mavlink.MAV_STATE_STANDBY
+        self._queue(self._tx.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base,
+                                              self.mode.custom_mode, status), heartbeat=True)
+
+    def _statustext(self, severity: int, text: str) -> None:
+        self._queue(self._tx.statustext_encode(severity, text[:50].encode()))
+
+    def _send_param(self, name: str) -> None:
+        spec = self.params.spec(name)
+        self._queue(self._tx.param_value_encode(name.encode(), self.params.wire_value(name), spec.type.value,
+                                                len(self.params), self.params.index(name)))
+
+    def landed_state(self, st: VehicleState | None = None) -> LandedState:
+        st = st or self._state
+        if st.landed:
+            return LandedState.ON_GROUND
+        if self.mode is FlightMode.AUTO_TAKEOFF:
+            return LandedState.TAKEOFF
+        if self.mode is FlightMode.AUTO_LAND:
+            return LandedState.LANDING
+        return LandedState.IN_AIR
+
+    def local_position_ned_m(self, st: VehicleState | None = None) -> tuple[float, float, float]:
+        st = st or self._state
+        return tuple(p - o for p, o in zip(st.pos_ned_m, self._origin_plant_ned_m))
+
+    def _send_message(self, msg_id: int, st: VehicleState) -> None:
+        tx = self._tx
+        boot_ms = int((st.time_s - self._t0_s) * 1000.0) & 0xFFFFFFFF
+        usec = int((st.time_s - self._t0_s) * 1e6)
+        if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+            self._queue_heartbeat(st)
+            return
+        if msg_id == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
+            present = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+                       | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+                       | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+                       | mavlink.MAV_SYS_STATUS_AHRS | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+                       | mavlink.MAV_SYS_STATUS_PREARM_CHECK)
+            health = present
+            for s in self._failed:
+                health &= ~s.status_bit
+            if self._failed:
+                health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
+            self._queue(tx.sys_status_encode(present, present, health, 200, 16200, -1, 100, 0, 0, 0, 0, 0, 0))
+            return
+        if msg_id == mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+            self._queue(tx.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, self.landed_state(st).value))
+            return
+        if msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE:
+            r = st.rates_frd_rad_s
+            self._queue(tx.attitude_encode(boot_ms, st.roll_rad, st.pitch_rad, st.yaw_rad, r[0], r[1], r[2]))
+            return
+        if msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
+            q, r = st.quat_wxyz, st.rates_frd_rad_s
+            self._queue(tx.attitude_quaternion_encode(boot_ms, q[0], q[1], q[2], q[3], r[0], r[1], r[2]))
+            return
+        if msg_id == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            p, v = self.local_position_ned_m(st), st.vel_ned_m_s
+            self._queue(tx.local_position_ned_encode(boot_ms, p[0], p[1], p[2], v[0], v[1], v[2]))
+            return
+        lat, lon, alt = self._global(st)
+        if msg_id == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            v = st.vel_ned_m_s
+            hdg = int(round(math.degrees(st.yaw_rad) * 100.0)) % 36000
+            self._queue(tx.global_position_int_encode(
+                boot_ms, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000.0)),
+                int(round(self._height_m(st) * 1000.0)), _i16(v[0] * 100.0), _i16(v[1] * 100.0),
+                _i16(v[2] * 100.0), hdg))
+            return
+        if msg_id == mavlink.MAVLINK_MSG_ID_GPS_RAW_INT:
+            v = st.vel_ned_m_s
+            gps_ok = Sensor.GPS not in self._failed
+            speed = int(min(math.hypot(v[0], v[1]) * 100.0, 65534))
+            cog = int(round(math.degrees(math.atan2(v[1], v[0])) * 100.0)) % 36000
+            self._queue(tx.gps_raw_int_encode(
+                usec, mavlink.GPS_FIX_TYPE_3D_FIX if gps_ok else mavlink.GPS_FIX_TYPE_NO_FIX,
+                int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000.0)),
+                70 if gps_ok else 9999, 100 if gps_ok else 9999, speed, cog, 12 if gps_ok else 0))
+            return
+        home_lat, home_lon, home_alt = self.reference.to_global(self.local_origin_world_ned_m)
+        if msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
+            self._queue(tx.home_position_encode(
+                int(round(home_lat * 1e7)), int(round(home_lon * 1e7)), int(round(home_alt * 1000.0)),
+                0.0, 0.0, 0.0, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, usec))
+            return
+        if msg_id == mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN:
+            self._queue(tx.gps_global_origin_encode(
+                int(round(home_lat * 1e7)), int(round(home_lon * 1e7)), int(round(home_alt * 1000.0)), usec))
+            return
+        if msg_id == mavlink.MAVLINK_MSG_ID_ALTITUDE:
+            h = self._height_m(st)
+            self._queue(tx.altitude_encode(usec, alt, alt, -self.local_position_ned_m(st)[2], h, math.nan, h))
+            return
+        if msg_id == mavlink.MAVLINK_MSG_ID_ODOMETRY:
+            p, q, v, r = self.local_position_ned_m(st), st.quat_wxyz, st.vel_ned_m_s, st.rates_frd_rad_s
+            nan21 = [math.nan] * 21
+            self._queue(tx.odometry_encode(usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_NED,
+                                           p[0], p[1], p[2], q, v[0], v[1], v[2], r[0], r[1], r[2],
+                                           nan21, nan21, 0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100))
+            return
+        if msg_id == mavlink.MAVLINK_MSG_ID_SYSTEM_TIME:
+            self._queue(tx.system_time_encode(0, boot_ms))
+            return
+        if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            caps = (mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                    | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+            major, minor, patch = PX4_VERSION
+            sw = (major << 24) | (minor << 16) | (patch << 8) | 255
+            self._queue(tx.autopilot_version_encode(caps, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
+                                                    0x5349544C00 + self.sysid))
+            return
+
+    def _global(self, st: VehicleState) -> tuple[float, float, float]:
+        world = tuple(p + w for p, w in zip(st.pos_ned_m, self._world_offset))
+        return self.reference.to_global(world)
+
+
+def _i16(x: float) -> int:
+    return int(max(-32767, min(32767, round(x))))
+
+
+def _param_name(raw: Any) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return str(raw).split("\x00", 1)[0]
+
+
+_HANDLERS = {
+    mavlink.MAVLINK_MSG_ID_COMMAND_LONG: Px4Shim._on_command_long,
+    mavlink.MAVLINK_MSG_ID_COMMAND_INT: Px4Shim._on_command_int,
+    mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED: Px4Shim._on_set_position_target_local_ned,
+    mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: Px4Shim._on_param_request_list,
+    mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ: Px4Shim._on_param_request_read,
+    mavlink.MAVLINK_MSG_ID_PARAM_SET: Px4Shim._on_param_set,
+    mavlink.MAVLINK_MSG_ID_TIMESYNC: Px4Shim._on_timesync,
+}
