@@ -125,3 +125,29 @@ def consensus_term_sparse(graph: Graph, mu: np.ndarray | float, xt: np.ndarray) 
     heard = np.zeros_like(xt)
     np.add.at(heard, graph.edges_dst, graph.edges_w[:, None] * xt[graph.edges_src])
     return -omega[:, None] * (in_weight[:, None] * xt - heard)
+
+
+def random_spanning_graph(n: int, rng: np.random.Generator, *, extra_edges: int = 0,
+                          leader_links: int = 1) -> Graph:
+    """A random directed graph with a spanning tree rooted at the leader: followers are shuffled, the
+    first `leader_links` hear the leader, every other follower hears one follower earlier in the order
+    (the tree), then `extra_edges` more random edges are added (no self-loops, no duplicates)."""
+    if n < 1 or not 1 <= leader_links <= n:
+        raise GraphError(f"random graph: n = {n}, leader_links = {leader_links}: need n >= 1, 1 <= leader_links <= n")
+    order = rng.permutation(n)
+    a = np.zeros((n, n))
+    b = np.zeros(n)
+    b[order[:leader_links]] = 1.0
+    for pos in range(1, n):
+        if pos < leader_links and rng.random() < 0.5:
+            continue
+        parent = order[rng.integers(0, pos)]
+        a[order[pos], parent] = 1.0
+    free = n * (n - 1) - int(np.count_nonzero(a))
+    extra = min(extra_edges, free)
+    while extra > 0:
+        i, j = rng.integers(0, n, size=2)
+        if i != j and a[i, j] == 0:
+            a[i, j] = 1.0
+            extra -= 1
+    return Graph(a, b)

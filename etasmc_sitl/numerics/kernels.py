@@ -260,7 +260,11 @@ def simulate_recorded(scenario: Scenario, algorithm: str):
     N = scenario.n_followers
     H = scenario.graph.graph.coupling(mu_of(scenario, algorithm))
     indptr, indices, weights = csr_coupling(H)
-    rec = np.full((T, N, 3, 10), np.nan)
+    rec = np.empty((T, N, 3, 10))
+    if algorithm != "proposed":
+        rec[..., 2:4] = np.nan  # no K, no dh
+    if algorithm == "alg27":
+        rec[..., 1] = np.nan    # no sliding surface
     flags = np.zeros((T, N), dtype=np.bool_)
     scal = np.zeros((T, N, 4))
     stats = np.zeros((N, N_STATS))

@@ -25,7 +25,6 @@ def _vec(prefix: str, a: np.ndarray) -> dict[str, np.ndarray]:
 def record_table(rec: RunRecord, delta: np.ndarray) -> pa.Table:
     T, N = rec.event.shape
     cols: dict[str, np.ndarray] = {
-        "algorithm": np.full(T * N, rec.algorithm),
         "follower": np.tile(np.arange(1, N + 1, dtype=np.int16), T),
         "t_s": np.repeat(rec.t_s, N),
     }
@@ -42,8 +41,8 @@ def record_table(rec: RunRecord, delta: np.ndarray) -> pa.Table:
     cols["threshold"] = rec.threshold.reshape(-1).astype(np.float32)
     cols |= _vec("leader", np.repeat(rec.leader_pos, N, axis=0).reshape(T, N, 3))
     cols |= _vec("d", np.repeat(rec.disturbance, N, axis=0).reshape(T, N, 3))
-    table = pa.table(cols)
-    return table.set_column(0, "algorithm", pa.array(cols["algorithm"]).dictionary_encode())
+    algorithm = pa.DictionaryArray.from_arrays(pa.array(np.zeros(T * N, dtype=np.int8)), pa.array([rec.algorithm]))
+    return pa.table({"algorithm": algorithm, **cols})
 
 
 def write_timeseries(path: Path, records: list[RunRecord], delta: np.ndarray) -> None:
@@ -53,7 +52,9 @@ def write_timeseries(path: Path, records: list[RunRecord], delta: np.ndarray) ->
         for rec in records:
             table = record_table(rec, delta)
             if writer is None:
-                writer = pq.ParquetWriter(path, table.schema, compression="lz4")
+                # dictionary-encoding float columns costs 20x the write and gains nothing on noisy signals
+                writer = pq.ParquetWriter(path, table.schema, compression="snappy", use_dictionary=["algorithm"],
+                                          write_statistics=["algorithm", "follower", "t_s"])
             writer.write_table(table)
     finally:
         if writer is not None:
