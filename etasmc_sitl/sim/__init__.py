@@ -1,0 +1,1 @@
+"""The simulator process: N vehicles (plant + PX4 shim each), one UDP port each, a speed factor."""

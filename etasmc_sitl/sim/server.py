@@ -1,0 +1,326 @@
+"""The simulator process: N vehicles (plant + PX4 shim each) in one process, one UDP socket each.
+
+Ports follow PX4 SITL's multi-vehicle scheme (px4-rc.mavlink: `mavlink start -u 14580+i -o 14540+i`):
+instance i (sysid i+1) binds `vehicle_port_base + i` (default 14580 + i) and sends everything to
+`host:base_port + i`, where MAVSDK listens (`udpin://0.0.0.0:14540+i`) and from where it replies.
+Every instance also sends its heartbeats to `host:gcs_port` (14550), so a ground station listening
+there finds all vehicles; whoever sends a valid MAVLink datagram to a vehicle's port becomes one of
+its peers and gets its full telemetry too (QGroundControl, mavutil, MAVProxy), until it is silent
+for `PEER_TIMEOUT_S`.
+
+Time: one loop, single-threaded. Every `tick_s` of vehicle time each shim steps its vehicle and
+runs its commander and telemetry; ticks are paced to `tick_s / speed` of wall time. When the
+machine cannot keep up the loop falls behind by at most `MAX_LAG_S`, then gives up catching up
+(the run is slower than asked; `lag_resets` counts it). Outgoing messages of one tick to one peer
+share a datagram (PX4 does the same), at most `MAX_DATAGRAM_BYTES` long.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import selectors
+import socket
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from etasmc_sitl.errors import ConfigError, LinkError
+from etasmc_sitl.plant.interface import Vehicle
+from etasmc_sitl.shim import GeoReference, Px4Shim
+from etasmc_sitl.sim.config import SimOptions, SpawnFile, SpawnPoint
+from etasmc_sitl.sim.link import DelayLine, Impairment
+
+_log = logging.getLogger(__name__)
+
+MAX_DATAGRAM_BYTES = 1400
+MAX_CATCHUP_TICKS = 8
+MAX_LAG_S = 0.2
+PEER_TIMEOUT_S = 30.0
+RECV_BYTES = 65535
+
+
+def build_vehicle(options: SimOptions, index: int, spawn: SpawnPoint, wind: Any) -> Vehicle:
+    """The plant for one instance: the kinematic stand-in, or the JSBSim plant's `make_vehicle`."""
+    if options.aircraft == "kinematic":
+        from etasmc_sitl.plant.kinematic import KinematicVehicle
+
+        return KinematicVehicle(spawn_ned_m=spawn.ned_m, yaw_rad=spawn.yaw_rad)
+    try:
+        from etasmc_sitl.plant import make_vehicle
+    except ImportError:
+        raise ConfigError(
+            f"--aircraft {options.aircraft} needs the JSBSim plant (etasmc_sitl.plant.make_vehicle), "
+            "which this build does not have yet; use --aircraft kinematic") from None
+    return make_vehicle(options.aircraft, spawn_ned_m=spawn.ned_m, yaw_rad=spawn.yaw_rad, wind=wind,
+                        seed=options.seed * 1000 + index)
+
+
+def load_wind_file(options: SimOptions) -> Any:
+    if options.wind is None:
+        return None
+    try:
+        from etasmc_sitl.plant.wind import load_wind
+    except ImportError:
+        raise ConfigError("--wind needs etasmc_sitl.plant.wind, which this build does not have") from None
+    return load_wind(options.wind)
+
+
+@dataclass(slots=True)
+class SimVehicle:
+    """One instance: its shim (with the plant inside), its socket and its peers."""
+
+    instance: int
+    shim: Px4Shim
+    sock: socket.socket
+    api_addr: tuple[str, int]
+    gcs_addr: tuple[str, int]
+    spawn_ned_m: tuple[float, float, float]
+    rx_link: Impairment
+    tx_link: Impairment
+    peers: dict[tuple[str, int], float] = field(default_factory=dict)   # learned addr -> last wall s
+    send_errors: int = 0
+
+    @property
+    def sysid(self) -> int:
+        return self.shim.sysid
+
+    @property
+    def port(self) -> int:
+        return self.sock.getsockname()[1]
+
+
+@dataclass(slots=True)
+class SimStats:
+    ticks: int = 0
+    vehicle_time_s: float = 0.0
+    wall_s: float = 0.0
+    lag_resets: int = 0
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.vehicle_time_s / self.wall_s if self.wall_s > 0 else math.nan
+
+
+class Simulator:
+    """`with Simulator(options) as sim: sim.run(should_stop)`; sockets open in `__enter__`."""
+
+    def __init__(self, options: SimOptions, *, clock: Callable[[], float] = time.monotonic) -> None:
+        self.options = options
+        self.clock = clock
+        self.vehicles: list[SimVehicle] = []
+        self.stats = SimStats()
+        self._selector: selectors.BaseSelector | None = None
+        self._inbound = DelayLine()
+        self._outbound = DelayLine()
+        self._impaired = options.loss > 0 or options.latency_ms > 0 or options.jitter_ms > 0
+
+    # ------------------------------------------------------------------ lifetime
+    def __enter__(self) -> "Simulator":
+        try:
+            self.open()
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def open(self) -> None:
+        o = self.options
+        spawn: SpawnFile = o.spawn_file()
+        wind = load_wind_file(o)
+        reference: GeoReference = spawn.reference
+        self._selector = selectors.DefaultSelector()
+        now = self.clock()
+        for i in range(o.vehicles):
+            point = spawn.vehicle[i]
+            vehicle = build_vehicle(o, i, point, wind)
+            st0 = vehicle.state()
+            world_offset = tuple(s - p for s, p in zip(point.ned_m, st0.pos_ned_m))
+            shim = Px4Shim(vehicle, sysid=i + 1, reference=reference, world_offset_ned_m=world_offset)
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            try:
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+                sock.bind((o.host, o.local_port_base + i))
+            except OSError as exc:
+                sock.close()
+                raise LinkError(f"vehicle {i}: cannot bind UDP {o.host}:{o.local_port_base + i}: {exc}") from None
+            sock.setblocking(False)
+            lat_s, jit_s = o.latency_ms / 1000.0, o.jitter_ms / 1000.0
+            sv = SimVehicle(
+                instance=i, shim=shim, sock=sock,
+                api_addr=(o.host, o.base_port + i), gcs_addr=(o.host, o.gcs_port),
+                spawn_ned_m=point.ned_m,
+                rx_link=Impairment(o.loss, lat_s, jit_s, seed=(o.seed * 1_000_003 + 2 * i) & 0xFFFFFFFF),
+                tx_link=Impairment(o.loss, lat_s, jit_s, seed=(o.seed * 1_000_003 + 2 * i + 1) & 0xFFFFFFFF),
+            )
+            self.vehicles.append(sv)
+            self._selector.register(sock, selectors.EVENT_READ, sv)
+            shim.update(now)
+            self._flush(sv, now)
+
+    def close(self) -> None:
+        if self._selector is not None:
+            self._selector.close()
+            self._selector = None
+        for sv in self.vehicles:
+            sv.sock.close()
+
+    def ready_record(self) -> dict[str, Any]:
+        """The machine-readable ready line's content."""
+        o = self.options
+        vehicles = []
+        for sv in self.vehicles:
+            lat, lon, alt = sv.shim.reference.to_global(sv.shim.local_origin_world_ned_m)
+            vehicles.append({
+                "instance": sv.instance, "sysid": sv.sysid, "port": sv.api_addr[1], "vehicle_port": sv.port,
+                "spawn_ned_m": [round(v, 6) for v in sv.spawn_ned_m],
+                "home": {"lat_deg": lat, "lon_deg": lon, "alt_amsl_m": alt},
+            })
+        return {
+            "event": "ready", "vehicles": vehicles, "speed": "max" if math.isinf(o.speed) else o.speed,
+            "aircraft": o.aircraft, "gcs_port": o.gcs_port, "host": o.host,
+            "loss": o.loss, "latency_ms": o.latency_ms, "jitter_ms": o.jitter_ms, "seed": o.seed,
+        }
+
+    def stopped_record(self) -> dict[str, Any]:
+        totals: dict[str, int] = {}
+        for sv in self.vehicles:
+            for name in sv.shim.counters.__slots__:
+                totals[name] = totals.get(name, 0) + getattr(sv.shim.counters, name)
+        s = self.stats
+        return {
+            "event": "stopped", "vehicle_time_s": round(s.vehicle_time_s, 6), "wall_s": round(s.wall_s, 6),
+            "real_time_factor": round(s.real_time_factor, 4) if s.wall_s > 0 else None, "ticks": s.ticks,
+            "lag_resets": s.lag_resets, "counters": totals,
+            "dropped": sum(sv.rx_link.dropped + sv.tx_link.dropped for sv in self.vehicles),
+            "send_errors": sum(sv.send_errors for sv in self.vehicles),
+        }
+
+    # ------------------------------------------------------------------ the loop
+    def run(self, should_stop: Callable[[], bool] = lambda: False) -> SimStats:
+        """Run until `should_stop()` is true or `options.duration_s` of vehicle time has passed."""
+        if self._selector is None:
+            raise LinkError("Simulator.run() before open()")
+        o = self.options
+        tick_wall_s = 0.0 if math.isinf(o.speed) else o.tick_s / o.speed
+        clock = self.clock
+        t_start = clock()
+        next_tick = t_start
+        ready: list[Any] = []
+        stats = self.stats
+        done = False
+        while not done and not should_stop():
+            now = clock()
+            for key, _ in ready:
+                self._receive(key.data, now)
+            if self._impaired:
+                self._deliver_due(now)
+            n = 0
+            while now >= next_tick and n < MAX_CATCHUP_TICKS:
+                self._tick(now)
+                stats.ticks += 1
+                stats.vehicle_time_s += o.tick_s
+                next_tick += tick_wall_s
+                n += 1
+                if o.duration_s is not None and stats.vehicle_time_s >= o.duration_s - 1e-9:
+                    done = True
+                    break
+            if tick_wall_s > 0.0 and now - next_tick > MAX_LAG_S:
+                stats.lag_resets += 1
+                next_tick = now
+            wake = next_tick
+            for line in (self._inbound, self._outbound):
+                r = line.next_release_s()
+                if r is not None and r < wake:
+                    wake = r
+            timeout = wake - clock()
+            ready = self._selector.select(timeout if timeout > 0.0 else 0.0)
+        stats.wall_s = clock() - t_start
+        return stats
+
+    def _tick(self, now: float) -> None:
+        dt = self.options.tick_s
+        for sv in self.vehicles:
+            sv.shim.step(dt, now)
+            self._flush(sv, now)
+
+    def _receive(self, sv: SimVehicle, now: float) -> None:
+        while True:
+            try:
+                data, addr = sv.sock.recvfrom(RECV_BYTES)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:          # e.g. ICMP port unreachable surfacing as ECONNREFUSED
+                continue
+            if self._impaired:
+                release = sv.rx_link.release_time(now)
+                if release is not None:
+                    self._inbound.push(release, (sv, data, addr))
+            else:
+                self._deliver_in(sv, data, addr, now)
+
+    def _deliver_in(self, sv: SimVehicle, data: bytes, addr: tuple[str, int], now: float) -> None:
+        before = sv.shim.counters.rx_messages
+        sv.shim.receive(data, now)
+        if sv.shim.counters.rx_messages > before and addr != sv.api_addr:
+            sv.peers[addr] = now
+        self._flush(sv, now)
+
+    def _deliver_due(self, now: float) -> None:
+        for sv, data, addr in self._inbound.pop_due(now):
+            self._deliver_in(sv, data, addr, now)
+        for sv, data, addr in self._outbound.pop_due(now):
+            self._sendto(sv, data, addr)
+
+    def _flush(self, sv: SimVehicle, now: float) -> None:
+        out = sv.shim.drain()
+        if not out:
+            return
+        every = _chunks([b for b, _ in out])
+        heartbeats = [b for b, hb in out if hb]
+        peers = sv.peers
+        if peers:
+            for addr, seen in list(peers.items()):
+                if now - seen > PEER_TIMEOUT_S:
+                    del peers[addr]
+        dests = [sv.api_addr, *peers]
+        for addr in dests:
+            for chunk in every:
+                self._send(sv, chunk, addr, now)
+        if heartbeats and sv.gcs_addr not in peers and sv.gcs_addr != sv.api_addr:
+            for chunk in _chunks(heartbeats):
+                self._send(sv, chunk, sv.gcs_addr, now)
+
+    def _send(self, sv: SimVehicle, data: bytes, addr: tuple[str, int], now: float) -> None:
+        if self._impaired:
+            release = sv.tx_link.release_time(now)
+            if release is not None:
+                self._outbound.push(release, (sv, data, addr))
+            return
+        self._sendto(sv, data, addr)
+
+    def _sendto(self, sv: SimVehicle, data: bytes, addr: tuple[str, int]) -> None:
+        try:
+            sv.sock.sendto(data, addr)
+        except OSError:
+            sv.send_errors += 1
+
+
+def _chunks(messages: list[bytes]) -> list[bytes]:
+    """Pack whole messages into datagrams of at most MAX_DATAGRAM_BYTES."""
+    out: list[bytes] = []
+    cur: list[bytes] = []
+    size = 0
+    for m in messages:
+        if cur and size + len(m) > MAX_DATAGRAM_BYTES:
+            out.append(b"".join(cur))
+            cur, size = [], 0
+        cur.append(m)
+        size += len(m)
+    if cur:
+        out.append(b"".join(cur))
+    return out
