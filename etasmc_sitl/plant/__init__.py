@@ -1,0 +1,39 @@
+"""Simulated multirotors: JSBSim airframes, a PX4-style inner loop, wind tables.
+
+    from etasmc_sitl.plant import make_vehicle
+    from etasmc_sitl.plant.wind import load_wind
+    v = make_vehicle("qav250", wind=load_wind("aircraft/wind/fan.toml"))
+
+`make_vehicle` is the one constructor the simulator and the tests use; `PARAMS` lists the inner
+loop's PX4-named parameters (defaults, ranges, units) for the MAVLink shim's PARAM protocol.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+from etasmc_sitl.plant.interface import Guidance, Setpoint, Vehicle, VehicleState
+from etasmc_sitl.plant.params import PARAMS, ParamSpec, resolve_params
+
+AIRCRAFT = ("qav250", "F450")
+
+__all__ = ["AIRCRAFT", "PARAMS", "Guidance", "ParamSpec", "Setpoint", "Vehicle", "VehicleState", "make_vehicle",
+           "resolve_params"]
+
+
+def make_vehicle(aircraft: str = "qav250", *, spawn_ned_m: Sequence[float] = (0.0, 0.0, 0.0), yaw_rad: float = 0.0,
+                 wind=None, physics_rate_hz: float | None = None, params: Mapping[str, float] | None = None,
+                 seed: int = 0) -> Vehicle:
+    """A JSBSim vehicle resting on the ground at `spawn_ned_m` (local NED, common origin), disarmed.
+
+    aircraft: "qav250" (ours, aircraft/qav250) or "F450" (JSBSim's bundled); else ConfigError.
+    wind: a `WindField` (see `etasmc_sitl.plant.wind.load_wind`) or None for calm.
+    physics_rate_hz: JSBSim step rate, default 500 Hz; below a loop rate -> ConfigError.
+    params: PX4-named overrides (see `PARAMS`); unknown names or out-of-range values -> ConfigError.
+    seed: seeds JSBSim's turbulence, so a run with turbulence repeats exactly.
+    """
+    from etasmc_sitl.plant.airframes import airframe
+    from etasmc_sitl.plant.jsbsim_vehicle import JsbsimVehicle
+
+    return JsbsimVehicle(airframe(aircraft), spawn_ned_m=spawn_ned_m, yaw_rad=yaw_rad, wind=wind,
+                         physics_rate_hz=physics_rate_hz, params=params, seed=seed)
