@@ -1,0 +1,186 @@
+"""Test harness: start `etasmc-sitl sim` as a subprocess on a free block of ports, wait for its ready
+line under a deadline, stop it with SIGINT in `finally`; plus MAVSDK helpers where every wait has a
+deadline and says what it waited for."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import os
+import random
+import selectors
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import AsyncIterator, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parents[2]
+READY_DEADLINE_S = 30.0
+STOP_DEADLINE_S = 10.0
+
+
+def _udp_free(port: int) -> bool:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        s.bind(("0.0.0.0", port))
+        return True
+    except OSError:
+        return False
+    finally:
+        s.close()
+
+
+def free_port_block(n: int) -> tuple[int, int]:
+    """(base_port, gcs_port) such that base..base+n-1, base+40..base+40+n-1 and gcs are all free.
+    Random in 20000-59000 so that parallel runs and other people's simulators (14540) never meet."""
+    rng = random.Random(os.getpid() ^ time.monotonic_ns())
+    for _ in range(200):
+        base = rng.randrange(20000, 59000, 100)
+        gcs = base + 90
+        ports = [*range(base, base + n), *range(base + 40, base + 40 + n), gcs]
+        if all(_udp_free(p) for p in ports):
+            return base, gcs
+    raise RuntimeError("no free block of UDP ports found")
+
+
+@dataclass
+class RunningSim:
+    proc: subprocess.Popen
+    ready: dict[str, Any]
+    base_port: int
+    gcs_port: int
+    stopped: dict[str, Any] | None = None
+
+    def port(self, instance: int) -> int:
+        return self.ready["vehicles"][instance]["port"]
+
+    def vehicle_port(self, instance: int) -> int:
+        return self.ready["vehicles"][instance]["vehicle_port"]
+
+
+def _read_line(proc: subprocess.Popen, deadline: float) -> str:
+    sel = selectors.DefaultSelector()
+    sel.register(proc.stdout, selectors.EVENT_READ)
+    try:
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TimeoutError("sim printed no ready line before the deadline")
+            if sel.select(left):
+                line = proc.stdout.readline()
+                if not line:
+                    raise RuntimeError(f"sim exited (rc={proc.poll()}) before its ready line")
+                return line
+    finally:
+        sel.close()
+
+
+@contextlib.contextmanager
+def running_sim(vehicles: int = 1, *extra: str, aircraft: str = "kinematic") -> Iterator[RunningSim]:
+    """`etasmc-sitl sim` in a subprocess; yields once every vehicle is up."""
+    base, gcs = free_port_block(vehicles)
+    cmd = [sys.executable, "-m", "etasmc_sitl.cli", "sim", "--vehicles", str(vehicles), "--aircraft", aircraft,
+           "--base-port", str(base), "--gcs-port", str(gcs), *extra]
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    sim = None
+    try:
+        deadline = time.monotonic() + READY_DEADLINE_S
+        while True:
+            line = _read_line(proc, deadline)
+            try:
+                record = json.loads(line)
+            except json.JSONDecodeError:
+                continue          # MAVSDK or library chatter, not ours
+            if record.get("event") == "ready":
+                break
+        sim = RunningSim(proc, record, base, gcs)
+        yield sim
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+        try:
+            out, _err = proc.communicate(timeout=STOP_DEADLINE_S)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, _err = proc.communicate()
+        if sim is not None:
+            for line in out.splitlines():
+                with contextlib.suppress(json.JSONDecodeError):
+                    rec = json.loads(line)
+                    if rec.get("event") == "stopped":
+                        sim.stopped = rec
+
+
+# ---------------------------------------------------------------------------------------- MAVSDK
+async def first_item(agen: AsyncIterator[Any], predicate, timeout_s: float, what: str) -> Any:
+    """The first item of a MAVSDK subscription satisfying `predicate`, within `timeout_s`."""
+    try:
+        async with asyncio.timeout(timeout_s):
+            async for item in agen:
+                if predicate(item):
+                    return item
+    except TimeoutError:
+        raise AssertionError(f"timed out after {timeout_s} s waiting for {what}") from None
+    finally:
+        await agen.aclose()
+    raise AssertionError(f"subscription ended while waiting for {what}")
+
+
+@dataclass
+class Drone:
+    """One MAVSDK System and its plugins."""
+
+    system: Any
+    sysid: int
+    action: Any
+    telemetry: Any
+    offboard: Any
+
+
+async def connect_drones(mavsdk: Any, ports: list[int], timeout_s: float = 15.0) -> dict[int, Drone]:
+    """Add one udpin connection per port, wait for every sysid 1..n, and wrap each System."""
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.offboard import OffboardAsync
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+    for port in ports:
+        await mavsdk.add_any_connection(f"udpin://0.0.0.0:{port}")
+    want = set(range(1, len(ports) + 1))
+    drones: dict[int, Drone] = {}
+    try:
+        async with asyncio.timeout(timeout_s):
+            while set(drones) != want:
+                for system in await mavsdk.get_systems():
+                    sid = await system.get_system_id()
+                    if sid in want and sid not in drones and await system.has_autopilot():
+                        drones[sid] = Drone(system, sid, ActionAsync(system), TelemetryAsync(system),
+                                            OffboardAsync(system))
+                await asyncio.sleep(0.1)
+    except TimeoutError:
+        raise AssertionError(f"timed out waiting for systems {sorted(want - set(drones))}") from None
+    return drones
+
+
+def mavsdk_config():
+    from mavsdk.asyncio import ComponentType, Configuration
+
+    return Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+
+
+async def retrying(call, what: str, attempts: int = 4):
+    """Await `call()` again when MAVSDK reports TIMEOUT (every retransmission lost on a lossy link),
+    as mission code on a real Wi-Fi link must; any other failure is raised at once."""
+    for attempt in range(attempts):
+        try:
+            return await call()
+        except Exception as exc:      # ActionError, OffboardError, ParamError ... all carry .result
+            result = getattr(exc, "result", None)
+            if getattr(result, "name", "") != "TIMEOUT" or attempt == attempts - 1:
+                raise
+    raise AssertionError(f"{what}: unreachable")
