@@ -151,15 +151,13 @@ class Px4Shim:
         self._out: list[tuple[bytes, bool]] = []
 
         # parameters: the shim's own, then the vehicle's PX4-named ones
-        self._vehicle_param_names = set()
+        vehicle_values = _vehicle_params(vehicle)
+        self._vehicle_param_names = set(vehicle_values)
         specs: list[ParamSpec] = list(SHIM_PARAMS)
         own = {s.name for s in specs}
-        for name, value in _vehicle_params(vehicle).items():
-            if name in own:
-                continue
-            is_int = float(value).is_integer() and name.endswith(("_EN", "_ACT", "_MODE", "_TYPE"))
-            specs.append(ParamSpec(name, ParamType.INT32 if is_int else ParamType.REAL32, float(value)))
-            self._vehicle_param_names.add(name)
+        for name, value in vehicle_values.items():
+            if name not in own:
+                specs.append(_vehicle_param_spec(name, value))
         specs.append(ParamSpec("MAV_SYS_ID", ParamType.INT32, self.sysid, 1, 254, "system id (read only here)"))
         self.params = ParamTable(specs)
         for name, value in (params or {}).items():
@@ -783,6 +781,21 @@ class Px4Shim:
     def _global(self, st: VehicleState) -> tuple[float, float, float]:
         world = tuple(p + w for p, w in zip(st.pos_ned_m, self._world_offset))
         return self.reference.to_global(world)
+
+
+def _vehicle_param_spec(name: str, value: float) -> ParamSpec:
+    """A PARAM-protocol spec for one of the vehicle's parameters: type and limits from the plant's
+    table when it has this name, else a REAL32 without limits."""
+    try:
+        from etasmc_sitl.plant.params import PARAMS as PLANT_PARAMS
+    except ImportError:
+        PLANT_PARAMS = {}
+    spec = PLANT_PARAMS.get(name)
+    if spec is None:
+        return ParamSpec(name, ParamType.REAL32, float(value))
+    ptype = ParamType.INT32 if getattr(spec, "is_int", False) else ParamType.REAL32
+    lo, hi = float(getattr(spec, "min", -math.inf)), float(getattr(spec, "max", math.inf))
+    return ParamSpec(name, ptype, min(max(float(value), lo), hi), lo, hi, getattr(spec, "description", ""))
 
 
 def _i16(x: float) -> int:
