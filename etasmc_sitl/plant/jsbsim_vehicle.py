@@ -82,14 +82,6 @@ class JsbsimVehicle:
             fdm.set_property_value(k, 0.0)
         if not fdm.run_ic():
             raise PlantError(f"JSBSim run_ic failed for {frame.name}")
-        # run_ic() resets the wind: everything atmospheric goes in after it.
-        turb = self._wind.turbulence
-        if turb is not None:
-            fdm.set_property_value("atmosphere/randomseed", self._seed)
-            fdm.set_property_value("atmosphere/turb-type", turb.model.value)
-            fdm.set_property_value("atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps",
-                                   turb.windspeed_at_20ft_m_s / FT_M)
-            fdm.set_property_value("atmosphere/turbulence/milspec/severity", turb.severity)
 
         node = fdm.get_property_manager().get_node
         self._n_cmd = tuple(node(p) for p in frame.cmd_properties)
@@ -133,7 +125,7 @@ class JsbsimVehicle:
         self._takeoff_z: float | None = None
         self._reset_loops()
         self._apply_params()
-        self._apply_wind()
+        self.set_wind(self._wind)    # run_ic() resets the wind: everything atmospheric goes in after it
         self._write_cmds(0.0)
 
     # ----------------------------------------------------------------- configuration
@@ -189,6 +181,23 @@ class JsbsimVehicle:
     @property
     def wind(self) -> WindField:
         return self._wind
+
+    def set_wind(self, wind: WindField | None) -> None:
+        """Replace the wind field from now on (None = calm). Turbulence settings go to JSBSim too."""
+        if wind is not None and not isinstance(wind, WindField):
+            raise ConfigError(f"wind {wind!r}: accepted a WindField or None")
+        self._wind = wind if wind is not None else CALM
+        turb = self._wind.turbulence
+        fdm = self._fdm
+        if turb is None:
+            fdm.set_property_value("atmosphere/turb-type", 0)
+        else:
+            fdm.set_property_value("atmosphere/randomseed", self._seed)
+            fdm.set_property_value("atmosphere/turb-type", turb.model.value)
+            fdm.set_property_value("atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps",
+                                   turb.windspeed_at_20ft_m_s / FT_M)
+            fdm.set_property_value("atmosphere/turbulence/milspec/severity", turb.severity)
+        self._apply_wind()
 
     def close(self) -> None:
         """Release the FDM."""
