@@ -427,7 +427,10 @@ class Px4Shim:
     def _command(self, command: int, p: tuple[float, ...], src_sys: int, src_comp: int) -> None:
         self.counters.commands += 1
         after: list[Any] = []
-        result, text = self._dispatch_command(command, p, after)
+        try:
+            result, text = self._dispatch_command(command, p, after)
+        except EtasmcError as exc:      # the plant refused (PlantError / ConfigError): say so, stay up
+            result, text = mavlink.MAV_RESULT_FAILED, f"Command {command} failed: {exc}"
         self._queue(self._tx.command_ack_encode(command, result, 0, 0, src_sys, src_comp))
         if text:
             sev = mavlink.MAV_SEVERITY_INFO if result == mavlink.MAV_RESULT_ACCEPTED else mavlink.MAV_SEVERITY_CRITICAL

@@ -168,6 +168,9 @@ class Simulator:
             self._selector = None
         for sv in self.vehicles:
             sv.sock.close()
+            closer = getattr(sv.shim.vehicle, "close", None)
+            if closer is not None:
+                closer()
 
     def ready_record(self) -> dict[str, Any]:
         """The machine-readable ready line's content."""

@@ -184,3 +184,77 @@ async def retrying(call, what: str, attempts: int = 4):
             if getattr(result, "name", "") != "TIMEOUT" or attempt == attempts - 1:
                 raise
     raise AssertionError(f"{what}: unreachable")
+
+
+# ------------------------------------------------------------------------------------ raw MAVLink
+class RawClient:
+    """A bare UDP MAVLink client (pymavlink dialect, no mavutil): sends to a vehicle's own port,
+    so the vehicle learns it as a peer, and parses each datagram it gets back on its own."""
+
+    def __init__(self, vehicle_port: int, *, sysid: int = 250, compid: int = 190) -> None:
+        from pymavlink.dialects.v20 import common as mavlink
+
+        self.mavlink = mavlink
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.addr = ("127.0.0.1", vehicle_port)
+        self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self._rx = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self._rx.robust_parsing = True
+        self.hello()
+
+    def hello(self) -> None:
+        """A GCS heartbeat: the vehicle answers whoever sends it valid MAVLink."""
+        m = self.mavlink
+        self.send(self.mav.heartbeat_encode(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0, m.MAV_STATE_ACTIVE))
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def __enter__(self) -> "RawClient":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def send(self, msg: Any) -> None:
+        self.sock.sendto(msg.pack(self.mav), self.addr)
+
+    def send_raw(self, data: bytes) -> None:
+        self.sock.sendto(data, self.addr)
+
+    def datagrams(self, timeout_s: float) -> Iterator[list[Any]]:
+        """Yield each received datagram as its list of messages until `timeout_s` has passed."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return
+            self.sock.settimeout(left)
+            try:
+                data, _ = self.sock.recvfrom(65535)
+            except TimeoutError:
+                return
+            msgs = self._rx.parse_buffer(data) or []
+            yield [m for m in msgs if m.get_type() != "BAD_DATA"]
+
+    def wait_for(self, predicate, timeout_s: float, what: str) -> Any:
+        """The first message for which `predicate(msg)` holds, within `timeout_s`."""
+        for msgs in self.datagrams(timeout_s):
+            for m in msgs:
+                if predicate(m):
+                    return m
+        raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+
+    def command(self, command: int, *params: float, timeout_s: float = 3.0, retries: int = 3) -> Any:
+        """COMMAND_LONG to sysid 1; returns its COMMAND_ACK (resent like MAVSDK when none comes)."""
+        p = list(params) + [0.0] * (7 - len(params))
+        for attempt in range(retries + 1):
+            self.send(self.mav.command_long_encode(1, 1, command, attempt, *p))
+            try:
+                return self.wait_for(lambda m: m.get_type() == "COMMAND_ACK" and m.command == command,
+                                     timeout_s, f"COMMAND_ACK of {command}")
+            except AssertionError:
+                if attempt == retries:
+                    raise
+        raise AssertionError("unreachable")
