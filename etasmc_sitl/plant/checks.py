@@ -199,3 +199,18 @@ def real_time_factor(n_vehicles: int, *, sim_s: float = 4.0, aircraft: str = "qa
         for v in vs:
             v.advance(chunk_s)
     return steps * chunk_s / (time.perf_counter() - t0)
+
+
+def bare_jsbsim_real_time_factor(aircraft: str = "qav250", *, sim_s: float = 10.0) -> float:
+    """The same vehicle with no inner loop at all: JSBSim's own cost at the default physics rate
+    (motors at a fixed hover-ish command, sitting on the ground)."""
+    v = make_vehicle(aircraft)
+    fdm = v._fdm
+    for prop in v.frame.cmd_properties:
+        fdm.set_property_value(prop, 0.3)
+    run = fdm.run
+    n = round(sim_s * v.physics_rate_hz)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        run()
+    return sim_s / (time.perf_counter() - t0)

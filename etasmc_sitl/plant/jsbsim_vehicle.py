@@ -200,8 +200,14 @@ class JsbsimVehicle:
         self._apply_wind()
 
     def close(self) -> None:
-        """Release the FDM."""
+        """Release the FDM and its property nodes; the vehicle cannot be stepped or read after."""
         self._fdm = None
+        self._n_cmd = self._n_pqr = self._n_euler = self._n_pos = self._n_vel = None
+        self._n_wind = self._n_total_wind = self._n_aero = self._n_drag = self._n_thrust_total = None
+
+    def _require_open(self) -> None:
+        if self._fdm is None:
+            raise PlantError("vehicle is closed")
 
     def __enter__(self) -> JsbsimVehicle:
         return self
@@ -287,6 +293,7 @@ class JsbsimVehicle:
         self._setpoint = setpoint
 
     def state(self) -> VehicleState:
+        self._require_open()
         self._read_translation()
         phi, theta, psi = (n.get_double_value() for n in self._n_euler)
         yaw = wrap_pi(psi)
@@ -323,8 +330,7 @@ class JsbsimVehicle:
         return self.frame.rotor_drag_coef_s_m * self.thrust_total_n()
 
     def advance(self, duration_s: float) -> None:
-        if self._fdm is None:
-            raise PlantError("vehicle is closed")
+        self._require_open()
         if not _finite((duration_s,)) or duration_s < 0.0:
             raise PlantError(f"advance: duration_s {duration_s!r} must be finite and >= 0")
         want = duration_s * self._physics_rate_hz + self._carry_s

@@ -187,3 +187,12 @@ def test_set_param_takes_effect():
 def test_physics_at_1khz_hovers_too():
     r = fly_hover("qav250", settle_s=5.0, window_s=3.0, physics_rate_hz=1000.0)
     assert r.alt_err_max_m <= 0.05
+
+
+def test_closed_vehicle_refuses_politely():
+    v = make_vehicle("qav250")
+    v.close()
+    with pytest.raises(PlantError, match="closed"):
+        v.advance(0.1)
+    with pytest.raises(PlantError, match="closed"):
+        v.state()
