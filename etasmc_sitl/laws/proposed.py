@@ -143,8 +143,14 @@ def observer_derivatives(params: ProposedParams, xh: np.ndarray, dh: np.ndarray,
 
 
 def step(params: ProposedParams, memory: ProposedMemory, xt: np.ndarray, q: np.ndarray,
-         dt_s: float) -> tuple[StepOut, ProposedMemory]:
-    """One sample of the proposed law for every follower: (output at t, memory at t + dt_s)."""
+         dt_s: float, substeps: int = 1) -> tuple[StepOut, ProposedMemory]:
+    """One sample of the proposed law for every follower: (output at t, memory at t + dt_s).
+
+    The memory's ODEs (11), (4)-(5) advance by explicit Euler in `substeps` equal steps over dt_s, with
+    xt, q and the applied control held over the sample (they are sampled signals). The numerical study
+    samples at 1 ms and uses one step; the fleet's law ticks at 20-50 Hz and sub-steps at about 1 ms,
+    because the observer's gains grow with G and explicit Euler at 50 ms would not follow (4)-(5).
+    """
     eta = params.eta_value
     q_eta = fracpow(q, eta)
     S = xt - memory.integral
@@ -156,14 +162,19 @@ def step(params: ProposedParams, memory: ProposedMemory, xt: np.ndarray, q: np.n
 
     Sn = np.linalg.norm(S, axis=-1)
     xpow = np.stack((np.ones_like(xn), xn, xn**2), axis=-1)
-    dK = Sn[..., None] * xpow - np.asarray(params.alpha) * K
-    dxh, ddh, dG = observer_derivatives(params, memory.xh, memory.dh, memory.G, xt, applied)
+    alpha = np.asarray(params.alpha)
+    h = dt_s / substeps
+    xh, dh, G = memory.xh, memory.dh, memory.G
+    for _ in range(substeps):
+        dK = Sn[..., None] * xpow - alpha * K
+        dxh, ddh, dG = observer_derivatives(params, xh, dh, G, xt, applied)
+        K, xh, dh, G = K + dK * h, xh + dxh * h, dh + ddh * h, G + dG * h
     new = ProposedMemory(
         integral=memory.integral + q_eta * dt_s,
-        K=K + dK * dt_s,
-        xh=memory.xh + dxh * dt_s,
-        dh=memory.dh + ddh * dt_s,
-        G=memory.G + dG * dt_s,
+        K=K,
+        xh=xh,
+        dh=dh,
+        G=G,
         held=applied,
         started=np.ones_like(memory.started),
     )

@@ -1,0 +1,185 @@
+"""Mission files of the flight experiment: TOML -> frozen, self-validating dataclasses.
+
+A mission says which vehicles fly (one per follower), the graph and offsets, the law's rate and the
+three algorithms' parameters, the virtual leader's sequence, the simulator's set-up for SITL runs
+(airframe, wind table, spawn points), and the safety limits. Positions are in the paper frame
+(x east, y north, z up, metres); `etasmc_sitl.frames` converts at the MAVLink boundary.
+See missions/paper_experiment.toml.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from etasmc_sitl.config import array, build, choice, positive, read_toml, to_toml
+from etasmc_sitl.errors import ConfigError
+from etasmc_sitl.laws.baselines import Alg27Params, Alg37Params
+from etasmc_sitl.laws.proposed import ProposedParams
+from etasmc_sitl.numerics.scenario import GraphSpec
+
+ALGORITHMS = ("proposed", "alg37", "alg27")
+FRAME_MODES = ("home_offsets", "shared_local")
+
+
+@dataclass(frozen=True)
+class FormationSpec:
+    delta: list[list[float]]            # desired deviation: in formation x_i = x0 - delta_i
+
+    def __post_init__(self) -> None:
+        array("delta", self.delta, (None, 3))
+
+
+@dataclass(frozen=True)
+class SequenceSpec:
+    """Take off to `takeoff_alt_m`, start the law with the leader hovering at `leader_start` for
+    `form_up_s`, then the leader moves in a straight line to `leader_end` at `leader_speed_m_s`, hovers
+    `hover_s`, and every vehicle lands."""
+
+    takeoff_alt_m: float = 0.5
+    form_up_s: float = 8.0
+    leader_start: list[float] = field(default_factory=lambda: [-2.5, 0.0, 0.5])
+    leader_end: list[float] = field(default_factory=lambda: [1.5, 0.0, 0.5])
+    leader_speed_m_s: float = 2.0
+    hover_s: float = 6.0
+
+    def __post_init__(self) -> None:
+        positive("takeoff_alt_m", self.takeoff_alt_m)
+        positive("form_up_s", self.form_up_s, allow_zero=True)
+        a = array("leader_start", self.leader_start, (3,))
+        b = array("leader_end", self.leader_end, (3,))
+        positive("leader_speed_m_s", self.leader_speed_m_s)
+        positive("hover_s", self.hover_s, allow_zero=True)
+        if a[2] <= 0 or b[2] <= 0:
+            raise ConfigError(f"leader_start / leader_end: heights {a[2]}, {b[2]} must be > 0 (z is up)")
+
+    @property
+    def move_s(self) -> float:
+        return float(np.linalg.norm(np.subtract(self.leader_end, self.leader_start))) / self.leader_speed_m_s
+
+    @property
+    def law_duration_s(self) -> float:
+        return self.form_up_s + self.move_s + self.hover_s
+
+
+@dataclass(frozen=True)
+class LawSpec:
+    rate_hz: float = 20.0               # law ticks per second of vehicle time
+
+    def __post_init__(self) -> None:
+        v = positive("rate_hz", self.rate_hz)
+        if v > 200:
+            raise ConfigError(f"rate_hz = {self.rate_hz!r}: at most 200 (MAVLink telemetry rates)")
+
+
+@dataclass(frozen=True)
+class SimSpec:
+    """How `fly` starts the simulator when no --connect is given (paths relative to the mission file)."""
+
+    aircraft: str = "qav250"
+    wind: str = ""                      # wind table file, "" = calm
+    spawn: list[list[float]] = field(default_factory=list)   # ground positions (x, y) per follower, paper frame
+    loss: float = 0.0
+    latency_ms: float = 0.0
+    jitter_ms: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.spawn:
+            array("spawn", self.spawn, (None, 2))
+        if not 0 <= float(self.loss) < 1:
+            raise ConfigError(f"loss = {self.loss!r}: expected a probability in [0, 1)")
+        positive("latency_ms", self.latency_ms, allow_zero=True)
+        positive("jitter_ms", self.jitter_ms, allow_zero=True)
+
+
+@dataclass(frozen=True)
+class FrameSpec:
+    """How vehicles' local NED frames are put into one frame.
+
+    "home_offsets": each vehicle's local frame starts at its own home (PX4 SITL, GPS vehicles); the
+    offset of each is its home's position relative to `reference` (lat, lon, alt) — for SITL the
+    simulator's own reference. "shared_local": all local frames are already one frame (motion capture,
+    as in the paper's Vicon experiment).
+    """
+
+    mode: str = "home_offsets"
+    reference_lat_deg: float = 47.397742
+    reference_lon_deg: float = 8.545594
+    reference_alt_m: float = 488.0
+
+    def __post_init__(self) -> None:
+        choice("mode", self.mode, FRAME_MODES)
+
+
+@dataclass(frozen=True)
+class SafetySpec:
+    connect_timeout_s: float = 30.0       # wall: every vehicle discovered and healthy
+    takeoff_timeout_s: float = 30.0       # vehicle time: reach the takeoff altitude
+    land_timeout_s: float = 40.0          # vehicle time: landed and disarmed
+    neighbour_timeout_s: float = 1.0      # vehicle time: fly on a lost neighbour's last data this long, then hold
+    vehicle_timeout_s: float = 2.0        # vehicle time without a vehicle's own telemetry: abort, land all
+    max_speed_m_s: float = 3.0            # command saturation (PX4's MPC_XY_VEL_MAX would clip anyway)
+
+    def __post_init__(self) -> None:
+        for name in ("connect_timeout_s", "takeoff_timeout_s", "land_timeout_s", "neighbour_timeout_s",
+                     "vehicle_timeout_s", "max_speed_m_s"):
+            positive(name, getattr(self, name))
+
+
+@dataclass(frozen=True)
+class Mission:
+    graph: GraphSpec
+    formation: FormationSpec
+    name: str = "mission"
+    description: str = ""
+    algorithms: list[str] = field(default_factory=lambda: ["proposed", "alg37"])
+    law: LawSpec = field(default_factory=LawSpec)
+    sequence: SequenceSpec = field(default_factory=SequenceSpec)
+    sim: SimSpec = field(default_factory=SimSpec)
+    frame: FrameSpec = field(default_factory=FrameSpec)
+    safety: SafetySpec = field(default_factory=SafetySpec)
+    fan_zone: list[list[float]] = field(default_factory=list)   # [[xmin, xmax], [ymin, ymax]] paper frame
+    proposed: ProposedParams = field(default_factory=ProposedParams)
+    alg37: Alg37Params = field(default_factory=Alg37Params)
+    alg27: Alg27Params = field(default_factory=Alg27Params)
+    source: str = ""                      # the file it came from (set by the loader)
+
+    def __post_init__(self) -> None:
+        n = self.graph.graph.n_followers
+        if len(self.formation.delta) != n:
+            raise ConfigError(f"formation.delta has {len(self.formation.delta)} rows, the graph has {n} followers")
+        if self.sim.spawn and len(self.sim.spawn) != n:
+            raise ConfigError(f"sim.spawn has {len(self.sim.spawn)} rows, the graph has {n} followers")
+        for a in self.algorithms:
+            choice("algorithms", a, ALGORITHMS)
+        if self.fan_zone:
+            z = array("fan_zone", self.fan_zone, (2, 2))
+            if not (z[0, 0] < z[0, 1] and z[1, 0] < z[1, 1]):
+                raise ConfigError(f"fan_zone = {self.fan_zone!r}: expected [[xmin, xmax], [ymin, ymax]] with min < max")
+
+    @property
+    def n_followers(self) -> int:
+        return self.graph.graph.n_followers
+
+    def params(self, algorithm: str):
+        return {"proposed": self.proposed, "alg37": self.alg37, "alg27": self.alg27}[algorithm]
+
+    def resolve(self, relative: str) -> Path | None:
+        if not relative:
+            return None
+        p = Path(relative)
+        return p if p.is_absolute() or not self.source else Path(self.source).parent / p
+
+    def to_toml(self) -> str:
+        return to_toml(self, header=f"mission {self.name!r} as resolved by etasmc-sitl")
+
+
+def load_mission(path: str | Path) -> Mission:
+    data: dict[str, Any] = read_toml(path)
+    if "source" in data:
+        raise ConfigError(f"{path}: 'source' is set by the loader, not in the file")
+    data["source"] = str(path)
+    return build(Mission, data, str(path))

@@ -1,0 +1,188 @@
+"""The fleet's view of its vehicles: MAVSDK 4.x only (no plant, no shim, no pymavlink here).
+
+One `Mavsdk` instance serves every vehicle (one `add_any_connection` per URL); systems are matched by
+MAVLink system id. Per vehicle, telemetry pumps keep a latest-value holder (`Latest`) that the law
+ticks read without awaiting; the vehicle clock comes from the ATTITUDE timestamps (time since boot).
+Every wait has a deadline and its error names what was awaited.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from etasmc_sitl.errors import LinkError
+
+log = logging.getLogger(__name__)
+
+TELEMETRY_RATE_HZ = 50.0      # position/velocity and attitude, Hz of vehicle time
+
+
+@dataclass
+class Latest:
+    """Latest values of one vehicle's telemetry (local NED of that vehicle, SI units)."""
+
+    pos_ned_m: np.ndarray | None = None
+    vel_ned_m_s: np.ndarray | None = None
+    time_s: float | None = None              # vehicle clock (ATTITUDE time since boot)
+    pos_time_s: float | None = None          # vehicle clock when the position above arrived
+    wall_s: float = 0.0                      # time.monotonic() of the last position update
+    armed: bool = False
+    in_air: bool = False
+    flight_mode: str = "UNKNOWN"
+    home_lat_lon_alt: tuple[float, float, float] | None = None
+    home_local_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)   # home in this vehicle's local frame
+    health_ok: bool = False
+    health_detail: str = "no health report yet"
+    clock: asyncio.Event = field(default_factory=asyncio.Event)   # set on every vehicle-clock update
+
+
+@dataclass
+class VehicleLink:
+    sysid: int
+    system: Any
+    action: Any
+    telemetry: Any
+    offboard: Any
+    latest: Latest = field(default_factory=Latest)
+    setpoint_calls: int = 0
+
+
+_mavsdk_log = logging.getLogger("mavsdk")
+
+
+def route_mavsdk_logs() -> None:
+    """Send MAVSDK's own log lines to Python logging (logger "mavsdk") instead of stdout."""
+    from mavsdk.logging import LogLevel, log_subscribe
+
+    levels = {LogLevel.DEBUG: logging.DEBUG, LogLevel.INFO: logging.INFO, LogLevel.WARN: logging.WARNING,
+              LogLevel.ERROR: logging.ERROR}
+
+    def handler(level, message, file, line) -> bool:
+        _mavsdk_log.log(levels.get(level, logging.INFO), "%s", message)
+        return True
+
+    log_subscribe(handler)
+
+
+async def connect(mavsdk: Any, urls: list[str], sysids: list[int], timeout_s: float) -> dict[int, VehicleLink]:
+    """Add every URL and wait until a system with each wanted sysid has an autopilot."""
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.offboard import OffboardAsync
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+    for url in urls:
+        await mavsdk.add_any_connection(url)
+    found: dict[int, VehicleLink] = {}
+    try:
+        async with asyncio.timeout(timeout_s):
+            while len(found) < len(sysids):
+                for system in await mavsdk.get_systems():
+                    sid = await system.get_system_id()
+                    if sid in sysids and sid not in found and await system.has_autopilot():
+                        found[sid] = VehicleLink(sid, system, ActionAsync(system), TelemetryAsync(system),
+                                                 OffboardAsync(system))
+                await asyncio.sleep(0.05)
+    except TimeoutError:
+        missing = sorted(set(sysids) - set(found))
+        raise LinkError(f"waited {timeout_s:g} s for vehicles with system ids {missing} on {', '.join(urls)}; "
+                        f"found {sorted(found)}") from None
+    return found
+
+
+async def count_systems(mavsdk: Any) -> list[int]:
+    return sorted([await s.get_system_id() for s in await mavsdk.get_systems()])
+
+
+async def set_rates(v: VehicleLink) -> None:
+    for name in ("set_rate_position_velocity_ned", "set_rate_attitude_euler"):
+        try:
+            await getattr(v.telemetry, name)(TELEMETRY_RATE_HZ)
+        except Exception as exc:  # a vehicle that refuses a rate still streams its defaults
+            log.warning("vehicle %d: %s(%g) refused: %s", v.sysid, name, TELEMETRY_RATE_HZ, exc)
+
+
+async def pump(v: VehicleLink, which: str) -> None:
+    """Copy one telemetry stream into `v.latest` until cancelled."""
+    t, lt = v.telemetry, v.latest
+    if which == "position":
+        async for pv in t.subscribe_position_velocity_ned():
+            p, vel = pv.position, pv.velocity
+            lt.pos_ned_m = np.array((p.north_m, p.east_m, p.down_m))
+            lt.vel_ned_m_s = np.array((vel.north_m_s, vel.east_m_s, vel.down_m_s))
+            lt.pos_time_s = lt.time_s
+            lt.wall_s = time.monotonic()
+    elif which == "clock":
+        async for att in t.subscribe_attitude_euler():
+            if att.timestamp_us:
+                lt.time_s = att.timestamp_us * 1e-6
+                lt.clock.set()
+    elif which == "armed":
+        async for armed in t.subscribe_armed():
+            lt.armed = bool(armed)
+    elif which == "in_air":
+        async for in_air in t.subscribe_in_air():
+            lt.in_air = bool(in_air)
+    elif which == "mode":
+        async for mode in t.subscribe_flight_mode():
+            lt.flight_mode = getattr(mode, "name", str(mode))
+    elif which == "home":
+        async for home in t.subscribe_home():
+            if math.isfinite(home.latitude_deg) and math.isfinite(home.longitude_deg):
+                lt.home_lat_lon_alt = (home.latitude_deg, home.longitude_deg, home.absolute_altitude_m)
+                local = (home.local_north_m, home.local_east_m, home.local_down_m)
+                lt.home_local_ned_m = tuple(x if math.isfinite(x) else 0.0 for x in local)
+    elif which == "health":
+        async for h in t.subscribe_health():
+            lt.health_ok = bool(h.is_armable and h.is_local_position_ok and h.is_home_position_ok)
+            lt.health_detail = (f"armable={h.is_armable}, local_position_ok={h.is_local_position_ok}, "
+                                f"home_position_ok={h.is_home_position_ok}")
+    else:
+        raise ValueError(f"unknown telemetry stream {which!r}")
+
+
+PUMPS = ("position", "clock", "armed", "in_air", "mode", "home", "health")
+
+
+async def wait_until(predicate, timeout_s: float, what: str, poll_s: float = 0.02) -> None:
+    """Poll `predicate()` (reads latest-value holders) until true, or LinkError naming `what`."""
+    try:
+        async with asyncio.timeout(timeout_s):
+            while not predicate():
+                await asyncio.sleep(poll_s)
+    except TimeoutError:
+        raise LinkError(f"timed out after {timeout_s:.3g} s (wall) waiting for {what}") from None
+
+
+async def wait_vehicle_time(v: VehicleLink, t_s: float, timeout_s: float) -> None:
+    """Until the vehicle clock reaches t_s (or LinkError after timeout_s wall seconds)."""
+    lt = v.latest
+    try:
+        async with asyncio.timeout(timeout_s):
+            while lt.time_s is None or lt.time_s < t_s:
+                lt.clock.clear()
+                await lt.clock.wait()
+    except TimeoutError:
+        raise LinkError(f"vehicle {v.sysid}: no telemetry for {timeout_s:.3g} s (wall) while waiting for vehicle "
+                        f"time {t_s:.3f} s (last {lt.time_s})") from None
+
+
+async def bounded(coro, timeout_s: float, what: str):
+    """Await `coro` under a deadline; LinkError naming `what` on timeout, MAVSDK errors re-raised as LinkError."""
+    try:
+        async with asyncio.timeout(timeout_s):
+            return await coro
+    except TimeoutError:
+        raise LinkError(f"timed out after {timeout_s:.3g} s waiting for {what}") from None
+    except LinkError:
+        raise
+    except Exception as exc:
+        if type(exc).__module__.startswith("mavsdk"):
+            raise LinkError(f"{what} failed: {exc}") from exc
+        raise

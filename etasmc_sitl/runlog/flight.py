@@ -1,0 +1,107 @@
+"""Run records of a flight (SITL or real), written while flying.
+
+`records.parquet/` is a parquet dataset: one complete part file per flush (every `flush_every` ticks
+of a follower and at close), so an interrupted run leaves every flushed part readable
+(`pandas.read_parquet("records.parquet")` reads the folder). `events.csv` gets one line per event,
+flushed at once. `summary.csv` and the comparison are computed from the records.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from etasmc_sitl.runlog.stats import follower_stats
+
+SUMMARY_COLUMNS = ["algorithm", "follower", "events", "setpoint_messages", "max_inter_event_s", "min_inter_event_s",
+                   "mean_consensus_error_m", "max_consensus_error_m", "fan_zone_mean_error_m"]
+EVENT_COLUMNS = ["algorithm", "follower", "t_s", "vehicle_time_s", "cmd_vx", "cmd_vy", "cmd_vz",
+                 "cmd_north_m_s", "cmd_east_m_s", "cmd_down_m_s"]
+
+
+class FlightRecorder:
+    """Collects per-tick rows and flushes them as parquet parts; events go to a line-flushed CSV."""
+
+    def __init__(self, out: Path, *, flush_every: int = 200) -> None:
+        self.out = out
+        self.parts_dir = out / "records.parquet"
+        self.parts_dir.mkdir(parents=True, exist_ok=True)
+        self._rows: list[dict[str, Any]] = []
+        self._part = 0
+        self._flush_every = flush_every
+        self._events_fh = (out / "events.csv").open("w", newline="")
+        self._events = csv.writer(self._events_fh)
+        self._events.writerow(EVENT_COLUMNS)
+        self._events_fh.flush()
+
+    def tick(self, row: dict[str, Any]) -> None:
+        self._rows.append(row)
+        if len(self._rows) >= self._flush_every:
+            self.flush()
+
+    def event(self, row: dict[str, Any]) -> None:
+        self._events.writerow([row[c] for c in EVENT_COLUMNS])
+        self._events_fh.flush()
+
+    def flush(self) -> None:
+        if not self._rows:
+            return
+        table = pa.Table.from_pylist(self._rows)
+        tmp = self.parts_dir / f".part-{self._part:05d}.tmp"
+        pq.write_table(table, tmp, compression="snappy", use_dictionary=["algorithm"])
+        tmp.rename(self.parts_dir / f"part-{self._part:05d}.parquet")   # a part is visible only when whole
+        self._part += 1
+        self._rows.clear()
+
+    def close(self) -> None:
+        try:
+            self.flush()
+        finally:
+            self._events_fh.close()
+
+    def __enter__(self) -> "FlightRecorder":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def read_records(run_dir: Path) -> pd.DataFrame:
+    parts = sorted((run_dir / "records.parquet").glob("part-*.parquet"))
+    if not parts:
+        return pd.DataFrame()
+    df = pd.concat([pd.read_parquet(p) for p in parts], ignore_index=True)
+    df["algorithm"] = df["algorithm"].astype(str)
+    return df.sort_values(["algorithm", "follower", "t_s"], kind="stable").reset_index(drop=True)
+
+
+def in_zone(x: np.ndarray, y: np.ndarray, zone: list[list[float]] | None) -> np.ndarray:
+    if not zone:
+        return np.zeros(len(x), dtype=bool)
+    (x0, x1), (y0, y1) = zone
+    return (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
+
+
+def flight_summary(records: pd.DataFrame, setpoint_messages: dict[tuple[str, int], int] | None = None,
+                   fan_zone: list[list[float]] | None = None) -> pd.DataFrame:
+    """The summary table of a flight: Table 1's statistics per algorithm and follower, plus messages
+    sent and the mean error while the follower is inside the fan zone (paper-frame x-y box)."""
+    rows = []
+    for (alg, f), g in records.groupby(["algorithm", "follower"], sort=True):
+        err = np.sqrt(g["xt_x"] ** 2 + g["xt_y"] ** 2 + g["xt_z"] ** 2).to_numpy()
+        s = follower_stats(g["event"].to_numpy(bool), err, g["t_s"].to_numpy(), transient_s=0.0)
+        zone = in_zone(g["x"].to_numpy(), g["y"].to_numpy(), fan_zone)
+        rows.append({"algorithm": alg, "follower": int(f), "events": s["events"],
+                     "setpoint_messages": (setpoint_messages or {}).get((alg, int(f)), math.nan),
+                     "max_inter_event_s": s["max_inter_event_s"], "min_inter_event_s": s["min_inter_event_s"],
+                     "mean_consensus_error_m": s["mean_consensus_error_m"],
+                     "max_consensus_error_m": s["max_consensus_error_m"],
+                     "fan_zone_mean_error_m": float(err[zone].mean()) if zone.any() else math.nan})
+    return pd.DataFrame(rows, columns=SUMMARY_COLUMNS)
