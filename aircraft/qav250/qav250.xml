@@ -70,8 +70,9 @@
   <ground_reactions>
     <!-- The frame's bottom plate corners, 40 mm below the CG (battery on top, stack in the
          middle). Spring: 4 x 3000 N/m sinks the 8.27 N vehicle by 0.7 mm; damping 60 N s/m per
-         contact is about critical for a quarter of the mass (2 sqrt(3000 x 0.21) = 50). Three
-         contacts as in JSBSim's F450 would tip this small square frame; four are used. -->
+         contact is about critical for a quarter of the mass (2 sqrt(3000 x 0.21) = 50). Four
+         contacts: the F450's Gear.xml warns that JSBSim's ground trim struggles with four, but
+         this model is never trimmed (it starts resting on its springs and is flown up). -->
     <contact name="bottom_front_right" type="BOGEY">
       <location unit="M"> <x> -0.06 </x> <y> 0.03 </y> <z> -0.04 </z> </location>
       <static_friction> 0.8 </static_friction>

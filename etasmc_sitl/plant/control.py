@@ -148,35 +148,42 @@ def mixer_matrix(motor_xy_frd_m: Sequence[tuple[float, float]], yaw_signs: Seque
 
 def mix(b: Sequence[Sequence[float]], thrust_n: float, tau_x: float, tau_y: float, tau_z: float,
         t_max_n: float) -> list[float]:
-    """Per-motor thrusts in [0, t_max_n] for a collective thrust and body torques.
+    """Per-motor thrusts in [0, t_max_n] for a collective thrust and body torques (4 motors).
 
     Priorities as PX4 without airmode: roll and pitch first (scaled down if they alone do not
-    fit), the collective shifted to make room for them, yaw last (scaled to what is left)."""
-    rp = [b[i][1] * tau_x + b[i][2] * tau_y for i in range(4)]
-    yw = [b[i][3] * tau_z for i in range(4)]
-    c = thrust_n * 0.25
-    lo, hi = min(rp), max(rp)
+    fit), the collective shifted to make room for them, yaw last (scaled to what is left).
+    Unrolled over the four motors: this runs every physics step."""
+    b0, b1, b2, b3 = b
+    r0 = b0[1] * tau_x + b0[2] * tau_y
+    r1 = b1[1] * tau_x + b1[2] * tau_y
+    r2 = b2[1] * tau_x + b2[2] * tau_y
+    r3 = b3[1] * tau_x + b3[2] * tau_y
+    lo = min(r0, r1, r2, r3)
+    hi = max(r0, r1, r2, r3)
     span = hi - lo
     if span > t_max_n:
         f = t_max_n / span
-        rp = [v * f for v in rp]
+        r0, r1, r2, r3 = r0 * f, r1 * f, r2 * f, r3 * f
         lo, hi = lo * f, hi * f
+    c = thrust_n * 0.25
     if c + hi > t_max_n:
         c = t_max_n - hi
     if c + lo < 0.0:
         c = -lo
+    bases = (c + r0, c + r1, c + r2, c + r3)
+    yaws = (b0[3] * tau_z, b1[3] * tau_z, b2[3] * tau_z, b3[3] * tau_z)
     f = 1.0
-    for i in range(4):
-        base = c + rp[i]
-        y = yw[i]
-        if y > 0.0 and base + y > t_max_n:
-            f = min(f, (t_max_n - base) / y)
+    for base, y in zip(bases, yaws):
+        if y > 0.0:
+            if base + y > t_max_n:
+                f = min(f, (t_max_n - base) / y)
         elif y < 0.0 and base + y < 0.0:
             f = min(f, -base / y)
-    f = max(f, 0.0)
+    if f < 0.0:
+        f = 0.0
     out = []
-    for i in range(4):
-        t = c + rp[i] + f * yw[i]
+    for base, y in zip(bases, yaws):
+        t = base + f * y
         out.append(0.0 if t < 0.0 else t_max_n if t > t_max_n else t)
     return out
 

@@ -522,27 +522,39 @@ class JsbsimVehicle:
         if g is Guidance.GROUND:
             self._write_cmds(self._idle_cmd)
             return
+        # Unrolled over the three axes, locals only: this runs every physics step.
         dt = self._dt_rate
         a = self._dgyro_a
-        sp = self._rate_sp
+        sp0, sp1, sp2 = self._rate_sp
         ri, rprev, rdot = self._rate_int, self._rate_prev, self._rate_dot
-        k = self._k_rate
-        landed = self._landed
-        acc = [0.0, 0.0, 0.0]
-        for i in range(3):
-            w = self._n_pqr[i].get_double_value()
-            rdot[i] += a * ((w - rprev[i]) / dt - rdot[i])
-            rprev[i] = w
-            err = sp[i] - w
-            kp, ki, kd = k[i]
-            acc[i] = kp * err + ri[i] - kd * rdot[i]
-            if landed:
-                ri[i] = 0.0
-            else:
-                v = ri[i] + ki * err * dt
-                ri[i] = -_RATE_INT_LIM if v < -_RATE_INT_LIM else _RATE_INT_LIM if v > _RATE_INT_LIM else v
+        (kp0, ki0, kd0), (kp1, ki1, kd1), (kp2, ki2, kd2) = self._k_rate
+        n0, n1, n2 = self._n_pqr
+        w0, w1, w2 = n0.get_double_value(), n1.get_double_value(), n2.get_double_value()
+        d0 = rdot[0] + a * ((w0 - rprev[0]) / dt - rdot[0])
+        d1 = rdot[1] + a * ((w1 - rprev[1]) / dt - rdot[1])
+        d2 = rdot[2] + a * ((w2 - rprev[2]) / dt - rdot[2])
+        rdot[0], rdot[1], rdot[2] = d0, d1, d2
+        rprev[0], rprev[1], rprev[2] = w0, w1, w2
+        e0, e1, e2 = sp0 - w0, sp1 - w1, sp2 - w2
+        i0, i1, i2 = ri
+        acc0 = kp0 * e0 + i0 - kd0 * d0
+        acc1 = kp1 * e1 + i1 - kd1 * d1
+        acc2 = kp2 * e2 + i2 - kd2 * d2
+        if self._landed:
+            ri[0] = ri[1] = ri[2] = 0.0
+        else:
+            lim = _RATE_INT_LIM
+            i0 += ki0 * e0 * dt
+            i1 += ki1 * e1 * dt
+            i2 += ki2 * e2 * dt
+            ri[0] = -lim if i0 < -lim else lim if i0 > lim else i0
+            ri[1] = -lim if i1 < -lim else lim if i1 > lim else i1
+            ri[2] = -lim if i2 < -lim else lim if i2 > lim else i2
         jx, jy, jz = self.inertia_kg_m2
-        thrusts = mix(self._mixer, self._thrust_sp, jx * acc[0], jy * acc[1], jz * acc[2], self._t_max)
+        t0, t1, t2, t3 = mix(self._mixer, self._thrust_sp, jx * acc0, jy * acc1, jz * acc2, self._t_max)
         cmd = self._curve.command
-        for nd, t in zip(self._n_cmd, thrusts):
-            nd.set_double_value(cmd(t))
+        c0, c1, c2, c3 = self._n_cmd
+        c0.set_double_value(cmd(t0))
+        c1.set_double_value(cmd(t1))
+        c2.set_double_value(cmd(t2))
+        c3.set_double_value(cmd(t3))

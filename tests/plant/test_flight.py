@@ -196,3 +196,31 @@ def test_closed_vehicle_refuses_politely():
         v.advance(0.1)
     with pytest.raises(PlantError, match="closed"):
         v.state()
+
+
+def test_f450_takes_off_and_lands_through_the_same_code():
+    v = make_vehicle("F450")
+    np.testing.assert_allclose(v.state().pos_ned_m, (0.0, 0.0, 0.0), atol=1e-6)
+    v.arm()
+    v.set_guidance(Guidance.TAKEOFF, takeoff_alt_m=0.5)
+    v.advance(4.0)
+    assert v.state().guidance is Guidance.HOLD
+    assert -v.state().pos_ned_m[2] == pytest.approx(0.5, abs=0.03)
+    v.set_guidance(Guidance.LAND)
+    v.advance(3.0)
+    s = v.state()
+    assert s.guidance is Guidance.GROUND and s.landed
+
+
+def test_small_advance_chunks_fly_the_same_as_large_ones():
+    # the shim advances a few milliseconds at a time; the loops must not care
+    def fly(chunk_s):
+        v = make_vehicle("qav250")
+        v.arm()
+        v.set_guidance(Guidance.TAKEOFF, takeoff_alt_m=1.0)
+        for _ in range(round(3.0 / chunk_s)):
+            v.advance(chunk_s)
+        return v.state()
+    a, b = fly(0.004), fly(0.5)
+    assert a.time_s == pytest.approx(b.time_s)
+    np.testing.assert_allclose(a.pos_ned_m, b.pos_ned_m, atol=1e-9)

@@ -99,3 +99,22 @@ def test_malformed_tables_name_file_key_value(tmp_path, text, match):
 def test_missing_file(tmp_path):
     with pytest.raises(ConfigError, match="no such file"):
         load_wind(tmp_path / "nope.toml")
+
+
+from hypothesis import given  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_FAN = load_wind(WIND_DIR / "fan.toml")
+
+
+@given(st.floats(0.01, 12.0), st.floats(0.0, 2.0), st.floats(0.0, 2 * math.pi))
+def test_fan_jet_is_axisymmetric_and_along_its_axis(s_m, r_m, angle_rad):
+    # axis from NED (3, 0, -0.5) toward -north; points at axial distance s and radius r
+    base = (3.0 - s_m, 0.0, -0.5)
+    p1 = (base[0], base[1] + r_m * math.cos(angle_rad), base[2] + r_m * math.sin(angle_rad))
+    p2 = (base[0], base[1] + r_m, base[2])
+    w1, w2 = _FAN.wind_ned_m_s(0.0, p1), _FAN.wind_ned_m_s(0.0, p2)
+    np.testing.assert_allclose(w1, w2, rtol=1e-9, atol=1e-12)
+    assert w1[1] == 0.0 and w1[2] == 0.0 and w1[0] <= 0.0
+    centre = _FAN.wind_ned_m_s(0.0, base)
+    assert abs(w1[0]) <= abs(centre[0]) + 1e-12
