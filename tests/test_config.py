@@ -237,3 +237,37 @@ def test_scenario_is_frozen():
     s = load_scenario(MISSION)
     with pytest.raises(dataclasses.FrozenInstanceError):
         s.name = "other"
+
+
+# --- refusals the code does not make yet (reported; strict xfail so that a fix shows up) --------------
+
+@pytest.mark.xfail(strict=True, reason=(
+    "BUG (reported): ProposedParams accepts Lambda of any length (shape (None,)); Lambda = [0.1, 0.2] is "
+    "accepted and fails later in simulate() with a numpy broadcast ValueError; fix: require a scalar or "
+    "shape (3,) in ProposedParams.__post_init__"))
+def test_lambda_of_wrong_length_refused(data):
+    data["proposed"]["Lambda"] = [0.1, 0.2]
+    _refused(data, r"scenario \[proposed\]: Lambda: shape \(2,\) given, expected \(3\)")
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "BUG (reported): GraphSpec passes the TOML lists straight to np.array, so a ragged adjacency or a "
+    "non-number raises a bare numpy ValueError that names no key (and `etasmc-sitl table1` shows a traceback "
+    "instead of exit code 2); fix: validate with config.array('adjacency', ..., (None, None)) and "
+    "array('leader', ..., (None,)) in GraphSpec.__post_init__ before building the Graph"))
+@pytest.mark.parametrize("key, value, match", [
+    ("adjacency", [[0, 0], [1, 0, 0], [1, 1, 0, 0, 0], [0, 1, 0, 0, 0], [0, 0, 1, 1, 0]],
+     r"scenario \[graph\]: adjacency"),
+    ("leader", ["a", 0, 0, 1, 0], r"scenario \[graph\]: leader = \['a', 0, 0, 1, 0\]: expected an array of numbers"),
+])
+def test_malformed_graph_arrays_refused_with_the_key(data, key, value, match):
+    data["graph"][key] = value
+    _refused(data, match)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "BUG (reported, minor): config.positive() takes float(True) = 1.0, so `tau = true` is accepted; fix: "
+    "refuse bool in positive() / in_range() ('expected a number')"))
+def test_boolean_gain_refused(data):
+    data["proposed"]["tau"] = True
+    _refused(data, r"scenario \[proposed\]: tau = True: expected a number")
