@@ -1,0 +1,121 @@
+"""Byte-level test bench for the shim: a GCS that encodes real MAVLink 2 frames, feeds them to a
+`Px4Shim` driving a `KinematicVehicle`, steps vehicle time in ticks and decodes what comes out."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from etasmc_sitl.plant.interface import Setpoint
+from etasmc_sitl.plant.kinematic import KinematicVehicle
+from etasmc_sitl.shim import FlightMode, GeoReference, Px4Shim
+
+NAN = math.nan
+TICK_S = 0.01
+VEL_MASK = 0x09C7       # MAVSDK's velocity + yaw
+POS_MASK = 0x09F8       # position + yaw
+
+
+class RecordingVehicle(KinematicVehicle):
+    """The kinematic vehicle, remembering every setpoint it was given."""
+
+    def __init__(self, **kw: Any) -> None:
+        super().__init__(**kw)
+        self.setpoints: list[Setpoint] = []
+
+    def set_setpoint(self, setpoint: Setpoint) -> None:
+        self.setpoints.append(setpoint)
+        super().set_setpoint(setpoint)
+
+
+class Bench:
+    def __init__(self, *, sysid: int = 1, spawn_ned_m=(0.0, 0.0, 0.0), yaw_rad: float = 0.0,
+                 world_offset_ned_m=(0.0, 0.0, 0.0), reference: GeoReference = GeoReference(),
+                 params: dict[str, float] | None = None) -> None:
+        self.vehicle = RecordingVehicle(spawn_ned_m=spawn_ned_m, yaw_rad=yaw_rad)
+        self.shim = Px4Shim(self.vehicle, sysid=sysid, reference=reference, world_offset_ned_m=world_offset_ned_m,
+                            params=params)
+        self.gcs = mavlink.MAVLink(None, srcSystem=245, srcComponent=190)
+        self._rx = mavlink.MAVLink(None, srcSystem=245, srcComponent=190)
+        self._rx.robust_parsing = True
+        self.wall_s = 0.0
+        self.inbox: list[Any] = []          # decoded messages from the vehicle, oldest first
+        self.sysid = sysid
+
+    # ---------------------------------------------------------------- input
+    def send(self, msg: Any) -> list[Any]:
+        """Feed one frame; returns (and keeps in `inbox`) the messages the shim answered with."""
+        self.shim.receive(msg.pack(self.gcs), self.wall_s)
+        return self._collect()
+
+    def send_bytes(self, data: bytes) -> list[Any]:
+        self.shim.receive(data, self.wall_s)
+        return self._collect()
+
+    def command(self, command: int, *params: float) -> Any:
+        p = list(params) + [0.0] * (7 - len(params))
+        out = self.send(self.gcs.command_long_encode(self.sysid, 1, command, 0, *p))
+        acks = [m for m in out if m.get_type() == "COMMAND_ACK"]
+        assert len(acks) == 1, f"expected one COMMAND_ACK, got {acks}"
+        assert acks[0].command == command
+        return acks[0]
+
+    def set_mode(self, mode: FlightMode) -> int:
+        return self.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                            mode.main, mode.sub).result
+
+    def velocity(self, vn: float, ve: float, vd: float, frame: int = mavlink.MAV_FRAME_LOCAL_NED,
+                 yaw: float = 0.0) -> list[Any]:
+        return self.send(self.gcs.set_position_target_local_ned_encode(
+            0, self.sysid, 1, frame, VEL_MASK, 0, 0, 0, vn, ve, vd, 0, 0, 0, yaw, 0))
+
+    def position(self, n: float, e: float, d: float, frame: int = mavlink.MAV_FRAME_LOCAL_NED,
+                 mask: int = POS_MASK, yaw: float = 0.0) -> list[Any]:
+        return self.send(self.gcs.set_position_target_local_ned_encode(
+            0, self.sysid, 1, frame, mask, n, e, d, 0, 0, 0, 0, 0, 0, yaw, 0))
+
+    def set_param(self, name: str, wire_value: float, ptype: int = mavlink.MAV_PARAM_TYPE_REAL32) -> list[Any]:
+        return self.send(self.gcs.param_set_encode(self.sysid, 1, name.encode(), wire_value, ptype))
+
+    # ---------------------------------------------------------------- time
+    def run(self, vehicle_s: float, *, wall_per_tick_s: float = TICK_S, every_tick=None) -> list[Any]:
+        """Advance `vehicle_s` of vehicle time in ticks; returns the messages sent meanwhile."""
+        out: list[Any] = []
+        for _ in range(int(round(vehicle_s / TICK_S))):
+            if every_tick is not None:
+                every_tick()
+            self.wall_s += wall_per_tick_s
+            self.shim.step(TICK_S, self.wall_s)
+            out += self._collect()
+        return out
+
+    def run_until(self, predicate, max_vehicle_s: float, what: str) -> Any:
+        for _ in range(int(round(max_vehicle_s / TICK_S))):
+            self.wall_s += TICK_S
+            self.shim.step(TICK_S, self.wall_s)
+            for m in self._collect():
+                if predicate(m):
+                    return m
+        raise AssertionError(f"no {what} within {max_vehicle_s} s of vehicle time")
+
+    def _collect(self) -> list[Any]:
+        out = []
+        for data, _hb in self.shim.drain():
+            out += [m for m in (self._rx.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
+        self.inbox += out
+        return out
+
+    # ---------------------------------------------------------------- composite
+    def arm_and_hover(self, alt_m: float = 0.5) -> None:
+        self.set_param("MIS_TAKEOFF_ALT", alt_m)
+        assert self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_ACCEPTED
+        assert self.command(mavlink.MAV_CMD_NAV_TAKEOFF, NAN, NAN, NAN, NAN, NAN, NAN, NAN).result == 0
+        self.run_until(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == FlightMode.AUTO_LOITER.custom_mode,
+                       10.0, "Hold after takeoff")
+        self.run(1.0)
+
+
+def of_type(msgs: list[Any], name: str) -> list[Any]:
+    return [m for m in msgs if m.get_type() == name]
