@@ -1,0 +1,66 @@
+"""Table 1 from any run folder, read back from its records.
+
+`table1_from_run(run_dir)` reads the folder's `timeseries.parquet` and rebuilds the Table 1 frame with the
+study's own statistics function (`etasmc_sitl.runlog.stats.follower_stats`); the proposed law's Theorem 2
+bound, which needs the law's internals, is read from the folder's `zeno.csv`. For a numerical-study run the
+result equals the folder's `table1.csv` up to the float32 storage of xt (relative 1e-6 on the mean error).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from etasmc_sitl.errors import EtasmcError
+from etasmc_sitl.runlog.records import read_timeseries
+from etasmc_sitl.runlog.stats import TABLE1_COLUMNS, follower_stats
+
+TRANSIENT_S = 2.0   # as etasmc_sitl.numerics.study.TRANSIENT_S (only the after-transient gap depends on it)
+
+
+def table1_from_run(run_dir: str | Path, *, transient_s: float = TRANSIENT_S) -> pd.DataFrame:
+    """The Table 1 frame (columns `TABLE1_COLUMNS`, algorithms in the order they were recorded, followers 1..N)."""
+    run = Path(run_dir)
+    path = run / "timeseries.parquet"
+    if not path.is_file():
+        raise EtasmcError(f"{run}: no timeseries.parquet (expected a run folder written by `etasmc-sitl table1`)")
+    return table1_from_timeseries(read_timeseries(path), zeno_bounds(run), transient_s=transient_s)
+
+
+def table1_from_timeseries(ts: pd.DataFrame, bounds: dict[int, float] | None = None, *,
+                           transient_s: float = TRANSIENT_S) -> pd.DataFrame:
+    """Table 1 from a long time-series frame (one row per algorithm, sample and follower, the layout of
+    `etasmc_sitl.runlog.records`); `bounds` maps follower -> the proposed law's Theorem 2 bound."""
+    missing = {"algorithm", "follower", "t_s", "event", "xt_x", "xt_y", "xt_z"} - set(ts.columns)
+    if missing:
+        raise EtasmcError(f"time series lacks columns {sorted(missing)}")
+    bounds = bounds or {}
+    order = {alg: k for k, alg in enumerate(pd.unique(ts["algorithm"]))}   # as recorded
+    rows = []
+    for (alg, follower), f in ts.groupby(["algorithm", "follower"], sort=False, observed=True):
+        f = f.sort_values("t_s", kind="stable")
+        xt = f[["xt_x", "xt_y", "xt_z"]].to_numpy(dtype=np.float64)
+        s = follower_stats(f["event"].to_numpy(bool), np.linalg.norm(xt, axis=-1), f["t_s"].to_numpy(float),
+                           transient_s=transient_s)
+        rows.append({"algorithm": str(alg), "follower": int(follower), **s,
+                     "inter_event_bound_s": bounds.get(int(follower), np.nan) if alg == "proposed" else np.nan})
+    if not rows:
+        return pd.DataFrame(columns=TABLE1_COLUMNS)
+    rows.sort(key=lambda r: (order[r["algorithm"]], r["follower"]))
+    return pd.DataFrame(rows)[TABLE1_COLUMNS]
+
+
+def zeno_bounds(run_dir: str | Path) -> dict[int, float]:
+    """follower -> `inter_event_bound_s` from the run's zeno.csv (empty when the proposed law was not run)."""
+    path = Path(run_dir) / "zeno.csv"
+    if not path.is_file() or path.stat().st_size == 0:
+        return {}
+    try:
+        z = pd.read_csv(path)
+    except pd.errors.EmptyDataError:
+        return {}
+    if z.empty or "inter_event_bound_s" not in z:
+        return {}
+    return {int(f): float(b) for f, b in zip(z["follower"], z["inter_event_bound_s"])}
