@@ -54,7 +54,7 @@ def build(cls: type[T], mapping: Any, where: str, section: str = "") -> T:
     kwargs: dict[str, Any] = {}
     for name, value in mapping.items():
         target = _dataclass_in(hints.get(name))
-        if target is not None and isinstance(value, dict):
+        if target is not None:
             value = build(target, value, where, f"{section}.{name}" if section else name)
         kwargs[name] = value
     missing = [
@@ -117,6 +117,8 @@ def to_toml(obj: Any, header: str = "") -> str:
 
 def positive(name: str, value: Any, *, allow_zero: bool = False) -> float:
     """A finite positive number (or >= 0 with allow_zero); otherwise ConfigError naming the key."""
+    if isinstance(value, bool):
+        raise ConfigError(f"{name} = {value!r}: expected a number")
     try:
         v = float(value)
     except (TypeError, ValueError):
@@ -128,6 +130,8 @@ def positive(name: str, value: Any, *, allow_zero: bool = False) -> float:
 
 
 def in_range(name: str, value: Any, lo: float, hi: float, *, lo_open: bool = True, hi_open: bool = True) -> float:
+    if isinstance(value, bool):
+        raise ConfigError(f"{name} = {value!r}: expected a number")
     try:
         v = float(value)
     except (TypeError, ValueError):
@@ -144,6 +148,8 @@ def in_range(name: str, value: Any, lo: float, hi: float, *, lo_open: bool = Tru
 def array(name: str, value: Any, shape: tuple[int | None, ...], *, positive_entries: bool = False,
           nonnegative: bool = False) -> np.ndarray:
     """A numeric array of the given shape (None = any length); ConfigError naming the key otherwise."""
+    if isinstance(value, bool) or (isinstance(value, (list, tuple)) and any(isinstance(v, bool) for v in value)):
+        raise ConfigError(f"{name} = {value!r}: expected an array of numbers of shape {_shape(shape)}")
     try:
         a = np.array(value, dtype=float)
     except (TypeError, ValueError):

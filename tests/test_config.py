@@ -75,11 +75,6 @@ def test_unknown_key_deeper_in_time(data):
     _refused(data, r"scenario \[time\]: unknown key 'step_s'; accepted: dt_s, duration_s")
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG (reported): config.build only recurses into a nested dataclass when the value is a dict, so "
-    "`proposed = 3` or `time = 'fast'` is accepted verbatim and fails later with AttributeError; fix: in build(), "
-    "recurse whenever the field's type is a dataclass (`if target is not None:`), build() already refuses a "
-    "non-table with 'expected a table, got ...'"))
 @pytest.mark.parametrize("section, value, match", [
     ("proposed", 3, r"scenario \[proposed\]: expected a table, got int 3"),
     ("time", "fast", r"scenario \[time\]: expected a table, got str 'fast'"),
@@ -239,22 +234,13 @@ def test_scenario_is_frozen():
         s.name = "other"
 
 
-# --- refusals the code does not make yet (reported; strict xfail so that a fix shows up) --------------
+# --- refusals found missing by these tests, now made ------------------------------------------------
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG (reported): ProposedParams accepts Lambda of any length (shape (None,)); Lambda = [0.1, 0.2] is "
-    "accepted and fails later in simulate() with a numpy broadcast ValueError; fix: require a scalar or "
-    "shape (3,) in ProposedParams.__post_init__"))
 def test_lambda_of_wrong_length_refused(data):
     data["proposed"]["Lambda"] = [0.1, 0.2]
     _refused(data, r"scenario \[proposed\]: Lambda: shape \(2,\) given, expected \(3\)")
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG (reported): GraphSpec passes the TOML lists straight to np.array, so a ragged adjacency or a "
-    "non-number raises a bare numpy ValueError that names no key (and `etasmc-sitl table1` shows a traceback "
-    "instead of exit code 2); fix: validate with config.array('adjacency', ..., (None, None)) and "
-    "array('leader', ..., (None,)) in GraphSpec.__post_init__ before building the Graph"))
 @pytest.mark.parametrize("key, value, match", [
     ("adjacency", [[0, 0], [1, 0, 0], [1, 1, 0, 0, 0], [0, 1, 0, 0, 0], [0, 0, 1, 1, 0]],
      r"scenario \[graph\]: adjacency"),
@@ -265,9 +251,6 @@ def test_malformed_graph_arrays_refused_with_the_key(data, key, value, match):
     _refused(data, match)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG (reported, minor): config.positive() takes float(True) = 1.0, so `tau = true` is accepted; fix: "
-    "refuse bool in positive() / in_range() ('expected a number')"))
 def test_boolean_gain_refused(data):
     data["proposed"]["tau"] = True
     _refused(data, r"scenario \[proposed\]: tau = True: expected a number")

@@ -55,7 +55,7 @@ class ProposedParams:
 
     def __post_init__(self) -> None:
         positive("tau", self.tau)
-        lam = np.atleast_1d(array("Lambda", self.Lambda, (None,) if np.ndim(self.Lambda) else (), positive_entries=True))
+        lam = np.atleast_1d(array("Lambda", self.Lambda, (3,) if np.ndim(self.Lambda) else (), positive_entries=True))
         object.__setattr__(self, "_lambda", lam)
         positive("mu", self.mu)
         object.__setattr__(self, "_eta", odd_ratio("eta", self.eta))

@@ -44,8 +44,9 @@ class GraphSpec:
     leader: list[float]              # b_i: follower i hears the leader
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "_graph", Graph(np.array(self.adjacency, dtype=float),
-                                                 np.array(self.leader, dtype=float)))
+        a = array("adjacency", self.adjacency, (None, None))
+        b = array("leader", self.leader, (None,))
+        object.__setattr__(self, "_graph", Graph(a, b))
 
     @property
     def graph(self) -> Graph:
