@@ -488,14 +488,19 @@ class JsbsimVehicle:
             self._guidance = Guidance.HOLD
             self._z_target = self._takeoff_z
             _log.info("takeoff complete at t=%.3f s, height %.3f m: HOLD", self.time_s, height)
-        elif g is Guidance.LAND:
-            if height < _LANDED_HEIGHT_M and abs(vd) < 0.2:
+        elif not self._landed:
+            # land detector: on the ground, not moving, and (in LAND) descending or (otherwise)
+            # pushing down with minimum thrust
+            pressing = g is Guidance.LAND or thrust <= 1.05 * self._thr_min
+            if height < _LANDED_HEIGHT_M and abs(vd) < 0.2 and pressing:
                 self._land_timer_s += dt
                 if self._land_timer_s >= _LAND_CONFIRM_S:
                     self._landed = True
-                    self._guidance = Guidance.GROUND
-                    self._reset_loops()
-                    _log.info("landed at t=%.3f s", self.time_s)
+                    self._land_timer_s = 0.0
+                    if g is Guidance.LAND:
+                        self._guidance = Guidance.GROUND
+                        self._reset_loops()
+                    _log.info("landed at t=%.3f s (%s)", self.time_s, g.name)
             else:
                 self._land_timer_s = 0.0
 

@@ -224,3 +224,18 @@ def test_small_advance_chunks_fly_the_same_as_large_ones():
     a, b = fly(0.004), fly(0.5)
     assert a.time_s == pytest.approx(b.time_s)
     np.testing.assert_allclose(a.pos_ned_m, b.pos_ned_m, atol=1e-9)
+
+
+def test_descending_onto_the_ground_in_offboard_is_detected_as_landed():
+    v = make_vehicle("qav250")
+    v.arm()
+    v.set_guidance(Guidance.TAKEOFF, takeoff_alt_m=0.5)
+    v.advance(4.0)
+    v.set_guidance(Guidance.OFFBOARD)
+    v.set_setpoint(Setpoint(vel_ned_m_s=(0.0, 0.0, 0.5)))
+    v.advance(4.0)
+    s = v.state()
+    assert s.landed and s.guidance is Guidance.OFFBOARD
+    v.set_setpoint(Setpoint(vel_ned_m_s=(0.0, 0.0, -0.5)))     # and takes off again
+    v.advance(2.0)
+    assert not v.state().landed
