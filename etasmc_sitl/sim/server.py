@@ -211,6 +211,7 @@ class Simulator:
         o = self.options
         tick_wall_s = 0.0 if math.isinf(o.speed) else o.tick_s / o.speed
         clock = self.clock
+        self.stats = SimStats()
         t_start = clock()
         next_tick = t_start
         ready: list[Any] = []
