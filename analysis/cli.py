@@ -1,0 +1,32 @@
+"""`etasmc-sitl compare RUN_DIR... [--out DIR]`: compare flight runs against Algorithm 37."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("compare", help="compare flight runs (proposed vs Alg 37): table, report, figures",
+                       description=__doc__.splitlines()[0])
+    p.add_argument("runs", nargs="+", type=Path, metavar="RUN_DIR", help="run folders written by `etasmc-sitl fly`")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default: <first run>/compare)")
+    p.add_argument("--no-figures", action="store_true")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from analysis.compare import comparison, verdicts, write_report
+
+    out = args.out or (args.runs[0] / "compare")
+    path = write_report(args.runs, out, figures=not args.no_figures)
+    df = comparison(args.runs)
+    cols = ["run", "algorithm", "follower", "events", "setpoint_messages", "mean_consensus_error_m",
+            "max_consensus_error_m", "fan_zone_mean_error_m", "error_vs_alg37"]
+    print(df[cols].to_string(index=False, float_format=lambda v: f"{v:.4f}"))
+    v = verdicts(df)
+    if not v.empty:
+        print()
+        print(v.to_string(index=False, float_format=lambda x: f"{x:.4f}"))
+    print(f"report: {path}")
+    return 0
