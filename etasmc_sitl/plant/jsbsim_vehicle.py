@@ -272,13 +272,16 @@ class JsbsimVehicle:
         self._yawrate_ff = 0.0
 
     def set_setpoint(self, setpoint: Setpoint) -> None:
-        fields = []
-        for v in (setpoint.pos_ned_m, setpoint.vel_ned_m_s):
-            if v is not None:
-                fields.extend(v if len(v) == 3 else (math.nan,))
-        for v in (setpoint.yaw_rad, setpoint.yaw_rate_rad_s):
-            if v is not None:
-                fields.append(v)
+        fields: list = []
+        try:
+            for v in (setpoint.pos_ned_m, setpoint.vel_ned_m_s):
+                if v is not None:
+                    fields.extend(v if len(v) == 3 else (math.nan,))
+            for v in (setpoint.yaw_rad, setpoint.yaw_rate_rad_s):
+                if v is not None:
+                    fields.append(v)
+        except (TypeError, AttributeError):
+            fields = [math.nan]
         if not _finite(fields):
             self._read_translation()
             if not self._nan_hold:

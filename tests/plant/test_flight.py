@@ -136,6 +136,9 @@ def test_nan_setpoint_holds_position_and_warns(caplog):
     assert math.dist(v.state().pos_ned_m, here) < 0.05
     assert all(math.isfinite(x) for x in v.state().pos_ned_m)
     v.set_setpoint(Setpoint(pos_ned_m=(here[0], here[1], math.inf), yaw_rad=0.0))   # inf too
+    v.set_setpoint(Setpoint(vel_ned_m_s=(1.0, 2.0)))                                # and malformed
+    v.set_setpoint(Setpoint(vel_ned_m_s=1.0))
+    v.advance(0.1)
     v.set_setpoint(Setpoint(vel_ned_m_s=(0.0, 1.0, 0.0)))        # a good one resumes
     v.advance(4.0)
     assert v.state().vel_ned_m_s[1] == pytest.approx(1.0, abs=0.05)
