@@ -236,3 +236,21 @@ def test_condition_6_is_strict():
 def test_params_refusals(kwargs, match):
     with pytest.raises(ConfigError, match=match):
         ProposedParams(**kwargs)
+
+
+def test_batch_of_scenarios_equals_one_at_a_time():
+    # the law is vectorized over a leading batch axis: (B, N, n) = B separate (N, n) steps
+    rng = np.random.default_rng(11)
+    xt = rng.normal(size=(4, 3, 3))
+    q = rng.normal(size=(4, 3, 3))
+    params = ProposedParams(Lambda=[0.08, 0.1, 0.2])
+    mem = proposed.init_memory(params, xt)._replace(dh=rng.normal(size=(4, 3, 3)), xh=xt + rng.normal(size=(4, 3, 3)),
+                                                    held=rng.normal(size=(4, 3, 3)),
+                                                    started=rng.integers(0, 2, size=(4, 3)).astype(bool))
+    out, new = proposed.step(params, mem, xt, q, DT)
+    for b in range(4):
+        o, m = proposed.step(params, ProposedMemory(*(f[b] for f in mem)), xt[b], q[b], DT)
+        for x, y in zip(o, out):
+            np.testing.assert_allclose(x, y[b], rtol=1e-13)
+        for x, y in zip(m, new):
+            np.testing.assert_allclose(x, y[b], rtol=1e-13)

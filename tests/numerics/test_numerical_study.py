@@ -3,6 +3,7 @@
 The study runs once per module (about 1 s with the compiled kernel).
 """
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -10,6 +11,7 @@ import pandas as pd
 import pytest
 
 from etasmc_sitl.errors import ConfigError
+from etasmc_sitl.numerics.engine import simulate
 from etasmc_sitl.numerics.scenario import load_scenario
 from etasmc_sitl.numerics.study import PAPER_TABLE1, TRANSIENT_S, paper_table1, run_study, side_by_side
 from etasmc_sitl.runlog.stats import TABLE1_COLUMNS
@@ -154,3 +156,18 @@ def test_paper_table_side_by_side(result):
 def test_run_study_refuses_unknown_algorithm():
     with pytest.raises(ConfigError, match=r"algorithms \['alg99'\]: accepted are proposed, alg37, alg27"):
         run_study(load_scenario(MISSION), algorithms=("proposed", "alg99"))
+
+
+def test_pure_sign_switching_chatters(result):
+    """ALGORITHM.md item 7: with sign(), S crosses zero every few samples once on the surface, the held sign
+    flips, |e| jumps by about 2 rho > tau and an event fires almost every sample; the smooth tanh(beta S)
+    is what gives the paper's order of events. Measured: about 95 % of the samples after 2 s are events."""
+    s = result.scenario
+    sign = dataclasses.replace(s, time=dataclasses.replace(s.time, duration_s=6.0),
+                               proposed=dataclasses.replace(s.proposed, switching="sign"))
+    rec = simulate(sign, "proposed", "numba")
+    after = rec.t_s > TRANSIENT_S
+    fraction = rec.event[after].mean(axis=0)
+    assert np.all(fraction > 0.8), fraction
+    tanh_rate = _table(result, "proposed")["events"].to_numpy() / 30.0
+    assert np.all(fraction / 0.001 > 50 * tanh_rate), (fraction, tanh_rate)
