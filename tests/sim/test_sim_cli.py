@@ -1,0 +1,107 @@
+"""`etasmc-sitl sim` options, spawn files, link impairment, ready line and clean stop."""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import subprocess
+import sys
+
+import pytest
+from sim_harness import REPO, _read_line, free_port_block, running_sim
+
+from etasmc_sitl.cli import main
+from etasmc_sitl.errors import ConfigError
+from etasmc_sitl.sim.config import SimOptions, load_spawn
+from etasmc_sitl.sim.link import DelayLine, Impairment
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--vehicles", "0"], "--vehicles must be a whole number"),
+    (["--aircraft", "cessna"], "--aircraft 'cessna' is not known"),
+    (["--loss", "1.5"], "--loss must be a probability"),
+    (["--speed", "-2"], "--speed must be > 0"),
+    (["--latency-ms", "-1"], "--latency-ms must be in"),
+    (["--base-port", "80"], "--base-port must be a port number"),
+    (["--vehicles", "50"], "overlap the API ports"),
+    (["--gcs-port", "14541", "--vehicles", "3"], "collides with a vehicle port"),
+    (["--spawn", "/nonexistent/spawn.toml"], "no such file"),
+    (["--aircraft", "kinematic", "--wind", "aircraft/wind/none.toml"], "needs a physical aircraft"),
+])
+def test_bad_input_is_a_clear_error_with_exit_code_2(argv, message, capsys):
+    assert main(["sim", *argv]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_spawn_file_validated(tmp_path):
+    p = tmp_path / "spawn.toml"
+    p.write_text("[[vehicle]]\nx_m = 1.0\ny_m = 2.0\nhieght = 3\n")
+    with pytest.raises(ConfigError, match=r"unknown key 'hieght'"):
+        load_spawn(p)
+    p.write_text("[[vehicle]]\nx_m = 1.0\ny_m = 2.0\n")
+    with pytest.raises(ConfigError, match="lists 1 vehicle"):
+        SimOptions(vehicles=2, spawn=p).spawn_file()
+    p.write_text("[reference]\nlat_deg = 95.0\nlon_deg = 0.0\nalt_amsl_m = 0.0\n[[vehicle]]\nx_m = 0\ny_m = 0\n")
+    with pytest.raises(ConfigError, match="latitude"):
+        load_spawn(p)
+
+
+def test_spawn_file_paper_frame_to_ned(tmp_path):
+    p = tmp_path / "spawn.toml"
+    p.write_text("[[vehicle]]\nx_m = 3.0\ny_m = 4.0\nheading_deg = 90\n")
+    sp = load_spawn(p).vehicle[0]
+    assert sp.ned_m == (4.0, 3.0, 0.0)            # paper x east, y north
+    assert sp.yaw_rad == pytest.approx(math.pi / 2)
+
+
+def test_impairment_seeded_lossy_and_order_preserving():
+    a, b = Impairment(0.2, 0.05, 0.02, seed=5), Impairment(0.2, 0.05, 0.02, seed=5)
+    ta = [a.release_time(i * 0.001) for i in range(5000)]
+    tb = [b.release_time(i * 0.001) for i in range(5000)]
+    assert ta == tb
+    kept = [t for t in ta if t is not None]
+    assert abs(len(kept) / 5000 - 0.8) < 0.03
+    assert kept == sorted(kept)
+    delays = [t - i * 0.001 for i, t in enumerate(ta) if t is not None]
+    assert min(delays) >= 0.03 - 1e-12 and max(delays) <= 0.07 + 0.01
+    line = DelayLine()
+    line.push(2.0, "b")
+    line.push(1.0, "a")
+    line.push(2.0, "c")
+    assert line.pop_due(1.5) == ["a"] and line.pop_due(2.0) == ["b", "c"] and len(line) == 0
+
+
+def test_ready_line_spawn_and_sigterm_stop(tmp_path):
+    spawn = tmp_path / "spawn.toml"
+    spawn.write_text("[reference]\nlat_deg = 47.0\nlon_deg = 8.0\nalt_amsl_m = 400.0\n"
+                     "[[vehicle]]\nx_m = 0.0\ny_m = 0.0\n[[vehicle]]\nx_m = 10.0\ny_m = 0.0\n")
+    base, gcs = free_port_block(2)
+    proc = subprocess.Popen([sys.executable, "-m", "etasmc_sitl.cli", "sim", "--vehicles", "2", "--aircraft",
+                             "kinematic", "--base-port", str(base), "--gcs-port", str(gcs), "--spawn", str(spawn),
+                             "--speed", "3"], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        import time
+
+        ready = json.loads(_read_line(proc, time.monotonic() + 30))
+        assert ready["event"] == "ready" and ready["speed"] == 3.0
+        v = ready["vehicles"]
+        assert [(x["instance"], x["sysid"], x["port"], x["vehicle_port"]) for x in v] == \
+            [(0, 1, base, base + 40), (1, 2, base + 1, base + 41)]
+        assert v[1]["spawn_ned_m"] == [0.0, 10.0, 0.0]
+        assert v[1]["home"]["lon_deg"] > v[0]["home"]["lon_deg"] == 8.0
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0
+    stopped = json.loads(out.strip().splitlines()[-1])
+    assert stopped["event"] == "stopped" and stopped["signal"] == "SIGTERM" and stopped["vehicle_time_s"] >= 0
+
+
+def test_sigint_stops_a_running_sim_cleanly():
+    with running_sim(1) as sim:
+        pass
+    assert sim.proc.returncode == 0 and sim.stopped is not None and sim.stopped["signal"] == "SIGINT"
