@@ -7,7 +7,7 @@
 
   How it flies in JSBSim: no <propulsion> engines. Each motor is a first-order lag on its command
   (fcs/motor-cmd-norm-N, 0..1, written by etasmc_sitl.plant every physics step), a static thrust
-  table and a torque = ratio x thrust; the thrust forces, the yaw reaction moment and the rotor
+  table and a static torque table; the thrust forces, the yaw reaction moment and the rotor
   (induced) drag are <external_reactions>. Axes: <location> is JSBSim's structural frame (x aft,
   y right, z up, metres); force <direction> is the body frame (x forward, y right, z down).
 
@@ -116,11 +116,12 @@
            offset, giving T(u) = 12.75 N x (0.15 u + 0.85 u^2) (PX4 calls the 0.85 THR_MDL_FAC);
            tabulated every 0.1. Hover: 8.27 N / 4 = 2.07 N per motor at u = 0.36; thrust to
            weight 6.2, usual for a 5-inch quad.
-         * Torque = 0.0101 m x thrust: Q / T = C_P D / (2 pi C_T) with static C_T = 0.12 and
-           C_P = 0.06 (typical 5-inch props, UIUC propeller database) and D = 0.127 m.
+         * Torque table, newton-metres versus command: 0.0101 m x the thrust table, because
+           Q / T = C_P D / (2 pi C_T) with static C_T = 0.12 and C_P = 0.06 (typical 5-inch props,
+           UIUC propeller database) and D = 0.127 m; both coefficients are nearly constant at
+           zero advance ratio, so the ratio holds over the whole range.
          * Lag time constant 25 ms (c1 = 40 /s): 5-inch motors spin up in 15 to 30 ms on 4S
            (step tests published by FPV testers); PX4's SITL iris uses 12.5 to 25 ms. -->
-    <property value="0.0101"> fcs/motor-torque-ratio-m </property>
     <property value="0"> fcs/motor-cmd-norm-0 </property>
     <property value="0"> fcs/motor-cmd-norm-1 </property>
     <property value="0"> fcs/motor-cmd-norm-2 </property>
@@ -160,6 +161,26 @@
           </table>
         </function>
       </fcs_function>
+      <fcs_function name="fcs/motor-torque-nm-0">
+        <function>
+          <table>
+            <independentVar lookup="row"> fcs/motor-out-norm-0 </independentVar>
+            <tableData>
+              0.0  0.00000
+              0.1  0.00303
+              0.2  0.00824
+              0.3  0.01564
+              0.4  0.02524
+              0.5  0.03703
+              0.6  0.05099
+              0.7  0.06715
+              0.8  0.08551
+              0.9  0.10605
+              1.0  0.12878
+            </tableData>
+          </table>
+        </function>
+      </fcs_function>
     </channel>
     <channel name="motor 1 (aft left, CCW)">
       <lag_filter name="fcs/motor-out-norm-1">
@@ -183,6 +204,26 @@
               0.8   8.466
               0.9  10.500
               1.0  12.750
+            </tableData>
+          </table>
+        </function>
+      </fcs_function>
+      <fcs_function name="fcs/motor-torque-nm-1">
+        <function>
+          <table>
+            <independentVar lookup="row"> fcs/motor-out-norm-1 </independentVar>
+            <tableData>
+              0.0  0.00000
+              0.1  0.00303
+              0.2  0.00824
+              0.3  0.01564
+              0.4  0.02524
+              0.5  0.03703
+              0.6  0.05099
+              0.7  0.06715
+              0.8  0.08551
+              0.9  0.10605
+              1.0  0.12878
             </tableData>
           </table>
         </function>
@@ -214,6 +255,26 @@
           </table>
         </function>
       </fcs_function>
+      <fcs_function name="fcs/motor-torque-nm-2">
+        <function>
+          <table>
+            <independentVar lookup="row"> fcs/motor-out-norm-2 </independentVar>
+            <tableData>
+              0.0  0.00000
+              0.1  0.00303
+              0.2  0.00824
+              0.3  0.01564
+              0.4  0.02524
+              0.5  0.03703
+              0.6  0.05099
+              0.7  0.06715
+              0.8  0.08551
+              0.9  0.10605
+              1.0  0.12878
+            </tableData>
+          </table>
+        </function>
+      </fcs_function>
     </channel>
     <channel name="motor 3 (aft right, CW)">
       <lag_filter name="fcs/motor-out-norm-3">
@@ -241,6 +302,26 @@
           </table>
         </function>
       </fcs_function>
+      <fcs_function name="fcs/motor-torque-nm-3">
+        <function>
+          <table>
+            <independentVar lookup="row"> fcs/motor-out-norm-3 </independentVar>
+            <tableData>
+              0.0  0.00000
+              0.1  0.00303
+              0.2  0.00824
+              0.3  0.01564
+              0.4  0.02524
+              0.5  0.03703
+              0.6  0.05099
+              0.7  0.06715
+              0.8  0.08551
+              0.9  0.10605
+              1.0  0.12878
+            </tableData>
+          </table>
+        </function>
+      </fcs_function>
     </channel>
     <channel name="sums">
       <fcs_function name="fcs/thrust-total-n">
@@ -253,19 +334,19 @@
           </sum>
         </function>
       </fcs_function>
-      <!-- yaw reaction: + for motors 0, 1; - for 2, 3 (N m) -->
+      <!-- yaw reaction torque: + for motors 0, 1; - for 2, 3 (N m) -->
       <fcs_function name="fcs/yaw-moment-nm">
         <function>
           <product>
-            <property> fcs/motor-torque-ratio-m </property>
+            <value> 1 </value>
             <difference>
               <sum>
-                <property> fcs/motor-thrust-n-0 </property>
-                <property> fcs/motor-thrust-n-1 </property>
+                <property> fcs/motor-torque-nm-0 </property>
+                <property> fcs/motor-torque-nm-1 </property>
               </sum>
               <sum>
-                <property> fcs/motor-thrust-n-2 </property>
-                <property> fcs/motor-thrust-n-3 </property>
+                <property> fcs/motor-torque-nm-2 </property>
+                <property> fcs/motor-torque-nm-3 </property>
               </sum>
             </difference>
           </product>

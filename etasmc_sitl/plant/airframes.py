@@ -1,7 +1,7 @@
 """The airframes JSBSim can fly here, and what the inner loop must know about each.
 
 * "qav250": ours, `aircraft/qav250/qav250.xml` (motor tables, lag, rotor drag all in the file; the
-  thrust table, torque ratio and rotor geometry are read back from it so the mixer inverts the
+  thrust and torque tables and the rotor geometry are read back from it so the mixer inverts the
   very table JSBSim uses).
 * "F450": JSBSim's bundled quadrotor, loaded from `jsbsim.get_default_root_dir()`. Its files are
   used as they are; a wrapper model written to a temporary directory at load time includes them by
@@ -66,10 +66,19 @@ class Airframe:
 def _qav250_airframe() -> Airframe:
     path = AIRCRAFT_DIR / "qav250" / "qav250.xml"
     root = ET.parse(path).getroot()
-    table = root.find(".//fcs_function[@name='fcs/motor-thrust-n-0']//tableData")
-    if table is None or table.text is None:
-        raise PlantError(f"{path}: no thrust table for motor 0")
-    nums = [float(x) for x in table.text.split()]
+    def table(name: str) -> list[float]:
+        el = root.find(f".//fcs_function[@name='{name}']//tableData")
+        if el is None or el.text is None:
+            raise PlantError(f"{path}: no table {name}")
+        return [float(x) for x in el.text.split()]
+
+    nums = table("fcs/motor-thrust-n-0")
+    torque = table("fcs/motor-torque-nm-0")
+    if torque[0::2] != nums[0::2]:
+        raise PlantError(f"{path}: thrust and torque tables must share their command rows")
+    # the mixer's yaw model is torque = ratio x thrust: the table's mean ratio
+    ratios = [q / t for q, t in zip(torque[1::2], nums[1::2]) if t > 0.0]
+    torque_ratio = sum(ratios) / len(ratios)
     props = {p.text.strip(): float(p.get("value", "nan")) for p in root.iter("property")
              if p.text and p.get("value") is not None}
     motors = []
@@ -85,7 +94,7 @@ def _qav250_airframe() -> Airframe:
         motor_xy_frd_m=tuple(motors),
         thrust_table_u=tuple(nums[0::2]),
         thrust_table_n=tuple(nums[1::2]),
-        torque_ratio_m=props["fcs/motor-torque-ratio-m"],
+        torque_ratio_m=torque_ratio,
         cmd_properties=tuple(f"fcs/motor-cmd-norm-{i}" for i in range(4)),
         rest_height_m=-min(contacts),
         idle_cmd=0.05,
