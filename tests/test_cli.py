@@ -132,3 +132,11 @@ def test_unknown_algorithm_exits_two(tmp_path, capsys):
     assert main(["table1", "--scenario", str(scenario), "--out", str(tmp_path / "run"), "--no-plots",
                  "--algorithms", "proposed,alg99"]) == 2
     assert "accepted are proposed, alg37, alg27" in capsys.readouterr().err
+
+
+def test_ragged_adjacency_exits_two_naming_the_key(tmp_path, capsys):
+    def ragged(d):
+        d["graph"]["adjacency"][1] = [1, 0]
+    scenario = _write_scenario(tmp_path / "ragged.toml", ragged)
+    assert main(["table1", "--scenario", str(scenario), "--out", str(tmp_path / "run"), "--no-plots"]) == 2
+    assert f"{scenario} [graph]: adjacency" in capsys.readouterr().err
