@@ -242,3 +242,21 @@ def test_descending_onto_the_ground_in_offboard_is_detected_as_landed():
     v.set_setpoint(Setpoint(vel_ned_m_s=(0.0, 0.0, -0.5)))     # and takes off again
     v.advance(2.0)
     assert not v.state().landed
+
+
+def test_step_response_does_not_depend_on_the_physics_rate():
+    # cross-check: halving the physics step must not change the closed loop (loops keep their rates)
+    a = fly_velocity_step("qav250", axis=0, physics_rate_hz=500.0)
+    b = fly_velocity_step("qav250", axis=0, physics_rate_hz=1000.0)
+    assert a.rise_s == pytest.approx(b.rise_s, abs=0.02)
+    assert a.overshoot_frac == pytest.approx(b.overshoot_frac, abs=0.01)
+
+
+@pytest.mark.parametrize(("aircraft", "mass_kg"), [("qav250", 0.843), ("F450", 1.4)])
+def test_hover_thrust_equals_weight(aircraft, mass_kg):
+    v = make_vehicle(aircraft)
+    assert v.mass_kg == pytest.approx(mass_kg, rel=1e-6)
+    v.arm()
+    v.set_guidance(Guidance.TAKEOFF, takeoff_alt_m=1.0)
+    v.advance(8.0)
+    assert v.thrust_total_n() == pytest.approx(mass_kg * 9.80665, rel=0.01)
