@@ -78,11 +78,12 @@ async def fly_sequence(drone: Drone, *, speed: float, vel_ned_m_s: tuple[float, 
     return {"alt_m": alt, "speed_m_s": speed_meas, "cos_dir": cos_dir}
 
 
-async def _fly(n: int, *extra: str, speed: float = 1.0, link_slack_s: float = 0.0) -> list[dict[str, float]]:
+async def _fly(n: int, *extra: str, speed: float = 1.0, link_slack_s: float = 0.0,
+               aircraft: str = "kinematic") -> list[dict[str, float]]:
     from mavsdk.asyncio import Mavsdk
 
     directions = [(1.0, 0.5, 0.0), (-0.8, 0.6, 0.0), (0.0, -1.0, -0.2)]
-    with running_sim(n, "--speed", str(speed), *extra) as sim:
+    with running_sim(n, "--speed", str(speed), *extra, aircraft=aircraft) as sim:
         async with Mavsdk(mavsdk_config()) as mavsdk:
             drones = await connect_drones(mavsdk, [sim.port(i) for i in range(n)])
             async with asyncio.TaskGroup() as tg:
@@ -95,6 +96,13 @@ async def _fly(n: int, *extra: str, speed: float = 1.0, link_slack_s: float = 0.
 @pytest.mark.asyncio
 async def test_mavsdk_full_sequence_one_vehicle():
     (result,) = await _fly(1)
+    assert 0.44 <= result["alt_m"] <= 0.56
+
+
+@pytest.mark.asyncio
+async def test_mavsdk_full_sequence_real_plant_qav250():
+    """The same sequence against the JSBSim QAV250 plant (the default aircraft)."""
+    (result,) = await _fly(1, speed=3.0, aircraft="qav250")
     assert 0.44 <= result["alt_m"] <= 0.56
 
 
@@ -130,8 +138,10 @@ async def test_mavsdk_arming_denied_while_gps_failed():
             drone = (await connect_drones(mavsdk, [sim.port(0)]))[1]
             tel, act = drone.telemetry, drone.action
             await first_item(tel.subscribe_health(), lambda h: h.is_armable, 15.0, "armable at start")
-            param, failure = ParamAsync(drone.system), FailureAsync(drone.system)
+            param = ParamAsync(drone.system)
             await param.set_param_int("SYS_FAILURE_EN", 1)
+            # MAVSDK's failure plugin reads SYS_FAILURE_EN once when it is created: create it after the set
+            failure = FailureAsync(drone.system)
             await failure.inject(FailureUnit.SENSOR_GPS, FailureType.OFF, 0)
             await first_item(tel.subscribe_health(), lambda h: not h.is_armable and not h.is_global_position_ok,
                              10.0, "not armable with the GPS off")
