@@ -94,3 +94,22 @@ def test_turbulence_is_nonzero_seeded_and_reproducible():
     assert np.std(gust[:, 1]) > 0.05
     assert a == b
     assert a != c
+
+
+def test_turbulence_of_one_vehicle_does_not_depend_on_its_neighbours():
+    # each FDM has its own random stream: stepping another turbulent vehicle in between changes nothing
+    def make(seed):
+        v = make_vehicle("qav250", wind=load_wind(WIND_DIR / "turbulence.toml"), seed=seed)
+        v.arm()
+        v.set_guidance(Guidance.TAKEOFF, takeoff_alt_m=1.0)
+        return v
+    alone, out_alone = make(5), []
+    for _ in range(20):
+        alone.advance(0.05)
+        out_alone.append(alone.state().wind_ned_m_s)
+    a, b, out_pair = make(5), make(6), []
+    for _ in range(20):
+        a.advance(0.05)
+        b.advance(0.05)
+        out_pair.append(a.state().wind_ned_m_s)
+    assert out_alone == out_pair
