@@ -113,3 +113,17 @@ def test_turbulence_of_one_vehicle_does_not_depend_on_its_neighbours():
         b.advance(0.05)
         out_pair.append(a.state().wind_ned_m_s)
     assert out_alone == out_pair
+
+
+def test_tustin_turbulence_works_too():
+    from etasmc_sitl.plant.wind import Turbulence, TurbulenceModel
+
+    w = WindField(steady_ned_m_s=(2.0, 0.0, 0.0), turbulence=Turbulence(TurbulenceModel.TUSTIN, 3.0, 3))
+    v = make_vehicle("qav250", wind=w, seed=3)
+    v.arm()
+    v.set_guidance(Guidance.TAKEOFF, takeoff_alt_m=1.0)
+    east = []
+    for _ in range(40):
+        v.advance(0.05)
+        east.append(v.state().wind_ned_m_s[1])
+    assert np.std(east) > 0.05
