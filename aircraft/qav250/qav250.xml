@@ -68,8 +68,11 @@
   </mass_balance>
 
   <ground_reactions>
-    <!-- The frame's bottom plate corners, 40 mm below the CG (battery on top, stack in the
-         middle). Spring: 4 x 3000 N/m sinks the 8.27 N vehicle by 0.7 mm; damping 60 N s/m per
+    <!-- The corners of the frame's centre bottom plate (about 120 mm long by 60 mm wide, hence
+         x = +-0.06, y = +-0.03), 40 mm below the CG (battery strapped on top, stack in the
+         middle, so the CG sits well above the bottom plate). Friction 0.8 static / 0.5 dynamic
+         as JSBSim's F450 (carbon on a floor); rolling friction 0.5 because these are skids, not
+         wheels. Spring: 4 x 3000 N/m sinks the 8.27 N vehicle by 0.7 mm; damping 60 N s/m per
          contact is about critical for a quarter of the mass (2 sqrt(3000 x 0.21) = 50). Four
          contacts: the F450's Gear.xml warns that JSBSim's ground trim struggles with four, but
          this model is never trimmed (it starts resting on its springs and is flown up). -->
