@@ -89,20 +89,20 @@ def render(jobs: list[tuple[str, Callable[[], Figure]]], out: Path, *, workers: 
             code = 1
             try:
                 for k in theirs:
-                    _save(jobs[k][1](), paths[k])
+                    save_png(jobs[k][1](), paths[k])
                 code = 0
             except BaseException:  # report, then leave without unwinding into the parent's code
                 traceback.print_exc()
             finally:
                 os._exit(code)
     for k in mine:
-        _save(jobs[k][1](), paths[k])
+        save_png(jobs[k][1](), paths[k])
     if pid:
         if not _wait_child(pid, timeout_s):
             log.warning("figure child process %d failed or timed out; rendering its %d figures here", pid,
                         len(theirs))
             for k in theirs:
-                _save(jobs[k][1](), paths[k])
+                save_png(jobs[k][1](), paths[k])
     return paths
 
 
@@ -135,13 +135,15 @@ def _wait_child(pid: int, timeout_s: float) -> bool:
 
 # -- helpers -------------------------------------------------------------------------------------------
 
-def _figure(width_in: float, height_in: float) -> Figure:
+def new_figure(width_in: float, height_in: float) -> Figure:
+    """A figure on its own Agg canvas (no pyplot, no global state)."""
     fig = Figure(figsize=(width_in, height_in), dpi=DPI)
     FigureCanvasAgg(fig)
     return fig
 
 
-def _save(fig: Figure, path: Path) -> None:
+def save_png(fig: Figure, path: Path) -> None:
+    """Save at the module's dpi with light PNG compression."""
     fig.savefig(path, dpi=DPI, pil_kwargs=_PNG)
 
 
@@ -156,11 +158,10 @@ def decimated(n_samples: int, step: int = DECIMATE, keep: np.ndarray | None = No
 
 
 def held_steps(t_s: np.ndarray, applied: np.ndarray, event: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A held (ZOH) signal as step vertices for `drawstyle="steps-post"`: its value at each event sample, and
-    the last value repeated at the final sample so the last step is drawn to the end. Exact, not decimated."""
-    idx = np.flatnonzero(event)
-    if idx.size == 0 or idx[-1] != t_s.size - 1:
-        idx = np.append(idx, t_s.size - 1)
+    """A held (ZOH) signal as step vertices for `drawstyle="steps-post"`: its value at the first sample and at
+    each event sample, and the last value repeated at the final sample so the last step is drawn to the end.
+    Exact, not decimated (the value only changes at events; the first sample matters for a window of a run)."""
+    idx = np.union1d(np.flatnonzero(event), [0, t_s.size - 1])
     return t_s[idx], applied[idx]
 
 
@@ -181,7 +182,7 @@ def _trajectories(rec, delta: np.ndarray) -> Figure:
     lead = rec.leader_pos[ix]
     N = rec.n_followers
     col = _colors(N)
-    fig = _figure(10.0, 4.4)
+    fig = new_figure(10.0, 4.4)
     ax_xy, ax_z = fig.subplots(1, 2, width_ratios=(1.15, 1.0))
     ax_xy.plot(lead[:, 0], lead[:, 1], color="k", lw=1.6, label="leader")
     for i in range(N):
@@ -206,7 +207,7 @@ def _trajectories(rec, delta: np.ndarray) -> Figure:
 def _consensus_errors(records: Mapping) -> Figure:
     """Fig. 9: |xt_i(t)| of each algorithm, one panel per algorithm."""
     algs = list(records)
-    fig = _figure(10.0, 2.3 * len(algs) + 0.5)
+    fig = new_figure(10.0, 2.3 * len(algs) + 0.5)
     axes = np.atleast_1d(fig.subplots(len(algs), 1, sharex=True))
     for ax, alg in zip(axes, algs):
         rec = records[alg]
@@ -230,7 +231,7 @@ def _adaptive_gains(rec) -> Figure:
     ix = decimated(rec.t_s.size)
     t = rec.t_s[ix]
     col = _colors(rec.n_followers)
-    fig = _figure(10.0, 5.6)
+    fig = new_figure(10.0, 5.6)
     axes = fig.subplots(2, 2, sharex=True).ravel()
     series = [(rec.rho[ix], "rho_i = K0 + K1|xt| + K2|xt|^2 + tau")] + [
         (rec.K[ix, :, j], f"K{j}") for j in range(3)]
@@ -250,7 +251,7 @@ def _observer(rec, i: int) -> Figure:
     """Fig. 5: the observer's estimate dh of follower i against the true disturbance d, per axis, and G."""
     ix = decimated(rec.t_s.size)
     t = rec.t_s[ix]
-    fig = _figure(10.0, 6.4)
+    fig = new_figure(10.0, 6.4)
     axes = fig.subplots(4, 1, sharex=True)
     for c, ax in enumerate(axes[:3]):
         ax.plot(t, rec.disturbance[ix, c], color="k", lw=1.4, label="d (true)")
@@ -276,7 +277,7 @@ def _measurement_error(rec, tau: float) -> Figure:
     ix = decimated(rec.t_s.size, keep=np.concatenate((ev - 1, ev, ev + 1)))
     t = rec.t_s[ix]
     col = _colors(N)
-    fig = _figure(10.0, 1.35 * N + 0.7)
+    fig = new_figure(10.0, 1.35 * N + 0.7)
     axes = np.atleast_1d(fig.subplots(N, 1, sharex=True, sharey=True))
     for i, ax in enumerate(axes):
         ax.plot(t, rec.e_norm[ix, i], color=col[i], lw=0.7)
@@ -304,7 +305,7 @@ def _event_raster(records: Mapping) -> Figure:
             colors.append(alg_col.get(alg, "k"))
     n = len(rows)
     t_end = float(max(records[a].t_s[-1] for a in algs))
-    fig = _figure(11.0, 0.24 * n + 1.6)
+    fig = new_figure(11.0, 0.24 * n + 1.6)
     ax_all, ax_zoom = fig.subplots(1, 2, sharey=True, width_ratios=(3.0, 1.0))
     pos = np.arange(n)[::-1]
     for ax in (ax_all, ax_zoom):
@@ -325,7 +326,7 @@ def _input(rec, i: int) -> Figure:
     """Fig. 8: the ideal control (13) of follower i against the event-triggered (held) control it applies."""
     ix = decimated(rec.t_s.size)
     ts, held = held_steps(rec.t_s, rec.applied[:, i], rec.event[:, i])
-    fig = _figure(10.0, 5.6)
+    fig = new_figure(10.0, 5.6)
     axes = fig.subplots(3, 1, sharex=True)
     for c, ax in enumerate(axes):
         ax.plot(rec.t_s[ix], rec.ideal[ix, i, c], color="0.45", lw=0.9, label="ideal ut (13)")
