@@ -103,6 +103,7 @@ class ShimCounters:
     commands: int = 0
     setpoints: int = 0
     tx_messages: int = 0
+    commander_errors: int = 0  # plant refused an action the commander took (logged)
 
 
 @dataclass(slots=True)
@@ -276,7 +277,12 @@ class Px4Shim:
         """Commander tick at the vehicle's current time, then due telemetry."""
         self._state = st = self.vehicle.state()
         now = st.time_s
-        self._commander(st, now)
+        try:
+            self._commander(st, now)
+        except EtasmcError as exc:      # a plant refusing a failsafe action must not stop the vehicle's link
+            self.counters.commander_errors += 1
+            _log.warning("sysid %d: commander action failed: %s", self.sysid, exc)
+            self._state = st = self.vehicle.state()
         self._telemetry(st, now, wall_s)
 
     def drain(self) -> list[tuple[bytes, bool]]:

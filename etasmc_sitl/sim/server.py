@@ -26,7 +26,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from etasmc_sitl.errors import ConfigError, LinkError
+from etasmc_sitl.errors import ConfigError, EtasmcError, LinkError
 from etasmc_sitl.plant.interface import Vehicle
 from etasmc_sitl.shim import GeoReference, Px4Shim
 from etasmc_sitl.sim.config import SimOptions, SpawnFile, SpawnPoint
@@ -81,6 +81,7 @@ class SimVehicle:
     tx_link: Impairment
     peers: dict[tuple[str, int], float] = field(default_factory=dict)   # learned addr -> last wall s
     send_errors: int = 0
+    failed: str | None = None          # why its plant stopped, if it did
 
     @property
     def sysid(self) -> int:
@@ -147,6 +148,9 @@ class Simulator:
                 sock.bind((o.host, o.local_port_base + i))
             except OSError as exc:
                 sock.close()
+                closer = getattr(vehicle, "close", None)
+                if closer is not None:
+                    closer()
                 raise LinkError(f"vehicle {i}: cannot bind UDP {o.host}:{o.local_port_base + i}: {exc}") from None
             sock.setblocking(False)
             lat_s, jit_s = o.latency_ms / 1000.0, o.jitter_ms / 1000.0
@@ -201,6 +205,7 @@ class Simulator:
             "lag_resets": s.lag_resets, "counters": totals,
             "dropped": sum(sv.rx_link.dropped + sv.tx_link.dropped for sv in self.vehicles),
             "send_errors": sum(sv.send_errors for sv in self.vehicles),
+            "failed_vehicles": {sv.instance: sv.failed for sv in self.vehicles if sv.failed is not None},
         }
 
     # ------------------------------------------------------------------ the loop
@@ -249,7 +254,14 @@ class Simulator:
     def _tick(self, now: float) -> None:
         dt = self.options.tick_s
         for sv in self.vehicles:
-            sv.shim.step(dt, now)
+            if sv.failed is not None:
+                continue
+            try:
+                sv.shim.step(dt, now)
+            except EtasmcError as exc:      # one plant failing (e.g. diverged) leaves the others flying
+                sv.failed = str(exc)
+                _log.error("vehicle %d (sysid %d) stopped: %s", sv.instance, sv.sysid, exc)
+                continue
             self._flush(sv, now)
 
     def _receive(self, sv: SimVehicle, now: float) -> None:
