@@ -30,6 +30,7 @@ class Tick:
     applied: np.ndarray   # (3,) held relative control ut_i
     event: bool
     e_norm: float
+    cmd: np.ndarray       # (3,) the velocity to send, u_i = ut_i + u0 (paper frame), saturated
 
 
 class FollowerLaw:
@@ -49,19 +50,28 @@ class FollowerLaw:
             return baselines.alg37_init(xt_i[None])
         return baselines.alg27_init(xt_i[None])
 
-    def tick(self, xt_all: np.ndarray, dt_s: float) -> Tick:
+    def tick(self, xt_all: np.ndarray, dt_s: float, u0: np.ndarray, max_speed_m_s: float = math.inf) -> Tick:
+        """One law tick: xt of every follower (N, 3), the sample interval, the leader's velocity u0."""
         xt_i = xt_all[self.index]
         if self._memory is None:
             self._memory = self._init(xt_i)
         q = -(self._row @ xt_all)
         memory = self._memory
         if self.algorithm == "proposed":
-            substeps = max(1, math.ceil(dt_s / SUBSTEP_S - 1e-9))
-            out, self._memory = proposed.step(self.params, memory, xt_i[None], q[None], dt_s, substeps)
+            out = proposed.decide(self.params, memory, xt_i[None], q[None])
         else:
             out, self._memory = self._step(self.params, memory, xt_i[None], q[None], dt_s)
+        cmd = out.applied[0] + u0
+        speed = float(np.linalg.norm(cmd))
+        if speed > max_speed_m_s:
+            cmd = cmd * (max_speed_m_s / speed)
+        if self.algorithm == "proposed":
+            # the observer is driven by what the vehicle was actually told (after saturation)
+            substeps = max(1, math.ceil(dt_s / SUBSTEP_S - 1e-9))
+            self._memory = proposed.advance(self.params, memory, xt_i[None], q[None], out, dt_s,
+                                            substeps=substeps, input_applied=(cmd - u0)[None])
         nan3 = np.full(3, np.nan)
         K = memory.K[0] if self.algorithm == "proposed" else nan3
         dh = memory.dh[0] if self.algorithm == "proposed" else nan3
         return Tick(q, out.S[0], float(out.rho[0]), K, dh, out.ideal[0], out.applied[0], bool(out.event[0]),
-                    float(out.e_norm[0]))
+                    float(out.e_norm[0]), cmd)

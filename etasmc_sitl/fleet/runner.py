@@ -188,12 +188,9 @@ class Flight:
             pos = np.stack([self.paper_position(j) for j in range(len(self.links))])
             xt = pos - x0 + self.delta
             dt = max(now_v - last_t, 1e-6) if k else period
-            tick = law.tick(xt, dt)
+            tick = law.tick(xt, dt, u0, sm.max_speed_m_s)
             last_t = now_v
-            cmd = tick.applied + u0
-            speed = float(np.linalg.norm(cmd))
-            if speed > sm.max_speed_m_s:
-                cmd = cmd * (sm.max_speed_m_s / speed)
+            cmd = tick.cmd
             cmd_ned = paper_to_ned(cmd)
             if tick.event:
                 await vh.bounded(v.offboard.set_velocity_ned(VelocityNedYaw(*map(float, cmd_ned), 0.0)), 2.0,

@@ -37,7 +37,7 @@ class Graph:
         if np.any(a < 0) or np.any(b < 0):
             raise GraphError("graph: weights a_ij and b_i must be >= 0")
         if np.any(np.diag(a) != 0):
-            bad = [i + 1 for i in np.flatnonzero(np.diag(a))]
+            bad = [int(i) + 1 for i in np.flatnonzero(np.diag(a))]
             raise GraphError(f"graph.adjacency: self-loops on followers {bad}; the diagonal must be zero")
         unreachable = _unreachable(a, b)
         if unreachable:

@@ -142,40 +142,51 @@ def observer_derivatives(params: ProposedParams, xh: np.ndarray, dh: np.ndarray,
     return dxh, ddh, dG
 
 
-def step(params: ProposedParams, memory: ProposedMemory, xt: np.ndarray, q: np.ndarray,
-         dt_s: float, substeps: int = 1) -> tuple[StepOut, ProposedMemory]:
-    """One sample of the proposed law for every follower: (output at t, memory at t + dt_s).
-
-    The memory's ODEs (11), (4)-(5) advance by explicit Euler in `substeps` equal steps over dt_s, with
-    xt, q and the applied control held over the sample (they are sampled signals). The numerical study
-    samples at 1 ms and uses one step; the fleet's law ticks at 20-50 Hz and sub-steps at about 1 ms,
-    because the observer's gains grow with G and explicit Euler at 50 ms would not follow (4)-(5).
-    """
-    eta = params.eta_value
-    q_eta = fracpow(q, eta)
+def decide(params: ProposedParams, memory: ProposedMemory, xt: np.ndarray, q: np.ndarray) -> StepOut:
+    """The law's output at one sample: S (8), rho (10), ideal control (13), the trigger (14)-(16)."""
+    q_eta = fracpow(q, params.eta_value)
     S = xt - memory.integral
     xn = np.linalg.norm(xt, axis=-1)
     K = memory.K
     rho = K[..., 0] + K[..., 1] * xn + K[..., 2] * xn**2 + params.tau
     ideal = q_eta - rho[..., None] * switch(S, params.switching, params.beta) - params.lambda_diag * S - memory.dh
     applied, event, e_norm = zoh_trigger(memory.held, ideal, params.tau, memory.started)
+    return StepOut(ideal, applied, event, e_norm, S, rho)
 
-    Sn = np.linalg.norm(S, axis=-1)
+
+def advance(params: ProposedParams, memory: ProposedMemory, xt: np.ndarray, q: np.ndarray, out: StepOut,
+            dt_s: float, *, substeps: int = 1, input_applied: np.ndarray | None = None) -> ProposedMemory:
+    """Memory at t + dt_s: the ODEs (11), (4)-(5) and the integral of (8) by explicit Euler in `substeps`
+    equal steps, with xt, q and the applied control held over the sample (they are sampled signals).
+
+    `input_applied` is the relative control the plant actually received when it differs from the law's
+    held output (a vehicle whose commands are saturated): the observer's model (4) must be driven by
+    what drives the plant, or it reads the saturation as a disturbance and winds up. The held value
+    the trigger compares against stays the law's own.
+    """
+    q_eta = fracpow(q, params.eta_value)
+    xn = np.linalg.norm(xt, axis=-1)
+    Sn = np.linalg.norm(out.S, axis=-1)
     xpow = np.stack((np.ones_like(xn), xn, xn**2), axis=-1)
     alpha = np.asarray(params.alpha)
+    ut = out.applied if input_applied is None else input_applied
     h = dt_s / substeps
-    xh, dh, G = memory.xh, memory.dh, memory.G
+    K, xh, dh, G = memory.K, memory.xh, memory.dh, memory.G
     for _ in range(substeps):
         dK = Sn[..., None] * xpow - alpha * K
-        dxh, ddh, dG = observer_derivatives(params, xh, dh, G, xt, applied)
+        dxh, ddh, dG = observer_derivatives(params, xh, dh, G, xt, ut)
         K, xh, dh, G = K + dK * h, xh + dxh * h, dh + ddh * h, G + dG * h
-    new = ProposedMemory(
-        integral=memory.integral + q_eta * dt_s,
-        K=K,
-        xh=xh,
-        dh=dh,
-        G=G,
-        held=applied,
-        started=np.ones_like(memory.started),
-    )
-    return StepOut(ideal, applied, event, e_norm, S, rho), new
+    return ProposedMemory(integral=memory.integral + q_eta * dt_s, K=K, xh=xh, dh=dh, G=G, held=out.applied,
+                          started=np.ones_like(memory.started))
+
+
+def step(params: ProposedParams, memory: ProposedMemory, xt: np.ndarray, q: np.ndarray,
+         dt_s: float, substeps: int = 1) -> tuple[StepOut, ProposedMemory]:
+    """One sample of the proposed law for every follower: (output at t, memory at t + dt_s).
+
+    The numerical study samples at 1 ms with one Euler step; the fleet's law ticks at 20-50 Hz and
+    sub-steps the memory at about 1 ms, because the observer's gains grow with G and explicit Euler at
+    50 ms would not follow (4)-(5).
+    """
+    out = decide(params, memory, xt, q)
+    return out, advance(params, memory, xt, q, out, dt_s, substeps=substeps)

@@ -134,10 +134,7 @@ def test_graph_error_is_a_config_error():
     ([[0, -1], [0, 0]], [1, 1], r"weights a_ij and b_i must be >= 0"),
     ([[0, 0], [0, 0]], [1, -1], r"weights a_ij and b_i must be >= 0"),
     ([[0, 0], [np.nan, 0]], [1, 1], r"every weight must be finite"),
-    pytest.param([[1, 0], [0, 0]], [1, 1], r"self-loops on followers \[1\]; the diagonal must be zero",
-                 marks=pytest.mark.xfail(strict=True, reason=(
-                     "BUG (reported): graph.py lists np.int64 values, the message reads "
-                     "'[np.int64(1)]'; fix: bad = [int(i) + 1 for i in ...]"))),
+    ([[1, 0], [0, 0]], [1, 1], r"self-loops on followers \[1\]; the diagonal must be zero"),
 ])
 def test_malformed_graphs_refused(adjacency, leader, match):
     with pytest.raises(GraphError, match=match):
