@@ -51,6 +51,12 @@ class Grids:
     pareto_eps: tuple[float, ...] = (0.05, 0.1, 0.2, 0.35, 0.5, 0.8)
 
 
+# a smoke-test size: every part, a few runs each
+QUICK = Grids(beta=(5.0, 10.0, 50.0), tau=(0.2, 0.35), d_factor=(0.5, 1.0), k1_factor=(1.5, 2.0),
+              rho_b_fraction=(0.5,), pareto_tau=(0.2, 0.35, 0.8), pareto_rho_b_fraction=(0.3, 0.5, 0.9),
+              pareto_k1_factor=(1.5,), pareto_eps=(0.35,))
+
+
 @dataclass
 class SensitivityResult:
     scenario: Scenario
@@ -524,6 +530,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO,
                         help="scenario TOML (default: missions/numerical_study.toml)")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default: a new folder under runs/)")
+    parser.add_argument("--grid", choices=("full", "quick"), default="full",
+                        help="full (the study, ~300 runs) or quick (a few runs per part, for a smoke test)")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNGs")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
@@ -536,7 +544,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     out = args.out or default_out_dir("sensitivity")
-    result = run_sensitivity(scenario, out, plots=not args.no_plots)
+    result = run_sensitivity(scenario, out, Grids() if args.grid == "full" else QUICK, plots=not args.no_plots)
     print(report(result))
     print(f"\nwritten: {out}")
     return 0
