@@ -638,6 +638,15 @@ class Px4Shim:
                 self.counters.rx_ignored += 1
         self._send_param(name)
 
+    def _on_set_mode(self, msg: Any) -> None:
+        """The deprecated SET_MODE message: PX4 turns it into DO_SET_MODE (and ACKs that command)."""
+        if not self._for_me(msg.target_system):
+            self.counters.rx_foreign += 1
+            return
+        main, sub = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
+        self._command(mavlink.MAV_CMD_DO_SET_MODE, (float(msg.base_mode), float(main), float(sub), 0.0, 0.0, 0.0, 0.0),
+                      msg.get_srcSystem(), msg.get_srcComponent())
+
     def _on_timesync(self, msg: Any) -> None:
         if msg.tc1 == 0:
             now_ns = int(self.time_s * 1e9)
@@ -825,4 +834,5 @@ _HANDLERS = {
     mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ: Px4Shim._on_param_request_read,
     mavlink.MAVLINK_MSG_ID_PARAM_SET: Px4Shim._on_param_set,
     mavlink.MAVLINK_MSG_ID_TIMESYNC: Px4Shim._on_timesync,
+    mavlink.MAVLINK_MSG_ID_SET_MODE: Px4Shim._on_set_mode,
 }

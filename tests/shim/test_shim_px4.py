@@ -396,3 +396,12 @@ def test_garbage_while_flying_keeps_hover():
         b.run(TICK_S)
     assert b.shim.mode is FlightMode.AUTO_LOITER and b.shim.armed
     np.testing.assert_allclose(b.shim.local_position_ned_m(), (0, 0, -0.5), atol=0.06)
+
+
+def test_set_mode_message_is_handled_like_do_set_mode():
+    b = Bench()
+    out = b.send(b.gcs.set_mode_encode(1, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                       FlightMode.AUTO_LAND.custom_mode))
+    (ack,) = of_type(out, "COMMAND_ACK")
+    assert ack.command == mavlink.MAV_CMD_DO_SET_MODE and ack.result == A
+    assert b.shim.mode is FlightMode.AUTO_LAND

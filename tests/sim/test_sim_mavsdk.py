@@ -139,6 +139,11 @@ async def test_mavsdk_arming_denied_while_gps_failed():
             tel, act = drone.telemetry, drone.action
             await first_item(tel.subscribe_health(), lambda h: h.is_armable, 15.0, "armable at start")
             param = ParamAsync(drone.system)
+            everything = await param.get_all_params()
+            ints = {p.name: p.value for p in everything.int_params}
+            floats = {p.name: p.value for p in everything.float_params}
+            assert ints["COM_OBL_RC_ACT"] == 5 and ints["SYS_FAILURE_EN"] == 0
+            assert floats["COM_OF_LOSS_T"] == 1.0 and floats["MIS_TAKEOFF_ALT"] == 2.5
             await param.set_param_int("SYS_FAILURE_EN", 1)
             # MAVSDK's failure plugin reads SYS_FAILURE_EN once when it is created: create it after the set
             failure = FailureAsync(drone.system)

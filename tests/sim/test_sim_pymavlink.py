@@ -78,9 +78,14 @@ def test_mavutil_second_client_alongside_mavsdk():
             echo = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=3.0,
                                    condition="PARAM_VALUE.param_id=='COM_OBL_RC_ACT'")
             assert echo is not None and int_from_float_bytes(echo.param_value) == 4
-            # set a mode (AUTO.LOITER) and arm
-            conn.mav.command_long_send(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0,
-                                       mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3, 0, 0, 0, 0)
+            # set modes by PX4 name through mavutil's own mode map (DO_SET_MODE), then arm
+            assert "LOITER" in conn.mode_mapping() and "OFFBOARD" in conn.mode_mapping()
+            conn.set_mode("LAND")
+            ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=3.0)
+            assert ack is not None and ack.command == mavlink.MAV_CMD_DO_SET_MODE and ack.result == 0
+            conn.recv_match(type="HEARTBEAT", blocking=True, timeout=3.0, condition=f"HEARTBEAT.custom_mode=={LAND}")
+            assert conn.flightmode == "LAND"
+            conn.set_mode("LOITER")
             ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=3.0)
             assert ack is not None and ack.command == mavlink.MAV_CMD_DO_SET_MODE and ack.result == 0
             conn.arducopter_arm()
@@ -89,6 +94,7 @@ def test_mavutil_second_client_alongside_mavsdk():
             hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=3.0,
                                  condition="HEARTBEAT.base_mode & 128")
             assert hb is not None and hb.custom_mode == HOLD, "heartbeat never showed armed Hold"
+            assert conn.flightmode == "LOITER" and conn.motors_armed()
         finally:
             conn.close()
 
