@@ -146,6 +146,7 @@ class Px4Shim:
         self.sysid = int(sysid)
         self.reference = reference
         self.counters = ShimCounters()
+        self.ignored_types: dict[str, int] = {}      # well-formed messages not handled, by type
         self._tx = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=COMPONENT_ID)
         self._rx = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=COMPONENT_ID)
         self._rx.robust_parsing = True
@@ -413,6 +414,7 @@ class Px4Shim:
         handler = _HANDLERS.get(mid)
         if handler is None:
             self.counters.rx_ignored += 1
+            self.ignored_types[msg.get_type()] = self.ignored_types.get(msg.get_type(), 0) + 1
             return
         handler(self, msg)
 
@@ -647,6 +649,11 @@ class Px4Shim:
         self._command(mavlink.MAV_CMD_DO_SET_MODE, (float(msg.base_mode), float(main), float(sub), 0.0, 0.0, 0.0, 0.0),
                       msg.get_srcSystem(), msg.get_srcComponent())
 
+    def _on_ping(self, msg: Any) -> None:
+        """A ping request (targets 0/0) is returned to its sender, as PX4 does; replies are ignored."""
+        if msg.target_system == 0 and msg.target_component == 0:
+            self._queue(self._tx.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
+
     def _on_timesync(self, msg: Any) -> None:
         if msg.tc1 == 0:
             now_ns = int(self.time_s * 1e9)
@@ -835,4 +842,5 @@ _HANDLERS = {
     mavlink.MAVLINK_MSG_ID_PARAM_SET: Px4Shim._on_param_set,
     mavlink.MAVLINK_MSG_ID_TIMESYNC: Px4Shim._on_timesync,
     mavlink.MAVLINK_MSG_ID_SET_MODE: Px4Shim._on_set_mode,
+    mavlink.MAVLINK_MSG_ID_PING: Px4Shim._on_ping,
 }

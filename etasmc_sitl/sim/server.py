@@ -206,6 +206,7 @@ class Simulator:
             "dropped": sum(sv.rx_link.dropped + sv.tx_link.dropped for sv in self.vehicles),
             "send_errors": sum(sv.send_errors for sv in self.vehicles),
             "failed_vehicles": {sv.instance: sv.failed for sv in self.vehicles if sv.failed is not None},
+            "ignored_types": _merge(sv.shim.ignored_types for sv in self.vehicles),
         }
 
     # ------------------------------------------------------------------ the loop
@@ -324,6 +325,14 @@ class Simulator:
             sv.sock.sendto(data, addr)
         except OSError:
             sv.send_errors += 1
+
+
+def _merge(counts) -> dict[str, int]:
+    total: dict[str, int] = {}
+    for c in counts:
+        for k, v in c.items():
+            total[k] = total.get(k, 0) + v
+    return dict(sorted(total.items()))
 
 
 def _chunks(messages: list[bytes]) -> list[bytes]:

@@ -405,3 +405,12 @@ def test_set_mode_message_is_handled_like_do_set_mode():
     (ack,) = of_type(out, "COMMAND_ACK")
     assert ack.command == mavlink.MAV_CMD_DO_SET_MODE and ack.result == A
     assert b.shim.mode is FlightMode.AUTO_LAND
+
+
+def test_ping_request_returned_and_timesync_answered():
+    b = Bench()
+    (pong,) = b.send(b.gcs.ping_encode(123456, 7, 0, 0))
+    assert (pong.time_usec, pong.seq, pong.target_system, pong.target_component) == (123456, 7, 245, 190)
+    b.run(1.0)
+    (ts,) = b.send(b.gcs.timesync_encode(0, 42))
+    assert ts.ts1 == 42 and ts.tc1 == pytest.approx(1.0e9, rel=0.02)
