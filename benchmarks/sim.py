@@ -110,8 +110,11 @@ def live_run(aircraft: str, n: int, hold_s: float) -> dict:
                         systems[await sy.get_system_id()] = sy
                     await asyncio.sleep(0.2)
 
+            keep = []        # MAVSDK plugins stop their streams when garbage-collected: hold them
+
             async def one(sy) -> None:
                 tel, act, off = TelemetryAsync(sy), ActionAsync(sy), OffboardAsync(sy)
+                keep.append((tel, act, off))
                 async for h in tel.subscribe_health():
                     if h.is_armable and h.is_home_position_ok:
                         break
