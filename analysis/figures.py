@@ -25,10 +25,15 @@ import traceback
 import warnings
 from collections.abc import Callable, Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+# matplotlib itself (~0.3 s to import) is imported on first use, inside `study_figures`, which the study calls
+# while its parquet file is being written on the other core: the import overlaps that write.
 
 log = logging.getLogger(__name__)
 
@@ -78,6 +83,8 @@ def render(jobs: list[tuple[str, Callable[[], Figure]]], out: Path, *, workers: 
     running the parent's cleanup. If it fails or overruns `timeout_s`, its figures are rendered here: the
     result never depends on the fork having worked.
     """
+    import matplotlib.backends.backend_agg  # noqa: F401  (once, before any fork: the child inherits it)
+
     out = Path(out)
     paths = [out / name for name, _ in jobs]
     mine, theirs = list(range(len(jobs))), []
@@ -137,13 +144,23 @@ def _wait_child(pid: int, timeout_s: float) -> bool:
 
 def new_figure(width_in: float, height_in: float) -> Figure:
     """A figure on its own Agg canvas (no pyplot, no global state)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
     fig = Figure(figsize=(width_in, height_in), dpi=DPI)
     FigureCanvasAgg(fig)
     return fig
 
 
 def save_png(fig: Figure, path: Path) -> None:
-    """Save at the module's dpi with light PNG compression."""
+    """Save at the module's dpi with light PNG compression. Axes left on matplotlib's automatic tick locator get
+    at most ~5 ticks: building and drawing tick artists is most of the cost of a line plot."""
+    from matplotlib.ticker import AutoLocator, MaxNLocator
+
+    for ax in fig.axes:
+        for axis, nbins in ((ax.xaxis, 6), (ax.yaxis, 4)):
+            if type(axis.get_major_locator()) is AutoLocator:
+                axis.set_major_locator(MaxNLocator(nbins=nbins, steps=[1, 2, 2.5, 5, 10]))
     fig.savefig(path, dpi=DPI, pil_kwargs=_PNG)
 
 

@@ -408,12 +408,19 @@ def report(result: SensitivityResult) -> str:
               "Smallest inter-event gap after the 2 s transient, s:", "",
               _md(bt.pivot(index="beta", columns="tau", values="min_inter_event_after_transient_s"), "{:.3f}"), ""]
     b_lo, b_hi = bt[bt["beta"] == bt["beta"].min()], bt[bt["beta"] == bt["beta"].max()]
+    row = bt[np.isclose(bt["beta"], p.beta)].sort_values("tau")
     lines += [f"Steeper tanh (beta {bt['beta'].min():g} -> {bt['beta'].max():g}) at tau = {p.tau:g}: events "
               f"{_at(b_lo, p.tau, 'total_events'):.0f} -> {_at(b_hi, p.tau, 'total_events'):.0f}, error "
-              f"{_at(b_lo, p.tau, 'mean_consensus_error_m'):.4f} -> {_at(b_hi, p.tau, 'mean_consensus_error_m'):.4f} m. "
-              "As beta grows, tanh(beta S) approaches sign(S) and the event count climbs towards the chattering "
-              "of part (d); a larger tau buys fewer events with a larger error (tau is also the constant term "
-              "of rho, (10)).", ""]
+              f"{_at(b_lo, p.tau, 'mean_consensus_error_m'):.4f} -> {_at(b_hi, p.tau, 'mean_consensus_error_m'):.4f} m: "
+              "as beta grows, tanh(beta S) approaches sign(S) and the event count climbs towards the chattering "
+              "of part (d), while the error falls.", ""]
+    if len(row) >= 2:
+        lines += [f"Larger tau at beta = {p.beta:g} (tau {row['tau'].iloc[0]:g} -> {row['tau'].iloc[-1]:g}): events "
+                  f"{_trend(row['tau'], row['total_events'], '{:.0f}')}; error "
+                  f"{_trend(row['tau'], row['mean_consensus_error_m'], '{:.4f}')}. tau is not only the trigger "
+                  "threshold: it is also the constant term of the switching gain rho (10), so a larger tau also "
+                  "means a stronger switching term, which keeps S smaller and makes the ideal control move faster "
+                  "(a plausible reading of why the event count does not simply fall with tau).", ""]
 
     # (b)
     base = a37[np.isclose(a37["k1_factor"], b37.k1_factor) & np.isclose(a37["rho_b_fraction"], b37.rho_b_fraction)]
@@ -430,6 +437,11 @@ def report(result: SensitivityResult) -> str:
               "and total events:", "",
               _md(a37[np.isclose(a37["D"], b37.disturbance_bound)].pivot(
                   index="k1_factor", columns="rho_b_fraction", values="total_events"), "{:.0f}"), ""]
+    exact = base[np.isclose(base["D_over_max_abs_d"], 1.0)]
+    if len(exact):
+        e = exact.iloc[0]
+        lines += [f"Designed with the true max |d| (D = {e['D']:.4f}, K1 = {e['K1']:.4f}, rho_b = {e['rho_b']:.4f}), "
+                  f"Alg 37 fires {int(e['total_events'])} events with error {e['mean_consensus_error_m']:.4f} m.", ""]
     small = base[base["D_over_max_abs_d"] < 1]
     if len(small) and ref is not None:
         worse = small[small["mean_consensus_error_m"] > erp]
@@ -473,8 +485,9 @@ def report(result: SensitivityResult) -> str:
               "With sign(S) the held switching term flips each time S crosses zero; once the state is on the "
               "surface that happens every few samples, |e| jumps by 2 rho > tau and an event fires: nearly every "
               "sample is an event, the 'event-triggered' law samples at the full 1 kHz (ALGORITHM.md item 7). The "
-              "error is smaller because the law is then effectively continuous. The paper's event counts need "
-              "the smooth tanh(beta S); beta is reported with every result.", ""]
+              "error is smaller: with an event at almost every sample the held control is the ideal one, and the "
+              "law runs as a continuous (1 kHz sampled) sliding-mode controller, which saves no communication. "
+              "The paper's event counts need the smooth tanh(beta S); beta is reported with every result.", ""]
     return "\n".join(lines)
 
 
@@ -499,6 +512,19 @@ def reference_pair(result: SensitivityResult) -> tuple[int, float, int, float] |
         return None
     return (int(rp["total_events"].iloc[0]), float(rp["mean_consensus_error_m"].iloc[0]),
             int(ra["total_events"].iloc[0]), float(ra["mean_consensus_error_m"].iloc[0]))
+
+
+def _trend(x: pd.Series, y: pd.Series, fmt: str) -> str:
+    """'falling (a -> b)', 'rising (a -> b)' or 'not monotone (a -> b, lowest m at tau = x)'."""
+    x, y = x.to_numpy(float), y.to_numpy(float)
+    d = np.diff(y)
+    ends = f"{fmt.format(y[0])} -> {fmt.format(y[-1])}"
+    if (d <= 0).all():
+        return f"falling ({ends})"
+    if (d >= 0).all():
+        return f"rising ({ends})"
+    k = int(np.argmin(y))
+    return f"not monotone ({ends}, lowest {fmt.format(y[k])} at tau = {x[k]:g})"
 
 
 def _at(df: pd.DataFrame, tau: float, col: str) -> float:
