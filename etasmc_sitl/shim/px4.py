@@ -83,7 +83,7 @@ DEFAULT_STREAM_RATES_HZ: dict[int, float] = {
     mavlink.MAVLINK_MSG_ID_ALTITUDE: 0.0,
     mavlink.MAVLINK_MSG_ID_ODOMETRY: 0.0,
     mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 0.0,
-    mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: 0.0,
+    mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
 }
 HEARTBEAT_RATE_HZ = 1.0
 HEARTBEAT_MAX_WALL_GAP_S = 1.0
@@ -139,6 +139,7 @@ class Px4Shim:
         world_offset_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
         params: dict[str, float] | None = None,
         stream_rates_hz: dict[int, float] | None = None,
+        epoch_s: float = 1_767_225_600.0,
     ) -> None:
         if not (1 <= int(sysid) <= 254):
             raise ConfigError(f"sysid must be in 1..254, got {sysid!r}")
@@ -171,6 +172,7 @@ class Px4Shim:
         self._origin_plant_ned_m = st0.pos_ned_m          # local (0,0,0) in plant coordinates
         self._world_offset = tuple(float(v) for v in world_offset_ned_m)
         self._t0_s = st0.time_s
+        self._epoch_us = int(epoch_s * 1e6)
 
         self.mode = FlightMode.AUTO_LOITER
         self._failed: set[Sensor] = set()
@@ -784,14 +786,18 @@ class Px4Shim:
             self._queue(tx.altitude_encode(usec, alt, alt, -self.local_position_ned_m(st)[2], h, math.nan, h))
             return
         if msg_id == mavlink.MAVLINK_MSG_ID_ODOMETRY:
+            # as PX4: pose in the local NED frame, velocity in the body FRD frame
             p, q, v, r = self.local_position_ned_m(st), st.quat_wxyz, st.vel_ned_m_s, st.rates_frd_rad_s
+            vb = _ned_to_body(q, v)
             nan21 = [math.nan] * 21
-            self._queue(tx.odometry_encode(usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_NED,
-                                           p[0], p[1], p[2], q, v[0], v[1], v[2], r[0], r[1], r[2],
+            self._queue(tx.odometry_encode(usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
+                                           p[0], p[1], p[2], q, vb[0], vb[1], vb[2], r[0], r[1], r[2],
                                            nan21, nan21, 0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100))
             return
         if msg_id == mavlink.MAVLINK_MSG_ID_SYSTEM_TIME:
-            self._queue(tx.system_time_encode(0, boot_ms))
+            # the vehicle's clock as UNIX time (it runs at the speed factor, as PX4 SITL's does)
+            unix_us = self._epoch_us + usec
+            self._queue(tx.system_time_encode(unix_us, boot_ms))
             return
         if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             caps = (mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
@@ -821,6 +827,17 @@ def _vehicle_param_spec(name: str, value: float) -> ParamSpec:
     ptype = ParamType.INT32 if getattr(spec, "is_int", False) else ParamType.REAL32
     lo, hi = float(getattr(spec, "min", -math.inf)), float(getattr(spec, "max", math.inf))
     return ParamSpec(name, ptype, min(max(float(value), lo), hi), lo, hi, getattr(spec, "description", ""))
+
+
+def _ned_to_body(q: tuple[float, float, float, float], v: tuple[float, float, float]) -> tuple[float, float, float]:
+    """Rotate a NED vector into the body frame of attitude quaternion q (w, x, y, z; body -> NED)."""
+    w, x, y, z = q
+    # R^T v with R the body->NED rotation matrix of q
+    r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+    r10, r11, r12 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+    r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+    return (r00 * v[0] + r10 * v[1] + r20 * v[2], r01 * v[0] + r11 * v[1] + r21 * v[2],
+            r02 * v[0] + r12 * v[1] + r22 * v[2])
 
 
 def _i16(x: float) -> int:

@@ -136,12 +136,14 @@ class Simulator:
         reference: GeoReference = spawn.reference
         self._selector = selectors.DefaultSelector()
         now = self.clock()
+        epoch_s = time.time()        # one UNIX epoch for every vehicle clock (SYSTEM_TIME)
         for i in range(o.vehicles):
             point = spawn.vehicle[i]
             vehicle = build_vehicle(o, i, point, wind)
             st0 = vehicle.state()
             world_offset = tuple(s - p for s, p in zip(point.ned_m, st0.pos_ned_m))
-            shim = Px4Shim(vehicle, sysid=i + 1, reference=reference, world_offset_ned_m=world_offset)
+            shim = Px4Shim(vehicle, sysid=i + 1, reference=reference, world_offset_ned_m=world_offset,
+                           epoch_s=epoch_s)
             sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             try:
                 sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)

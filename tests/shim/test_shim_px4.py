@@ -414,3 +414,20 @@ def test_ping_request_returned_and_timesync_answered():
     b.run(1.0)
     (ts,) = b.send(b.gcs.timesync_encode(0, 42))
     assert ts.ts1 == 42 and ts.tc1 == pytest.approx(1.0e9, rel=0.02)
+
+
+def test_system_time_is_the_vehicle_clock_and_odometry_is_px4_shaped():
+    b = Bench()
+    b.arm_and_hover()
+    b.velocity(0, 0, 0)
+    b.set_mode(FlightMode.OFFBOARD)
+    b.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ODOMETRY, 1e5)
+    out = b.run(2.0, every_tick=lambda: b.velocity(1.0, 0.0, 0.0))
+    t = of_type(out, "SYSTEM_TIME")
+    assert len(t) == 2
+    assert (t[1].time_unix_usec - t[0].time_unix_usec) == (t[1].time_boot_ms - t[0].time_boot_ms) * 1000
+    odo = of_type(out, "ODOMETRY")[-1]
+    assert (odo.frame_id, odo.child_frame_id) == (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD)
+    yaw = b.vehicle.state().yaw_rad
+    # 1 m/s north seen from a body at heading `yaw`: forward cos(yaw), right -sin(yaw)
+    np.testing.assert_allclose((odo.vx, odo.vy), (math.cos(yaw), -math.sin(yaw)), atol=0.05)
