@@ -159,3 +159,40 @@ async def test_mavsdk_arming_denied_while_gps_failed():
             await act.arm()
             await first_item(tel.subscribe_armed(), bool, 5.0, "armed")
             await act.disarm()
+
+
+@pytest.mark.slow
+@pytest.mark.asyncio
+async def test_mavsdk_25_qav250_offboard_hover_from_one_program():
+    """The benchmark's goal size, functionally: 25 JSBSim vehicles, one MAVSDK, all into offboard and
+    held there for 10 s of vehicle time without a failsafe."""
+    from mavsdk.asyncio import Mavsdk
+    from mavsdk.asyncio.plugins.offboard import VelocityNedYaw
+    from mavsdk.asyncio.plugins.telemetry import FlightMode
+
+    n = 25
+    with running_sim(n, aircraft="qav250") as sim:
+        async with Mavsdk(mavsdk_config()) as mavsdk:
+            drones = await connect_drones(mavsdk, [sim.port(i) for i in range(n)], timeout_s=60.0)
+
+            async def up(d: Drone) -> None:
+                await first_item(d.telemetry.subscribe_health(), lambda h: h.is_armable and h.is_home_position_ok,
+                                 60.0, f"sysid {d.sysid} healthy")
+                await retrying(lambda: d.action.set_takeoff_altitude(0.5), "set_takeoff_altitude")
+                await retrying(d.action.arm, "arm")
+                await retrying(d.action.takeoff, "takeoff")
+                await first_item(d.telemetry.subscribe_position_velocity_ned(), lambda p: p.position.down_m < -0.44,
+                                 60.0, f"sysid {d.sysid} at 0.5 m")
+                await d.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+                await retrying(d.offboard.start, "offboard start")
+                await first_item(d.telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.OFFBOARD, 10.0,
+                                 f"sysid {d.sysid} OFFBOARD")
+
+            async with asyncio.TaskGroup() as tg:
+                for d in drones.values():
+                    tg.create_task(up(d))
+            await asyncio.sleep(10.0)
+            for d in drones.values():
+                assert await first_item(d.telemetry.subscribe_flight_mode(), lambda m: True, 5.0, "mode") \
+                    == FlightMode.OFFBOARD, f"sysid {d.sysid} left OFFBOARD"
+            assert sim.proc.poll() is None
