@@ -542,7 +542,11 @@ def _md(df: pd.DataFrame, fmt: str) -> str:
         if isinstance(v, (bool, np.bool_)):
             return "yes" if v else "no"
         if isinstance(v, (int, float, np.integer, np.floating)):
-            return "" if pd.isna(v) else (f"{v:g}" if k < n_index else fmt.format(v))
+            if pd.isna(v):
+                return ""
+            if k < n_index:
+                return f"{v:g}"
+            return f"{v:.0f}" if (float(v).is_integer() or abs(v) >= 1000) and abs(v) < 1e12 else fmt.format(v)
         return str(v)
 
     rows = [" | ".join(cell(v, k) for k, v in enumerate(r)) for r in df.itertuples(index=False)]
