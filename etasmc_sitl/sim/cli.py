@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 from etasmc_sitl.errors import ConfigError
+from etasmc_sitl.shim.geo import GeoReference
 from etasmc_sitl.sim.config import AIRCRAFT, SimOptions
 
 
@@ -25,6 +26,18 @@ def _speed(text: str) -> float:
         return float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"speed must be a number > 0 or 'max', got {text!r}") from None
+
+
+def _home(text: str) -> GeoReference:
+    parts = text.split(",")
+    try:
+        if len(parts) != 3:
+            raise ValueError
+        lat, lon, alt = (float(p) for p in parts)
+        return GeoReference(lat, lon, alt)
+    except (ValueError, ConfigError) as exc:
+        raise argparse.ArgumentTypeError(f"--home wants LAT,LON,ALT (degrees, degrees, metres AMSL), got {text!r}"
+                                         f"{': ' + str(exc) if str(exc) else ''}") from None
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -44,6 +57,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--vehicle-port-base", type=int, default=None,
                    help="instance i binds this+i (default BASE+40, PX4's 14580)")
     p.add_argument("--host", default="127.0.0.1", help="address to bind and send to (default 127.0.0.1)")
+    p.add_argument("--home", type=_home, default=None, metavar="LAT,LON,ALT",
+                   help="where the spawn frame's origin is (default: spawn file's [reference], else PX4's Zurich home)")
     p.add_argument("--seed", type=int, default=0, help="seed of link impairment and plant noise")
     p.add_argument("--duration", type=float, default=None, metavar="T",
                    help="stop after T seconds of vehicle time (default: run until signalled)")
@@ -55,7 +70,7 @@ def options_from_args(args: argparse.Namespace) -> SimOptions:
         vehicles=args.vehicles, aircraft=args.aircraft, wind=args.wind, spawn=args.spawn, speed=args.speed,
         loss=args.loss, latency_ms=args.latency_ms, jitter_ms=args.jitter_ms, base_port=args.base_port,
         gcs_port=args.gcs_port, vehicle_port_base=args.vehicle_port_base, host=args.host, seed=args.seed,
-        duration_s=args.duration,
+        duration_s=args.duration, home=args.home,
     )
 
 

@@ -115,6 +115,7 @@ class SimOptions:
     seed: int = 0
     tick_s: float = 0.01               # commander / telemetry tick, vehicle time
     duration_s: float | None = None    # stop after this much vehicle time (None: run until signalled)
+    home: GeoReference | None = None   # overrides the spawn file's [reference] (default PX4's Zurich)
 
     def __post_init__(self) -> None:
         if isinstance(self.vehicles, bool) or not isinstance(self.vehicles, int) or not (1 <= self.vehicles <= MAX_VEHICLES):
@@ -156,8 +157,11 @@ class SimOptions:
 
     def spawn_file(self) -> SpawnFile:
         if self.spawn is None:
-            return default_spawn(self.vehicles)
-        sf = load_spawn(self.spawn)
-        if len(sf.vehicle) < self.vehicles:
-            raise ConfigError(f"{self.spawn}: lists {len(sf.vehicle)} vehicle(s), --vehicles asks for {self.vehicles}")
+            sf = default_spawn(self.vehicles)
+        else:
+            sf = load_spawn(self.spawn)
+            if len(sf.vehicle) < self.vehicles:
+                raise ConfigError(f"{self.spawn}: lists {len(sf.vehicle)} vehicle(s), --vehicles asks for {self.vehicles}")
+        if self.home is not None:
+            sf = SpawnFile(vehicle=sf.vehicle, reference=self.home)
         return sf

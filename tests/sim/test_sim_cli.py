@@ -55,6 +55,16 @@ def test_spawn_file_paper_frame_to_ned(tmp_path):
     assert sp.yaw_rad == pytest.approx(math.pi / 2)
 
 
+def test_home_option_overrides_reference():
+    from etasmc_sitl.shim.geo import GeoReference
+
+    sf = SimOptions(vehicles=1, home=GeoReference(10.0, 20.0, 30.0)).spawn_file()
+    assert sf.reference == GeoReference(10.0, 20.0, 30.0)
+    with pytest.raises(SystemExit) as exc:          # argparse's own exit code for a bad value is 2 too
+        main(["sim", "--home", "95,0,0"])
+    assert exc.value.code == 2
+
+
 def test_impairment_seeded_lossy_and_order_preserving():
     a, b = Impairment(0.2, 0.05, 0.02, seed=5), Impairment(0.2, 0.05, 0.02, seed=5)
     ta = [a.release_time(i * 0.001) for i in range(5000)]
