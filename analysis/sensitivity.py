@@ -472,9 +472,12 @@ def report(result: SensitivityResult) -> str:
     cols = [c for c in eq.columns if c.startswith("alg37_error_m_k1_")]
     if cols:
         both = eq.dropna(subset=cols, how="all")
-        better = int((both["proposed_error_m"].to_numpy()[:, None] < both[cols].to_numpy()).all(axis=1).sum())
-        lines += [f"At equal events, the proposed law has the lower error at {better} of {len(both)} of its "
-                  "operating points that Alg 37's curves reach.", ""]
+        best = np.nanmin(both[cols].to_numpy(), axis=1)          # the better Alg 37 curve at that event count
+        better = both["proposed_error_m"].to_numpy() < best
+        lines += [f"At equal events, the proposed law has a lower error than the better Alg 37 curve at "
+                  f"{int(better.sum())} of the {len(both)} of its operating points that Alg 37's curves reach"
+                  + (f" (tau = {', '.join(f'{t:g}' for t in both['tau'][better])})" if better.any() else "") + ".",
+                  ""]
 
     # (d)
     lines += ["## (d) Pure sign(): chattering", "",
