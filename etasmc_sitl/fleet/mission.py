@@ -44,6 +44,7 @@ class SequenceSpec:
     leader_start: list[float] = field(default_factory=lambda: [-2.5, 0.0, 0.5])
     leader_end: list[float] = field(default_factory=lambda: [1.5, 0.0, 0.5])
     leader_speed_m_s: float = 2.0
+    leader_accel_m_s2: float = 1.0      # the leader's speed ramps up and down at this rate (a real path has one)
     hover_s: float = 6.0
 
     def __post_init__(self) -> None:
@@ -52,13 +53,22 @@ class SequenceSpec:
         a = array("leader_start", self.leader_start, (3,))
         b = array("leader_end", self.leader_end, (3,))
         positive("leader_speed_m_s", self.leader_speed_m_s)
+        positive("leader_accel_m_s2", self.leader_accel_m_s2)
         positive("hover_s", self.hover_s, allow_zero=True)
         if a[2] <= 0 or b[2] <= 0:
             raise ConfigError(f"leader_start / leader_end: heights {a[2]}, {b[2]} must be > 0 (z is up)")
 
     @property
+    def move_distance_m(self) -> float:
+        return float(np.linalg.norm(np.subtract(self.leader_end, self.leader_start)))
+
+    @property
     def move_s(self) -> float:
-        return float(np.linalg.norm(np.subtract(self.leader_end, self.leader_start))) / self.leader_speed_m_s
+        """Duration of the move: a trapezoidal speed profile (triangular when the distance is short)."""
+        d, v, a = self.move_distance_m, self.leader_speed_m_s, self.leader_accel_m_s2
+        if d <= v * v / a:
+            return 2.0 * float(np.sqrt(d / a))
+        return d / v + v / a
 
     @property
     def law_duration_s(self) -> float:

@@ -159,11 +159,9 @@ class Flight:
 
     # ------------------------------------------------------------------ the law
     async def law_task(self, i: int, law: FollowerLaw) -> None:
-        from mavsdk.plugins.offboard import VelocityNedYaw
-
         v = self.links[i]
         period = 1.0 / self.m.law.rate_hz
-        t0 = v.latest.time_s
+        t0 = v.latest.pos_time_s
         self.t0_vehicle[i] = t0
         k = 0
         last_t = t0
@@ -172,7 +170,9 @@ class Flight:
             # the next tick, and strictly newer telemetry than the last one (no tick twice on one sample)
             t_target = max(t0 + k * period, last_t + 0.5 * period) if k else t0
             await vh.wait_vehicle_time(v, t_target, self.wall(sm.vehicle_timeout_s))
-            now_v = v.latest.time_s
+            now_v = v.latest.pos_time_s
+            tick_wall = time.monotonic()
+            data_age_wall = tick_wall - v.latest.wall_s
             t_m = now_v - t0
             if t_m > self.leader.duration_s:
                 return
@@ -193,15 +193,15 @@ class Flight:
             cmd = tick.cmd
             cmd_ned = paper_to_ned(cmd)
             if tick.event:
-                await vh.bounded(v.offboard.set_velocity_ned(VelocityNedYaw(*map(float, cmd_ned), 0.0)), 2.0,
-                                 f"vehicle {v.sysid}: velocity setpoint")
-                v.setpoint_calls += 1
+                await vh.bounded(vh.send_velocity_ned(v, *cmd_ned), 2.0, f"vehicle {v.sysid}: velocity setpoint")
                 self.events[i] += 1
                 self.rec.event({"algorithm": self.algorithm, "follower": i + 1, "t_s": t_m, "vehicle_time_s": now_v,
                                 "cmd_vx": cmd[0], "cmd_vy": cmd[1], "cmd_vz": cmd[2], "cmd_north_m_s": cmd_ned[0],
                                 "cmd_east_m_s": cmd_ned[1], "cmd_down_m_s": cmd_ned[2]})
+            latency_wall = time.monotonic() - tick_wall + data_age_wall
             vel = ned_to_paper(v.latest.vel_ned_m_s)
-            self.rec.tick(_row(self.algorithm, i + 1, t_m, now_v, pos[i], vel, x0, u0, xt[i], tick, cmd, stale))
+            self.rec.tick(_row(self.algorithm, i + 1, t_m, now_v, pos[i], vel, x0, u0, xt[i], tick, cmd, stale,
+                               latency_wall))
             k = max(k + 1, int(math.floor((now_v - t0) / period)) + 1)   # skip ticks missed under load
 
     def _stale_neighbours(self, i: int) -> dict[int, float]:
@@ -291,7 +291,7 @@ class Flight:
         return out
 
 
-def _row(alg, f, t_m, now_v, pos, vel, x0, u0, xt, tick, cmd, stale) -> dict:
+def _row(alg, f, t_m, now_v, pos, vel, x0, u0, xt, tick, cmd, stale, latency_wall) -> dict:
     r = {"algorithm": alg, "follower": f, "t_s": float(t_m), "vehicle_time_s": float(now_v)}
     for name, vec in (("", pos), ("v", vel), ("leader_", x0), ("leader_v", u0), ("xt_", xt), ("S_", tick.S),
                       ("K", tick.K), ("dh_", tick.dh), ("q_", tick.q), ("ideal_", tick.ideal),
@@ -303,6 +303,7 @@ def _row(alg, f, t_m, now_v, pos, vel, x0, u0, xt, tick, cmd, stale) -> dict:
     r["event"] = tick.event
     r["e_norm"] = tick.e_norm
     r["stale_neighbours"] = len(stale)
+    r["ground_latency_wall_s"] = float(latency_wall)   # position arrival -> setpoint handed to MAVSDK
     return r
 
 

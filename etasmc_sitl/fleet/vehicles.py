@@ -40,7 +40,7 @@ class Latest:
     home_local_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)   # home in this vehicle's local frame
     health_ok: bool = False
     health_detail: str = "no health report yet"
-    clock: asyncio.Event = field(default_factory=asyncio.Event)   # set on every vehicle-clock update
+    clock: asyncio.Event = field(default_factory=asyncio.Event)   # set on every position update
 
 
 @dataclass
@@ -118,11 +118,11 @@ async def pump(v: VehicleLink, which: str) -> None:
             lt.vel_ned_m_s = np.array((vel.north_m_s, vel.east_m_s, vel.down_m_s))
             lt.pos_time_s = lt.time_s
             lt.wall_s = time.monotonic()
+            lt.clock.set()   # the law ticks on fresh positions (stamped with the vehicle clock)
     elif which == "clock":
         async for att in t.subscribe_attitude_euler():
             if att.timestamp_us:
                 lt.time_s = att.timestamp_us * 1e-6
-                lt.clock.set()
     elif which == "armed":
         async for armed in t.subscribe_armed():
             lt.armed = bool(armed)
@@ -150,6 +150,27 @@ async def pump(v: VehicleLink, which: str) -> None:
 PUMPS = ("position", "clock", "armed", "in_air", "mode", "home", "health")
 
 
+async def send_velocity_ned(v: VehicleLink, north_m_s: float, east_m_s: float, down_m_s: float,
+                            yaw_deg: float = 0.0) -> None:
+    """One offboard velocity setpoint (MAVSDK then repeats it at 20 Hz until the next).
+
+    MAVSDK's asyncio wrapper runs every call in the default thread pool. For this one, a non-blocking
+    C call that queues one message, the hop costs about 2 ms of wall time per event, which a simulator
+    running S times faster turns into 2S ms of vehicle-time latency in the loop. So the wrapper's own
+    plugin is called directly (same plugin instance: no second setpoint stream), falling back to the
+    awaited call when a MAVSDK version lacks it.
+    """
+    from mavsdk.plugins.offboard import VelocityNedYaw
+
+    sp = VelocityNedYaw(float(north_m_s), float(east_m_s), float(down_m_s), float(yaw_deg))
+    plugin = getattr(v.offboard, "_plugin", None)
+    if plugin is not None and hasattr(plugin, "set_velocity_ned"):
+        plugin.set_velocity_ned(sp)
+    else:
+        await v.offboard.set_velocity_ned(sp)
+    v.setpoint_calls += 1
+
+
 async def wait_until(predicate, timeout_s: float, what: str, poll_s: float = 0.02) -> None:
     """Poll `predicate()` (reads latest-value holders) until true, or LinkError naming `what`."""
     try:
@@ -161,11 +182,11 @@ async def wait_until(predicate, timeout_s: float, what: str, poll_s: float = 0.0
 
 
 async def wait_vehicle_time(v: VehicleLink, t_s: float, timeout_s: float) -> None:
-    """Until the vehicle clock reaches t_s (or LinkError after timeout_s wall seconds)."""
+    """Until a position stamped at vehicle time >= t_s has arrived (or LinkError after timeout_s wall s)."""
     lt = v.latest
     try:
         async with asyncio.timeout(timeout_s):
-            while lt.time_s is None or lt.time_s < t_s:
+            while lt.pos_time_s is None or lt.pos_time_s < t_s:
                 lt.clock.clear()
                 await lt.clock.wait()
     except TimeoutError:

@@ -1,0 +1,126 @@
+"""Design step for the flight experiment: choose the proposed law's free parameters on the WINDLESS
+mission, the way Algorithm 37 is designed from the windless disturbance bound.
+
+The paper's experiment gains were tuned on its vehicles; ours is the JSBSim QAV250 with a PX4-style
+velocity loop (90 % rise in 0.66 s). The paper leaves beta (tanh slope) open and its observer gains,
+flown on our vehicle's lag, make the observer read the lag as a disturbance and go unstable. This
+script flies the windless mission on the plant directly (JSBSim vehicles, the fleet's law code, the
+mission's sequence; no MAVLink: a design loop, not the experiment), over a grid of beta and a common
+scale s of the paper's observer gains c1..c4 = (0.1, 0.1, 0.3, 0.3) (condition (6) holds for every s <= 1 when it holds at s = 1),
+and reports the mean consensus error of the proposed law alone. Nothing of Alg 37 enters the choice.
+
+Run: .venv/bin/python missions/tune_proposed.py [--mission missions/paper_experiment_nowind.toml]
+         [--out runs/tune] [--betas 1,2,3,5,10] [--scales 1,0.3,0.1,0.03] [--delay-ticks 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import itertools
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from etasmc_sitl.fleet.law import FollowerLaw  # noqa: E402
+from etasmc_sitl.fleet.leader import VirtualLeader  # noqa: E402
+from etasmc_sitl.fleet.mission import Mission, load_mission  # noqa: E402
+from etasmc_sitl.frames import ned_to_paper, paper_to_ned  # noqa: E402
+from etasmc_sitl.plant import make_vehicle  # noqa: E402
+from etasmc_sitl.plant.interface import Guidance, Setpoint  # noqa: E402
+
+PAPER_OBSERVER_GAINS = (0.1, 0.1, 0.3, 0.3)   # c1..c4 of the paper's flight experiment
+
+
+def fly_direct(mission: Mission, algorithm: str, *, settle_s: float = 8.0, delay_ticks: int = 0) -> dict:
+    """The mission's law phase on JSBSim vehicles driven directly at the law's rate (no MAVLink); each
+    command reaches its vehicle `delay_ticks` law periods after the sample it was computed from (the
+    link's latency the design must tolerate)."""
+    dt = 1.0 / mission.law.rate_hz
+    spawn = mission.sim.spawn or [[2.0 * i, 0.0] for i in range(mission.n_followers)]
+    vehicles = [make_vehicle(mission.sim.aircraft, spawn_ned_m=tuple(map(float, paper_to_ned([x, y, 0.0]))))
+                for x, y in spawn]
+    try:
+        for v in vehicles:
+            v.arm()
+            v.set_guidance(Guidance.TAKEOFF, takeoff_alt_m=mission.sequence.takeoff_alt_m)
+        for v in vehicles:
+            v.advance(settle_s)
+        for v in vehicles:
+            v.set_setpoint(Setpoint(vel_ned_m_s=(0.0, 0.0, 0.0), yaw_rad=0.0))
+            v.set_guidance(Guidance.OFFBOARD)
+        laws = [FollowerLaw(algorithm, mission.params(algorithm), mission.graph.graph, i)
+                for i in range(mission.n_followers)]
+        leader = VirtualLeader(mission.sequence)
+        delta = np.asarray(mission.formation.delta, float)
+        errors, events, t = [], 0, 0.0
+        pending: list[tuple[int, int, np.ndarray]] = []
+        k = 0
+        while t <= leader.duration_s:
+            x0, u0 = leader.state(t)
+            pos = np.stack([ned_to_paper(np.asarray(v.state().pos_ned_m)) for v in vehicles])
+            xt = pos - x0 + delta
+            for i, law in enumerate(laws):
+                tick = law.tick(xt, dt, u0, mission.safety.max_speed_m_s)
+                if tick.event:
+                    events += 1
+                    pending.append((k + delay_ticks, i, tick.cmd))
+            for due, i, cmd in [p for p in pending if p[0] <= k]:
+                vehicles[i].set_setpoint(Setpoint(vel_ned_m_s=tuple(map(float, paper_to_ned(cmd))), yaw_rad=0.0))
+            pending = [p for p in pending if p[0] > k]
+            k += 1
+            errors.append(np.linalg.norm(xt, axis=1))
+            for v in vehicles:
+                v.advance(dt)
+            t += dt
+        e = np.asarray(errors)
+        return {"mean_consensus_error_m": float(e.mean()), "max_consensus_error_m": float(e.max()),
+                "worst_follower_mean_error_m": float(e.mean(axis=0).max()), "events": events}
+    finally:
+        for v in vehicles:
+            close = getattr(v, "close", None)
+            if close:
+                close()
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--mission", type=Path, default=ROOT / "missions" / "paper_experiment_nowind.toml")
+    ap.add_argument("--out", type=Path, default=ROOT / "runs" / "tune")
+    ap.add_argument("--betas", default="1,2,3,5,10")
+    ap.add_argument("--scales", default="1,0.3,0.1,0.03")
+    ap.add_argument("--delay-ticks", type=int, default=2,
+                    help="command latency in law periods the design must tolerate (default 2 = 40 ms at 50 Hz)")
+    args = ap.parse_args()
+    base = load_mission(args.mission)
+    p = base.proposed
+    rows = []
+    for beta, s in itertools.product([float(b) for b in args.betas.split(",")],
+                                     [float(x) for x in args.scales.split(",")]):
+        c1, c2, c3, c4 = (s * c for c in PAPER_OBSERVER_GAINS)
+        q = dataclasses.replace(p, beta=beta, c1=c1, c2=c2, c3=c3, c4=c4)
+        r = fly_direct(dataclasses.replace(base, proposed=q), "proposed", delay_ticks=args.delay_ticks)
+        rows.append({"beta": beta, "observer_scale": s, "c1": q.c1, "c2": q.c2, "c3": q.c3, "c4": q.c4,
+                     "delay_ticks": args.delay_ticks, **r})
+        print(f"beta {beta:5g}  observer scale {s:4g}:  mean |xt| {r['mean_consensus_error_m']:.3f} m  "
+              f"max {r['max_consensus_error_m']:.2f} m  events {r['events']}", flush=True)
+    df = pd.DataFrame(rows).sort_values("mean_consensus_error_m")
+    args.out.mkdir(parents=True, exist_ok=True)
+    df.to_csv(args.out / "tune_proposed.csv", index=False)
+    # the rule: the smallest windless error, keeping as much of the paper's observer as costs at most
+    # 10 % more error (the observer is the law's answer to the unknown wind; a design that switched it
+    # off to win in calm air would throw that away)
+    ok = df[df["mean_consensus_error_m"] <= 1.10 * df["mean_consensus_error_m"].min()]
+    best = ok.sort_values(["observer_scale", "mean_consensus_error_m"], ascending=[False, True]).iloc[0]
+    print(f"\nchosen on the windless mission: beta = {best.beta:g}, observer scale = {best.observer_scale:g} "
+          f"(c1..c4 = {best.c1:.3g}, {best.c2:.3g}, {best.c3:.3g}, {best.c4:.3g}); written {args.out / 'tune_proposed.csv'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
