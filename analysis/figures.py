@@ -4,9 +4,9 @@
 parquet file is written on the other core, so it is built for speed:
 - no pyplot: every figure is a `matplotlib.figure.Figure` on its own `FigureCanvasAgg` (no global state, safe
   beside other threads), small dpi, light PNG compression;
-- continuous signals are drawn from every `DECIMATE`-th sample (20 ms at 1 ms sampling, about two points per pixel column), plus the event samples
-  and the samples right after them where a signal jumps at events (the measurement error), so the sawtooth of
-  |e| keeps its exact peaks and resets;
+- continuous signals are drawn from every `DECIMATE`-th sample (20 ms at 1 ms sampling, about two points per
+  pixel column); where a signal jumps at events (the measurement error) also from the event samples and the
+  samples either side, so the sawtooth of |e| keeps its exact peaks and resets;
 - held (ZOH) signals are drawn exactly, as steps (`drawstyle="steps-post"`) through the event samples only;
 - event markers are exact (every event of every follower).
 
@@ -20,6 +20,7 @@ from __future__ import annotations
 import logging
 import os
 import signal
+import sys
 import time
 import traceback
 import warnings
@@ -78,7 +79,7 @@ def render(jobs: list[tuple[str, Callable[[], Figure]]], out: Path, *, workers: 
 
     matplotlib holds the GIL while it draws, so threads do not help; with workers = 2 (and `os.fork`
     available) every other job is rendered by a forked child, the rest here, which halves the wall time on
-    two cores (~1 s of drawing for the study's 7 figures). The child only builds and saves figures (it reads
+    two cores (~0.85 s of CPU for the study's 7 figures). The child only builds and saves figures (it reads
     the parent's arrays through copy-on-write memory, nothing is pickled) and leaves by `os._exit`, never
     running the parent's cleanup. If it fails or overruns `timeout_s`, its figures are rendered here: the
     result never depends on the fork having worked.
@@ -100,16 +101,20 @@ def render(jobs: list[tuple[str, Callable[[], Figure]]], out: Path, *, workers: 
                 code = 0
             except BaseException:  # report, then leave without unwinding into the parent's code
                 traceback.print_exc()
+                sys.stderr.flush()
             finally:
                 os._exit(code)
-    for k in mine:
-        save_png(jobs[k][1](), paths[k])
-    if pid:
-        if not _wait_child(pid, timeout_s):
-            log.warning("figure child process %d failed or timed out; rendering its %d figures here", pid,
-                        len(theirs))
-            for k in theirs:
-                save_png(jobs[k][1](), paths[k])
+    child_ok = True
+    try:
+        for k in mine:
+            save_png(jobs[k][1](), paths[k])
+    finally:  # never leave the child behind, even when a figure of ours fails
+        if pid:
+            child_ok = _wait_child(pid, timeout_s)
+    if not child_ok:
+        log.warning("figure child process %d failed or timed out; rendering its %d figures here", pid, len(theirs))
+        for k in theirs:
+            save_png(jobs[k][1](), paths[k])
     return paths
 
 
