@@ -209,14 +209,17 @@ class Px4Shim:
 
     def set_param(self, name: str, value: float) -> float:
         """Set a parameter (the vehicle's own ones are written through); returns the stored value."""
+        previous = self.params.get(name)
         stored = self.params.set(name, value)
         if name in self._vehicle_param_names:
             setter = getattr(self.vehicle, "set_param", None)
             if setter is not None:
                 try:
                     setter(name, stored)
-                except EtasmcError as exc:
+                except EtasmcError as exc:   # the plant's limits win: keep (and echo) the old value
                     _log.warning("vehicle refused %s=%s: %s", name, stored, exc)
+                    self._statustext(mavlink.MAV_SEVERITY_WARNING, f"{name}: value refused")
+                    return self.params.set(name, previous)
         return stored
 
     def inject_failure(self, sensor: Sensor, *, failed: bool = True) -> None:

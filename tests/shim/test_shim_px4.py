@@ -431,3 +431,9 @@ def test_system_time_is_the_vehicle_clock_and_odometry_is_px4_shaped():
     yaw = b.vehicle.state().yaw_rad
     # 1 m/s north seen from a body at heading `yaw`: forward cos(yaw), right -sin(yaw)
     np.testing.assert_allclose((odo.vx, odo.vy), (math.cos(yaw), -math.sin(yaw)), atol=0.05)
+
+
+def test_param_the_plant_refuses_keeps_its_old_value():
+    b = Bench()
+    (v,) = of_type(b.set_param("MPC_XY_VEL_MAX", -3.0), "PARAM_VALUE")   # the kinematic plant wants > 0
+    assert v.param_value == 12.0 and b.vehicle.params["MPC_XY_VEL_MAX"] == 12.0
