@@ -1,0 +1,379 @@
+"""Report of a Monte Carlo sweep (`etasmc-sitl sweep`): distributions, head-to-head shares, parameter effects.
+
+    python -m analysis.sweep_report RUN_DIR [--out DIR]      (default DIR: RUN_DIR/report)
+
+Per scenario and algorithm, two numbers: events per follower (the scenario's events summed over its followers,
+divided by N, so that follower counts compare) and the mean consensus error (the mean over followers of the
+time mean of |xt_i|, Table 1's measure). From them:
+- distribution.csv: per algorithm, 5 %, median and 95 % (and mean) of both;
+- head_to_head.csv: the share of scenarios in which the proposed law beats each baseline on events, on error,
+  and on both (the paper's claim), with the share in which the whole paper ordering holds;
+- parameter_effects.csv: the same medians and shares per value (or quantile bin) of each varied parameter;
+- distributions.png (violin + box per algorithm), parameter_effects.png (one column per varied parameter),
+  report.md (the numbers and the answer they give; nothing is tuned to make one law win).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+log = logging.getLogger(__name__)
+
+METRICS = {"events_per_follower": "events per follower", "mean_consensus_error_m": "mean consensus error (m)"}
+LABELS = {"proposed": "proposed", "alg37": "Alg 37", "alg27": "Alg 27"}
+COLORS = {"proposed": "tab:red", "alg37": "tab:blue", "alg27": "tab:green"}
+# The row columns that may be varied, in the order they are reported; derived columns (K1, rho_b, seed) are not.
+PARAMETERS = ("n_followers", "edges", "leader_links", "extra_edges", "initial_distance_m", "tau", "beta",
+              "amplitude", "w1_rad_s", "w2_rad_s", "alg37_D_factor", "alg37_D", "alg37_k1_factor",
+              "alg37_rho_b_fraction", "alg27_eps")
+PARAM_LABELS = {"n_followers": "followers N", "edges": "graph edges", "leader_links": "followers hearing the leader",
+                "extra_edges": "extra edges (beyond the tree)", "initial_distance_m": "mean initial distance (m)",
+                "alg37_D_factor": "Alg 37's D / true max |d|", "alg37_D": "Alg 37's D",
+                "alg37_k1_factor": "Alg 37's K1 / D", "alg37_rho_b_fraction": "Alg 37's rho_b / (K1 - D)",
+                "alg27_eps": "Alg 27's eps", "w1_rad_s": "w1 (rad/s)", "w2_rad_s": "w2 (rad/s)"}
+MAX_LEVELS = 8      # a parameter with more distinct values is cut into QUANTILE_BINS bins
+QUANTILE_BINS = 5
+
+
+# -- tables ----------------------------------------------------------------------------------------------
+
+def per_scenario(rows: pd.DataFrame) -> pd.DataFrame:
+    """One row per (scenario, algorithm): the scenario's parameters and its two summary numbers."""
+    params = [c for c in rows.columns if c not in ("chunk", "algorithm", "follower", "events", "min_inter_event_s",
+                                                    "max_inter_event_s", "min_inter_event_after_transient_s",
+                                                    "mean_consensus_error_m", "max_consensus_error_m")]
+    g = rows.groupby(["scenario", "algorithm"], sort=False)
+    out = g[params].first().drop(columns="scenario", errors="ignore")
+    out["total_events"] = g["events"].sum()
+    out["events_per_follower"] = out["total_events"] / out["n_followers"]
+    out["mean_consensus_error_m"] = g["mean_consensus_error_m"].mean()
+    out["worst_follower_error_m"] = g["mean_consensus_error_m"].max()
+    out["min_inter_event_s"] = g["min_inter_event_s"].min()
+    return out.reset_index()
+
+
+def distribution(ps: pd.DataFrame, algorithms: list[str]) -> pd.DataFrame:
+    rows = []
+    for alg in algorithms:
+        part = ps[ps["algorithm"] == alg]
+        for metric in METRICS:
+            v = part[metric].to_numpy(float)
+            rows.append({"algorithm": alg, "metric": metric, "scenarios": v.size, "p5": np.percentile(v, 5),
+                         "median": np.median(v), "p95": np.percentile(v, 95), "mean": v.mean()})
+    return pd.DataFrame(rows)
+
+
+def wide(ps: pd.DataFrame) -> pd.DataFrame:
+    """Per scenario: one column per (metric, algorithm), e.g. `events_per_follower_proposed`."""
+    w = ps.pivot(index="scenario", columns="algorithm", values=list(METRICS))
+    w.columns = [f"{m}_{a}" for m, a in w.columns]
+    return w
+
+
+def comparisons(ps: pd.DataFrame, algorithms: list[str]) -> pd.DataFrame:
+    """Per scenario: does the proposed law beat each baseline on events (fewer), error (lower), both; and
+    does the paper's whole ordering (proposed better than Alg 37 better than Alg 27 on both) hold."""
+    w = wide(ps)
+    out = pd.DataFrame(index=w.index)
+    pairs = [("proposed", b) for b in ("alg37", "alg27") if "proposed" in algorithms and b in algorithms]
+    if "alg37" in algorithms and "alg27" in algorithms:
+        pairs.append(("alg37", "alg27"))
+    for a, b in pairs:
+        ev = w[f"events_per_follower_{a}"] < w[f"events_per_follower_{b}"]
+        er = w[f"mean_consensus_error_m_{a}"] < w[f"mean_consensus_error_m_{b}"]
+        out[f"{a}_vs_{b}_events"], out[f"{a}_vs_{b}_error"], out[f"{a}_vs_{b}_both"] = ev, er, ev & er
+    if {"proposed", "alg37", "alg27"} <= set(algorithms):
+        out["paper_ordering"] = out["proposed_vs_alg37_both"] & out["alg37_vs_alg27_both"]
+    return out
+
+
+def head_to_head(comp: pd.DataFrame) -> pd.DataFrame:
+    rows = []
+    for col in comp.columns:
+        if col == "paper_ordering":
+            rows.append({"winner": "all", "loser": "", "metric": "paper ordering", "share": comp[col].mean(),
+                         "scenarios": int(comp[col].size)})
+            continue
+        a, rest = col.split("_vs_")
+        b, metric = rest.rsplit("_", 1)
+        rows.append({"winner": a, "loser": b, "metric": metric, "share": comp[col].mean(),
+                     "scenarios": int(comp[col].size)})
+    return pd.DataFrame(rows)
+
+
+def varied_parameters(ps: pd.DataFrame, manifest: dict | None = None) -> list[str]:
+    """The parameters that take more than one value in the data (the graph's realised edge count stands in
+    for the requested extra edges, which it contains)."""
+    out = [p for p in PARAMETERS if p in ps and ps[p].nunique(dropna=True) > 1]
+    if "edges" in out and "extra_edges" in out:
+        out.remove("extra_edges")
+    if "alg37_D_factor" in out and "alg37_D" in out and manifest and "alg37_D_factor" in manifest.get("varied", ()):
+        out.remove("alg37_D")
+    return out
+
+
+def levels(values: pd.Series) -> tuple[pd.Series, list]:
+    """The level of each scenario: the value itself (few distinct values) or its quantile bin, labelled by the
+    bin's median value."""
+    uniq = np.sort(values.dropna().unique())
+    if uniq.size <= MAX_LEVELS:
+        return values, list(uniq)
+    bins = pd.qcut(values, QUANTILE_BINS, duplicates="drop")
+    centre = values.groupby(bins, observed=True).median()
+    lab = bins.map(centre).astype(float)
+    return lab, sorted(lab.dropna().unique())
+
+
+def parameter_effects(ps: pd.DataFrame, comp: pd.DataFrame, params: list[str], algorithms: list[str]) -> pd.DataFrame:
+    first = ps.drop_duplicates("scenario").set_index("scenario")
+    rows = []
+    for p in params:
+        lev, order = levels(first[p])
+        for value in order:
+            scen = lev.index[lev == value]
+            row = {"parameter": p, "level": float(value), "binned": len(order) < first[p].nunique(),
+                   "scenarios": int(scen.size)}
+            for alg in algorithms:
+                part = ps[(ps["algorithm"] == alg) & ps["scenario"].isin(scen)]
+                for m in METRICS:
+                    v = part[m].to_numpy(float)
+                    row[f"{alg}_{m}_median"] = np.median(v)
+                    row[f"{alg}_{m}_p5"] = np.percentile(v, 5)
+                    row[f"{alg}_{m}_p95"] = np.percentile(v, 95)
+            for col in comp.columns:
+                row[f"share_{col}"] = float(comp.loc[scen, col].mean())
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+# -- figures ---------------------------------------------------------------------------------------------
+
+def distribution_figure(ps: pd.DataFrame, algorithms: list[str], out: Path) -> Path:
+    from analysis.figures import new_figure, save_png
+
+    fig = new_figure(9.0, 3.8)
+    axes = fig.subplots(1, 2)
+    for ax, (metric, label) in zip(axes, METRICS.items()):
+        data = [ps.loc[ps["algorithm"] == a, metric].to_numpy(float) for a in algorithms]
+        if metric == "mean_consensus_error_m":
+            data = [np.log10(d) for d in data]
+            label = "log10 " + label
+        parts = ax.violinplot(data, showextrema=False, widths=0.8)
+        for body, alg in zip(parts["bodies"], algorithms):
+            body.set_facecolor(COLORS.get(alg, "0.5"))
+            body.set_alpha(0.35)
+        ax.boxplot(data, widths=0.18, whis=(5, 95), showfliers=False, medianprops={"color": "k"})
+        ax.set_xticks(range(1, len(algorithms) + 1), [LABELS.get(a, a) for a in algorithms])
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3, axis="y")
+    fig.suptitle(f"Per-scenario distributions over {ps['scenario'].nunique()} scenarios "
+                 "(violin; box: quartiles, whiskers 5-95 %)", fontsize=10)
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.1, top=0.88, wspace=0.28)
+    path = out / "distributions.png"
+    save_png(fig, path)
+    return path
+
+
+def effects_figure(effects: pd.DataFrame, params: list[str], algorithms: list[str], out: Path) -> Path:
+    from analysis.figures import new_figure, save_png
+
+    ncol = max(1, len(params))
+    fig = new_figure(2.6 * ncol + 0.6, 7.2)
+    axes = np.atleast_2d(fig.subplots(3, ncol, squeeze=False))
+    share_cols = [c for c in ("share_proposed_vs_alg37_events", "share_proposed_vs_alg37_error",
+                              "share_proposed_vs_alg37_both", "share_paper_ordering") if c in effects]
+    share_names = {"share_proposed_vs_alg37_events": "fewer events than Alg 37",
+                   "share_proposed_vs_alg37_error": "lower error than Alg 37",
+                   "share_proposed_vs_alg37_both": "both", "share_paper_ordering": "paper's full ordering"}
+    for j, p in enumerate(params):
+        e = effects[effects["parameter"] == p].sort_values("level")
+        x = e["level"].to_numpy(float)
+        for i, metric in enumerate(METRICS):
+            ax = axes[i, j]
+            for alg in algorithms:
+                c = COLORS.get(alg, "0.5")
+                ax.plot(x, e[f"{alg}_{metric}_median"], "o-", color=c, ms=3, lw=1, label=LABELS.get(alg, alg))
+                ax.fill_between(x, e[f"{alg}_{metric}_p5"], e[f"{alg}_{metric}_p95"], color=c, alpha=0.12, lw=0)
+            if metric == "mean_consensus_error_m":
+                ax.set_yscale("log")
+            ax.grid(alpha=0.3)
+            if j == 0:
+                ax.set_ylabel(METRICS[metric], fontsize=8)
+        ax = axes[2, j]
+        for col, style in zip(share_cols, ("s-", "^-", "o-", "x--")):
+            ax.plot(x, e[col], style, ms=3, lw=1, color="k" if col.endswith("both") else None,
+                    label=share_names[col])
+        ax.set_ylim(-0.03, 1.03)
+        ax.grid(alpha=0.3)
+        ax.set_xlabel(PARAM_LABELS.get(p, p) + (" (bin medians)" if e["binned"].any() else ""), fontsize=8)
+        if j == 0:
+            ax.set_ylabel("share: proposed ...", fontsize=8)
+    if params:
+        axes[0, 0].legend(fontsize=7)
+        axes[2, 0].legend(fontsize=6)
+    fig.suptitle("Effect of each varied parameter (lines: medians; bands: 5-95 %; bottom: shares of scenarios)",
+                 fontsize=10)
+    fig.subplots_adjust(left=0.07 if ncol > 2 else 0.15, right=0.99, bottom=0.08, top=0.93, wspace=0.3,
+                        hspace=0.2)
+    path = out / "parameter_effects.png"
+    save_png(fig, path)
+    return path
+
+
+# -- report ----------------------------------------------------------------------------------------------
+
+def _pct(x: float) -> str:
+    return f"{100 * x:.0f} %" if np.isfinite(x) else "n/a"
+
+
+def _md_table(df: pd.DataFrame) -> str:
+    cols = list(df.columns)
+    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
+    for r in df.itertuples(index=False):
+        lines.append("| " + " | ".join(_fmt(v) for v in r) + " |")
+    return "\n".join(lines)
+
+
+def _fmt(v) -> str:
+    if isinstance(v, (float, np.floating)):
+        if not np.isfinite(v):
+            return ""
+        return f"{v:.4g}" if abs(v) < 1000 else f"{v:.0f}"
+    return str(v)
+
+
+def answer_on_D(effects: pd.DataFrame) -> list[str]:
+    """The D question: per level of Alg 37's D factor, who wins; where the paper's claim stops holding."""
+    e = effects[effects["parameter"] == "alg37_D_factor"].sort_values("level")
+    if e.empty or "share_proposed_vs_alg37_both" not in e:
+        return []
+    holds = e[e["share_proposed_vs_alg37_both"] >= 0.5]["level"].to_numpy()
+    fails = e[e["share_proposed_vs_alg37_both"] < 0.5]["level"].to_numpy()
+    lines = []
+    for r in e.itertuples():
+        lines.append(f"- D = {r.level:g} x max |d|: the proposed law beats Alg 37 on events in "
+                     f"{_pct(r.share_proposed_vs_alg37_events)}, on error in {_pct(r.share_proposed_vs_alg37_error)}, "
+                     f"on both in **{_pct(r.share_proposed_vs_alg37_both)}** of {r.scenarios} scenarios "
+                     f"(Alg 37 median: {r.alg37_events_per_follower_median:.0f} events per follower, error "
+                     f"{r.alg37_mean_consensus_error_m_median:.4f} m; proposed: "
+                     f"{r.proposed_events_per_follower_median:.0f}, {r.proposed_mean_consensus_error_m_median:.4f} m)")
+    if fails.size == 0:
+        summary = "The paper's claim (better on both) holds in most scenarios at every D tried."
+    elif holds.size == 0:
+        summary = "The paper's claim (better on both) fails in most scenarios at every D tried."
+    else:
+        summary = (f"The paper's claim (better on both) holds in most scenarios for D in "
+                   f"{', '.join(f'{v:g}' for v in holds)} x max |d| and fails for D in "
+                   f"{', '.join(f'{v:g}' for v in fails)} x max |d|.")
+    return [summary, ""] + lines
+
+
+def report(ps: pd.DataFrame, dist: pd.DataFrame, h2h: pd.DataFrame, effects: pd.DataFrame, params: list[str],
+           algorithms: list[str], manifest: dict, study_text: str) -> str:
+    n = ps["scenario"].nunique()
+    total = manifest.get("scenarios", n)
+    lines = [f"# Sweep report: `{manifest.get('name', 'study')}`", "",
+             f"{n} scenarios{'' if n == total else f' of {total} (the run is incomplete)'}, algorithms: "
+             f"{', '.join(LABELS.get(a, a) for a in algorithms)}; study seed {manifest.get('seed')}. "
+             "Per scenario: events per follower (summed over followers / N) and the mean consensus error "
+             "(mean over followers of the time mean of |xt_i|, Table 1's measure). Varied: "
+             + (", ".join(PARAM_LABELS.get(p, p) for p in params) or "nothing") + ".", ""]
+
+    comp_share = {(r.winner, r.loser, r.metric): r.share for r in h2h.itertuples()}
+    lines += ["## Answer", ""]
+    if ("proposed", "alg37", "both") in comp_share:
+        ev, er, both = (comp_share[("proposed", "alg37", m)] for m in ("events", "error", "both"))
+        lines.append(f"Over all scenarios, the proposed law fires fewer events than Alg 37 in **{_pct(ev)}**, has the "
+                     f"lower mean consensus error in **{_pct(er)}**, and both (the paper's claim) in "
+                     f"**{_pct(both)}**.")
+        if ("all", "", "paper ordering") in comp_share:
+            a37 = [comp_share.get(("alg37", "alg27", m), np.nan) for m in ("events", "error")]
+            lines.append(f"Alg 37 beats Alg 27 on events in {_pct(a37[0])} and on error in {_pct(a37[1])}; the "
+                         f"paper's whole ordering (proposed < Alg 37 < Alg 27 on both) holds in "
+                         f"**{_pct(comp_share[('all', '', 'paper ordering')])}**.")
+        lines.append("")
+        d_lines = answer_on_D(effects)
+        if d_lines:
+            lines += ["How wrong may Alg 37's D be? " + d_lines[0], ""] + d_lines[2:] + [""]
+    lines += ["## Distributions (per scenario)", "", _md_table(dist.assign(
+        algorithm=dist["algorithm"].map(lambda a: LABELS.get(a, a)), metric=dist["metric"].map(METRICS))), "",
+              "![distributions](distributions.png)", "",
+              "## Head to head: share of scenarios", "", _md_table(h2h.assign(
+                  winner=h2h["winner"].map(lambda a: LABELS.get(a, a)),
+                  loser=h2h["loser"].map(lambda a: LABELS.get(a, a)))), ""]
+    lines += ["## Effect of each varied parameter", "",
+              "Medians per value (or per quantile bin, labelled by its median) and the share of those scenarios "
+              "in which the proposed law beats Alg 37 on both metrics.", "", "![parameter effects](parameter_effects.png)", ""]
+    for p in params:
+        e = effects[effects["parameter"] == p]
+        cols = {"level": PARAM_LABELS.get(p, p), "scenarios": "scenarios"}
+        for alg in algorithms:
+            cols[f"{alg}_events_per_follower_median"] = f"{LABELS.get(alg, alg)} events"
+            cols[f"{alg}_mean_consensus_error_m_median"] = f"{LABELS.get(alg, alg)} error m"
+        for c, name in (("share_proposed_vs_alg37_both", "proposed beats Alg 37 (both)"),
+                        ("share_paper_ordering", "paper ordering")):
+            if c in e:
+                cols[c] = name
+        lines += [f"### {PARAM_LABELS.get(p, p)}", "", _md_table(e[list(cols)].rename(columns=cols)), ""]
+    lines += ["## The study", "", "```toml", study_text.strip(), "```", ""]
+    return "\n".join(lines)
+
+
+def write_report(run_dir: str | Path, out: str | Path | None = None, *, plots: bool = True) -> Path:
+    """Read a sweep run folder and write the CSVs, PNGs and report.md into `out` (default RUN_DIR/report)."""
+    from etasmc_sitl.sweep.dataset import read_manifest, read_rows
+
+    run_dir = Path(run_dir)
+    out = Path(out) if out is not None else run_dir / "report"
+    manifest = read_manifest(run_dir)
+    rows = read_rows(run_dir)
+    algorithms = [a for a in manifest["algorithms"] if a in set(rows["algorithm"])]
+    ps = per_scenario(rows)
+    dist = distribution(ps, algorithms)
+    comp = comparisons(ps, algorithms)
+    h2h = head_to_head(comp)
+    params = varied_parameters(ps, manifest)
+    effects = parameter_effects(ps, comp, params, algorithms)
+    out.mkdir(parents=True, exist_ok=True)
+    dist.to_csv(out / "distribution.csv", index=False, float_format="%.6g")
+    h2h.to_csv(out / "head_to_head.csv", index=False, float_format="%.6g")
+    effects.to_csv(out / "parameter_effects.csv", index=False, float_format="%.6g")
+    if plots:
+        distribution_figure(ps, algorithms, out)
+        effects_figure(effects, params, algorithms, out)
+    study_text = (run_dir / "study.toml").read_text() if (run_dir / "study.toml").exists() else ""
+    (out / "report.md").write_text(report(ps, dist, h2h, effects, params, algorithms, manifest, study_text))
+    (out / "summary.json").write_text(json.dumps(
+        {"scenarios": int(ps["scenario"].nunique()), "algorithms": algorithms, "varied": params,
+         "head_to_head": h2h.to_dict(orient="records")}, indent=1))
+    return out / "report.md"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m analysis.sweep_report", description=__doc__.split("\n\n")[0])
+    parser.add_argument("run_dir", type=Path, help="a sweep's run folder (the --out of etasmc-sitl sweep)")
+    parser.add_argument("--out", type=Path, default=None, help="report folder (default: RUN_DIR/report)")
+    parser.add_argument("--no-plots", action="store_true", help="skip the PNGs")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    from etasmc_sitl.errors import EtasmcError
+
+    try:
+        path = write_report(args.run_dir, args.out, plots=not args.no_plots)
+    except EtasmcError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(path.read_text())
+    print(f"written: {path.parent}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
