@@ -181,7 +181,6 @@ class Px4Shim:
         self._landed_since_s: float | None = None
         self._has_flown = False
         self._takeoff_alt_m = self.params.get("MIS_TAKEOFF_ALT")
-        self._last_landed = st0.landed
         self._state = st0
 
         rates = dict(DEFAULT_STREAM_RATES_HZ)
@@ -329,7 +328,6 @@ class Px4Shim:
             elif (st.landed and not self._has_flown and t_prflt > 0 and self._armed_at_s is not None
                   and now - self._armed_at_s >= t_prflt and self.mode is not FlightMode.AUTO_TAKEOFF):
                 self._disarm(st, "auto-disarm: no takeoff")
-        self._last_landed = st.landed
 
     def _height_m(self, st: VehicleState) -> float:
         return -(st.pos_ned_m[2] - self._origin_plant_ned_m[2])
