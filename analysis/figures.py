@@ -187,6 +187,10 @@ def held_steps(t_s: np.ndarray, applied: np.ndarray, event: np.ndarray) -> tuple
     return t_s[idx], applied[idx]
 
 
+# Titles are set with an explicit y (`set_title(y=1.0, label=...)`): a fixed title position spares matplotlib a
+# search of the tick labels for overlaps at every draw.
+
+
 def _colors(n: int) -> list:
     from matplotlib import colormaps
 
@@ -216,11 +220,13 @@ def _trajectories(rec, delta: np.ndarray) -> Figure:
     ax_xy.plot(np.append(end[:, 0], end[0, 0]), np.append(end[:, 1], end[0, 1]), ":", color="0.4", lw=0.8)
     ax_xy.plot(lead[-1, 0], lead[-1, 1], "k*", ms=8)
     ax_xy.plot(end[:, 0], end[:, 1], "s", ms=4, color="0.3")
-    ax_xy.set(xlabel="x (m)", ylabel="y (m)", title="top view (o start, squares end, * leader at end)")
+    ax_xy.set(xlabel="x (m)", ylabel="y (m)")
+    ax_xy.set_title(y=1.0, label="top view (o start, squares end, * leader at end)", fontsize=9)
     ax_xy.set_aspect("equal", adjustable="datalim")
     ax_xy.legend(fontsize=7, loc="upper right")
     ax_z.plot(t, lead[:, 2], color="k", lw=1.6)
-    ax_z.set(xlabel="t (s)", ylabel="z (m)", title="heights")
+    ax_z.set(xlabel="t (s)", ylabel="z (m)")
+    ax_z.set_title(y=1.0, label="heights", fontsize=9)
     ax_z.grid(alpha=0.3)
     fig.suptitle("Trajectories of the leader and the followers, proposed law (paper Fig. 3)", fontsize=10)
     return fig
@@ -307,7 +313,8 @@ def _measurement_error(rec, tau: float) -> Figure:
         ax.set_ylabel(f"|e_{i + 1}|", fontsize=8)
         ax.set_ylim(0, 1.6 * tau)
         ax.grid(alpha=0.3)
-    axes[0].set_title(y=1.0, label=f"measurement error |e_i| = |held - ideal| and the threshold tau = {tau:g} (dashed); "
+    axes[0].set_title(y=1.0, label=f"measurement error |e_i| = |held - ideal| and the threshold tau = {tau:g} "
+                      "(dashed); "
                       "the first sample of each follower always fires (its |e| is off scale)", fontsize=8)
     axes[-1].set_xlabel("t (s)")
     fig.suptitle("Measurement error of the event trigger, proposed law (paper Fig. 6)", fontsize=10)
@@ -336,7 +343,8 @@ def _event_raster(records: Mapping) -> Figure:
         ax.set_xlabel("t (s)")
     ax_all.set_xlim(0, t_end)
     ax_all.set_yticks(pos, labels, fontsize=7)
-    ax_all.set_title(y=1.0, label="events (row label: algorithm, follower, count); grey: start-up transient", fontsize=8)
+    ax_all.set_title(y=1.0, label="events (row label: algorithm, follower, count); grey: start-up transient",
+                     fontsize=8)
     zoom = min(1.5 * TRANSIENT_S, t_end)
     ax_zoom.set_xlim(0, zoom)
     ax_zoom.set_title(y=1.0, label=f"start-up burst, 0-{zoom:g} s", fontsize=8)

@@ -116,9 +116,11 @@ def alg37_sweep(scenario: Scenario, grids: Grids, max_abs_d: float) -> pd.DataFr
         for k1 in grids.k1_factor:
             for frac in grids.rho_b_fraction:
                 s = vary(scenario, "alg37", disturbance_bound=D, k1_factor=k1, rho_b_fraction=frac)
-                rows.append({"D": D, "D_over_max_abs_d": D / max_abs_d, "D_is_stated_bound": bool(np.isclose(D, stated)),
+                rows.append({"D": D, "D_over_max_abs_d": D / max_abs_d,
+                             "D_is_stated_bound": bool(np.isclose(D, stated)),
                              "k1_factor": k1, "rho_b_fraction": frac, "K1": s.alg37.K1, "rho_b": s.alg37.rho_b,
-                             "D_bounds_d": D >= max_abs_d, "K1_above_max_abs_d": s.alg37.K1 > max_abs_d})
+                             "D_bounds_d": D >= max_abs_d * (1 - 1e-9),   # D = 1.0 max|d| (rounded) counts
+                             "K1_above_max_abs_d": s.alg37.K1 > max_abs_d})
                 scs.append(s)
     return _run(rows, scs, "alg37")
 
@@ -411,7 +413,8 @@ def report(result: SensitivityResult) -> str:
     row = bt[np.isclose(bt["beta"], p.beta)].sort_values("tau")
     lines += [f"Steeper tanh (beta {bt['beta'].min():g} -> {bt['beta'].max():g}) at tau = {p.tau:g}: events "
               f"{_at(b_lo, p.tau, 'total_events'):.0f} -> {_at(b_hi, p.tau, 'total_events'):.0f}, error "
-              f"{_at(b_lo, p.tau, 'mean_consensus_error_m'):.4f} -> {_at(b_hi, p.tau, 'mean_consensus_error_m'):.4f} m: "
+              f"{_at(b_lo, p.tau, 'mean_consensus_error_m'):.4f} -> "
+              f"{_at(b_hi, p.tau, 'mean_consensus_error_m'):.4f} m: "
               "as beta grows, tanh(beta S) approaches sign(S) and the event count climbs towards the chattering "
               "of part (d), while the error falls.", ""]
     if len(row) >= 2:

@@ -44,7 +44,8 @@ def test_alg37_rows_cover_the_d_grid_and_the_stated_bound(result):
     assert stated["D"].unique() == pytest.approx([np.sqrt(3) / 2])
     np.testing.assert_allclose(a["K1"], a["k1_factor"] * a["D"])
     np.testing.assert_allclose(a["rho_b"], a["rho_b_fraction"] * (a["K1"] - a["D"]))
-    assert a["D_bounds_d"].tolist() == (a["D"] >= r.max_abs_d).tolist()
+    assert a["D_bounds_d"].tolist() == (a["D"] >= r.max_abs_d * (1 - 1e-9)).tolist()
+    assert a.loc[np.isclose(a["D_over_max_abs_d"], 1.0), "D_bounds_d"].all()   # D = max|d| bounds d
 
 
 def test_true_max_disturbance():
