@@ -47,24 +47,31 @@ async def fly_sequence(drone: Drone, *, speed: float, vel_ned_m_s: tuple[float, 
     await retrying(lambda: off.start(), 'off.start')
     await first_item(tel.subscribe_flight_mode(), lambda m: m == FlightMode.OFFBOARD, 5.0 + link_slack_s,
                      "OFFBOARD")
+    await retrying(lambda: tel.set_rate_odometry(30.0), "set_rate_odometry")
     await off.set_velocity_ned(VelocityNedYaw(*vel_ned_m_s, 0.0))
-    # let the velocity settle, then compare reported velocity and displacement direction with the command
-    await asyncio.sleep(1.5 / speed)
-    start = await first_item(tel.subscribe_position_velocity_ned(), lambda p: True, 5.0, "position")
+    # let the velocity settle (1.5 s of vehicle time), then measure over 2 s of vehicle time: the
+    # displacement between two ODOMETRY samples (local NED position + vehicle time_usec) and the
+    # reported velocity on the way
+    t_cmd = (await first_item(tel.subscribe_odometry(), lambda o: True, 5.0, "odometry")).time_usec
+    o1 = await first_item(tel.subscribe_odometry(), lambda o: o.time_usec >= t_cmd + 1_500_000, v_wait(2.0),
+                          "odometry 1.5 s after the command")
     velocities = []
 
     def collect(p) -> bool:
         velocities.append((p.velocity.north_m_s, p.velocity.east_m_s, p.velocity.down_m_s))
-        return len(velocities) >= 30
+        return len(velocities) >= 20
 
-    end = await first_item(tel.subscribe_position_velocity_ned(), collect, v_wait(3.0), "30 velocity samples")
+    await first_item(tel.subscribe_position_velocity_ned(), collect, v_wait(2.0), "20 velocity samples")
+    o2 = await first_item(tel.subscribe_odometry(), lambda o: o.time_usec >= o1.time_usec + 2_000_000,
+                          v_wait(3.0), "odometry 2 s later")
     cmd_speed = math.hypot(*vel_ned_m_s)
-    mean_v = [sum(v[i] for v in velocities) / len(velocities) for i in range(3)]
-    speed_meas = math.hypot(*mean_v)
-    d = (end.position.north_m - start.position.north_m, end.position.east_m - start.position.east_m,
-         end.position.down_m - start.position.down_m)
+    dt = (o2.time_usec - o1.time_usec) * 1e-6
+    d = (o2.position_body.x_m - o1.position_body.x_m, o2.position_body.y_m - o1.position_body.y_m,
+         o2.position_body.z_m - o1.position_body.z_m)
+    speed_meas = math.hypot(*d) / dt
     cos_dir = sum(a * b for a, b in zip(d, vel_ned_m_s)) / (math.hypot(*d) * cmd_speed)
-    assert _near(speed_meas, cmd_speed, 0.10), f"speed {speed_meas:.3f} vs commanded {cmd_speed:.3f}"
+    mean_v = [sum(v[i] for v in velocities) / len(velocities) for i in range(3)]
+    assert _near(speed_meas, cmd_speed, 0.10), f"moved at {speed_meas:.3f} m/s, commanded {cmd_speed:.3f}"
     assert cos_dir > math.cos(math.radians(5.0)), f"displacement {d} not along {vel_ned_m_s}"
     assert all(abs(mean_v[i] - vel_ned_m_s[i]) <= 0.1 * cmd_speed for i in range(3)), mean_v
 
