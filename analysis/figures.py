@@ -246,9 +246,16 @@ def _consensus_errors(records: Mapping) -> Figure:
             ax.plot(rec.t_s[ix], err[:, i], color=col[i], lw=0.9, label=f"{i + 1}")
         mean = float(np.mean(np.linalg.norm(rec.xt, axis=-1)))
         ax.set(ylabel="|xt_i| (m)", ylim=(0, None))
+        late = rec.t_s[ix] > TRANSIENT_S
+        if late.any():  # keep the steady state readable: clip a start-up peak far above it, and say so
+            steady, peak = float(err[late].max()), float(err.max())
+            if peak > 4 * steady:
+                ax.set_ylim(0, 2.5 * steady)
+                ax.text(0.995, 0.96, f"start-up peak {peak:.2f} m clipped", transform=ax.transAxes, ha="right",
+                        va="top", fontsize=7, color="0.3")
         ax.set_title(y=1.0, label=f"{_LABELS.get(alg, alg)}: mean over followers and samples {mean:.4f} m", fontsize=9)
         ax.grid(alpha=0.3)
-    axes[0].legend(title="follower", fontsize=7, title_fontsize=7, ncol=rec.n_followers, loc="upper right")
+    axes[0].legend(title="follower", fontsize=7, title_fontsize=7, ncol=rec.n_followers, loc="upper center")
     axes[-1].set_xlabel("t (s)")
     fig.suptitle("Consensus errors (paper Fig. 9)", fontsize=10)
     return fig
