@@ -16,7 +16,7 @@ from etasmc_sitl.laws import baselines, proposed
 from etasmc_sitl.laws.graph import Graph
 
 
-SUBSTEP_S = 0.001   # the observer's integration step inside a tick, as the numerical study's 1 ms
+SUBSTEP_S = 0.005   # the observer's integration step inside a tick (its fastest mode is ~1 s: 5 ms is plenty)
 
 
 @dataclass(frozen=True, slots=True)

@@ -2,7 +2,9 @@
 
 One `Mavsdk` instance serves every vehicle (one `add_any_connection` per URL); systems are matched by
 MAVLink system id. Per vehicle, telemetry pumps keep a latest-value holder (`Latest`) that the law
-ticks read without awaiting; the vehicle clock comes from the ATTITUDE timestamps (time since boot).
+ticks read without awaiting. Position, velocity and the vehicle clock come from one message, ODOMETRY
+(time since boot, position in local NED, velocity in body FRD as PX4 sends it, attitude quaternion):
+one callback per sample, and no pairing of a position with a clock from another message.
 Every wait has a deadline and its error names what was awaited.
 """
 
@@ -21,7 +23,7 @@ from etasmc_sitl.errors import LinkError
 
 log = logging.getLogger(__name__)
 
-TELEMETRY_RATE_HZ = 50.0      # position/velocity and attitude, Hz of vehicle time
+TELEMETRY_RATE_HZ = 50.0      # ODOMETRY, Hz of vehicle time
 
 
 @dataclass
@@ -101,7 +103,7 @@ async def count_systems(mavsdk: Any) -> list[int]:
 
 
 async def set_rates(v: VehicleLink) -> None:
-    for name in ("set_rate_position_velocity_ned", "set_rate_attitude_euler"):
+    for name in ("set_rate_odometry",):
         try:
             await getattr(v.telemetry, name)(TELEMETRY_RATE_HZ)
         except Exception as exc:  # a vehicle that refuses a rate still streams its defaults
@@ -111,18 +113,15 @@ async def set_rates(v: VehicleLink) -> None:
 async def pump(v: VehicleLink, which: str) -> None:
     """Copy one telemetry stream into `v.latest` until cancelled."""
     t, lt = v.telemetry, v.latest
-    if which == "position":
-        async for pv in t.subscribe_position_velocity_ned():
-            p, vel = pv.position, pv.velocity
-            lt.pos_ned_m = np.array((p.north_m, p.east_m, p.down_m))
-            lt.vel_ned_m_s = np.array((vel.north_m_s, vel.east_m_s, vel.down_m_s))
+    if which == "odometry":
+        async for od in t.subscribe_odometry():
+            p, vb, q = od.position_body, od.velocity_body, od.q
+            lt.time_s = od.time_usec * 1e-6
+            lt.pos_ned_m = np.array((p.x_m, p.y_m, p.z_m))
+            lt.vel_ned_m_s = body_to_ned((q.w, q.x, q.y, q.z), (vb.x_m_s, vb.y_m_s, vb.z_m_s))
             lt.pos_time_s = lt.time_s
             lt.wall_s = time.monotonic()
-            lt.clock.set()   # the law ticks on fresh positions (stamped with the vehicle clock)
-    elif which == "clock":
-        async for att in t.subscribe_attitude_euler():
-            if att.timestamp_us:
-                lt.time_s = att.timestamp_us * 1e-6
+            lt.clock.set()   # the law ticks on fresh positions
     elif which == "armed":
         async for armed in t.subscribe_armed():
             lt.armed = bool(armed)
@@ -147,7 +146,20 @@ async def pump(v: VehicleLink, which: str) -> None:
         raise ValueError(f"unknown telemetry stream {which!r}")
 
 
-PUMPS = ("position", "clock", "armed", "in_air", "mode", "home", "health")
+PUMPS = ("odometry", "armed", "in_air", "mode", "home", "health")
+
+
+def body_to_ned(q_wxyz: tuple[float, float, float, float], v_frd: tuple[float, float, float]) -> np.ndarray:
+    """Rotate a body-FRD vector into NED with the attitude quaternion (Hamilton, body -> NED)."""
+    w, x, y, z = q_wxyz
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if not math.isfinite(n) or n == 0.0:
+        return np.full(3, math.nan)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    r = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                  [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                  [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    return r @ np.asarray(v_frd, float)
 
 
 async def send_velocity_ned(v: VehicleLink, north_m_s: float, east_m_s: float, down_m_s: float,

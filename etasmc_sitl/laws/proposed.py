@@ -185,7 +185,7 @@ def step(params: ProposedParams, memory: ProposedMemory, xt: np.ndarray, q: np.n
     """One sample of the proposed law for every follower: (output at t, memory at t + dt_s).
 
     The numerical study samples at 1 ms with one Euler step; the fleet's law ticks at 20-50 Hz and
-    sub-steps the memory at about 1 ms, because the observer's gains grow with G and explicit Euler at
+    sub-steps the memory at a few ms, because the observer's gains grow with G and explicit Euler at
     50 ms would not follow (4)-(5).
     """
     out = decide(params, memory, xt, q)

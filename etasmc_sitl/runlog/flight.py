@@ -18,6 +18,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.runlog.stats import follower_stats
 
 SUMMARY_COLUMNS = ["algorithm", "follower", "events", "setpoint_messages", "max_inter_event_s", "min_inter_event_s",
@@ -32,6 +33,9 @@ class FlightRecorder:
     def __init__(self, out: Path, *, flush_every: int = 200) -> None:
         self.out = out
         self.parts_dir = out / "records.parquet"
+        if self.parts_dir.exists() and any(self.parts_dir.iterdir()):
+            raise ConfigError(f"{out} already holds flight records; a run folder is written once: "
+                              "give a new --out (or remove the old folder)")
         self.parts_dir.mkdir(parents=True, exist_ok=True)
         self._rows: list[dict[str, Any]] = []
         self._part = 0

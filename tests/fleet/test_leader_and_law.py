@@ -1,0 +1,95 @@
+"""The virtual leader's path and the fleet's law wrapper (the same law code as the numerical study)."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from etasmc_sitl.fleet.law import FollowerLaw
+from etasmc_sitl.fleet.leader import VirtualLeader
+from etasmc_sitl.fleet.mission import load_mission
+from etasmc_sitl.laws import baselines, proposed
+
+MISSION = Path(__file__).resolve().parents[2] / "missions" / "paper_experiment.toml"
+
+
+def test_leader_trapezoid_by_hand():
+    m = load_mission(MISSION)
+    seq = m.sequence            # 4 m at 2 m/s, ramps at 1 m/s^2: 2 s up (2 m), 0 s cruise, 2 s down (2 m)
+    assert seq.move_s == pytest.approx(4.0)
+    L = VirtualLeader(seq)
+    x, v = L.state(seq.form_up_s - 1.0)
+    np.testing.assert_allclose(x, [-2.5, 0, 0.5]) and np.testing.assert_allclose(v, 0)
+    x, v = L.state(seq.form_up_s + 1.0)          # 0.5 a t^2 = 0.5 m, v = 1 m/s
+    np.testing.assert_allclose(x, [-2.0, 0, 0.5], atol=1e-12)
+    np.testing.assert_allclose(v, [1.0, 0, 0], atol=1e-12)
+    x, v = L.state(seq.form_up_s + 2.0)          # top speed at the middle
+    np.testing.assert_allclose(x, [-0.5, 0, 0.5], atol=1e-12)
+    np.testing.assert_allclose(v, [2.0, 0, 0], atol=1e-12)
+    x, v = L.state(seq.form_up_s + 3.0)
+    np.testing.assert_allclose(x, [1.0, 0, 0.5], atol=1e-12)
+    np.testing.assert_allclose(v, [1.0, 0, 0], atol=1e-12)
+    x, v = L.state(seq.form_up_s + 10.0)
+    np.testing.assert_allclose(x, [1.5, 0, 0.5]) and np.testing.assert_allclose(v, 0)
+    assert L.duration_s == pytest.approx(seq.form_up_s + 4.0 + seq.hover_s)
+
+
+def test_leader_cruise_phase():
+    m = load_mission(MISSION)
+    seq = dataclasses.replace(m.sequence, leader_accel_m_s2=4.0)   # 0.5 s ramps, 1.5 s cruise
+    assert seq.move_s == pytest.approx(4.0 / 2.0 + 2.0 / 4.0)
+    L = VirtualLeader(seq)
+    x, v = L.state(seq.form_up_s + 1.0)      # ramp 0.5 m, then 0.5 s at 2 m/s
+    np.testing.assert_allclose(x, [-2.5 + 0.5 + 1.0, 0, 0.5], atol=1e-12)
+    np.testing.assert_allclose(v, [2.0, 0, 0], atol=1e-12)
+
+
+@pytest.mark.parametrize("algorithm", ["proposed", "alg37", "alg27"])
+def test_fleet_law_is_the_numerical_law(algorithm):
+    """Without saturation, FollowerLaw.tick gives exactly what the laws' pure step gives for the same
+    follower over a sequence of ticks."""
+    m = load_mission(MISSION)
+    graph = m.graph.graph
+    params = m.params(algorithm)
+    rng = np.random.default_rng(3)
+    law = FollowerLaw(algorithm, params, graph, index=1)
+    H = graph.coupling(params.mu)
+    dt = 0.02
+    xt_seq = [rng.normal(0, 0.3, (3, 3)) for _ in range(30)]
+    init = {"proposed": lambda x: proposed.init_memory(params, x), "alg37": baselines.alg37_init,
+            "alg27": baselines.alg27_init}[algorithm]
+    mem = init(xt_seq[0][1:2])
+    u0 = np.array([0.3, -0.1, 0.0])
+    for xt in xt_seq:
+        tick = law.tick(xt, dt, u0)
+        q = -(H[1] @ xt)
+        if algorithm == "proposed":
+            out, mem = proposed.step(params, mem, xt[1:2], q[None], dt, substeps=4)
+        elif algorithm == "alg37":
+            out, mem = baselines.alg37_step(params, mem, xt[1:2], q[None], dt)
+        else:
+            out, mem = baselines.alg27_step(params, mem, xt[1:2], q[None], dt)
+        np.testing.assert_allclose(tick.q, q)
+        np.testing.assert_allclose(tick.ideal, out.ideal[0])
+        np.testing.assert_allclose(tick.applied, out.applied[0])
+        np.testing.assert_allclose(tick.cmd, out.applied[0] + u0)
+        assert tick.event == bool(out.event[0])
+
+
+def test_saturated_command_drives_the_observer():
+    """With a speed limit the vehicle gets the saturated command, and the observer is told that one:
+    its estimate then differs from an observer fed the unsaturated (never flown) command."""
+    m = load_mission(MISSION)
+    params = dataclasses.replace(m.proposed, c1=0.1, c2=0.1, c3=0.3, c4=0.3)
+    xt = np.array([[2.0, -2.0, 0.0], [1.5, 0.5, 0.0], [-2.0, 1.0, 0.0]])
+    free = FollowerLaw("proposed", params, m.graph.graph, 0)
+    capped = FollowerLaw("proposed", params, m.graph.graph, 0)
+    for _ in range(20):
+        a = free.tick(xt, 0.02, np.zeros(3))
+        b = capped.tick(xt, 0.02, np.zeros(3), max_speed_m_s=0.5)
+    assert np.linalg.norm(b.cmd) == pytest.approx(0.5)
+    assert np.linalg.norm(a.cmd) > 1.0
+    assert not np.allclose(a.dh, b.dh)
