@@ -78,10 +78,10 @@ def render(jobs: list[tuple[str, Callable[[], Figure]]], out: Path, *, workers: 
     """Build and save each (file name, figure factory) job; returns the paths in job order.
 
     matplotlib holds the GIL while it draws, so threads do not help; with workers = 2 (and `os.fork`
-    available) every other job is rendered by a forked child, the rest here, which halves the wall time on
-    two cores (~0.85 s of CPU for the study's 7 figures). The child only builds and saves figures (it reads
-    the parent's arrays through copy-on-write memory, nothing is pickled) and leaves by `os._exit`, never
-    running the parent's cleanup. If it fails or overruns `timeout_s`, its figures are rendered here: the
+    available) every other job (from the first) is rendered by a forked child, the rest here, which halves the
+    wall time on two cores (~0.85 s of CPU for the study's 7 figures). The child only builds and saves figures
+    (it reads the parent's arrays through copy-on-write memory, nothing is pickled) and leaves by `os._exit`,
+    never running the parent's cleanup. If it fails or overruns `timeout_s`, its figures are rendered here: the
     result never depends on the fork having worked.
     """
     import matplotlib.backends.backend_agg  # noqa: F401  (once, before any fork: the child inherits it)
@@ -91,7 +91,8 @@ def render(jobs: list[tuple[str, Callable[[], Figure]]], out: Path, *, workers: 
     mine, theirs = list(range(len(jobs))), []
     pid = 0
     if workers >= 2 and len(jobs) >= 2 and hasattr(os, "fork"):
-        theirs, mine = mine[1::2], mine[0::2]
+        theirs, mine = mine[0::2], mine[1::2]   # the child takes the larger half: the parent also hosts the
+        #                                          study's parquet-writing thread
         pid = _fork()
         if pid == 0:  # the child
             code = 1

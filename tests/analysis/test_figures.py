@@ -60,7 +60,8 @@ def test_a_failing_child_is_redone_in_the_parent(tmp_path, caplog):
             raise RuntimeError("child failure (expected by the test)")
         return make()
 
-    paths = figures.render([("a.png", make), ("b.png", broken_in_child)], tmp_path, workers=2)
+    # whichever half the child takes, it fails there; the parent must redo it
+    paths = figures.render([("a.png", broken_in_child), ("b.png", broken_in_child)], tmp_path, workers=2)
     assert [p.name for p in paths] == ["a.png", "b.png"]
     assert all(p.stat().st_size > 0 for p in paths)
     assert "rendering its 1 figures here" in caplog.text
