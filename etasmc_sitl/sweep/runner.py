@@ -143,13 +143,14 @@ def check_workers_import(client: Any) -> None:
 
 def run_sweep(study: Study, raw: dict[str, Any], out: str | Path, *, scheduler: str | None = None,
               workers: int | None = None, in_process: bool = False, max_chunks: int | None = None,
-              progress: bool | None = None,
+              progress: bool | None = None, client: Any = None,
               chunk_fn: Callable[[Study, Chunk], pd.DataFrame] = run_chunk) -> SweepOutcome:
     """Run (or resume) `study` into the run folder `out`. `max_chunks`: compute at most this many of the
-    missing chunks, then stop (the rest is left for a rerun). `progress`: tqdm bar (None: when on a tty)."""
+    missing chunks, then stop (the rest is left for a rerun). `progress`: tqdm bar (None: when on a tty).
+    `client`: an already connected `distributed.Client` to use instead of making one."""
     from tqdm import tqdm
 
-    if in_process and (scheduler is not None or workers is not None):
+    if in_process and (scheduler is not None or workers is not None or client is not None):
         raise ConfigError("--in-process runs here, without Dask: it takes neither --scheduler nor --workers")
     if scheduler is not None:
         check_scheduler_address(scheduler)
@@ -186,10 +187,11 @@ def run_sweep(study: Study, raw: dict[str, Any], out: str | Path, *, scheduler: 
             for chunk in run_now:
                 finished(chunk, chunk_fn(study, chunk))
         else:
-            with dask_client(scheduler, workers) as client:
-                check_workers_import(client)
-                outcome.where = scheduler or f"LocalCluster({len(client.scheduler_info()['workers'])} workers)"
-                _run_on(client, ds, run_now, chunk_fn, finished)
+            with contextlib.nullcontext(client) if client is not None else dask_client(scheduler, workers) as c:
+                check_workers_import(c)
+                kind = "LocalCluster" if client is None else "Dask"
+                outcome.where = scheduler or f"{kind}({len(c.scheduler_info()['workers'])} workers)"
+                _run_on(c, ds, run_now, chunk_fn, finished)
     outcome.wall_s = time.perf_counter() - t0
     return outcome
 
