@@ -1,0 +1,97 @@
+"""End to end: `fly` on the paper's experiment through real MAVSDK against the real simulator (JSBSim
+QAV250s behind the PX4 shim, started by `fly` itself), both algorithms, at speed factor 5.
+
+One flight per mission per module (about 12 s of wall time each); the tests read its run folder.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from etasmc_sitl.fleet.mission import load_mission
+from etasmc_sitl.fleet.sitl import fly_all
+from etasmc_sitl.runlog.flight import SUMMARY_COLUMNS, read_records
+
+MISSIONS = Path(__file__).resolve().parents[2] / "missions"
+SPEED = 5.0
+
+
+def _fly(tmp_path_factory, name: str):
+    mission = load_mission(MISSIONS / f"{name}.toml")
+    out = tmp_path_factory.mktemp(name) / "run"
+    result = fly_all(mission, ["proposed", "alg37"], out, speed=SPEED, progress=False)
+    return mission, out, result
+
+
+@pytest.fixture(scope="module")
+def fan(tmp_path_factory):
+    return _fly(tmp_path_factory, "paper_experiment")
+
+
+@pytest.fixture(scope="module")
+def calm(tmp_path_factory):
+    return _fly(tmp_path_factory, "paper_experiment_nowind")
+
+
+@pytest.mark.timeout(240)
+def test_both_flights_complete_land_and_disarm(fan):
+    mission, out, result = fan
+    assert [o.algorithm for o in result.outcomes] == ["proposed", "alg37"]
+    for o in result.outcomes:
+        assert o.completed, o.reason
+        assert o.landed == {1: True, 2: True, 3: True}, f"{o.algorithm}: not every vehicle disarmed: {o.landed}"
+
+
+@pytest.mark.timeout(240)
+def test_record_is_complete(fan):
+    mission, out, result = fan
+    for name in ("mission.toml", "events.csv", "summary.csv", "outcome.json", "sim-proposed.json", "sim-alg37.json"):
+        assert (out / name).is_file(), name
+    rec = read_records(out)
+    duration = mission.sequence.law_duration_s
+    for (alg, f), g in rec.groupby(["algorithm", "follower"]):
+        assert g["t_s"].iloc[0] == pytest.approx(0.0, abs=1e-9)
+        assert g["t_s"].iloc[-1] >= duration - 0.1, f"{alg} follower {f}: record ends at {g['t_s'].iloc[-1]}"
+        # ticks at the mission's rate on the vehicle clock (a few may be skipped on a loaded machine)
+        assert len(g) >= 0.8 * duration * mission.law.rate_hz
+        assert np.all(np.diff(g["vehicle_time_s"]) > 0)
+    summary = pd.read_csv(out / "summary.csv")
+    assert list(summary.columns) == SUMMARY_COLUMNS
+    assert sorted(zip(summary.algorithm, summary.follower)) == [(a, f) for a in ("alg37", "proposed") for f in (1, 2, 3)]
+    events = pd.read_csv(out / "events.csv")
+    counted = events.groupby(["algorithm", "follower"]).size()
+    for r in summary.itertuples():
+        assert r.events == counted[(r.algorithm, r.follower)] == rec[(rec.algorithm == r.algorithm)
+                                                                        & (rec.follower == r.follower)]["event"].sum()
+        # MAVSDK's 20 Hz repetition is the ZOH: messages are counted apart from events, and outnumber them
+        # whenever the law holds a command for longer than 50 ms of wall time
+        assert r.setpoint_messages > 0
+
+
+@pytest.mark.timeout(240)
+def test_formation_forms_and_follows_the_leader(fan):
+    mission, out, result = fan
+    rec = read_records(out)
+    seq = mission.sequence
+    err = np.sqrt(rec.xt_x ** 2 + rec.xt_y ** 2 + rec.xt_z ** 2)
+    for (alg, f), g in rec.assign(err=err).groupby(["algorithm", "follower"]):
+        formed = g[(g.t_s > seq.form_up_s - 2.0) & (g.t_s < seq.form_up_s)]["err"]
+        assert formed.mean() < 0.3, f"{alg} follower {f}: formation not formed before the leader moves"
+        end = g[g.t_s > g.t_s.max() - 2.0]
+        assert end["err"].mean() < 0.3, f"{alg} follower {f}: not in its slot at the end"
+        # the leader really went from start to end, and the follower went with it
+        assert end["leader_x"].iloc[-1] == pytest.approx(seq.leader_end[0])
+        assert end["x"].mean() == pytest.approx(seq.leader_end[0] - mission.formation.delta[f - 1][0], abs=0.4)
+
+
+@pytest.mark.timeout(240)
+def test_without_the_fan_both_hold_the_formation(calm):
+    mission, out, result = calm
+    assert all(o.completed for o in result.outcomes), [o.reason for o in result.outcomes]
+    summary = pd.read_csv(out / "summary.csv")
+    for r in summary.itertuples():
+        assert r.mean_consensus_error_m < 0.3, f"{r.algorithm} follower {r.follower}: {r.mean_consensus_error_m}"
