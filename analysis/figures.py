@@ -44,6 +44,16 @@ TRANSIENT_S = 2.0      # the start-up transient shaded in the raster (as in the 
 _PNG = {"compress_level": 1}   # zlib level 1: ~3x faster than the default 6 for these line plots
 _LABELS = {"proposed": "proposed ET-ASMC", "alg37": "Alg 37 (Nair et al.)", "alg27": "Alg 27 (Zhu et al.)"}
 _AXES = ("x", "y", "z")
+MAX_DRAWN = 10         # followers drawn per figure (lines, raster rows): a 1000-follower run plots as fast
+MAX_PANELS = 5         # followers with a panel of their own (measurement error)
+
+
+def _drawn(n_followers: int, cap: int = MAX_DRAWN) -> int:
+    return min(n_followers, cap)
+
+
+def _of(n_followers: int, cap: int = MAX_DRAWN) -> str:
+    return f" (first {cap} of {n_followers} followers)" if n_followers > cap else ""
 
 
 def study_figures(records: Mapping, delta: np.ndarray, scenario, out: Path, *, workers: int = 2) -> list[Path]:
@@ -205,9 +215,9 @@ def _trajectories(rec, delta: np.ndarray) -> Figure:
     """Fig. 3: the formation in the x-y plane (top view) and the heights against time, proposed law."""
     ix = decimated(rec.t_s.size)
     t = rec.t_s[ix]
-    pos = rec.position(delta)[ix]                      # (T', N, 3)
+    N = _drawn(rec.n_followers)
     lead = rec.leader_pos[ix]
-    N = rec.n_followers
+    pos = rec.xt[ix, :N] + lead[:, None, :] - delta[None, :N]     # x_i = xt_i + x0 - delta_i, (T', N, 3)
     col = _colors(N)
     fig = new_figure(10.0, 4.4)
     ax_xy, ax_z = fig.subplots(1, 2, width_ratios=(1.15, 1.0))
@@ -229,7 +239,8 @@ def _trajectories(rec, delta: np.ndarray) -> Figure:
     ax_z.set(xlabel="t (s)", ylabel="z (m)")
     ax_z.set_title(y=1.0, label="heights", fontsize=9)
     ax_z.grid(alpha=0.3)
-    fig.suptitle("Trajectories of the leader and the followers, proposed law (paper Fig. 3)", fontsize=10)
+    fig.suptitle("Trajectories of the leader and the followers, proposed law (paper Fig. 3)"
+                 + _of(rec.n_followers), fontsize=10)
     return fig
 
 
@@ -242,8 +253,8 @@ def _consensus_errors(records: Mapping) -> Figure:
         rec = records[alg]
         ix = decimated(rec.t_s.size)
         err = np.linalg.norm(rec.xt[ix], axis=-1)
-        col = _colors(rec.n_followers)
-        for i in range(rec.n_followers):
+        col = _colors(_drawn(rec.n_followers))
+        for i in range(_drawn(rec.n_followers)):
             ax.plot(rec.t_s[ix], err[:, i], color=col[i], lw=0.9, label=f"{i + 1}")
         mean = float(np.mean(np.linalg.norm(rec.xt, axis=-1)))
         ax.set(ylabel="|xt_i| (m)", ylim=(0, None))
@@ -256,9 +267,10 @@ def _consensus_errors(records: Mapping) -> Figure:
                         va="top", fontsize=7, color="0.3")
         ax.set_title(y=1.0, label=f"{_LABELS.get(alg, alg)}: mean over followers and samples {mean:.4f} m", fontsize=9)
         ax.grid(alpha=0.3)
-    axes[0].legend(title="follower", fontsize=7, title_fontsize=7, ncol=rec.n_followers, loc="upper center")
+    axes[0].legend(title="follower", fontsize=7, title_fontsize=7, ncol=_drawn(rec.n_followers),
+                   loc="upper center")
     axes[-1].set_xlabel("t (s)")
-    fig.suptitle("Consensus errors (paper Fig. 9)", fontsize=10)
+    fig.suptitle("Consensus errors (paper Fig. 9)" + _of(rec.n_followers), fontsize=10)
     return fig
 
 
@@ -266,20 +278,20 @@ def _adaptive_gains(rec) -> Figure:
     """Fig. 4: the switching gain rho_i (10) and the adaptive gains K_0..K_2 (11) of every follower."""
     ix = decimated(rec.t_s.size)
     t = rec.t_s[ix]
-    col = _colors(rec.n_followers)
+    col = _colors(_drawn(rec.n_followers))
     fig = new_figure(10.0, 5.6)
     axes = fig.subplots(2, 2, sharex=True).ravel()
     series = [(rec.rho[ix], "rho_i = K0 + K1|xt| + K2|xt|^2 + tau")] + [
         (rec.K[ix, :, j], f"K{j}") for j in range(3)]
     for ax, (y, title) in zip(axes, series):
-        for i in range(rec.n_followers):
+        for i in range(_drawn(rec.n_followers)):
             ax.plot(t, y[:, i], color=col[i], lw=0.9, label=f"{i + 1}")
         ax.set_title(y=1.0, label=title, fontsize=9)
         ax.grid(alpha=0.3)
     axes[0].legend(title="follower", fontsize=7, title_fontsize=7, ncol=2, loc="upper right")
     for ax in axes[2:]:
         ax.set_xlabel("t (s)")
-    fig.suptitle("Adaptive gains of the proposed law (paper Fig. 4)", fontsize=10)
+    fig.suptitle("Adaptive gains of the proposed law (paper Fig. 4)" + _of(rec.n_followers), fontsize=10)
     return fig
 
 
@@ -308,8 +320,8 @@ def _observer(rec, i: int) -> Figure:
 
 def _measurement_error(rec, tau: float) -> Figure:
     """Fig. 6: |e_i(t)| = |held - ideal| against the threshold tau, per follower (exact at events)."""
-    N = rec.n_followers
-    ev = np.flatnonzero(rec.event.any(axis=1))
+    N = _drawn(rec.n_followers, MAX_PANELS)
+    ev = np.flatnonzero(rec.event[:, :N].any(axis=1))
     ix = decimated(rec.t_s.size, keep=np.concatenate((ev - 1, ev, ev + 1)))
     t = rec.t_s[ix]
     col = _colors(N)
@@ -325,7 +337,8 @@ def _measurement_error(rec, tau: float) -> Figure:
                       "(dashed); "
                       "the first sample of each follower always fires (its |e| is off scale)", fontsize=8)
     axes[-1].set_xlabel("t (s)")
-    fig.suptitle("Measurement error of the event trigger, proposed law (paper Fig. 6)", fontsize=10)
+    fig.suptitle("Measurement error of the event trigger, proposed law (paper Fig. 6)"
+                 + _of(rec.n_followers, MAX_PANELS), fontsize=10)
     return fig
 
 
@@ -336,7 +349,7 @@ def _event_raster(records: Mapping) -> Figure:
     alg_col = {"proposed": "tab:red", "alg37": "tab:blue", "alg27": "tab:green"}
     for alg in algs:
         rec = records[alg]
-        for i in range(rec.n_followers):
+        for i in range(_drawn(rec.n_followers)):
             rows.append(rec.t_s[np.flatnonzero(rec.event[:, i])])
             labels.append(f"{alg} {i + 1} ({rows[-1].size})")
             colors.append(alg_col.get(alg, "k"))
@@ -356,7 +369,7 @@ def _event_raster(records: Mapping) -> Figure:
     zoom = min(1.5 * TRANSIENT_S, t_end)
     ax_zoom.set_xlim(0, zoom)
     ax_zoom.set_title(y=1.0, label=f"start-up burst, 0-{zoom:g} s", fontsize=8)
-    fig.suptitle("Event instants (paper Fig. 7)", fontsize=10)
+    fig.suptitle("Event instants (paper Fig. 7)" + _of(max(records[a].n_followers for a in algs)), fontsize=10)
     return fig
 
 

@@ -9,7 +9,7 @@ import pytest
 
 from analysis import figures
 from etasmc_sitl.numerics.engine import simulate
-from etasmc_sitl.numerics.scenario import TimeSpec, load_scenario
+from etasmc_sitl.numerics.scenario import FollowersSpec, GraphSpec, TimeSpec, load_scenario
 
 MISSION = Path(__file__).resolve().parents[2] / "missions" / "numerical_study.toml"
 ALL = ["trajectories.png", "adaptive_gains.png", "observer_follower1.png", "measurement_error.png",
@@ -79,3 +79,23 @@ def test_held_steps_are_exact_at_events():
     ts, vals = figures.held_steps(t, applied, event)
     np.testing.assert_allclose(ts, [0.0, 0.2, 0.5])
     np.testing.assert_allclose(vals[:, 0], [1.0, 2.0, 5.0])
+
+
+def test_many_followers_are_capped(tmp_path):
+    """12 followers on a chain: at most 10 lines / raster rows and 5 panels per figure, the titles say so."""
+    n = 12
+    a = np.eye(n, k=-1)                         # follower i hears i - 1
+    base = load_scenario(MISSION)
+    angle = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    delta = np.stack((1.5 * np.cos(angle), 1.5 * np.sin(angle), np.zeros(n)), axis=-1)
+    sc = dataclasses.replace(
+        base, time=TimeSpec(dt_s=0.001, duration_s=1.0),
+        graph=GraphSpec(adjacency=a.tolist(), leader=[1.0] + [0.0] * (n - 1)),
+        followers=FollowersSpec(delta=delta.tolist(), initial_position=(delta * 0.8 + [3.0, 0.0, 2.0]).tolist()))
+    records = {alg: simulate(sc, alg) for alg in ("proposed", "alg37")}
+    assert figures._event_raster(records).axes[0].get_yticks().size == 2 * figures.MAX_DRAWN
+    assert len(figures._measurement_error(records["proposed"], 0.35).axes) == figures.MAX_PANELS
+    assert len(figures._consensus_errors(records).axes[0].lines) == figures.MAX_DRAWN
+    assert "first 10 of 12" in figures._adaptive_gains(records["proposed"]).get_suptitle()
+    paths = figures.study_figures(records, delta, sc, tmp_path, workers=1)
+    assert len(paths) == 7
