@@ -75,9 +75,9 @@ class Flight:
         self.t0_vehicle: list[float] = [0.0] * len(self.links)
 
     # ------------------------------------------------------------------ frames
-    def wall(self, vehicle_s: float) -> float:
+    def wall(self, vehicle_s: float, slack_s: float = 5.0) -> float:
         """A vehicle-time deadline as wall seconds (plus slack for start-up and the link)."""
-        return vehicle_s / self.speed + 5.0
+        return vehicle_s / self.speed + slack_s
 
     def paper_position(self, i: int) -> np.ndarray:
         lt = self.links[i].latest
@@ -169,7 +169,7 @@ class Flight:
         while True:
             # the next tick, and strictly newer telemetry than the last one (no tick twice on one sample)
             t_target = max(t0 + k * period, last_t + 0.5 * period) if k else t0
-            await vh.wait_vehicle_time(v, t_target, self.wall(sm.vehicle_timeout_s))
+            await vh.wait_vehicle_time(v, t_target, self.wall(sm.vehicle_timeout_s, slack_s=0.5))
             now_v = v.latest.pos_time_s
             tick_wall = time.monotonic()
             data_age_wall = tick_wall - v.latest.wall_s
@@ -321,6 +321,8 @@ async def fly_mission(mission: Mission, algorithm: str, urls: list[str], recorde
     cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
     async with Mavsdk(cfg) as mavsdk:
         links = await vh.connect(mavsdk, urls, sysids, mission.safety.connect_timeout_s)
+        # give every other vehicle on these links one heartbeat period (1 s) to show itself
+        await asyncio.sleep(1.2)
         extra = sorted(set(await vh.count_systems(mavsdk)) - set(sysids))
         if extra:
             raise ConfigError(f"the mission has {n} followers (system ids {sysids}) but vehicles {extra} also "

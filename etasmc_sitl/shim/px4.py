@@ -176,6 +176,9 @@ class Px4Shim:
 
         self.mode = FlightMode.AUTO_LOITER
         self._failed: set[Sensor] = set()
+        # PX4's "mavlink_signal" failure: the vehicle keeps flying but sends nothing (a dead radio)
+        self._silent = False
+        self._silence_next = None
         self._offboard = _OffboardInput()
         self._armed_at_s: float | None = None
         self._landed_since_s: float | None = None
@@ -291,8 +294,15 @@ class Px4Shim:
         self._telemetry(st, now, wall_s)
 
     def drain(self) -> list[tuple[bytes, bool]]:
-        """Everything queued for sending since the last drain: (bytes, is_heartbeat)."""
+        """Everything queued for sending since the last drain: (bytes, is_heartbeat). Nothing while the
+        MAVLink signal is failed (the acknowledgement of that command still goes out first)."""
         out, self._out = self._out, []
+        silent = self._silent
+        if self._silence_next is not None:
+            self._silent, self._silence_next = self._silence_next, None
+        if silent:
+            self.counters.tx_messages -= len(out)
+            return []
         return out
 
     # ================================================================== commander
@@ -511,8 +521,12 @@ class Px4Shim:
         if command == mavlink.MAV_CMD_INJECT_FAILURE:
             if int(self.params.get("SYS_FAILURE_EN")) != 1:
                 return D, "Failure injection disabled (SYS_FAILURE_EN)"
-            sensor = _SENSOR_BY_UNIT.get(int(p[0]))
             ftype = int(p[1])
+            if int(p[0]) == mavlink.FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL and ftype in (mavlink.FAILURE_TYPE_OK,
+                                                                                      mavlink.FAILURE_TYPE_OFF):
+                self._silence_next = ftype == mavlink.FAILURE_TYPE_OFF   # after this command's ACK
+                return A, None
+            sensor = _SENSOR_BY_UNIT.get(int(p[0]))
             if sensor is None or ftype not in (mavlink.FAILURE_TYPE_OK, mavlink.FAILURE_TYPE_OFF):
                 return U, None
             self.inject_failure(sensor, failed=ftype == mavlink.FAILURE_TYPE_OFF)
