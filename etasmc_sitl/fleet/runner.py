@@ -109,11 +109,11 @@ class Flight:
     async def take_off(self) -> None:
         alt = self.m.sequence.takeoff_alt_m
         for v in self.links:
-            await vh.bounded(v.action.set_takeoff_altitude(alt), 5.0, f"vehicle {v.sysid}: set takeoff altitude")
+            await vh.command(lambda: v.action.set_takeoff_altitude(alt), 5.0, f"vehicle {v.sysid}: set takeoff altitude")
         for v in self.links:
-            await vh.bounded(v.action.arm(), 10.0, f"vehicle {v.sysid}: arm")
+            await vh.command(v.action.arm, 10.0, f"vehicle {v.sysid}: arm")
         for v in self.links:
-            await vh.bounded(v.action.takeoff(), 10.0, f"vehicle {v.sysid}: takeoff")
+            await vh.command(v.action.takeoff, 10.0, f"vehicle {v.sysid}: takeoff")
         target = [v.latest.pos_ned_m[2] - 0.9 * alt for v in self.links]
         await vh.wait_until(lambda: all(v.latest.in_air and v.latest.pos_ned_m[2] <= t for v, t in zip(self.links, target)),
                             self.wall(self.m.safety.takeoff_timeout_s),
@@ -126,14 +126,15 @@ class Flight:
             await vh.bounded(v.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0)), 5.0,
                              f"vehicle {v.sysid}: first setpoint")
             v.setpoint_calls += 1
-            await vh.bounded(v.offboard.start(), 10.0, f"vehicle {v.sysid}: offboard start")
+            await vh.command(v.offboard.start, 10.0, f"vehicle {v.sysid}: offboard start")
             self.offboard_wall[i] = [time.monotonic(), math.nan]
 
     async def stop_offboard_and_land(self, *, best_effort: bool) -> None:
         async def one(i: int, v: vh.VehicleLink) -> None:
             try:
                 if v.latest.flight_mode == "OFFBOARD" or i not in self.held:
-                    await vh.bounded(v.offboard.stop(), SAFETY_TIMEOUT_S, f"vehicle {v.sysid}: offboard stop")
+                    await vh.command(v.offboard.stop, SAFETY_TIMEOUT_S, f"vehicle {v.sysid}: offboard stop",
+                                     attempts=2 if best_effort else 3)
             except Exception as exc:
                 log.warning("vehicle %d: offboard stop failed: %s", v.sysid, exc)
             finally:
@@ -141,7 +142,8 @@ class Flight:
                     self.offboard_wall[i][1] = time.monotonic()
             try:
                 if v.latest.in_air or v.latest.armed:
-                    await vh.bounded(v.action.land(), SAFETY_TIMEOUT_S, f"vehicle {v.sysid}: land")
+                    await vh.command(v.action.land, SAFETY_TIMEOUT_S, f"vehicle {v.sysid}: land",
+                                     attempts=2 if best_effort else 3)
             except Exception as exc:
                 if not best_effort:
                     raise
@@ -181,7 +183,7 @@ class Flight:
             if stale and max(stale.values()) > sm.neighbour_timeout_s:
                 log.warning("follower %d: neighbours %s silent for more than %.2f s: holding", i + 1,
                             sorted(j + 1 for j in stale), sm.neighbour_timeout_s)
-                await vh.bounded(v.action.hold(), SAFETY_TIMEOUT_S, f"vehicle {v.sysid}: hold")
+                await vh.command(v.action.hold, SAFETY_TIMEOUT_S, f"vehicle {v.sysid}: hold")
                 self.held.add(i)
                 return
             x0, u0 = self.leader.state(t_m)

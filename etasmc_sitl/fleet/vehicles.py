@@ -206,6 +206,20 @@ async def wait_vehicle_time(v: VehicleLink, t_s: float, timeout_s: float) -> Non
                         f"time {t_s:.3f} s (last {lt.time_s})") from None
 
 
+async def command(call, timeout_s: float, what: str, attempts: int = 3):
+    """A MAVSDK command (`call()` makes a fresh awaitable) under a deadline, retried when the vehicle's
+    answer was lost (MAVSDK result TIMEOUT; a lossy radio loses a few per cent of them). Every command
+    used here (arm, takeoff, land, hold, offboard start/stop, set takeoff altitude) is safe to repeat."""
+    for attempt in range(1, attempts + 1):
+        try:
+            return await bounded(call(), timeout_s, what)
+        except LinkError as exc:
+            # MAVSDK's own "no ACK" result reads TIMEOUT; our deadline ("timed out after") is not retried
+            if "TIMEOUT" not in str(exc) or attempt == attempts:
+                raise
+            log.warning("%s: no answer (attempt %d of %d), retrying", what, attempt, attempts)
+
+
 async def bounded(coro, timeout_s: float, what: str):
     """Await `coro` under a deadline; LinkError naming `what` on timeout, MAVSDK errors re-raised as LinkError."""
     try:
