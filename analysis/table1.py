@@ -64,3 +64,24 @@ def zeno_bounds(run_dir: str | Path) -> dict[int, float]:
     if z.empty or "inter_event_bound_s" not in z:
         return {}
     return {int(f): float(b) for f, b in zip(z["follower"], z["inter_event_bound_s"])}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """python -m analysis.table1 RUN_DIR: print the Table 1 of a run folder, rebuilt from its records."""
+    import argparse
+    import sys
+
+    parser = argparse.ArgumentParser(prog="python -m analysis.table1", description=main.__doc__)
+    parser.add_argument("run_dir", type=Path, help="a run folder written by `etasmc-sitl table1`")
+    args = parser.parse_args(argv)
+    try:
+        frame = table1_from_run(args.run_dir)
+    except EtasmcError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(frame.to_string(index=False, float_format=lambda v: f"{v:.4f}", na_rep=""))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -103,3 +103,14 @@ def test_hand_made_time_series():
     assert got["min_inter_event_s"].iloc[0] == pytest.approx(0.5)
     assert np.isnan(got["max_inter_event_s"].iloc[1])
     assert got["mean_consensus_error_m"].tolist() == pytest.approx([5.0, 10.0])
+
+
+def test_command_line(run_dir, capsys, tmp_path):
+    from analysis.table1 import main
+
+    out, _ = run_dir
+    assert main([str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "proposed" in text and "alg27" in text and "inter_event_bound_s" in text
+    assert main([str(tmp_path)]) == 2
+    assert "no timeseries.parquet" in capsys.readouterr().err
