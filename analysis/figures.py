@@ -33,8 +33,8 @@ import numpy as np
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-# matplotlib itself (~0.3 s to import) is imported on first use, inside `study_figures`, which the study calls
-# while its parquet file is being written on the other core: the import overlaps that write.
+# matplotlib itself (~0.3-0.5 s to import) is imported on first use, inside `study_figures`, which the study
+# calls while its parquet file is being written on the other core: the import overlaps that write.
 
 log = logging.getLogger(__name__)
 
@@ -94,7 +94,7 @@ def render(jobs: list[tuple[str, Callable[[], Figure]]], out: Path, *, workers: 
     never running the parent's cleanup. If it fails or overruns `timeout_s`, its figures are rendered here: the
     result never depends on the fork having worked.
     """
-    import matplotlib.backends.backend_agg  # noqa: F401  (once, before any fork: the child inherits it)
+    _import_matplotlib()  # once, here, before any fork: the child inherits the imported modules
 
     out = Path(out)
     paths = [out / name for name, _ in jobs]
@@ -129,11 +129,19 @@ def render(jobs: list[tuple[str, Callable[[], Figure]]], out: Path, *, workers: 
     return paths
 
 
-def _fork() -> int:
-    """os.fork(), with the modules the child needs imported first (a child must not wait on an import lock
-    that another thread of the parent held at the fork)."""
+def _import_matplotlib() -> None:
+    """Import every module the figures use. `matplotlib.figure` alone is ~0.3 s (it pulls in the axes, the
+    projections and mplot3d); imported before the fork, the child does not pay it again. Importing here also
+    keeps a child from waiting on an import lock that another thread of the parent held at the fork."""
+    import matplotlib.backends.backend_agg  # noqa: F401
+    import matplotlib.colors  # noqa: F401
+    import matplotlib.figure  # noqa: F401
+    import matplotlib.ticker  # noqa: F401
     import PIL.PngImagePlugin  # noqa: F401  (imported lazily by the first PNG save otherwise)
 
+
+def _fork() -> int:
+    """os.fork() (the modules the child needs are imported by then, see `_import_matplotlib`)."""
     with warnings.catch_warnings():
         # Python >= 3.12 warns that forking a multi-threaded process may deadlock the child (a lock held by
         # another thread stays locked). The child here takes no lock of those threads (they write parquet
