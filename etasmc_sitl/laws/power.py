@@ -37,3 +37,9 @@ def odd_ratio(name: str, value: object, lo: float = 0.5, hi: float = 1.0) -> Fra
     if not (lo < f < hi):
         raise ConfigError(f"{name} = {value!r} = {float(f):.4g}: must lie strictly inside ({lo}, {hi})")
     return f
+
+
+def vnorm(x: np.ndarray) -> np.ndarray:
+    """Euclidean norm over the last axis (np.linalg.norm's result, at a third of its cost on the tiny
+    arrays a law tick of one follower uses)."""
+    return np.sqrt(np.einsum("...i,...i->...", x, x))

@@ -29,10 +29,11 @@ import numpy as np
 
 from etasmc_sitl.config import array, choice, positive
 from etasmc_sitl.errors import ConfigError
-from etasmc_sitl.laws.power import fracpow, odd_ratio
+from etasmc_sitl.laws.power import fracpow, odd_ratio, vnorm
 from etasmc_sitl.laws.trigger import zoh_trigger
 
 SWITCHING = ("tanh", "sign")
+_POWERS = np.arange(3.0)
 
 
 @dataclass(frozen=True)
@@ -132,7 +133,7 @@ def observer_derivatives(params: ProposedParams, xh: np.ndarray, dh: np.ndarray,
                          xt: np.ndarray, ut: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Right-hand sides of (4)-(5): (dxh/dt, ddh/dt, dG/dt)."""
     E = xh - xt
-    En = np.linalg.norm(E, axis=-1)[..., None]
+    En = vnorm(E)[..., None]
     Gc = G[..., None]
     k1, k2, k3, k4 = params.c1 * np.sqrt(Gc), params.c2 * Gc, params.c3 * Gc, params.c4 * Gc**2
     eps = params.observer_eps
@@ -146,7 +147,7 @@ def decide(params: ProposedParams, memory: ProposedMemory, xt: np.ndarray, q: np
     """The law's output at one sample: S (8), rho (10), ideal control (13), the trigger (14)-(16)."""
     q_eta = fracpow(q, params.eta_value)
     S = xt - memory.integral
-    xn = np.linalg.norm(xt, axis=-1)
+    xn = vnorm(xt)
     K = memory.K
     rho = K[..., 0] + K[..., 1] * xn + K[..., 2] * xn**2 + params.tau
     ideal = q_eta - rho[..., None] * switch(S, params.switching, params.beta) - params.lambda_diag * S - memory.dh
@@ -165,9 +166,9 @@ def advance(params: ProposedParams, memory: ProposedMemory, xt: np.ndarray, q: n
     the trigger compares against stays the law's own.
     """
     q_eta = fracpow(q, params.eta_value)
-    xn = np.linalg.norm(xt, axis=-1)
-    Sn = np.linalg.norm(out.S, axis=-1)
-    xpow = np.stack((np.ones_like(xn), xn, xn**2), axis=-1)
+    xn = vnorm(xt)
+    Sn = vnorm(out.S)
+    xpow = xn[..., None] ** _POWERS   # (1, |xt|, |xt|^2)
     alpha = np.asarray(params.alpha)
     ut = out.applied if input_applied is None else input_applied
     h = dt_s / substeps

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from etasmc_sitl.laws.power import vnorm
+
 
 def zoh_trigger(held: np.ndarray, ideal: np.ndarray, threshold: np.ndarray | float, started: np.ndarray,
                 *, inclusive: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -17,7 +19,7 @@ def zoh_trigger(held: np.ndarray, ideal: np.ndarray, threshold: np.ndarray | flo
 
     e_norm is |held - ideal| before the event is taken (the quantity compared with the threshold).
     """
-    e_norm = np.linalg.norm(held - ideal, axis=-1)
+    e_norm = vnorm(held - ideal)
     over = e_norm >= threshold if inclusive else e_norm > threshold
     event = over | ~started
     applied = np.where(event[..., None], ideal, held)
