@@ -30,6 +30,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--base-port", type=int, default=None, help="SITL: first MAVLink port (default: a free block)")
     p.add_argument("--aircraft", default=None, help="SITL: override the mission's airframe (qav250, F450, kinematic)")
     p.add_argument("--no-progress", action="store_true", help="no progress display")
+    p.add_argument("--no-compare", action="store_true", help="skip the comparison report (written by default "
+                   "when two or more algorithms flew)")
     p.set_defaults(func=run)
 
 
@@ -64,5 +66,15 @@ def run(args: argparse.Namespace) -> int:
         print(result.summary.to_string(index=False, float_format=lambda v: f"{v:.4f}"))
     for o in result.outcomes:
         print(f"{o.algorithm}: {o.reason} ({o.wall_s:.1f} s wall)")
+    if result.summary is not None and result.summary["algorithm"].nunique() > 1 and not args.no_compare:
+        from analysis.compare import verdicts, comparison, write_report
+
+        report = write_report([out], out / "compare")
+        v = verdicts(comparison([out]))
+        for r in v.itertuples():
+            print(f"proposed vs alg37: lower mean consensus error for {r.proposed_better_for} of {r.followers} "
+                  f"followers ({r.proposed_mean_error_m:.3f} vs {r.alg37_mean_error_m:.3f} m on average); "
+                  f"events {r.proposed_events} vs {r.alg37_events}")
+        print(f"comparison: {report}")
     print(f"run folder: {out}")
     return 0 if all(o.completed for o in result.outcomes) and result.outcomes else 1
