@@ -13,9 +13,9 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
-# The main job.
+# The main job: the paper's flight experiment in SITL, proposed law and Alg 37, and their comparison.
 demo: $(STAMP)
-	$(BIN)/etasmc-sitl table1
+	$(BIN)/etasmc-sitl fly missions/paper_experiment.toml --speed 5
 
 table1: $(STAMP)
 	$(BIN)/etasmc-sitl table1
@@ -29,6 +29,10 @@ test-all: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/table1.py
+	$(BIN)/python benchmarks/plant.py --out benchmarks/results
+	$(BIN)/python benchmarks/sim.py --out benchmarks/results
+	$(BIN)/python benchmarks/fleet.py
+	$(BIN)/python benchmarks/sweep.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
