@@ -9,6 +9,8 @@ time mean of |xt_i|, Table 1's measure). From them:
 - head_to_head.csv: the share of scenarios in which the proposed law beats each baseline on events, on error,
   and on both (the paper's claim), with the share in which the whole paper ordering holds;
 - parameter_effects.csv: the same medians and shares per value (or quantile bin) of each varied parameter;
+- per_scenario.csv: the two numbers (and the worst follower's error) per scenario and algorithm, with the
+  varied parameters;
 - distributions.png (violin + box per algorithm), parameter_effects.png (one column per varied parameter),
   report.md (the numbers and the answer they give; nothing is tuned to make one law win).
 """
@@ -345,6 +347,9 @@ def write_report(run_dir: str | Path, out: str | Path | None = None, *, plots: b
     dist.to_csv(out / "distribution.csv", index=False, float_format="%.6g")
     h2h.to_csv(out / "head_to_head.csv", index=False, float_format="%.6g")
     effects.to_csv(out / "parameter_effects.csv", index=False, float_format="%.6g")
+    keep = ["scenario", "algorithm", *params, "total_events", "events_per_follower", "mean_consensus_error_m",
+            "worst_follower_error_m", "min_inter_event_s"]
+    ps[keep].to_csv(out / "per_scenario.csv", index=False, float_format="%.5g")
     if plots:
         distribution_figure(ps, algorithms, out)
         effects_figure(effects, params, algorithms, out)

@@ -201,7 +201,9 @@ def _run_on(client: Any, ds: Dataset, chunks: list[Chunk], chunk_fn: Callable, f
 
     study_future = client.scatter(ds.study, broadcast=True, hash=False)
     futures = {}
-    for chunk in chunks:
+    # largest first (cost ~ scenarios x followers): the last tasks to start are the short ones, so the
+    # workers finish together instead of one waiting on a late large chunk
+    for chunk in sorted(chunks, key=lambda c: -len(c.indices) * c.n_followers):
         fut = client.submit(chunk_fn, study_future, chunk, key=f"sweep-{chunk.key}-{id(ds):x}", pure=False,
                             retries=1)
         futures[fut] = chunk
