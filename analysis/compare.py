@@ -105,7 +105,9 @@ def write_report(run_dirs: list[Path], out: Path, *, figures: bool = True) -> Pa
         if figures:
             from analysis import flight_figures
 
-            names = flight_figures.write_all(records, out, prefix=Path(d).name)
+            truth = {alg: pd.read_csv(f) for alg in records["algorithm"].unique()
+                     if (f := Path(d) / f"truth-{alg}.csv").is_file()}
+            names = flight_figures.write_all(records, out, prefix=Path(d).name, truth=truth)
             lines += [f"![{n}]({n})" for n in names] + [""]
     lines += ["## Verdicts", "", _markdown(v) if not v.empty else "(no run with both algorithms)", ""]
     path = out / "report.md"

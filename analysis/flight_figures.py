@@ -15,7 +15,9 @@ def _save(fig: Figure, path) -> None:
     fig.savefig(path, dpi=DPI)
 
 
-def write_all(records: pd.DataFrame, out, prefix: str) -> list[str]:
+def write_all(records: pd.DataFrame, out, prefix: str, truth: dict[str, pd.DataFrame] | None = None) -> list[str]:
+    """Figs. 15-20 per algorithm; `truth` (algorithm -> the simulator's ground-truth CSV as a frame) adds
+    the wind force actually applied to Fig. 17."""
     names = []
     for alg, g in records.groupby("algorithm"):
         for name, fn in (("tracking", tracking), ("gains", gains), ("disturbance", disturbance),
@@ -23,7 +25,7 @@ def write_all(records: pd.DataFrame, out, prefix: str) -> list[str]:
             if name in ("gains", "disturbance") and alg != "proposed":
                 continue
             fname = f"{prefix}_{alg}_{name}.png"
-            fig = fn(g, alg)
+            fig = fn(g, alg, (truth or {}).get(alg)) if name == "disturbance" else fn(g, alg)
             _save(fig, out / fname)
             names.append(fname)
     return names
@@ -65,21 +67,40 @@ def gains(g: pd.DataFrame, alg: str) -> Figure:
     return fig
 
 
-def disturbance(g: pd.DataFrame, alg: str) -> Figure:
-    """Fig. 17: the observer's estimate dh against the disturbance as flown, d = v - u."""
+def disturbance(g: pd.DataFrame, alg: str, truth: pd.DataFrame | None = None) -> Figure:
+    """Fig. 17: the observer's estimate dh against the disturbance as flown, d = v - u, and (right axis,
+    dashed) the wind's drag force the simulator actually applied to the vehicle (paper frame)."""
     fig = Figure(figsize=(9, 7))
     axes = fig.subplots(3, 1, sharex=True)
+    twins = [ax.twinx() for ax in axes] if truth is not None else None
     for f, h in g.groupby("follower"):
         for k, c in enumerate("xyz"):
             line, = axes[k].plot(h["t_s"], h[f"dh_{c}"], label=f"UAV{f} estimate")
             axes[k].plot(h["t_s"], h[f"v{c}"] - h[f"cmd_{c}"], ls=":", color=line.get_color(), lw=0.8,
                          label=f"UAV{f} v - u")
+            if twins is not None:
+                tr = truth[truth["sysid"] == f]
+                if not tr.empty:
+                    t0 = h["vehicle_time_s"].iloc[0] - h["t_s"].iloc[0]
+                    force = _paper_force(tr)[:, k]
+                    twins[k].plot(tr["vehicle_time_s"] - t0, force, ls="--", color=line.get_color(), lw=0.8)
     for k, c in enumerate("xyz"):
         axes[k].set_ylabel(f"d_{c} (m/s)")
+        if twins is not None:
+            twins[k].set_ylabel(f"F_{c} wind (N)")
     axes[2].set_xlabel("mission time (s)")
     axes[0].legend(ncol=3, fontsize=7)
-    axes[0].set_title(f"{alg}: disturbance estimate (solid) vs flown v - u (dotted)")
+    axes[0].set_title(f"{alg}: disturbance estimate (solid), flown v - u (dotted)"
+                      + (", wind force applied (dashed, right)" if twins is not None else ""))
+    lo, hi = g["t_s"].min(), g["t_s"].max()
+    axes[2].set_xlim(lo, hi)
     return fig
+
+
+def _paper_force(tr: pd.DataFrame) -> np.ndarray:
+    from etasmc_sitl.frames import ned_to_paper
+
+    return ned_to_paper(tr[["force_n_n", "force_e_n", "force_d_n"]].to_numpy())
 
 
 def measurement_error(g: pd.DataFrame, alg: str) -> Figure:

@@ -41,9 +41,9 @@ def write_spawn(mission: Mission, path: Path) -> Path:
     return path
 
 
-def sim_args(mission: Mission, out: Path, speed: float) -> list[str]:
+def sim_args(mission: Mission, out: Path, speed: float, algorithm: str) -> list[str]:
     s = mission.sim
-    args = ["--aircraft", s.aircraft, "--speed", repr(speed)]
+    args = ["--aircraft", s.aircraft, "--speed", repr(speed), "--truth", str(out / f"truth-{algorithm}.csv")]
     wind = mission.resolve(s.wind)
     if wind is not None:
         args += ["--wind", str(wind)]
@@ -92,7 +92,7 @@ def _fly_one(mission: Mission, alg: str, out: Path, recorder: FlightRecorder, *,
         except* EtasmcError as eg:
             outcome = FlightOutcome(alg, False, "; ".join(str(e) for e in _leaves(eg)))
         return outcome
-    with running_sim(sim_args(mission, out, speed), mission.n_followers, out / f"sim-{alg}.log",
+    with running_sim(sim_args(mission, out, speed, alg), mission.n_followers, out / f"sim-{alg}.log",
                      base_port=base_port) as sim:
         try:
             outcome = go(sim.urls, speed)
@@ -103,6 +103,12 @@ def _fly_one(mission: Mission, alg: str, out: Path, recorder: FlightRecorder, *,
             outcome = FlightOutcome(alg, False, reason)
     if sim.stopped:
         (out / f"sim-{alg}.json").write_text(json.dumps(sim.stopped, indent=2))
+        # the setpoint messages that reached each vehicle, counted by the vehicle (the client's count
+        # is an estimate: MAVSDK repeats setpoints on its own clock)
+        measured = {v["sysid"]: v["setpoints"] for v in sim.stopped.get("per_vehicle", [])}
+        sysids = sorted(measured)
+        if len(sysids) == mission.n_followers:
+            outcome.setpoint_messages = {i + 1: measured[s] for i, s in enumerate(sysids)}
     return outcome
 
 

@@ -293,6 +293,10 @@ class Px4Shim:
             self._state = st = self.vehicle.state()
         self._telemetry(st, now, wall_s)
 
+    def time_since_boot_s(self, st: VehicleState | None = None) -> float:
+        """The vehicle clock as MAVLink reports it (time_boot_ms, ODOMETRY's time_usec)."""
+        return (st or self._state).time_s - self._t0_s
+
     def drain(self) -> list[tuple[bytes, bool]]:
         """Everything queued for sending since the last drain: (bytes, is_heartbeat). Nothing while the
         MAVLink signal is failed (the acknowledgement of that command still goes out first)."""

@@ -60,6 +60,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--home", type=_home, default=None, metavar="LAT,LON,ALT",
                    help="where the spawn frame's origin is (default: spawn file's [reference], else PX4's Zurich home)")
     p.add_argument("--seed", type=int, default=0, help="seed of link impairment and plant noise")
+    p.add_argument("--truth", type=Path, default=None, metavar="FILE",
+                   help="write each vehicle's true state, wind and drag force to this CSV (20 Hz of vehicle time)")
     p.add_argument("--duration", type=float, default=None, metavar="T",
                    help="stop after T seconds of vehicle time (default: run until signalled)")
     p.set_defaults(func=run)
@@ -70,7 +72,7 @@ def options_from_args(args: argparse.Namespace) -> SimOptions:
         vehicles=args.vehicles, aircraft=args.aircraft, wind=args.wind, spawn=args.spawn, speed=args.speed,
         loss=args.loss, latency_ms=args.latency_ms, jitter_ms=args.jitter_ms, base_port=args.base_port,
         gcs_port=args.gcs_port, vehicle_port_base=args.vehicle_port_base, host=args.host, seed=args.seed,
-        duration_s=args.duration, home=args.home,
+        duration_s=args.duration, home=args.home, truth=args.truth,
     )
 
 

@@ -115,6 +115,8 @@ class SimOptions:
     seed: int = 0
     tick_s: float = 0.01               # commander / telemetry tick, vehicle time
     duration_s: float | None = None    # stop after this much vehicle time (None: run until signalled)
+    truth: Path | None = None          # ground-truth CSV (per vehicle: state, wind, drag force), or None
+    truth_rate_hz: float = 20.0        # its rows per second of vehicle time
     home: GeoReference | None = None   # overrides the spawn file's [reference] (default PX4's Zurich)
 
     def __post_init__(self) -> None:

@@ -116,6 +116,8 @@ class Simulator:
         self._inbound = DelayLine()
         self._outbound = DelayLine()
         self._impaired = options.loss > 0 or options.latency_ms > 0 or options.jitter_ms > 0
+        self._truth_fh: Any = None
+        self._truth_next_s = 0.0
 
     # ------------------------------------------------------------------ lifetime
     def __enter__(self) -> "Simulator":
@@ -135,6 +137,7 @@ class Simulator:
         wind = load_wind_file(o)
         reference: GeoReference = spawn.reference
         self._selector = selectors.DefaultSelector()
+        self._open_truth()
         now = self.clock()
         epoch_s = time.time()        # one UNIX epoch for every vehicle clock (SYSTEM_TIME)
         for i in range(o.vehicles):
@@ -169,6 +172,9 @@ class Simulator:
             self._flush(sv, now)
 
     def close(self) -> None:
+        if self._truth_fh is not None:
+            self._truth_fh.close()
+            self._truth_fh = None
         if self._selector is not None:
             self._selector.close()
             self._selector = None
@@ -195,6 +201,37 @@ class Simulator:
             "loss": o.loss, "latency_ms": o.latency_ms, "jitter_ms": o.jitter_ms, "seed": o.seed,
         }
 
+    # ------------------------------------------------------------------ ground truth
+    # vehicle_time_s: the MAVLink clock (time since boot), as in the ground station's records
+    TRUTH_COLUMNS = ("vehicle_time_s", "instance", "sysid", "north_m", "east_m", "down_m", "vn_m_s", "ve_m_s",
+                     "vd_m_s", "wind_n_m_s", "wind_e_m_s", "wind_d_m_s", "force_n_n", "force_e_n", "force_d_n",
+                     "mode")
+
+    def _open_truth(self) -> None:
+        """What the ground station cannot know: each vehicle's true state, the wind at it and the drag
+        force it felt, in the common NED frame, one line per vehicle every 1/truth_rate_hz (flushed)."""
+        if self.options.truth is None:
+            return
+        self._truth_fh = open(self.options.truth, "w", buffering=1)
+        self._truth_fh.write(",".join(self.TRUTH_COLUMNS) + "\n")
+
+    def _write_truth(self) -> None:
+        fh = self._truth_fh
+        if fh is None or not self.vehicles:
+            return
+        t = self.vehicles[0].shim.time_since_boot_s()
+        if t + 1e-9 < self._truth_next_s:
+            return
+        self._truth_next_s = t + 1.0 / self.options.truth_rate_hz
+        for sv in self.vehicles:
+            if sv.failed is not None:
+                continue
+            st = sv.shim.vehicle.state()
+            vals = [sv.shim.time_since_boot_s(st), sv.instance, sv.sysid, *st.pos_ned_m, *st.vel_ned_m_s, *st.wind_ned_m_s,
+                    *st.wind_force_ned_n]
+            fh.write(",".join(f"{v:.6g}" if isinstance(v, float) else str(v) for v in vals)
+                     + f",{sv.shim.mode.name}\n")
+
     def stopped_record(self) -> dict[str, Any]:
         totals: dict[str, int] = {}
         for sv in self.vehicles:
@@ -209,6 +246,9 @@ class Simulator:
             "send_errors": sum(sv.send_errors for sv in self.vehicles),
             "failed_vehicles": {sv.instance: sv.failed for sv in self.vehicles if sv.failed is not None},
             "ignored_types": _merge(sv.shim.ignored_types for sv in self.vehicles),
+            "per_vehicle": [{"instance": sv.instance, "sysid": sv.sysid,
+                             "setpoints": sv.shim.counters.setpoints, "commands": sv.shim.counters.commands}
+                            for sv in self.vehicles],
         }
 
     # ------------------------------------------------------------------ the loop
@@ -266,6 +306,7 @@ class Simulator:
                 _log.error("vehicle %d (sysid %d) stopped: %s", sv.instance, sv.sysid, exc)
                 continue
             self._flush(sv, now)
+        self._write_truth()
 
     def _receive(self, sv: SimVehicle, now: float) -> None:
         while True:
