@@ -3,13 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import asyncio
-import json
 import logging
 import math
 from pathlib import Path
 
-from etasmc_sitl.errors import ConfigError, EtasmcError
+from etasmc_sitl.errors import ConfigError
 
 log = logging.getLogger(__name__)
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from etasmc_sitl.errors import EtasmcError, LinkError
+from etasmc_sitl.errors import EtasmcError
 from etasmc_sitl.fleet.mission import Mission
 from etasmc_sitl.fleet.runner import FlightOutcome, fly_mission
 from etasmc_sitl.fleet.simproc import running_sim

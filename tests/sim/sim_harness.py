@@ -6,47 +6,27 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
-import os
-import random
 import selectors
-import signal
 import socket
 import subprocess
-import sys
+import tempfile
 import time
 from collections.abc import AsyncIterator, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from etasmc_sitl.fleet import simproc
+
 REPO = Path(__file__).resolve().parents[2]
 READY_DEADLINE_S = 30.0
 STOP_DEADLINE_S = 10.0
 
 
-def _udp_free(port: int) -> bool:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        s.bind(("0.0.0.0", port))
-        return True
-    except OSError:
-        return False
-    finally:
-        s.close()
-
-
 def free_port_block(n: int) -> tuple[int, int]:
-    """(base_port, gcs_port) such that base..base+n-1, base+40..base+40+n-1 and gcs are all free.
-    Random in 20000-59000 so that parallel runs and other people's simulators (14540) never meet."""
-    rng = random.Random(os.getpid() ^ time.monotonic_ns())
-    for _ in range(200):
-        base = rng.randrange(20000, 59000, 100)
-        gcs = base + 90
-        ports = [*range(base, base + n), *range(base + 40, base + 40 + n), gcs]
-        if all(_udp_free(p) for p in ports):
-            return base, gcs
-    raise RuntimeError("no free block of UDP ports found")
+    """(base_port, gcs_port) such that base..base+n-1, base+40..base+40+n-1 and gcs are all free
+    (random in 20000-59000, so that parallel runs and other people's simulators never meet)."""
+    return simproc.free_port_block(n)
 
 
 @dataclass
@@ -83,38 +63,14 @@ def _read_line(proc: subprocess.Popen, deadline: float) -> str:
 
 @contextlib.contextmanager
 def running_sim(vehicles: int = 1, *extra: str, aircraft: str = "kinematic") -> Iterator[RunningSim]:
-    """`etasmc-sitl sim` in a subprocess; yields once every vehicle is up."""
-    base, gcs = free_port_block(vehicles)
-    cmd = [sys.executable, "-m", "etasmc_sitl.cli", "sim", "--vehicles", str(vehicles), "--aircraft", aircraft,
-           "--base-port", str(base), "--gcs-port", str(gcs), *extra]
-    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    sim = None
-    try:
-        deadline = time.monotonic() + READY_DEADLINE_S
-        while True:
-            line = _read_line(proc, deadline)
-            try:
-                record = json.loads(line)
-            except json.JSONDecodeError:
-                continue          # MAVSDK or library chatter, not ours
-            if record.get("event") == "ready":
-                break
-        sim = RunningSim(proc, record, base, gcs)
-        yield sim
-    finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-        try:
-            out, _err = proc.communicate(timeout=STOP_DEADLINE_S)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            out, _err = proc.communicate()
-        if sim is not None:
-            for line in out.splitlines():
-                with contextlib.suppress(json.JSONDecodeError):
-                    rec = json.loads(line)
-                    if rec.get("event") == "stopped":
-                        sim.stopped = rec
+    """`etasmc-sitl sim` in a subprocess, started and stopped as `fly` does it (etasmc_sitl.fleet.simproc:
+    a free block of ports, the ready line under a deadline, SIGINT then kill on the way out); yields once
+    every vehicle is up, and keeps the stop record in `.stopped` afterwards."""
+    with tempfile.TemporaryDirectory() as d:
+        with simproc.running_sim(["--aircraft", aircraft, *extra], vehicles, Path(d) / "sim.log") as sp:
+            sim = RunningSim(sp.proc, sp.ready, sp.ready["vehicles"][0]["port"], sp.ready["gcs_port"])
+            yield sim
+        sim.stopped = sp.stopped
 
 
 # ---------------------------------------------------------------------------------------- MAVSDK
