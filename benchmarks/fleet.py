@@ -42,6 +42,14 @@ def fly_once(speed: float) -> tuple[float, pd.DataFrame, bool]:
         return wall, result.summary, ok
 
 
+def verdict(summary: pd.DataFrame) -> dict:
+    """Is the proposed law's mean consensus error below Alg 37's for every follower?"""
+    s = summary.set_index(["algorithm", "follower"])["mean_consensus_error_m"]
+    p, b = s["proposed"], s["alg37"]
+    return {"proposed_better_for_every_follower": bool((p < b).all()),
+            "proposed_mean_error_m": [round(float(x), 4) for x in p], "alg37_mean_error_m": [round(float(x), 4) for x in b]}
+
+
 def deviation(summary: pd.DataFrame, reference: pd.DataFrame) -> dict:
     a = summary.set_index(["algorithm", "follower"])
     b = reference.set_index(["algorithm", "follower"])
@@ -87,15 +95,17 @@ def main() -> int:
             oks.append(ok)
             if reference is None:
                 reference = summary          # the first speed-1 flight is the reference
-            devs.append(deviation(summary, reference))
+            devs.append(deviation(summary, reference) | verdict(summary))
         row = {"speed": speed, "wall_s_median": statistics.median(walls), "wall_s": walls, "completed": oks,
                "max_rel_diff_mean_error_median": statistics.median(d["max_rel_diff_mean_error"] for d in devs),
                "max_rel_diff_events_median": statistics.median(d["max_rel_diff_events"] for d in devs),
+               "proposed_better_every_follower_runs": sum(d["proposed_better_for_every_follower"] for d in devs),
                "runs": devs}
         rows.append(row)
         print(f"speed {speed:4g}: wall {row['wall_s_median']:6.1f} s (median of {args.repeat}); against speed 1: "
               f"mean error within {100 * row['max_rel_diff_mean_error_median']:.0f} %, events within "
-              f"{100 * row['max_rel_diff_events_median']:.0f} %", flush=True)
+              f"{100 * row['max_rel_diff_events_median']:.0f} %; proposed below Alg 37 for every follower in "
+              f"{row['proposed_better_every_follower_runs']} of {args.repeat} flights", flush=True)
     within = [r["speed"] for r in rows if r["max_rel_diff_mean_error_median"] <= 0.2 and all(r["completed"])]
     best = max(within) if within else None
     print(f"highest speed with the summary (mean error) within 20 % of speed 1: {best}")
