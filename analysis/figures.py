@@ -21,7 +21,6 @@ import logging
 import os
 import signal
 import sys
-import threading
 import time
 import traceback
 import warnings
@@ -95,8 +94,6 @@ def render(jobs: list[tuple[str, Callable[[], Figure]]], out: Path, *, workers: 
     never running the parent's cleanup. If it fails or overruns `timeout_s`, its figures are rendered here: the
     result never depends on the fork having worked.
     """
-    if _preload is not None:
-        _preload.join()
     _import_matplotlib()  # once, here, before any fork: the child inherits the imported modules
 
     out = Path(out)
@@ -130,19 +127,6 @@ def render(jobs: list[tuple[str, Callable[[], Figure]]], out: Path, *, workers: 
         for k in theirs:
             save_png(jobs[k][1](), paths[k])
     return paths
-
-
-_preload: threading.Thread | None = None
-
-
-def preload() -> None:
-    """Start importing matplotlib in a background thread (idempotent). A caller that will draw later (the
-    `table1` command, before it runs the study) overlaps the ~0.3-0.5 s import with the compiled simulations,
-    which release the GIL. `render` waits for it."""
-    global _preload
-    if _preload is None:
-        _preload = threading.Thread(target=_import_matplotlib, name="matplotlib-preload", daemon=True)
-        _preload.start()
 
 
 def _import_matplotlib() -> None:

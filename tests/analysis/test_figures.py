@@ -100,11 +100,3 @@ def test_many_followers_are_capped(tmp_path):
     paths = figures.study_figures(records, delta, sc, tmp_path, workers=1)
     assert len(paths) == 7
 
-
-def test_preload_then_render(study, tmp_path):
-    figures.preload()
-    figures.preload()                            # idempotent: one thread
-    sc, records, delta = study
-    paths = figures.study_figures({"alg27": records["alg27"]}, delta, sc, tmp_path)
-    assert [p.name for p in paths] == ["consensus_errors.png", "event_raster.png"]
-    assert not figures._preload.is_alive()
