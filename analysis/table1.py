@@ -18,6 +18,7 @@ from etasmc_sitl.runlog.records import read_timeseries
 from etasmc_sitl.runlog.stats import TABLE1_COLUMNS, follower_stats
 
 TRANSIENT_S = 2.0   # as etasmc_sitl.numerics.study.TRANSIENT_S (only the after-transient gap depends on it)
+NEEDED_COLUMNS = ["algorithm", "follower", "t_s", "event", "xt_x", "xt_y", "xt_z"]
 
 
 def table1_from_run(run_dir: str | Path, *, transient_s: float = TRANSIENT_S) -> pd.DataFrame:
@@ -26,14 +27,14 @@ def table1_from_run(run_dir: str | Path, *, transient_s: float = TRANSIENT_S) ->
     path = run / "timeseries.parquet"
     if not path.is_file():
         raise EtasmcError(f"{run}: no timeseries.parquet (expected a run folder written by `etasmc-sitl table1`)")
-    return table1_from_timeseries(read_timeseries(path), zeno_bounds(run), transient_s=transient_s)
+    return table1_from_timeseries(read_timeseries(path, NEEDED_COLUMNS), zeno_bounds(run), transient_s=transient_s)
 
 
 def table1_from_timeseries(ts: pd.DataFrame, bounds: dict[int, float] | None = None, *,
                            transient_s: float = TRANSIENT_S) -> pd.DataFrame:
     """Table 1 from a long time-series frame (one row per algorithm, sample and follower, the layout of
     `etasmc_sitl.runlog.records`); `bounds` maps follower -> the proposed law's Theorem 2 bound."""
-    missing = {"algorithm", "follower", "t_s", "event", "xt_x", "xt_y", "xt_z"} - set(ts.columns)
+    missing = set(NEEDED_COLUMNS) - set(ts.columns)
     if missing:
         raise EtasmcError(f"time series lacks columns {sorted(missing)}")
     bounds = bounds or {}

@@ -180,7 +180,7 @@ def _scenario_loop(alg, P, indptr, indices, weights, xt0, dist, T, dt, transient
                         stats[i, 1] = gap
                     if gap > stats[i, 2]:
                         stats[i, 2] = gap
-                    if k >= transient_samples and gap < stats[i, 3]:
+                    if k > transient_samples and gap < stats[i, 3]:   # gaps ending after t = 2 s, as follower_stats
                         stats[i, 3] = gap
                 last[i] = k
                 stats[i, 0] += 1.0
