@@ -4,7 +4,7 @@
 algorithm once over all of them (`numerics.batch.run_batch`, one compiled batched call per algorithm).
 It returns one row per (scenario, algorithm, follower): the scenario's parameters, then Table 1's
 statistics. `rows_in_process(study)` runs every chunk here, with no Dask: the reference the cluster's
-rows are checked against (tests/sweep/test_cluster.py).
+rows are checked against (tests/sweep/test_sweep_cluster.py).
 """
 
 from __future__ import annotations

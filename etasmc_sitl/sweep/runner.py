@@ -189,8 +189,9 @@ def run_sweep(study: Study, raw: dict[str, Any], out: str | Path, *, scheduler: 
         else:
             with contextlib.nullcontext(client) if client is not None else dask_client(scheduler, workers) as c:
                 check_workers_import(c)
-                kind = "LocalCluster" if client is None else "Dask"
-                outcome.where = scheduler or f"{kind}({len(c.scheduler_info()['workers'])} workers)"
+                n = len(c.nthreads())
+                kind = scheduler if scheduler is not None else "LocalCluster" if client is None else "Dask"
+                outcome.where = f"{kind}({n} workers)"
                 _run_on(c, ds, run_now, chunk_fn, finished)
     outcome.wall_s = time.perf_counter() - t0
     return outcome
@@ -199,12 +200,15 @@ def run_sweep(study: Study, raw: dict[str, Any], out: str | Path, *, scheduler: 
 def _run_on(client: Any, ds: Dataset, chunks: list[Chunk], chunk_fn: Callable, finished: Callable) -> None:
     from distributed import as_completed
 
+    import uuid
+
     study_future = client.scatter(ds.study, broadcast=True, hash=False)
+    run_id = uuid.uuid4().hex[:8]   # task keys unique per run, also on a scheduler shared by several clients
     futures = {}
     # largest first (cost ~ scenarios x followers): the last tasks to start are the short ones, so the
     # workers finish together instead of one waiting on a late large chunk
     for chunk in sorted(chunks, key=lambda c: -len(c.indices) * c.n_followers):
-        fut = client.submit(chunk_fn, study_future, chunk, key=f"sweep-{chunk.key}-{id(ds):x}", pure=False,
+        fut = client.submit(chunk_fn, study_future, chunk, key=f"sweep-{chunk.key}-{run_id}", pure=False,
                             retries=1)
         futures[fut] = chunk
     try:

@@ -16,6 +16,7 @@ places each follower at a random distance from its slot. See missions/study_robu
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -28,7 +29,7 @@ import numpy as np
 from etasmc_sitl.config import build, read_toml
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.numerics.engine import ALGORITHMS
-from etasmc_sitl.numerics.scenario import Scenario, load_scenario
+from etasmc_sitl.numerics.scenario import Scenario, TimeSpec, load_scenario
 
 FORMS = ("a number, a non-empty list of numbers (one drawn per scenario) or a table "
          "{min = .., max = .. [, log = true]}")
@@ -249,9 +250,6 @@ class Study:
         except ConfigError as exc:
             raise ConfigError(f"base = {self.base!r}: the base scenario is refused: {exc}") from None
         if self.duration_s is not None:
-            import dataclasses
-
-            from etasmc_sitl.numerics.scenario import TimeSpec
             scenario = dataclasses.replace(scenario, time=TimeSpec(scenario.time.dt_s, float(self.duration_s)))
         object.__setattr__(self, "_scenario", scenario)
         object.__setattr__(self, "_base_text", path.read_text())
