@@ -105,7 +105,7 @@ def open_dataset(root: Path, study: Study, raw: dict[str, Any], chunks: list[Chu
         (root / "base_scenario.toml").write_text(study.scenario.to_toml())
         manifest = {"name": study.name, "fingerprint": fingerprint, "package_version": version,
                     "algorithms": study.algorithms, "scenarios": study.scenarios, "seed": study.seed,
-                    "varied": sorted(study.vary.dimensions()),
+                    "varied": sorted(k for k, d in study.vary.dimensions().items() if d.varies),
                     "chunks": [{"key": c.key, "n_followers": c.n_followers, "indices": list(c.indices)}
                                for c in chunks]}
         tmp = manifest_path.with_name(".manifest.json.tmp")

@@ -70,3 +70,22 @@ def test_a_bad_study_file_exits_2_naming_the_key(tmp_path, capsys):
     assert main(["sweep", str(study_file), "--in-process", "--out", str(tmp_path / "run")]) == 2
     assert "[vary]: tau = []: an empty list; accepted:" in capsys.readouterr().err
     assert not (tmp_path / "run").exists()
+
+
+def test_workers_that_cannot_import_the_package_are_reported():
+    from etasmc_sitl.sweep.runner import SchedulerError, check_workers_import
+
+    class WorkersWithoutThePackage:
+        def run(self, function, *args):
+            raise ModuleNotFoundError("No module named 'etasmc_sitl'")
+
+    with pytest.raises(SchedulerError, match=r"a Dask worker cannot import the package \(No module named "
+                                             r"'etasmc_sitl'\): install etasmc_sitl on every worker"):
+        check_workers_import(WorkersWithoutThePackage())
+
+
+def test_the_report_of_a_folder_that_is_no_sweep_exits_2(tmp_path, capsys):
+    from analysis.sweep_report import main as report_main
+
+    assert report_main([str(tmp_path)]) == 2
+    assert "not a sweep run folder (no manifest.json)" in capsys.readouterr().err
