@@ -312,7 +312,8 @@ def report(ps: pd.DataFrame, dist: pd.DataFrame, h2h: pd.DataFrame, effects: pd.
                   loser=h2h["loser"].map(lambda a: LABELS.get(a, a)))), ""]
     lines += ["## Effect of each varied parameter", "",
               "Medians per value (or per quantile bin, labelled by its median) and the share of those scenarios "
-              "in which the proposed law beats Alg 37 on both metrics.", "", "![parameter effects](parameter_effects.png)", ""]
+              "in which the proposed law beats Alg 37 on both metrics.", "",
+              "![parameter effects](parameter_effects.png)", ""]
     for p in params:
         e = effects[effects["parameter"] == p]
         cols = {"level": PARAM_LABELS.get(p, p), "scenarios": "scenarios"}
