@@ -17,6 +17,7 @@ Chunk keys (`n005-c00003`) depend only on the study, so a rerun finds the same c
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -24,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from etasmc_sitl.laws.graph import random_spanning_graph
-from etasmc_sitl.numerics.scenario import FollowersSpec, GraphSpec, Scenario
+from etasmc_sitl.numerics.scenario import DisturbanceSpec, FollowersSpec, GraphSpec, Scenario
 from etasmc_sitl.sweep.study import PARAMETER_DIMENSIONS, Study
 
 
@@ -35,8 +36,14 @@ def scenario_seed(study_seed: int, index: int) -> int:
 
 def max_abs_disturbance(scenario: Scenario) -> float:
     """The true max |d(t)| over the run's samples (0.6404 for the paper's (37) over 30 s)."""
-    t = np.arange(scenario.time.n_samples) * scenario.time.dt_s
-    return float(np.max(np.linalg.norm(scenario.disturbance.at(t), axis=-1)))
+    return _max_abs_d(scenario.disturbance, scenario.time.n_samples, scenario.time.dt_s)
+
+
+@functools.lru_cache(maxsize=256)
+def _max_abs_d(disturbance: DisturbanceSpec, n_samples: int, dt_s: float) -> float:
+    # three quarters of a scenario's generation time when computed afresh; most studies draw few disturbances
+    t = np.arange(n_samples) * dt_s
+    return float(np.max(np.linalg.norm(disturbance.at(t), axis=-1)))
 
 
 def polygon_offsets(n: int, radius_m: float) -> np.ndarray:
