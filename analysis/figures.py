@@ -56,7 +56,8 @@ def _of(n_followers: int, cap: int = MAX_DRAWN) -> str:
     return f" (first {cap} of {n_followers} followers)" if n_followers > cap else ""
 
 
-def study_figures(records: Mapping, delta: np.ndarray, scenario, out: Path, *, workers: int = 2) -> list[Path]:
+def study_figures(records: Mapping, delta: np.ndarray, scenario, out: Path, *, workers: int = 2,
+                  parent_work: Callable[[], None] | None = None) -> list[Path]:
     """Write the study's PNGs into `out`; returns the paths written (in a fixed order).
 
     records: algorithm -> `etasmc_sitl.numerics.engine.RunRecord`; delta (N, 3) the offsets; scenario the
@@ -78,14 +79,16 @@ def study_figures(records: Mapping, delta: np.ndarray, scenario, out: Path, *, w
                  ("event_raster.png", lambda: _event_raster(records))]
     if prop is not None and prop.n_followers >= 3:
         jobs.append(("input_follower3.png", lambda: _input(prop, 2)))
-    written = render(jobs, out, workers=workers)
+    written = render(jobs, out, workers=workers, parent_work=parent_work)
     log.debug("figures written: %s", ", ".join(p.name for p in written))
     return written
 
 
 def render(jobs: list[tuple[str, Callable[[], Figure]]], out: Path, *, workers: int = 2,
-           timeout_s: float = 120.0) -> list[Path]:
-    """Build and save each (file name, figure factory) job; returns the paths in job order.
+           timeout_s: float = 120.0, parent_work: Callable[[], None] | None = None) -> list[Path]:
+    """Build and save each (file name, figure factory) job; returns the paths in job order. `parent_work`,
+    if given, runs in this process right after the fork (while the child draws), before this process's
+    own figures.
 
     matplotlib holds the GIL while it draws, so threads do not help; with workers = 2 (and `os.fork`
     available) every other job (from the first) is rendered by a forked child, the rest here, which halves the
@@ -117,6 +120,8 @@ def render(jobs: list[tuple[str, Callable[[], Figure]]], out: Path, *, workers: 
                 os._exit(code)
     child_ok = True
     try:
+        if parent_work is not None:
+            parent_work()
         for k in mine:
             save_png(jobs[k][1](), paths[k])
     finally:  # never leave the child behind, even when a figure of ours fails

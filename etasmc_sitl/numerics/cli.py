@@ -6,7 +6,10 @@ import argparse
 import logging
 from pathlib import Path
 
-import pandas as pd
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 from etasmc_sitl.numerics.engine import ALGORITHMS, ENGINES
 

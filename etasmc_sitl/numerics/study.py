@@ -6,11 +6,12 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.laws.bounds import theorem1_omega, theorem2_gamma
@@ -19,6 +20,9 @@ from etasmc_sitl.laws.proposed import switch
 from etasmc_sitl.numerics.engine import ALGORITHMS, RunRecord, simulate
 from etasmc_sitl.numerics.scenario import Scenario
 from etasmc_sitl.runlog.stats import TABLE1_COLUMNS, follower_stats
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 log = logging.getLogger(__name__)
 
@@ -35,6 +39,8 @@ TRANSIENT_S = 2.0
 
 
 def paper_table1() -> pd.DataFrame:
+    import pandas as pd
+
     rows = []
     for alg, (ev, mx, mn, err) in PAPER_TABLE1.items():
         for i in range(5):
@@ -45,15 +51,32 @@ def paper_table1() -> pd.DataFrame:
 
 @dataclass
 class StudyResult:
+    """The records of every algorithm and their statistics. The frames are built on first use (pandas is
+    imported then: `write_run` does it while the figures render in another process)."""
+
     scenario: Scenario
     records: dict[str, RunRecord]
-    table1: pd.DataFrame          # exactly TABLE1_COLUMNS
-    zeno: pd.DataFrame            # per follower of the proposed law: bound, gaps, violations
+    table1_rows: list[dict]       # one per (algorithm, follower): TABLE1_COLUMNS and more
+    zeno_rows: list[dict]         # per follower of the proposed law: bound, gaps, violations
     theorem1_omega: float
+    _cache: dict = field(default_factory=dict, repr=False)
+
+    @cached_property
+    def table1(self) -> pd.DataFrame:
+        """Table 1, exactly TABLE1_COLUMNS."""
+        import pandas as pd
+
+        return pd.DataFrame(self.table1_rows).reindex(columns=TABLE1_COLUMNS)
+
+    @cached_property
+    def zeno(self) -> pd.DataFrame:
+        import pandas as pd
+
+        return pd.DataFrame(self.zeno_rows)
 
 
-def zeno_check(scenario: Scenario, rec: RunRecord) -> pd.DataFrame:
-    """Theorem 2's bound per event of the proposed law, against the measured gaps."""
+def zeno_check(scenario: Scenario, rec: RunRecord) -> list[dict]:
+    """Theorem 2's bound per event of the proposed law, against the measured gaps: a row per follower."""
     p = scenario.proposed
     graph = scenario.graph.graph
     omega_norm = float(np.max(p.mu / (graph.n_neighbours + 1)))
@@ -84,7 +107,7 @@ def zeno_check(scenario: Scenario, rec: RunRecord) -> pd.DataFrame:
             "events_before_transient": int(np.sum(rec.t_s[idx] < TRANSIENT_S)),
             "gaps_below_their_bound": violations,
         })
-    return pd.DataFrame(rows)
+    return rows
 
 
 def run_study(scenario: Scenario, *, engine: str = "numba", algorithms: tuple[str, ...] = ALGORITHMS) -> StudyResult:
@@ -92,26 +115,21 @@ def run_study(scenario: Scenario, *, engine: str = "numba", algorithms: tuple[st
     if unknown:
         raise ConfigError(f"algorithms {unknown}: accepted are {', '.join(ALGORITHMS)}")
     records = {alg: simulate(scenario, alg, engine) for alg in algorithms}
+    zeno: list[dict] = []
+    omega = np.nan
+    if "proposed" in records:
+        zeno = zeno_check(scenario, records["proposed"])
+        K_star = np.nanmax(records["proposed"].K, axis=(0, 1))
+        omega = theorem1_omega(np.asarray(scenario.proposed.alpha), K_star, scenario.proposed.lambda_diag)
+    bound = {z["follower"]: z["inter_event_bound_s"] for z in zeno}
     rows = []
-    zeno = None
     for alg, rec in records.items():
         err = np.linalg.norm(rec.xt, axis=-1)
         for i in range(rec.n_followers):
             s = follower_stats(rec.event[:, i], err[:, i], rec.t_s, transient_s=TRANSIENT_S)
-            rows.append({"algorithm": alg, "follower": i + 1, **s})
-    table = pd.DataFrame(rows)
-    omega = np.nan
-    if "proposed" in records:
-        zeno = zeno_check(scenario, records["proposed"])
-        bound = dict(zip(zeno["follower"], zeno["inter_event_bound_s"]))
-        table["inter_event_bound_s"] = [bound[f] if a == "proposed" else np.nan
-                                        for a, f in zip(table["algorithm"], table["follower"])]
-        K_star = np.nanmax(records["proposed"].K, axis=(0, 1))
-        omega = theorem1_omega(np.asarray(scenario.proposed.alpha), K_star, scenario.proposed.lambda_diag)
-    else:
-        table["inter_event_bound_s"] = np.nan
-    return StudyResult(scenario, records, table[TABLE1_COLUMNS], zeno if zeno is not None else pd.DataFrame(),
-                       omega)
+            rows.append({"algorithm": alg, "follower": i + 1, **s,
+                         "inter_event_bound_s": bound.get(i + 1, np.nan) if alg == "proposed" else np.nan})
+    return StudyResult(scenario, records, rows, zeno, omega)
 
 
 def default_out_dir(kind: str) -> Path:
@@ -128,27 +146,34 @@ def side_by_side(table: pd.DataFrame) -> pd.DataFrame:
 
 
 def write_run(result: StudyResult, out: Path, *, plots: bool = True) -> None:
-    """Write table1.csv, zeno.csv, config.toml, timeseries.parquet and the figures into `out`."""
+    """Write table1.csv, zeno.csv, config.toml, summary.json, timeseries.parquet and the figures into `out`.
+
+    With figures the work is spread over the two cores: the parquet file is written by a thread (its
+    encoding releases the GIL), half of the figures by a forked child, and the tables (pandas' import
+    included) by the parent after the fork, before it draws its own half."""
     from etasmc_sitl.runlog.records import write_timeseries
 
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.toml").write_text(result.scenario.to_toml())
-    result.table1.to_csv(out / "table1.csv", index=False)
-    result.zeno.to_csv(out / "zeno.csv", index=False)
     summary = {"theorem1_omega": result.theorem1_omega, "switching": result.scenario.proposed.switching,
                "beta": result.scenario.proposed.beta, "alg37_K1": result.scenario.alg37.K1,
                "alg37_rho_b": result.scenario.alg37.rho_b}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     delta = np.asarray(result.scenario.followers.delta, float)
+
+    def tables() -> None:
+        result.table1.to_csv(out / "table1.csv", index=False)
+        result.zeno.to_csv(out / "zeno.csv", index=False)
+
     if plots:
         from concurrent.futures import ThreadPoolExecutor
 
         from analysis import figures
 
-        # parquet encoding releases the GIL: write it on the second core while the figures render
         with ThreadPoolExecutor(max_workers=1) as pool:
             written = pool.submit(write_timeseries, out / "timeseries.parquet", list(result.records.values()), delta)
-            figures.study_figures(result.records, delta, result.scenario, out)
+            figures.study_figures(result.records, delta, result.scenario, out, parent_work=tables)
             written.result()
     else:
+        tables()
         write_timeseries(out / "timeseries.parquet", list(result.records.values()), delta)

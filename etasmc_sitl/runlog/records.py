@@ -8,12 +8,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from etasmc_sitl.numerics.engine import RunRecord
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 XYZ = ("x", "y", "z")
 
@@ -63,6 +67,8 @@ def write_timeseries(path: Path, records: list[RunRecord], delta: np.ndarray) ->
 
 def read_timeseries(path: Path, columns: list[str] | None = None) -> pd.DataFrame:
     """The time series of a study run (all columns, or only `columns`: reading 7 of 38 is 30x faster)."""
+    import pandas as pd
+
     df = pd.read_parquet(path, columns=columns)
     df["algorithm"] = df["algorithm"].astype(str)
     return df

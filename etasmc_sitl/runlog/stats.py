@@ -3,8 +3,12 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import pandas as pd
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 TABLE1_COLUMNS = ["algorithm", "follower", "events", "max_inter_event_s", "min_inter_event_s",
                   "mean_consensus_error_m", "inter_event_bound_s"]
@@ -33,6 +37,8 @@ def follower_stats(event: np.ndarray, err_m: np.ndarray, t_s: np.ndarray, *, tra
 
 
 def table1_frame(rows: list[dict]) -> pd.DataFrame:
+    import pandas as pd
+
     df = pd.DataFrame(rows)
     if "inter_event_bound_s" not in df:
         df["inter_event_bound_s"] = np.nan
