@@ -39,7 +39,7 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 DECIMATE = 20          # plot every 20th sample of continuous signals (1501 points over 30 s: ~2 per pixel)
-DPI = 90
+DPI = 72
 TRANSIENT_S = 2.0      # the start-up transient shaded in the raster (as in the study's Zeno check)
 _PNG = {"compress_level": 1}   # zlib level 1: ~3x faster than the default 6 for these line plots
 _LABELS = {"proposed": "proposed ET-ASMC", "alg37": "Alg 37 (Nair et al.)", "alg27": "Alg 27 (Zhu et al.)"}

@@ -148,9 +148,10 @@ def side_by_side(table: pd.DataFrame) -> pd.DataFrame:
 def write_run(result: StudyResult, out: Path, *, plots: bool = True) -> None:
     """Write table1.csv, zeno.csv, config.toml, summary.json, timeseries.parquet and the figures into `out`.
 
-    With figures the work is spread over the two cores: the parquet file is written by a thread (its
-    encoding releases the GIL), half of the figures by a forked child, and the tables (pandas' import
-    included) by the parent after the fork, before it draws its own half."""
+    With figures the work is spread over the two cores: the parquet file and the tables (pandas' import
+    included) are written by a forked child process (a thread would fight matplotlib for the GIL), half
+    of the figures by a second child, the other half here. If a child fails, its work is redone here: the
+    files never depend on the fork having worked."""
     from etasmc_sitl.runlog.records import write_timeseries
 
     out.mkdir(parents=True, exist_ok=True)
@@ -160,20 +161,58 @@ def write_run(result: StudyResult, out: Path, *, plots: bool = True) -> None:
                "alg37_rho_b": result.scenario.alg37.rho_b}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     delta = np.asarray(result.scenario.followers.delta, float)
+    records = list(result.records.values())
 
     def tables() -> None:
         result.table1.to_csv(out / "table1.csv", index=False)
         result.zeno.to_csv(out / "zeno.csv", index=False)
 
-    if plots:
-        from concurrent.futures import ThreadPoolExecutor
-
-        from analysis import figures
-
-        with ThreadPoolExecutor(max_workers=1) as pool:
-            written = pool.submit(write_timeseries, out / "timeseries.parquet", list(result.records.values()), delta)
-            figures.study_figures(result.records, delta, result.scenario, out, parent_work=tables)
-            written.result()
-    else:
+    if not plots:
         tables()
-        write_timeseries(out / "timeseries.parquet", list(result.records.values()), delta)
+        write_timeseries(out / "timeseries.parquet", records, delta)
+        return
+    from analysis import figures
+
+    def files() -> None:
+        write_timeseries(out / "timeseries.parquet", records, delta)
+        tables()
+
+    writer = _fork_call(files)
+    try:
+        figures.study_figures(result.records, delta, result.scenario, out)
+    finally:
+        if not _join(writer):
+            log.warning("the process writing timeseries.parquet and the tables failed; writing them here")
+            files()
+
+
+def _fork_call(fn) -> int | None:
+    """Run fn() in a forked child (its exit code says whether it worked); None where fork is missing."""
+    import os
+    import sys
+    import traceback
+
+    if not hasattr(os, "fork"):
+        fn()
+        return None
+    pid = os.fork()
+    if pid == 0:
+        code = 1
+        try:
+            fn()
+            code = 0
+        except BaseException:
+            traceback.print_exc()
+            sys.stderr.flush()
+        finally:
+            os._exit(code)
+    return pid
+
+
+def _join(pid: int | None) -> bool:
+    import os
+
+    if pid is None:
+        return True
+    _, status = os.waitpid(pid, 0)
+    return os.waitstatus_to_exitcode(status) == 0
