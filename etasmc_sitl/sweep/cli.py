@@ -16,11 +16,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "a Dask LocalCluster (default) or a remote scheduler, and write one parquet part per chunk "
                     "into OUT/rows. A rerun with the same --out resumes, skipping finished chunks. "
                     "See docs/sweep.md.")
-    p.add_argument("study", type=Path, help="study TOML (e.g. missions/study_robustness.toml)")
+    p.add_argument("study", type=Path, help="study TOML (e.g. missions/study_robustness.toml; "
+                   "mode = \"sitl\": one SITL flight per scenario, e.g. missions/study_sitl.toml)")
     p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                    help="a running `dask scheduler` (its workers must import etasmc_sitl); default: a LocalCluster")
     p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="LocalCluster worker processes, one thread each (default: one per core)")
+                   help="LocalCluster worker processes, one thread each (default: one per core; a SITL study: "
+                        "one per two cores, each flight runs a simulator)")
     p.add_argument("--in-process", action="store_true", help="no Dask: run every chunk in this process")
     p.add_argument("--out", type=Path, default=None,
                    help="run folder (default: runs/sweep-<study name>; an earlier run's folder resumes)")
@@ -49,6 +51,14 @@ def run(args: argparse.Namespace) -> int:
     if not outcome.complete:
         print(f"incomplete: rerun with --out {out} to compute the remaining {len(outcome.remaining)} chunks")
         return 0
+    if getattr(study, "mode", "numerical") == "sitl":
+        from etasmc_sitl.sweep.sitl import write_sitl_report
+
+        rows = outcome_rows(out)
+        print(f"flights: {out / 'flights'}  ({rows} completed of {study.scenarios * len(study.algorithms)})")
+        if args.report:
+            print(f"report: {write_sitl_report(out, out / 'report')}")
+        return 0
     if args.report:
         from analysis.sweep_report import write_report
         written = write_report(out, out / "report")
@@ -56,3 +66,11 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(f"report: python -m analysis.sweep_report {out}")
     return 0
+
+
+def outcome_rows(out: Path) -> int:
+    """Completed (scenario, algorithm) flights of a SITL run folder."""
+    from etasmc_sitl.sweep.dataset import read_rows
+
+    rows = read_rows(out)
+    return int(rows.drop_duplicates(["scenario", "algorithm"])["completed"].sum())

@@ -102,8 +102,12 @@ def open_dataset(root: Path, study: Study, raw: dict[str, Any], chunks: list[Chu
         (root / "study.toml").write_text(
             f"# study {study.name!r} as given to etasmc-sitl sweep (base resolved to base_scenario.toml)\n\n"
             + to_toml(raw))
-        (root / "base_scenario.toml").write_text(study.scenario.to_toml())
-        manifest = {"name": study.name, "fingerprint": fingerprint, "package_version": version,
+        # a SITL study keeps its base mission (base_mission.toml), a numerical one its base scenario
+        base_name, base_text = (study.base_record() if hasattr(study, "base_record")
+                                else ("base_scenario.toml", study.scenario.to_toml()))
+        (root / base_name).write_text(base_text)
+        manifest = {"name": study.name, "mode": getattr(study, "mode", "numerical"),
+                    "fingerprint": fingerprint, "package_version": version,
                     "algorithms": study.algorithms, "scenarios": study.scenarios, "seed": study.seed,
                     "varied": sorted(k for k, d in study.vary.dimensions().items() if d.varies),
                     "chunks": [{"key": c.key, "n_followers": c.n_followers, "indices": list(c.indices)}

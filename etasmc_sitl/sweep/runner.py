@@ -144,10 +144,12 @@ def check_workers_import(client: Any) -> None:
 def run_sweep(study: Study, raw: dict[str, Any], out: str | Path, *, scheduler: str | None = None,
               workers: int | None = None, in_process: bool = False, max_chunks: int | None = None,
               progress: bool | None = None, client: Any = None,
-              chunk_fn: Callable[[Study, Chunk], pd.DataFrame] = run_chunk) -> SweepOutcome:
+              chunk_fn: Callable[[Study, Chunk], pd.DataFrame] | None = None) -> SweepOutcome:
     """Run (or resume) `study` into the run folder `out`. `max_chunks`: compute at most this many of the
     missing chunks, then stop (the rest is left for a rerun). `progress`: tqdm bar (None: when on a tty).
-    `client`: an already connected `distributed.Client` to use instead of making one."""
+    `client`: an already connected `distributed.Client` to use instead of making one. A SITL study
+    (`sweep.sitl.SitlStudy`) runs one flight per task (`sitl.run_flight`), by default on a LocalCluster of
+    one worker per two cores (a flight keeps about two busy)."""
     from tqdm import tqdm
 
     if in_process and (scheduler is not None or workers is not None or client is not None):
@@ -159,7 +161,16 @@ def run_sweep(study: Study, raw: dict[str, Any], out: str | Path, *, scheduler: 
                               "are used (start more with `dask worker`)")
     if max_chunks is not None and max_chunks < 0:
         raise ConfigError(f"--max-chunks {max_chunks}: expected an integer >= 0")
-    chunks = plan_chunks(study)
+    if getattr(study, "mode", "numerical") == "sitl":
+        from etasmc_sitl.sweep import sitl
+
+        chunks = sitl.plan_for(study, out)
+        chunk_fn = chunk_fn or sitl.run_flight
+        if workers is None and scheduler is None and client is None and not in_process:
+            workers = sitl.default_workers()
+    else:
+        chunks = plan_chunks(study)
+        chunk_fn = chunk_fn or run_chunk
     ds = open_dataset(Path(out), study, raw, chunks)
     done = [c for c in chunks if ds.finished(c)]
     done_keys = {c.key for c in done}

@@ -283,11 +283,24 @@ class Study:
         return hashlib.sha256(text.encode()).hexdigest()
 
 
-def load_study(path: str | Path) -> tuple[Study, dict[str, Any]]:
-    """The study and its raw mapping (kept for the fingerprint and for the run folder's copy)."""
+MODES = ("numerical", "sitl")
+
+
+def load_study(path: str | Path) -> tuple[Any, dict[str, Any]]:
+    """The study and its raw mapping (kept for the fingerprint and for the run folder's copy).
+    `mode = "sitl"` makes a SITL study (`sweep.sitl.SitlStudy`: one flight per scenario); `mode` left out or
+    "numerical": a numerical study (`Study`)."""
     p = Path(path)
     raw = read_toml(p)
-    return study_from_dict(raw, where=str(p), base_dir=p.parent), raw
+    mode = raw.get("mode", "numerical")
+    if mode not in MODES:
+        raise ConfigError(f"{p}: mode = {mode!r}; accepted: {', '.join(map(repr, MODES))} (default 'numerical')")
+    if mode == "sitl":
+        from etasmc_sitl.sweep.sitl import sitl_study_from_dict
+
+        return sitl_study_from_dict(raw, where=str(p), base_dir=p.parent), raw
+    data = {k: v for k, v in raw.items() if k != "mode"}
+    return study_from_dict(data, where=str(p), base_dir=p.parent), raw
 
 
 def study_from_dict(data: dict[str, Any], where: str = "study", base_dir: str | Path = ".") -> Study:
