@@ -16,7 +16,7 @@ from etasmc_sitl.laws import baselines, proposed
 from etasmc_sitl.laws.graph import Graph
 
 
-SUBSTEP_S = 0.005   # the observer's integration step inside a tick (its fastest mode is ~1 s: 5 ms is plenty)
+SUBSTEP_S = 0.01    # the observer's integration step inside a tick (its fastest mode is ~1 s: 10 ms is plenty)
 
 
 @dataclass(frozen=True, slots=True)

@@ -9,6 +9,7 @@ exception, or a vehicle that dropped out. Run records are written while flying.
 from __future__ import annotations
 
 import asyncio
+import gc
 import logging
 import math
 import sys
@@ -72,6 +73,7 @@ class Flight:
         self.offboard_wall: dict[int, list[float]] = {i: [] for i in range(len(self.links))}  # [start, stop]
         self.held: set[int] = set()
         self.t0_vehicle: list[float] = [0.0] * len(self.links)
+        self.neighbours = [[int(j) for j in np.flatnonzero(row)] for row in mission.graph.graph.adjacency]
 
     # ------------------------------------------------------------------ frames
     def wall(self, vehicle_s: float, slack_s: float = 5.0) -> float:
@@ -81,6 +83,10 @@ class Flight:
     def paper_position(self, i: int) -> np.ndarray:
         lt = self.links[i].latest
         return ned_to_paper(lt.pos_ned_m + self.offsets_ned[i])
+
+    def paper_positions(self) -> np.ndarray:
+        """Every vehicle's latest position in the common paper frame, (N, 3)."""
+        return ned_to_paper(np.array([v.latest.pos_ned_m for v in self.links]) + self.offsets_ned)
 
     def compute_offsets(self) -> None:
         if self.m.frame.mode == "shared_local":
@@ -186,7 +192,7 @@ class Flight:
                 self.held.add(i)
                 return
             x0, u0 = self.leader.state(t_m)
-            pos = np.stack([self.paper_position(j) for j in range(len(self.links))])
+            pos = self.paper_positions()
             xt = pos - x0 + self.delta
             dt = max(now_v - last_t, 1e-6) if k else period
             tick = law.tick(xt, dt, u0, sm.max_speed_m_s)
@@ -194,7 +200,7 @@ class Flight:
             cmd = tick.cmd
             cmd_ned = paper_to_ned(cmd)
             if tick.event:
-                await vh.bounded(vh.send_velocity_ned(v, *cmd_ned), 2.0, f"vehicle {v.sysid}: velocity setpoint")
+                await vh.send_velocity_ned(v, *cmd_ned)
                 self.events[i] += 1
                 self.rec.event({"algorithm": self.algorithm, "follower": i + 1, "t_s": t_m, "vehicle_time_s": now_v,
                                 "cmd_vx": cmd[0], "cmd_vy": cmd[1], "cmd_vz": cmd[2], "cmd_north_m_s": cmd_ned[0],
@@ -207,13 +213,13 @@ class Flight:
 
     def _stale_neighbours(self, i: int) -> dict[int, float]:
         """Neighbours of i whose last position is older than two telemetry periods, with the age (vehicle s)."""
-        row = self.m.graph.graph.adjacency[i]
         now = time.monotonic()
+        limit = 2.0 / vh.TELEMETRY_RATE_HZ + 0.2 * self.speed
         out = {}
-        for j in np.flatnonzero(row):
+        for j in self.neighbours[i]:
             age = (now - self.links[j].latest.wall_s) * self.speed
-            if age > 2.0 / vh.TELEMETRY_RATE_HZ + 0.2 * self.speed:
-                out[int(j)] = age
+            if age > limit:
+                out[j] = age
         return out
 
     async def progress_task(self) -> None:
@@ -246,12 +252,18 @@ class Flight:
                     await self.preflight()
                     await self.take_off()
                     await self.start_offboard()
+                    # a full garbage collection of this process's millions of long-lived objects (numpy,
+                    # MAVSDK, pandas...) stalls the loop for ~0.1 s, which a simulator at speed 10 turns
+                    # into a 1 s hole in the control: collect now, then keep them out of later collections
+                    gc.collect()
+                    gc.freeze()
                     progress = tg.create_task(self.progress_task(), name="progress")
                     try:
                         async with asyncio.TaskGroup() as laws_tg:
                             for i, law in enumerate(laws):
                                 laws_tg.create_task(self.law_task(i, law), name=f"law-{i + 1}")
                     finally:
+                        gc.unfreeze()
                         progress.cancel()
                         if self.progress:
                             sys.stderr.write("\n")

@@ -31,7 +31,8 @@ class Latest:
     """Latest values of one vehicle's telemetry (local NED of that vehicle, SI units)."""
 
     pos_ned_m: np.ndarray | None = None
-    vel_ned_m_s: np.ndarray | None = None
+    vel_body_frd_m_s: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    q_wxyz: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
     time_s: float | None = None              # vehicle clock (ATTITUDE time since boot)
     pos_time_s: float | None = None          # vehicle clock when the position above arrived
     wall_s: float = 0.0                      # time.monotonic() of the last position update
@@ -43,6 +44,11 @@ class Latest:
     health_ok: bool = False
     health_detail: str = "no health report yet"
     clock: asyncio.Event = field(default_factory=asyncio.Event)   # set on every position update
+
+    @property
+    def vel_ned_m_s(self) -> np.ndarray:
+        """Velocity in this vehicle's local NED (rotated from body FRD on demand: the pump stays cheap)."""
+        return body_to_ned(self.q_wxyz, self.vel_body_frd_m_s)
 
 
 @dataclass
@@ -118,7 +124,8 @@ async def pump(v: VehicleLink, which: str) -> None:
             p, vb, q = od.position_body, od.velocity_body, od.q
             lt.time_s = od.time_usec * 1e-6
             lt.pos_ned_m = np.array((p.x_m, p.y_m, p.z_m))
-            lt.vel_ned_m_s = body_to_ned((q.w, q.x, q.y, q.z), (vb.x_m_s, vb.y_m_s, vb.z_m_s))
+            lt.vel_body_frd_m_s = (vb.x_m_s, vb.y_m_s, vb.z_m_s)
+            lt.q_wxyz = (q.w, q.x, q.y, q.z)
             lt.pos_time_s = lt.time_s
             lt.wall_s = time.monotonic()
             lt.clock.set()   # the law ticks on fresh positions
@@ -156,10 +163,10 @@ def body_to_ned(q_wxyz: tuple[float, float, float, float], v_frd: tuple[float, f
     if not math.isfinite(n) or n == 0.0:
         return np.full(3, math.nan)
     w, x, y, z = w / n, x / n, y / n, z / n
-    r = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                  [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                  [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-    return r @ np.asarray(v_frd, float)
+    a, b, c = v_frd
+    return np.array(((1 - 2 * (y * y + z * z)) * a + 2 * (x * y - w * z) * b + 2 * (x * z + w * y) * c,
+                     2 * (x * y + w * z) * a + (1 - 2 * (x * x + z * z)) * b + 2 * (y * z - w * x) * c,
+                     2 * (x * z - w * y) * a + 2 * (y * z + w * x) * b + (1 - 2 * (x * x + y * y)) * c))
 
 
 async def send_velocity_ned(v: VehicleLink, north_m_s: float, east_m_s: float, down_m_s: float,
@@ -179,7 +186,7 @@ async def send_velocity_ned(v: VehicleLink, north_m_s: float, east_m_s: float, d
     if plugin is not None and hasattr(plugin, "set_velocity_ned"):
         plugin.set_velocity_ned(sp)
     else:
-        await v.offboard.set_velocity_ned(sp)
+        await bounded(v.offboard.set_velocity_ned(sp), 2.0, f"vehicle {v.sysid}: velocity setpoint")
     v.setpoint_calls += 1
 
 

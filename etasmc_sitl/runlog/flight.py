@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import csv
 import math
+import queue
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +30,9 @@ EVENT_COLUMNS = ["algorithm", "follower", "t_s", "vehicle_time_s", "cmd_vx", "cm
 
 
 class FlightRecorder:
-    """Collects per-tick rows and flushes them as parquet parts; events go to a line-flushed CSV."""
+    """Collects per-tick rows and writes them as parquet parts from a background thread (building and
+    encoding a part takes tens of milliseconds, which the control loop must not wait for: a simulator at
+    speed 10 would turn it into a hole of several tenths of a second); events go to a line-flushed CSV."""
 
     def __init__(self, out: Path, *, flush_every: int = 200) -> None:
         self.out = out
@@ -44,30 +48,56 @@ class FlightRecorder:
         self._events = csv.writer(self._events_fh)
         self._events.writerow(EVENT_COLUMNS)
         self._events_fh.flush()
+        self._queue: queue.Queue = queue.Queue()
+        self._error: BaseException | None = None
+        self._writer = threading.Thread(target=self._write_parts, name="flight-recorder", daemon=True)
+        self._writer.start()
 
     def tick(self, row: dict[str, Any]) -> None:
         self._rows.append(row)
         if len(self._rows) >= self._flush_every:
-            self.flush()
+            self._hand_over()
 
     def event(self, row: dict[str, Any]) -> None:
         self._events.writerow([row[c] for c in EVENT_COLUMNS])
         self._events_fh.flush()
 
+    def _hand_over(self) -> None:
+        if self._rows:
+            self._queue.put((self._part, self._rows))
+            self._part += 1
+            self._rows = []
+
+    def _write_parts(self) -> None:
+        while True:
+            item = self._queue.get()
+            try:
+                if item is None:
+                    return
+                number, rows = item
+                try:
+                    table = pa.Table.from_pylist(rows)
+                    tmp = self.parts_dir / f".part-{number:05d}.tmp"
+                    pq.write_table(table, tmp, compression="snappy", use_dictionary=["algorithm"])
+                    tmp.rename(self.parts_dir / f"part-{number:05d}.parquet")   # visible only when whole
+                except BaseException as exc:  # noqa: BLE001 - kept, re-raised by flush()/close()
+                    self._error = self._error or exc
+            finally:
+                self._queue.task_done()
+
     def flush(self) -> None:
-        if not self._rows:
-            return
-        table = pa.Table.from_pylist(self._rows)
-        tmp = self.parts_dir / f".part-{self._part:05d}.tmp"
-        pq.write_table(table, tmp, compression="snappy", use_dictionary=["algorithm"])
-        tmp.rename(self.parts_dir / f"part-{self._part:05d}.parquet")   # a part is visible only when whole
-        self._part += 1
-        self._rows.clear()
+        """Hand over what is collected and wait until every part is on disk."""
+        self._hand_over()
+        self._queue.join()
+        if self._error is not None:
+            raise self._error
 
     def close(self) -> None:
         try:
             self.flush()
         finally:
+            self._queue.put(None)
+            self._writer.join(timeout=30)
             self._events_fh.close()
 
     def __enter__(self) -> "FlightRecorder":

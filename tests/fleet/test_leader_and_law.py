@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from etasmc_sitl.fleet.law import FollowerLaw
+from etasmc_sitl.fleet.law import SUBSTEP_S, FollowerLaw
 from etasmc_sitl.fleet.leader import VirtualLeader
 from etasmc_sitl.fleet.mission import load_mission
 from etasmc_sitl.laws import baselines, proposed
@@ -67,7 +67,7 @@ def test_fleet_law_is_the_numerical_law(algorithm):
         tick = law.tick(xt, dt, u0)
         q = -(H[1] @ xt)
         if algorithm == "proposed":
-            out, mem = proposed.step(params, mem, xt[1:2], q[None], dt, substeps=4)
+            out, mem = proposed.step(params, mem, xt[1:2], q[None], dt, substeps=round(dt / SUBSTEP_S))
         elif algorithm == "alg37":
             out, mem = baselines.alg37_step(params, mem, xt[1:2], q[None], dt)
         else:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import pandas as pd
 import pytest
 
@@ -18,11 +20,26 @@ def test_parts_are_readable_before_close(tmp_path):
     rec = FlightRecorder(tmp_path, flush_every=10)
     for k in range(25):
         rec.tick(_row("proposed", 1, 0.02 * k, k % 5 == 0, 0.1))
-    # two parts flushed, five rows still in memory: what was flushed reads back whole
+    # two parts handed to the writer thread, five rows still in memory: the written parts read back whole
+    deadline = time.monotonic() + 10
+    while len(list((tmp_path / "records.parquet").glob("part-*.parquet"))) < 2:
+        assert time.monotonic() < deadline, "the writer thread wrote no part within 10 s"
+        time.sleep(0.01)
+    assert not list((tmp_path / "records.parquet").glob(".part-*"))     # no half-written part is visible
     df = read_records(tmp_path)
     assert len(df) == 20 and df["t_s"].is_monotonic_increasing
     rec.close()
     assert len(read_records(tmp_path)) == 25
+
+
+def test_a_failed_write_is_reported(tmp_path):
+    rec = FlightRecorder(tmp_path, flush_every=2)
+    rec.tick({"algorithm": "proposed", "follower": 1, "t_s": 0.0})
+    rec.tick({"algorithm": "proposed", "follower": 1, "t_s": object()})     # not a parquet type
+    with pytest.raises((TypeError, ValueError)):     # pyarrow's ArrowTypeError / ArrowInvalid
+        rec.flush()
+    rec._error = None
+    rec.close()
 
 
 def test_events_csv_is_flushed_per_line(tmp_path):
