@@ -5,12 +5,13 @@ The paper's experiment gains were tuned on its vehicles; ours is the JSBSim QAV2
 velocity loop (90 % rise in 0.66 s). The paper leaves beta (tanh slope) open and its observer gains,
 flown on our vehicle's lag, make the observer read the lag as a disturbance and go unstable. This
 script flies the windless mission on the plant directly (JSBSim vehicles, the fleet's law code, the
-mission's sequence; no MAVLink: a design loop, not the experiment), over a grid of beta and a common
-scale s of the paper's observer gains c1..c4 = (0.1, 0.1, 0.3, 0.3) (condition (6) holds for every s <= 1 when it holds at s = 1),
-and reports the mean consensus error of the proposed law alone. Nothing of Alg 37 enters the choice.
+mission's sequence; no MAVLink: a design loop, not the experiment) with each command reaching its
+vehicle 3 law periods (60 ms) late, over a grid of beta and a common scale s of the paper's observer
+gains c1..c4 = (0.1, 0.1, 0.3, 0.3) (condition (6) holds for every s <= 1 when it holds at s = 1), and
+reports the mean consensus error of the proposed law alone. Nothing of Alg 37 enters the choice.
 
 Run: .venv/bin/python missions/tune_proposed.py [--mission missions/paper_experiment_nowind.toml]
-         [--out runs/tune] [--betas 1,2,3,5,10] [--scales 1,0.3,0.1,0.03] [--delay-ticks 2]
+         [--out runs/tune] [--betas 0.5,1,2,3,5,10] [--scales 1,0.3,0.1,0.03] [--delay-ticks 3]
 """
 
 from __future__ import annotations
@@ -92,10 +93,10 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mission", type=Path, default=ROOT / "missions" / "paper_experiment_nowind.toml")
     ap.add_argument("--out", type=Path, default=ROOT / "runs" / "tune")
-    ap.add_argument("--betas", default="1,2,3,5,10")
+    ap.add_argument("--betas", default="0.5,1,2,3,5,10")
     ap.add_argument("--scales", default="1,0.3,0.1,0.03")
-    ap.add_argument("--delay-ticks", type=int, default=2,
-                    help="command latency in law periods the design must tolerate (default 2 = 40 ms at 50 Hz)")
+    ap.add_argument("--delay-ticks", type=int, default=3,
+                    help="command latency in law periods the design must tolerate (default 3 = 60 ms at 50 Hz)")
     args = ap.parse_args()
     base = load_mission(args.mission)
     p = base.proposed
@@ -112,11 +113,12 @@ def main() -> int:
     df = pd.DataFrame(rows).sort_values("mean_consensus_error_m")
     args.out.mkdir(parents=True, exist_ok=True)
     df.to_csv(args.out / "tune_proposed.csv", index=False)
-    # the rule: the smallest windless error, keeping as much of the paper's observer as costs at most
-    # 10 % more error (the observer is the law's answer to the unknown wind; a design that switched it
-    # off to win in calm air would throw that away)
+    # the rule: among the designs within 10 % of the least windless error, the one with the most
+    # stability margin (the smallest tanh slope beta: the switching term's loop gain is rho * beta), then
+    # the one keeping the most of the paper's observer (the law's answer to the unknown wind; a design
+    # that switched it off to win in calm air would throw that away)
     ok = df[df["mean_consensus_error_m"] <= 1.10 * df["mean_consensus_error_m"].min()]
-    best = ok.sort_values(["observer_scale", "mean_consensus_error_m"], ascending=[False, True]).iloc[0]
+    best = ok.sort_values(["beta", "observer_scale"], ascending=[True, False]).iloc[0]
     print(f"\nchosen on the windless mission: beta = {best.beta:g}, observer scale = {best.observer_scale:g} "
           f"(c1..c4 = {best.c1:.3g}, {best.c2:.3g}, {best.c3:.3g}, {best.c4:.3g}); written {args.out / 'tune_proposed.csv'}")
     return 0
