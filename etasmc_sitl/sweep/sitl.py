@@ -22,7 +22,8 @@ Each task holds its own block of UDP ports for the whole scenario (`reserve_port
 by a file lock in the temporary folder, so two tasks on one machine never pick the same block, whatever the
 race between probing and binding); a simulator that still fails to bind (another program took a port) is
 retried on a new block, up to `attempts` times. A flight that fails for any other reason is a row with
-`completed = False` and its reason; it does not stop the sweep.
+`completed = False` and its reason; it does not stop the sweep. So is a follower of a completed flight
+that recorded no law tick (it held from the start because a neighbour's telemetry was stale).
 """
 
 from __future__ import annotations
@@ -515,8 +516,14 @@ def scenario_rows(study: SitlStudy, chunk: Chunk, flight: Flight, outcomes: list
             completed, reason = False, "not flown: an earlier algorithm's flight failed"
         for f in range(1, flight.mission.n_followers + 1):
             s = stats.get((alg, f), {})
+            ok, why = completed, reason
+            if completed and not s:
+                # fly_all calls a flight complete when it landed; a follower that held from its first tick
+                # (a neighbour's telemetry older than neighbour_timeout_s) flew no law at all
+                ok, why = False, (f"the flight completed, but follower {f} recorded no law tick (it held from the "
+                                  "start: a neighbour's telemetry was older than safety.neighbour_timeout_s)")
             rows.append({"chunk": chunk.key, "algorithm": alg, "follower": f, **flight.params,
-                         "completed": completed, "reason": reason, "attempts": attempts,
+                         "completed": ok, "reason": why, "attempts": attempts,
                          "flight_wall_s": float(o.get("wall_s", math.nan)) if o else math.nan,
                          "flight_dir": flight_dir, **{k: s.get(k, math.nan) for k in STATS}})
     return tidy(pd.DataFrame(rows))
@@ -597,11 +604,11 @@ def write_sitl_report(run_dir: str | Path, out: str | Path | None = None) -> Pat
     out.mkdir(parents=True, exist_ok=True)
     table.to_csv(out / "summary.csv", index=False, float_format="%.5g")
     failed = rows[~rows["completed"]].drop_duplicates(["scenario", "algorithm"])
-    lines = [f"# SITL sweep `{manifest.get('name')}`", "",
-             f"{rows['scenario'].nunique()} scenarios x {len(manifest.get('algorithms', []))} algorithms, "
-             f"{int(rows.drop_duplicates(['scenario', 'algorithm'])['completed'].sum())} flights completed, "
-             (f"{len(failed)} failed. Statistics over completed flights, means over followers and "
-              "scenarios."), "",
+    flown = int(rows.drop_duplicates(["scenario", "algorithm"])["completed"].sum())
+    head = (f"{rows['scenario'].nunique()} scenarios x {len(manifest.get('algorithms', []))} algorithms, "
+            f"{flown} flights completed, {len(failed)} failed. Statistics over completed flights, means over "
+            "followers and scenarios.")
+    lines = [f"# SITL sweep `{manifest.get('name')}`", "", head, "",
              "| " + " | ".join(table.columns) + " |", "|" + "|".join("---" for _ in table.columns) + "|"]
     for r in table.itertuples(index=False):
         lines.append("| " + " | ".join(f"{v:.4g}" if isinstance(v, float) else str(v) for v in r) + " |")

@@ -148,6 +148,22 @@ def test_a_failed_flight_is_a_row_with_its_reason_not_a_crashed_sweep(tmp_path):
     assert second["completed"].all()
 
 
+def test_a_follower_without_a_record_in_a_completed_flight_is_not_completed(tmp_path):
+    study, _ = two(tmp_path)
+    chunk = plan_for(study, tmp_path / "run")[0]
+
+    def fly(*args, **kw):
+        result = FakeFly()(*args, **kw)
+        result.summary = result.summary[~((result.summary["algorithm"] == "alg37") & (result.summary["follower"] < 3))]
+        return result
+
+    rows = run_flight(study, chunk, fly=fly)
+    held = rows[(rows["algorithm"] == "alg37") & (rows["follower"] < 3)]
+    assert not held["completed"].any() and held["events"].isna().all()
+    assert held["reason"].str.contains("recorded no law tick").all()
+    assert rows.drop(held.index)["completed"].all()
+
+
 def test_a_simulator_that_cannot_bind_is_retried_on_a_new_block(tmp_path):
     study, _ = two(tmp_path)
     fly = FakeFly(fail=[LinkError("UDP ports 30000..30002 (+40, +10) are not all free"), None])
@@ -221,7 +237,7 @@ NOWIND = f'"{MISSIONS / "paper_experiment_nowind.toml"}"'
     (("hover_s = 1.0", "hover_s = -1.0"), r"the base mission is refused: .*hover_s = -1.0: expected a finite"),
     (("[set.sequence]", "[set.law]\nrate_hz = 500\n[set.sequence]"), r"the base mission is refused: .*rate_hz"),
     (("[set.sequence]", "[set.sim]\naircraft = \"kinematic\"\n[set.sequence]"),
-     r"with aircraft 'kinematic'|--wind needs|kinematic"),
+     r"scenario 0 of the study is refused: wind .*fan.toml' with aircraft 'kinematic': the kinematic stand-in"),
     (('design = "grid"', 'design = "grid"\nscenarios = 3'), r"the grid has 2 cells x 1 repeats = 2 scenarios"),
     (('design = "grid"', 'design = "lattice"'), r"design = 'lattice': accepted: 'grid', 'random'"),
     (("speed = 5.0", "speed = 0"), r"speed = 0: expected a simulator speed factor"),
