@@ -71,6 +71,6 @@ def run(args: argparse.Namespace) -> int:
 def outcome_rows(out: Path) -> int:
     """Completed (scenario, algorithm) flights of a SITL run folder."""
     from etasmc_sitl.sweep.dataset import read_rows
+    from etasmc_sitl.sweep.sitl import completed_flights
 
-    rows = read_rows(out)
-    return int(rows.drop_duplicates(["scenario", "algorithm"])["completed"].sum())
+    return completed_flights(read_rows(out))

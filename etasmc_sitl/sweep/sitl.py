@@ -573,11 +573,11 @@ def summarize(rows: pd.DataFrame, study_axes: list[str] | None = None) -> pd.Dat
     """Per (varied parameters..., algorithm): flights, completed share, mean events per follower, mean and
     fan-zone consensus error (completed flights only)."""
     axes = study_axes if study_axes is not None else varied_columns(rows)
-    done = rows[rows["completed"]]
     keys = [*axes, "algorithm"]
-    g_all = rows.groupby(keys, sort=True)
-    flights = g_all["scenario"].nunique().rename("flights")
-    completed = rows[rows["completed"]].groupby(keys, sort=True)["scenario"].nunique().rename("completed")
+    flights = rows.groupby(keys, sort=True)["scenario"].nunique().rename("flights")
+    whole = rows.groupby(["scenario", "algorithm"])["completed"].transform("all")   # every follower completed
+    done = rows[whole]
+    completed = done.groupby(keys, sort=True)["scenario"].nunique().rename("completed")
     g = done.groupby(keys, sort=True)
     out = pd.concat([flights, completed, g["events"].mean().rename("events_per_follower"),
                      g["mean_consensus_error_m"].mean().rename("mean_consensus_error_m"),
@@ -592,6 +592,11 @@ def varied_columns(rows: pd.DataFrame) -> list[str]:
     return [c for c in cols if c in rows and rows[c].nunique(dropna=False) > 1]
 
 
+def completed_flights(rows: pd.DataFrame) -> int:
+    """(scenario, algorithm) flights in which every follower's row is completed."""
+    return int(rows.groupby(["scenario", "algorithm"])["completed"].all().sum())
+
+
 def write_sitl_report(run_dir: str | Path, out: str | Path | None = None) -> Path:
     """summary.csv and report.md of a SITL sweep's run folder (per cell of the varied parameters)."""
     from etasmc_sitl.sweep.dataset import read_manifest, read_rows
@@ -603,10 +608,11 @@ def write_sitl_report(run_dir: str | Path, out: str | Path | None = None) -> Pat
     table = summarize(rows)
     out.mkdir(parents=True, exist_ok=True)
     table.to_csv(out / "summary.csv", index=False, float_format="%.5g")
-    failed = rows[~rows["completed"]].drop_duplicates(["scenario", "algorithm"])
-    flown = int(rows.drop_duplicates(["scenario", "algorithm"])["completed"].sum())
+    failed = rows[~rows["completed"]].drop_duplicates(["scenario", "algorithm", "reason"])
+    flown = completed_flights(rows)
+    n_failed = rows.drop_duplicates(["scenario", "algorithm"]).shape[0] - flown
     head = (f"{rows['scenario'].nunique()} scenarios x {len(manifest.get('algorithms', []))} algorithms, "
-            f"{flown} flights completed, {len(failed)} failed. Statistics over completed flights, means over "
+            f"{flown} flights completed, {n_failed} failed or incomplete. Statistics over completed flights, means over "
             "followers and scenarios.")
     lines = [f"# SITL sweep `{manifest.get('name')}`", "", head, "",
              "| " + " | ".join(table.columns) + " |", "|" + "|".join("---" for _ in table.columns) + "|"]
@@ -614,7 +620,8 @@ def write_sitl_report(run_dir: str | Path, out: str | Path | None = None) -> Pat
         lines.append("| " + " | ".join(f"{v:.4g}" if isinstance(v, float) else str(v) for v in r) + " |")
     if len(failed):
         lines += ["", "## Failed flights", ""]
-        lines += [f"- scenario {r.scenario} ({r.flight_dir}), {r.algorithm}: {r.reason}" for r in failed.itertuples()]
+        lines += [f"- scenario {r.scenario} ({r.flight_dir}), {r.algorithm}, follower {r.follower}: {r.reason}"
+                  for r in failed.itertuples()]
     (out / "report.md").write_text("\n".join(lines) + "\n")
     return out / "report.md"
 

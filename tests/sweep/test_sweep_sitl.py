@@ -269,7 +269,7 @@ def test_the_sitl_report_of_a_run_folder(tmp_path, capsys):
 
     report = write_sitl_report(out)
     text = report.read_text()
-    assert "2 scenarios x 2 algorithms, 2 flights completed, 2 failed" in text
+    assert "2 scenarios x 2 algorithms, 2 flights completed, 2 failed or incomplete" in text
     assert "RuntimeError: lost a vehicle" in text
     table = pd.read_csv(out / "report" / "summary.csv")
     assert list(table.columns[:2]) == ["alg37_D", "algorithm"] and len(table) == 4
