@@ -30,6 +30,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="compute at most K missing chunks, then stop (a rerun continues)")
     p.add_argument("--report", action="store_true",
                    help="when complete, write the analysis (analysis.sweep_report) into OUT/report")
+    p.add_argument("--retry-failed", action="store_true",
+                   help="SITL studies: also fly again the scenarios whose flights did not complete")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -42,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
     out = args.out or Path("runs") / f"sweep-{study.name}"
     outcome = run_sweep(study, raw, out, scheduler=args.scheduler, workers=args.workers,
                         in_process=args.in_process, max_chunks=args.max_chunks,
-                        progress=False if args.no_progress else None)
+                        progress=False if args.no_progress else None, retry_failed=args.retry_failed)
     rate = f", {outcome.scenarios_per_s:.1f} scenarios/s" if outcome.scenarios_computed else ""
     print(f"sweep {study.name}: {len(outcome.computed)} chunks computed ({outcome.where}), "
           f"{len(outcome.skipped)} already written, {len(outcome.remaining)} left; "

@@ -144,12 +144,14 @@ def check_workers_import(client: Any) -> None:
 def run_sweep(study: Study, raw: dict[str, Any], out: str | Path, *, scheduler: str | None = None,
               workers: int | None = None, in_process: bool = False, max_chunks: int | None = None,
               progress: bool | None = None, client: Any = None,
-              chunk_fn: Callable[[Study, Chunk], pd.DataFrame] | None = None) -> SweepOutcome:
+              chunk_fn: Callable[[Study, Chunk], pd.DataFrame] | None = None,
+              retry_failed: bool = False) -> SweepOutcome:
     """Run (or resume) `study` into the run folder `out`. `max_chunks`: compute at most this many of the
     missing chunks, then stop (the rest is left for a rerun). `progress`: tqdm bar (None: when on a tty).
     `client`: an already connected `distributed.Client` to use instead of making one. A SITL study
     (`sweep.sitl.SitlStudy`) runs one flight per task (`sitl.run_flight`), by default on a LocalCluster of
-    one worker per two cores (a flight keeps about two busy)."""
+    one worker per two cores (a flight keeps about two busy); `retry_failed`: also fly again the scenarios
+    whose written part has a row with completed = False."""
     from tqdm import tqdm
 
     if in_process and (scheduler is not None or workers is not None or client is not None):
@@ -159,6 +161,8 @@ def run_sweep(study: Study, raw: dict[str, Any], out: str | Path, *, scheduler: 
         if workers is not None:
             raise ConfigError("--workers sizes the local cluster; with --scheduler the cluster's own workers "
                               "are used (start more with `dask worker`)")
+    if retry_failed and getattr(study, "mode", "numerical") != "sitl":
+        raise ConfigError("--retry-failed is for SITL studies (mode = \"sitl\"): numerical chunks do not fail")
     if max_chunks is not None and max_chunks < 0:
         raise ConfigError(f"--max-chunks {max_chunks}: expected an integer >= 0")
     if getattr(study, "mode", "numerical") == "sitl":
@@ -173,6 +177,10 @@ def run_sweep(study: Study, raw: dict[str, Any], out: str | Path, *, scheduler: 
         chunk_fn = chunk_fn or run_chunk
     ds = open_dataset(Path(out), study, raw, chunks)
     done = [c for c in chunks if ds.finished(c)]
+    if retry_failed:
+        from etasmc_sitl.sweep.sitl import part_failed
+
+        done = [c for c in done if not part_failed(ds.part(c))]
     done_keys = {c.key for c in done}
     todo = [c for c in chunks if c.key not in done_keys]
     run_now = todo if max_chunks is None else todo[:max_chunks]

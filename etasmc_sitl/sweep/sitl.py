@@ -556,6 +556,13 @@ def plan_for(study: SitlStudy, out: str | Path) -> list[FlightChunk]:
     return [FlightChunk(c.key, c.n_followers, c.indices, root) for c in plan_flights(study)]
 
 
+def part_failed(path: Path) -> bool:
+    """A written scenario part with a row that did not complete (`--retry-failed` flies it again)."""
+    import pyarrow.parquet as pq
+
+    return not bool(pq.read_table(path, columns=["completed"]).column("completed").to_pandas().all())
+
+
 def default_workers() -> int:
     """A simulator and its ground station keep about two cores busy at speed 5: one flight per two cores."""
     return max(1, (os.cpu_count() or 1) // 2)

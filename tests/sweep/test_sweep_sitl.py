@@ -164,6 +164,24 @@ def test_a_follower_without_a_record_in_a_completed_flight_is_not_completed(tmp_
     assert rows.drop(held.index)["completed"].all()
 
 
+def test_retry_failed_flies_only_the_failed_scenarios_again(tmp_path, tiny_study):
+    study, raw = two(tmp_path)
+    out = tmp_path / "run"
+    fly = FakeFly(fail=[RuntimeError("lost a vehicle")])
+    run_sweep(study, raw, out, in_process=True, progress=False, chunk_fn=lambda s, c: run_flight(s, c, fly=fly))
+    assert not read_rows(out).query("scenario == 0")["completed"].any()
+    plain = run_sweep(study, raw, out, in_process=True, progress=False,
+                      chunk_fn=lambda s, c: run_flight(s, c, fly=fly))
+    assert plain.computed == []                                     # a failed scenario is finished: not re-flown
+    again = run_sweep(study, raw, out, in_process=True, progress=False, retry_failed=True,
+                      chunk_fn=lambda s, c: run_flight(s, c, fly=fly))
+    assert again.computed == ["s00000"] and again.skipped == ["s00001"] and read_rows(out)["completed"].all()
+    numerical, numerical_raw = tiny_study
+    with pytest.raises(ConfigError, match="--retry-failed is for SITL studies"):
+        run_sweep(numerical, numerical_raw, tmp_path / "num", in_process=True, progress=False, retry_failed=True)
+    assert not (tmp_path / "num").exists()
+
+
 def test_a_simulator_that_cannot_bind_is_retried_on_a_new_block(tmp_path):
     study, _ = two(tmp_path)
     fly = FakeFly(fail=[LinkError("UDP ports 30000..30002 (+40, +10) are not all free"), None])
