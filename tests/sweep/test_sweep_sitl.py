@@ -44,6 +44,12 @@ speed = 5.0
 form_up_s = 2.0
 hover_s = 1.0
 
+# two flights side by side on 2 cores: at speed 5 the mission's 1 s neighbour timeout is 0.2 s of wall time, and
+# under that load a follower sometimes finds its neighbour stale at its first tick and holds (then it records
+# nothing and its rows say completed = False); this test is about the sweep, so give the link more slack
+[set.safety]
+neighbour_timeout_s = 3.0
+
 [vary]
 alg37_D = [0.3, 0.6]
 spawn_distance_m = {{min = 0.4, max = 0.8}}
