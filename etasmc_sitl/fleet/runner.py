@@ -183,6 +183,9 @@ class Flight:
             t_m = now_v - t0
             if t_m > self.leader.duration_s:
                 return
+            if v.latest.flight_mode != "OFFBOARD":
+                raise LinkError(f"vehicle {v.sysid} (follower {i + 1}) left OFFBOARD for {v.latest.flight_mode} at "
+                                f"mission time {t_m:.2f} s: a failsafe took it (setpoints lost for COM_OF_LOSS_T?)")
             # own telemetry freshness is checked by the clock wait; neighbours by their last position
             stale = self._stale_neighbours(i)
             if stale and max(stale.values()) > sm.neighbour_timeout_s:
@@ -244,6 +247,7 @@ class Flight:
         t_wall = time.monotonic()
         laws = [FollowerLaw(self.algorithm, self.m.params(self.algorithm), self.m.graph.graph, i)
                 for i in range(len(self.links))]
+        landed = False
         try:
             async with asyncio.TaskGroup() as tg:
                 pumps = [tg.create_task(vh.pump(v, w), name=f"pump-{v.sysid}-{w}")
@@ -257,6 +261,11 @@ class Flight:
                     # into a 1 s hole in the control: collect now, then keep them out of later collections
                     gc.collect()
                     gc.freeze()
+                    # the collection stalled the telemetry pumps: let every vehicle be heard again before
+                    # the first tick, or its neighbours would take it for silent
+                    fresh_after = time.monotonic()
+                    await vh.wait_until(lambda: all(v.latest.wall_s > fresh_after for v in self.links),
+                                        self.wall(1.0), "fresh telemetry from every vehicle before the law starts")
                     progress = tg.create_task(self.progress_task(), name="progress")
                     try:
                         async with asyncio.TaskGroup() as laws_tg:
@@ -269,9 +278,16 @@ class Flight:
                             sys.stderr.write("\n")
                     await self.stop_offboard_and_land(best_effort=False)
                     await self.wait_landed()
-                    outcome.completed, outcome.reason = True, "completed"
+                    landed = True
+                    if self.held:
+                        held = sorted(i + 1 for i in self.held)
+                        outcome.completed = False
+                        outcome.reason = (f"followers {held} held (a neighbour fell silent for more than "
+                                          f"{self.m.safety.neighbour_timeout_s:g} s); every vehicle landed")
+                    else:
+                        outcome.completed, outcome.reason = True, "completed"
                 finally:
-                    if not outcome.completed:
+                    if not landed:
                         await self._safety_landing()
                     for p in pumps:
                         p.cancel()
