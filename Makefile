@@ -11,6 +11,8 @@ $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'
+	# MAVProxy (a third MAVLink client for the tests) without its GUI/map dependencies (opencv, vtk)
+	$(BIN)/python -m pip install --quiet --no-deps MAVProxy==1.8.75 pyserial==3.5
 	touch $(STAMP)
 
 # The main job: the paper's flight experiment in SITL, proposed law and Alg 37, and their comparison.
