@@ -115,14 +115,19 @@ def to_toml(obj: Any, header: str = "") -> str:
 
 # --- validators used by the dataclasses -------------------------------------------------------------
 
-def positive(name: str, value: Any, *, allow_zero: bool = False) -> float:
-    """A finite positive number (or >= 0 with allow_zero); otherwise ConfigError naming the key."""
+def number(name: str, value: Any) -> float:
+    """`value` as a float; a boolean, a string or anything else that is not a number is a ConfigError."""
     if isinstance(value, bool):
         raise ConfigError(f"{name} = {value!r}: expected a number")
     try:
-        v = float(value)
+        return float(value)
     except (TypeError, ValueError):
         raise ConfigError(f"{name} = {value!r}: expected a number") from None
+
+
+def positive(name: str, value: Any, *, allow_zero: bool = False) -> float:
+    """A finite positive number (or >= 0 with allow_zero); otherwise ConfigError naming the key."""
+    v = number(name, value)
     ok = math.isfinite(v) and (v >= 0 if allow_zero else v > 0)
     if not ok:
         raise ConfigError(f"{name} = {value!r}: expected a finite number {'>= 0' if allow_zero else '> 0'}")
@@ -130,12 +135,7 @@ def positive(name: str, value: Any, *, allow_zero: bool = False) -> float:
 
 
 def in_range(name: str, value: Any, lo: float, hi: float, *, lo_open: bool = True, hi_open: bool = True) -> float:
-    if isinstance(value, bool):
-        raise ConfigError(f"{name} = {value!r}: expected a number")
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{name} = {value!r}: expected a number") from None
+    v = number(name, value)
     ok_lo = v > lo if lo_open else v >= lo
     ok_hi = v < hi if hi_open else v <= hi
     if not (math.isfinite(v) and ok_lo and ok_hi):
