@@ -80,10 +80,6 @@ class Flight:
         """A vehicle-time deadline as wall seconds (plus slack for start-up and the link)."""
         return vehicle_s / self.speed + slack_s
 
-    def paper_position(self, i: int) -> np.ndarray:
-        lt = self.links[i].latest
-        return ned_to_paper(lt.pos_ned_m + self.offsets_ned[i])
-
     def paper_positions(self) -> np.ndarray:
         """Every vehicle's latest position in the common paper frame, (N, 3)."""
         return ned_to_paper(np.array([v.latest.pos_ned_m for v in self.links]) + self.offsets_ned)

@@ -19,7 +19,6 @@ import numpy as np
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.laws import baselines, proposed
 from etasmc_sitl.laws.graph import consensus_term
-from etasmc_sitl.laws.power import fracpow
 from etasmc_sitl.numerics.scenario import Scenario
 
 ALGORITHMS = ("proposed", "alg37", "alg27")
@@ -118,14 +117,3 @@ def _simulate_numpy(scenario: Scenario, algorithm: str) -> RunRecord:
         memory = new_memory
         xt = xt + (out.applied + d[k]) * dt
     return rec
-
-
-def switching_values(scenario: Scenario, rec: RunRecord) -> np.ndarray:
-    """sw(S) as the law used it (tanh(beta S) or sign(S)), (T, N, 3)."""
-    p = scenario.proposed if rec.algorithm == "proposed" else scenario.alg37
-    return proposed.switch(rec.S, p.switching, p.beta)
-
-
-def q_power(scenario: Scenario, rec: RunRecord) -> np.ndarray:
-    eta = scenario.proposed.eta_value if rec.algorithm == "proposed" else scenario.alg37.eta_value
-    return fracpow(rec.q, eta)

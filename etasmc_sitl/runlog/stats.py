@@ -3,12 +3,7 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
-
-if TYPE_CHECKING:
-    import pandas as pd
 
 TABLE1_COLUMNS = ["algorithm", "follower", "events", "max_inter_event_s", "min_inter_event_s",
                   "mean_consensus_error_m", "inter_event_bound_s"]
@@ -34,12 +29,3 @@ def follower_stats(event: np.ndarray, err_m: np.ndarray, t_s: np.ndarray, *, tra
         "max_consensus_error_m": float(np.max(err_m)),
         "min_inter_event_after_transient_s": float(after.min()) if after.size else np.nan,
     }
-
-
-def table1_frame(rows: list[dict]) -> pd.DataFrame:
-    import pandas as pd
-
-    df = pd.DataFrame(rows)
-    if "inter_event_bound_s" not in df:
-        df["inter_event_bound_s"] = np.nan
-    return df
