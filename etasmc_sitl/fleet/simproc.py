@@ -68,7 +68,9 @@ class SimProcess:
         return self.proc.poll() is None
 
 
-def _read_ready(proc: subprocess.Popen, deadline: float) -> dict[str, Any]:
+def read_line(proc: subprocess.Popen, deadline: float) -> str:
+    """The simulator's next stdout line, before `deadline` (time.monotonic()); LinkError when it printed none
+    in time or exited."""
     sel = selectors.DefaultSelector()
     sel.register(proc.stdout, selectors.EVENT_READ)
     try:
@@ -80,12 +82,17 @@ def _read_ready(proc: subprocess.Popen, deadline: float) -> dict[str, Any]:
                 line = proc.stdout.readline()
                 if not line:
                     raise LinkError(f"the simulator exited (code {proc.poll()}) before it was ready")
-                with contextlib.suppress(json.JSONDecodeError):
-                    rec = json.loads(line)
-                    if isinstance(rec, dict) and rec.get("event") == "ready":
-                        return rec
+                return line
     finally:
         sel.close()
+
+
+def _read_ready(proc: subprocess.Popen, deadline: float) -> dict[str, Any]:
+    while True:
+        with contextlib.suppress(json.JSONDecodeError):
+            rec = json.loads(read_line(proc, deadline))
+            if isinstance(rec, dict) and rec.get("event") == "ready":
+                return rec
 
 
 @contextlib.contextmanager

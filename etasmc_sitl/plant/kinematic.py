@@ -18,6 +18,7 @@ import logging
 import math
 
 from etasmc_sitl.errors import PlantError
+from etasmc_sitl.plant.control import wrap_pi as _wrap_pi
 from etasmc_sitl.plant.interface import Guidance, Setpoint, VehicleState
 
 _log = logging.getLogger(__name__)
@@ -35,14 +36,6 @@ DEFAULT_PARAMS: dict[str, float] = {
     "MPC_Z_P": 1.0,              # 1/s, vertical position gain
     "MPC_YAWRAUTO_MAX": 45.0,    # deg/s, yaw rate limit in auto/offboard
 }
-
-
-def _wrap_pi(angle_rad: float) -> float:
-    """Wrap to (-pi, pi]."""
-    a = math.fmod(angle_rad + math.pi, 2.0 * math.pi)
-    if a <= 0.0:
-        a += 2.0 * math.pi
-    return a - math.pi
 
 
 def _clamp(x: float, lo: float, hi: float) -> float:

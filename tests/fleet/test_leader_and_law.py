@@ -22,7 +22,8 @@ def test_leader_trapezoid_by_hand():
     assert seq.move_s == pytest.approx(4.0)
     L = VirtualLeader(seq)
     x, v = L.state(seq.form_up_s - 1.0)
-    np.testing.assert_allclose(x, [-2.5, 0, 0.5]) and np.testing.assert_allclose(v, 0)
+    np.testing.assert_allclose(x, [-2.5, 0, 0.5])
+    np.testing.assert_allclose(v, 0)
     x, v = L.state(seq.form_up_s + 1.0)          # 0.5 a t^2 = 0.5 m, v = 1 m/s
     np.testing.assert_allclose(x, [-2.0, 0, 0.5], atol=1e-12)
     np.testing.assert_allclose(v, [1.0, 0, 0], atol=1e-12)
@@ -33,7 +34,8 @@ def test_leader_trapezoid_by_hand():
     np.testing.assert_allclose(x, [1.0, 0, 0.5], atol=1e-12)
     np.testing.assert_allclose(v, [1.0, 0, 0], atol=1e-12)
     x, v = L.state(seq.form_up_s + 10.0)
-    np.testing.assert_allclose(x, [1.5, 0, 0.5]) and np.testing.assert_allclose(v, 0)
+    np.testing.assert_allclose(x, [1.5, 0, 0.5])
+    np.testing.assert_allclose(v, 0)
     assert L.duration_s == pytest.approx(seq.form_up_s + 4.0 + seq.hover_s)
 
 

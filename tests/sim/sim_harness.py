@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import selectors
 import socket
 import subprocess
 import tempfile
@@ -44,21 +43,7 @@ class RunningSim:
         return self.ready["vehicles"][instance]["vehicle_port"]
 
 
-def _read_line(proc: subprocess.Popen, deadline: float) -> str:
-    sel = selectors.DefaultSelector()
-    sel.register(proc.stdout, selectors.EVENT_READ)
-    try:
-        while True:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                raise TimeoutError("sim printed no ready line before the deadline")
-            if sel.select(left):
-                line = proc.stdout.readline()
-                if not line:
-                    raise RuntimeError(f"sim exited (rc={proc.poll()}) before its ready line")
-                return line
-    finally:
-        sel.close()
+_read_line = simproc.read_line    # the simulator's next stdout line under a deadline
 
 
 @contextlib.contextmanager
