@@ -107,7 +107,12 @@ def to_plain(obj: Any) -> Any:
 
 
 def to_toml(obj: Any, header: str = "") -> str:
-    text = tomli_w.dumps(to_plain(obj))
+    return dump_toml(to_plain(obj), header)
+
+
+def dump_toml(data: dict[str, Any], header: str = "") -> str:
+    """Plain data as TOML text, with `header` as comment lines on top."""
+    text = tomli_w.dumps(data)
     if header:
         text = "".join(f"# {line}\n" for line in header.splitlines()) + "\n" + text
     return text

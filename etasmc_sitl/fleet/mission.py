@@ -9,13 +9,14 @@ See missions/paper_experiment.toml.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from etasmc_sitl.config import array, build, choice, positive, read_toml, to_toml
+from etasmc_sitl.config import array, build, choice, dump_toml, in_range, positive, read_toml, to_plain
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.laws.baselines import Alg27Params, Alg37Params
 from etasmc_sitl.laws.proposed import ProposedParams
@@ -107,36 +108,110 @@ class SimSpec:
 
 @dataclass(frozen=True)
 class FrameSpec:
-    """How vehicles' local NED frames are put into one frame.
+    """How vehicles' local NED frames are put into one frame (the paper frame).
 
     "home_offsets": each vehicle's local frame starts at its own home (PX4 SITL, GPS vehicles); the
-    offset of each is its home's position relative to `reference` (lat, lon, alt) — for SITL the
-    simulator's own reference. "shared_local": all local frames are already one frame (motion capture,
-    as in the paper's Vicon experiment).
+    offset of each is its home's position relative to the paper frame's origin on the globe. That
+    origin must be stated, one of two ways (nothing is assumed: a wrong origin is a flyaway):
+      - `reference_lat_deg`, `reference_lon_deg`, `reference_alt_m`: the origin itself (for SITL,
+        the simulator is started with it);
+      - `reference_follower = k`: the origin is placed so that follower k's home is its slot at the
+        leader's start (`leader_start - delta_k`, on the ground): put that vehicle on its mark.
+    "shared_local": all local frames are already one frame (motion capture, as in the paper's Vicon
+    experiment); no reference is used.
     """
 
     mode: str = "home_offsets"
-    reference_lat_deg: float = 47.397742
-    reference_lon_deg: float = 8.545594
-    reference_alt_m: float = 488.0
+    reference_lat_deg: float | None = None
+    reference_lon_deg: float | None = None
+    reference_alt_m: float | None = None
+    reference_follower: int = 0
 
     def __post_init__(self) -> None:
         choice("mode", self.mode, FRAME_MODES)
+        names = ("reference_lat_deg", "reference_lon_deg", "reference_alt_m")
+        given = [n for n in names if getattr(self, n) is not None]
+        k = self.reference_follower
+        if isinstance(k, bool) or not isinstance(k, int) or k < 0:
+            raise ConfigError(f"reference_follower = {k!r}: expected a follower number 1..N (0 = not used)")
+        if self.mode == "shared_local":
+            if given or k:
+                raise ConfigError("mode = 'shared_local' uses no reference point: remove "
+                                  + ", ".join(given + (["reference_follower"] if k else [])))
+            return
+        if k and given:
+            raise ConfigError("give either reference_lat_deg, reference_lon_deg, reference_alt_m or "
+                              "reference_follower, not both")
+        if not k and len(given) != 3:
+            missing = [n for n in names if n not in given]
+            raise ConfigError("mode = 'home_offsets' needs the paper frame's origin stated: missing "
+                              + ", ".join(missing) + " (or reference_follower = k: follower k's home is its slot "
+                              "at the leader's start)")
+        if given:
+            in_range("reference_lat_deg", self.reference_lat_deg, -90.0, 90.0)
+            in_range("reference_lon_deg", self.reference_lon_deg, -180.0, 180.0, lo_open=False, hi_open=False)
+            in_range("reference_alt_m", self.reference_alt_m, -500.0, 9000.0)
+
+    @property
+    def reference(self) -> tuple[float, float, float] | None:
+        """(lat, lon, alt AMSL) of the paper frame's origin when stated explicitly, else None."""
+        if self.reference_lat_deg is None:
+            return None
+        return float(self.reference_lat_deg), float(self.reference_lon_deg), float(self.reference_alt_m)
+
+
+TAKEOVER_POLICIES = ("hold", "continue")
+
+
+def _bounded(name: str, value: float, hi: float, *, allow_zero: bool = False) -> float:
+    """A finite number > 0 (>= 0 with allow_zero) and at most `hi`: every safety number has an upper bound."""
+    v = positive(name, value, allow_zero=allow_zero)
+    if v > hi:
+        raise ConfigError(f"{name} = {value!r}: at most {hi:g} accepted")
+    return v
 
 
 @dataclass(frozen=True)
 class SafetySpec:
+    """Deadlines, limits and what the flight does when something goes wrong. Every number has an upper
+    bound (a limit of 1e9 is no limit). Times are vehicle seconds unless they say wall."""
+
     connect_timeout_s: float = 30.0       # wall: every vehicle discovered and healthy
-    takeoff_timeout_s: float = 30.0       # vehicle time: reach the takeoff altitude
-    land_timeout_s: float = 40.0          # vehicle time: landed and disarmed
-    neighbour_timeout_s: float = 1.0      # vehicle time: fly on a lost neighbour's last data this long, then hold
-    vehicle_timeout_s: float = 2.0        # vehicle time without a vehicle's own telemetry: abort, land all
-    max_speed_m_s: float = 3.0            # command saturation (PX4's MPC_XY_VEL_MAX would clip anyway)
+    takeoff_timeout_s: float = 30.0       # every vehicle in the air at 90 % of the take-off altitude
+    land_timeout_s: float = 40.0          # every vehicle landed and disarmed after Land was sent
+    neighbour_timeout_s: float = 1.0      # fly on a lost neighbour's last data this long, then hold
+    vehicle_timeout_s: float = 2.0        # without a vehicle's own telemetry this long: abort, land all
+    max_speed_m_s: float = 3.0            # command saturation (PX4's MPC_XY_VEL_MAX must allow it)
+    # the pre-arm gate
+    max_start_distance_m: float = 3.0     # each vehicle this close (horizontally) to its slot at the leader's start
+    min_battery_percent: float = 30.0     # each vehicle's battery at least this full
+    max_offboard_loss_s: float = 2.0      # COM_OF_LOSS_T at most this (a vehicle flies a stale setpoint that long)
+    link_bytes_per_s: float = 0.0         # capacity of each link; 0 = from the URL (serial: baud / 10; UDP, TCP: none)
+    # in flight: a geofence and a divergence watchdog; each ends the law phase and lands every vehicle
+    geofence_radius_m: float = 10.0       # horizontal distance from the leader's straight path; 0 = off
+    geofence_max_alt_m: float = 5.0       # height (z up) above the paper frame's origin; 0 = off
+    geofence_box: list[list[float]] = field(default_factory=list)   # [[xmin, xmax], [ymin, ymax], [zmin, zmax]]
+    max_error_m: float = 2.0              # a consensus error |xt_i| above this ...
+    divergence_time_s: float = 3.0        # ... for this long ends the flight
+    max_saturation_s: float = 5.0         # a command saturated at max_speed_m_s this long ends the flight
+    takeover_policy: str = "hold"         # a vehicle leaving OFFBOARD by itself gets no further command; the
+                                          # others: "hold" (Hold, then land) or "continue" the law without it
 
     def __post_init__(self) -> None:
-        for name in ("connect_timeout_s", "takeoff_timeout_s", "land_timeout_s", "neighbour_timeout_s",
-                     "vehicle_timeout_s", "max_speed_m_s"):
-            positive(name, getattr(self, name))
+        for name, hi in (("connect_timeout_s", 600.0), ("takeoff_timeout_s", 600.0), ("land_timeout_s", 600.0),
+                         ("neighbour_timeout_s", 60.0), ("vehicle_timeout_s", 60.0), ("max_speed_m_s", 20.0),
+                         ("max_start_distance_m", 100.0), ("max_offboard_loss_s", 10.0), ("max_error_m", 100.0),
+                         ("divergence_time_s", 60.0), ("max_saturation_s", 600.0)):
+            _bounded(name, getattr(self, name), hi)
+        for name, hi in (("geofence_radius_m", 1000.0), ("geofence_max_alt_m", 120.0), ("link_bytes_per_s", 1e9)):
+            _bounded(name, getattr(self, name), hi, allow_zero=True)
+        in_range("min_battery_percent", self.min_battery_percent, 0.0, 100.0, lo_open=False, hi_open=False)
+        choice("takeover_policy", self.takeover_policy, TAKEOVER_POLICIES)
+        if self.geofence_box:
+            box = array("geofence_box", self.geofence_box, (3, 2))
+            if not np.all(box[:, 0] < box[:, 1]):
+                raise ConfigError(f"geofence_box = {self.geofence_box!r}: expected [[xmin, xmax], [ymin, ymax], "
+                                  "[zmin, zmax]] with min < max")
 
 
 @dataclass(frozen=True)
@@ -165,6 +240,8 @@ class Mission:
             raise ConfigError(f"sim.spawn has {len(self.sim.spawn)} rows, the graph has {n} followers")
         for a in self.algorithms:
             choice("algorithms", a, ALGORITHMS)
+        if self.frame.reference_follower > n:
+            raise ConfigError(f"frame.reference_follower = {self.frame.reference_follower}: the graph has {n} followers")
         if self.fan_zone:
             z = array("fan_zone", self.fan_zone, (2, 2))
             if not (z[0, 0] < z[0, 1] and z[1, 0] < z[1, 1]):
@@ -184,7 +261,13 @@ class Mission:
         return p if p.is_absolute() or not self.source else Path(self.source).parent / p
 
     def to_toml(self) -> str:
-        return to_toml(self, header=f"mission {self.name!r} as resolved by etasmc-sitl")
+        """The mission as resolved, loadable again from anywhere: file paths made absolute, no `source`."""
+        wind = self.resolve(self.sim.wind)
+        resolved = dataclasses.replace(self, source="", sim=dataclasses.replace(
+            self.sim, wind=str(wind.resolve()) if wind is not None else ""))
+        data = to_plain(resolved)
+        data.pop("source", None)
+        return dump_toml(data, header=f"mission {self.name!r} as resolved by etasmc-sitl from {self.source or '?'}")
 
 
 def load_mission(path: str | Path) -> Mission:

@@ -60,6 +60,22 @@ def _edited(tmp_path: Path, edit) -> Path:
     (lambda d: d["proposed"].update(c4=1e-6), r"break condition \(6\)"),
     (lambda d: d["alg37"].update(k1_factor=0.9), r"k1_factor = 0.9: must be > 1"),
     (lambda d: d["frame"].update(mode="gps"), r"mode = 'gps': accepted values are 'home_offsets', 'shared_local'"),
+    # the reference point is stated, one way or the other, never assumed
+    (lambda d: d["frame"].pop("reference_lat_deg"), r"needs the paper frame's origin stated: missing reference_lat_deg"),
+    (lambda d: d["frame"].update(reference_follower=2), r"either reference_lat_deg.* or reference_follower, not both"),
+    (lambda d: [d["frame"].pop(k) for k in ("reference_lat_deg", "reference_lon_deg", "reference_alt_m")]
+     + [d["frame"].update(reference_follower=4)], r"frame.reference_follower = 4: the graph has 3 followers"),
+    (lambda d: d["frame"].update(mode="shared_local"), r"'shared_local' uses no reference point: remove reference_lat"),
+    (lambda d: d["frame"].update(reference_lat_deg=95.0), r"reference_lat_deg = 95.0: expected a number in \(-90"),
+    # every safety number has an upper bound
+    (lambda d: d.setdefault("safety", {}).update(max_speed_m_s=1e9), r"max_speed_m_s = 1000000000.0: at most 20"),
+    (lambda d: d.setdefault("safety", {}).update(land_timeout_s=1e6), r"land_timeout_s = 1000000.0: at most 600"),
+    (lambda d: d.setdefault("safety", {}).update(max_start_distance_m=500), r"max_start_distance_m = 500: at most 100"),
+    (lambda d: d.setdefault("safety", {}).update(geofence_radius_m=-1), r"geofence_radius_m = -1: expected a finite"),
+    (lambda d: d.setdefault("safety", {}).update(min_battery_percent=120), r"min_battery_percent = 120: expected"),
+    (lambda d: d.setdefault("safety", {}).update(takeover_policy="ignore"),
+     r"takeover_policy = 'ignore': accepted values are 'hold', 'continue'"),
+    (lambda d: d.setdefault("safety", {}).update(geofence_box=[[1, 0], [0, 1], [0, 1]]), r"geofence_box = .*min < max"),
 ])
 def test_bad_missions_refused_with_the_key(tmp_path, edit, match):
     with pytest.raises(ConfigError, match=match):
