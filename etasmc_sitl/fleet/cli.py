@@ -1,15 +1,59 @@
-"""`etasmc-sitl fly`: fly a mission in SITL (starting the simulator) or on real vehicles (--connect)."""
+"""`etasmc-sitl fly`: fly a mission in SITL (starting the simulator) or on real vehicles (--connect).
+
+Exit codes: 0 every flight completed; 1 a flight did not complete (its reason is printed and in
+outcome.json); 2 bad input or a set-up the pre-arm gate refused (nothing armed); 128 + N when signal N
+(SIGINT 130, SIGTERM 143, SIGHUP 129) stopped it, after every vehicle that answered has landed.
+"""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import math
+import sys
 from pathlib import Path
 
 from etasmc_sitl.errors import ConfigError
 
 log = logging.getLogger(__name__)
+
+MAX_SYSID = 254
+
+
+def _speed(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not (v > 0 and math.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+    return v
+
+
+def _sysids(text: str) -> list[int]:
+    parts = [p.strip() for p in text.split(",")]
+    try:
+        ids = [int(p) for p in parts]
+    except ValueError:
+        ids = []
+    if not ids or any(not 1 <= s <= MAX_SYSID for s in ids):
+        raise argparse.ArgumentTypeError(f"expected comma-separated system ids in 1..{MAX_SYSID} (follower i = the "
+                                         f"i-th), got {text!r}")
+    if len(set(ids)) != len(ids):
+        raise argparse.ArgumentTypeError(f"system ids repeat in {text!r}: each vehicle flies one follower")
+    return ids
+
+
+def _port(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        v = -1
+    if not 1024 <= v <= 65535 - 100:
+        raise argparse.ArgumentTypeError(f"expected a UDP port in 1024..{65535 - 100} (the block uses the next "
+                                         f"ports too), got {text!r}")
+    return v
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -18,14 +62,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("mission", type=Path, help="mission TOML (e.g. missions/paper_experiment.toml)")
     p.add_argument("--algorithm", default="all",
                    help="proposed | alg37 | alg27 | all (= the mission's `algorithms`, default)")
-    p.add_argument("--speed", type=float, default=1.0, help="simulator speed factor (SITL only; default 1)")
+    p.add_argument("--speed", type=_speed, default=1.0, help="simulator speed factor (SITL only; default 1)")
     p.add_argument("--connect", nargs="+", metavar="URL", default=None,
                    help="fly the vehicles at these MAVSDK URLs (serial:///dev/ttyACM0:57600, udpin://0.0.0.0:14540 "
                         "...) instead of starting the simulator")
-    p.add_argument("--sysids", default=None, help="comma-separated system ids of followers 1..N (default 1..N)")
+    p.add_argument("--sysids", type=_sysids, default=None,
+                   help="comma-separated system ids of followers 1..N in that order (default 1..N)")
     p.add_argument("--out", type=Path, default=None, help="run folder (default: a new folder under runs/)")
-    p.add_argument("--dry-run", action="store_true", help="connect and check health, arm nothing")
-    p.add_argument("--base-port", type=int, default=None, help="SITL: first MAVLink port (default: a free block)")
+    p.add_argument("--dry-run", action="store_true",
+                   help="connect and run every pre-arm check, print the table, arm nothing")
+    p.add_argument("--base-port", type=_port, default=None, help="SITL: first MAVLink port (default: a free block)")
     p.add_argument("--aircraft", default=None, help="SITL: override the mission's airframe (qav250, F450, kinematic)")
     p.add_argument("--no-progress", action="store_true", help="no progress display")
     p.add_argument("--no-compare", action="store_true", help="skip the comparison report (written by default "
@@ -44,28 +90,35 @@ def algorithms_of(arg: str, mission) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from etasmc_sitl.fleet.links import parse_url
     from etasmc_sitl.fleet.mission import load_mission
     from etasmc_sitl.fleet.sitl import fly_all
     from etasmc_sitl.numerics.study import default_out_dir
 
     mission = load_mission(args.mission)
     if args.aircraft:
-        import dataclasses
-
         mission = dataclasses.replace(mission, sim=dataclasses.replace(mission.sim, aircraft=args.aircraft))
     algorithms = algorithms_of(args.algorithm, mission)
-    if not (args.speed > 0 and math.isfinite(args.speed)):
-        raise ConfigError(f"--speed {args.speed!r}: expected a finite number > 0")
-    sysids = [int(s) for s in args.sysids.split(",")] if args.sysids else None
+    if args.sysids is not None and len(args.sysids) != mission.n_followers:
+        raise ConfigError(f"--sysids gives {len(args.sysids)} system ids, the mission has {mission.n_followers} "
+                          "followers")
+    if args.connect:
+        for url in args.connect:
+            parse_url(url)
+        if args.base_port is not None or args.aircraft:
+            raise ConfigError("--base-port and --aircraft are for SITL; with --connect nothing is started")
     out = args.out or default_out_dir(f"fly-{mission.name}")
-    result = fly_all(mission, algorithms, out, speed=args.speed, connect=args.connect, sysids=sysids,
+    result = fly_all(mission, algorithms, out, speed=args.speed, connect=args.connect, sysids=args.sysids,
                      dry_run=args.dry_run, base_port=args.base_port, progress=not args.no_progress)
-    if result.summary is not None:
+    if result.summary is not None and not args.dry_run:
         print(result.summary.to_string(index=False, float_format=lambda v: f"{v:.4f}"))
     for o in result.outcomes:
-        print(f"{o.algorithm}: {o.reason} ({o.wall_s:.1f} s wall)")
-    if result.summary is not None and result.summary["algorithm"].nunique() > 1 and not args.no_compare:
-        from analysis.compare import verdicts, comparison, write_report
+        if o.preflight_table and (args.dry_run or o.refused):
+            print(f"pre-arm checks ({o.algorithm}):\n{o.preflight_table}")
+        print(f"{o.algorithm}: {o.reason} ({o.wall_s:.1f} s wall, ended in {o.phase or 'start-up'})")
+    if (result.summary is not None and result.summary["algorithm"].nunique() > 1 and not args.no_compare
+            and not result.interrupted):
+        from analysis.compare import comparison, verdicts, write_report
 
         report = write_report([out], out / "compare")
         v = verdicts(comparison([out]))
@@ -75,4 +128,12 @@ def run(args: argparse.Namespace) -> int:
                   f"events {r.proposed_events} vs {r.alg37_events}")
         print(f"comparison: {report}")
     print(f"run folder: {out}")
-    return 0 if all(o.completed for o in result.outcomes) and result.outcomes else 1
+    if result.interrupted:
+        print(f"etasmc-sitl fly: interrupted by {result.interrupted}", file=sys.stderr)
+        return result.exit_code
+    refused = [o for o in result.outcomes if o.refused]
+    if refused:
+        for o in refused:
+            print(f"etasmc-sitl fly: error: {o.algorithm}: {o.reason}", file=sys.stderr)
+        return 2
+    return 0 if result.outcomes and all(o.completed for o in result.outcomes) else 1

@@ -31,6 +31,7 @@ class Tick:
     event: bool
     e_norm: float
     cmd: np.ndarray       # (3,) the velocity to send, u_i = ut_i + u0 (paper frame), saturated
+    saturated: bool = False   # the law asked for more than max_speed_m_s (cmd is scaled down to it)
 
 
 class FollowerLaw:
@@ -63,7 +64,8 @@ class FollowerLaw:
             out, self._memory = self._step(self.params, memory, xt_i[None], q[None], dt_s)
         cmd = out.applied[0] + u0
         speed = float(np.linalg.norm(cmd))
-        if speed > max_speed_m_s:
+        saturated = speed > max_speed_m_s
+        if saturated:
             cmd = cmd * (max_speed_m_s / speed)
         if self.algorithm == "proposed":
             # the observer is driven by what the vehicle was actually told (after saturation)
@@ -74,4 +76,4 @@ class FollowerLaw:
         K = memory.K[0] if self.algorithm == "proposed" else nan3
         dh = memory.dh[0] if self.algorithm == "proposed" else nan3
         return Tick(q, out.S[0], float(out.rho[0]), K, dh, out.ideal[0], out.applied[0], bool(out.event[0]),
-                    float(out.e_norm[0]), cmd)
+                    float(out.e_norm[0]), cmd, saturated)

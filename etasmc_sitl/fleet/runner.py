@@ -1,27 +1,52 @@
-"""Fly a mission: connect, take off, form up under the event-triggered law, follow the leader, land.
+"""Fly a mission: connect, check, take off, form up under the event-triggered law, follow the leader, land.
 
-Lifetimes: one TaskGroup for the flight (telemetry pumps of every vehicle, one law task per follower);
-the sequence itself runs in the parent task. Safety actions (stop offboard, land) run in `finally`
-under their own short deadlines, whatever ended the flight: normal end, Ctrl-C (CancelledError), an
-exception, or a vehicle that dropped out. Run records are written while flying.
+The sequence, each step keyed to what PX4 reports (never to a sleep):
+  connect    every wanted system id found, no other vehicle on the links
+  preflight  telemetry rates set; every vehicle healthy, with local and home position and a battery
+             report; the local frames put into the paper frame; MIS_TAKEOFF_ALT set
+  gate       `preflight.py`: slot distance, battery, health, PX4 parameters, link budget; nothing arms
+             unless every vehicle passes (`--dry-run` stops here and prints the table)
+  takeoff    ground height read before arming; per vehicle (all at once) arm, armed reported, take
+             off; until every vehicle is in the air at 90 % of the take-off altitude above its ground
+  offboard   per vehicle: a zero-velocity setpoint stream at 20 Hz for OFFBOARD_PRESTREAM_S of
+             vehicle time, then offboard start (repeated while PX4 refuses: TEMPORARILY_REJECTED or
+             a lost answer) until its heartbeat reports OFFBOARD
+  law        one law task per follower on its vehicle's clock; the geofence and the divergence
+             watchdog end the phase (reason in the outcome); a vehicle that leaves OFFBOARD without
+             our command is taken over by its pilot: it gets no further command, and the others
+             follow `[safety] takeover_policy`
+  landing    whatever ended the flight (its end, a signal, a watchdog, an error): every vehicle we
+             still command and that answers stops offboard (Hold) and lands; the flight waits for
+             every one to report landed and disarmed, under `[safety] land_timeout_s`
+
+Signals come in through `interrupts.Stopper`: the first ends the phase that is running and lands; a
+second one during the landing stops waiting for touchdown (the vehicles were told to land).
+
+Lifetimes: one TaskGroup for the flight (telemetry pumps of every vehicle), one for the law tasks.
+Run records are written while flying; the outcome always says how and in which phase the flight ended.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import gc
 import logging
 import math
 import sys
 import time
+from collections.abc import Awaitable
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from etasmc_sitl.errors import ConfigError, LinkError
+from etasmc_sitl.errors import ConfigError, EtasmcError, LinkError
+from etasmc_sitl.fleet import preflight as pf
 from etasmc_sitl.fleet import vehicles as vh
+from etasmc_sitl.fleet.interrupts import Interrupts, Stopper, StopRequested
 from etasmc_sitl.fleet.law import FollowerLaw
 from etasmc_sitl.fleet.leader import VirtualLeader
+from etasmc_sitl.fleet.links import link_budgets
 from etasmc_sitl.fleet.mission import Mission
 from etasmc_sitl.frames import ned_to_paper, paper_to_ned
 from etasmc_sitl.runlog.flight import FlightRecorder
@@ -31,6 +56,20 @@ log = logging.getLogger(__name__)
 EARTH_RADIUS_M = 6_378_137.0
 SAFETY_TIMEOUT_S = 5.0
 MAVSDK_SETPOINT_RATE_HZ = 20.0   # MAVSDK repeats the last offboard setpoint at this wall rate
+# PX4 enters OFFBOARD only with a setpoint stream of at least 2 Hz already arriving; PX4's own ROS 2
+# offboard example (px4_ros_com offboard_control.cpp) streams for 1 s (10 setpoints at 10 Hz) first.
+OFFBOARD_PRESTREAM_S = 1.0
+PRESTREAM_PERIOD_S = 1.0 / MAVSDK_SETPOINT_RATE_HZ
+# offboard start is repeated while PX4 refuses it for now (MAVSDK reads TEMPORARILY_REJECTED as
+# UNKNOWN or COMMAND_DENIED) or its answer was lost
+OFFBOARD_RETRY = frozenset({"TIMEOUT", "BUSY", "COMMAND_DENIED", "UNKNOWN"})
+OFFBOARD_ATTEMPTS = 8
+HEALTH_WAIT_S = 5.0              # wall: for every vehicle to report armable before the gate judges it
+MANUAL_MODES = frozenset({"MANUAL", "ALTCTL", "POSCTL", "ACRO", "STABILIZED", "RATTITUDE"})
+
+
+class SafetyStop(EtasmcError):
+    """The geofence, the divergence watchdog or the takeover policy ended the law phase."""
 
 
 @dataclass
@@ -40,12 +79,16 @@ class FlightOutcome:
     reason: str
     events: dict[int, int] = field(default_factory=dict)
     setpoint_messages: dict[int, int] = field(default_factory=dict)
-    landed: dict[int, bool] = field(default_factory=dict)
+    landed: dict[int, bool] = field(default_factory=dict)        # follower -> landed and disarmed at the end
     wall_s: float = 0.0
-
-
-class FollowerLost(LinkError):
-    pass
+    sysids: dict[int, int] = field(default_factory=dict)         # follower -> MAVLink system id
+    phase: str = ""                       # the phase the flight was in when it ended
+    interrupted: str = ""                 # the signal that stopped it ("" = none)
+    refused: bool = False                 # refused before anything armed (the set-up is wrong)
+    taken_over: list[int] = field(default_factory=list)          # followers whose pilot took over
+    time_to_land_s: float = math.nan      # wall s from the start of the landing to every vehicle down
+    final: dict[int, dict] = field(default_factory=dict)         # follower -> armed, in_air, mode at the end
+    preflight_table: str = ""
 
 
 def geo_offset_ned(home: tuple[float, float, float], ref: tuple[float, float, float]) -> np.ndarray:
@@ -55,25 +98,58 @@ def geo_offset_ned(home: tuple[float, float, float], ref: tuple[float, float, fl
     return np.array((n, e, ref[2] - home[2]))
 
 
-class Flight:
-    """One algorithm flown once on connected vehicles."""
+def _yaw_deg(q_wxyz: tuple[float, float, float, float]) -> float:
+    w, x, y, z = q_wxyz
+    yaw = math.degrees(math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+    return yaw if math.isfinite(yaw) else 0.0
 
-    def __init__(self, mission: Mission, algorithm: str, links: dict[int, vh.VehicleLink], recorder: FlightRecorder,
-                 *, speed: float = 1.0, progress: bool = True) -> None:
+
+def _first_leaf(eg: BaseExceptionGroup) -> BaseException:
+    e: BaseException = eg
+    while isinstance(e, BaseExceptionGroup):
+        e = e.exceptions[0]
+    return e
+
+
+async def _all(coros: list[Awaitable]) -> None:
+    """Run every coroutine at once; the first EtasmcError is raised, the others are cancelled."""
+    try:
+        async with asyncio.TaskGroup() as tg:
+            for c in coros:
+                tg.create_task(c)
+    except* EtasmcError as eg:
+        raise _first_leaf(eg) from None
+
+
+class Flight:
+    """One algorithm flown once on connected vehicles; `links[i]` is follower i + 1's vehicle."""
+
+    def __init__(self, mission: Mission, algorithm: str, links: list[vh.VehicleLink], recorder: FlightRecorder,
+                 *, speed: float = 1.0, progress: bool = True, stopper: Stopper | None = None,
+                 urls: list[str] | None = None) -> None:
         self.m = mission
         self.algorithm = algorithm
-        self.links = [links[s] for s in sorted(links)]       # follower i <-> i-th smallest sysid
+        self.links = list(links)
         self.rec = recorder
         self.speed = speed
         self.progress = progress
+        self.stopper = stopper
+        self.urls = list(urls or [])
         self.leader = VirtualLeader(mission.sequence)
         self.delta = np.asarray(mission.formation.delta, float)
-        self.offsets_ned = np.zeros((len(self.links), 3))
-        self.events = {i: 0 for i in range(len(self.links))}
-        self.offboard_wall: dict[int, list[float]] = {i: [] for i in range(len(self.links))}  # [start, stop]
+        n = len(self.links)
+        self.offsets_ned = np.zeros((n, 3))
+        self.events = {i: 0 for i in range(n)}
+        self.offboard_wall: dict[int, list[float]] = {i: [] for i in range(n)}  # [start, stop]
         self.held: set[int] = set()
-        self.t0_vehicle: list[float] = [0.0] * len(self.links)
+        self.taken_over: dict[int, str] = {}        # follower index -> the mode it was found in
+        self.t0_vehicle: list[float] = [0.0] * n
+        self.yaw_deg = [0.0] * n
         self.neighbours = [[int(j) for j in np.flatnonzero(row)] for row in mission.graph.graph.adjacency]
+        self.phase = "preflight"
+        self.phase_before_landing = ""
+        self.armed_any = False
+        self.checks: list[pf.VehicleCheck] = []
 
     # ------------------------------------------------------------------ frames
     def wall(self, vehicle_s: float, slack_s: float = 5.0) -> float:
@@ -85,82 +161,260 @@ class Flight:
         return ned_to_paper(np.array([v.latest.pos_ned_m for v in self.links]) + self.offsets_ned)
 
     def compute_offsets(self) -> None:
-        if self.m.frame.mode == "shared_local":
+        """Each vehicle's local frame -> the paper frame (as NED offsets), from its home (FrameSpec)."""
+        f = self.m.frame
+        if f.mode == "shared_local":
             return
-        ref = (self.m.frame.reference_lat_deg, self.m.frame.reference_lon_deg, self.m.frame.reference_alt_m)
-        for i, v in enumerate(self.links):
+        homes = []
+        for v in self.links:
             home = v.latest.home_lat_lon_alt
             if home is None:
                 raise LinkError(f"vehicle {v.sysid}: no home position, cannot place its local frame "
                                 f"(frame.mode = 'home_offsets'); use 'shared_local' for motion capture")
-            self.offsets_ned[i] = geo_offset_ned(home, ref) - np.asarray(v.latest.home_local_ned_m)
+            homes.append(home)
+        if f.reference is not None:
+            ref, base = f.reference, np.zeros(3)
+        else:                      # follower k's home is its slot at the leader's start, on the ground
+            k = f.reference_follower - 1
+            ref = homes[k]
+            slot = np.asarray(self.m.sequence.leader_start, float) - self.delta[k]
+            base = paper_to_ned(np.array((slot[0], slot[1], 0.0)))
+        for i, v in enumerate(self.links):
+            self.offsets_ned[i] = base + geo_offset_ned(homes[i], ref) - np.asarray(v.latest.home_local_ned_m)
 
     # ------------------------------------------------------------------ sequence
     async def preflight(self) -> None:
         for v in self.links:
             await vh.set_rates(v)
-        await vh.wait_until(lambda: all(v.latest.health_ok and v.latest.pos_ned_m is not None
-                                        and v.latest.time_s is not None and v.latest.home_lat_lon_alt is not None
-                                        for v in self.links),
-                            self.m.safety.connect_timeout_s,
-                            "every vehicle healthy (armable, local and home position ok): "
-                            + "; ".join(f"{v.sysid}: {v.latest.health_detail}" for v in self.links))
+        need_home = self.m.frame.mode == "home_offsets"
+
+        def missing(v: vh.VehicleLink) -> list[str]:
+            lt = v.latest
+            return [what for what, ok in (
+                ("a health report", lt.health_detail != vh.NO_HEALTH_REPORT),
+                ("ODOMETRY (position and clock)", lt.time_s is not None),
+                ("BATTERY_STATUS", math.isfinite(lt.battery_percent)),
+                ("HOME_POSITION", lt.home_lat_lon_alt is not None or not need_home)) if not ok]
+
+        try:
+            await vh.wait_until(lambda: not any(missing(v) for v in self.links), self.m.safety.connect_timeout_s,
+                                "every vehicle's health report, position, clock, battery and home")
+        except LinkError as exc:
+            raise LinkError(f"{exc}: " + "; ".join(f"vehicle {v.sysid} lacks {', '.join(missing(v))}"
+                                                    for v in self.links if missing(v))) from None
+        # PX4 reports armable once its own checks pass (a few seconds after boot on a real vehicle); one
+        # that stays unhealthy is refused by the gate, which names why
+        with contextlib.suppress(LinkError):
+            await vh.wait_until(lambda: all(v.latest.health_ok for v in self.links), HEALTH_WAIT_S, "health")
         self.compute_offsets()
+        alt = self.m.sequence.takeoff_alt_m
+        for v in self.links:
+            await vh.command(lambda v=v: v.action.set_takeoff_altitude(alt), SAFETY_TIMEOUT_S,
+                             f"vehicle {v.sysid}: set takeoff altitude")
+
+    async def gate(self) -> list[pf.VehicleCheck]:
+        """Every pre-arm check of every vehicle; PreflightRefused (nothing armed) when any fails."""
+        budgets = link_budgets(self.urls, len(self.links), vh.TELEMETRY_RATE_HZ, self.m.safety.link_bytes_per_s) \
+            if self.urls else []
+        pos = self.paper_positions()
+        checks = []
+        for i, v in enumerate(self.links):
+            params, problems = await pf.read_params(v)
+            link = budgets[min(i * len(budgets) // len(self.links), len(budgets) - 1)] if budgets else None
+            checks.append(pf.check_vehicle(self.m, i, v, pos[i], params, problems, link))
+        self.checks = checks
+        pf.write_csv(checks, self.rec.out / f"preflight-{self.algorithm}.csv")
+        table = pf.format_table(checks)
+        problems = [f"follower {c.follower} (sysid {c.sysid}): {p}" for c in checks for p in c.problems]
+        if problems:
+            raise pf.PreflightRefused(problems, table)
+        return checks
 
     async def take_off(self) -> None:
         alt = self.m.sequence.takeoff_alt_m
-        for v in self.links:
-            await vh.command(lambda: v.action.set_takeoff_altitude(alt), 5.0, f"vehicle {v.sysid}: set takeoff altitude")
-        for v in self.links:
+        ground = [float(v.latest.pos_ned_m[2]) for v in self.links]     # before anything arms
+        self.armed_any = True                                            # from here on, land on the way out
+
+        async def one(v: vh.VehicleLink) -> None:
             await vh.command(v.action.arm, 10.0, f"vehicle {v.sysid}: arm")
-        for v in self.links:
+            await vh.wait_until(lambda: v.latest.armed, self.wall(3.0), f"vehicle {v.sysid} to report armed")
             await vh.command(v.action.takeoff, 10.0, f"vehicle {v.sysid}: takeoff")
-        target = [v.latest.pos_ned_m[2] - 0.9 * alt for v in self.links]
-        await vh.wait_until(lambda: all(v.latest.in_air and v.latest.pos_ned_m[2] <= t for v, t in zip(self.links, target)),
+
+        await _all([one(v) for v in self.links])
+        await vh.wait_until(lambda: all(v.latest.in_air and ground[i] - v.latest.pos_ned_m[2] >= 0.9 * alt
+                                        for i, v in enumerate(self.links)),
                             self.wall(self.m.safety.takeoff_timeout_s),
-                            f"every vehicle in the air at {0.9 * alt:.2f} m or more")
+                            f"every vehicle in the air at {0.9 * alt:.2f} m or more above its ground: "
+                            + ", ".join(f"{v.sysid}: {ground[i] - v.latest.pos_ned_m[2]:.2f} m, "
+                                        f"in_air={v.latest.in_air}" for i, v in enumerate(self.links)))
 
     async def start_offboard(self) -> None:
-        from mavsdk.plugins.offboard import VelocityNedYaw
+        async def stream(i: int, v: vh.VehicleLink) -> None:
+            # MAVSDK stops its own repetition at the first heartbeat without OFFBOARD (OffboardImpl::
+            # process_heartbeat), so until PX4 reports OFFBOARD the stream is ours
+            while True:
+                await vh.send_velocity_ned(v, 0.0, 0.0, 0.0, self.yaw_deg[i])
+                await asyncio.sleep(PRESTREAM_PERIOD_S)
 
-        for i, v in enumerate(self.links):
-            await vh.bounded(v.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0)), 5.0,
-                             f"vehicle {v.sysid}: first setpoint")
-            v.setpoint_calls += 1
-            await vh.command(v.offboard.start, 10.0, f"vehicle {v.sysid}: offboard start")
+        async def one(i: int, v: vh.VehicleLink) -> None:
+            self.yaw_deg[i] = _yaw_deg(v.latest.q_wxyz)
+            async with asyncio.TaskGroup() as tg:
+                streaming = tg.create_task(stream(i, v), name=f"prestream-{v.sysid}")
+                try:
+                    t_start = v.latest.pos_time_s
+                    await vh.wait_vehicle_time(v, t_start + OFFBOARD_PRESTREAM_S,
+                                               self.wall(self.m.safety.vehicle_timeout_s + OFFBOARD_PRESTREAM_S))
+                    await vh.command(v.offboard.start, 5.0, f"vehicle {v.sysid}: offboard start",
+                                     attempts=OFFBOARD_ATTEMPTS, retry_on=OFFBOARD_RETRY, pause_s=0.2)
+                    await vh.wait_until(lambda: v.latest.flight_mode == "OFFBOARD", self.wall(3.0),
+                                        f"vehicle {v.sysid} to report OFFBOARD (it reports {v.latest.flight_mode})")
+                finally:
+                    streaming.cancel()
             self.offboard_wall[i] = [time.monotonic(), math.nan]
 
-    async def stop_offboard_and_land(self, *, best_effort: bool) -> None:
-        async def one(i: int, v: vh.VehicleLink) -> None:
+        await _all([one(i, v) for i, v in enumerate(self.links)])
+
+    # ------------------------------------------------------------------ landing
+    async def land_everyone(self) -> tuple[bool, str]:
+        """Stop offboard and land every vehicle we still command that is armed or in the air; wait until
+        each reports landed and disarmed. Returns (all of them down, what was skipped)."""
+        self.phase_before_landing, self.phase = self.phase, "landing"
+        mine = [i for i, v in enumerate(self.links)
+                if i not in self.taken_over and (v.latest.armed or v.latest.in_air or self.armed_any)]
+
+        log.warning("%s flight ends in phase %s: landing every vehicle still under our command (system ids %s)",
+                    self.algorithm, self.phase_before_landing, [self.links[i].sysid for i in mine])
+
+        silent_s = self.m.safety.vehicle_timeout_s / self.speed + 1.0
+
+        def down(i: int) -> bool:
+            lt = self.links[i].latest
+            if lt.flight_mode in MANUAL_MODES:
+                return True                      # a pilot flies it now (noted below)
+            return not lt.armed and not lt.in_air
+
+        def silent(i: int) -> bool:
+            return time.monotonic() - self.links[i].latest.wall_s > silent_s
+
+        async def one(i: int) -> None:
+            v = self.links[i]
+            if v.latest.flight_mode in MANUAL_MODES:
+                self._take_over(i, v.latest.flight_mode)
+                return
+            # a vehicle heard from is asked until it answers; a silent one once (its radio may hear)
+            attempts, timeout_s = (1, 2.0) if silent(i) else (3, SAFETY_TIMEOUT_S)
             try:
-                if v.latest.flight_mode == "OFFBOARD" or i not in self.held:
-                    await vh.command(v.offboard.stop, SAFETY_TIMEOUT_S, f"vehicle {v.sysid}: offboard stop",
-                                     attempts=2 if best_effort else 3)
-            except Exception as exc:
+                if v.latest.flight_mode == "OFFBOARD" or self.offboard_wall[i]:
+                    await vh.command(v.offboard.stop, timeout_s, f"vehicle {v.sysid}: offboard stop",
+                                     attempts=attempts)
+            except LinkError as exc:
                 log.warning("vehicle %d: offboard stop failed: %s", v.sysid, exc)
             finally:
                 if self.offboard_wall[i] and math.isnan(self.offboard_wall[i][1]):
                     self.offboard_wall[i][1] = time.monotonic()
-            try:
-                if v.latest.in_air or v.latest.armed:
-                    await vh.command(v.action.land, SAFETY_TIMEOUT_S, f"vehicle {v.sysid}: land",
-                                     attempts=2 if best_effort else 3)
-            except Exception as exc:
-                if not best_effort:
-                    raise
-                log.warning("vehicle %d: land failed: %s", v.sysid, exc)
+            if v.latest.in_air or v.latest.armed:
+                try:
+                    await vh.command(v.action.land, timeout_s, f"vehicle {v.sysid}: land", attempts=attempts)
+                except LinkError as exc:
+                    log.warning("vehicle %d: land failed: %s", v.sysid, exc)
 
-        # each vehicle under its own deadline, all at once, so one dead link does not delay the others
-        results = await asyncio.gather(*(one(i, v) for i, v in enumerate(self.links)), return_exceptions=True)
-        errors = [r for r in results if isinstance(r, BaseException)]
-        if errors and not best_effort:
-            raise errors[0]
+        # each vehicle under its own deadlines, all at once: one dead link does not delay the others
+        await asyncio.gather(*(one(i) for i in mine), return_exceptions=True)
+        mine = [i for i in mine if i not in self.taken_over]
 
-    async def wait_landed(self) -> None:
-        await vh.wait_until(lambda: all(not v.latest.armed for v in self.links),
-                            self.wall(self.m.safety.land_timeout_s), "every vehicle landed and disarmed")
+        def waiting() -> list[int]:
+            return [i for i in mine if not down(i) and not silent(i)]
+
+        land_wall = self.wall(self.m.safety.land_timeout_s)
+        note = ""
+        wait = vh.wait_until(lambda: not waiting(), land_wall,
+                             f"every vehicle landed and disarmed within [safety] land_timeout_s = "
+                             f"{self.m.safety.land_timeout_s:g} s")
+        try:
+            if self.stopper is not None:
+                second = asyncio.ensure_future(self.stopper.second.wait())
+                task = asyncio.ensure_future(wait)
+                try:
+                    await asyncio.wait({task, second}, return_when=asyncio.FIRST_COMPLETED)
+                finally:
+                    second.cancel()
+                    if not task.done():
+                        task.cancel()
+                        left = [self.links[i].sysid for i in waiting()]
+                        note = (f"second interrupt: not waiting for vehicles {left} to touch down and disarm "
+                                "(Land was sent; PX4 lands them on its own)")
+                        print(f"etasmc-sitl fly: {note}", file=sys.stderr, flush=True)
+                        log.warning("%s", note)
+                if task.done() and not task.cancelled():
+                    task.result()
+            else:
+                await wait
+        except LinkError as exc:
+            note = str(exc) + ": still up " + str([self.links[i].sysid for i in waiting()])
+            log.error("%s", note)
+        for i in mine:
+            lt = self.links[i].latest
+            if lt.flight_mode in MANUAL_MODES and i not in self.taken_over:
+                self._take_over(i, lt.flight_mode)
+        unconfirmed = [self.links[i].sysid for i in mine if silent(i) and not down(i)]
+        if unconfirmed:
+            note = (note + "; " if note else "") + f"vehicles {unconfirmed} fell silent: landing not confirmed"
+        return not note and all(down(i) for i in mine if i not in self.taken_over), note
 
     # ------------------------------------------------------------------ the law
+    def _take_over(self, i: int, mode: str) -> None:
+        v = self.links[i]
+        self.taken_over[i] = mode
+        log.warning("vehicle %d (follower %d) left OFFBOARD for %s without our command: taken over by its pilot; "
+                    "it gets no further command (policy for the others: %s)", v.sysid, i + 1, mode,
+                    self.m.safety.takeover_policy)
+
+    async def law_phase(self, laws: list[FollowerLaw]) -> None:
+        # a full garbage collection of this process's millions of long-lived objects (numpy, MAVSDK,
+        # pandas...) stalls the loop for ~0.1 s, which a simulator at speed 10 turns into a 1 s hole in
+        # the control: collect now, then keep them out of later collections
+        gc.collect()
+        gc.freeze()
+        try:
+            # the collection stalled the telemetry pumps: let every vehicle be heard again before the
+            # first tick, or its neighbours would take it for silent
+            fresh_after = time.monotonic()
+            await vh.wait_until(lambda: all(v.latest.wall_s > fresh_after for v in self.links),
+                                self.wall(1.0), "fresh telemetry from every vehicle before the law starts")
+            async with asyncio.TaskGroup() as tg:
+                progress = tg.create_task(self.progress_task(), name="progress")
+                try:
+                    async with asyncio.TaskGroup() as laws_tg:
+                        for i, law in enumerate(laws):
+                            laws_tg.create_task(self.law_task(i, law), name=f"law-{i + 1}")
+                finally:
+                    progress.cancel()
+                    if self.progress:
+                        sys.stderr.write("\n")
+        except* EtasmcError as eg:
+            raise _first_leaf(eg) from None
+        finally:
+            gc.unfreeze()
+
+    def _geofence_breach(self, pos: np.ndarray) -> str | None:
+        s = self.m.safety
+        if s.geofence_radius_m > 0:
+            a = np.asarray(self.m.sequence.leader_start, float)[:2]
+            b = np.asarray(self.m.sequence.leader_end, float)[:2]
+            ab = b - a
+            t = float(np.clip(np.dot(pos[:2] - a, ab) / max(float(np.dot(ab, ab)), 1e-12), 0.0, 1.0))
+            d = float(np.linalg.norm(pos[:2] - (a + t * ab)))
+            if d > s.geofence_radius_m:
+                return (f"{d:.1f} m from the leader's path (accepted: [safety] geofence_radius_m = "
+                        f"{s.geofence_radius_m:g})")
+        if s.geofence_max_alt_m > 0 and pos[2] > s.geofence_max_alt_m:
+            return f"{pos[2]:.1f} m high (accepted: [safety] geofence_max_alt_m = {s.geofence_max_alt_m:g})"
+        if s.geofence_box:
+            box = np.asarray(s.geofence_box, float)
+            if np.any(pos < box[:, 0]) or np.any(pos > box[:, 1]):
+                return f"outside [safety] geofence_box = {s.geofence_box}"
+        return None
+
     async def law_task(self, i: int, law: FollowerLaw) -> None:
         v = self.links[i]
         period = 1.0 / self.m.law.rate_hz
@@ -169,6 +423,7 @@ class Flight:
         k = 0
         last_t = t0
         sm = self.m.safety
+        over_error_since = saturated_since = math.nan
         while True:
             # the next tick, and strictly newer telemetry than the last one (no tick twice on one sample)
             t_target = max(t0 + k * period, last_t + 0.5 * period) if k else t0
@@ -180,8 +435,12 @@ class Flight:
             if t_m > self.leader.duration_s:
                 return
             if v.latest.flight_mode != "OFFBOARD":
-                raise LinkError(f"vehicle {v.sysid} (follower {i + 1}) left OFFBOARD for {v.latest.flight_mode} at "
-                                f"mission time {t_m:.2f} s: a failsafe took it (setpoints lost for COM_OF_LOSS_T?)")
+                self._take_over(i, v.latest.flight_mode)
+                if sm.takeover_policy == "continue":
+                    return
+                raise SafetyStop(f"vehicle {v.sysid} (follower {i + 1}) left OFFBOARD for {v.latest.flight_mode} "
+                                 f"without our command at mission time {t_m:.2f} s: taken over (its pilot, or a "
+                                 "PX4 failsafe); takeover_policy = 'hold': the others hold and land")
             # own telemetry freshness is checked by the clock wait; neighbours by their last position
             stale = self._stale_neighbours(i)
             if stale and max(stale.values()) > sm.neighbour_timeout_s:
@@ -192,22 +451,40 @@ class Flight:
                 return
             x0, u0 = self.leader.state(t_m)
             pos = self.paper_positions()
+            breach = self._geofence_breach(pos[i])
+            if breach:
+                raise SafetyStop(f"geofence: follower {i + 1} (sysid {v.sysid}) at ({pos[i][0]:.1f}, {pos[i][1]:.1f}, "
+                                 f"{pos[i][2]:.1f}) is {breach} at mission time {t_m:.2f} s")
             xt = pos - x0 + self.delta
             dt = max(now_v - last_t, 1e-6) if k else period
             tick = law.tick(xt, dt, u0, sm.max_speed_m_s)
             last_t = now_v
+            err = float(np.linalg.norm(xt[i]))
+            over_error_since = (over_error_since if math.isfinite(over_error_since) else t_m) \
+                if err > sm.max_error_m else math.nan
+            saturated_since = (saturated_since if math.isfinite(saturated_since) else t_m) \
+                if tick.saturated else math.nan
+            if t_m - over_error_since >= sm.divergence_time_s:
+                raise SafetyStop(f"divergence: follower {i + 1} (sysid {v.sysid}) has been more than "
+                                 f"{sm.max_error_m:g} m from its slot for {sm.divergence_time_s:g} s (now {err:.2f} m "
+                                 f"at mission time {t_m:.2f} s; [safety] max_error_m, divergence_time_s)")
+            if t_m - saturated_since >= sm.max_saturation_s:
+                raise SafetyStop(f"divergence: follower {i + 1} (sysid {v.sysid}) has been commanded at the speed "
+                                 f"limit {sm.max_speed_m_s:g} m/s for {sm.max_saturation_s:g} s (mission time "
+                                 f"{t_m:.2f} s; [safety] max_saturation_s)")
             cmd = tick.cmd
             cmd_ned = paper_to_ned(cmd)
             if tick.event:
-                await vh.send_velocity_ned(v, *cmd_ned)
+                await vh.send_velocity_ned(v, *cmd_ned, self.yaw_deg[i])
                 self.events[i] += 1
-                self.rec.event({"algorithm": self.algorithm, "follower": i + 1, "t_s": t_m, "vehicle_time_s": now_v,
-                                "cmd_vx": cmd[0], "cmd_vy": cmd[1], "cmd_vz": cmd[2], "cmd_north_m_s": cmd_ned[0],
-                                "cmd_east_m_s": cmd_ned[1], "cmd_down_m_s": cmd_ned[2]})
+                self.rec.event({"algorithm": self.algorithm, "follower": i + 1, "sysid": v.sysid, "t_s": t_m,
+                                "vehicle_time_s": now_v, "cmd_vx": cmd[0], "cmd_vy": cmd[1], "cmd_vz": cmd[2],
+                                "cmd_north_m_s": cmd_ned[0], "cmd_east_m_s": cmd_ned[1],
+                                "cmd_down_m_s": cmd_ned[2]})
             latency_wall = time.monotonic() - tick_wall + data_age_wall
             vel = ned_to_paper(v.latest.vel_ned_m_s)
-            self.rec.tick(_row(self.algorithm, i + 1, t_m, now_v, pos[i], vel, x0, u0, xt[i], tick, cmd, stale,
-                               latency_wall))
+            self.rec.tick(_row(self.algorithm, i + 1, v.sysid, t_m, now_v, pos[i], vel, x0, u0, xt[i], tick, cmd,
+                               stale, latency_wall))
             k = max(k + 1, int(math.floor((now_v - t0) / period)) + 1)   # skip ticks missed under load
 
     def _stale_neighbours(self, i: int) -> dict[int, float]:
@@ -237,73 +514,81 @@ class Flight:
                              f"{self.leader.phase(t_m):8s} events {sum(self.events.values()):4d}")
             sys.stderr.flush()
 
-    async def fly(self) -> FlightOutcome:
-        """The whole sequence; always tries to land every vehicle before returning or raising."""
-        outcome = FlightOutcome(self.algorithm, False, "not started")
+    # ------------------------------------------------------------------ the whole flight
+    async def _sequence(self, laws: list[FollowerLaw], dry_run: bool) -> str:
+        self.phase = "preflight"
+        await self.preflight()
+        self.phase = "gate"
+        await self.gate()
+        if dry_run:
+            return "dry run: connected, every check passed, nothing armed"
+        self.phase = "takeoff"
+        await self.take_off()
+        self.phase = "offboard"
+        await self.start_offboard()
+        self.phase = "law"
+        await self.law_phase(laws)
+        return "completed"
+
+    async def fly(self, *, dry_run: bool = False) -> FlightOutcome:
+        """The whole sequence; lands every vehicle it armed before returning, whatever ended it."""
+        outcome = FlightOutcome(self.algorithm, False, "not started",
+                                sysids={i + 1: v.sysid for i, v in enumerate(self.links)})
         t_wall = time.monotonic()
         laws = [FollowerLaw(self.algorithm, self.m.params(self.algorithm), self.m.graph.graph, i)
                 for i in range(len(self.links))]
-        landed = False
+        stopper = self.stopper
         try:
             async with asyncio.TaskGroup() as tg:
                 pumps = [tg.create_task(vh.pump(v, w), name=f"pump-{v.sysid}-{w}")
                          for v in self.links for w in vh.PUMPS]
                 try:
-                    await self.preflight()
-                    await self.take_off()
-                    await self.start_offboard()
-                    # a full garbage collection of this process's millions of long-lived objects (numpy,
-                    # MAVSDK, pandas...) stalls the loop for ~0.1 s, which a simulator at speed 10 turns
-                    # into a 1 s hole in the control: collect now, then keep them out of later collections
-                    gc.collect()
-                    gc.freeze()
-                    # the collection stalled the telemetry pumps: let every vehicle be heard again before
-                    # the first tick, or its neighbours would take it for silent
-                    fresh_after = time.monotonic()
-                    await vh.wait_until(lambda: all(v.latest.wall_s > fresh_after for v in self.links),
-                                        self.wall(1.0), "fresh telemetry from every vehicle before the law starts")
-                    progress = tg.create_task(self.progress_task(), name="progress")
-                    try:
-                        async with asyncio.TaskGroup() as laws_tg:
-                            for i, law in enumerate(laws):
-                                laws_tg.create_task(self.law_task(i, law), name=f"law-{i + 1}")
-                    finally:
-                        gc.unfreeze()
-                        progress.cancel()
-                        if self.progress:
-                            sys.stderr.write("\n")
-                    await self.stop_offboard_and_land(best_effort=False)
-                    await self.wait_landed()
-                    landed = True
-                    if self.held:
-                        held = sorted(i + 1 for i in self.held)
-                        outcome.completed = False
-                        outcome.reason = (f"followers {held} held (a neighbour fell silent for more than "
-                                          f"{self.m.safety.neighbour_timeout_s:g} s); every vehicle landed")
-                    else:
-                        outcome.completed, outcome.reason = True, "completed"
+                    seq = self._sequence(laws, dry_run)
+                    reason = await (stopper.run(seq, lambda: self.phase) if stopper else seq)
+                    outcome.completed, outcome.reason = True, reason
+                except StopRequested as exc:
+                    outcome.interrupted, outcome.reason = exc.signame, str(exc)
+                except pf.PreflightRefused as exc:
+                    outcome.refused, outcome.reason = True, str(exc)
+                except EtasmcError as exc:
+                    outcome.reason = str(exc)
                 finally:
-                    if not landed:
-                        await self._safety_landing()
+                    outcome.phase = self.phase      # before the landing: where the flight ended
+                    outcome.preflight_table = pf.format_table(self.checks) if self.checks else ""
+                    if self.armed_any:
+                        t_land = time.monotonic()
+                        landing = asyncio.ensure_future(self.land_everyone())
+                        try:
+                            _, note = await asyncio.shield(landing)
+                        except asyncio.CancelledError:      # cancelled from outside: still land first
+                            await landing
+                            raise
+                        outcome.time_to_land_s = time.monotonic() - t_land
+                        if note:
+                            outcome.completed = False
+                            outcome.reason += f"; landing: {note}"
                     for p in pumps:
                         p.cancel()
-        except* LinkError as eg:
-            outcome.reason = "; ".join(str(e) for e in eg.exceptions)
-            raise
+            if self.held and outcome.completed:
+                outcome.completed = False
+                outcome.reason = (f"followers {sorted(i + 1 for i in self.held)} held (a neighbour fell silent for "
+                                  f"more than {self.m.safety.neighbour_timeout_s:g} s); every vehicle landed")
+            if self.taken_over:
+                outcome.completed = False
+                outcome.reason += "; taken over: " + ", ".join(
+                    f"follower {i + 1} (sysid {self.links[i].sysid}, {mode})" for i, mode in self.taken_over.items())
+            if stopper is not None and stopper.first.is_set() and not outcome.interrupted:
+                outcome.interrupted = stopper.signame   # a signal during the landing of a finished flight
         finally:
             outcome.wall_s = time.monotonic() - t_wall
             outcome.events = {i + 1: n for i, n in self.events.items()}
             outcome.setpoint_messages = self.setpoint_messages()
-            outcome.landed = {i + 1: not v.latest.armed for i, v in enumerate(self.links)}
+            outcome.taken_over = sorted(i + 1 for i in self.taken_over)
+            outcome.landed = {i + 1: not v.latest.armed and not v.latest.in_air for i, v in enumerate(self.links)}
+            outcome.final = {i + 1: {"sysid": v.sysid, "armed": v.latest.armed, "in_air": v.latest.in_air,
+                                     "mode": v.latest.flight_mode} for i, v in enumerate(self.links)}
             self.rec.flush()
         return outcome
-
-    async def _safety_landing(self) -> None:
-        log.warning("%s flight did not complete: stopping offboard and landing every vehicle", self.algorithm)
-        try:
-            await asyncio.shield(self.stop_offboard_and_land(best_effort=True))
-        except BaseException as exc:  # noqa: BLE001 - already unwinding; report, keep the original error
-            log.error("safety landing: %s", exc)
 
     def setpoint_messages(self) -> dict[int, int]:
         """Setpoint messages sent: one per set_velocity_ned call plus MAVSDK's 20 Hz (wall) repetition
@@ -316,8 +601,8 @@ class Flight:
         return out
 
 
-def _row(alg, f, t_m, now_v, pos, vel, x0, u0, xt, tick, cmd, stale, latency_wall) -> dict:
-    r = {"algorithm": alg, "follower": f, "t_s": float(t_m), "vehicle_time_s": float(now_v)}
+def _row(alg, f, sysid, t_m, now_v, pos, vel, x0, u0, xt, tick, cmd, stale, latency_wall) -> dict:
+    r = {"algorithm": alg, "follower": f, "sysid": int(sysid), "t_s": float(t_m), "vehicle_time_s": float(now_v)}
     for name, vec in (("", pos), ("v", vel), ("leader_", x0), ("leader_v", u0), ("xt_", xt), ("S_", tick.S),
                       ("K", tick.K), ("dh_", tick.dh), ("q_", tick.q), ("ideal_", tick.ideal),
                       ("applied_", tick.applied), ("cmd_", cmd)):
@@ -327,6 +612,7 @@ def _row(alg, f, t_m, now_v, pos, vel, x0, u0, xt, tick, cmd, stale, latency_wal
     r["rho"] = tick.rho
     r["event"] = tick.event
     r["e_norm"] = tick.e_norm
+    r["saturated"] = tick.saturated
     r["stale_neighbours"] = len(stale)
     r["ground_latency_wall_s"] = float(latency_wall)   # position arrival -> setpoint handed to MAVSDK
     return r
@@ -334,32 +620,40 @@ def _row(alg, f, t_m, now_v, pos, vel, x0, u0, xt, tick, cmd, stale, latency_wal
 
 async def fly_mission(mission: Mission, algorithm: str, urls: list[str], recorder: FlightRecorder, *,
                       speed: float = 1.0, sysids: list[int] | None = None, dry_run: bool = False,
-                      progress: bool = True) -> FlightOutcome:
-    """Connect to the vehicles at `urls`, fly `algorithm` once, record into `recorder`."""
+                      progress: bool = True, interrupts: Interrupts | None = None) -> FlightOutcome:
+    """Connect to the vehicles at `urls`, fly `algorithm` once (follower i = the i-th of `sysids`),
+    record into `recorder`. Always returns an outcome for the project's own errors."""
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 
     n = mission.n_followers
-    sysids = sysids or list(range(1, n + 1))
+    sysids = list(sysids or range(1, n + 1))
     if len(sysids) != n:
         raise ConfigError(f"{len(sysids)} system ids given for {n} followers")
-    vh.route_mavsdk_logs()
-    cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-    async with Mavsdk(cfg) as mavsdk:
-        links = await vh.connect(mavsdk, urls, sysids, mission.safety.connect_timeout_s)
-        # give every other vehicle on these links one heartbeat period (1 s) to show itself
-        await asyncio.sleep(1.2)
-        extra = sorted(set(await vh.count_systems(mavsdk)) - set(sysids))
-        if extra:
-            raise ConfigError(f"the mission has {n} followers (system ids {sysids}) but vehicles {extra} also "
-                              "answer: refusing to fly with a follower count that does not match the vehicles")
-        flight = Flight(mission, algorithm, links, recorder, speed=speed, progress=progress)
-        if dry_run:
-            async with asyncio.TaskGroup() as tg:
-                pumps = [tg.create_task(vh.pump(v, w)) for v in flight.links for w in vh.PUMPS]
-                try:
-                    await flight.preflight()
-                finally:
-                    for p in pumps:
-                        p.cancel()
-            return FlightOutcome(algorithm, True, "dry run: connected and healthy, nothing armed")
-        return await flight.fly()
+    stopper = Stopper(interrupts)
+    base = FlightOutcome(algorithm, False, "", sysids={i + 1: s for i, s in enumerate(sysids)}, phase="connect")
+    try:
+        vh.route_mavsdk_logs()
+        cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        async with Mavsdk(cfg) as mavsdk:
+            try:
+                found = await stopper.run(vh.connect(mavsdk, urls, sysids, mission.safety.connect_timeout_s),
+                                          "connect")
+                # give every other vehicle on these links one heartbeat period (1 s) to show itself
+                await stopper.run(asyncio.sleep(1.2), "connect")
+                extra = sorted(set(await vh.count_systems(mavsdk)) - set(sysids))
+            except StopRequested as exc:
+                base.interrupted, base.reason = exc.signame, str(exc)
+                return base
+            except LinkError as exc:
+                base.reason = str(exc)
+                return base
+            if extra:
+                base.refused = True
+                base.reason = (f"the mission has {n} followers (system ids {sysids}) but vehicles {extra} also "
+                               "answer: refusing to fly with a follower count that does not match the vehicles")
+                return base
+            flight = Flight(mission, algorithm, [found[s] for s in sysids], recorder, speed=speed,
+                            progress=progress, stopper=stopper, urls=urls)
+            return await flight.fly(dry_run=dry_run)
+    finally:
+        stopper.close()

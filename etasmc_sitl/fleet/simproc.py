@@ -16,14 +16,17 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 from etasmc_sitl.errors import LinkError
+from etasmc_sitl.fleet.interrupts import StopRequested
 
 READY_DEADLINE_S = 60.0
 STOP_DEADLINE_S = 10.0
+POLL_S = 0.2
 
 
 def _udp_free(port: int) -> bool:
@@ -68,37 +71,54 @@ class SimProcess:
         return self.proc.poll() is None
 
 
-def read_line(proc: subprocess.Popen, deadline: float) -> str:
+def read_line(proc: subprocess.Popen, deadline: float, should_stop: Callable[[], bool] = lambda: False) -> str:
     """The simulator's next stdout line, before `deadline` (time.monotonic()); LinkError when it printed none
-    in time or exited."""
+    in time or exited, StopRequested when `should_stop()` turns true meanwhile."""
     sel = selectors.DefaultSelector()
     sel.register(proc.stdout, selectors.EVENT_READ)
     try:
         while True:
+            if should_stop():
+                raise StopRequested("a signal", "simulator start-up")
             left = deadline - time.monotonic()
             if left <= 0:
                 raise LinkError(f"the simulator printed no ready line within {READY_DEADLINE_S:g} s")
-            if sel.select(left):
+            if sel.select(min(left, POLL_S)):
                 line = proc.stdout.readline()
                 if not line:
-                    raise LinkError(f"the simulator exited (code {proc.poll()}) before it was ready")
+                    raise LinkError(f"the simulator exited (code {proc.wait()}) before it was ready")
                 return line
     finally:
         sel.close()
 
 
-def _read_ready(proc: subprocess.Popen, deadline: float) -> dict[str, Any]:
+def _read_ready(proc: subprocess.Popen, deadline: float, should_stop: Callable[[], bool]) -> dict[str, Any]:
     while True:
         with contextlib.suppress(json.JSONDecodeError):
-            rec = json.loads(read_line(proc, deadline))
+            rec = json.loads(read_line(proc, deadline, should_stop))
             if isinstance(rec, dict) and rec.get("event") == "ready":
                 return rec
 
 
+def _last_error(log_path: Path) -> str:
+    """The simulator's own error line (`etasmc-sitl sim: error: ...`) or the last line of a traceback."""
+    try:
+        lines = [ln.strip() for ln in log_path.read_text(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return ""
+    for ln in reversed(lines):
+        if ": error: " in ln:
+            return ln
+    return lines[-1] if lines else ""
+
+
 @contextlib.contextmanager
-def running_sim(args: list[str], n_vehicles: int, log_path: Path, *, base_port: int | None = None
-                ) -> Iterator[SimProcess]:
-    """Run `etasmc-sitl sim --vehicles N <args>` until the block exits; SIGINT, then kill, on the way out."""
+def running_sim(args: list[str], n_vehicles: int, log_path: Path, *, base_port: int | None = None,
+                should_stop: Callable[[], bool] = lambda: False) -> Iterator[SimProcess]:
+    """Run `etasmc-sitl sim --vehicles N <args>` until the block exits; SIGINT (its stop record), then
+    kill, on the way out. The child runs in its own session (a terminal's Ctrl-C reaches only `fly`, which
+    lands first and stops the simulator after); `--exit-with-parent` in `args` makes it stop by itself
+    if this process dies without stopping it."""
     base, gcs = free_port_block(n_vehicles, base_port)
     cmd = [sys.executable, "-m", "etasmc_sitl.cli", "sim", "--vehicles", str(n_vehicles),
            "--base-port", str(base), "--gcs-port", str(gcs), *args]
@@ -107,7 +127,15 @@ def running_sim(args: list[str], n_vehicles: int, log_path: Path, *, base_port: 
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True, start_new_session=True)
     sim = None
     try:
-        sim = SimProcess(proc, _read_ready(proc, time.monotonic() + READY_DEADLINE_S), log_path)
+        try:
+            ready = _read_ready(proc, time.monotonic() + READY_DEADLINE_S, should_stop)
+        except LinkError as exc:
+            if proc.poll() is not None:
+                err.flush()
+                cause = _last_error(log_path)
+                raise LinkError(f"{exc}: {cause} (log: {log_path})" if cause else f"{exc} (log: {log_path})") from None
+            raise
+        sim = SimProcess(proc, ready, log_path)
         yield sim
     finally:
         if proc.poll() is None:
@@ -117,7 +145,12 @@ def running_sim(args: list[str], n_vehicles: int, log_path: Path, *, base_port: 
         except subprocess.TimeoutExpired:
             proc.kill()
             out, _ = proc.communicate()
-        err.close()
+        except BaseException:            # a second signal while waiting: never leave the child behind
+            proc.kill()
+            proc.wait()
+            raise
+        finally:
+            err.close()
         if sim is not None:
             for line in (out or "").splitlines():
                 with contextlib.suppress(json.JSONDecodeError):

@@ -1,21 +1,26 @@
 """`fly` for one or several algorithms: each on a fresh simulator (SITL) or on the given vehicles.
 
 Everything lands in one run folder: records.parquet/ (all algorithms), events.csv, summary.csv,
-mission.toml (as resolved), outcome.json, and per SITL flight the simulator's log and stop record.
-A failed or interrupted flight still leaves its records and a summary of what was flown.
+mission.toml (as resolved), outcome.json, preflight-ALG.csv, and per SITL flight the simulator's log
+and stop record. A failed or interrupted flight still leaves its records, its outcome and a summary
+of what was flown. SIGINT, SIGTERM and SIGHUP land the vehicles first (`interrupts`); the simulator
+is stopped after the landing, and never outlives this process.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import logging
+import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import pandas as pd
 
-from etasmc_sitl.errors import EtasmcError
+from etasmc_sitl.errors import ConfigError, EtasmcError
+from etasmc_sitl.fleet.interrupts import Interrupts, StopRequested
 from etasmc_sitl.fleet.mission import Mission
 from etasmc_sitl.fleet.runner import FlightOutcome, fly_mission
 from etasmc_sitl.fleet.simproc import running_sim
@@ -23,97 +28,152 @@ from etasmc_sitl.runlog.flight import FlightRecorder, flight_summary, read_recor
 
 log = logging.getLogger(__name__)
 
+# the simulator's own reference when the mission places its frame by a follower (reference_follower):
+# PX4 SITL's default home
+SIM_DEFAULT_REFERENCE = (47.397742, 8.545594, 488.0)
+
 
 @dataclass
 class FlyResult:
     outcomes: list[FlightOutcome] = field(default_factory=list)
     summary: pd.DataFrame | None = None
+    interrupted: str = ""                 # the first signal received, if any
+    exit_code: int | None = None          # 128 + that signal
 
 
-def write_spawn(mission: Mission, path: Path) -> Path:
+def write_spawn(mission: Mission, path: Path, sysids: list[int] | None = None) -> Path:
+    """The simulator's spawn file: instance j (system id j + 1) stands where the follower flown by
+    system id j + 1 starts (follower i = the i-th of `sysids`)."""
     f = mission.frame
+    lat, lon, alt = f.reference or SIM_DEFAULT_REFERENCE
     lines = ["# spawn points written by etasmc-sitl fly (paper frame)", "[reference]",
-             f"lat_deg = {f.reference_lat_deg!r}", f"lon_deg = {f.reference_lon_deg!r}",
-             f"alt_amsl_m = {f.reference_alt_m!r}", ""]
-    for x, y in mission.sim.spawn:
+             f"lat_deg = {lat!r}", f"lon_deg = {lon!r}", f"alt_amsl_m = {alt!r}", ""]
+    order = list(range(mission.n_followers))
+    if sysids:
+        order = [sysids.index(j + 1) for j in range(mission.n_followers)]
+    for follower in order:
+        x, y = mission.sim.spawn[follower]
         lines += ["[[vehicle]]", f"x_m = {float(x)!r}", f"y_m = {float(y)!r}", ""]
     path.write_text("\n".join(lines))
     return path
 
 
-def sim_args(mission: Mission, out: Path, speed: float, algorithm: str) -> list[str]:
+def sim_args(mission: Mission, out: Path, speed: float, algorithm: str, sysids: list[int] | None = None) -> list[str]:
     s = mission.sim
-    args = ["--aircraft", s.aircraft, "--speed", repr(speed), "--truth", str(out / f"truth-{algorithm}.csv")]
+    args = ["--aircraft", s.aircraft, "--speed", repr(speed), "--truth", str(out / f"truth-{algorithm}.csv"),
+            "--exit-with-parent"]
     wind = mission.resolve(s.wind)
     if wind is not None:
         args += ["--wind", str(wind)]
     if s.spawn:
-        args += ["--spawn", str(write_spawn(mission, out / "spawn.toml"))]
+        args += ["--spawn", str(write_spawn(mission, out / "spawn.toml", sysids))]
     if s.loss or s.latency_ms or s.jitter_ms:
         args += ["--loss", repr(s.loss), "--latency-ms", repr(s.latency_ms), "--jitter-ms", repr(s.jitter_ms)]
     return args
 
 
+def check_sitl(mission: Mission, sysids: list[int] | None) -> None:
+    """What the simulator would refuse, refused before it starts (its error would only reach its log)."""
+    from etasmc_sitl.sim.config import AIRCRAFT
+
+    if mission.sim.aircraft not in AIRCRAFT:
+        raise ConfigError(f"aircraft {mission.sim.aircraft!r} is not known; accepted: {', '.join(AIRCRAFT)}")
+    wind = mission.resolve(mission.sim.wind)
+    if wind is not None and not wind.is_file():
+        raise ConfigError(f"[sim] wind = {mission.sim.wind!r}: no such file {wind}")
+    if wind is not None and mission.sim.aircraft == "kinematic":
+        raise ConfigError("the kinematic stand-in has no drag: a wind table needs aircraft qav250 or F450")
+    n = mission.n_followers
+    if sysids and sorted(sysids) != list(range(1, n + 1)):
+        raise ConfigError(f"--sysids {','.join(map(str, sysids))}: in SITL the simulator's vehicles have system ids "
+                          f"1..{n}; give an order of those (or --connect to other vehicles)")
+
+
 def fly_all(mission: Mission, algorithms: list[str], out: Path, *, speed: float = 1.0,
             connect: list[str] | None = None, sysids: list[int] | None = None, dry_run: bool = False,
-            base_port: int | None = None, progress: bool = True) -> FlyResult:
+            base_port: int | None = None, progress: bool = True, interrupts: Interrupts | None = None) -> FlyResult:
+    """Fly each algorithm in turn (stopping at the first that does not complete). Signals are caught for
+    the whole call (main thread only), unless the caller passes its own `interrupts`."""
+    if not connect:
+        check_sitl(mission, sysids)
     out.mkdir(parents=True, exist_ok=True)
     (out / "mission.toml").write_text(mission.to_toml())
     result = FlyResult()
     messages: dict[tuple[str, int], int] = {}
-    try:
-        with FlightRecorder(out) as recorder:
-            for alg in algorithms:
-                outcome = _fly_one(mission, alg, out, recorder, speed=speed, connect=connect, sysids=sysids,
-                                   dry_run=dry_run, base_port=base_port, progress=progress)
-                result.outcomes.append(outcome)
-                messages |= {(alg, f): n for f, n in outcome.setpoint_messages.items()}
-                if not outcome.completed:
-                    break
-    finally:
-        (out / "outcome.json").write_text(json.dumps([asdict(o) for o in result.outcomes], indent=2))
-        records = read_records(out)
-        if not records.empty:
-            result.summary = flight_summary(records, messages, mission.fan_zone or None)
-            result.summary.to_csv(out / "summary.csv", index=False)
+    with Interrupts() if interrupts is None else contextlib.nullcontext(interrupts) as intr:
+        try:
+            with FlightRecorder(out) as recorder:
+                for alg in algorithms:
+                    if intr.requested:
+                        break
+                    outcome = _fly_one(mission, alg, out, recorder, speed=speed, connect=connect, sysids=sysids,
+                                       dry_run=dry_run, base_port=base_port, progress=progress, interrupts=intr)
+                    result.outcomes.append(outcome)
+                    messages |= {(alg, f): n for f, n in outcome.setpoint_messages.items()}
+                    _write_outcomes(out, result.outcomes)
+                    if not outcome.completed:
+                        break
+        finally:
+            _write_outcomes(out, result.outcomes)
+            records = read_records(out)
+            if not records.empty:
+                result.summary = flight_summary(records, messages, mission.fan_zone or None)
+                result.summary.to_csv(out / "summary.csv", index=False)
+            if intr.requested:
+                result.interrupted = intr.first.name
+                result.exit_code = intr.exit_code
     return result
 
 
+def _write_outcomes(out: Path, outcomes: list[FlightOutcome]) -> None:
+    """outcome.json, replaced whole (a reader never sees half a file); NaN written as null."""
+    tmp = out / ".outcome.json.tmp"
+    tmp.write_text(json.dumps([_finite(asdict(o)) for o in outcomes], indent=2))
+    tmp.replace(out / "outcome.json")
+
+
+def _finite(obj):
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    return obj
+
+
 def _fly_one(mission: Mission, alg: str, out: Path, recorder: FlightRecorder, *, speed, connect, sysids, dry_run,
-             base_port, progress) -> FlightOutcome:
+             base_port, progress, interrupts: Interrupts) -> FlightOutcome:
     def go(urls: list[str], sp: float) -> FlightOutcome:
         return asyncio.run(fly_mission(mission, alg, urls, recorder, speed=sp, sysids=sysids, dry_run=dry_run,
-                                       progress=progress))
+                                       progress=progress, interrupts=interrupts))
 
-    outcome = None
     if connect:
         try:
-            outcome = go(list(connect), 1.0)
-        except* EtasmcError as eg:
-            outcome = FlightOutcome(alg, False, "; ".join(str(e) for e in _leaves(eg)))
-        return outcome
-    with running_sim(sim_args(mission, out, speed, alg), mission.n_followers, out / f"sim-{alg}.log",
-                     base_port=base_port) as sim:
-        try:
-            outcome = go(sim.urls, speed)
-        except* EtasmcError as eg:
-            reason = "; ".join(str(e) for e in _leaves(eg))
+            return go(list(connect), 1.0)
+        except EtasmcError as exc:
+            return FlightOutcome(alg, False, str(exc), refused=isinstance(exc, ConfigError))
+    outcome = None
+    try:
+        with running_sim(sim_args(mission, out, speed, alg, sysids), mission.n_followers, out / f"sim-{alg}.log",
+                         base_port=base_port, should_stop=lambda: interrupts.requested) as sim:
+            try:
+                outcome = go(sim.urls, speed)
+            except EtasmcError as exc:
+                outcome = FlightOutcome(alg, False, str(exc))
             if not sim.alive():
-                reason = f"the simulator stopped (exit code {sim.proc.poll()}) mid-flight: {reason}"
-            outcome = FlightOutcome(alg, False, reason)
+                outcome.reason = f"the simulator stopped (exit code {sim.proc.poll()}) mid-flight: {outcome.reason}"
+                outcome.completed = False
+    except StopRequested as exc:
+        return FlightOutcome(alg, False, str(exc), interrupted=exc.signame, phase=exc.phase)
+    except EtasmcError as exc:           # the simulator did not start
+        return FlightOutcome(alg, False, str(exc), phase="simulator start-up")
     if sim.stopped:
         (out / f"sim-{alg}.json").write_text(json.dumps(sim.stopped, indent=2))
         # the setpoint messages that reached each vehicle, counted by the vehicle (the client's count
         # is an estimate: MAVSDK repeats setpoints on its own clock)
         measured = {v["sysid"]: v["setpoints"] for v in sim.stopped.get("per_vehicle", [])}
-        sysids = sorted(measured)
-        if len(sysids) == mission.n_followers:
-            outcome.setpoint_messages = {i + 1: measured[s] for i, s in enumerate(sysids)}
+        order = sysids or list(range(1, mission.n_followers + 1))
+        if sorted(measured) == sorted(order):
+            outcome.setpoint_messages = {i + 1: measured[s] for i, s in enumerate(order)}
     return outcome
-
-
-def _leaves(eg: BaseExceptionGroup) -> list[BaseException]:
-    out = []
-    for e in eg.exceptions:
-        out.extend(_leaves(e) if isinstance(e, BaseExceptionGroup) else [e])
-    return out

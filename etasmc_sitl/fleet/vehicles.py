@@ -24,6 +24,7 @@ from etasmc_sitl.errors import LinkError
 log = logging.getLogger(__name__)
 
 TELEMETRY_RATE_HZ = 50.0      # ODOMETRY, Hz of vehicle time
+NO_HEALTH_REPORT = "no health report yet"
 
 
 @dataclass
@@ -42,7 +43,10 @@ class Latest:
     home_lat_lon_alt: tuple[float, float, float] | None = None
     home_local_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)   # home in this vehicle's local frame
     health_ok: bool = False
-    health_detail: str = "no health report yet"
+    health_detail: str = NO_HEALTH_REPORT
+    battery_percent: float = math.nan        # 0-100, NaN until the first BATTERY_STATUS
+    battery_v: float = math.nan
+    status_texts: list[str] = field(default_factory=list)   # the vehicle's last STATUSTEXTs (bounded)
     clock: asyncio.Event = field(default_factory=asyncio.Event)   # set on every position update
 
     @property
@@ -58,8 +62,23 @@ class VehicleLink:
     action: Any
     telemetry: Any
     offboard: Any
+    param: Any = None
     latest: Latest = field(default_factory=Latest)
     setpoint_calls: int = 0
+
+
+class CommandRefused(LinkError):
+    """A vehicle answered a command with a refusal (MAVSDK result `result`, e.g. COMMAND_DENIED)."""
+
+    def __init__(self, message: str, result: str) -> None:
+        super().__init__(message)
+        self.result = result
+
+
+# MAVSDK results that mean "the answer was lost or the vehicle is busy": worth repeating a command
+# that is safe to repeat. TIMEOUT: no ACK (a lossy radio); BUSY: another command in flight.
+RETRY_RESULTS = frozenset({"TIMEOUT", "BUSY"})
+STATUS_TEXTS_KEPT = 20
 
 
 _mavsdk_log = logging.getLogger("mavsdk")
@@ -83,6 +102,7 @@ async def connect(mavsdk: Any, urls: list[str], sysids: list[int], timeout_s: fl
     """Add every URL and wait until a system with each wanted sysid has an autopilot."""
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.offboard import OffboardAsync
+    from mavsdk.asyncio.plugins.param import ParamAsync
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
     for url in urls:
@@ -95,7 +115,7 @@ async def connect(mavsdk: Any, urls: list[str], sysids: list[int], timeout_s: fl
                     sid = await system.get_system_id()
                     if sid in sysids and sid not in found and await system.has_autopilot():
                         found[sid] = VehicleLink(sid, system, ActionAsync(system), TelemetryAsync(system),
-                                                 OffboardAsync(system))
+                                                 OffboardAsync(system), ParamAsync(system))
                 await asyncio.sleep(0.05)
     except TimeoutError:
         missing = sorted(set(sysids) - set(found))
@@ -117,7 +137,17 @@ async def set_rates(v: VehicleLink) -> None:
 
 
 async def pump(v: VehicleLink, which: str) -> None:
-    """Copy one telemetry stream into `v.latest` until cancelled."""
+    """Copy one telemetry stream into `v.latest` until cancelled. A stream that fails is logged and
+    ends; it never takes the flight down (a silent vehicle is noticed by its stale clock)."""
+    try:
+        await _pump(v, which)
+    except asyncio.CancelledError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - a MAVSDK stream error must not cancel the flight's tasks
+        log.error("vehicle %d: telemetry stream %s failed: %s", v.sysid, which, exc)
+
+
+async def _pump(v: VehicleLink, which: str) -> None:
     t, lt = v.telemetry, v.latest
     if which == "odometry":
         async for od in t.subscribe_odometry():
@@ -144,16 +174,24 @@ async def pump(v: VehicleLink, which: str) -> None:
                 lt.home_lat_lon_alt = (home.latitude_deg, home.longitude_deg, home.absolute_altitude_m)
                 local = (home.local_north_m, home.local_east_m, home.local_down_m)
                 lt.home_local_ned_m = tuple(x if math.isfinite(x) else 0.0 for x in local)
+    elif which == "battery":
+        async for b in t.subscribe_battery():
+            lt.battery_percent = float(b.remaining_percent)
+            lt.battery_v = float(b.voltage_v)
+    elif which == "status_text":
+        async for st in t.subscribe_status_text():
+            lt.status_texts.append(str(st.text))
+            del lt.status_texts[:-STATUS_TEXTS_KEPT]
     elif which == "health":
         async for h in t.subscribe_health():
             lt.health_ok = bool(h.is_armable and h.is_local_position_ok and h.is_home_position_ok)
             lt.health_detail = (f"armable={h.is_armable}, local_position_ok={h.is_local_position_ok}, "
                                 f"home_position_ok={h.is_home_position_ok}")
     else:
-        raise ValueError(f"unknown telemetry stream {which!r}")
+        raise LinkError(f"unknown telemetry stream {which!r}; accepted: {', '.join(PUMPS)}")
 
 
-PUMPS = ("odometry", "armed", "in_air", "mode", "home", "health")
+PUMPS = ("odometry", "armed", "in_air", "mode", "home", "health", "battery", "status_text")
 
 
 def body_to_ned(q_wxyz: tuple[float, float, float, float], v_frd: tuple[float, float, float]) -> np.ndarray:
@@ -213,22 +251,27 @@ async def wait_vehicle_time(v: VehicleLink, t_s: float, timeout_s: float) -> Non
                         f"time {t_s:.3f} s (last {lt.time_s})") from None
 
 
-async def command(call, timeout_s: float, what: str, attempts: int = 3):
-    """A MAVSDK command (`call()` makes a fresh awaitable) under a deadline, retried when the vehicle's
-    answer was lost (MAVSDK result TIMEOUT; a lossy radio loses a few per cent of them). Every command
-    used here (arm, takeoff, land, hold, offboard start/stop, set takeoff altitude) is safe to repeat."""
+async def command(call, timeout_s: float, what: str, attempts: int = 3,
+                  retry_on: frozenset[str] = RETRY_RESULTS, pause_s: float = 0.0):
+    """A MAVSDK command (`call()` makes a fresh awaitable) under a deadline per attempt, repeated (after
+    `pause_s` of wall time) while the vehicle's answer is one of `retry_on` (MAVSDK result names; by
+    default TIMEOUT, the answer was lost, and BUSY). Every command used here (arm, takeoff, land, hold,
+    offboard start/stop, set takeoff altitude, parameter reads) is safe to repeat. A refusal raises
+    CommandRefused naming the result."""
     for attempt in range(1, attempts + 1):
         try:
             return await bounded(call(), timeout_s, what)
-        except LinkError as exc:
-            # MAVSDK's own "no ACK" result reads TIMEOUT; our deadline ("timed out after") is not retried
-            if "TIMEOUT" not in str(exc) or attempt == attempts:
+        except CommandRefused as exc:
+            if exc.result not in retry_on or attempt == attempts:
                 raise
-            log.warning("%s: no answer (attempt %d of %d), retrying", what, attempt, attempts)
+            log.warning("%s: %s (attempt %d of %d), retrying", what, exc.result, attempt, attempts)
+        if pause_s > 0:
+            await asyncio.sleep(pause_s)
 
 
 async def bounded(coro, timeout_s: float, what: str):
-    """Await `coro` under a deadline; LinkError naming `what` on timeout, MAVSDK errors re-raised as LinkError."""
+    """Await `coro` under a deadline; LinkError naming `what` on timeout, a MAVSDK error re-raised as
+    CommandRefused with its result name (TIMEOUT, COMMAND_DENIED ...)."""
     try:
         async with asyncio.timeout(timeout_s):
             return await coro
@@ -238,5 +281,6 @@ async def bounded(coro, timeout_s: float, what: str):
         raise
     except Exception as exc:
         if type(exc).__module__.startswith("mavsdk"):
-            raise LinkError(f"{what} failed: {exc}") from exc
+            result = getattr(getattr(exc, "result", None), "name", None) or "UNKNOWN"
+            raise CommandRefused(f"{what} failed: {exc}", result) from exc
         raise

@@ -10,13 +10,17 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import signal
 import sys
+import time
 from pathlib import Path
 
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.shim.geo import GeoReference
 from etasmc_sitl.sim.config import AIRCRAFT, SimOptions
+
+PARENT_CHECK_S = 0.25
 
 
 def _speed(text: str) -> float:
@@ -64,6 +68,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="write each vehicle's true state, wind and drag force to this CSV (20 Hz of vehicle time)")
     p.add_argument("--duration", type=float, default=None, metavar="T",
                    help="stop after T seconds of vehicle time (default: run until signalled)")
+    p.add_argument("--exit-with-parent", action="store_true",
+                   help="stop (with the stop record) when the process that started this one is gone")
     p.set_defaults(func=run)
 
 
@@ -83,19 +89,36 @@ def run(args: argparse.Namespace) -> int:
     for path, what in ((options.wind, "--wind"), (options.spawn, "--spawn")):
         if path is not None and not path.is_file():
             raise ConfigError(f"{what} {path}: no such file")
-    stop = {"signal": None}
+    stop = {"signal": None, "orphaned": False}
+    parent = os.getppid()
+    next_check = [0.0]
 
     def on_signal(signum: int, _frame: object) -> None:
         stop["signal"] = signum
 
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    def should_stop() -> bool:
+        if stop["signal"] is not None:
+            return True
+        if args.exit_with_parent:
+            now = time.monotonic()
+            if now >= next_check[0]:            # a syscall per loop pass is too many: 4 times a second
+                next_check[0] = now + PARENT_CHECK_S
+                if os.getppid() != parent:
+                    stop["orphaned"] = True
+        return stop["orphaned"]
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     try:
         with Simulator(options) as sim:
             _emit(sim.ready_record())
-            sim.run(lambda: stop["signal"] is not None)
+            sim.run(should_stop)
             record = sim.stopped_record()
             record["signal"] = signal.Signals(stop["signal"]).name if stop["signal"] else None
-            _emit(record)
+            record["parent_gone"] = stop["orphaned"]
+            try:
+                _emit(record)
+            except BrokenPipeError:             # nobody reads our stdout any more (the parent is gone)
+                pass
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)

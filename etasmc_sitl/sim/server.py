@@ -246,10 +246,22 @@ class Simulator:
             "send_errors": sum(sv.send_errors for sv in self.vehicles),
             "failed_vehicles": {sv.instance: sv.failed for sv in self.vehicles if sv.failed is not None},
             "ignored_types": _merge(sv.shim.ignored_types for sv in self.vehicles),
-            "per_vehicle": [{"instance": sv.instance, "sysid": sv.sysid,
-                             "setpoints": sv.shim.counters.setpoints, "commands": sv.shim.counters.commands}
-                            for sv in self.vehicles],
+            "per_vehicle": [self._vehicle_record(sv) for sv in self.vehicles],
         }
+
+    @staticmethod
+    def _vehicle_record(sv: SimVehicle) -> dict[str, Any]:
+        """One vehicle at the stop: counts, where it is and what it was doing (landed and disarmed?), the
+        commands it handled (the last 256, with their sender) and who sent it setpoints."""
+        shim = sv.shim
+        st = shim.vehicle.state()
+        return {"instance": sv.instance, "sysid": sv.sysid, "setpoints": shim.counters.setpoints,
+                "commands": shim.counters.commands, "armed": bool(st.armed), "landed": bool(st.landed),
+                "mode": shim.mode.name, "position_ned_m": [round(float(x), 4) for x in st.pos_ned_m],
+                "vehicle_time_s": round(shim.time_since_boot_s(st), 6), "failed": sv.failed,
+                "command_log": list(getattr(shim, "command_log", ())),
+                "setpoint_sources": [{"src_system": k[0], "src_component": k[1], **v}
+                                     for k, v in getattr(shim, "setpoint_sources", {}).items()]}
 
     # ------------------------------------------------------------------ the loop
     def run(self, should_stop: Callable[[], bool] = lambda: False) -> SimStats:
