@@ -44,8 +44,8 @@ def test_a_failed_write_is_reported(tmp_path):
 
 def test_events_csv_is_flushed_per_line(tmp_path):
     rec = FlightRecorder(tmp_path)
-    rec.event({"algorithm": "alg37", "follower": 2, "t_s": 1.0, "vehicle_time_s": 5.0, "cmd_vx": 0.1, "cmd_vy": 0.2,
-               "cmd_vz": 0.0, "cmd_north_m_s": 0.2, "cmd_east_m_s": 0.1, "cmd_down_m_s": -0.0})
+    rec.event({"algorithm": "alg37", "follower": 2, "sysid": 2, "t_s": 1.0, "vehicle_time_s": 5.0, "cmd_vx": 0.1,
+               "cmd_vy": 0.2, "cmd_vz": 0.0, "cmd_north_m_s": 0.2, "cmd_east_m_s": 0.1, "cmd_down_m_s": -0.0})
     assert len(pd.read_csv(tmp_path / "events.csv")) == 1      # before close
     rec.close()
 

@@ -1,0 +1,79 @@
+"""`etasmc-sitl fly` refuses every bad flag and file with exit code 2 and `etasmc-sitl fly: error: ...` naming
+what was wrong and what is accepted, before anything starts; the simulator's own start-up error is shown."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+from fly_helpers import MISSIONS, REPO, edited_mission
+
+from etasmc_sitl.cli import main
+from etasmc_sitl.errors import ConfigError
+from etasmc_sitl.fleet.links import link_budgets, parse_url
+
+NOWIND = str(MISSIONS / "paper_experiment_nowind.toml")
+
+
+@pytest.mark.parametrize("args, match", [
+    (["--connect", "foo://bar"], "unknown connection type 'foo://'; accepted: udpin://HOST:PORT"),
+    (["--connect", "udpin://0.0.0.0:99999"], "port '99999' is not a number in 1..65535"),
+    (["--connect", "serial:///dev/ttyNOPE0:57600"], "no such serial device /dev/ttyNOPE0"),
+    (["--connect", "serial:///dev/null:fast"], "baud rate 'fast' is not a number"),
+    (["--connect", "udpout://:14540"], "udpout needs the vehicle's address"),
+    (["--sysids", "1,2,x"], "argument --sysids: expected comma-separated system ids in 1..254"),
+    (["--sysids", "1,1,2"], "system ids repeat"),
+    (["--sysids", "1,2"], "--sysids gives 2 system ids, the mission has 3 followers"),
+    (["--sysids", "1,2,4"], "in SITL the simulator's vehicles have system ids 1..3"),
+    (["--base-port", "80000"], "argument --base-port: expected a UDP port in 1024..65435"),
+    (["--speed", "nan"], "argument --speed: expected a finite number > 0"),
+    (["--aircraft", "cessna"], "aircraft 'cessna' is not known; accepted: qav250, F450, kinematic"),
+    (["--algorithm", "alg99"], "--algorithm 'alg99': accepted are proposed, alg37, alg27, all"),
+    (["--connect", "udpin://0.0.0.0:14540", "--base-port", "30000"], "--base-port and --aircraft are for SITL"),
+])
+def test_bad_flags_exit_2_with_the_reason(tmp_path, capsys, args, match):
+    with pytest.raises(SystemExit) as exc:     # argparse's own errors exit directly
+        raise SystemExit(main(["fly", NOWIND, "--out", str(tmp_path / "run"), *args]))
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "etasmc-sitl fly: error:" in err and match in err, err
+    assert not (tmp_path / "run").exists()
+
+
+def test_missing_mission_and_wind_file(tmp_path, capsys):
+    assert main(["fly", str(tmp_path / "nope.toml")]) == 2
+    assert "nope.toml: no such file" in capsys.readouterr().err
+    mission = edited_mission(tmp_path, lambda d: d["sim"].update(wind=str(tmp_path / "gone.toml")))
+    assert main(["fly", str(mission), "--out", str(tmp_path / "run")]) == 2
+    assert "[sim] wind = " in capsys.readouterr().err
+
+
+@pytest.mark.timeout(120)
+def test_the_simulators_start_up_error_is_shown(tmp_path):
+    """A wind table that exists but is not valid: the simulator refuses it; fly says why, not only 'exited'."""
+    bad = tmp_path / "wind.toml"
+    bad.write_text("kind = 'tornado'\n")
+    mission = edited_mission(tmp_path, lambda d: d["sim"].update(wind=str(bad)))
+    proc = subprocess.run([sys.executable, "-m", "etasmc_sitl.cli", "fly", str(mission), "--algorithm", "proposed",
+                           "--out", str(tmp_path / "run"), "--no-progress"], cwd=REPO, capture_output=True, text=True,
+                          timeout=110)
+    assert proc.returncode == 1, proc.stderr
+    assert "before it was ready: etasmc-sitl sim: error:" in proc.stdout, proc.stdout
+    assert "wind.toml" in proc.stdout
+
+
+def test_url_parsing_and_link_budget():
+    u = parse_url("serial:///dev/null:57600")
+    assert (u.device, u.baud, u.capacity_bytes_s) == ("/dev/null", 57600, 5760.0)
+    assert parse_url("udpin://0.0.0.0:14540").port == 14540
+    with pytest.raises(ConfigError, match="expected udpin://HOST:PORT"):
+        parse_url("udpin://14540")
+    # a 57600 baud radio cannot carry ODOMETRY at 50 Hz for three vehicles (245 B x 50 Hz each) ...
+    (b,) = link_budgets(["serial:///dev/null:57600"], 3, 50.0)
+    assert b.vehicles == 3 and not b.ok and b.needed_bytes_s > 3 * 245 * 50
+    # ... nor for one; at 5 Hz one vehicle fits; UDP is not limited unless stated
+    assert not link_budgets(["serial:///dev/null:57600"], 1, 50.0)[0].ok
+    assert link_budgets(["serial:///dev/null:57600"], 1, 5.0)[0].ok
+    assert all(b.ok for b in link_budgets(["udpin://0.0.0.0:1", "udpin://0.0.0.0:2"], 2, 50.0))
+    assert not link_budgets(["udpin://0.0.0.0:1"], 3, 50.0, capacity_override_bytes_s=20_000)[0].ok
