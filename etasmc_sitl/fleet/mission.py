@@ -96,8 +96,11 @@ class SimSpec:
     loss: float = 0.0
     latency_ms: float = 0.0
     jitter_ms: float = 0.0
+    seed: int = 0                       # the simulator's seed: link impairment draws, turbulence
 
     def __post_init__(self) -> None:
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < 2**31:
+            raise ConfigError(f"seed = {self.seed!r}: expected a whole number in [0, 2**31)")
         if self.spawn:
             array("spawn", self.spawn, (None, 2))
         if not 0 <= float(self.loss) < 1:

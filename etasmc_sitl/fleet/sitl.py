@@ -69,6 +69,8 @@ def sim_args(mission: Mission, out: Path, speed: float, algorithm: str, sysids: 
         args += ["--spawn", str(write_spawn(mission, out / "spawn.toml", sysids))]
     if s.loss or s.latency_ms or s.jitter_ms:
         args += ["--loss", repr(s.loss), "--latency-ms", repr(s.latency_ms), "--jitter-ms", repr(s.jitter_ms)]
+    if s.seed:
+        args += ["--seed", str(s.seed)]
     return args
 
 
