@@ -2,6 +2,9 @@
 
 PX4 transports an INT32 parameter in PARAM_VALUE/PARAM_SET's float field by copying its four bytes
 (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE), not by converting the number; REAL32 is a float.
+
+A value is never clamped: one out of its range, not finite, not whole for an INT32, or sent with another
+MAV_PARAM_TYPE than the parameter's, is refused with a ConfigError and the parameter keeps its value.
 """
 
 from __future__ import annotations
@@ -32,7 +35,9 @@ class ParamSpec:
         if not (1 <= len(self.name) <= 16) or not self.name.isascii():
             raise ConfigError(f"parameter name {self.name!r} must be 1-16 ASCII characters")
         if not (self.min_value <= self.default <= self.max_value):
-            raise ConfigError(f"default of {self.name} ({self.default}) outside [{self.min_value}, {self.max_value}]")
+            raise ConfigError(f"default of {self.name} ({self.default!r}) outside [{self.min_value}, {self.max_value}]")
+        if self.type is ParamType.INT32 and self.default != math.floor(self.default):
+            raise ConfigError(f"default of {self.name} ({self.default!r}) must be a whole number (INT32)")
 
 
 # Parameters the shim itself implements (commander / navigator side of PX4).
@@ -44,6 +49,9 @@ SHIM_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("MIS_TAKEOFF_ALT", ParamType.REAL32, 2.5, 0.0, 80.0, "takeoff altitude above home, m"),
     ParamSpec("SYS_FAILURE_EN", ParamType.INT32, 0, 0, 1, "enable MAV_CMD_INJECT_FAILURE"),
     ParamSpec("NAV_MC_ALT_RAD", ParamType.REAL32, 0.05, 0.01, 5.0, "takeoff complete this close to its altitude, m (PX4 default 0.8)"),
+    # PX4 SITL's battery simulator (src/modules/simulation/battery_simulator/battery_simulator_params.c)
+    ParamSpec("SIM_BAT_DRAIN", ParamType.REAL32, 60.0, 1.0, 86400.0, "simulated battery: full to empty while armed, s"),
+    ParamSpec("SIM_BAT_MIN_PCT", ParamType.REAL32, 50.0, 0.0, 100.0, "simulated battery: lowest state of charge, %"),
 )
 
 
@@ -91,19 +99,29 @@ class ParamTable:
     def get(self, name: str) -> float:
         return self._values[name]
 
-    def set(self, name: str, value: float) -> float:
-        """Set a value (clamped to the limits, ints rounded); returns the stored value."""
+    def check(self, name: str, value: float) -> float:
+        """The value as it would be stored; raises ConfigError (name, value, accepted range) when refused."""
         spec = self._specs.get(name)
         if spec is None:
-            raise ConfigError(f"unknown parameter {name!r}")
-        value = float(value)
-        if not math.isfinite(value):
-            raise ConfigError(f"parameter {name} must be finite, got {value!r}")
-        value = min(max(value, spec.min_value), spec.max_value)
-        if spec.type is ParamType.INT32:
-            value = float(int(round(value)))
-        self._values[name] = value
-        return value
+            raise ConfigError(f"unknown parameter {name!r}; known: {', '.join(self._names)}")
+        accepted = f"accepted: {_range_text(spec)}"
+        try:
+            v = float(value)
+        except (TypeError, ValueError, OverflowError):
+            raise ConfigError(f"parameter {name}: value {value!r} is not a number; {accepted}") from None
+        if not math.isfinite(v):
+            raise ConfigError(f"parameter {name}: value {v!r} is not finite; {accepted}")
+        if not spec.min_value <= v <= spec.max_value:
+            raise ConfigError(f"parameter {name}: value {v!r} out of range; {accepted}")
+        if spec.type is ParamType.INT32 and v != math.floor(v):
+            raise ConfigError(f"parameter {name}: value {v!r} is not a whole number; {accepted}")
+        return v
+
+    def set(self, name: str, value: float) -> float:
+        """Store a value (never clamped: see `check`, which raises for anything refused); returns it."""
+        v = self.check(name, value)
+        self._values[name] = v
+        return v
 
     def wire_value(self, name: str) -> float:
         """The value as the PARAM_VALUE float field carries it."""
@@ -111,7 +129,24 @@ class ParamTable:
         v = self._values[name]
         return float_bytes_from_int(int(v)) if spec.type is ParamType.INT32 else v
 
-    def from_wire(self, name: str, raw: float) -> float:
-        """A PARAM_SET float field -> the number it means for this parameter."""
-        spec = self._specs[name]
-        return float(int_from_float_bytes(raw)) if spec.type is ParamType.INT32 else float(raw)
+    def from_wire(self, name: str, raw: float, param_type: int | None = None) -> float:
+        """A PARAM_SET float field -> the number it means for this parameter. `param_type` is the
+        message's MAV_PARAM_TYPE: another type than the parameter's is refused (ConfigError), as PX4 does."""
+        spec = self._specs.get(name)
+        if spec is None:
+            raise ConfigError(f"unknown parameter {name!r}; known: {', '.join(self._names)}")
+        if param_type is not None and int(param_type) != spec.type.value:
+            raise ConfigError(f"parameter {name} is {spec.type.name} (MAV_PARAM_TYPE {spec.type.value}), "
+                              f"PARAM_SET sent MAV_PARAM_TYPE {param_type}; accepted: {_range_text(spec)}")
+        if spec.type is ParamType.INT32:
+            try:
+                return float(int_from_float_bytes(raw))
+            except (OverflowError, struct.error, TypeError, ValueError):
+                raise ConfigError(f"parameter {name}: {raw!r} is not a 32-bit float carrying an INT32; "
+                                  f"accepted: {_range_text(spec)}") from None
+        return float(raw)
+
+
+def _range_text(spec: ParamSpec) -> str:
+    kind = "a whole number" if spec.type is ParamType.INT32 else "a finite number"
+    return f"{kind} in [{spec.min_value:g}, {spec.max_value:g}]"

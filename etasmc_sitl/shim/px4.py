@@ -14,6 +14,12 @@ drops the link. Every datagram is parsed on its own (a frame never spans datagra
 truncated frame cannot swallow the next good one; malformed bytes and unknown messages are counted
 in `counters` and otherwise ignored.
 
+Hostile input is refused as PX4 refuses it, never by a traceback: a command with a malformed
+parameter gets MAV_RESULT_DENIED (an unknown command MAV_RESULT_UNSUPPORTED), a PARAM_SET out of range
+is echoed with the old value, an offboard setpoint with a non-finite used field is dropped and does
+not count as a live stream. Each kind of bad input is logged once, then at most once per 10 s of wall
+time (`badinput.BadInputLog`); every table that input can grow is bounded.
+
 Frames: the plant works in its own NED frame; the vehicle's local frame (LOCAL_POSITION_NED,
 offboard setpoints) has its origin where the vehicle was created, as PX4's EKF origin is where it
 booted; `world_offset_ned_m` takes plant coordinates to the world frame whose origin is
@@ -22,6 +28,7 @@ booted; `world_offset_ned_m` takes plant coordinates to the world frame whose or
 
 from __future__ import annotations
 
+import collections
 import enum
 import logging
 import math
@@ -32,9 +39,14 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from etasmc_sitl.errors import ConfigError, EtasmcError
 from etasmc_sitl.plant.interface import Guidance, Setpoint, Vehicle, VehicleState
+from etasmc_sitl.shim import ftp
+from etasmc_sitl.shim.badinput import BadInput, BadInputLog, BoundedCounts
+from etasmc_sitl.shim.battery import SimulatedBattery
 from etasmc_sitl.shim.geo import GeoReference
+from etasmc_sitl.shim.messages import MAVLINK_MSG_ID_PROTOCOL_VERSION, protocol_version_message
 from etasmc_sitl.shim.modes import FlightMode, LandedState, OffboardLossAction
 from etasmc_sitl.shim.params import SHIM_PARAMS, ParamSpec, ParamTable, ParamType
+from etasmc_sitl.shim.statustext import next_chunk_id, statustext_chunks
 
 _log = logging.getLogger(__name__)
 
@@ -48,6 +60,20 @@ _IGN_VX, _IGN_VY, _IGN_VZ = 1 << 3, 1 << 4, 1 << 5
 _IGN_YAW, _IGN_YAW_RATE = 1 << 10, 1 << 11
 _POS_BITS = _IGN_X | _IGN_Y | _IGN_Z
 _VEL_BITS = _IGN_VX | _IGN_VY | _IGN_VZ
+# every field a type_mask can select: (bit, field); acceleration/force (bits 6-8) included although
+# this vehicle does not follow them, so that a non-finite one is never taken for a live stream
+_SETPOINT_FIELDS = ((0, "x"), (1, "y"), (2, "z"), (3, "vx"), (4, "vy"), (5, "vz"), (6, "afx"), (7, "afy"),
+                    (8, "afz"), (10, "yaw"), (11, "yaw_rate"))
+
+MAX_MESSAGE_ID = (1 << 24) - 1           # MAVLink 2 message ids are 24-bit
+MAX_IGNORED_TYPES = 32                   # distinct names in `ignored_types`, then "other"
+MAX_SETPOINT_SOURCES = 16                # (sysid, compid) pairs in `setpoint_sources`, oldest dropped
+COMMAND_LOG_LEN = 256
+HOVER_THRUST_FRACTION = 0.5              # PX4's MPC_THR_HOVER default, for VFR_HUD when the plant does not tell
+HEALTH_FAILURES_TEXT = "Arming denied: Resolve system health failures first"   # PX4 commander's wording
+# mission protocol: the components PX4's mission manager answers for (CHECK_SYSID_COMPID_MISSION)
+_MISSION_COMPONENTS = (0, COMPONENT_ID, mavlink.MAV_COMP_ID_MISSIONPLANNER)
+_MISSION_TYPES = (mavlink.MAV_MISSION_TYPE_MISSION, mavlink.MAV_MISSION_TYPE_FENCE, mavlink.MAV_MISSION_TYPE_RALLY)
 
 
 class Sensor(enum.Enum):
@@ -84,7 +110,12 @@ DEFAULT_STREAM_RATES_HZ: dict[int, float] = {
     mavlink.MAVLINK_MSG_ID_ODOMETRY: 0.0,
     mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 0.0,
     mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
+    mavlink.MAVLINK_MSG_ID_VFR_HUD: 4.0,              # PX4's default on a normal link
+    mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,       # PX4's default on a normal link
 }
+# what REQUEST_MESSAGE can ask for besides the streams
+_ON_REQUEST_ONLY = (mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, mavlink.MAVLINK_MSG_ID_HEARTBEAT,
+                    MAVLINK_MSG_ID_PROTOCOL_VERSION)
 HEARTBEAT_RATE_HZ = 1.0
 HEARTBEAT_MAX_WALL_GAP_S = 1.0
 MAX_STREAM_RATE_HZ = 250.0
@@ -97,19 +128,38 @@ class ShimCounters:
     rx_datagrams: int = 0
     rx_bytes: int = 0
     rx_messages: int = 0
-    rx_bad: int = 0            # undecodable bytes / frames (bad prefix, CRC, length)
+    rx_bad: int = 0            # undecodable bytes / frames (bad prefix, CRC, length, id outside the dialect)
     rx_ignored: int = 0        # well-formed messages this shim does not handle
     rx_foreign: int = 0        # well-formed messages addressed to another system/component
-    commands: int = 0
-    setpoints: int = 0
+    rx_refused: int = 0        # well-formed, for us, refused for a malformed value (command, setpoint, param)
+    commands: int = 0          # commands answered (one COMMAND_ACK each)
+    setpoints: int = 0         # offboard setpoints accepted
     tx_messages: int = 0
     commander_errors: int = 0  # plant refused an action the commander took (logged)
+    handler_errors: int = 0    # internal errors while handling a message (a bug; logged, rate-limited)
 
 
 @dataclass(slots=True)
 class _OffboardInput:
     setpoint: Setpoint | None = None
     last_rx_s: float = -math.inf
+
+
+class _BadParam(Exception):
+    """A command parameter that PX4 would refuse: the command gets MAV_RESULT_DENIED."""
+
+    def __init__(self, detail: str, text: str | None = None) -> None:
+        super().__init__(detail)
+        self.detail = detail
+        self.text = text         # STATUSTEXT PX4 sends for it, if any
+
+
+def _whole(p: tuple[float, ...], i: int, lo: int, hi: int, what: str) -> int:
+    """Command parameter i (0-based) as a whole number in lo..hi, else _BadParam."""
+    x = p[i]
+    if not (math.isfinite(x) and x == math.floor(x) and lo <= x <= hi):
+        raise _BadParam(f"param{i + 1} ({what}) = {x!r}, accepted a whole number in {lo}..{hi}")
+    return int(x)
 
 
 @dataclass(slots=True)
@@ -147,7 +197,18 @@ class Px4Shim:
         self.sysid = int(sysid)
         self.reference = reference
         self.counters = ShimCounters()
-        self.ignored_types: dict[str, int] = {}      # well-formed messages not handled, by type
+        # well-formed messages not handled, by type: at most MAX_IGNORED_TYPES names, then "other"
+        self.ignored_types = BoundedCounts(MAX_IGNORED_TYPES)
+        self.bad_input = BadInputLog(f"sysid {self.sysid}", _log)
+        # every command handled (COMMAND_LONG, COMMAND_INT, SET_MODE as DO_SET_MODE), newest last:
+        # {"time_s": vehicle time since boot, "command", "src_system", "src_component", "result"}
+        self.command_log: collections.deque[dict[str, Any]] = collections.deque(maxlen=COMMAND_LOG_LEN)
+        # accepted offboard setpoints by (src_system, src_component): {"count", "last_time_s"}; at most
+        # MAX_SETPOINT_SOURCES sources, the one heard from longest ago dropped first
+        self.setpoint_sources: dict[tuple[int, int], dict[str, Any]] = {}
+        self.battery = SimulatedBattery()
+        self._statustext_id = 0
+        self._wall_s = 0.0
         self._tx = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=COMPONENT_ID)
         self._rx = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=COMPONENT_ID)
         self._rx.robust_parsing = True
@@ -191,6 +252,9 @@ class Px4Shim:
         self._default_rates = dict(rates)
         self._streams: dict[int, _Stream] = {}
         for msg_id, hz in rates.items():
+            if not (isinstance(msg_id, int) and 0 <= msg_id <= MAX_MESSAGE_ID and math.isfinite(hz) and hz >= 0.0):
+                raise ConfigError(f"stream rate {msg_id!r}: {hz!r} Hz; accepted a message id in 0..{MAX_MESSAGE_ID} "
+                                  "and a rate >= 0 Hz")
             self._set_stream_rate(msg_id, hz)
         self._hb_next_s = -math.inf
         self._hb_last_wall_s = -math.inf
@@ -210,19 +274,28 @@ class Px4Shim:
         return tuple(o + w for o, w in zip(self._origin_plant_ned_m, self._world_offset))
 
     def set_param(self, name: str, value: float) -> float:
-        """Set a parameter (the vehicle's own ones are written through); returns the stored value."""
-        previous = self.params.get(name)
-        stored = self.params.set(name, value)
+        """Set a parameter (the vehicle's own ones are written through); returns the stored value.
+
+        Never clamps: a value out of range, not finite or not whole for an INT32 raises ConfigError
+        (with the name, the value and the accepted range), one the vehicle refuses raises the vehicle's
+        EtasmcError; either way the parameter keeps its old value."""
+        v = self.params.check(name, value)
         if name in self._vehicle_param_names:
             setter = getattr(self.vehicle, "set_param", None)
             if setter is not None:
-                try:
-                    setter(name, stored)
-                except EtasmcError as exc:   # the plant's limits win: keep (and echo) the old value
-                    _log.warning("vehicle refused %s=%s: %s", name, stored, exc)
-                    self._statustext(mavlink.MAV_SEVERITY_WARNING, f"{name}: value refused")
-                    return self.params.set(name, previous)
-        return stored
+                setter(name, v)          # the plant's limits win: raises, nothing stored
+        return self.params.set(name, v)
+
+    def input_record(self) -> dict[str, Any]:
+        """What this vehicle was sent, JSON-ready (for a simulator's stop record): the command log, the
+        setpoint sources as a list, and the bad-input totals by kind."""
+        return {
+            "command_log": list(self.command_log),
+            "setpoint_sources": [{"src_system": k[0], "src_component": k[1], **v}
+                                 for k, v in self.setpoint_sources.items()],
+            "bad_input": self.bad_input.counts,
+            "ignored_types": dict(self.ignored_types),
+        }
 
     def inject_failure(self, sensor: Sensor, *, failed: bool = True) -> None:
         """Make a sensor unhealthy (or healthy again): SYS_STATUS, GPS fix and the arming checks follow."""
@@ -232,8 +305,13 @@ class Px4Shim:
             self._failed.discard(sensor)
 
     def preflight_failures(self) -> list[str]:
-        """Reasons arming would be denied now (empty when armable), as PX4 words them."""
+        """Reasons arming would be denied now (empty when armable), as PX4 words them: health failures
+        (sensors, battery) first, then PX4's closing line for them, then the mode's own refusals."""
         reasons = [f"Preflight Fail: {s.name.lower()} sensor unhealthy" for s in Sensor if s in self._failed]
+        if self.battery.warning:
+            reasons.append("Low battery level")       # PX4's batteryCheck wording
+        if reasons:
+            reasons.append(HEALTH_FAILURES_TEXT)
         if not self._state.landed:
             reasons.append("Arming denied: vehicle not landed")
         if self.mode is FlightMode.OFFBOARD and not self.offboard_available():
@@ -252,28 +330,37 @@ class Px4Shim:
         c = self.counters
         c.rx_datagrams += 1
         c.rx_bytes += len(datagram)
+        self._wall_s = wall_s
         rx = self._rx
         try:
             msgs = rx.parse_buffer(datagram) or []
-        except Exception:   # pymavlink raises more than MAVError on hostile input
+        except Exception as exc:   # pymavlink raises more than MAVError on hostile input
             msgs = []
             c.rx_bad += 1
+            self.bad_input.report(BadInput.UNDECODABLE, wall_s, f"parser raised {exc!r}"[:200])
         # a frame never spans datagrams: drop whatever partial frame is left
         if rx.buf_len():
             c.rx_bad += 1
+            self.bad_input.report(BadInput.UNDECODABLE, wall_s, f"{rx.buf_len()} bytes of an incomplete frame")
         rx.buf = bytearray()
         rx.buf_index = 0
         rx.expected_length = mavlink.HEADER_LEN_V1 + 2
         for msg in msgs:
-            if isinstance(msg, mavlink.MAVLink_bad_data) or msg.get_type() in ("BAD_DATA", "UNKNOWN"):
+            if isinstance(msg, mavlink.MAVLink_bad_data):
                 c.rx_bad += 1
+                self.bad_input.report(BadInput.UNDECODABLE, wall_s, str(getattr(msg, "reason", "bad data"))[:120])
+                continue
+            if isinstance(msg, mavlink.MAVLink_unknown):   # an id outside the dialect: its CRC cannot be checked
+                c.rx_bad += 1
+                self.bad_input.report(BadInput.UNDECODABLE, wall_s, msg.get_type())
                 continue
             c.rx_messages += 1
             try:
-                self._handle(msg, wall_s)
-            except Exception:   # never let one message take the vehicle down
-                _log.exception("sysid %d: error handling %s", self.sysid, msg.get_type())
-                c.rx_bad += 1
+                self._handle(msg)
+            except Exception as exc:   # never let one message take the vehicle down; a counter, no traceback
+                c.handler_errors += 1
+                self.bad_input.report(BadInput.HANDLER_ERROR, wall_s,
+                                      f"{msg.get_type()}: {exc!r}"[:200])
 
     def step(self, duration_s: float, wall_s: float) -> None:
         """Advance the vehicle by `duration_s` of vehicle time, then run `update`."""
@@ -285,6 +372,7 @@ class Px4Shim:
         """Commander tick at the vehicle's current time, then due telemetry."""
         self._state = st = self.vehicle.state()
         now = st.time_s
+        self.battery.update(now, st.armed, self.params.get("SIM_BAT_DRAIN"), self.params.get("SIM_BAT_MIN_PCT"))
         try:
             self._commander(st, now)
         except EtasmcError as exc:      # a plant refusing a failsafe action must not stop the vehicle's link
@@ -387,8 +475,10 @@ class Px4Shim:
         if st.armed:
             return mavlink.MAV_RESULT_ACCEPTED, None
         failures = [] if force else self.preflight_failures()
-        if failures:
-            return mavlink.MAV_RESULT_DENIED, failures[0]
+        if failures:       # PX4 reports every failed check, then denies
+            for text in failures:
+                self._statustext(mavlink.MAV_SEVERITY_CRITICAL, text)
+            return mavlink.MAV_RESULT_DENIED, None
         try:
             self.vehicle.arm()
         except EtasmcError as exc:
@@ -424,16 +514,23 @@ class Px4Shim:
             return False
         return target_component is None or target_component in (0, COMPONENT_ID)
 
-    def _handle(self, msg: Any, wall_s: float) -> None:
+    def _handle(self, msg: Any) -> None:
         mid = msg.get_msgId()
         if mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
             return
         handler = _HANDLERS.get(mid)
         if handler is None:
             self.counters.rx_ignored += 1
-            self.ignored_types[msg.get_type()] = self.ignored_types.get(msg.get_type(), 0) + 1
+            self.ignored_types.add(msg.get_type())
             return
         handler(self, msg)
+
+    def _refused(self, kind: BadInput, detail: str, text: str | None = None,
+                 severity: int = mavlink.MAV_SEVERITY_WARNING) -> None:
+        """Count and (rate-limited) log one refused input; `text` goes out as STATUSTEXT with the log line."""
+        self.counters.rx_refused += 1
+        if self.bad_input.report(kind, self._wall_s, detail) and text:
+            self._statustext(severity, text)
 
     def _on_command_long(self, msg: Any) -> None:
         if not self._for_me(msg.target_system, msg.target_component):
@@ -450,13 +547,26 @@ class Px4Shim:
         self._command(msg.command, params, msg.get_srcSystem(), msg.get_srcComponent())
 
     def _command(self, command: int, p: tuple[float, ...], src_sys: int, src_comp: int) -> None:
+        """Run one command and answer it with exactly one COMMAND_ACK, whatever happens inside."""
         self.counters.commands += 1
-        after: list[Any] = []
+        after: list[int] = []
+        text: str | None = None
         try:
             result, text = self._dispatch_command(command, p, after)
+        except _BadParam as bad:        # PX4 refuses a malformed parameter of a command it knows
+            result = mavlink.MAV_RESULT_DENIED
+            self._refused(BadInput.COMMAND_PARAM, f"command {command}: {bad.detail}", bad.text,
+                          mavlink.MAV_SEVERITY_CRITICAL)
         except EtasmcError as exc:      # the plant refused (PlantError / ConfigError): say so, stay up
             result, text = mavlink.MAV_RESULT_FAILED, f"Command {command} failed: {exc}"
+        except Exception as exc:        # a bug must not cost the sender its ACK
+            result = mavlink.MAV_RESULT_FAILED
+            self.counters.handler_errors += 1
+            self.bad_input.report(BadInput.HANDLER_ERROR, self._wall_s,
+                                  f"command {command}: {exc!r}"[:200])
         self._queue(self._tx.command_ack_encode(command, result, 0, 0, src_sys, src_comp))
+        self.command_log.append({"time_s": self.vehicle.time_s - self._t0_s, "command": int(command),
+                                 "src_system": int(src_sys), "src_component": int(src_comp), "result": int(result)})
         if text:
             sev = mavlink.MAV_SEVERITY_INFO if result == mavlink.MAV_RESULT_ACCEPTED else mavlink.MAV_SEVERITY_CRITICAL
             self._statustext(sev, text)
@@ -464,12 +574,19 @@ class Px4Shim:
             self._send_message(msg_id, self.vehicle.state())
 
     def _dispatch_command(self, command: int, p: tuple[float, ...], after: list[int]) -> tuple[int, str | None]:
-        A, D, T, U = (mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED,
-                      mavlink.MAV_RESULT_TEMPORARILY_REJECTED, mavlink.MAV_RESULT_UNSUPPORTED)
+        """(MAV_RESULT, STATUSTEXT or None) of one command; a malformed parameter of a known command
+        raises _BadParam (-> DENIED); an unknown command is UNSUPPORTED. Parameters a command does not
+        read are not checked (PX4 ignores them too)."""
+        A, D, U = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_UNSUPPORTED
         st = self.vehicle.state()
         if command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            force = abs(p[1] - FORCE_MAGIC) < 0.5
-            if p[0] >= 0.5:
+            # param1: exactly 0 (disarm) or 1 (arm); param2: PX4's magic 21196 forces (skip the arming
+            # checks / disarm in the air), rounded as PX4's lroundf; any other value, NaN included, is normal
+            if p[0] not in (0.0, 1.0):
+                raise _BadParam(f"param1 (arm) = {p[0]!r}, accepted 0 or 1",
+                                f"Unsupported ARM_DISARM param: {p[0]:.3f}")
+            force = math.isfinite(p[1]) and math.floor(p[1] + 0.5) == FORCE_MAGIC
+            if p[0] == 1.0:
                 return self._arm(force)
             if not st.armed:
                 return A, None
@@ -478,72 +595,100 @@ class Px4Shim:
             self._disarm(st, "external command")
             return A, None
         if command == mavlink.MAV_CMD_NAV_TAKEOFF:
+            # param7: altitude AMSL, NaN = MIS_TAKEOFF_ALT (other params: yaw, lat, lon, not followed);
+            # how high is the plant's business, as for setpoints: only a non-finite altitude is malformed
             alt_amsl = p[6]
-            if math.isfinite(alt_amsl):
+            if math.isnan(alt_amsl):
+                alt = self.params.get("MIS_TAKEOFF_ALT")
+            elif not math.isfinite(alt_amsl):
+                raise _BadParam(f"param7 (altitude) = {alt_amsl!r}, accepted NaN (MIS_TAKEOFF_ALT) or metres AMSL")
+            else:
                 home_alt = self.reference.to_global(self.local_origin_world_ned_m)[2]
                 alt = alt_amsl - home_alt
                 if alt <= 0.0:
                     return D, f"Takeoff denied: altitude {alt_amsl:.1f} m AMSL is not above home"
-            else:
-                alt = self.params.get("MIS_TAKEOFF_ALT")
             if alt <= 0.0:
                 return D, "Takeoff denied: MIS_TAKEOFF_ALT is 0"
             self._enter_takeoff(alt)
             return A, None
         if command == mavlink.MAV_CMD_NAV_LAND:
-            self._enter_land()
+            self._enter_land()             # lands where it is: no parameter is read
             return A, None
         if command == mavlink.MAV_CMD_DO_SET_MODE:
             return self._set_mode_command(p)
         if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-            msg_id, interval_us = int(p[0]), p[1]
+            # param1 message id; param2 interval us: -1 off, 0 default, > 0 the interval
+            msg_id = _whole(p, 0, 0, MAX_MESSAGE_ID, "message id")
+            interval_us = p[1]
+            if not math.isfinite(interval_us) or (interval_us < 0.0 and interval_us != -1.0):
+                raise _BadParam(f"param2 (interval) = {interval_us!r}, accepted -1 (off), 0 (default) or a "
+                                "positive number of microseconds")
             if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
                 return A, None
             if msg_id not in self._default_rates:
                 return D, None
-            if interval_us < 0:
+            if interval_us == -1.0:
                 hz = 0.0
-            elif interval_us == 0:
+            elif interval_us == 0.0:
                 hz = self._default_rates[msg_id]
             else:
                 hz = 1e6 / interval_us
             self._set_stream_rate(msg_id, hz)
             return A, None
         if command == mavlink.MAV_CMD_REQUEST_MESSAGE:
-            msg_id = int(p[0])
-            if msg_id in self._default_rates or msg_id in (mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
-                                                           mavlink.MAVLINK_MSG_ID_HEARTBEAT):
+            msg_id = _whole(p, 0, 0, MAX_MESSAGE_ID, "message id")
+            if msg_id in self._default_rates or msg_id in _ON_REQUEST_ONLY:
                 after.append(msg_id)
                 return A, None
             return D, None
         if command == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             after.append(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
             return A, None
+        if command == mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION:
+            after.append(MAVLINK_MSG_ID_PROTOCOL_VERSION)
+            return A, None
         if command == mavlink.MAV_CMD_GET_HOME_POSITION:
             after.append(mavlink.MAVLINK_MSG_ID_HOME_POSITION)
             return A, None
         if command == mavlink.MAV_CMD_INJECT_FAILURE:
-            if int(self.params.get("SYS_FAILURE_EN")) != 1:
-                return D, "Failure injection disabled (SYS_FAILURE_EN)"
-            ftype = int(p[1])
-            if int(p[0]) == mavlink.FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL and ftype in (mavlink.FAILURE_TYPE_OK,
-                                                                                      mavlink.FAILURE_TYPE_OFF):
-                self._silence_next = ftype == mavlink.FAILURE_TYPE_OFF   # after this command's ACK
-                return A, None
-            sensor = _SENSOR_BY_UNIT.get(int(p[0]))
-            if sensor is None or ftype not in (mavlink.FAILURE_TYPE_OK, mavlink.FAILURE_TYPE_OFF):
-                return U, None
-            self.inject_failure(sensor, failed=ftype == mavlink.FAILURE_TYPE_OFF)
-            return A, f"Failure injected: {sensor.name.lower()} {'off' if ftype else 'ok'}"
+            return self._inject_failure_command(p)
         return U, None
 
+    def _inject_failure_command(self, p: tuple[float, ...]) -> tuple[int, str | None]:
+        """MAV_CMD_INJECT_FAILURE: param1 unit, param2 type, param3 instance (0 = all), as PX4's failure
+        injector; only with SYS_FAILURE_EN = 1."""
+        A, D, U = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_UNSUPPORTED
+        if int(self.params.get("SYS_FAILURE_EN")) != 1:
+            return D, "Failure injection disabled (SYS_FAILURE_EN)"
+        unit = _whole(p, 0, 0, 255, "failure unit")
+        ftype = _whole(p, 1, 0, 255, "failure type")
+        instance = _whole(p, 2, 0, 255, "instance")
+        if ftype not in (mavlink.FAILURE_TYPE_OK, mavlink.FAILURE_TYPE_OFF):
+            return U, None
+        off = ftype == mavlink.FAILURE_TYPE_OFF
+        if unit == mavlink.FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL:
+            self._silence_next = off       # after this command's ACK
+            return A, None
+        if unit == mavlink.FAILURE_UNIT_SYSTEM_BATTERY:
+            if instance != 0:              # PX4's battery simulator: instance 0 only
+                return U, None
+            self.battery.forced_empty = off
+            return A, f"Failure injected: battery {'empty' if off else 'ok'}"
+        sensor = _SENSOR_BY_UNIT.get(unit)
+        if sensor is None:
+            return U, None
+        self.inject_failure(sensor, failed=off)
+        return A, f"Failure injected: {sensor.name.lower()} {'off' if off else 'ok'}"
+
     def _set_mode_command(self, p: tuple[float, ...]) -> tuple[int, str | None]:
+        """DO_SET_MODE: param1 base mode (MAV_MODE_FLAG bits), param2 PX4 main mode, param3 sub mode,
+        each a whole number 0..255 (PX4 casts them to uint8)."""
         A, D, T = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_TEMPORARILY_REJECTED
-        base = int(p[0]) if math.isfinite(p[0]) else 0
+        base = _whole(p, 0, 0, 255, "base mode")
+        main = _whole(p, 1, 0, 255, "main mode")
+        sub = _whole(p, 2, 0, 255, "sub mode")
         if not base & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return D, "Mode change denied: only PX4 custom modes are supported"
-        main = int(p[1]) if math.isfinite(p[1]) else -1
-        sub = int(p[2]) if math.isfinite(p[2]) else 0
         mode = FlightMode.from_main_sub(main, sub)
         if mode is None:
             return D, f"Mode change denied: unknown mode main {main} sub {sub}"
@@ -566,8 +711,16 @@ class Px4Shim:
         return T, f"Switching to {mode.name} is currently not available"
 
     def _on_set_position_target_local_ned(self, msg: Any) -> None:
+        """An offboard setpoint. One whose used fields (by type_mask) are not all finite is refused: it
+        is not applied and does not refresh COM_OF_LOSS_T (PX4 reads NaN in some position fields as
+        'not controlled'; a setpoint that controls nothing finite is taken here as no proof of life)."""
         if not self._for_me(msg.target_system, msg.target_component):
             self.counters.rx_foreign += 1
+            return
+        mask = msg.type_mask
+        bad = [name for bit, name in _SETPOINT_FIELDS if not mask & (1 << bit) and not math.isfinite(getattr(msg, name))]
+        if bad:
+            self._refused(BadInput.SETPOINT, f"type_mask {mask:#06x}, not finite: {', '.join(bad)}")
             return
         sp = self._setpoint_from(msg)
         if sp is None:
@@ -576,11 +729,21 @@ class Px4Shim:
         self.counters.setpoints += 1
         self._offboard.setpoint = sp
         self._offboard.last_rx_s = self.time_s
+        self._note_setpoint_source(msg.get_srcSystem(), msg.get_srcComponent())
         if self.mode is FlightMode.OFFBOARD:
             self.vehicle.set_setpoint(sp)
             st = self.vehicle.state()
             if st.armed and st.guidance is not Guidance.OFFBOARD:
                 self.vehicle.set_guidance(Guidance.OFFBOARD)
+
+    def _note_setpoint_source(self, src_sys: int, src_comp: int) -> None:
+        key = (int(src_sys), int(src_comp))
+        entry = self.setpoint_sources.pop(key, None) or {"count": 0, "last_time_s": 0.0}
+        entry["count"] += 1
+        entry["last_time_s"] = self.vehicle.time_s - self._t0_s
+        self.setpoint_sources[key] = entry       # re-inserted: the dict's order is least recently heard first
+        while len(self.setpoint_sources) > MAX_SETPOINT_SOURCES:
+            del self.setpoint_sources[next(iter(self.setpoint_sources))]
 
     def _setpoint_from(self, msg: Any) -> Setpoint | None:
         """SET_POSITION_TARGET_LOCAL_NED -> a plant-frame Setpoint, as PX4's mavlink receiver reads it."""
@@ -642,24 +805,35 @@ class Px4Shim:
             name = _param_name(msg.param_id)
         if name is None or name not in self.params:
             self.counters.rx_ignored += 1
+            self.bad_input.report(BadInput.UNKNOWN_PARAM, self._wall_s,
+                                  f"PARAM_REQUEST_READ {_param_name(msg.param_id)!r} index {msg.param_index}")
             return
         self._send_param(name)
 
     def _on_param_set(self, msg: Any) -> None:
+        """PARAM_SET: stored only when in range, finite, of the parameter's MAV_PARAM_TYPE (and accepted
+        by the vehicle); the PARAM_VALUE answer always carries the value now held, so a refusal is echoed
+        with the old value (how PX4 and QGroundControl see one). Never clamped."""
         if not self._for_me(msg.target_system, msg.target_component):
             self.counters.rx_foreign += 1
             return
         name = _param_name(msg.param_id)
         if name not in self.params:
             self.counters.rx_ignored += 1
-            self._statustext(mavlink.MAV_SEVERITY_WARNING, f"unknown param: {name}")
+            if self.bad_input.report(BadInput.UNKNOWN_PARAM, self._wall_s, f"PARAM_SET {name!r}"):
+                self._statustext(mavlink.MAV_SEVERITY_WARNING, f"unknown param: {name}")
             return
-        if name != "MAV_SYS_ID":
+        refusal = None
+        if name == "MAV_SYS_ID":
+            refusal = "parameter MAV_SYS_ID is read only here"
+        else:
             try:
-                self.set_param(name, self.params.from_wire(name, msg.param_value))
-            except ConfigError:
-                self.counters.rx_ignored += 1
+                self.set_param(name, self.params.from_wire(name, msg.param_value, msg.param_type))
+            except EtasmcError as exc:
+                refusal = str(exc)
         self._send_param(name)
+        if refusal is not None:
+            self._refused(BadInput.PARAM_VALUE, refusal, f"Param {name} refused: {refusal}")
 
     def _on_set_mode(self, msg: Any) -> None:
         """The deprecated SET_MODE message: PX4 turns it into DO_SET_MODE (and ACKs that command)."""
@@ -679,6 +853,70 @@ class Px4Shim:
         if msg.tc1 == 0:
             now_ns = int(self.time_s * 1e9)
             self._queue(self._tx.timesync_encode(now_ns, msg.ts1))
+
+    def _on_file_transfer_protocol(self, msg: Any) -> None:
+        """MAVLink FTP: every request addressed to us gets a NAK at once (see `shim.ftp`)."""
+        if not self._for_me(msg.target_system, msg.target_component):
+            self.counters.rx_foreign += 1
+            return
+        reply = ftp.nak_for(msg.payload)
+        if reply is None:             # an ACK/NAK is nobody's request here
+            self.counters.rx_ignored += 1
+            return
+        self._queue(self._tx.file_transfer_protocol_encode(msg.target_network, msg.get_srcSystem(),
+                                                           msg.get_srcComponent(), reply))
+
+    # ---------------------------------------------------------------- mission protocol
+    # Missions (and fences and rally points) are not modelled: this vehicle holds none and accepts none.
+    # What a ground station asks at connection is answered as PX4 answers it with an empty plan, so
+    # that QGroundControl and MAVProxy connect without errors or time-outs; an upload is refused.
+    def _mission_for_me(self, msg: Any) -> bool:
+        if msg.target_system == self.sysid and msg.target_component in _MISSION_COMPONENTS:
+            return True
+        self.counters.rx_foreign += 1
+        return False
+
+    def _mission_ack(self, msg: Any, result: int) -> None:
+        self._queue(self._tx.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(), result,
+                                                msg.mission_type))
+
+    def _on_mission_request_list(self, msg: Any) -> None:
+        """MISSION_REQUEST_LIST -> MISSION_COUNT 0 of the same mission type, to the sender."""
+        if not self._mission_for_me(msg):
+            return
+        if msg.mission_type in _MISSION_TYPES:
+            self._queue(self._tx.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0,
+                                                      msg.mission_type))
+        else:
+            self._mission_ack(msg, mavlink.MAV_MISSION_UNSUPPORTED)
+
+    def _on_mission_clear_all(self, msg: Any) -> None:
+        """MISSION_CLEAR_ALL -> MISSION_ACK accepted (there is nothing to clear)."""
+        if not self._mission_for_me(msg):
+            return
+        ok = msg.mission_type in _MISSION_TYPES or msg.mission_type == mavlink.MAV_MISSION_TYPE_ALL
+        self._mission_ack(msg, mavlink.MAV_MISSION_ACCEPTED if ok else mavlink.MAV_MISSION_UNSUPPORTED)
+
+    def _on_mission_count(self, msg: Any) -> None:
+        """An upload (MISSION_COUNT to us) -> MISSION_ACK MAV_MISSION_UNSUPPORTED; an empty one (count 0,
+        which is how a ground station clears a plan by uploading it) is accepted, as PX4 does."""
+        if not self._mission_for_me(msg):
+            return
+        empty = msg.count == 0 and msg.mission_type in _MISSION_TYPES
+        self._mission_ack(msg, mavlink.MAV_MISSION_ACCEPTED if empty else mavlink.MAV_MISSION_UNSUPPORTED)
+
+    def _on_mission_request(self, msg: Any) -> None:
+        """MISSION_REQUEST(_INT) for an item of an empty plan: there is no such sequence number."""
+        if self._mission_for_me(msg):
+            self._mission_ack(msg, mavlink.MAV_MISSION_INVALID_SEQUENCE)
+
+    def _on_mission_item(self, msg: Any) -> None:
+        """MISSION_ITEM(_INT) outside an upload (none is ever accepted)."""
+        if self._mission_for_me(msg):
+            self._mission_ack(msg, mavlink.MAV_MISSION_UNSUPPORTED)
+
+    def _on_mission_ack(self, msg: Any) -> None:
+        """The ground station's end of a (empty) download: nothing to do."""
 
     # ================================================================== telemetry
     def _set_stream_rate(self, msg_id: int, hz: float) -> None:
@@ -715,7 +953,13 @@ class Px4Shim:
                                               self.mode.custom_mode, status), heartbeat=True)
 
     def _statustext(self, severity: int, text: str) -> None:
-        self._queue(self._tx.statustext_encode(severity, text[:50].encode()))
+        """One STATUSTEXT, or several chunks of one (MAVLink 2 `id` / `chunk_seq`) when over 50 characters."""
+        chunks = statustext_chunks(text)
+        text_id = 0
+        if len(chunks) > 1:
+            self._statustext_id = text_id = next_chunk_id(self._statustext_id)
+        for data, seq in chunks:
+            self._queue(self._tx.statustext_encode(severity, data, text_id, seq))
 
     def _send_param(self, name: str) -> None:
         spec = self.params.spec(name)
@@ -752,9 +996,25 @@ class Px4Shim:
             health = present
             for s in self._failed:
                 health &= ~s.status_bit
-            if self._failed:
+            if self.battery.warning:
+                health &= ~mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+            if self._failed or self.battery.warning:
                 health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
-            self._queue(tx.sys_status_encode(present, present, health, 200, 16200, -1, 100, 0, 0, 0, 0, 0, 0))
+            bat = self.battery
+            self._queue(tx.sys_status_encode(present, present, health, 200, int(round(bat.voltage_v * 1000.0)), -1,
+                                             int(round(bat.remaining_fraction * 100.0)), 0, 0, 0, 0, 0, 0))
+            return
+        if msg_id == mavlink.MAVLINK_MSG_ID_BATTERY_STATUS:
+            # as PX4 SITL: no current sensor (-1), no temperature (INT16_MAX), one voltage per cell
+            bat = self.battery
+            cells = [int(round(bat.cell_voltage_v * 1000.0))] * bat.pack.cells
+            voltages = cells + [0xFFFF] * (10 - len(cells))
+            self._queue(tx.battery_status_encode(
+                0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 0x7FFF, voltages, -1, -1, -1,
+                int(round(bat.remaining_fraction * 100.0)), 0, bat.charge_state.value))
+            return
+        if msg_id == MAVLINK_MSG_ID_PROTOCOL_VERSION:
+            self._queue(protocol_version_message())
             return
         if msg_id == mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
             self._queue(tx.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, self.landed_state(st).value))
@@ -772,6 +1032,14 @@ class Px4Shim:
             self._queue(tx.local_position_ned_encode(boot_ms, p[0], p[1], p[2], v[0], v[1], v[2]))
             return
         lat, lon, alt = self._global(st)
+        if msg_id == mavlink.MAVLINK_MSG_ID_VFR_HUD:
+            # no airspeed sensor: airspeed = groundspeed; heading deg; throttle %; altitude AMSL; climb up
+            v = st.vel_ned_m_s
+            speed = math.hypot(v[0], v[1])
+            heading = int(round(math.degrees(st.yaw_rad))) % 360
+            throttle = int(round(100.0 * self._throttle_fraction(st)))
+            self._queue(tx.vfr_hud_encode(speed, speed, heading, throttle, alt, -v[2]))
+            return
         if msg_id == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             v = st.vel_ned_m_s
             hdg = int(round(math.degrees(st.yaw_rad) * 100.0)) % 36000
@@ -828,6 +1096,23 @@ class Px4Shim:
                                                     0x5349544C00 + self.sysid))
             return
 
+    def _throttle_fraction(self, st: VehicleState) -> float:
+        """Collective thrust, 0..1 of the maximum: the plant's when it exposes one (the JSBSim vehicle's
+        `thrust_total_n()` over its `frame.max_thrust_n`), else PX4's default hover thrust in the air
+        (MPC_THR_HOVER 0.5) and 0 on the ground."""
+        if not st.armed:
+            return 0.0
+        thrust = getattr(self.vehicle, "thrust_total_n", None)
+        t_max = getattr(getattr(self.vehicle, "frame", None), "max_thrust_n", None)
+        if callable(thrust) and isinstance(t_max, (int, float)) and t_max > 0.0:
+            try:
+                fraction = float(thrust()) / float(t_max)
+            except (EtasmcError, AttributeError, TypeError, ValueError, ZeroDivisionError):   # a closed plant
+                fraction = math.nan
+            if math.isfinite(fraction):
+                return min(max(fraction, 0.0), 1.0)
+        return 0.0 if st.landed else HOVER_THRUST_FRACTION
+
     def _global(self, st: VehicleState) -> tuple[float, float, float]:
         world = tuple(p + w for p, w in zip(st.pos_ned_m, self._world_offset))
         return self.reference.to_global(world)
@@ -835,17 +1120,25 @@ class Px4Shim:
 
 def _vehicle_param_spec(name: str, value: float) -> ParamSpec:
     """A PARAM-protocol spec for one of the vehicle's parameters: type and limits from the plant's
-    table when it has this name, else a REAL32 without limits."""
+    table when it has this name, else a REAL32 without limits. The vehicle's current value is the
+    default; one outside the documented range is a ConfigError (never clamped to another value)."""
     try:
         from etasmc_sitl.plant.params import PARAMS as PLANT_PARAMS
     except ImportError:
         PLANT_PARAMS = {}
     spec = PLANT_PARAMS.get(name)
+    v = float(value)
     if spec is None:
-        return ParamSpec(name, ParamType.REAL32, float(value))
+        if not math.isfinite(v):
+            raise ConfigError(f"vehicle parameter {name} = {v!r}; accepted a finite number")
+        return ParamSpec(name, ParamType.REAL32, v)
     ptype = ParamType.INT32 if getattr(spec, "is_int", False) else ParamType.REAL32
     lo, hi = float(getattr(spec, "min", -math.inf)), float(getattr(spec, "max", math.inf))
-    return ParamSpec(name, ptype, min(max(float(value), lo), hi), lo, hi, getattr(spec, "description", ""))
+    if not (math.isfinite(v) and lo <= v <= hi) or (ptype is ParamType.INT32 and v != math.floor(v)):
+        raise ConfigError(f"vehicle parameter {name} = {v!r} is outside its documented range; accepted "
+                          f"{'a whole number' if ptype is ParamType.INT32 else 'a number'} in [{lo:g}, {hi:g}] "
+                          "(etasmc_sitl.plant.params)")
+    return ParamSpec(name, ptype, v, lo, hi, getattr(spec, "description", ""))
 
 
 def _ned_to_body(q: tuple[float, float, float, float], v: tuple[float, float, float]) -> tuple[float, float, float]:
@@ -879,4 +1172,13 @@ _HANDLERS = {
     mavlink.MAVLINK_MSG_ID_TIMESYNC: Px4Shim._on_timesync,
     mavlink.MAVLINK_MSG_ID_SET_MODE: Px4Shim._on_set_mode,
     mavlink.MAVLINK_MSG_ID_PING: Px4Shim._on_ping,
+    mavlink.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL: Px4Shim._on_file_transfer_protocol,
+    mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: Px4Shim._on_mission_request_list,
+    mavlink.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: Px4Shim._on_mission_clear_all,
+    mavlink.MAVLINK_MSG_ID_MISSION_COUNT: Px4Shim._on_mission_count,
+    mavlink.MAVLINK_MSG_ID_MISSION_REQUEST: Px4Shim._on_mission_request,
+    mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_INT: Px4Shim._on_mission_request,
+    mavlink.MAVLINK_MSG_ID_MISSION_ITEM: Px4Shim._on_mission_item,
+    mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT: Px4Shim._on_mission_item,
+    mavlink.MAVLINK_MSG_ID_MISSION_ACK: Px4Shim._on_mission_ack,
 }

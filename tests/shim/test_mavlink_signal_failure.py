@@ -6,13 +6,17 @@ from __future__ import annotations
 from pymavlink.dialects.v20 import common as mavlink
 from shim_bench import Bench, of_type
 
+from etasmc_sitl.shim.params import float_bytes_from_int, int_from_float_bytes
+
 A = mavlink.MAV_RESULT_ACCEPTED
 
 
 def test_signal_off_silences_everything_after_the_ack():
     b = Bench()
     b.run(0.5)
-    assert b.set_param("SYS_FAILURE_EN", 1.0, mavlink.MAV_PARAM_TYPE_INT32)
+    (echo,) = of_type(b.set_param("SYS_FAILURE_EN", float_bytes_from_int(1), mavlink.MAV_PARAM_TYPE_INT32),
+                      "PARAM_VALUE")
+    assert int_from_float_bytes(echo.param_value) == 1
     ack = b.command(mavlink.MAV_CMD_INJECT_FAILURE, mavlink.FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL,
                     mavlink.FAILURE_TYPE_OFF)
     assert ack.result == A

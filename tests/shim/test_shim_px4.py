@@ -315,15 +315,15 @@ def test_param_list_read_set():
     assert v.param_id == "COM_OF_LOSS_T"
     (v,) = b.send(b.gcs.param_request_read_encode(1, 1, b"", by["MIS_TAKEOFF_ALT"].param_index))
     assert v.param_id == "MIS_TAKEOFF_ALT"
-    # set float, set int (bytewise), write-through to the vehicle, clamping, unknown ignored
+    # set float, set int (bytewise), write-through to the vehicle, out of range refused, unknown ignored
     (v,) = b.set_param("COM_OF_LOSS_T", 0.5)
     assert v.param_value == 0.5 and b.shim.params.get("COM_OF_LOSS_T") == 0.5
     (v,) = b.set_param("COM_OBL_RC_ACT", float_bytes_from_int(4), mavlink.MAV_PARAM_TYPE_INT32)
     assert int_from_float_bytes(v.param_value) == 4
     (v,) = b.set_param("MPC_XY_VEL_MAX", 3.0)
     assert b.vehicle.params["MPC_XY_VEL_MAX"] == 3.0
-    (v,) = b.set_param("COM_OF_LOSS_T", 1e6)
-    assert v.param_value == 60.0
+    (v,) = of_type(b.set_param("COM_OF_LOSS_T", 1e6), "PARAM_VALUE")
+    assert v.param_value == 0.5 and b.shim.params.get("COM_OF_LOSS_T") == 0.5      # the old value, not 60
     assert of_type(b.set_param("NO_SUCH_PARAM", 1.0), "PARAM_VALUE") == []
     (v,) = of_type(b.set_param("MAV_SYS_ID", float_bytes_from_int(9), mavlink.MAV_PARAM_TYPE_INT32), "PARAM_VALUE")
     assert int_from_float_bytes(v.param_value) == 1
