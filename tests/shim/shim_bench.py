@@ -7,6 +7,7 @@ import math
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
+from pymavlink.generator.mavcrc import x25crc
 
 from etasmc_sitl.plant.interface import Setpoint
 from etasmc_sitl.plant.kinematic import KinematicVehicle
@@ -53,6 +54,10 @@ class Bench:
     def send_bytes(self, data: bytes) -> list[Any]:
         self.shim.receive(data, self.wall_s)
         return self._collect()
+
+    def frame(self, msg: Any, *, mavlink1: bool = False) -> bytes:
+        """One message packed by the GCS, as MAVLink 2 or (where its id allows) MAVLink 1."""
+        return msg.pack(self.gcs, force_mavlink1=mavlink1)
 
     def command(self, command: int, *params: float) -> Any:
         p = list(params) + [0.0] * (7 - len(params))
@@ -119,3 +124,33 @@ class Bench:
 
 def of_type(msgs: list[Any], name: str) -> list[Any]:
     return [m for m in msgs if m.get_type() == name]
+
+
+def raw_frame_v2(msg_id: int, payload: bytes, crc_extra: int, *, seq: int = 0, sysid: int = 245,
+                 compid: int = 190) -> bytes:
+    """A MAVLink 2 frame built by hand (any id, any payload), with a valid checksum for `crc_extra`."""
+    header = bytes([len(payload), 0, 0, seq & 0xFF, sysid, compid]) + msg_id.to_bytes(3, "little")
+    crc = x25crc(header + payload)
+    crc.accumulate(bytes([crc_extra]))
+    return b"\xfd" + header + payload + crc.crc.to_bytes(2, "little")
+
+
+def reassemble_statustexts(msgs: list[Any]) -> list[str]:
+    """STATUSTEXT texts as a MAVLink 2 receiver rebuilds them: id 0 is a whole text; chunks of one
+    non-zero id join in chunk_seq order, ended by a chunk shorter than 50 characters."""
+    texts: list[str] = []
+    pending: dict[int, dict[int, str]] = {}
+    for m in msgs:
+        if m.get_type() != "STATUSTEXT":
+            continue
+        if m.id == 0:
+            texts.append(m.text)
+            continue
+        chunks = pending.setdefault(m.id, {})
+        chunks[m.chunk_seq] = m.text
+        if len(m.text) < 50:
+            assert sorted(chunks) == list(range(len(chunks))), f"chunks of text {m.id} missing: {sorted(chunks)}"
+            texts.append("".join(chunks[i] for i in range(len(chunks))))
+            del pending[m.id]
+    assert not pending, f"unterminated chunked texts: {pending}"
+    return texts
