@@ -4,6 +4,10 @@ it finds the vehicle by its heartbeat, fetches and shows a parameter, sets PX4 m
 MAVProxy is installed by the Makefile without its GUI and map dependencies (opencv, vtk: `pip install --no-deps`);
 its console needs only pymavlink and pyserial. Its `mode` command mishandles PX4's (main, sub) mode tuples in this
 version, so modes are set the way PX4's own docs show for MAVProxy: `long DO_SET_MODE 1 <main> <sub>`.
+
+Its `ftp` module is loaded too: MAVProxy then first asks for the parameters over MAVLink FTP
+(`@PARAM/param.pck`); the vehicle NAKs it (FileNotFound) and MAVProxy falls back to the PARAM protocol at
+once, instead of after its FTP time-out (about 12 s when FTP requests went unanswered).
 """
 
 from __future__ import annotations
@@ -27,7 +31,7 @@ def test_mavproxy_reads_heartbeat_and_params_sets_mode_and_arms(tmp_path):
     assert MAVPROXY, "mavproxy.py is not installed in this environment (the Makefile installs it)"
     with running_sim(1, "--speed", "1") as sim:
         proc = subprocess.Popen(
-            [MAVPROXY, f"--master=udpin:0.0.0.0:{sim.port(0)}", "--default-modules=param,arm,cmdlong",
+            [MAVPROXY, f"--master=udpin:0.0.0.0:{sim.port(0)}", "--default-modules=param,arm,cmdlong,ftp",
              f"--state-basedir={tmp_path}", "--target-system=1"],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
         lines: queue.Queue[str] = queue.Queue()
@@ -53,6 +57,9 @@ def test_mavproxy_reads_heartbeat_and_params_sets_mode_and_arms(tmp_path):
         try:
             expect("Detected vehicle 1:1")                 # the heartbeat
             expect("Received ")                             # the parameter list
+            received = next(line for line in seen if "Received " in line)
+            assert "parameters" in received and "(ftp)" not in received, received   # the PARAM protocol
+            assert not any("FTP: request timed out" in line for line in seen), "".join(seen)   # FTP was NAKed
             send("param show MIS_TAKEOFF_ALT")
             expect("MIS_TAKEOFF_ALT")
             send("long DO_SET_MODE 1 4 6")                  # PX4 AUTO.LAND
