@@ -259,9 +259,7 @@ class Simulator:
                 "commands": shim.counters.commands, "armed": bool(st.armed), "landed": bool(st.landed),
                 "mode": shim.mode.name, "position_ned_m": [round(float(x), 4) for x in st.pos_ned_m],
                 "vehicle_time_s": round(shim.time_since_boot_s(st), 6), "failed": sv.failed,
-                "command_log": list(getattr(shim, "command_log", ())),
-                "setpoint_sources": [{"src_system": k[0], "src_component": k[1], **v}
-                                     for k, v in getattr(shim, "setpoint_sources", {}).items()]}
+                **shim.input_record()}
 
     # ------------------------------------------------------------------ the loop
     def run(self, should_stop: Callable[[], bool] = lambda: False) -> SimStats:

@@ -45,19 +45,23 @@ def _vehicle_port(ready: dict, instance: int) -> int:
 
 # ------------------------------------------------------------------ the pre-arm gate
 @pytest.mark.timeout(120)
-def test_vehicles_far_from_their_slots_are_refused_before_arming(tmp_path):
-    """The mission's reference point is 420 m north of where the vehicles really are: refused before
-    anything arms, naming the distance; nothing flew."""
+def test_vehicles_far_from_their_slots_are_refused_before_arming(tmp_path, capsys):
+    """The mission's reference point is 420 m north of where the vehicles really are (`fly --connect`, as
+    to real vehicles): refused before anything arms, naming the distance, exit code 2; nothing flew."""
     true_mission = load_mission(edited_mission(tmp_path, _kinematic, name="true.toml"))
     spawn = write_spawn(true_mission, tmp_path / "spawn.toml")
     shifted = edited_mission(tmp_path, lambda d: (_kinematic(d), d["frame"].update(
         reference_lat_deg=d["frame"]["reference_lat_deg"] + 420.0 / 111_195.0)), name="shifted.toml")
     with running_sim(["--aircraft", "kinematic", "--speed", "2", "--spawn", str(spawn)], 3, tmp_path / "sim.log") as sim:
-        result = fly_all(load_mission(shifted), ["proposed"], tmp_path / "run", connect=sim.urls, progress=False)
-    (o,) = result.outcomes
-    assert o.refused and not o.completed and o.phase == "gate"
-    assert "refused before arming" in o.reason and "from its slot" in o.reason
-    assert "420" in o.reason or "419" in o.reason or "421" in o.reason, o.reason
+        code = main(["fly", str(shifted), "--algorithm", "proposed", "--connect", *sim.urls, "--no-progress",
+                     "--out", str(tmp_path / "run")])
+    captured = capsys.readouterr()
+    assert code == 2, captured
+    assert "etasmc-sitl fly: error: proposed: refused before arming" in captured.err
+    (o,) = outcomes(tmp_path / "run")
+    assert o["refused"] and not o["completed"] and o["phase"] == "gate"
+    assert re.search(r"follower 1 \(sysid 1\): 4(19|20|21)\.\d m from its slot", o["reason"]), o["reason"]
+    assert "pre-arm checks" in captured.out          # the table is shown with the refusal
     for v in sim.stopped["per_vehicle"]:
         assert not any(c["command"] == ARM for c in v["command_log"]), f"vehicle {v['sysid']} was asked to arm"
         assert not v["armed"]
