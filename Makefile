@@ -34,6 +34,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/plant.py --out benchmarks/results
 	$(BIN)/python benchmarks/sim.py --out benchmarks/results
 	$(BIN)/python benchmarks/fleet.py
+	$(BIN)/python benchmarks/faults.py
 	$(BIN)/python benchmarks/sweep.py
 
 clean:

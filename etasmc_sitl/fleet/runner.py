@@ -276,11 +276,10 @@ class Flight:
 
     # ------------------------------------------------------------------ landing
     async def land_everyone(self) -> tuple[bool, str]:
-        """Stop offboard and land every vehicle we still command that is armed or in the air; wait until
+        """Stop offboard and land every vehicle we still command (all but the taken-over ones); wait until
         each reports landed and disarmed. Returns (all of them down, what was skipped)."""
         self.phase_before_landing, self.phase = self.phase, "landing"
-        mine = [i for i, v in enumerate(self.links)
-                if i not in self.taken_over and (v.latest.armed or v.latest.in_air or self.armed_any)]
+        mine = [i for i in range(len(self.links)) if i not in self.taken_over]
 
         log.warning("%s flight ends in phase %s: landing every vehicle still under our command (system ids %s)",
                     self.algorithm, self.phase_before_landing, [self.links[i].sysid for i in mine])
@@ -343,7 +342,6 @@ class Flight:
                         left = [self.links[i].sysid for i in waiting()]
                         note = (f"second interrupt: not waiting for vehicles {left} to touch down and disarm "
                                 "(Land was sent; PX4 lands them on its own)")
-                        print(f"etasmc-sitl fly: {note}", file=sys.stderr, flush=True)
                         log.warning("%s", note)
                 if task.done() and not task.cancelled():
                     task.result()
