@@ -10,8 +10,11 @@ for `PEER_TIMEOUT_S`.
 
 Time: one loop, single-threaded. Every `tick_s` of vehicle time each shim steps its vehicle and
 runs its commander and telemetry; ticks are paced to `tick_s / speed` of wall time. When the
-machine cannot keep up the loop falls behind by at most `MAX_LAG_S`, then gives up catching up
-(the run is slower than asked; `lag_resets` counts it). Outgoing messages of one tick to one peer
+machine cannot keep up the loop falls behind by at most `MAX_LAG_S` of wall time and at most
+`MAX_LAG_VEHICLE_S` of vehicle time, then gives up catching up (the run is slower than asked;
+`lag_resets` counts it). The vehicle-time bound matters at high speed factors: a simulator starved
+for 0.2 s at speed 5 would otherwise run a whole second of vehicle time on the setpoints it read
+before the stall, and PX4's offboard failsafe (COM_OF_LOSS_T, 1 s) would fire for a stall of its own. Outgoing messages of one tick to one peer
 share a datagram (PX4 does the same), at most `MAX_DATAGRAM_BYTES` long.
 """
 
@@ -37,6 +40,7 @@ _log = logging.getLogger(__name__)
 MAX_DATAGRAM_BYTES = 1400
 MAX_CATCHUP_TICKS = 8
 MAX_LAG_S = 0.2
+MAX_LAG_VEHICLE_S = 0.25         # a quarter of PX4's default COM_OF_LOSS_T
 PEER_TIMEOUT_S = 30.0
 RECV_BYTES = 65535
 
@@ -268,6 +272,7 @@ class Simulator:
             raise LinkError("Simulator.run() before open()")
         o = self.options
         tick_wall_s = 0.0 if math.isinf(o.speed) else o.tick_s / o.speed
+        max_lag_s = 0.0 if math.isinf(o.speed) else min(MAX_LAG_S, MAX_LAG_VEHICLE_S / o.speed)
         clock = self.clock
         self.stats = SimStats()
         t_start = clock()
@@ -291,7 +296,7 @@ class Simulator:
                 if o.duration_s is not None and stats.vehicle_time_s >= o.duration_s - 1e-9:
                     done = True
                     break
-            if tick_wall_s > 0.0 and now - next_tick > MAX_LAG_S:
+            if tick_wall_s > 0.0 and now - next_tick > max_lag_s:
                 stats.lag_resets += 1
                 next_tick = now
             wake = next_tick

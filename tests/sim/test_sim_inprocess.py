@@ -117,3 +117,31 @@ def test_jsbsim_aircraft_and_wind_reach_the_plant(aircraft, wind):
             assert "MPC_XY_VEL_MAX" in sv.shim.params      # the plant's PX4 parameters are served
         if wind is not None:
             assert any(abs(w) > 1.0 for w in sim.vehicles[0].shim.vehicle.state().wind_ned_m_s)
+
+
+def test_a_stalled_simulator_does_not_run_ahead_of_its_inputs():
+    """The machine stalls the simulator for 1 s of wall time at speed 5. Afterwards it runs at most
+    MAX_LAG_VEHICLE_S of vehicle time before it gives up catching up (then it runs slower than asked),
+    instead of up to MAX_LAG_S of wall time = 1 s of vehicle time on the setpoints read before the stall,
+    which PX4's offboard failsafe (COM_OF_LOSS_T = 1 s) would take for a lost link."""
+    wall = [0.0]
+    seen = {}
+
+    o = _options(1, speed=5.0, duration_s=3.0)
+    with Simulator(o, clock=lambda: wall[0]) as sim:
+        def should_stop() -> bool:       # asked once per pass of the loop: the fake clock moves here
+            st = sim.stats
+            if "stall" not in seen and st.vehicle_time_s >= 1.0:
+                seen["stall"] = st.vehicle_time_s
+                wall[0] += 1.0
+            elif "stall" in seen and "reset" not in seen and st.lag_resets:
+                seen["reset"] = st.vehicle_time_s
+            else:
+                wall[0] += 0.0005
+            return False
+
+        sim._selector.select = lambda timeout: []          # no sockets, no sleep: the fake clock drives
+        stats = sim.run(should_stop)
+    assert stats.vehicle_time_s == pytest.approx(3.0) and stats.lag_resets == 1
+    ran_on_stale_inputs_s = seen["reset"] - seen["stall"]
+    assert ran_on_stale_inputs_s <= server.MAX_LAG_VEHICLE_S + o.tick_s, ran_on_stale_inputs_s
