@@ -30,7 +30,9 @@ from etasmc_sitl.sweep.study import load_study
 
 MISSIONS = ROOT / "missions"
 
-# two short windless flights of both algorithms (about 6 s of wall time each at speed 5)
+# two short windless flights of both algorithms (about 9 s of wall time each at speed 3). Two flights side by
+# side on 2 cores: at speed 5, PX4's offboard loss timeout (1 s) is 0.2 s of wall time, and on a machine that
+# other jobs load too, a starved ground station misses it (the vehicles fail over to Hold); speed 3 gives 0.33 s
 TWO = f"""
 mode = "sitl"
 name = "two"
@@ -38,7 +40,7 @@ mission = "{MISSIONS / 'paper_experiment_nowind.toml'}"
 algorithms = ["proposed", "alg37"]
 design = "grid"
 seed = 3
-speed = 5.0
+speed = 3.0
 
 [set.sequence]
 form_up_s = 2.0
@@ -264,7 +266,7 @@ NOWIND = f'"{MISSIONS / "paper_experiment_nowind.toml"}"'
      r"scenario 0 of the study is refused: wind .*fan.toml' with aircraft 'kinematic': the kinematic stand-in"),
     (('design = "grid"', 'design = "grid"\nscenarios = 3'), r"the grid has 2 cells x 1 repeats = 2 scenarios"),
     (('design = "grid"', 'design = "lattice"'), r"design = 'lattice': accepted: 'grid', 'random'"),
-    (("speed = 5.0", "speed = 0"), r"speed = 0: expected a simulator speed factor"),
+    (("speed = 3.0", "speed = 0"), r"speed = 0: expected a simulator speed factor"),
     (('algorithms = ["proposed", "alg37"]', 'algorithms = ["proposed", "alg99"]'), r"alg99"),
     (('mode = "sitl"', 'mode = "hardware"'), r"mode = 'hardware'; accepted: 'numerical', 'sitl'"),
 ])
