@@ -149,6 +149,7 @@ class Flight:
         self.phase = "preflight"
         self.phase_before_landing = ""
         self.armed_any = False
+        self._frozen = False
         self.checks: list[pf.VehicleCheck] = []
 
     # ------------------------------------------------------------------ frames
@@ -367,15 +368,18 @@ class Flight:
                     "it gets no further command (policy for the others: %s)", v.sysid, i + 1, mode,
                     self.m.safety.takeover_policy)
 
-    async def law_phase(self, laws: list[FollowerLaw]) -> None:
-        # a full garbage collection of this process's millions of long-lived objects (numpy, MAVSDK,
-        # pandas...) stalls the loop for ~0.1 s, which a simulator at speed 10 turns into a 1 s hole in
-        # the control: collect now, then keep them out of later collections
+    def freeze_garbage(self) -> None:
+        """A full garbage collection of this process's millions of long-lived objects (numpy, MAVSDK,
+        pandas...) stalls the event loop for 0.1-0.3 s (more on a loaded machine): in the law phase at
+        speed 5 that is 0.5-1.5 s of vehicle time without a tick. So collect once while every vehicle is
+        still on the ground, then keep those objects out of later collections until the flight ends."""
         gc.collect()
         gc.freeze()
+        self._frozen = True
+
+    async def law_phase(self, laws: list[FollowerLaw]) -> None:
         try:
-            # the collection stalled the telemetry pumps: let every vehicle be heard again before the
-            # first tick, or its neighbours would take it for silent
+            # every vehicle heard from since offboard began, or its neighbours would take it for silent
             fresh_after = time.monotonic()
             await vh.wait_until(lambda: all(v.latest.wall_s > fresh_after for v in self.links),
                                 self.wall(1.0), "fresh telemetry from every vehicle before the law starts")
@@ -391,8 +395,6 @@ class Flight:
                         sys.stderr.write("\n")
         except* EtasmcError as eg:
             raise _first_leaf(eg) from None
-        finally:
-            gc.unfreeze()
 
     def _geofence_breach(self, pos: np.ndarray) -> str | None:
         s = self.m.safety
@@ -520,6 +522,7 @@ class Flight:
         await self.gate()
         if dry_run:
             return "dry run: connected, every check passed, nothing armed"
+        self.freeze_garbage()
         self.phase = "takeoff"
         await self.take_off()
         self.phase = "offboard"
@@ -578,6 +581,9 @@ class Flight:
             if stopper is not None and stopper.first.is_set() and not outcome.interrupted:
                 outcome.interrupted = stopper.signame   # a signal during the landing of a finished flight
         finally:
+            if self._frozen:
+                gc.unfreeze()
+                self._frozen = False
             outcome.wall_s = time.monotonic() - t_wall
             outcome.events = {i + 1: n for i, n in self.events.items()}
             outcome.setpoint_messages = self.setpoint_messages()

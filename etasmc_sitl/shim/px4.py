@@ -143,6 +143,7 @@ class ShimCounters:
 class _OffboardInput:
     setpoint: Setpoint | None = None
     last_rx_s: float = -math.inf
+    last_rx_wall_s: float = -math.inf
 
 
 class _BadParam(Exception):
@@ -206,6 +207,9 @@ class Px4Shim:
         # accepted offboard setpoints by (src_system, src_component): {"count", "last_time_s"}; at most
         # MAX_SETPOINT_SOURCES sources, the one heard from longest ago dropped first
         self.setpoint_sources: dict[tuple[int, int], dict[str, Any]] = {}
+        # every offboard-loss failsafe: when (vehicle time since boot), and how long since the last setpoint
+        # in vehicle and wall time (a wall gap much shorter than the vehicle gap points at the simulator)
+        self.offboard_losses: collections.deque[dict[str, float]] = collections.deque(maxlen=16)
         self.battery = SimulatedBattery()
         self._statustext_id = 0
         self._wall_s = 0.0
@@ -294,6 +298,7 @@ class Px4Shim:
             "setpoint_sources": [{"src_system": k[0], "src_component": k[1], **v}
                                  for k, v in self.setpoint_sources.items()],
             "bad_input": self.bad_input.counts,
+            "offboard_losses": list(self.offboard_losses),
             "ignored_types": dict(self.ignored_types),
         }
 
@@ -370,6 +375,7 @@ class Px4Shim:
 
     def update(self, wall_s: float) -> None:
         """Commander tick at the vehicle's current time, then due telemetry."""
+        self._wall_s = wall_s
         self._state = st = self.vehicle.state()
         now = st.time_s
         self.battery.update(now, st.armed, self.params.get("SIM_BAT_DRAIN"), self.params.get("SIM_BAT_MIN_PCT"))
@@ -408,6 +414,10 @@ class Px4Shim:
                 self._set_mode(FlightMode.AUTO_LOITER, "Takeoff complete, holding")
         # offboard loss failsafe
         if self.mode is FlightMode.OFFBOARD and not self.offboard_available():
+            ob = self._offboard
+            self.offboard_losses.append({"time_s": round(now - self._t0_s, 4),
+                                         "since_setpoint_s": round(now - ob.last_rx_s, 4),
+                                         "since_setpoint_wall_s": round(self._wall_s - ob.last_rx_wall_s, 4)})
             action = OffboardLossAction.from_param(int(self.params.get("COM_OBL_RC_ACT")))
             if action is OffboardLossAction.LAND:
                 self._enter_land("Failsafe: offboard signal lost, landing")
@@ -729,6 +739,7 @@ class Px4Shim:
         self.counters.setpoints += 1
         self._offboard.setpoint = sp
         self._offboard.last_rx_s = self.time_s
+        self._offboard.last_rx_wall_s = self._wall_s
         self._note_setpoint_source(msg.get_srcSystem(), msg.get_srcComponent())
         if self.mode is FlightMode.OFFBOARD:
             self.vehicle.set_setpoint(sp)

@@ -78,7 +78,7 @@ def test_follower_count_mismatch_refused_before_arming(tmp_path):
     assert read_records(tmp_path / "run").empty
 
 
-def _long_flight(tmp_path: Path, aircraft: str = "kinematic", speed: str = "4", edit=None) -> tuple[FlyProcess, Path]:
+def _long_flight(tmp_path: Path, aircraft: str = "kinematic", speed: str = "3", edit=None) -> tuple[FlyProcess, Path]:
     def change(d):
         long_form_up(d)
         if edit:
@@ -200,7 +200,7 @@ def test_one_vehicle_going_silent_holds_its_listeners_and_lands_the_rest(tmp_pat
     base, _ = free_port_block(3)
     mission = edited_mission(tmp_path, long_form_up)
     out = tmp_path / "run"
-    fly = FlyProcess([str(mission), "--speed", "4", "--algorithm", "proposed", "--out", str(out), "--no-progress",
+    fly = FlyProcess([str(mission), "--speed", "3", "--algorithm", "proposed", "--out", str(out), "--no-progress",
                       "--aircraft", "kinematic", "--base-port", str(base)])
     try:
         fly.wait_until(lambda: law_phase_started(out), 90, "the law phase")

@@ -125,7 +125,7 @@ def test_the_geofence_ends_the_law_phase_and_lands(tmp_path):
     out, the flight stops there and every vehicle lands."""
     mission = edited_mission(tmp_path, lambda d: (_kinematic(d), d.setdefault("safety", {}).update(
         geofence_box=[[-6.0, 0.5], [-4.0, 4.0], [-1.0, 3.0]])))
-    result = fly_all(load_mission(mission), ["proposed"], tmp_path / "run", speed=4.0, progress=False)
+    result = fly_all(load_mission(mission), ["proposed"], tmp_path / "run", speed=3.0, progress=False)
     (o,) = result.outcomes
     assert not o.completed and o.phase == "law"
     assert o.reason.startswith("geofence: follower") and "outside [safety] geofence_box" in o.reason
@@ -139,7 +139,7 @@ def test_the_divergence_watchdog_ends_the_law_phase_and_lands(tmp_path):
     """Each follower starts 0.7-0.9 m from its slot; a watchdog set at 0.05 m for 0.5 s trips at once."""
     mission = edited_mission(tmp_path, lambda d: (_kinematic(d), d.setdefault("safety", {}).update(
         max_error_m=0.05, divergence_time_s=0.5)))
-    result = fly_all(load_mission(mission), ["proposed"], tmp_path / "run", speed=4.0, progress=False)
+    result = fly_all(load_mission(mission), ["proposed"], tmp_path / "run", speed=3.0, progress=False)
     (o,) = result.outcomes
     assert not o.completed and o.reason.startswith("divergence: follower"), o.reason
     assert "more than 0.05 m from its slot for 0.5 s" in o.reason
@@ -225,7 +225,7 @@ def test_a_pilot_taking_over_with_policy_continue(tmp_path):
 def test_sysids_order_is_honoured_and_recorded(tmp_path):
     mission = load_mission(edited_mission(tmp_path, lambda d: (_kinematic(d), d["sequence"].update(
         form_up_s=3.0, hover_s=1.0))))
-    result = fly_all(mission, ["proposed"], tmp_path / "run", speed=4.0, sysids=[3, 1, 2], progress=False)
+    result = fly_all(mission, ["proposed"], tmp_path / "run", speed=3.0, sysids=[3, 1, 2], progress=False)
     (o,) = result.outcomes
     assert o.completed, o.reason
     assert o.sysids == {1: 3, 2: 1, 3: 2}

@@ -1,7 +1,10 @@
 """End to end: `fly` on the paper's experiment through real MAVSDK against the real simulator (JSBSim
-QAV250s behind the PX4 shim, started by `fly` itself), both algorithms, at speed factor 5.
+QAV250s behind the PX4 shim, started by `fly` itself), both algorithms, at speed factor 3.
 
-One flight per mission per module (about 12 s of wall time each); the tests read its run folder.
+One flight per mission per module (about 15 s of wall time each); the tests read its run folder. Speed 3,
+not 5: PX4's offboard loss timeout COM_OF_LOSS_T (1 s of vehicle time) is then 0.33 s of wall time, which
+a ground station on a 2-core machine loaded by other jobs keeps; at speed 5 (0.2 s) it sometimes did not
+(the simulator's stop records showed a 0.2 s wall gap in the setpoints of all three vehicles at once).
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ from etasmc_sitl.fleet.sitl import fly_all
 from etasmc_sitl.runlog.flight import SUMMARY_COLUMNS, read_records
 
 MISSIONS = Path(__file__).resolve().parents[2] / "missions"
-SPEED = 5.0
+SPEED = 3.0
 
 
 def _fly(tmp_path_factory, name: str):
