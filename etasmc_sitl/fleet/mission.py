@@ -16,7 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from etasmc_sitl.config import array, build, choice, dump_toml, in_range, positive, read_toml, to_plain
+from etasmc_sitl.config import build, dump_toml, read_toml, to_plain
+from etasmc_sitl.validate import array, choice, in_range, positive
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.laws.baselines import Alg27Params, Alg37Params
 from etasmc_sitl.laws.proposed import ProposedParams

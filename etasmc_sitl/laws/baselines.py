@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from etasmc_sitl.config import choice, in_range, positive
+from etasmc_sitl.validate import choice, in_range, positive
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.laws.power import fracpow, odd_ratio
 from etasmc_sitl.laws.proposed import SWITCHING, StepOut, switch

@@ -27,7 +27,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from etasmc_sitl.config import array, choice, positive
+from etasmc_sitl.validate import array, choice, positive
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.laws.power import fracpow, odd_ratio, vnorm
 from etasmc_sitl.laws.trigger import zoh_trigger

@@ -14,7 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from etasmc_sitl.config import array, build, choice, positive, read_toml, to_toml
+from etasmc_sitl.config import build, read_toml, to_toml
+from etasmc_sitl.validate import array, choice, positive
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.laws.baselines import Alg27Params, Alg37Params
 from etasmc_sitl.laws.graph import Graph
