@@ -30,6 +30,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from etasmc_sitl.runlog.stats import TRANSIENT_S
+
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
@@ -40,7 +42,6 @@ log = logging.getLogger(__name__)
 
 DECIMATE = 20          # plot every 20th sample of continuous signals (1501 points over 30 s: ~2 per pixel)
 DPI = 72
-TRANSIENT_S = 2.0      # the start-up transient shaded in the raster (as in the study's Zeno check)
 _PNG = {"compress_level": 1}   # zlib level 1: ~3x faster than the default 6 for these line plots
 _LABELS = {"proposed": "proposed ET-ASMC", "alg37": "Alg 37 (Nair et al.)", "alg27": "Alg 27 (Zhu et al.)"}
 _AXES = ("x", "y", "z")
@@ -60,7 +61,7 @@ def study_figures(records: Mapping, delta: np.ndarray, scenario, out: Path, *, w
                   parent_work: Callable[[], None] | None = None) -> list[Path]:
     """Write the study's PNGs into `out`; returns the paths written (in a fixed order).
 
-    records: algorithm -> `etasmc_sitl.numerics.engine.RunRecord`; delta (N, 3) the offsets; scenario the
+    records: algorithm -> `etasmc_sitl.runlog.records.RunRecord`; delta (N, 3) the offsets; scenario the
     `etasmc_sitl.numerics.scenario.Scenario` that was run (for tau and the follower count). workers = 2 renders
     half of the figures in a forked child process (see `render`); 1 renders them all here.
     """

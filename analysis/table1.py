@@ -15,9 +15,8 @@ import pandas as pd
 
 from etasmc_sitl.errors import EtasmcError
 from etasmc_sitl.runlog.records import read_timeseries
-from etasmc_sitl.runlog.stats import TABLE1_COLUMNS, follower_stats
+from etasmc_sitl.runlog.stats import TABLE1_COLUMNS, TRANSIENT_S, follower_stats
 
-TRANSIENT_S = 2.0   # as etasmc_sitl.numerics.study.TRANSIENT_S (only the after-transient gap depends on it)
 NEEDED_COLUMNS = ["algorithm", "follower", "t_s", "event", "xt_x", "xt_y", "xt_z"]
 
 

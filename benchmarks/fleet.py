@@ -25,6 +25,7 @@ import numpy as np
 import pandas as pd
 
 from etasmc_sitl.fleet.law import FollowerLaw
+from etasmc_sitl.laws import registry
 from etasmc_sitl.fleet.mission import load_mission
 from etasmc_sitl.fleet.sitl import fly_all
 
@@ -65,7 +66,7 @@ def tick_cost(repeat: int) -> dict:
     for alg in ("proposed", "alg37", "alg27"):
         runs = []
         for _ in range(repeat):
-            law = FollowerLaw(alg, mission.params(alg), mission.graph.graph, 0)
+            law = FollowerLaw(registry.law(alg), mission.params(alg), mission.graph.graph, 0)
             xts = rng.normal(0, 0.2, (2000, 3, 3))
             t0 = time.perf_counter()
             for xt in xts:

@@ -28,7 +28,6 @@ import numpy as np
 
 from etasmc_sitl.laws.graph import random_spanning_graph
 from etasmc_sitl.numerics import kernels
-from etasmc_sitl.numerics.engine import initial_relative_state
 from etasmc_sitl.numerics.scenario import GraphSpec, FollowersSpec, TimeSpec, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -47,10 +46,10 @@ def end_to_end(repeat: int) -> list[float]:
 
 
 def single_arrays(scenario, algorithm="proposed"):
-    H = scenario.graph.graph.coupling(kernels.mu_of(scenario, algorithm))
+    H = scenario.graph.graph.coupling(scenario.params(algorithm).mu)
     indptr, indices, weights = kernels.csr_coupling(H)
     return (kernels.pack_params(scenario, algorithm)[None], indptr[None], indices[None], weights[None],
-            initial_relative_state(scenario)[None], kernels.dist_params(scenario)[None])
+            scenario.initial_relative_state()[None], kernels.dist_params(scenario)[None])
 
 
 def batched(batch: int, repeat: int) -> list[float]:

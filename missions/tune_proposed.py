@@ -29,6 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from etasmc_sitl.fleet.law import FollowerLaw  # noqa: E402
+from etasmc_sitl.laws import registry  # noqa: E402
 from etasmc_sitl.fleet.leader import VirtualLeader  # noqa: E402
 from etasmc_sitl.fleet.mission import Mission, load_mission  # noqa: E402
 from etasmc_sitl.frames import ned_to_paper, paper_to_ned  # noqa: E402
@@ -55,7 +56,7 @@ def fly_direct(mission: Mission, algorithm: str, *, settle_s: float = 8.0, delay
         for v in vehicles:
             v.set_setpoint(Setpoint(vel_ned_m_s=(0.0, 0.0, 0.0), yaw_rad=0.0))
             v.set_guidance(Guidance.OFFBOARD)
-        laws = [FollowerLaw(algorithm, mission.params(algorithm), mission.graph.graph, i)
+        laws = [FollowerLaw(registry.law(algorithm), mission.params(algorithm), mission.graph.graph, i)
                 for i in range(mission.n_followers)]
         leader = VirtualLeader(mission.sequence)
         delta = np.asarray(mission.formation.delta, float)

@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 from etasmc_sitl.errors import ConfigError
+from etasmc_sitl.laws import registry
 
 log = logging.getLogger(__name__)
 
@@ -84,8 +85,7 @@ def algorithms_of(arg: str, mission) -> list[str]:
         return list(mission.algorithms)
     names = [a.strip() for a in arg.split(",") if a.strip()]
     for a in names:
-        if a not in ("proposed", "alg37", "alg27"):
-            raise ConfigError(f"--algorithm {a!r}: accepted are proposed, alg37, alg27, all")
+        registry.check(a, "--algorithm")
     return names
 
 

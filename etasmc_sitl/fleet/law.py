@@ -1,8 +1,8 @@
 """One follower's law, ticked by the fleet: the same pure step functions as the numerical study.
 
 `FollowerLaw.tick(xt_all, dt_s)` evaluates the consensus term of this follower from every follower's
-relative state (only the neighbours' rows of the coupling are non-zero), runs one step of the chosen
-law with memory of shape (1, ...), and returns what to record and whether an event fired.
+relative state (only the neighbours' rows of the coupling are non-zero), runs one step of its law (a
+`laws.registry.Law`) with memory of shape (1, ...), and returns what to record and whether an event fired.
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from etasmc_sitl.laws import baselines, proposed
 from etasmc_sitl.laws.graph import Graph
+from etasmc_sitl.laws.registry import Law
 
 
 SUBSTEP_S = 0.01    # the observer's integration step inside a tick (its fastest mode is ~1 s: 10 ms is plenty)
@@ -35,45 +35,34 @@ class Tick:
 
 
 class FollowerLaw:
-    def __init__(self, algorithm: str, params, graph: Graph, index: int) -> None:
-        self.algorithm = algorithm
-        self.params = params
+    """One follower's law in the fleet: `registry.Law` (the same pure functions as the numerical study)
+    with memory of shape (1, ...) and the consensus row of this follower."""
+
+    def __init__(self, law: Law, params, graph: Graph, index: int) -> None:
+        self.law = law
+        self.params = law.check_params(params)
         self.index = index
         self._row = graph.coupling(params.mu)[index]      # (N,)
         self._memory = None
-        self._step = {"proposed": proposed.step, "alg37": baselines.alg37_step,
-                      "alg27": baselines.alg27_step}[algorithm]
-
-    def _init(self, xt_i: np.ndarray):
-        if self.algorithm == "proposed":
-            return proposed.init_memory(self.params, xt_i[None])
-        if self.algorithm == "alg37":
-            return baselines.alg37_init(xt_i[None])
-        return baselines.alg27_init(xt_i[None])
 
     def tick(self, xt_all: np.ndarray, dt_s: float, u0: np.ndarray, max_speed_m_s: float = math.inf) -> Tick:
         """One law tick: xt of every follower (N, 3), the sample interval, the leader's velocity u0."""
-        xt_i = xt_all[self.index]
+        law, params = self.law, self.params
+        xt_i = xt_all[self.index][None]
         if self._memory is None:
-            self._memory = self._init(xt_i)
-        q = -(self._row @ xt_all)
+            self._memory = law.init(params, xt_i)
+        q = -(self._row @ xt_all)[None]
         memory = self._memory
-        if self.algorithm == "proposed":
-            out = proposed.decide(self.params, memory, xt_i[None], q[None])
-        else:
-            out, self._memory = self._step(self.params, memory, xt_i[None], q[None], dt_s)
+        out = law.decide(params, memory, xt_i, q)
         cmd = out.applied[0] + u0
         speed = float(np.linalg.norm(cmd))
         saturated = speed > max_speed_m_s
         if saturated:
             cmd = cmd * (max_speed_m_s / speed)
-        if self.algorithm == "proposed":
-            # the observer is driven by what the vehicle was actually told (after saturation)
-            substeps = max(1, math.ceil(dt_s / SUBSTEP_S - 1e-9))
-            self._memory = proposed.advance(self.params, memory, xt_i[None], q[None], out, dt_s,
-                                            substeps=substeps, input_applied=(cmd - u0)[None])
-        nan3 = np.full(3, np.nan)
-        K = memory.K[0] if self.algorithm == "proposed" else nan3
-        dh = memory.dh[0] if self.algorithm == "proposed" else nan3
-        return Tick(q, out.S[0], float(out.rho[0]), K, dh, out.ideal[0], out.applied[0], bool(out.event[0]),
+        # an observer is driven by what the vehicle was actually told (after saturation), sub-stepped
+        substeps = max(1, math.ceil(dt_s / SUBSTEP_S - 1e-9))
+        self._memory = law.advance(params, memory, xt_i, q, out, dt_s, substeps=substeps,
+                                   input_applied=(cmd - u0)[None])
+        K, dh, _ = law.internals(memory)
+        return Tick(q[0], out.S[0], float(out.rho[0]), K[0], dh[0], out.ideal[0], out.applied[0], bool(out.event[0]),
                     float(out.e_norm[0]), cmd, saturated)

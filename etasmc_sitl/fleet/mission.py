@@ -19,11 +19,11 @@ import numpy as np
 from etasmc_sitl.config import build, dump_toml, read_toml, to_plain
 from etasmc_sitl.validate import array, choice, in_range, positive
 from etasmc_sitl.errors import ConfigError
+from etasmc_sitl.laws import registry
 from etasmc_sitl.laws.baselines import Alg27Params, Alg37Params
 from etasmc_sitl.laws.proposed import ProposedParams
 from etasmc_sitl.numerics.scenario import GraphSpec
 
-ALGORITHMS = ("proposed", "alg37", "alg27")
 FRAME_MODES = ("home_offsets", "shared_local")
 
 
@@ -243,7 +243,7 @@ class Mission:
         if self.sim.spawn and len(self.sim.spawn) != n:
             raise ConfigError(f"sim.spawn has {len(self.sim.spawn)} rows, the graph has {n} followers")
         for a in self.algorithms:
-            choice("algorithms", a, ALGORITHMS)
+            choice("algorithms", a, registry.ALGORITHMS)
         if self.frame.reference_follower > n:
             raise ConfigError(f"frame.reference_follower = {self.frame.reference_follower}: the graph has {n} followers")
         if self.fan_zone:
@@ -256,7 +256,8 @@ class Mission:
         return self.graph.graph.n_followers
 
     def params(self, algorithm: str):
-        return {"proposed": self.proposed, "alg37": self.alg37, "alg27": self.alg27}[algorithm]
+        """The parameters of `algorithm` (its section of the file)."""
+        return getattr(self, registry.check(algorithm))
 
     def resolve(self, relative: str) -> Path | None:
         if not relative:

@@ -48,6 +48,7 @@ from etasmc_sitl.fleet.law import FollowerLaw
 from etasmc_sitl.fleet.leader import VirtualLeader
 from etasmc_sitl.fleet.links import link_budgets
 from etasmc_sitl.fleet.mission import Mission
+from etasmc_sitl.laws import registry
 from etasmc_sitl.frames import ned_to_paper, paper_to_ned
 from etasmc_sitl.runlog.flight import FlightRecorder
 
@@ -536,8 +537,8 @@ class Flight:
         outcome = FlightOutcome(self.algorithm, False, "not started",
                                 sysids={i + 1: v.sysid for i, v in enumerate(self.links)})
         t_wall = time.monotonic()
-        laws = [FollowerLaw(self.algorithm, self.m.params(self.algorithm), self.m.graph.graph, i)
-                for i in range(len(self.links))]
+        law = registry.law(self.algorithm)
+        laws = [FollowerLaw(law, self.m.params(self.algorithm), self.m.graph.graph, i) for i in range(len(self.links))]
         stopper = self.stopper
         try:
             async with asyncio.TaskGroup() as tg:

@@ -1,4 +1,5 @@
-"""The paper's two baselines, as pure steps with the same shape as `proposed.step`.
+"""The paper's two baselines, as pure functions with the same shape as the proposed law's: init, decide
+(the output at t), advance (the memory at t + dt_s), threshold; `registry.LAWS` wraps them.
 
 Algorithm 37 (Nair et al.), event-triggered SMC consensus:
     ut = q^eta - K1 sw(S) - K2 S,  S = xt - integral q^eta (same surface (8)),
@@ -68,6 +69,11 @@ class Alg37Params:
     def eta_value(self) -> float:
         return float(self._eta)
 
+    def kernel_values(self, n: int = 3) -> dict[str, float]:
+        """Every number the law uses, by name, as plain floats (the compiled engine's parameter vector)."""
+        return {"eta": self.eta_value, "K1": self.K1, "K2": self.K2, "rho_b": self.rho_b,
+                "tanh": 1.0 if self.switching == "tanh" else 0.0, "beta": self.beta}
+
 
 @dataclass(frozen=True)
 class Alg27Params:
@@ -96,6 +102,11 @@ class Alg27Params:
         """(eps / n^((1-beta)/2))^(1/beta)."""
         return (self.eps / n ** ((1 - self.beta) / 2)) ** (1 / self.beta)
 
+    def kernel_values(self, n: int = 3) -> dict[str, float]:
+        """Every number the law uses, by name, as plain floats (the compiled engine's parameter vector)."""
+        return {"alpha": self.alpha_value, "gamma": self.gamma, "threshold_factor": self.threshold_factor(n),
+                "beta": self.beta}
+
 
 class SmcMemory(NamedTuple):
     integral: np.ndarray
@@ -108,36 +119,56 @@ class HoldMemory(NamedTuple):
     started: np.ndarray
 
 
-def alg37_init(xt0: np.ndarray) -> SmcMemory:
+def alg37_init(params: Alg37Params, xt0: np.ndarray) -> SmcMemory:
+    del params
     xt0 = np.asarray(xt0, dtype=float)
     return SmcMemory(np.zeros_like(xt0), np.zeros_like(xt0), np.zeros(xt0.shape[:-1], dtype=bool))
 
 
-def alg37_step(params: Alg37Params, memory: SmcMemory, xt: np.ndarray, q: np.ndarray,
-               dt_s: float) -> tuple[StepOut, SmcMemory]:
+def alg37_decide(params: Alg37Params, memory: SmcMemory, xt: np.ndarray, q: np.ndarray) -> StepOut:
     q_eta = fracpow(q, params.eta_value)
     S = xt - memory.integral
     ideal = q_eta - params.K1 * switch(S, params.switching, params.beta) - params.K2 * S
     applied, event, e_norm = zoh_trigger(memory.held, ideal, params.rho_b, memory.started)
     rho = np.full(xt.shape[:-1], params.K1)
-    new = SmcMemory(memory.integral + q_eta * dt_s, applied, np.ones_like(memory.started))
-    return StepOut(ideal, applied, event, e_norm, S, rho), new
+    return StepOut(ideal, applied, event, e_norm, S, rho, applied)
 
 
-def alg27_init(xt0: np.ndarray) -> HoldMemory:
+def alg37_advance(params: Alg37Params, memory: SmcMemory, xt: np.ndarray, q: np.ndarray, out: StepOut,
+                  dt_s: float, *, substeps: int = 1, input_applied: np.ndarray | None = None) -> SmcMemory:
+    """The surface's integral advances; no observer, so what the plant received does not matter."""
+    del xt, substeps, input_applied
+    return SmcMemory(memory.integral + fracpow(q, params.eta_value) * dt_s, out.held,
+                     np.ones_like(memory.started))
+
+
+def alg37_threshold(params: Alg37Params, q: np.ndarray) -> np.ndarray:
+    return np.full(q.shape[:-1], float(params.rho_b))
+
+
+def alg27_init(params: Alg27Params, xt0: np.ndarray) -> HoldMemory:
+    del params
     xt0 = np.asarray(xt0, dtype=float)
     return HoldMemory(np.zeros_like(xt0), np.zeros(xt0.shape[:-1], dtype=bool))
 
 
-def alg27_step(params: Alg27Params, memory: HoldMemory, xt: np.ndarray, q: np.ndarray,
-               dt_s: float) -> tuple[StepOut, HoldMemory]:
-    del dt_s  # memoryless between events
-    q_alpha = fracpow(q, params.alpha_value)
+def alg27_threshold(params: Alg27Params, q: np.ndarray) -> np.ndarray:
+    """(eps / n^((1-beta)/2))^(1/beta) |q|^(alpha/beta)."""
     n = q.shape[-1]
-    threshold = params.threshold_factor(n) * np.linalg.norm(q, axis=-1) ** (params.alpha_value / params.beta)
-    held_q, event, e_norm = zoh_trigger(memory.held, q_alpha, threshold, memory.started, inclusive=True)
-    ideal = params.gamma * q_alpha
-    applied = params.gamma * held_q
+    return params.threshold_factor(n) * np.linalg.norm(q, axis=-1) ** (params.alpha_value / params.beta)
+
+
+def alg27_decide(params: Alg27Params, memory: HoldMemory, xt: np.ndarray, q: np.ndarray) -> StepOut:
+    q_alpha = fracpow(q, params.alpha_value)
+    held_q, event, e_norm = zoh_trigger(memory.held, q_alpha, alg27_threshold(params, q), memory.started,
+                                        inclusive=True)
     zeros = np.zeros(xt.shape[:-1])
-    out = StepOut(ideal, applied, event, e_norm, np.full_like(xt, np.nan), zeros)
-    return out, HoldMemory(held_q, np.ones_like(memory.started))
+    return StepOut(params.gamma * q_alpha, params.gamma * held_q, event, e_norm, np.full_like(xt, np.nan), zeros,
+                   held_q)
+
+
+def alg27_advance(params: Alg27Params, memory: HoldMemory, xt: np.ndarray, q: np.ndarray, out: StepOut,
+                  dt_s: float, *, substeps: int = 1, input_applied: np.ndarray | None = None) -> HoldMemory:
+    """Memoryless between events: only the held q^alpha."""
+    del params, xt, q, dt_s, substeps, input_applied
+    return HoldMemory(out.held, np.ones_like(memory.started))

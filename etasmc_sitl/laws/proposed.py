@@ -15,8 +15,9 @@ Symbols (paper equation numbers; ALGORITHM.md items 1-7):
 - ideal control (13): ut = q^eta - rho sw(S) - Lambda S - dh, sw = sign or tanh(beta S) (item 7)
 - event trigger (14)-(16): applied = ideal sampled at the last event and held; event when |held - ideal| > tau.
 
-`step` is pure: arrays and memory in, (output, new memory) out; memory advances by one explicit Euler
-step of length dt_s, the integration the fixed-step study uses (1 ms in the paper).
+`decide` and `advance` are pure: arrays and memory in, the output at t or the memory at t + dt_s out
+(one explicit Euler step of length dt_s, the integration the fixed-step study uses, 1 ms in the paper);
+`registry.LAWS["proposed"]` wraps them, with the baselines', behind one interface.
 """
 
 from __future__ import annotations
@@ -79,6 +80,16 @@ class ProposedParams:
     def lambda_diag(self) -> np.ndarray:
         return self._lambda
 
+    def kernel_values(self, n: int = 3) -> dict[str, float]:
+        """Every number the law uses, by name, as plain floats (the compiled engine's parameter vector)."""
+        lam = np.broadcast_to(self.lambda_diag, (3,))
+        return {"tau": self.tau, "lambda_x": lam[0], "lambda_y": lam[1], "lambda_z": lam[2], "eta": self.eta_value,
+                "alpha_0": self.alpha[0], "alpha_1": self.alpha[1], "alpha_2": self.alpha[2],
+                "K0_init": self.K_init[0], "K1_init": self.K_init[1], "K2_init": self.K_init[2],
+                "c1": self.c1, "c2": self.c2, "c3": self.c3, "c4": self.c4, "alpha_g": self.alpha_g,
+                "G_init": self.G_init, "tanh": 1.0 if self.switching == "tanh" else 0.0, "beta": self.beta,
+                "observer_eps": self.observer_eps}
+
 
 def check_observer_gains(c1: float, c2: float, c3: float, c4: float) -> None:
     """Condition (6): 9 c1^2 c2^2 + 8 c2^2 c3 < 4 c3 c4, else ConfigError with both sides."""
@@ -106,8 +117,10 @@ class StepOut(NamedTuple):
     applied: np.ndarray   # (..., N, n)
     event: np.ndarray     # (..., N) bool
     e_norm: np.ndarray    # (..., N) |held - ideal| compared with the threshold
-    S: np.ndarray         # (..., N, n)
+    S: np.ndarray         # (..., N, n) (NaN for a law without a sliding surface)
     rho: np.ndarray       # (..., N)
+    held: np.ndarray      # (..., N, n) what the trigger holds until the next event (the applied control,
+                          # except for Alg 27, which holds q^alpha and applies gamma times it)
 
 
 def init_memory(params: ProposedParams, xt0: np.ndarray) -> ProposedMemory:
@@ -152,13 +165,21 @@ def decide(params: ProposedParams, memory: ProposedMemory, xt: np.ndarray, q: np
     rho = K[..., 0] + K[..., 1] * xn + K[..., 2] * xn**2 + params.tau
     ideal = q_eta - rho[..., None] * switch(S, params.switching, params.beta) - params.lambda_diag * S - memory.dh
     applied, event, e_norm = zoh_trigger(memory.held, ideal, params.tau, memory.started)
-    return StepOut(ideal, applied, event, e_norm, S, rho)
+    return StepOut(ideal, applied, event, e_norm, S, rho, applied)
+
+
+def threshold(params: ProposedParams, q: np.ndarray) -> np.ndarray:
+    """The trigger's threshold per follower: tau (16)."""
+    return np.full(q.shape[:-1], float(params.tau))
 
 
 def advance(params: ProposedParams, memory: ProposedMemory, xt: np.ndarray, q: np.ndarray, out: StepOut,
             dt_s: float, *, substeps: int = 1, input_applied: np.ndarray | None = None) -> ProposedMemory:
     """Memory at t + dt_s: the ODEs (11), (4)-(5) and the integral of (8) by explicit Euler in `substeps`
     equal steps, with xt, q and the applied control held over the sample (they are sampled signals).
+    The numerical study samples at 1 ms with one Euler step; the fleet's law ticks at 20-50 Hz and
+    sub-steps the memory at a few ms, because the observer's gains grow with G and explicit Euler at
+    50 ms would not follow (4)-(5).
 
     `input_applied` is the relative control the plant actually received when it differs from the law's
     held output (a vehicle whose commands are saturated): the observer's model (4) must be driven by
@@ -177,17 +198,10 @@ def advance(params: ProposedParams, memory: ProposedMemory, xt: np.ndarray, q: n
         dK = Sn[..., None] * xpow - alpha * K
         dxh, ddh, dG = observer_derivatives(params, xh, dh, G, xt, ut)
         K, xh, dh, G = K + dK * h, xh + dxh * h, dh + ddh * h, G + dG * h
-    return ProposedMemory(integral=memory.integral + q_eta * dt_s, K=K, xh=xh, dh=dh, G=G, held=out.applied,
+    return ProposedMemory(integral=memory.integral + q_eta * dt_s, K=K, xh=xh, dh=dh, G=G, held=out.held,
                           started=np.ones_like(memory.started))
 
 
-def step(params: ProposedParams, memory: ProposedMemory, xt: np.ndarray, q: np.ndarray,
-         dt_s: float, substeps: int = 1) -> tuple[StepOut, ProposedMemory]:
-    """One sample of the proposed law for every follower: (output at t, memory at t + dt_s).
-
-    The numerical study samples at 1 ms with one Euler step; the fleet's law ticks at 20-50 Hz and
-    sub-steps the memory at a few ms, because the observer's gains grow with G and explicit Euler at
-    50 ms would not follow (4)-(5).
-    """
-    out = decide(params, memory, xt, q)
-    return out, advance(params, memory, xt, q, out, dt_s, substeps=substeps)
+def internals(memory: ProposedMemory) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(K (..., N, 3), dh (..., N, n), G (..., N)) for the records."""
+    return memory.K, memory.dh, memory.G

@@ -17,8 +17,9 @@ import pandas as pd
 
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.numerics import kernels
-from etasmc_sitl.numerics.engine import ALGORITHMS, initial_relative_state
+from etasmc_sitl.laws import registry
 from etasmc_sitl.numerics.scenario import Scenario
+from etasmc_sitl.runlog.stats import TRANSIENT_S
 
 STATS_COLUMNS = ("events", "min_inter_event_s", "max_inter_event_s", "min_inter_event_after_transient_s",
                  "sum_consensus_error_m", "max_consensus_error_m")
@@ -49,8 +50,7 @@ class Batch:
 
 def pack_batch(scenarios: Sequence[Scenario], algorithm: str) -> Batch:
     """Pack B scenarios for one algorithm. They must share N, dt_s and the number of samples."""
-    if algorithm not in ALGORITHMS:
-        raise ConfigError(f"algorithm {algorithm!r}: accepted are {', '.join(ALGORITHMS)}")
+    registry.check(algorithm)
     scenarios = list(scenarios)
     if not scenarios:
         raise ConfigError("pack_batch: no scenarios given; at least one is needed")
@@ -61,7 +61,7 @@ def pack_batch(scenarios: Sequence[Scenario], algorithm: str) -> Batch:
             raise ConfigError(
                 f"pack_batch: scenario {k} ({s.name!r}) has N = {s.n_followers}, {s.time.n_samples} samples, "
                 f"dt_s = {s.time.dt_s}; a batch needs those of scenario 0: N = {N}, {T} samples, dt_s = {dt}")
-    csr = [kernels.csr_coupling(s.graph.graph.coupling(kernels.mu_of(s, algorithm))) for s in scenarios]
+    csr = [kernels.csr_coupling(s.graph.graph.coupling(s.params(algorithm).mu)) for s in scenarios]
     nnz = max(1, max(c[1].size for c in csr))
     B = len(scenarios)
     indptr = np.stack([c[0] for c in csr]).astype(np.int64)
@@ -74,18 +74,18 @@ def pack_batch(scenarios: Sequence[Scenario], algorithm: str) -> Batch:
         algorithm=algorithm,
         params=np.stack([kernels.pack_params(s, algorithm) for s in scenarios]),
         indptr=indptr, indices=indices, weights=weights,
-        xt0=np.stack([initial_relative_state(s) for s in scenarios]).astype(float),
+        xt0=np.stack([s.initial_relative_state() for s in scenarios]).astype(float),
         dist=np.stack([kernels.dist_params(s) for s in scenarios]),
         n_samples=T, dt_s=dt)
 
 
-def run_packed(batch: Batch, transient_s: float = 2.0) -> np.ndarray:
+def run_packed(batch: Batch, transient_s: float = TRANSIENT_S) -> np.ndarray:
     """The kernel's raw statistics (B, N, kernels.N_STATS)."""
     return kernels.run_batch_stats(batch.algorithm, batch.params, batch.indptr, batch.indices, batch.weights,
                                    batch.xt0, batch.dist, batch.n_samples, batch.dt_s, transient_s)
 
 
-def run_batch(scenarios: Sequence[Scenario], algorithm: str, transient_s: float = 2.0) -> pd.DataFrame:
+def run_batch(scenarios: Sequence[Scenario], algorithm: str, transient_s: float = TRANSIENT_S) -> pd.DataFrame:
     """Per (scenario, follower) statistics: one row each, `scenario` the index in `scenarios` (0-based),
     `follower` 1..N, the columns of `STATS_COLUMNS` and `mean_consensus_error_m` (time mean of |xt_i| over
     all samples, the paper's measure). Inter-event gaps are NaN for a follower with fewer than two events."""

@@ -7,7 +7,8 @@ import logging
 import math
 from pathlib import Path
 
-from etasmc_sitl.numerics.engine import ALGORITHMS, ENGINES
+from etasmc_sitl.laws.registry import ALGORITHMS
+from etasmc_sitl.numerics.engine import ENGINES
 
 log = logging.getLogger(__name__)
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "missions" / "numerical_study.toml"

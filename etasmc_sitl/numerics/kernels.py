@@ -16,30 +16,42 @@ import math
 import numba
 import numpy as np
 
+from etasmc_sitl.errors import ConfigError
+from etasmc_sitl.laws import registry
 from etasmc_sitl.numerics.scenario import Scenario
+from etasmc_sitl.runlog.records import RunRecord
+from etasmc_sitl.runlog.stats import TRANSIENT_S
 
-PROPOSED, ALG37, ALG27 = 0, 1, 2
-CODES = {"proposed": PROPOSED, "alg37": ALG37, "alg27": ALG27}
+CODES = {name: code for code, name in enumerate(registry.ALGORITHMS)}
+PROPOSED, ALG37, ALG27 = CODES["proposed"], CODES["alg37"], CODES["alg27"]
 N_PARAMS = 24
 N_STATS = 8  # events, min_gap, max_gap, min_gap_after_transient, sum|xt|, max|xt|, max sdot at events, unused
 _NJIT = dict(cache=True, fastmath=False, nogil=True)
 
+# The parameter vector P each law's kernel reads: the names of its entries, in order, as each parameter
+# dataclass's `kernel_values()` gives them (`pack_params` checks the two agree), and one named index per
+# entry for the kernel. A change of layout is a change of this file, which also refreshes numba's cache.
+LAYOUTS = {
+    "proposed": ("tau", "lambda_x", "lambda_y", "lambda_z", "eta", "alpha_0", "alpha_1", "alpha_2", "K0_init",
+                 "K1_init", "K2_init", "c1", "c2", "c3", "c4", "alpha_g", "G_init", "tanh", "beta", "observer_eps"),
+    "alg37": ("eta", "K1", "K2", "rho_b", "tanh", "beta"),
+    "alg27": ("alpha", "gamma", "threshold_factor", "beta"),
+}
+(PR_TAU, PR_LAMBDA_X, PR_LAMBDA_Y, PR_LAMBDA_Z, PR_ETA, PR_ALPHA_0, PR_ALPHA_1, PR_ALPHA_2, PR_K0_INIT, PR_K1_INIT,
+ PR_K2_INIT, PR_C1, PR_C2, PR_C3, PR_C4, PR_ALPHA_G, PR_G_INIT, PR_TANH, PR_BETA, PR_OBSERVER_EPS) = range(20)
+A37_ETA, A37_K1, A37_K2, A37_RHO_B, A37_TANH, A37_BETA = range(6)
+A27_ALPHA, A27_GAMMA, A27_THRESHOLD_FACTOR, A27_BETA = range(4)
+
 
 def pack_params(scenario: Scenario, algorithm: str) -> np.ndarray:
-    """The algorithm's parameters as the flat float vector the kernel reads."""
+    """The algorithm's parameters as the flat float vector the kernel reads, entry by entry by name."""
+    values = scenario.params(algorithm).kernel_values(n=3)
+    layout = LAYOUTS[algorithm]
+    if tuple(values) != layout:
+        raise ConfigError(f"{algorithm}: the parameters' kernel_values() give {tuple(values)}, the kernel reads "
+                          f"{layout}")
     p = np.zeros(N_PARAMS)
-    if algorithm == "proposed":
-        a = scenario.proposed
-        lam = np.broadcast_to(a.lambda_diag, (3,))
-        p[:19] = [a.tau, lam[0], lam[1], lam[2], a.eta_value, *a.alpha, *a.K_init, a.c1, a.c2, a.c3, a.c4,
-                  a.alpha_g, a.G_init, 1.0 if a.switching == "tanh" else 0.0, a.beta]
-        p[19] = a.observer_eps
-    elif algorithm == "alg37":
-        a = scenario.alg37
-        p[:6] = [a.eta_value, a.K1, a.K2, a.rho_b, 1.0 if a.switching == "tanh" else 0.0, a.beta]
-    else:
-        a = scenario.alg27
-        p[:4] = [a.alpha_value, a.gamma, a.threshold_factor(3), a.beta]
+    p[:len(layout)] = [values[name] for name in layout]
     return p
 
 
@@ -48,10 +60,6 @@ def csr_coupling(H: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     indptr = np.zeros(H.shape[0] + 1, dtype=np.int64)
     np.add.at(indptr, rows + 1, 1)
     return np.cumsum(indptr), cols.astype(np.int64), H[rows, cols].astype(float)
-
-
-def mu_of(scenario: Scenario, algorithm: str) -> float:
-    return {"proposed": scenario.proposed.mu, "alg37": scenario.alg37.mu, "alg27": scenario.alg27.mu}[algorithm]
 
 
 def dist_params(scenario: Scenario) -> np.ndarray:
@@ -101,8 +109,8 @@ def _scenario_loop(alg, P, indptr, indices, weights, xt0, dist, T, dt, transient
     E = np.zeros(3)
     if alg == PROPOSED:
         for i in range(N):
-            K[i, 0], K[i, 1], K[i, 2] = P[8], P[9], P[10]
-            G[i] = P[16]
+            K[i, 0], K[i, 1], K[i, 2] = P[PR_K0_INIT], P[PR_K1_INIT], P[PR_K2_INIT]
+            G[i] = P[PR_G_INIT]
     for i in range(N):
         stats[i, 0] = 0.0
         stats[i, 1] = np.inf
@@ -127,26 +135,27 @@ def _scenario_loop(alg, P, indptr, indices, weights, xt0, dist, T, dt, transient
             rho = 0.0
             thr = 0.0
             if alg == PROPOSED:
-                tau, eta = P[0], P[4]
-                tanh_mode, beta = P[17] > 0.5, P[18]
+                tau, eta = P[PR_TAU], P[PR_ETA]
+                tanh_mode, beta = P[PR_TANH] > 0.5, P[PR_BETA]
                 rho = K[i, 0] + K[i, 1] * xn + K[i, 2] * xn * xn + tau
                 for c in range(3):
                     qe[c] = _fracpow(q[i, c], eta)
                     S[c] = xt[i, c] - integ[i, c]
-                    ideal[c] = qe[c] - rho * _sw(S[c], tanh_mode, beta) - P[1 + c] * S[c] - dh[i, c]
+                    ideal[c] = qe[c] - rho * _sw(S[c], tanh_mode, beta) - P[PR_LAMBDA_X + c] * S[c] - dh[i, c]
                 thr = tau
             elif alg == ALG37:
-                eta, K1, K2, tanh_mode, beta = P[0], P[1], P[2], P[4] > 0.5, P[5]
+                eta, K1, K2 = P[A37_ETA], P[A37_K1], P[A37_K2]
+                tanh_mode, beta = P[A37_TANH] > 0.5, P[A37_BETA]
                 rho = K1
                 for c in range(3):
                     qe[c] = _fracpow(q[i, c], eta)
                     S[c] = xt[i, c] - integ[i, c]
                     ideal[c] = qe[c] - K1 * _sw(S[c], tanh_mode, beta) - K2 * S[c]
-                thr = P[3]
+                thr = P[A37_RHO_B]
             else:
-                alpha = P[0]
+                alpha = P[A27_ALPHA]
                 qn = math.sqrt(q[i, 0] ** 2 + q[i, 1] ** 2 + q[i, 2] ** 2)
-                thr = P[2] * qn ** (alpha / P[3])
+                thr = P[A27_THRESHOLD_FACTOR] * qn ** (alpha / P[A27_BETA])
                 for c in range(3):
                     ideal[c] = _fracpow(q[i, c], alpha)  # trigger on q^alpha; control = gamma * held
             e2 = 0.0
@@ -161,7 +170,7 @@ def _scenario_loop(alg, P, indptr, indices, weights, xt0, dist, T, dt, transient
                 for c in range(3):
                     rec[k, i, c, 0] = xt[i, c]
                     rec[k, i, c, 4] = q[i, c]
-                    rec[k, i, c, 5] = ideal[c] * (P[1] if alg == ALG27 else 1.0)
+                    rec[k, i, c, 5] = ideal[c] * (P[A27_GAMMA] if alg == ALG27 else 1.0)
                     if alg != ALG27:
                         rec[k, i, c, 1] = S[c]
                     if alg == PROPOSED:
@@ -193,15 +202,15 @@ def _scenario_loop(alg, P, indptr, indices, weights, xt0, dist, T, dt, transient
             if alg == PROPOSED:
                 Sn = math.sqrt(S[0] ** 2 + S[1] ** 2 + S[2] ** 2)
                 K0, K1, K2 = K[i, 0], K[i, 1], K[i, 2]
-                K[i, 0] = K0 + (Sn - P[5] * K0) * dt
-                K[i, 1] = K1 + (Sn * xn - P[6] * K1) * dt
-                K[i, 2] = K2 + (Sn * xn * xn - P[7] * K2) * dt
+                K[i, 0] = K0 + (Sn - P[PR_ALPHA_0] * K0) * dt
+                K[i, 1] = K1 + (Sn * xn - P[PR_ALPHA_1] * K1) * dt
+                K[i, 2] = K2 + (Sn * xn * xn - P[PR_ALPHA_2] * K2) * dt
                 Gi = G[i]
-                k1, k2, k3, k4 = P[11] * math.sqrt(Gi), P[12] * Gi, P[13] * Gi, P[14] * Gi * Gi
+                k1, k2, k3, k4 = P[PR_C1] * math.sqrt(Gi), P[PR_C2] * Gi, P[PR_C3] * Gi, P[PR_C4] * Gi * Gi
                 for c in range(3):
                     E[c] = xh[i, c] - xt[i, c]
                 En = math.sqrt(E[0] ** 2 + E[1] ** 2 + E[2] ** 2)
-                eps = P[19]
+                eps = P[PR_OBSERVER_EPS]
                 sq = math.sqrt(En + eps)
                 for c in range(3):
                     dxh = -k1 * E[c] / sq - k2 * E[c] + dh[i, c] + held[i, c]
@@ -209,14 +218,14 @@ def _scenario_loop(alg, P, indptr, indices, weights, xt0, dist, T, dt, transient
                     xh[i, c] += dxh * dt
                     dh[i, c] += ddh * dt
                     integ[i, c] += qe[c] * dt
-                G[i] = Gi + (En - P[15] * Gi) * dt
+                G[i] = Gi + (En - P[PR_ALPHA_G] * Gi) * dt
             elif alg == ALG37:
                 for c in range(3):
                     integ[i, c] += qe[c] * dt
             if record:
                 for c in range(3):
-                    rec[k, i, c, 6] = held[i, c] * (P[1] if alg == ALG27 else 1.0)
-        gain = P[1] if alg == ALG27 else 1.0
+                    rec[k, i, c, 6] = held[i, c] * (P[A27_GAMMA] if alg == ALG27 else 1.0)
+        gain = P[A27_GAMMA] if alg == ALG27 else 1.0
         for i in range(N):
             xt[i, 0] += (gain * held[i, 0] + d0) * dt
             xt[i, 1] += (gain * held[i, 1] + d1) * dt
@@ -236,7 +245,7 @@ def _batch(alg, P, indptr, indices, weights, xt0, dist, T, dt, transient_samples
 
 def run_batch_stats(algorithm: str, params: np.ndarray, indptr: np.ndarray, indices: np.ndarray,
                     weights: np.ndarray, xt0: np.ndarray, dist: np.ndarray, n_samples: int, dt_s: float,
-                    transient_s: float = 2.0) -> np.ndarray:
+                    transient_s: float = TRANSIENT_S) -> np.ndarray:
     """Statistics (B, N, N_STATS) for a batch of B scenarios of one algorithm.
 
     params (B, N_PARAMS); indptr (B, N+1), indices/weights (B, nnz_max) (pad with zeros); xt0 (B, N, 3);
@@ -252,25 +261,24 @@ def run_batch_stats(algorithm: str, params: np.ndarray, indptr: np.ndarray, indi
     return stats
 
 
-def simulate_recorded(scenario: Scenario, algorithm: str):
-    """Every sample of one algorithm on one scenario, as an `engine.RunRecord`."""
-    from etasmc_sitl.numerics.engine import RunRecord, initial_relative_state
-
+def simulate_recorded(scenario: Scenario, algorithm: str) -> RunRecord:
+    """Every sample of one algorithm on one scenario."""
     T, dt = scenario.time.n_samples, scenario.time.dt_s
     N = scenario.n_followers
-    H = scenario.graph.graph.coupling(mu_of(scenario, algorithm))
+    law = registry.law(algorithm)
+    H = scenario.graph.graph.coupling(scenario.params(algorithm).mu)
     indptr, indices, weights = csr_coupling(H)
     rec = np.empty((T, N, 3, 10))
     if algorithm != "proposed":
         rec[..., 2:4] = np.nan  # no K, no dh
-    if algorithm == "alg27":
+    if not law.has_surface:
         rec[..., 1] = np.nan    # no sliding surface
     flags = np.zeros((T, N), dtype=np.bool_)
     scal = np.zeros((T, N, 4))
     stats = np.zeros((N, N_STATS))
     P = pack_params(scenario, algorithm)
-    _scenario_loop(CODES[algorithm], P, indptr, indices, weights, initial_relative_state(scenario),
-                   dist_params(scenario), T, dt, int(round(2.0 / dt)), stats, rec, flags, scal)
+    _scenario_loop(CODES[algorithm], P, indptr, indices, weights, scenario.initial_relative_state(),
+                   dist_params(scenario), T, dt, int(round(TRANSIENT_S / dt)), stats, rec, flags, scal)
     t = np.arange(T) * dt
     x0, u0 = scenario.leader.position_velocity(t)
     G = scal[..., 1] if algorithm == "proposed" else np.full((T, N), np.nan)

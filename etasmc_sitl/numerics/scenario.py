@@ -18,6 +18,7 @@ from etasmc_sitl.config import build, read_toml, to_toml
 from etasmc_sitl.validate import array, choice, positive
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.laws.baselines import Alg27Params, Alg37Params
+from etasmc_sitl.laws import registry
 from etasmc_sitl.laws.graph import Graph
 from etasmc_sitl.laws.proposed import ProposedParams
 
@@ -158,6 +159,15 @@ class Scenario:
     @property
     def n_followers(self) -> int:
         return self.graph.graph.n_followers
+
+    def initial_relative_state(self) -> np.ndarray:
+        """xt(0) = x(0) - x0(0) + delta, (N, 3)."""
+        x0, _ = self.leader.position_velocity(np.array(0.0))
+        return np.asarray(self.followers.initial_position, float) - x0 + np.asarray(self.followers.delta, float)
+
+    def params(self, algorithm: str):
+        """The parameters of `algorithm` (its section of the file)."""
+        return getattr(self, registry.check(algorithm))
 
     def to_toml(self) -> str:
         return to_toml(self, header=f"scenario {self.name!r} as resolved by etasmc-sitl")

@@ -17,9 +17,11 @@ from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.laws.bounds import theorem1_omega, theorem2_gamma
 from etasmc_sitl.laws.power import fracpow
 from etasmc_sitl.laws.proposed import switch
-from etasmc_sitl.numerics.engine import ALGORITHMS, RunRecord, simulate
+from etasmc_sitl.laws.registry import ALGORITHMS
+from etasmc_sitl.numerics.engine import simulate
 from etasmc_sitl.numerics.scenario import Scenario
-from etasmc_sitl.runlog.stats import TABLE1_COLUMNS, follower_stats
+from etasmc_sitl.runlog.records import RunRecord
+from etasmc_sitl.runlog.stats import TABLE1_COLUMNS, TRANSIENT_S, follower_stats
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -35,7 +37,6 @@ PAPER_TABLE1 = {
     "alg37": ([336, 351, 324, 325, 331], [0.401, 0.352, 0.393, 0.409, 0.407],
               [0.025, 0.015, 0.020, 0.014, 0.081], [0.1185, 0.0854, 0.1065, 0.0931, 0.1286]),
 }
-TRANSIENT_S = 2.0
 
 
 def paper_table1() -> pd.DataFrame:

@@ -1,25 +1,56 @@
-"""Run records on disk: the numerical study's `timeseries.parquet` and helpers to write and read them.
+"""The numerical study's run record: `RunRecord` in memory (every sample of one algorithm on one
+scenario, as the engines produce it) and `timeseries.parquet` on disk, with its writer and reader.
 
-Long format, one row per (algorithm, sample, follower). Signals are float32 (7 significant digits,
-plenty for metres and m/s, half the disk); time is float64.
+Long format on disk, one row per (algorithm, sample, follower). Signals are float32 (7 significant
+digits, plenty for metres and m/s, half the disk); time is float64.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
-
 from typing import TYPE_CHECKING
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from etasmc_sitl.numerics.engine import RunRecord
-
 if TYPE_CHECKING:
     import pandas as pd
 
 XYZ = ("x", "y", "z")
+
+
+@dataclass
+class RunRecord:
+    """Every sample of one algorithm on one scenario. Shapes: T samples, N followers, n = 3."""
+
+    algorithm: str
+    dt_s: float
+    t_s: np.ndarray            # (T,)
+    leader_pos: np.ndarray     # (T, 3)
+    leader_vel: np.ndarray     # (T, 3)
+    disturbance: np.ndarray    # (T, 3) d(t), the same for every follower
+    xt: np.ndarray             # (T, N, 3)
+    S: np.ndarray              # (T, N, 3) (NaN for alg27)
+    rho: np.ndarray            # (T, N) switching gain (K1 for alg37, 0 for alg27)
+    K: np.ndarray              # (T, N, 3) adaptive gains (NaN for baselines)
+    dh: np.ndarray             # (T, N, 3) disturbance estimate (NaN for baselines)
+    G: np.ndarray              # (T, N) observer gain (NaN for baselines)
+    q: np.ndarray              # (T, N, 3) consensus term
+    ideal: np.ndarray          # (T, N, 3)
+    applied: np.ndarray        # (T, N, 3)
+    event: np.ndarray          # (T, N) bool
+    e_norm: np.ndarray         # (T, N) |held - ideal| before the event decision
+    threshold: np.ndarray      # (T, N) trigger threshold
+
+    @property
+    def n_followers(self) -> int:
+        return self.xt.shape[1]
+
+    def position(self, delta: np.ndarray) -> np.ndarray:
+        """x_i = xt_i + x0 - delta_i."""
+        return self.xt + self.leader_pos[:, None, :] - np.asarray(delta)[None]
 
 
 def _vec(prefix: str, a: np.ndarray) -> dict[str, np.ndarray]:

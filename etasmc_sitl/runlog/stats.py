@@ -7,14 +7,12 @@ import numpy as np
 
 TABLE1_COLUMNS = ["algorithm", "follower", "events", "max_inter_event_s", "min_inter_event_s",
                   "mean_consensus_error_m", "inter_event_bound_s"]
+# the start-up transient of the numerical study (the followers start 0.5-1.2 m off their slots): the
+# smallest inter-event gap "after the transient" counts gaps that end after it, and figures shade it
+TRANSIENT_S = 2.0
 
 
-def event_gaps_s(event: np.ndarray, t_s: np.ndarray) -> np.ndarray:
-    """Gaps between consecutive events of one follower; event (T,) bool, t_s (T,)."""
-    return np.diff(t_s[np.flatnonzero(event)])
-
-
-def follower_stats(event: np.ndarray, err_m: np.ndarray, t_s: np.ndarray, *, transient_s: float = 2.0) -> dict:
+def follower_stats(event: np.ndarray, err_m: np.ndarray, t_s: np.ndarray, *, transient_s: float = TRANSIENT_S) -> dict:
     """Statistics of one follower. err_m is |xt_i(t)| per sample; its plain mean over the samples is the
     paper's "mean consensus error" (the samples are uniform in the numerical study)."""
     idx = np.flatnonzero(event)

@@ -8,7 +8,8 @@ import pytest
 
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.numerics.batch import pack_batch, run_batch
-from etasmc_sitl.numerics.engine import ALGORITHMS, simulate
+from etasmc_sitl.laws.registry import ALGORITHMS
+from etasmc_sitl.numerics.engine import simulate
 from etasmc_sitl.numerics.scenario import GraphSpec, TimeSpec, load_scenario
 from etasmc_sitl.runlog.stats import follower_stats
 

@@ -29,7 +29,7 @@ NOWIND = str(MISSIONS / "paper_experiment_nowind.toml")
     (["--base-port", "80000"], "argument --base-port: expected a UDP port in 1024..65435"),
     (["--speed", "nan"], "argument --speed: expected a finite number > 0"),
     (["--aircraft", "cessna"], "aircraft 'cessna' is not known; accepted: qav250, F450, kinematic"),
-    (["--algorithm", "alg99"], "--algorithm 'alg99': accepted are proposed, alg37, alg27, all"),
+    (["--algorithm", "alg99"], "--algorithm 'alg99': accepted are proposed, alg37, alg27"),
     (["--connect", "udpin://0.0.0.0:14540", "--base-port", "30000"], "--base-port and --aircraft are for SITL"),
 ])
 def test_bad_flags_exit_2_with_the_reason(tmp_path, capsys, args, match):

@@ -11,7 +11,7 @@ import pytest
 from etasmc_sitl.fleet.law import SUBSTEP_S, FollowerLaw
 from etasmc_sitl.fleet.leader import VirtualLeader
 from etasmc_sitl.fleet.mission import load_mission
-from etasmc_sitl.laws import baselines, proposed
+from etasmc_sitl.laws import registry
 
 MISSION = Path(__file__).resolve().parents[2] / "missions" / "paper_experiment.toml"
 
@@ -57,23 +57,17 @@ def test_fleet_law_is_the_numerical_law(algorithm):
     graph = m.graph.graph
     params = m.params(algorithm)
     rng = np.random.default_rng(3)
-    law = FollowerLaw(algorithm, params, graph, index=1)
+    law = registry.law(algorithm)
+    fleet_law = FollowerLaw(law, params, graph, index=1)
     H = graph.coupling(params.mu)
     dt = 0.02
     xt_seq = [rng.normal(0, 0.3, (3, 3)) for _ in range(30)]
-    init = {"proposed": lambda x: proposed.init_memory(params, x), "alg37": baselines.alg37_init,
-            "alg27": baselines.alg27_init}[algorithm]
-    mem = init(xt_seq[0][1:2])
+    mem = law.init(params, xt_seq[0][1:2])
     u0 = np.array([0.3, -0.1, 0.0])
     for xt in xt_seq:
-        tick = law.tick(xt, dt, u0)
+        tick = fleet_law.tick(xt, dt, u0)
         q = -(H[1] @ xt)
-        if algorithm == "proposed":
-            out, mem = proposed.step(params, mem, xt[1:2], q[None], dt, substeps=round(dt / SUBSTEP_S))
-        elif algorithm == "alg37":
-            out, mem = baselines.alg37_step(params, mem, xt[1:2], q[None], dt)
-        else:
-            out, mem = baselines.alg27_step(params, mem, xt[1:2], q[None], dt)
+        out, mem = law.step(params, mem, xt[1:2], q[None], dt, substeps=round(dt / SUBSTEP_S))
         np.testing.assert_allclose(tick.q, q)
         np.testing.assert_allclose(tick.ideal, out.ideal[0])
         np.testing.assert_allclose(tick.applied, out.applied[0])
@@ -87,8 +81,8 @@ def test_saturated_command_drives_the_observer():
     m = load_mission(MISSION)
     params = dataclasses.replace(m.proposed, c1=0.1, c2=0.1, c3=0.3, c4=0.3)
     xt = np.array([[2.0, -2.0, 0.0], [1.5, 0.5, 0.0], [-2.0, 1.0, 0.0]])
-    free = FollowerLaw("proposed", params, m.graph.graph, 0)
-    capped = FollowerLaw("proposed", params, m.graph.graph, 0)
+    free = FollowerLaw(registry.law("proposed"), params, m.graph.graph, 0)
+    capped = FollowerLaw(registry.law("proposed"), params, m.graph.graph, 0)
     for _ in range(20):
         a = free.tick(xt, 0.02, np.zeros(3))
         b = capped.tick(xt, 0.02, np.zeros(3), max_speed_m_s=0.5)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from etasmc_sitl.errors import ConfigError
-from etasmc_sitl.laws import baselines
+from etasmc_sitl.laws import baselines, registry
 from etasmc_sitl.laws.baselines import Alg27Params, Alg37Params, HoldMemory, SmcMemory
 
 DT = 0.01
@@ -49,7 +49,7 @@ def test_alg37_refusals(kwargs, match):
 def test_alg37_step_by_hand():
     p = Alg37Params(disturbance_bound=0.8, k1_factor=1.5, rho_b_fraction=0.5, K2=0.08, switching="sign")
     mem = SmcMemory(integral=np.array([[6.0, 0.0, 0.0]]), held=np.zeros((1, 3)), started=np.array([False]))
-    out, new = baselines.alg37_step(p, mem, XT, Q, DT)
+    out, new = registry.law("alg37").step(p, mem, XT, Q, DT)
     # S = xt - integral = (-3, 0, 4); ut = q^eta - K1 sign(S) - K2 S
     #   x: 1 + 1.2 + 0.24 = 2.44;  y: -1;  z: -1.2 - 0.32 = -1.52
     np.testing.assert_allclose(out.S, [[-3.0, 0.0, 4.0]])
@@ -68,13 +68,13 @@ def test_alg37_trigger_uses_rho_b():
     for dy, fires in ((0.19, False), (0.21, True)):
         held = ideal + np.array([[0.0, dy, 0.0]])
         mem = SmcMemory(np.array([[6.0, 0.0, 0.0]]), held, np.array([True]))
-        out, _ = baselines.alg37_step(p, mem, XT, Q, DT)
+        out, _ = registry.law("alg37").step(p, mem, XT, Q, DT)
         assert bool(out.event[0]) is fires
         np.testing.assert_array_equal(out.applied, out.ideal if fires else held)
 
 
 def test_alg37_init():
-    m = baselines.alg37_init(np.ones((4, 3)))
+    m = baselines.alg37_init(Alg37Params(), np.ones((4, 3)))
     np.testing.assert_array_equal(m.integral, np.zeros((4, 3)))
     np.testing.assert_array_equal(m.held, np.zeros((4, 3)))
     np.testing.assert_array_equal(m.started, [False] * 4)
@@ -93,7 +93,7 @@ def test_alg27_threshold_factor():
 def test_alg27_step_by_hand():
     p = Alg27Params(gamma=2.0, alpha="5/7", eps=0.5, beta=1.0)
     q = np.array([[128.0, -128.0, 0.0]])
-    out, new = baselines.alg27_step(p, baselines.alg27_init(XT), XT, q, DT)
+    out, new = registry.law("alg27").step(p, baselines.alg27_init(p, XT), XT, q, DT)
     # q^(5/7) = (32, -32, 0); ut = gamma q^alpha = (64, -64, 0)
     np.testing.assert_allclose(out.ideal, [[64.0, -64.0, 0.0]], rtol=1e-12)
     np.testing.assert_array_equal(out.event, [True])
@@ -111,7 +111,7 @@ def test_alg27_threshold_by_hand():
     q_alpha = np.array([[32.0, -32.0, 0.0]])
     for dz, fires in ((20.4, False), (20.6, True)):
         held = q_alpha + np.array([[0.0, 0.0, dz]])
-        out, new = baselines.alg27_step(p, HoldMemory(held, np.array([True])), XT, q, DT)
+        out, new = registry.law("alg27").step(p, HoldMemory(held, np.array([True])), XT, q, DT)
         assert bool(out.event[0]) is fires
         np.testing.assert_allclose(out.e_norm, [dz], rtol=1e-12)
         np.testing.assert_allclose(out.applied, 2.0 * (q_alpha if fires else held), rtol=1e-12)
@@ -122,11 +122,11 @@ def test_alg27_trigger_is_inclusive():
     # held = (3, 0, 0): |e| = 1 = threshold -> event (Algorithm 27 fires on >=)
     p = Alg27Params(gamma=1.0, alpha="1/3", eps=0.5, beta=1.0)
     q = np.array([[8.0, 0.0, 0.0]])
-    out, _ = baselines.alg27_step(p, HoldMemory(np.array([[3.0, 0.0, 0.0]]), np.array([True])), XT, q, DT)
+    out, _ = registry.law("alg27").step(p, HoldMemory(np.array([[3.0, 0.0, 0.0]]), np.array([True])), XT, q, DT)
     assert out.e_norm[0] == 1.0
     np.testing.assert_array_equal(out.event, [True])
     # the same held control with |e| = 0.5 < 1 is kept
-    out, _ = baselines.alg27_step(p, HoldMemory(np.array([[2.5, 0.0, 0.0]]), np.array([True])), XT, q, DT)
+    out, _ = registry.law("alg27").step(p, HoldMemory(np.array([[2.5, 0.0, 0.0]]), np.array([True])), XT, q, DT)
     np.testing.assert_array_equal(out.event, [False])
     np.testing.assert_array_equal(out.applied, [[2.5, 0.0, 0.0]])
 

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from etasmc_sitl.laws import baselines, proposed
+from etasmc_sitl.laws import baselines, proposed, registry
 from etasmc_sitl.laws.baselines import Alg27Params, Alg37Params, HoldMemory, SmcMemory
 from etasmc_sitl.laws.graph import Graph, consensus_term, consensus_term_sparse
 from etasmc_sitl.laws.proposed import ProposedMemory, ProposedParams
@@ -89,10 +89,10 @@ def law_inputs(draw):
 
 
 LAWS = {
-    "proposed": (ProposedParams(), proposed.step),
-    "proposed-sign": (ProposedParams(switching="sign"), proposed.step),
-    "alg37": (Alg37Params(), baselines.alg37_step),
-    "alg27": (Alg27Params(), baselines.alg27_step),
+    "proposed": (ProposedParams(), registry.law("proposed").step),
+    "proposed-sign": (ProposedParams(switching="sign"), registry.law("proposed").step),
+    "alg37": (Alg37Params(), registry.law("alg37").step),
+    "alg27": (Alg27Params(), registry.law("alg27").step),
 }
 
 
@@ -154,14 +154,14 @@ def _zero_run(params, init, step, g, steps=20):
 @given(proposed_params, graphs())
 def test_zero_disagreement_zero_disturbance_zero_command_proposed(params, g):
     # S = 0 and dh = 0 from fresh memory: ut = 0^eta - rho sw(0) - Lambda 0 - 0 = 0 with sign or tanh
-    memory = _zero_run(params, lambda xt: proposed.init_memory(params, xt), proposed.step, g)
+    memory = _zero_run(params, lambda xt: proposed.init_memory(params, xt), registry.law("proposed").step, g)
     np.testing.assert_array_equal(memory.dh, 0.0)       # the observer sees E = 0 and stays at rest
 
 
 @PROPERTY
 @given(alg37_params, graphs())
 def test_zero_disagreement_zero_disturbance_zero_command_alg37(params, g):
-    _zero_run(params, baselines.alg37_init, baselines.alg37_step, g)
+    _zero_run(params, lambda xt: baselines.alg37_init(params, xt), registry.law("alg37").step, g)
 
 
 @PROPERTY
@@ -170,9 +170,9 @@ def test_zero_disagreement_zero_command_alg27(params, g):
     # q = 0 -> q^alpha = 0 -> ut = 0; the threshold is 0 too, and |e| = 0 >= 0 fires every sample
     n = g.n_followers
     xt = np.zeros((n, 3))
-    memory = baselines.alg27_init(xt)
+    memory = baselines.alg27_init(params, xt)
     for _ in range(5):
-        out, memory = baselines.alg27_step(params, memory, xt, consensus_term(g.coupling(params.mu), xt), DT)
+        out, memory = registry.law("alg27").step(params, memory, xt, consensus_term(g.coupling(params.mu), xt), DT)
         np.testing.assert_array_equal(out.ideal, 0.0)
         np.testing.assert_array_equal(out.applied, 0.0)
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from etasmc_sitl.errors import ConfigError
-from etasmc_sitl.laws import proposed
+from etasmc_sitl.laws import proposed, registry
 from etasmc_sitl.laws.proposed import ProposedMemory, ProposedParams, check_observer_gains
 
 DT = 0.01
@@ -38,7 +38,7 @@ SIGN = ProposedParams(switching="sign", observer_eps=1e-12)
 
 
 def test_surface_rho_and_ideal_control_by_hand():
-    out, _ = proposed.step(SIGN, hand_memory(), XT, Q, DT)
+    out, _ = registry.law("proposed").step(SIGN, hand_memory(), XT, Q, DT)
     # (8): S = xt - integral = (-3, 0, 4)
     np.testing.assert_allclose(out.S, [[-3.0, 0.0, 4.0]])
     # (10): rho = K0 + K1 |xt| + K2 |xt|^2 + tau = 0.25 + 0.05*5 + 0.01*25 + 0.35 = 1.1
@@ -52,7 +52,7 @@ def test_surface_rho_and_ideal_control_by_hand():
 
 def test_ideal_control_with_tanh_by_hand():
     params = ProposedParams(switching="tanh", beta=0.5, observer_eps=1e-12)
-    out, _ = proposed.step(params, hand_memory(), XT, Q, DT)
+    out, _ = registry.law("proposed").step(params, hand_memory(), XT, Q, DT)
     # tanh(0.5 S) = (tanh(-1.5), 0, tanh(2)) = (-0.9051482536, 0, 0.9640275801)
     #   x: 1 + 1.1*0.9051482536 + 0.24 - 0.1 = 2.1356630790
     #   z: -1.1*0.9640275801 - 0.32 + 0.1    = -1.2804303381
@@ -61,13 +61,13 @@ def test_ideal_control_with_tanh_by_hand():
 
 def test_per_axis_lambda():
     params = ProposedParams(switching="sign", Lambda=[0.08, 0.1, 0.2], observer_eps=1e-12)
-    out, _ = proposed.step(params, hand_memory(), XT, Q, DT)
+    out, _ = registry.law("proposed").step(params, hand_memory(), XT, Q, DT)
     # z: 0 - 1.1*1 - 0.2*4 + 0.1 = -1.8; x as before (Lambda_x = 0.08)
     np.testing.assert_allclose(out.ideal, [[2.24, -1.2, -1.8]], rtol=1e-12)
 
 
 def test_first_sample_fires_and_applies_the_ideal_control():
-    out, new = proposed.step(SIGN, hand_memory(), XT, Q, DT)
+    out, new = registry.law("proposed").step(SIGN, hand_memory(), XT, Q, DT)
     np.testing.assert_array_equal(out.event, [True])
     np.testing.assert_array_equal(out.applied, out.ideal)
     # e_norm = |held - ideal| = |(2.24, -1.2, -1.32)| = sqrt(5.0176 + 1.44 + 1.7424) = sqrt(8.2)
@@ -77,14 +77,14 @@ def test_first_sample_fires_and_applies_the_ideal_control():
 
 
 def test_adaptive_gains_one_euler_step_by_hand():
-    _, new = proposed.step(SIGN, hand_memory(), XT, Q, DT)
+    _, new = registry.law("proposed").step(SIGN, hand_memory(), XT, Q, DT)
     # (11): dK_j/dt = |S| |xt|^j - alpha_j K_j = 5*(1, 5, 25) - 0.1*(0.25, 0.05, 0.01) = (4.975, 24.995, 124.999)
     # K + dt dK = (0.25 + 0.04975, 0.05 + 0.24995, 0.01 + 1.24999)
     np.testing.assert_allclose(new.K, [[0.29975, 0.29995, 1.25999]], rtol=1e-12)
 
 
 def test_surface_integral_one_euler_step_by_hand():
-    _, new = proposed.step(SIGN, hand_memory(), XT, Q, DT)
+    _, new = registry.law("proposed").step(SIGN, hand_memory(), XT, Q, DT)
     # integral + dt q^eta = (6, 0, 0) + 0.01*(1, -1, 0): the continuously evaluated q, not the held control
     np.testing.assert_allclose(new.integral, [[6.01, -0.01, 0.0]], rtol=1e-12)
 
@@ -108,7 +108,7 @@ def test_observer_derivatives_by_hand():
 
 
 def test_observer_step_memory_update_by_hand():
-    out, new = proposed.step(SIGN, hand_memory(), XT, Q, DT)
+    out, new = registry.law("proposed").step(SIGN, hand_memory(), XT, Q, DT)
     # the observer is driven by the applied control (2.24, -1.2, -1.32) (first sample: = ideal)
     # dxh = -0.6 E/sqrt(5) - 1.2 E + dh + applied, E = (3, 4, 0)
     #   x: -0.8049844719 - 3.6 + 0.1 + 2.24 = -2.0649844719
@@ -124,7 +124,7 @@ def test_observer_step_memory_update_by_hand():
 
 def test_observer_is_driven_by_the_held_control_not_the_ideal_one():
     held = np.array([[2.24, -1.2, -1.32 + 0.3]])   # |held - ideal| = 0.3 < tau: no event
-    out, new = proposed.step(SIGN, hand_memory(held=held, started=np.array([True])), XT, Q, DT)
+    out, new = registry.law("proposed").step(SIGN, hand_memory(held=held, started=np.array([True])), XT, Q, DT)
     np.testing.assert_array_equal(out.event, [False])
     np.testing.assert_array_equal(out.applied, held)
     # z of dxh: -0.1 + (-1.02) = -1.12 -> xh_z = 4 - 0.0112
@@ -149,7 +149,7 @@ def test_held_between_events_and_event_above_tau():
     for offset, fires in (((0.0, 0.2, 0.0), False), ((0.0, 0.34, 0.0), False), ((0.0, 0.36, 0.0), True),
                           ((0.3, 0.3, 0.0), True)):   # |(0.3, 0.3, 0)| = 0.424 > 0.35
         held = ideal + np.array([offset])
-        out, new = proposed.step(SIGN, hand_memory(held=held, started=started), XT, Q, DT)
+        out, new = registry.law("proposed").step(SIGN, hand_memory(held=held, started=started), XT, Q, DT)
         assert bool(out.event[0]) is fires, offset
         np.testing.assert_allclose(out.e_norm, [np.linalg.norm(offset)], rtol=1e-9)
         np.testing.assert_allclose(out.ideal, ideal, rtol=1e-12)
@@ -163,10 +163,10 @@ def test_followers_are_independent_rows():
     xt = rng.normal(size=(3, 3))
     q = rng.normal(size=(3, 3))
     mem = proposed.init_memory(SIGN, xt)._replace(dh=rng.normal(size=(3, 3)), xh=xt + rng.normal(size=(3, 3)))
-    out, new = proposed.step(SIGN, mem, xt, q, DT)
+    out, new = registry.law("proposed").step(SIGN, mem, xt, q, DT)
     for i in range(3):
         row = ProposedMemory(*(f[i:i + 1] for f in mem))
-        o, m = proposed.step(SIGN, row, xt[i:i + 1], q[i:i + 1], DT)
+        o, m = registry.law("proposed").step(SIGN, row, xt[i:i + 1], q[i:i + 1], DT)
         for a, b in zip(o, out):
             np.testing.assert_allclose(a[0], b[i], rtol=1e-13)
         for a, b in zip(m, new):
@@ -247,9 +247,9 @@ def test_batch_of_scenarios_equals_one_at_a_time():
     mem = proposed.init_memory(params, xt)._replace(dh=rng.normal(size=(4, 3, 3)), xh=xt + rng.normal(size=(4, 3, 3)),
                                                     held=rng.normal(size=(4, 3, 3)),
                                                     started=rng.integers(0, 2, size=(4, 3)).astype(bool))
-    out, new = proposed.step(params, mem, xt, q, DT)
+    out, new = registry.law("proposed").step(params, mem, xt, q, DT)
     for b in range(4):
-        o, m = proposed.step(params, ProposedMemory(*(f[b] for f in mem)), xt[b], q[b], DT)
+        o, m = registry.law("proposed").step(params, ProposedMemory(*(f[b] for f in mem)), xt[b], q[b], DT)
         for x, y in zip(o, out):
             np.testing.assert_allclose(x, y[b], rtol=1e-13)
         for x, y in zip(m, new):

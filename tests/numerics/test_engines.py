@@ -9,7 +9,9 @@ import pytest
 
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.numerics import kernels
-from etasmc_sitl.numerics.engine import ALGORITHMS, RunRecord, initial_relative_state, simulate
+from etasmc_sitl.laws.registry import ALGORITHMS
+from etasmc_sitl.numerics.engine import simulate
+from etasmc_sitl.runlog.records import RunRecord
 from etasmc_sitl.numerics.scenario import load_scenario
 from etasmc_sitl.runlog.stats import follower_stats
 
@@ -82,7 +84,7 @@ def test_batch_statistics_match_the_recorded_run(short):
     csr = [kernels.csr_coupling(s.graph.graph.coupling(s.proposed.mu)) for s in scenarios]
     stats = kernels.run_batch_stats("proposed", P, np.stack([c[0] for c in csr]), np.stack([c[1] for c in csr]),
                                     np.stack([c[2] for c in csr]),
-                                    np.stack([initial_relative_state(s) for s in scenarios]),
+                                    np.stack([s.initial_relative_state() for s in scenarios]),
                                     np.stack([kernels.dist_params(s) for s in scenarios]), T, dt)
     assert stats.shape == (2, 5, kernels.N_STATS)
     for b, s in enumerate(scenarios):

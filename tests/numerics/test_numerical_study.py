@@ -13,7 +13,8 @@ import pytest
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.numerics.engine import simulate
 from etasmc_sitl.numerics.scenario import load_scenario
-from etasmc_sitl.numerics.study import PAPER_TABLE1, TRANSIENT_S, paper_table1, run_study, side_by_side
+from etasmc_sitl.numerics.study import PAPER_TABLE1, paper_table1, run_study, side_by_side
+from etasmc_sitl.runlog.stats import TRANSIENT_S
 from etasmc_sitl.runlog.stats import TABLE1_COLUMNS
 
 MISSION = Path(__file__).resolve().parents[2] / "missions" / "numerical_study.toml"
