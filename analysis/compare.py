@@ -12,9 +12,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from etasmc_sitl.config import read_toml
 from etasmc_sitl.errors import ConfigError
-from etasmc_sitl.runlog.flight import SUMMARY_COLUMNS, flight_summary, read_records
+from etasmc_sitl.runlog.flight import SUMMARY_COLUMNS, flight_summary, read_mission, read_records
 
 BASELINE = "alg37"
 
@@ -26,7 +25,7 @@ def load_run(run_dir: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict]:
         raise ConfigError(f"{run_dir}: not a flight run folder (no records.parquet/); expected the --out of "
                           "`etasmc-sitl fly`")
     records = read_records(run_dir)
-    mission = read_toml(run_dir / "mission.toml") if (run_dir / "mission.toml").is_file() else {}
+    mission = read_mission(run_dir)
     if (run_dir / "summary.csv").is_file():
         summary = pd.read_csv(run_dir / "summary.csv")
     else:  # an interrupted run: rebuild from what was recorded

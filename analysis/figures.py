@@ -1,6 +1,6 @@
 """Figures of the numerical study (the paper's Figs. 3-9), written as PNGs into a run folder.
 
-`study_figures(records, delta, scenario, out)` is called by `etasmc_sitl.numerics.study.write_run` while the
+`study_figures(records, delta, scenario, out)` is called by `etasmc_sitl.numerics.cli.write_study_run` while the
 parquet file is written on the other core, so it is built for speed:
 - no pyplot: every figure is a `matplotlib.figure.Figure` on its own `FigureCanvasAgg` (no global state, safe
   beside other threads), small dpi, light PNG compression;

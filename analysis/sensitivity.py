@@ -1,189 +1,26 @@
-"""Sensitivity study of the numerical study: how the orderings of Table 1 depend on the choices the paper leaves
-open, run with the batched compiled kernel (`etasmc_sitl.numerics.batch`).
+"""The sensitivity study's report and figures, from its run folder (read through `etasmc_sitl.runlog`):
+`etasmc-sitl sensitivity` runs the study (`etasmc_sitl.numerics.sensitivity`), writes the folder, then
+calls `write_report` here. Parts (a)-(d) as in the numerics module: beta x tau, Alg 37 against D and its
+design factors, events against error (Pareto), sign() chattering.
 
-    python -m analysis.sensitivity [--scenario FILE] [--out DIR]
-
-(a) proposed law: tanh slope beta x event threshold tau -> total events, mean consensus error;
-(b) Algorithm 37 against its assumed disturbance bound D (0.25x .. 2x the true max |d| over the run, plus the
-    bound stated from the form of (37)), and against its two design factors: K1 = k1_factor D,
-    rho_b = rho_b_fraction (K1 - D);
-(c) events against error (Pareto): the proposed law with tau varied against Algorithm 37 with rho_b varied (and
-    Algorithm 27 with eps varied), the fair way to compare event-triggered laws that trade one for the other;
-(d) the pure sign() switching of the proposed law (and of Algorithm 37): the chattering of ALGORITHM.md item 7.
-
-Writes sensitivity_beta_tau.csv, sensitivity_alg37_D.csv, pareto.csv, sign_chattering.csv, a PNG per part and
-report.md (the numbers and the orderings as they come out; nothing is tuned to make one law win).
+Writes a PNG per part and report.md (the numbers and the orderings as they come out; nothing is tuned to
+make one law win).
 """
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
 import logging
-import sys
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from etasmc_sitl.numerics.batch import run_batch
-from etasmc_sitl.numerics.scenario import Scenario, load_scenario
+from etasmc_sitl.runlog.sensitivity import SensitivityRun, read_sensitivity_run
 
 log = logging.getLogger(__name__)
 
-DEFAULT_SCENARIO = Path(__file__).resolve().parents[1] / "missions" / "numerical_study.toml"
 # The paper's Table 1, summed over its 5 followers (events) and averaged (mean error), for the Pareto plot.
-WINDOW_S = {"tanh": 1.0, "sign": 0.05}   # the sign-chattering figure's windows
 PAPER_POINTS = {"proposed": (592, 0.0505), "alg37": (1667, 0.10642), "alg27": (1674, 0.40460)}
-
-
-@dataclass(frozen=True)
-class Grids:
-    beta: tuple[float, ...] = (2.0, 5.0, 10.0, 20.0, 50.0, 100.0)
-    tau: tuple[float, ...] = (0.1, 0.2, 0.35, 0.5, 0.8)
-    d_factor: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0)   # D / (true max |d|)
-    k1_factor: tuple[float, ...] = (1.1, 1.25, 1.5, 2.0, 3.0)
-    rho_b_fraction: tuple[float, ...] = (0.1, 0.25, 0.5, 0.75, 0.9)
-    pareto_tau: tuple[float, ...] = (0.02, 0.05, 0.1, 0.15, 0.2, 0.25, 0.35, 0.5, 0.65, 0.8, 1.0, 1.2)
-    pareto_rho_b_fraction: tuple[float, ...] = (0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.98)
-    pareto_k1_factor: tuple[float, ...] = (1.5, 2.0)
-    pareto_eps: tuple[float, ...] = (0.05, 0.1, 0.2, 0.35, 0.5, 0.8)
-
-
-# a smoke-test size: every part, a few runs each
-QUICK = Grids(beta=(5.0, 10.0, 50.0), tau=(0.2, 0.35), d_factor=(0.5, 1.0), k1_factor=(1.5, 2.0),
-              rho_b_fraction=(0.5,), pareto_tau=(0.2, 0.35, 0.8), pareto_rho_b_fraction=(0.3, 0.5, 0.9),
-              pareto_k1_factor=(1.5,), pareto_eps=(0.35,))
-
-
-@dataclass
-class SensitivityResult:
-    scenario: Scenario
-    max_abs_d: float               # true max |d(t)| over the run's samples
-    beta_tau: pd.DataFrame
-    alg37_D: pd.DataFrame
-    pareto: pd.DataFrame
-    sign: pd.DataFrame             # per follower
-    files: list[Path] = field(default_factory=list)
-
-
-# -- building scenarios ----------------------------------------------------------------------------------
-
-def vary(scenario: Scenario, section: str, **changes) -> Scenario:
-    """The scenario with fields of one parameter section ("proposed", "alg37", "alg27") replaced."""
-    return dataclasses.replace(scenario, **{section: dataclasses.replace(getattr(scenario, section), **changes)})
-
-
-def max_abs_disturbance(scenario: Scenario) -> float:
-    t = np.arange(scenario.time.n_samples) * scenario.time.dt_s
-    return float(np.max(np.linalg.norm(scenario.disturbance.at(t), axis=-1)))
-
-
-def per_scenario(stats: pd.DataFrame) -> pd.DataFrame:
-    """Per-scenario summary of `run_batch`'s per-follower rows."""
-    g = stats.groupby("scenario", sort=True)
-    return pd.DataFrame({
-        "total_events": g["events"].sum(),
-        "mean_consensus_error_m": g["mean_consensus_error_m"].mean(),
-        "worst_follower_error_m": g["mean_consensus_error_m"].max(),
-        "min_inter_event_s": g["min_inter_event_s"].min(),
-        "min_inter_event_after_transient_s": g["min_inter_event_after_transient_s"].min(),
-    }).reset_index(drop=True)
-
-
-def _run(rows: list[dict], scenarios: list[Scenario], algorithm: str) -> pd.DataFrame:
-    summary = per_scenario(run_batch(scenarios, algorithm))
-    return pd.concat([pd.DataFrame(rows), summary], axis=1)
-
-
-# -- the four parts --------------------------------------------------------------------------------------
-
-def beta_tau_sweep(scenario: Scenario, grids: Grids) -> pd.DataFrame:
-    rows, scs = [], []
-    for beta in grids.beta:
-        for tau in grids.tau:
-            rows.append({"beta": beta, "tau": tau})
-            scs.append(vary(scenario, "proposed", switching="tanh", beta=beta, tau=tau))
-    return _run(rows, scs, "proposed")
-
-
-def alg37_sweep(scenario: Scenario, grids: Grids, max_abs_d: float) -> pd.DataFrame:
-    stated = scenario.disturbance.bound
-    bounds = sorted({round(f * max_abs_d, 12) for f in grids.d_factor} | {stated})
-    rows, scs = [], []
-    for D in bounds:
-        for k1 in grids.k1_factor:
-            for frac in grids.rho_b_fraction:
-                s = vary(scenario, "alg37", disturbance_bound=D, k1_factor=k1, rho_b_fraction=frac)
-                rows.append({"D": D, "D_over_max_abs_d": D / max_abs_d,
-                             "D_is_stated_bound": bool(np.isclose(D, stated)),
-                             "k1_factor": k1, "rho_b_fraction": frac, "K1": s.alg37.K1, "rho_b": s.alg37.rho_b,
-                             "D_bounds_d": D >= max_abs_d * (1 - 1e-9),   # D = 1.0 max|d| (rounded) counts
-                             "K1_above_max_abs_d": s.alg37.K1 > max_abs_d})
-                scs.append(s)
-    return _run(rows, scs, "alg37")
-
-
-def pareto_sweep(scenario: Scenario, grids: Grids) -> pd.DataFrame:
-    parts = []
-    rows = [{"algorithm": "proposed", "knob": "tau", "value": tau, "beta": scenario.proposed.beta}
-            for tau in grids.pareto_tau]
-    parts.append(_run(rows, [vary(scenario, "proposed", tau=r["value"]) for r in rows], "proposed"))
-    rows, scs = [], []
-    for k1 in grids.pareto_k1_factor:
-        for frac in grids.pareto_rho_b_fraction:
-            s = vary(scenario, "alg37", k1_factor=k1, rho_b_fraction=frac)
-            rows.append({"algorithm": "alg37", "knob": "rho_b_fraction", "value": frac, "k1_factor": k1,
-                         "D": s.alg37.disturbance_bound, "K1": s.alg37.K1, "rho_b": s.alg37.rho_b})
-            scs.append(s)
-    parts.append(_run(rows, scs, "alg37"))
-    rows = [{"algorithm": "alg27", "knob": "eps", "value": eps} for eps in grids.pareto_eps]
-    parts.append(_run(rows, [vary(scenario, "alg27", eps=r["value"]) for r in rows], "alg27"))
-    df = pd.concat(parts, ignore_index=True)
-    df.insert(1, "source", "c")
-    return df
-
-
-def pareto_table(curves: pd.DataFrame, beta_tau: pd.DataFrame, alg37_D: pd.DataFrame) -> pd.DataFrame:
-    """Every run of the study on one events-error plane: the curves of (c) (source "c"), the proposed law's
-    beta x tau grid (source "a") and Alg 37's grid with a D that really bounds |d| (source "b"); the flag
-    `pareto_optimal` is over all of them (a design whose D does not bound |d| is not an honest Alg 37)."""
-    a = beta_tau.assign(algorithm="proposed", source="a", knob="beta,tau", value=np.nan)
-    b = alg37_D[alg37_D["D_bounds_d"]].assign(algorithm="alg37", source="b", knob="D,k1_factor,rho_b_fraction",
-                                              value=np.nan)
-    b = b.drop(columns=["D_over_max_abs_d", "D_is_stated_bound", "D_bounds_d", "K1_above_max_abs_d"])
-    df = pd.concat([curves, a, b], ignore_index=True)
-    df["pareto_optimal"] = pareto_front(df["total_events"].to_numpy(float), df["mean_consensus_error_m"].to_numpy())
-    return df
-
-
-def pareto_front(events: np.ndarray, error: np.ndarray) -> np.ndarray:
-    """True where no other point has both fewer-or-equal events and lower-or-equal error (one strictly)."""
-    ev, er = np.asarray(events, float), np.asarray(error, float)
-    dominated = ((ev[None, :] <= ev[:, None]) & (er[None, :] <= er[:, None])
-                 & ((ev[None, :] < ev[:, None]) | (er[None, :] < er[:, None]))).any(axis=1)
-    return ~dominated
-
-
-def sign_runs(scenario: Scenario) -> pd.DataFrame:
-    """Per follower: events of the proposed law and Alg 37 with tanh(beta S) and with sign(S)."""
-    parts = []
-    T, dur = scenario.time.n_samples, scenario.time.duration_s
-    for alg in ("proposed", "alg37"):
-        p = getattr(scenario, alg)
-        variants = [("tanh", p.beta), ("sign", np.nan)]
-        scs = [vary(scenario, alg, switching=sw, **({} if sw == "sign" else {"beta": b})) for sw, b in variants]
-        stats = run_batch(scs, alg)
-        for k, (sw, beta) in enumerate(variants):
-            part = stats[stats["scenario"] == k].drop(columns=["scenario", "sum_consensus_error_m"])
-            part.insert(0, "beta", beta)
-            part.insert(0, "switching", sw)
-            part.insert(0, "algorithm", alg)
-            part["events_per_s"] = part["events"] / dur
-            part["fraction_of_samples_with_event"] = part["events"] / T
-            parts.append(part)
-    return pd.concat(parts, ignore_index=True)
 
 
 def alg37_at_equal_events(pareto: pd.DataFrame) -> pd.DataFrame:
@@ -204,51 +41,19 @@ def alg37_at_equal_events(pareto: pd.DataFrame) -> pd.DataFrame:
     return out
 
 
-# -- running, writing ------------------------------------------------------------------------------------
+# -- the folder's report ---------------------------------------------------------------------------------
 
-def run_sensitivity(scenario: Scenario, out: Path | None = None, grids: Grids = Grids(), *,
-                    plots: bool = True, progress: bool | None = None) -> SensitivityResult:
-    """Run the four parts; with `out`, write the CSVs, the PNGs and report.md there."""
-    from tqdm import tqdm
-
-    max_d = max_abs_disturbance(scenario)
-    steps = [("beta x tau", lambda: beta_tau_sweep(scenario, grids)),
-             ("Alg 37 vs D", lambda: alg37_sweep(scenario, grids, max_d)),
-             ("Pareto", lambda: pareto_sweep(scenario, grids)),
-             ("sign()", lambda: sign_runs(scenario))]
-    frames = []
-    with tqdm(steps, desc="sensitivity", unit="part", disable=(not progress) if progress is not None else None,
-              file=sys.stderr) as bar:
-        for name, fn in bar:
-            bar.set_postfix_str(name)
-            frames.append(fn())
-    frames[2] = pareto_table(frames[2], frames[0], frames[1])
-    result = SensitivityResult(scenario, max_d, *frames)
-    if out is not None:
-        write_sensitivity(result, Path(out), plots=plots)
-    return result
-
-
-def write_sensitivity(result: SensitivityResult, out: Path, *, plots: bool = True) -> list[Path]:
-    out.mkdir(parents=True, exist_ok=True)
-    files = []
-    for name, df in (("sensitivity_beta_tau.csv", result.beta_tau), ("sensitivity_alg37_D.csv", result.alg37_D),
-                     ("pareto.csv", result.pareto), ("sign_chattering.csv", result.sign)):
-        df.to_csv(out / name, index=False, float_format="%.6g")
-        files.append(out / name)
-    if plots:
-        files += sensitivity_figures(result, out)
-    (out / "report.md").write_text(report(result))
-    files.append(out / "report.md")
-    (out / "config.toml").write_text(result.scenario.to_toml())
-    files.append(out / "config.toml")
-    result.files = files
-    return files
+def write_report(folder: Path, *, plots: bool = True) -> list[Path]:
+    """The figures and report.md of a sensitivity run folder; returns the paths written."""
+    run = read_sensitivity_run(folder)
+    files = sensitivity_figures(run, run.folder) if plots else []
+    (run.folder / "report.md").write_text(report(run))
+    return files + [run.folder / "report.md"]
 
 
 # -- figures ---------------------------------------------------------------------------------------------
 
-def sensitivity_figures(result: SensitivityResult, out: Path) -> list[Path]:
+def sensitivity_figures(result: SensitivityRun, out: Path) -> list[Path]:
     from analysis.figures import new_figure, save_png
 
     paths = []
@@ -333,32 +138,30 @@ def sensitivity_figures(result: SensitivityResult, out: Path) -> list[Path]:
 
     # (d) sign chattering: a short window of follower 1
     paths.append(out / "sign_chattering.png")
-    save_png(_sign_window_figure(sc), paths[-1])
+    save_png(_sign_window_figure(result), paths[-1])
     return paths
 
 
-def _sign_window_figure(sc: Scenario):
+def _sign_window_figure(result: SensitivityRun):
     from analysis.figures import held_steps, new_figure
 
-    from etasmc_sitl.numerics.engine import simulate
-
-    t_mid = min(10.0, 0.5 * sc.time.duration_s)
+    sc = result.scenario
     fig = new_figure(10.0, 5.0)
     axes = fig.subplots(2, 2, sharex="col")
     for col, sw in enumerate(("tanh", "sign")):
-        rec = simulate(vary(sc, "proposed", switching=sw), "proposed")
-        w = (rec.t_s >= t_mid) & (rec.t_s <= t_mid + WINDOW_S[sw])
-        t = rec.t_s[w]
-        axes[0, col].plot(t, rec.S[w, 0, 0], color="tab:purple", lw=0.9)
+        win = result.sign_window[result.sign_window["switching"] == sw]
+        t, event = win["t_s"].to_numpy(), win["event"].to_numpy(bool)
+        axes[0, col].plot(t, win["S_x"], color="tab:purple", lw=0.9)
         axes[0, col].axhline(0, color="0.5", lw=0.6)
-        ts, held = held_steps(t, rec.applied[w, 0], rec.event[w, 0])
-        axes[1, col].plot(t, rec.ideal[w, 0, 0], color="0.5", lw=0.8, label="ideal")
+        ts, held = held_steps(t, win[["applied_x_m_s"]].to_numpy(), event)
+        axes[1, col].plot(t, win["ideal_x_m_s"], color="0.5", lw=0.8, label="ideal")
         axes[1, col].plot(ts, held[:, 0], color="tab:red", lw=0.9, drawstyle="steps-post", label="applied")
-        ev = t[rec.event[w, 0]]
+        ev = t[event]
         axes[1, col].plot(ev, np.full(ev.size, axes[1, col].get_ylim()[0]), "|", color="k", ms=6)
-        n_ev = int(rec.event[:, 0].sum())
+        n_ev = int(win["events_in_run"].iloc[0])
+        window_s = getattr(sc.window_s, sw)
         axes[0, col].set_title(f"{sw}: follower 1, {n_ev} events in {sc.time.duration_s:g} s; "
-                               f"{WINDOW_S[sw] * 1e3:g} ms shown", fontsize=9)
+                               f"{window_s * 1e3:g} ms shown", fontsize=9)
         axes[1, col].set_xlabel("t (s)")
     axes[0, 0].set_ylabel("S_x")
     axes[1, 0].set_ylabel("ut_x (m/s)")
@@ -375,7 +178,7 @@ def _cmp(a: float, b: float, fewer: str, more: str) -> str:
     return fewer if a < b else (more if a > b else "the same as")
 
 
-def report(result: SensitivityResult) -> str:
+def report(result: SensitivityRun) -> str:
     sc = result.scenario
     bt, a37, par, sg = result.beta_tau, result.alg37_D, result.pareto, result.sign
     p, b37 = sc.proposed, sc.alg37
@@ -507,7 +310,7 @@ def front_segments(front: pd.DataFrame) -> pd.DataFrame:
         error_to_m=("mean_consensus_error_m", "min")).reset_index(drop=True)
 
 
-def reference_pair(result: SensitivityResult) -> tuple[int, float, int, float] | None:
+def reference_pair(result: SensitivityRun) -> tuple[int, float, int, float] | None:
     """(events, error) of the proposed law and of Alg 37 exactly as the scenario sets them, if in the grids."""
     sc, bt, a37 = result.scenario, result.beta_tau, result.alg37_D
     p, b = sc.proposed, sc.alg37
@@ -557,34 +360,3 @@ def _md(df: pd.DataFrame, fmt: str) -> str:
 
     rows = [" | ".join(cell(v, k) for k, v in enumerate(r)) for r in df.itertuples(index=False)]
     return "\n".join(["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + [f"| {r} |" for r in rows])
-
-
-# -- command line ----------------------------------------------------------------------------------------
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m analysis.sensitivity", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO,
-                        help="scenario TOML (default: missions/numerical_study.toml)")
-    parser.add_argument("--out", type=Path, default=None, help="output folder (default: a new folder under runs/)")
-    parser.add_argument("--grid", choices=("full", "quick"), default="full",
-                        help="full (the study, ~300 runs) or quick (a few runs per part, for a smoke test)")
-    parser.add_argument("--no-plots", action="store_true", help="skip the PNGs")
-    args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    from etasmc_sitl.errors import EtasmcError
-    from etasmc_sitl.numerics.study import default_out_dir
-
-    try:
-        scenario = load_scenario(args.scenario)
-    except EtasmcError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    out = args.out or default_out_dir("sensitivity")
-    result = run_sensitivity(scenario, out, Grids() if args.grid == "full" else QUICK, plots=not args.no_plots)
-    print(report(result))
-    print(f"\nwritten: {out}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,4 +1,4 @@
-"""`etasmc-sitl`: the command line. Each subcommand lives in its own module with `register(subparsers)`.
+"""`etasmc-sitl`: the command line. Each subcommand is registered by a function of its package's `cli.py`.
 
 Only this module configures logging handlers. Subcommand modules are imported lazily so that, say,
 `etasmc-sitl table1` does not import JSBSim or MAVSDK.
@@ -13,13 +13,15 @@ import sys
 
 from etasmc_sitl.errors import EtasmcError
 
-# subcommand -> module defining `register(subparsers)`; each registered parser sets `func(args) -> int`.
+# subcommand -> (module, function registering it on the subparsers); each registered parser sets
+# `func(args) -> int`. Modules are imported only for the subcommand asked for.
 SUBCOMMANDS = {
-    "table1": "etasmc_sitl.numerics.cli",
-    "sim": "etasmc_sitl.sim.cli",
-    "fly": "etasmc_sitl.fleet.cli",
-    "compare": "analysis.cli",
-    "sweep": "etasmc_sitl.sweep.cli",
+    "table1": ("etasmc_sitl.numerics.cli", "register_table1"),
+    "sensitivity": ("etasmc_sitl.numerics.cli", "register_sensitivity"),
+    "sim": ("etasmc_sitl.sim.cli", "register"),
+    "fly": ("etasmc_sitl.fleet.cli", "register"),
+    "compare": ("analysis.cli", "register"),
+    "sweep": ("etasmc_sitl.sweep.cli", "register"),
 }
 
 
@@ -28,18 +30,12 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv for debug)")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     wanted = next((a for a in argv if a in SUBCOMMANDS), None)
-    for name, module_name in SUBCOMMANDS.items():
+    for name, (module_name, function) in SUBCOMMANDS.items():
         if wanted is not None and name != wanted:
             sub.add_parser(name, help=f"(see `etasmc-sitl {name} --help`)")
             continue
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as exc:
-            if exc.name and module_name.startswith(exc.name):
-                sub.add_parser(name, help="(not available in this build)")
-                continue
-            raise
-        module.register(sub)
+        module = importlib.import_module(module_name)
+        getattr(module, function)(sub)
     return parser
 
 

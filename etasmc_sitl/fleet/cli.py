@@ -93,9 +93,10 @@ def run(args: argparse.Namespace) -> int:
     from etasmc_sitl.fleet.links import parse_url
     from etasmc_sitl.fleet.mission import load_mission
     from etasmc_sitl.fleet.sitl import fly_all
-    from etasmc_sitl.numerics.study import default_out_dir
+    from etasmc_sitl.resources import find_mission_file
+    from etasmc_sitl.runlog.folders import default_out_dir
 
-    mission = load_mission(args.mission)
+    mission = load_mission(find_mission_file(args.mission))
     if args.aircraft:
         mission = dataclasses.replace(mission, sim=dataclasses.replace(mission.sim, aircraft=args.aircraft))
     algorithms = algorithms_of(args.algorithm, mission)

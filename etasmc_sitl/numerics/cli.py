@@ -1,24 +1,31 @@
-"""`etasmc-sitl table1`: the paper's numerical study and its Table 1."""
+"""`etasmc-sitl table1` (the paper's numerical study and its Table 1) and `etasmc-sitl sensitivity` (how Table 1's
+orderings move with the choices the paper leaves open).
+
+The command layer: it runs the study (`numerics`), writes the run folder (`runlog`) and asks `analysis`
+for the figures and the printed table or report.
+"""
 
 from __future__ import annotations
 
 import argparse
 import logging
-import math
+import os
+import sys
+import traceback
 from pathlib import Path
 
 from etasmc_sitl.laws.registry import ALGORITHMS
 from etasmc_sitl.numerics.engine import ENGINES
+from etasmc_sitl.resources import default_scenario
 
 log = logging.getLogger(__name__)
-DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "missions" / "numerical_study.toml"
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register_table1(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("table1", help="run the numerical study (proposed, alg37, alg27) and print Table 1",
                        description="Run the paper's numerical study on a scenario file and write Table 1, the "
                                    "time series, the figures and the resolved configuration into a run folder.")
-    p.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO,
+    p.add_argument("--scenario", type=Path, default=None,
                    help="scenario TOML (default: missions/numerical_study.toml)")
     p.add_argument("--out", type=Path, default=None, help="run folder (default: a new folder under runs/)")
     p.add_argument("--engine", choices=ENGINES, default="numba",
@@ -26,18 +33,35 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--algorithms", default=",".join(ALGORITHMS),
                    help=f"comma-separated subset of {','.join(ALGORITHMS)}")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run_table1)
 
 
-def run(args: argparse.Namespace) -> int:
+def register_sensitivity(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("sensitivity", help="the sensitivity study of the numerical study (report and figures)",
+                       description="Run the numerical study's sensitivity study (beta x tau, Alg 37 against its "
+                                   "disturbance bound and design factors, events against error, sign() "
+                                   "chattering), write its tables, figures and report.md into a run folder.")
+    p.add_argument("--scenario", type=Path, default=None,
+                   help="scenario TOML (default: missions/numerical_study.toml)")
+    p.add_argument("--out", type=Path, default=None, help="run folder (default: a new folder under runs/)")
+    p.add_argument("--grid", choices=("full", "quick"), default="full",
+                   help="full (the study, ~300 runs) or quick (a few runs per part, for a smoke test)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNGs")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run_sensitivity)
+
+
+def run_table1(args: argparse.Namespace) -> int:
+    from analysis.paper_table1 import format_table1
     from etasmc_sitl.numerics.scenario import load_scenario
-    from etasmc_sitl.numerics.study import default_out_dir, run_study, write_run
+    from etasmc_sitl.numerics.study import run_study
+    from etasmc_sitl.runlog.folders import default_out_dir
 
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(args.scenario or default_scenario())
     algorithms = tuple(a.strip() for a in args.algorithms.split(",") if a.strip())
     result = run_study(scenario, engine=args.engine, algorithms=algorithms)
     out = args.out or default_out_dir("table1")
-    write_run(result, out, plots=not args.no_plots)
+    write_study_run(result, out, plots=not args.no_plots)
     print(format_table1(result.table1_rows, scenario.n_followers == 5))
     print()
     print(f"switching: {scenario.proposed.switching}"
@@ -53,26 +77,78 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def format_table1(rows: list[dict], with_paper: bool) -> str:
-    """Table 1 as text, our numbers and (with_paper) the paper's side by side. Plain string formatting:
-    the command prints it without importing pandas (the tables are written by another process)."""
-    from etasmc_sitl.numerics.study import PAPER_TABLE1
+def write_study_run(result, out: Path, *, plots: bool = True) -> None:
+    """The study's run folder (`runlog.study`) and, with `plots`, its figures (`analysis.figures`).
 
-    cols = [("algorithm", "algorithm", "{}"), ("follower", "i", "{}"), ("events", "events", "{}"),
-            ("max_inter_event_s", "max gap s", "{:.4f}"), ("min_inter_event_s", "min gap s", "{:.4f}"),
-            ("mean_consensus_error_m", "mean err m", "{:.4f}"), ("inter_event_bound_s", "T2 bound s", "{:.4f}")]
-    paper_cols = [("paper ev", "{}"), ("paper max", "{:.4f}"), ("paper min", "{:.4f}"), ("paper err", "{:.4f}")]
-    header = [c[1] for c in cols] + ([p[0] for p in paper_cols] if with_paper else [])
-    body = []
-    for r in rows:
-        cells = ["" if isinstance(r[k], float) and math.isnan(r[k]) else fmt.format(r[k]) for k, _, fmt in cols]
-        if with_paper:
-            paper = PAPER_TABLE1.get(r["algorithm"])
-            i = r["follower"] - 1
-            cells += [fmt.format(paper[j][i]) if paper and i < len(paper[j]) else ""
-                      for j, (_, fmt) in enumerate(paper_cols)]
-        body.append(cells)
-    widths = [max(len(h), *(len(b[k]) for b in body)) for k, h in enumerate(header)]
-    lines = [" ".join(h.rjust(w) for h, w in zip(header, widths))]
-    lines += [" ".join(c.rjust(w) for c, w in zip(b, widths)) for b in body]
-    return "\n".join(lines)
+    With figures the work is spread over the two cores: the parquet file and the tables (pandas' import
+    included) are written by a forked child process (a thread would fight matplotlib for the GIL) while
+    the figures are drawn here. If the child fails, its work is redone here: the files never depend on
+    the fork having worked."""
+    import numpy as np
+
+    from etasmc_sitl.runlog import study as study_files
+    from etasmc_sitl.runlog.records import write_timeseries
+
+    study_files.write_config_and_summary(out, result.scenario.to_toml(), result.summary())
+    delta = np.asarray(result.scenario.followers.delta, float)
+
+    def files() -> None:
+        write_timeseries(out / study_files.TIMESERIES, list(result.records.values()), delta)
+        study_files.write_tables(out, result.table1_rows, result.zeno_rows)
+
+    if not plots:
+        files()
+        return
+    from analysis import figures
+
+    writer = _fork_call(files)
+    try:
+        figures.study_figures(result.records, delta, result.scenario, out)
+    finally:
+        if not _join(writer):
+            log.warning("the process writing timeseries.parquet and the tables failed; writing them here")
+            files()
+
+
+def run_sensitivity(args: argparse.Namespace) -> int:
+    from analysis.sensitivity import report, write_report
+    from etasmc_sitl.numerics import sensitivity
+    from etasmc_sitl.numerics.scenario import load_scenario
+    from etasmc_sitl.runlog.folders import default_out_dir
+    from etasmc_sitl.runlog.sensitivity import read_sensitivity_run, write_sensitivity_run
+
+    scenario = load_scenario(args.scenario or default_scenario())
+    grids = sensitivity.Grids() if args.grid == "full" else sensitivity.QUICK
+    result = sensitivity.run_sensitivity(scenario, grids, progress=False if args.no_progress else None)
+    out = args.out or default_out_dir("sensitivity")
+    write_sensitivity_run(out, result.tables(), result.summary(), scenario.to_toml())
+    write_report(out, plots=not args.no_plots)
+    print(report(read_sensitivity_run(out)))
+    print(f"\nrun folder: {out}")
+    return 0
+
+
+def _fork_call(fn) -> int | None:
+    """Run fn() in a forked child (its exit code says whether it worked); None where fork is missing."""
+    if not hasattr(os, "fork"):
+        fn()
+        return None
+    pid = os.fork()
+    if pid == 0:
+        code = 1
+        try:
+            fn()
+            code = 0
+        except BaseException:
+            traceback.print_exc()
+            sys.stderr.flush()
+        finally:
+            os._exit(code)
+    return pid
+
+
+def _join(pid: int | None) -> bool:
+    if pid is None:
+        return True
+    _, status = os.waitpid(pid, 0)
+    return os.waitstatus_to_exitcode(status) == 0

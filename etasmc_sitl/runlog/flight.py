@@ -107,6 +107,17 @@ class FlightRecorder:
         self.close()
 
 
+def read_mission(run_dir: Path) -> dict[str, Any]:
+    """The run's mission.toml (the mission as resolved) as plain data; {} when the folder has none."""
+    import tomllib
+
+    path = Path(run_dir) / "mission.toml"
+    if not path.is_file():
+        return {}
+    with path.open("rb") as fh:
+        return tomllib.load(fh)
+
+
 def read_records(run_dir: Path) -> pd.DataFrame:
     parts = sorted((run_dir / "records.parquet").glob("part-*.parquet"))
     if not parts:

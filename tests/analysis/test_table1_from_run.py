@@ -10,7 +10,8 @@ import pytest
 from analysis.table1 import table1_from_run, table1_from_timeseries, zeno_bounds
 from etasmc_sitl.errors import EtasmcError
 from etasmc_sitl.numerics.scenario import TimeSpec, load_scenario
-from etasmc_sitl.numerics.study import run_study, write_run
+from etasmc_sitl.numerics.cli import write_study_run
+from etasmc_sitl.numerics.study import run_study
 from etasmc_sitl.runlog.stats import TABLE1_COLUMNS
 
 MISSION = Path(__file__).resolve().parents[2] / "missions" / "numerical_study.toml"
@@ -27,7 +28,7 @@ def run_dir(tmp_path_factory):
     """A 3 s study written by the same code as `etasmc-sitl table1` (figures included)."""
     out = tmp_path_factory.mktemp("run")
     result = run_study(short_scenario())
-    write_run(result, out, plots=True)
+    write_study_run(result, out, plots=True)
     return out, result
 
 

@@ -13,7 +13,8 @@ import pytest
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.numerics.engine import simulate
 from etasmc_sitl.numerics.scenario import load_scenario
-from etasmc_sitl.numerics.study import PAPER_TABLE1, paper_table1, run_study, side_by_side
+from analysis.paper_table1 import PAPER_TABLE1, paper_table1, side_by_side
+from etasmc_sitl.numerics.study import run_study
 from etasmc_sitl.runlog.stats import TRANSIENT_S
 from etasmc_sitl.runlog.stats import TABLE1_COLUMNS
 
@@ -155,7 +156,7 @@ def test_paper_table_side_by_side(result):
 
 
 def test_run_study_refuses_unknown_algorithm():
-    with pytest.raises(ConfigError, match=r"algorithms \['alg99'\]: accepted are proposed, alg37, alg27"):
+    with pytest.raises(ConfigError, match=r"algorithm 'alg99': accepted are proposed, alg37, alg27"):
         run_study(load_scenario(MISSION), algorithms=("proposed", "alg99"))
 
 

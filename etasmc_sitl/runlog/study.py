@@ -1,0 +1,48 @@
+"""The numerical study's run folder (`etasmc-sitl table1`):
+
+    config.toml          the scenario as resolved
+    summary.json         Theorem 1's omega, the switching and beta, Alg 37's K1 and rho_b
+    table1.csv           Table 1: TABLE1_COLUMNS, one row per (algorithm, follower)
+    zeno.csv             Theorem 2's bound per follower of the proposed law against the measured gaps
+    timeseries.parquet   every sample (`records.write_timeseries`)
+
+The writers take plain rows and text, so the study that fills them and the reports that read them never
+meet; `read_table1` and `read_zeno` read them back.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from etasmc_sitl.runlog.stats import TABLE1_COLUMNS
+
+CONFIG, SUMMARY, TABLE1, ZENO, TIMESERIES = "config.toml", "summary.json", "table1.csv", "zeno.csv", "timeseries.parquet"
+
+
+def write_config_and_summary(out: Path, config_toml: str, summary: dict[str, Any]) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / CONFIG).write_text(config_toml)
+    (out / SUMMARY).write_text(json.dumps(summary, indent=2))
+
+
+def write_tables(out: Path, table1_rows: list[dict], zeno_rows: list[dict]) -> None:
+    """table1.csv (exactly TABLE1_COLUMNS) and zeno.csv."""
+    import pandas as pd
+
+    out.mkdir(parents=True, exist_ok=True)
+    pd.DataFrame(table1_rows).reindex(columns=TABLE1_COLUMNS).to_csv(out / TABLE1, index=False)
+    pd.DataFrame(zeno_rows).to_csv(out / ZENO, index=False)
+
+
+def read_table1(out: Path):
+    import pandas as pd
+
+    return pd.read_csv(Path(out) / TABLE1)
+
+
+def read_zeno(out: Path):
+    import pandas as pd
+
+    return pd.read_csv(Path(out) / ZENO)

@@ -1,0 +1,28 @@
+"""runlog.sensitivity: a sensitivity run folder written and read back."""
+
+import pandas as pd
+import pytest
+
+from etasmc_sitl.errors import ConfigError
+from etasmc_sitl.runlog.sensitivity import TABLES, read_sensitivity_run, write_sensitivity_run
+
+
+def _tables():
+    return {k: pd.DataFrame({"a": [1.0, 2.5], "flag": [True, False], "name": ["x", "y"]}) for k in TABLES}
+
+
+def test_round_trip(tmp_path):
+    summary = {"name": "s", "max_abs_d": 0.64, "time": {"duration_s": 4.0}, "alg37": {"K1": 1.3}}
+    paths = write_sensitivity_run(tmp_path, _tables(), summary, "name = 's'\n")
+    assert {p.name for p in paths} == {*TABLES.values(), "summary.json", "config.toml"}
+    run = read_sensitivity_run(tmp_path)
+    assert run.max_abs_d == 0.64 and run.scenario.time.duration_s == 4.0 and run.scenario.alg37.K1 == 1.3
+    for key in TABLES:
+        pd.testing.assert_frame_equal(getattr(run, key), _tables()[key])
+
+
+def test_refusals(tmp_path):
+    with pytest.raises(ConfigError, match=r"tables \['sign_window'\] missing"):
+        write_sensitivity_run(tmp_path, {k: v for k, v in _tables().items() if k != "sign_window"}, {}, "")
+    with pytest.raises(ConfigError, match="not a sensitivity run folder"):
+        read_sensitivity_run(tmp_path)
