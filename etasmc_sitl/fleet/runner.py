@@ -255,7 +255,7 @@ class Flight:
             # MAVSDK stops its own repetition at the first heartbeat without OFFBOARD (OffboardImpl::
             # process_heartbeat), so until PX4 reports OFFBOARD the stream is ours
             while True:
-                await vh.send_velocity_ned(v, 0.0, 0.0, 0.0, self.yaw_deg[i])
+                v.sender.send(0.0, 0.0, 0.0, self.yaw_deg[i])
                 await asyncio.sleep(PRESTREAM_PERIOD_S)
 
         async def one(i: int, v: vh.VehicleLink) -> None:
@@ -476,7 +476,7 @@ class Flight:
             cmd = tick.cmd
             cmd_ned = paper_to_ned(cmd)
             if tick.event:
-                await vh.send_velocity_ned(v, *cmd_ned, self.yaw_deg[i])
+                v.sender.send(*cmd_ned, self.yaw_deg[i])
                 self.events[i] += 1
                 self.rec.event({"algorithm": self.algorithm, "follower": i + 1, "sysid": v.sysid, "t_s": t_m,
                                 "vehicle_time_s": now_v, "cmd_vx": cmd[0], "cmd_vy": cmd[1], "cmd_vz": cmd[2],
@@ -532,10 +532,12 @@ class Flight:
         await self.law_phase(laws)
         return "completed"
 
-    async def fly(self, *, dry_run: bool = False) -> FlightOutcome:
+    async def fly(self, *, dry_run: bool = False, run: FlightRun | None = None) -> FlightOutcome:
         """The whole sequence; lands every vehicle it armed before returning, whatever ended it."""
         outcome = FlightOutcome(self.algorithm, False, "not started",
                                 sysids={i + 1: v.sysid for i, v in enumerate(self.links)})
+        if run is not None:
+            run.outcome = outcome
         t_wall = time.monotonic()
         law = registry.law(self.algorithm)
         laws = [FollowerLaw(law, self.m.params(self.algorithm), self.m.graph.graph, i) for i in range(len(self.links))]
@@ -544,6 +546,7 @@ class Flight:
             async with asyncio.TaskGroup() as tg:
                 pumps = [tg.create_task(vh.pump(v, w), name=f"pump-{v.sysid}-{w}")
                          for v in self.links for w in vh.PUMPS]
+                pumps += [tg.create_task(v.sender.run(), name=f"setpoints-{v.sysid}") for v in self.links]
                 try:
                     seq = self._sequence(laws, dry_run)
                     reason = await (stopper.run(seq, lambda: self.phase) if stopper else seq)
@@ -554,6 +557,9 @@ class Flight:
                     outcome.refused, outcome.reason = True, str(exc)
                 except EtasmcError as exc:
                     outcome.reason = str(exc)
+                except asyncio.CancelledError:
+                    outcome.reason = f"cancelled during {self.phase}"
+                    raise
                 finally:
                     outcome.phase = self.phase      # before the landing: where the flight ended
                     outcome.preflight_table = pf.format_table(self.checks) if self.checks else ""
@@ -623,19 +629,34 @@ def _row(alg, f, sysid, t_m, now_v, pos, vel, x0, u0, xt, tick, cmd, stale, late
     return r
 
 
+@dataclass
+class FlightRun:
+    """What a flight has produced so far: its outcome, kept up to date while it flies, so that whoever ran
+    it reads a complete outcome whatever ended it (even a cancellation from outside, as when the
+    simulator died)."""
+
+    outcome: FlightOutcome
+
+
 async def fly_mission(mission: Mission, algorithm: str, urls: list[str], recorder: FlightRecorder, *,
                       speed: float = 1.0, sysids: list[int] | None = None, dry_run: bool = False,
-                      progress: bool = True, interrupts: Interrupts | None = None) -> FlightOutcome:
+                      progress: bool = True, interrupts: Interrupts | None = None, stopper: Stopper | None = None,
+                      run: FlightRun | None = None) -> FlightOutcome:
     """Connect to the vehicles at `urls`, fly `algorithm` once (follower i = the i-th of `sysids`),
-    record into `recorder`. Always returns an outcome for the project's own errors."""
+    record into `recorder`. Always returns an outcome for the project's own errors; `run.outcome` is the
+    same outcome, up to date, if the flight is cancelled from outside. Stop requests come from `stopper`
+    (or one made here from `interrupts`)."""
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 
     n = mission.n_followers
     sysids = list(sysids or range(1, n + 1))
     if len(sysids) != n:
         raise ConfigError(f"{len(sysids)} system ids given for {n} followers")
-    stopper = Stopper(interrupts)
+    own_stopper = stopper is None
+    stopper = stopper or Stopper(interrupts)
     base = FlightOutcome(algorithm, False, "", sysids={i + 1: s for i, s in enumerate(sysids)}, phase="connect")
+    run = run or FlightRun(base)
+    run.outcome = base
     try:
         vh.route_mavsdk_logs()
         cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
@@ -659,6 +680,7 @@ async def fly_mission(mission: Mission, algorithm: str, urls: list[str], recorde
                 return base
             flight = Flight(mission, algorithm, [found[s] for s in sysids], recorder, speed=speed,
                             progress=progress, stopper=stopper, urls=urls)
-            return await flight.fly(dry_run=dry_run)
+            return await flight.fly(dry_run=dry_run, run=run)
     finally:
-        stopper.close()
+        if own_stopper:
+            stopper.close()

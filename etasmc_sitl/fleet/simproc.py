@@ -1,11 +1,17 @@
 """Start `etasmc-sitl sim` as a child process for a SITL flight, on a free block of ports.
 
 The fleet talks to it exactly as to real vehicles (MAVSDK over UDP); this module only runs a command
-and reads its machine-readable ready line. It imports nothing of the simulator.
+and reads its machine-readable lines: the ready line (the handshake: every vehicle is up, with its
+ports) and the stop record. It imports nothing of the simulator.
+
+`Simulator` is the flight's: an asyncio child (`asyncio.create_subprocess_exec`) whose `watch()` runs as a
+task of the flight's TaskGroup and raises `SimulatorExited` into it if the process ends while flying.
+`running_sim` is the same process as a synchronous context manager, for a simulator beside a test.
 """
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import json
 import os
@@ -22,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from etasmc_sitl.errors import LinkError
-from etasmc_sitl.fleet.interrupts import StopRequested
+from etasmc_sitl.fleet.interrupts import Stopper, StopRequested
 
 READY_DEADLINE_S = 60.0
 STOP_DEADLINE_S = 10.0
@@ -94,10 +100,9 @@ def read_line(proc: subprocess.Popen, deadline: float, should_stop: Callable[[],
 
 def _read_ready(proc: subprocess.Popen, deadline: float, should_stop: Callable[[], bool]) -> dict[str, Any]:
     while True:
-        with contextlib.suppress(json.JSONDecodeError):
-            rec = json.loads(read_line(proc, deadline, should_stop))
-            if isinstance(rec, dict) and rec.get("event") == "ready":
-                return rec
+        rec = _record(read_line(proc, deadline, should_stop), "ready")
+        if rec is not None:
+            return rec
 
 
 def _last_error(log_path: Path) -> str:
@@ -112,6 +117,119 @@ def _last_error(log_path: Path) -> str:
     return lines[-1] if lines else ""
 
 
+class SimulatorExited(LinkError):
+    """The simulator process ended while a flight was using it."""
+
+    def __init__(self, code: int | None, log_path: Path) -> None:
+        cause = _last_error(log_path)
+        super().__init__(f"the simulator stopped (exit code {code}) mid-flight"
+                         + (f": {cause}" if cause and code not in (0, None) else "") + f" (log: {log_path})")
+        self.code = code
+
+
+def sim_command(args: list[str], n_vehicles: int, base: int, gcs: int) -> list[str]:
+    return [sys.executable, "-m", "etasmc_sitl.cli", "sim", "--vehicles", str(n_vehicles),
+            "--base-port", str(base), "--gcs-port", str(gcs), *args]
+
+
+def _record(line: str, event: str) -> dict[str, Any] | None:
+    with contextlib.suppress(json.JSONDecodeError):
+        rec = json.loads(line)
+        if isinstance(rec, dict) and rec.get("event") == event:
+            return rec
+    return None
+
+
+class Simulator:
+    """`async with Simulator(args, n, log_path) as sim:` a running simulator (ready line read under a
+    deadline, racing the stopper's stop request); on the way out SIGINT, its stop record read, then kill
+    after STOP_DEADLINE_S. `await sim.watch()` (a task of the flight's TaskGroup) raises SimulatorExited
+    if it ends before `close()`."""
+
+    def __init__(self, args: list[str], n_vehicles: int, log_path: Path, *, base_port: int | None = None,
+                 stopper: Stopper | None = None) -> None:
+        self.args, self.n_vehicles, self.log_path = args, n_vehicles, log_path
+        self.base_port, self.stopper = base_port, stopper
+        self.proc: asyncio.subprocess.Process | None = None
+        self.ready: dict[str, Any] = {}
+        self.stopped: dict[str, Any] | None = None
+        self._closing = False
+
+    @property
+    def urls(self) -> list[str]:
+        return [f"udpin://0.0.0.0:{v['port']}" for v in self.ready["vehicles"]]
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.returncode is None
+
+    async def __aenter__(self) -> "Simulator":
+        base, gcs = free_port_block(self.n_vehicles, self.base_port)
+        self.log_path.parent.mkdir(parents=True, exist_ok=True)
+        with self.log_path.open("w") as err:
+            self.proc = await asyncio.create_subprocess_exec(
+                *sim_command(self.args, self.n_vehicles, base, gcs), stdout=asyncio.subprocess.PIPE, stderr=err,
+                start_new_session=True)
+        try:
+            read = self._read_ready()
+            self.ready = await (self.stopper.run(read, "simulator start-up") if self.stopper else read)
+        except BaseException:
+            await self.close()
+            raise
+        return self
+
+    async def _read_ready(self) -> dict[str, Any]:
+        try:
+            async with asyncio.timeout(READY_DEADLINE_S):
+                while True:
+                    line = await self.proc.stdout.readline()
+                    if not line:
+                        code = await self.proc.wait()
+                        cause = _last_error(self.log_path)
+                        raise LinkError(f"the simulator exited (code {code}) before it was ready"
+                                        + (f": {cause}" if cause else "") + f" (log: {self.log_path})")
+                    rec = _record(line.decode(errors="replace"), "ready")
+                    if rec is not None:
+                        return rec
+        except TimeoutError:
+            raise LinkError(f"the simulator printed no ready line within {READY_DEADLINE_S:g} s "
+                            f"(log: {self.log_path})") from None
+
+    async def watch(self) -> None:
+        code = await self.proc.wait()
+        if not self._closing:
+            raise SimulatorExited(code, self.log_path)
+
+    async def close(self) -> None:
+        """SIGINT (the simulator writes its stop record and exits), then kill after STOP_DEADLINE_S."""
+        self._closing = True
+        proc = self.proc
+        if proc is None:
+            return
+        if proc.returncode is None:
+            with contextlib.suppress(ProcessLookupError):
+                proc.send_signal(signal.SIGINT)
+        try:
+            async with asyncio.timeout(STOP_DEADLINE_S):
+                out = await proc.stdout.read()
+                await proc.wait()
+        except TimeoutError:
+            with contextlib.suppress(ProcessLookupError):
+                proc.kill()
+            out = b""
+            await proc.wait()
+        finally:
+            if proc.returncode is None:          # cancelled while waiting: never leave the child behind
+                with contextlib.suppress(ProcessLookupError):
+                    proc.kill()
+        for line in out.decode(errors="replace").splitlines():
+            rec = _record(line, "stopped")
+            if rec is not None:
+                self.stopped = rec
+
+    async def __aexit__(self, *exc: object) -> None:
+        await asyncio.shield(self.close())
+
+
 @contextlib.contextmanager
 def running_sim(args: list[str], n_vehicles: int, log_path: Path, *, base_port: int | None = None,
                 should_stop: Callable[[], bool] = lambda: False) -> Iterator[SimProcess]:
@@ -120,8 +238,7 @@ def running_sim(args: list[str], n_vehicles: int, log_path: Path, *, base_port: 
     lands first and stops the simulator after); `--exit-with-parent` in `args` makes it stop by itself
     if this process dies without stopping it."""
     base, gcs = free_port_block(n_vehicles, base_port)
-    cmd = [sys.executable, "-m", "etasmc_sitl.cli", "sim", "--vehicles", str(n_vehicles),
-           "--base-port", str(base), "--gcs-port", str(gcs), *args]
+    cmd = sim_command(args, n_vehicles, base, gcs)
     log_path.parent.mkdir(parents=True, exist_ok=True)
     err = log_path.open("w")
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True, start_new_session=True)
@@ -153,7 +270,6 @@ def running_sim(args: list[str], n_vehicles: int, log_path: Path, *, base_port: 
             err.close()
         if sim is not None:
             for line in (out or "").splitlines():
-                with contextlib.suppress(json.JSONDecodeError):
-                    rec = json.loads(line)
-                    if isinstance(rec, dict) and rec.get("event") == "stopped":
-                        sim.stopped = rec
+                rec = _record(line, "stopped")
+                if rec is not None:
+                    sim.stopped = rec

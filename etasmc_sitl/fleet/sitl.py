@@ -20,10 +20,10 @@ from pathlib import Path
 import pandas as pd
 
 from etasmc_sitl.errors import ConfigError, EtasmcError
-from etasmc_sitl.fleet.interrupts import Interrupts, StopRequested
+from etasmc_sitl.fleet.interrupts import Interrupts, Stopper, StopRequested
 from etasmc_sitl.fleet.mission import Mission
-from etasmc_sitl.fleet.runner import FlightOutcome, fly_mission
-from etasmc_sitl.fleet.simproc import running_sim
+from etasmc_sitl.fleet.runner import FlightOutcome, FlightRun, fly_mission
+from etasmc_sitl.fleet.simproc import Simulator, SimulatorExited
 from etasmc_sitl.runlog.flight import FlightRecorder, flight_summary, read_records
 
 log = logging.getLogger(__name__)
@@ -146,30 +146,42 @@ def _finite(obj):
 
 def _fly_one(mission: Mission, alg: str, out: Path, recorder: FlightRecorder, *, speed, connect, sysids, dry_run,
              base_port, progress, interrupts: Interrupts) -> FlightOutcome:
-    def go(urls: list[str], sp: float) -> FlightOutcome:
-        return asyncio.run(fly_mission(mission, alg, urls, recorder, speed=sp, sysids=sysids, dry_run=dry_run,
-                                       progress=progress, interrupts=interrupts))
-
     if connect:
         try:
-            return go(list(connect), 1.0)
+            return asyncio.run(fly_mission(mission, alg, list(connect), recorder, speed=1.0, sysids=sysids,
+                                           dry_run=dry_run, progress=progress, interrupts=interrupts))
         except EtasmcError as exc:
             return FlightOutcome(alg, False, str(exc), refused=isinstance(exc, ConfigError))
-    outcome = None
+    return asyncio.run(_fly_sitl(mission, alg, out, recorder, speed=speed, sysids=sysids, dry_run=dry_run,
+                                 base_port=base_port, progress=progress, interrupts=interrupts))
+
+
+async def _fly_sitl(mission: Mission, alg: str, out: Path, recorder: FlightRecorder, *, speed, sysids, dry_run,
+                    base_port, progress, interrupts: Interrupts) -> FlightOutcome:
+    """One SITL flight: the simulator is a child process and `watch()` of it a task of the flight's TaskGroup,
+    so its death ends the flight at once (with the outcome so far and the reason)."""
+    stopper = Stopper(interrupts)
+    run = FlightRun(FlightOutcome(alg, False, "the simulator did not start", phase="simulator start-up"))
+    sim = Simulator(sim_args(mission, out, speed, alg, sysids), mission.n_followers, out / f"sim-{alg}.log",
+                    base_port=base_port, stopper=stopper)
     try:
-        with running_sim(sim_args(mission, out, speed, alg, sysids), mission.n_followers, out / f"sim-{alg}.log",
-                         base_port=base_port, should_stop=lambda: interrupts.requested) as sim:
+        async with sim:
             try:
-                outcome = go(sim.urls, speed)
-            except EtasmcError as exc:
-                outcome = FlightOutcome(alg, False, str(exc))
-            if not sim.alive():
-                outcome.reason = f"the simulator stopped (exit code {sim.proc.poll()}) mid-flight: {outcome.reason}"
-                outcome.completed = False
+                async with asyncio.TaskGroup() as tg:
+                    watch = tg.create_task(sim.watch(), name="simulator")
+                    await fly_mission(mission, alg, sim.urls, recorder, speed=speed, sysids=sysids, dry_run=dry_run,
+                                      progress=progress, stopper=stopper, run=run)
+                    watch.cancel()
+            except* SimulatorExited as eg:
+                run.outcome.completed = False
+                run.outcome.reason = f"{eg.exceptions[0]}: {run.outcome.reason}"
     except StopRequested as exc:
         return FlightOutcome(alg, False, str(exc), interrupted=exc.signame, phase=exc.phase)
     except EtasmcError as exc:           # the simulator did not start
         return FlightOutcome(alg, False, str(exc), phase="simulator start-up")
+    finally:
+        stopper.close()
+    outcome = run.outcome
     if sim.stopped:
         (out / f"sim-{alg}.json").write_text(json.dumps(sim.stopped, indent=2))
         # the setpoint messages that reached each vehicle, counted by the vehicle (the client's count

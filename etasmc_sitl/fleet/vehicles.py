@@ -65,6 +65,10 @@ class VehicleLink:
     param: Any = None
     latest: Latest = field(default_factory=Latest)
     setpoint_calls: int = 0
+    sender: "SetpointSender" = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.sender = SetpointSender(self)
 
 
 class CommandRefused(LinkError):
@@ -207,25 +211,38 @@ def body_to_ned(q_wxyz: tuple[float, float, float, float], v_frd: tuple[float, f
                      2 * (x * z - w * y) * a + 2 * (y * z + w * x) * b + (1 - 2 * (x * x + y * y)) * c))
 
 
-async def send_velocity_ned(v: VehicleLink, north_m_s: float, east_m_s: float, down_m_s: float,
-                            yaw_deg: float = 0.0) -> None:
-    """One offboard velocity setpoint (MAVSDK then repeats it at 20 Hz until the next).
+class SetpointSender:
+    """One vehicle's offboard velocity setpoints, handed to MAVSDK by a task of the flight (`run`).
 
-    MAVSDK's asyncio wrapper runs every call in the default thread pool. For this one, a non-blocking
-    C call that queues one message, the hop costs about 2 ms of wall time per event, which a simulator
-    running S times faster turns into 2S ms of vehicle-time latency in the loop. So the wrapper's own
-    plugin is called directly (same plugin instance: no second setpoint stream), falling back to the
-    awaited call when a MAVSDK version lacks it.
-    """
-    from mavsdk.plugins.offboard import VelocityNedYaw
+    `send()` never waits: it keeps the newest setpoint and wakes the task, which passes it to MAVSDK's public
+    `set_velocity_ned` (which MAVSDK then repeats at 20 Hz until the next one). The law's tick so never
+    waits for MAVSDK's call, which its asyncio wrapper runs in a thread pool; a setpoint superseded before
+    the task took it is not sent (the newer one is)."""
 
-    sp = VelocityNedYaw(float(north_m_s), float(east_m_s), float(down_m_s), float(yaw_deg))
-    plugin = getattr(v.offboard, "_plugin", None)
-    if plugin is not None and hasattr(plugin, "set_velocity_ned"):
-        plugin.set_velocity_ned(sp)
-    else:
-        await bounded(v.offboard.set_velocity_ned(sp), 2.0, f"vehicle {v.sysid}: velocity setpoint")
-    v.setpoint_calls += 1
+    def __init__(self, v: "VehicleLink") -> None:
+        self.v = v
+        self._latest: tuple[float, float, float, float] | None = None
+        self._new = asyncio.Event()
+        self.failures = 0
+
+    def send(self, north_m_s: float, east_m_s: float, down_m_s: float, yaw_deg: float = 0.0) -> None:
+        self._latest = (float(north_m_s), float(east_m_s), float(down_m_s), float(yaw_deg))
+        self.v.setpoint_calls += 1
+        self._new.set()
+
+    async def run(self) -> None:
+        from mavsdk.plugins.offboard import VelocityNedYaw
+
+        v = self.v
+        while True:
+            await self._new.wait()
+            self._new.clear()
+            try:
+                await bounded(v.offboard.set_velocity_ned(VelocityNedYaw(*self._latest)), 2.0,
+                              f"vehicle {v.sysid}: velocity setpoint")
+            except LinkError as exc:     # counted; the vehicle's own failsafe handles a dead link
+                self.failures += 1
+                log.warning("%s", exc)
 
 
 async def wait_until(predicate, timeout_s: float, what: str, poll_s: float = 0.02) -> None:
