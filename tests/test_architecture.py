@@ -1,0 +1,167 @@
+"""The layering, checked from the source (every import statement, at module level or inside a function):
+
+- no import circle anywhere in etasmc_sitl/ (between modules);
+- laws/ needs numpy and the standard library only: no pandas, jsbsim, pymavlink, mavsdk, numba or tomli_w,
+  directly or through the project's modules it imports;
+- nothing in etasmc_sitl/ imports analysis/ except the command layer (`*/cli.py` and the top-level cli.py);
+- analysis/ reads run folders through runlog: it imports nothing of fleet, sweep, sim, shim or plant;
+- the fleet sees vehicles only through MAVSDK: no plant, shim, jsbsim or pymavlink;
+- the plant knows nothing of MAVLink or the laws; the shim nothing of JSBSim or the laws.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+FORBIDDEN_IN_LAWS = {"pandas", "jsbsim", "pymavlink", "mavsdk", "numba", "tomli_w"}
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def _imports(path: Path, module: str) -> set[str]:
+    """Every name this file imports from (absolute; `from X import y` yields X and X.y: `_graph` keeps X.y
+    when it is a module of the project, as in `from etasmc_sitl.laws import registry`, else X)."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[:len(base) - node.level + 1]
+                name = ".".join(base + ([node.module] if node.module else []))
+            else:
+                name = node.module
+            out.add(name)
+            out |= {f"{name}.{a.name}" for a in node.names}
+    return out
+
+
+def _graph(packages=("etasmc_sitl", "analysis")) -> dict[str, set[str]]:
+    files = {}
+    for pkg in packages:
+        for path in (ROOT / pkg).rglob("*.py"):
+            if "examples" not in path.parts:
+                files[_module_name(path)] = path
+    graph = {}
+    for mod, path in files.items():
+        names = _imports(path, mod)
+        deps = set()
+        for name in names:
+            top = name.split(".")[0]
+            if top not in packages:
+                deps.add(top)
+                continue
+            if any(n.startswith(name + ".") and n in files for n in names):
+                continue      # `from pkg import module`: the dependency is the module, not pkg/__init__
+            parts = name.split(".")          # the longest prefix that is a module of the project
+            while parts and ".".join(parts) not in files:
+                parts.pop()
+            if parts and ".".join(parts) != mod:
+                deps.add(".".join(parts))
+        graph[mod] = deps
+    return graph
+
+
+GRAPH = _graph()
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components with more than one module (Tarjan)."""
+    index, low, stack, on, out = {}, {}, [], set(), []
+    counter = [0]
+
+    def visit(v):
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in graph.get(v, ()):
+            if w not in graph:
+                continue
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    return out
+
+
+def _reachable(start: str) -> set[str]:
+    seen, todo = set(), [start]
+    while todo:
+        v = todo.pop()
+        for w in GRAPH.get(v, ()):
+            if w not in seen:
+                seen.add(w)
+                todo.append(w)
+    return seen
+
+
+def _project(pkg: str) -> list[str]:
+    return [m for m in GRAPH if m == pkg or m.startswith(pkg + ".")]
+
+
+def test_the_checker_sees_imports():
+    assert "etasmc_sitl.laws.registry" in GRAPH["etasmc_sitl.numerics.engine"]
+    assert "numpy" in GRAPH["etasmc_sitl.laws.proposed"]
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+def test_no_import_circle():
+    assert _cycles(GRAPH) == []
+
+
+@pytest.mark.parametrize("module", _project("etasmc_sitl.laws"))
+def test_laws_need_numpy_and_the_standard_library_only(module):
+    bad = FORBIDDEN_IN_LAWS & _reachable(module)
+    assert not bad, f"{module} reaches {sorted(bad)}"
+
+
+def test_only_the_command_layer_imports_analysis():
+    bad = [m for m in _project("etasmc_sitl") if not m.endswith(".cli") and m != "etasmc_sitl.cli"
+           and any(d == "analysis" or d.startswith("analysis.") for d in GRAPH[m])]
+    assert not bad, bad
+
+
+@pytest.mark.parametrize("package, forbidden", [
+    ("analysis", {"etasmc_sitl.fleet", "etasmc_sitl.sweep", "etasmc_sitl.sim", "etasmc_sitl.shim",
+                  "etasmc_sitl.plant", "mavsdk", "jsbsim", "pymavlink"}),
+    ("etasmc_sitl.fleet", {"etasmc_sitl.plant", "etasmc_sitl.shim", "jsbsim", "pymavlink"}),
+    ("etasmc_sitl.plant", {"pymavlink", "mavsdk", "etasmc_sitl.laws", "etasmc_sitl.shim", "etasmc_sitl.fleet"}),
+    ("etasmc_sitl.shim", {"jsbsim", "etasmc_sitl.laws", "etasmc_sitl.fleet", "mavsdk"}),
+])
+def test_layers(package, forbidden):
+    bad = {}
+    for m in _project(package):
+        if m.endswith(".cli"):
+            continue      # the command layer assembles
+        hits = {d for d in GRAPH[m] if any(d == f or d.startswith(f + ".") for f in forbidden)}
+        if hits:
+            bad[m] = sorted(hits)
+    assert not bad, bad
