@@ -6,13 +6,14 @@ STAMP := $(VENV)/.installed
 
 .PHONY: demo table1 test test-all bench clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml constraints.txt
 	@command -v $(PYTHON) >/dev/null || { echo "need $(PYTHON) on PATH (set PYTHON=...)"; exit 1; }
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	# the ranges of pyproject.toml, pinned by constraints.txt: the same versions on every machine
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[test]'
 	# MAVProxy (a third MAVLink client for the tests) without its GUI/map dependencies (opencv, vtk)
-	$(BIN)/python -m pip install --quiet --no-deps MAVProxy==1.8.75 pyserial==3.5
+	$(BIN)/python -m pip install --quiet --no-deps -c constraints.txt MAVProxy pyserial
 	touch $(STAMP)
 
 # The main job: the paper's flight experiment in SITL, proposed law and Alg 37, and their comparison.
