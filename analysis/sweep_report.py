@@ -1,6 +1,10 @@
-"""Report of a Monte Carlo sweep (`etasmc-sitl sweep`): distributions, head-to-head shares, parameter effects.
+"""Report of a Monte Carlo sweep (`etasmc-sitl sweep`): distributions, head-to-head shares, parameter effects;
+for a SITL sweep, a table per cell of the varied parameters. Run folders are read through
+`etasmc_sitl.runlog.sweep` only.
 
     python -m analysis.sweep_report RUN_DIR [--out DIR]      (default DIR: RUN_DIR/report)
+
+A numerical sweep:
 
 Per scenario and algorithm, two numbers: events per follower (the scenario's events summed over its followers,
 divided by N, so that follower counts compare) and the mean consensus error (the mean over followers of the
@@ -13,6 +17,10 @@ time mean of |xt_i|, Table 1's measure). From them:
   varied parameters;
 - distributions.png (violin + box per algorithm), parameter_effects.png (one column per varied parameter),
   report.md (the numbers and the answer they give; nothing is tuned to make one law win).
+
+A SITL sweep (manifest mode "sitl"): summary.csv and report.md, per cell of the varied parameters and algorithm:
+flights, completed, mean events per follower, mean, fan-zone and max consensus error (completed flights only),
+and the failed flights with their reasons.
 """
 
 from __future__ import annotations
@@ -25,6 +33,9 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+
+from etasmc_sitl.errors import EtasmcError
+from etasmc_sitl.runlog.sweep import STAT_COLUMNS, read_manifest, read_rows
 
 log = logging.getLogger(__name__)
 
@@ -48,9 +59,7 @@ QUANTILE_BINS = 5
 
 def per_scenario(rows: pd.DataFrame) -> pd.DataFrame:
     """One row per (scenario, algorithm): the scenario's parameters and its two summary numbers."""
-    params = [c for c in rows.columns if c not in ("chunk", "algorithm", "follower", "events", "min_inter_event_s",
-                                                    "max_inter_event_s", "min_inter_event_after_transient_s",
-                                                    "mean_consensus_error_m", "max_consensus_error_m")]
+    params = [c for c in rows.columns if c not in ("chunk", "algorithm", "follower", *STAT_COLUMNS)]
     g = rows.groupby(["scenario", "algorithm"], sort=False)
     out = g[params].first().drop(columns="scenario", errors="ignore")
     out["total_events"] = g["events"].sum()
@@ -311,8 +320,8 @@ def report(ps: pd.DataFrame, dist: pd.DataFrame, h2h: pd.DataFrame, effects: pd.
                   winner=h2h["winner"].map(lambda a: LABELS.get(a, a)),
                   loser=h2h["loser"].map(lambda a: LABELS.get(a, a)))), ""]
     lines += ["## Effect of each varied parameter", "",
-              "Medians per value (or per quantile bin, labelled by its median) and the share of those scenarios "
-              "in which the proposed law beats Alg 37 on both metrics.", "",
+              ("Medians per value (or per quantile bin, labelled by its median) and the share of those scenarios "
+               "in which the proposed law beats Alg 37 on both metrics."), "",
               "![parameter effects](parameter_effects.png)", ""]
     for p in params:
         e = effects[effects["parameter"] == p]
@@ -330,13 +339,14 @@ def report(ps: pd.DataFrame, dist: pd.DataFrame, h2h: pd.DataFrame, effects: pd.
 
 
 def write_report(run_dir: str | Path, out: str | Path | None = None, *, plots: bool = True) -> Path:
-    """Read a sweep run folder and write the CSVs, PNGs and report.md into `out` (default RUN_DIR/report)."""
-    from etasmc_sitl.sweep.dataset import read_manifest, read_rows
-
+    """Read a sweep run folder and write its report into `out` (default RUN_DIR/report): a numerical sweep's
+    CSVs, PNGs and report.md, or a SITL sweep's summary.csv and report.md. Returns report.md."""
     run_dir = Path(run_dir)
     out = Path(out) if out is not None else run_dir / "report"
     manifest = read_manifest(run_dir)
     rows = read_rows(run_dir)
+    if manifest["mode"] == "sitl":
+        return write_sitl_report(rows, manifest, out)
     algorithms = [a for a in manifest["algorithms"] if a in set(rows["algorithm"])]
     ps = per_scenario(rows)
     dist = distribution(ps, algorithms)
@@ -362,6 +372,62 @@ def write_report(run_dir: str | Path, out: str | Path | None = None, *, plots: b
     return out / "report.md"
 
 
+# -- SITL sweeps ----------------------------------------------------------------------------------------------
+
+# the row columns a SITL study may vary that a table groups by (spawn distances are drawn per follower)
+SITL_PARAMETERS = ("wind", "alg37_D", "rate_hz", "tau", "loss", "latency_ms")
+
+
+def sitl_varied_columns(rows: pd.DataFrame) -> list[str]:
+    return [c for c in SITL_PARAMETERS if c in rows and rows[c].nunique(dropna=False) > 1]
+
+
+def completed_flights(rows: pd.DataFrame) -> int:
+    """(scenario, algorithm) flights in which every follower's row is completed."""
+    return int(rows.groupby(["scenario", "algorithm"])["completed"].all().sum())
+
+
+def sitl_summary(rows: pd.DataFrame, axes: list[str] | None = None) -> pd.DataFrame:
+    """Per (varied parameters..., algorithm): flights, completed flights, mean events per follower, mean and
+    fan-zone consensus error, max consensus error (completed flights only)."""
+    axes = axes if axes is not None else sitl_varied_columns(rows)
+    keys = [*axes, "algorithm"]
+    flights = rows.groupby(keys, sort=True)["scenario"].nunique().rename("flights")
+    whole = rows.groupby(["scenario", "algorithm"])["completed"].transform("all")   # every follower completed
+    done = rows[whole]
+    completed = done.groupby(keys, sort=True)["scenario"].nunique().rename("completed")
+    g = done.groupby(keys, sort=True)
+    out = pd.concat([flights, completed, g["events"].mean().rename("events_per_follower"),
+                     g["mean_consensus_error_m"].mean().rename("mean_consensus_error_m"),
+                     g["fan_zone_mean_error_m"].mean().rename("fan_zone_mean_error_m"),
+                     g["max_consensus_error_m"].max().rename("max_consensus_error_m")], axis=1).reset_index()
+    out["completed"] = out["completed"].fillna(0).astype(int)
+    return out
+
+
+def write_sitl_report(rows: pd.DataFrame, manifest: dict, out: Path) -> Path:
+    """summary.csv and report.md of a SITL sweep's rows (per cell of the varied parameters)."""
+    table = sitl_summary(rows)
+    out.mkdir(parents=True, exist_ok=True)
+    table.to_csv(out / "summary.csv", index=False, float_format="%.5g")
+    failed = rows[~rows["completed"]].drop_duplicates(["scenario", "algorithm", "reason"])
+    flown = completed_flights(rows)
+    n_failed = rows.drop_duplicates(["scenario", "algorithm"]).shape[0] - flown
+    head = (f"{rows['scenario'].nunique()} scenarios x {len(manifest.get('algorithms', []))} algorithms, "
+            f"{flown} flights completed, {n_failed} failed or incomplete. Statistics over completed flights, means over "
+            "followers and scenarios.")
+    lines = [f"# SITL sweep `{manifest.get('name')}`", "", head, "",
+             "| " + " | ".join(table.columns) + " |", "|" + "|".join("---" for _ in table.columns) + "|"]
+    for r in table.itertuples(index=False):
+        lines.append("| " + " | ".join(f"{v:.4g}" if isinstance(v, float) else str(v) for v in r) + " |")
+    if len(failed):
+        lines += ["", "## Failed flights", ""]
+        lines += [f"- scenario {r.scenario} ({r.flight_dir}), {r.algorithm}, follower {r.follower}: {r.reason}"
+                  for r in failed.itertuples()]
+    (out / "report.md").write_text("\n".join(lines) + "\n")
+    return out / "report.md"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m analysis.sweep_report", description=__doc__.split("\n\n")[0])
     parser.add_argument("run_dir", type=Path, help="a sweep's run folder (the --out of etasmc-sitl sweep)")
@@ -369,8 +435,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-plots", action="store_true", help="skip the PNGs")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    from etasmc_sitl.errors import EtasmcError
-
     try:
         path = write_report(args.run_dir, args.out, plots=not args.no_plots)
     except EtasmcError as exc:

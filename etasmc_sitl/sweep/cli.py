@@ -1,12 +1,9 @@
-"""`etasmc-sitl sweep STUDY.toml`: a Monte Carlo study of the numerical comparison, on Dask."""
+"""`etasmc-sitl sweep STUDY.toml`: a Monte Carlo study (numerical or SITL), on Dask; then its report."""
 
 from __future__ import annotations
 
 import argparse
-import logging
 from pathlib import Path
-
-log = logging.getLogger(__name__)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -37,11 +34,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # imported here, not at the top: `etasmc-sitl --help` imports every subcommand's module
+    from analysis.sweep_report import completed_flights, write_report
+    from etasmc_sitl.runlog.sweep import FLIGHTS, default_run_dir, read_rows
     from etasmc_sitl.sweep.runner import run_sweep
     from etasmc_sitl.sweep.study import load_study
 
     study, raw = load_study(args.study)
-    out = args.out or Path("runs") / f"sweep-{study.name}"
+    out = args.out or default_run_dir(study.name)
     outcome = run_sweep(study, raw, out, scheduler=args.scheduler, workers=args.workers,
                         in_process=args.in_process, max_chunks=args.max_chunks,
                         progress=False if args.no_progress else None, retry_failed=args.retry_failed)
@@ -53,26 +53,11 @@ def run(args: argparse.Namespace) -> int:
     if not outcome.complete:
         print(f"incomplete: rerun with --out {out} to compute the remaining {len(outcome.remaining)} chunks")
         return 0
-    if getattr(study, "mode", "numerical") == "sitl":
-        from etasmc_sitl.sweep.sitl import write_sitl_report
-
-        rows = outcome_rows(out)
-        print(f"flights: {out / 'flights'}  ({rows} completed of {study.scenarios * len(study.algorithms)})")
-        if args.report:
-            print(f"report: {write_sitl_report(out, out / 'report')}")
-        return 0
+    if study.mode == "sitl":
+        print(f"flights: {out / FLIGHTS}  ({completed_flights(read_rows(out))} completed of "
+              f"{study.scenarios * len(study.algorithms)})")
     if args.report:
-        from analysis.sweep_report import write_report
-        written = write_report(out, out / "report")
-        print(f"report: {written}")
+        print(f"report: {write_report(out, out / 'report')}")
     else:
         print(f"report: python -m analysis.sweep_report {out}")
     return 0
-
-
-def outcome_rows(out: Path) -> int:
-    """Completed (scenario, algorithm) flights of a SITL run folder."""
-    from etasmc_sitl.sweep.dataset import read_rows
-    from etasmc_sitl.sweep.sitl import completed_flights
-
-    return completed_flights(read_rows(out))

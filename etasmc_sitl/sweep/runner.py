@@ -1,31 +1,34 @@
-"""Running a study: chunks to Dask (a LocalCluster by default, a remote scheduler when given), or in-process;
-finished chunks stream back and are written as they arrive.
+"""Running a study of any kind (`sweep.protocol.Study`): chunks to Dask (a LocalCluster by default, a remote
+scheduler when given), or in-process; finished chunks stream back and are written as they arrive.
 
 The client writes every part file (workers need no shared file system, only the package: each worker
-unpickles `execute.run_chunk` by reference, so `etasmc_sitl` must import there, e.g. an editable install
-of the same checkout). The study (with its base scenario already loaded) travels to the workers; the
-scenario files need not exist there.
+unpickles `execute.run_chunk` and the study's class by reference, so `etasmc_sitl` must import there, e.g. an
+editable install of the same checkout). The study (with its base scenario or mission already loaded) travels
+to the workers; its files need not exist there (a SITL study's wind files must: the simulator reads them).
 """
 
 from __future__ import annotations
 
 import contextlib
+import importlib
 import logging
 import os
+import socket
 import sys
 import time
+import uuid
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
+from tqdm import tqdm
 
 from etasmc_sitl.errors import ConfigError, EtasmcError
 from etasmc_sitl.sweep.dataset import Dataset, open_dataset
 from etasmc_sitl.sweep.execute import run_chunk
-from etasmc_sitl.sweep.scenarios import Chunk, plan_chunks
-from etasmc_sitl.sweep.study import Study
+from etasmc_sitl.sweep.protocol import Chunk, Study
 
 log = logging.getLogger(__name__)
 SCHEMES = ("tcp", "tls", "ws", "wss")
@@ -69,8 +72,6 @@ def check_scheduler_address(address: str) -> str:
 
 def _probe(address: str) -> None:
     """Fail fast on a refused or unresolvable tcp address (Dask itself retries until its timeout)."""
-    import socket
-
     scheme, _, rest = address.partition("://")
     if scheme != "tcp":
         return
@@ -131,11 +132,12 @@ def _quiet_distributed() -> Iterator[None]:
         logger.setLevel(old)
 
 
-def check_workers_import(client: Any) -> None:
-    import importlib
-
+def check_workers_import(client: Any, study: Study | None = None) -> None:
+    """Every worker imports the task (`sweep.execute`) and the module of the study's kind."""
     try:
         client.run(importlib.import_module, "etasmc_sitl.sweep.execute")
+        if study is not None:
+            client.run(importlib.import_module, type(study).__module__)
     except ImportError as exc:
         raise SchedulerError(f"a Dask worker cannot import the package ({exc}): install etasmc_sitl on every "
                              "worker, e.g. `pip install -e /path/to/etasmc_sitl` in the worker's environment") from None
@@ -144,16 +146,15 @@ def check_workers_import(client: Any) -> None:
 def run_sweep(study: Study, raw: dict[str, Any], out: str | Path, *, scheduler: str | None = None,
               workers: int | None = None, in_process: bool = False, max_chunks: int | None = None,
               progress: bool | None = None, client: Any = None,
-              chunk_fn: Callable[[Study, Chunk], pd.DataFrame] | None = None,
+              chunk_fn: Callable[[Study, Chunk, str], pd.DataFrame] | None = None,
               retry_failed: bool = False) -> SweepOutcome:
     """Run (or resume) `study` into the run folder `out`. `max_chunks`: compute at most this many of the
     missing chunks, then stop (the rest is left for a rerun). `progress`: tqdm bar (None: when on a tty).
-    `client`: an already connected `distributed.Client` to use instead of making one. A SITL study
-    (`sweep.sitl.SitlStudy`) runs one flight per task (`sitl.run_flight`), by default on a LocalCluster of
-    one worker per two cores (a flight keeps about two busy); `retry_failed`: also fly again the scenarios
-    whose written part has a row with completed = False."""
-    from tqdm import tqdm
-
+    `client`: an already connected `distributed.Client` to use instead of making one. Without `workers`, a
+    LocalCluster has `study.default_workers()` workers (a SITL study: one per two cores, each flight keeps
+    about two busy). `retry_failed`: also compute again the chunks whose written part has a row with
+    completed = False (a `retryable` study's). `chunk_fn(study, chunk, run_dir)`: stands in for
+    `execute.run_chunk` (tests)."""
     if in_process and (scheduler is not None or workers is not None or client is not None):
         raise ConfigError("--in-process runs here, without Dask: it takes neither --scheduler nor --workers")
     if scheduler is not None:
@@ -161,26 +162,19 @@ def run_sweep(study: Study, raw: dict[str, Any], out: str | Path, *, scheduler: 
         if workers is not None:
             raise ConfigError("--workers sizes the local cluster; with --scheduler the cluster's own workers "
                               "are used (start more with `dask worker`)")
-    if retry_failed and getattr(study, "mode", "numerical") != "sitl":
-        raise ConfigError("--retry-failed is for SITL studies (mode = \"sitl\"): numerical chunks do not fail")
+    if retry_failed and not study.retryable:
+        raise ConfigError(f"--retry-failed is for SITL studies (mode = \"sitl\"): {study.mode} chunks do not fail")
     if max_chunks is not None and max_chunks < 0:
         raise ConfigError(f"--max-chunks {max_chunks}: expected an integer >= 0")
-    if getattr(study, "mode", "numerical") == "sitl":
-        from etasmc_sitl.sweep import sitl
-
-        chunks = sitl.plan_for(study, out)
-        chunk_fn = chunk_fn or sitl.run_flight
-        if workers is None and scheduler is None and client is None and not in_process:
-            workers = sitl.default_workers()
-    else:
-        chunks = plan_chunks(study)
-        chunk_fn = chunk_fn or run_chunk
+    chunks = study.plan()
+    chunk_fn = chunk_fn or run_chunk
+    if workers is None and scheduler is None and client is None and not in_process:
+        workers = study.default_workers()
     ds = open_dataset(Path(out), study, raw, chunks)
+    run_dir = str(Path(out).resolve())    # where a task writes more than rows (SITL flights), on its machine
     done = [c for c in chunks if ds.finished(c)]
     if retry_failed:
-        from etasmc_sitl.sweep.sitl import part_failed
-
-        done = [c for c in done if not part_failed(ds.part(c))]
+        done = [c for c in done if not ds.failed(c)]
     done_keys = {c.key for c in done}
     todo = [c for c in chunks if c.key not in done_keys]
     run_now = todo if max_chunks is None else todo[:max_chunks]
@@ -204,22 +198,21 @@ def run_sweep(study: Study, raw: dict[str, Any], out: str | Path, *, scheduler: 
         elif in_process:
             outcome.where = "in-process"
             for chunk in run_now:
-                finished(chunk, chunk_fn(study, chunk))
+                finished(chunk, chunk_fn(study, chunk, run_dir))
         else:
             with contextlib.nullcontext(client) if client is not None else dask_client(scheduler, workers) as c:
-                check_workers_import(c)
+                check_workers_import(c, study)
                 n = len(c.nthreads())
                 kind = scheduler if scheduler is not None else "LocalCluster" if client is None else "Dask"
                 outcome.where = f"{kind}({n} workers)"
-                _run_on(c, ds, run_now, chunk_fn, finished)
+                _run_on(c, ds, run_now, chunk_fn, run_dir, finished)
     outcome.wall_s = time.perf_counter() - t0
     return outcome
 
 
-def _run_on(client: Any, ds: Dataset, chunks: list[Chunk], chunk_fn: Callable, finished: Callable) -> None:
+def _run_on(client: Any, ds: Dataset, chunks: list[Chunk], chunk_fn: Callable, run_dir: str,
+            finished: Callable) -> None:
     from distributed import as_completed
-
-    import uuid
 
     study_future = client.scatter(ds.study, broadcast=True, hash=False)
     run_id = uuid.uuid4().hex[:8]   # task keys unique per run, also on a scheduler shared by several clients
@@ -227,8 +220,8 @@ def _run_on(client: Any, ds: Dataset, chunks: list[Chunk], chunk_fn: Callable, f
     # largest first (cost ~ scenarios x followers): the last tasks to start are the short ones, so the
     # workers finish together instead of one waiting on a late large chunk
     for chunk in sorted(chunks, key=lambda c: -len(c.indices) * c.n_followers):
-        fut = client.submit(chunk_fn, study_future, chunk, key=f"sweep-{chunk.key}-{run_id}", pure=False,
-                            retries=1)
+        fut = client.submit(chunk_fn, study_future, chunk, run_dir, key=f"sweep-{chunk.key}-{run_id}",
+                            pure=False, retries=1)
         futures[fut] = chunk
     try:
         for fut in as_completed(futures):

@@ -1,9 +1,17 @@
-"""Tiny studies for the sweep tests: 2-3 s scenarios of the paper's numerical study."""
+"""Tiny studies for the sweep tests (2-3 s scenarios of the paper's numerical study; two short SITL flights),
+the in-process reference rows, and a stand-in for fleet.sitl.fly_all."""
 
+import math
 from pathlib import Path
+
+import pandas as pd
+
+from etasmc_sitl.runlog.sweep import sort_rows
 
 ROOT = Path(__file__).resolve().parents[2]
 BASE = ROOT / "missions" / "numerical_study.toml"
+MISSIONS = ROOT / "missions"
+FAN = ROOT / "aircraft" / "wind" / "fan.toml"
 
 TINY = f"""
 name = "tiny"
@@ -27,8 +35,68 @@ extra_edges = {{min = 0, max = 3}}
 distance_m = {{min = 0.3, max = 1.5}}
 """
 
+# two short windless flights of both algorithms (about 9 s of wall time each at speed 3). Two flights side by
+# side on 2 cores: at speed 5, PX4's offboard loss timeout (1 s) is 0.2 s of wall time, and on a machine that
+# other jobs load too, a starved ground station misses it (the vehicles fail over to Hold); speed 3 gives 0.33 s
+TWO = f"""
+mode = "sitl"
+name = "two"
+mission = "{MISSIONS / 'paper_experiment_nowind.toml'}"
+algorithms = ["proposed", "alg37"]
+design = "grid"
+seed = 3
+speed = 3.0
+
+[set.sequence]
+form_up_s = 2.0
+hover_s = 1.0
+
+# two flights side by side on 2 cores: at speed 5 the mission's 1 s neighbour timeout is 0.2 s of wall time, and
+# under that load a follower sometimes finds its neighbour stale at its first tick and holds (then it records
+# nothing and its rows say completed = False); this test is about the sweep, so give the link more slack
+[set.safety]
+neighbour_timeout_s = 3.0
+
+[vary]
+alg37_D = [0.3, 0.6]
+spawn_distance_m = {{min = 0.4, max = 0.8}}
+"""
+
 
 def write_study(tmp_path: Path, text: str = TINY, name: str = "study.toml") -> Path:
     path = tmp_path / name
     path.write_text(text)
     return path
+
+
+def rows_in_process(study) -> pd.DataFrame:
+    """Every row of a numerical study computed here, without Dask: the reference the runs are checked against."""
+    frames = [study.run(c) for c in study.plan()]
+    return sort_rows(pd.concat(frames, ignore_index=True), study.algorithms)
+
+
+class FakeFly:
+    """Stands in for fleet.sitl.fly_all: writes a run folder and a summary; `fail`: what to raise, per call."""
+
+    def __init__(self, fail=()):
+        self.calls, self.fail = [], list(fail)
+
+    def __call__(self, mission, algorithms, out, *, speed, base_port, progress):
+        from etasmc_sitl.fleet.runner import FlightOutcome
+        from etasmc_sitl.fleet.sitl import FlyResult
+
+        self.calls.append((mission.name, base_port, mission.alg37.disturbance_bound))
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "mission.toml").write_text(mission.to_toml())
+        if self.fail:
+            exc = self.fail.pop(0)
+            if exc is not None:
+                raise exc
+        rows = [{"algorithm": a, "follower": f, "events": 10 + f, "setpoint_messages": 100, "max_inter_event_s": 1.0,
+                 "min_inter_event_s": 0.02, "mean_consensus_error_m": 0.1 * f, "max_consensus_error_m": 0.5,
+                 "fan_zone_mean_error_m": math.nan} for a in algorithms for f in (1, 2, 3)]
+        return FlyResult([FlightOutcome(a, True, "completed", wall_s=2.0) for a in algorithms], pd.DataFrame(rows))
+
+    def task(self):
+        """A `chunk_fn` for run_sweep: the study's own run, flying with this stand-in."""
+        return lambda study, chunk, run_dir: study.run(chunk, run_dir, fly=self)

@@ -1,17 +1,16 @@
 """`etasmc-sitl sweep` end to end on a tiny study (in-process and on a one-worker LocalCluster), and its
-refusals: a bad --scheduler address, an unreachable scheduler, a bad study file (exit 2 with a message)."""
+refusals: a bad --scheduler address, an unreachable scheduler, a bad study file, --retry-failed for a numerical
+study (exit 2 with a message)."""
 
 import re
 
 import pandas as pd
 import pytest
+from sweep_helpers import TINY, TWO, rows_in_process, write_study
 
 from etasmc_sitl.cli import main
-from etasmc_sitl.sweep.dataset import read_manifest, read_rows
-from etasmc_sitl.sweep.execute import rows_in_process
+from etasmc_sitl.runlog.sweep import read_manifest, read_rows
 from etasmc_sitl.sweep.study import load_study
-
-from sweep_helpers import TINY, write_study
 
 
 def test_sweep_in_process_end_to_end_with_report(tmp_path, capsys):
@@ -52,8 +51,8 @@ def test_sweep_on_a_one_worker_local_cluster_with_a_chunk_limit_then_resumed(tmp
 @pytest.mark.parametrize("args, message", [
     (["--scheduler", "localhost:8786"], r"--scheduler 'localhost:8786': expected SCHEME://HOST:PORT"),
     (["--scheduler", "tcp://127.0.0.1:notaport"], r"expected SCHEME://HOST:PORT .* PORT in 1..65535"),
-    (["--scheduler", "tcp://127.0.0.1:1"], r"--scheduler tcp://127.0.0.1:1: cannot connect \(.*refused.*\); "
-                                           r"is `dask scheduler` running there"),
+    (["--scheduler", "tcp://127.0.0.1:1"], (r"--scheduler tcp://127.0.0.1:1: cannot connect \(.*refused.*\); "
+                                            r"is `dask scheduler` running there")),
     (["--scheduler", "tcp://127.0.0.1:1", "--workers", "2"], r"--workers sizes the local cluster"),
     (["--in-process", "--workers", "2"], r"--in-process runs here, without Dask"),
 ])
@@ -72,20 +71,16 @@ def test_a_bad_study_file_exits_2_naming_the_key(tmp_path, capsys):
     assert not (tmp_path / "run").exists()
 
 
-def test_workers_that_cannot_import_the_package_are_reported():
-    from etasmc_sitl.sweep.runner import SchedulerError, check_workers_import
-
-    class WorkersWithoutThePackage:
-        def run(self, function, *args):
-            raise ModuleNotFoundError("No module named 'etasmc_sitl'")
-
-    with pytest.raises(SchedulerError, match=r"a Dask worker cannot import the package \(No module named "
-                                             r"'etasmc_sitl'\): install etasmc_sitl on every worker"):
-        check_workers_import(WorkersWithoutThePackage())
+def test_a_bad_sitl_study_exits_2_before_anything_flies(tmp_path, capsys):
+    path = write_study(tmp_path, TWO.replace("alg37_D = [0.3, 0.6]", "alg37_D = []"))
+    assert main(["sweep", str(path), "--out", str(tmp_path / "run"), "--no-progress"]) == 2
+    assert "alg37_D = []: an empty list" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
 
 
-def test_the_report_of_a_folder_that_is_no_sweep_exits_2(tmp_path, capsys):
-    from analysis.sweep_report import main as report_main
-
-    assert report_main([str(tmp_path)]) == 2
-    assert "not a sweep run folder (no manifest.json)" in capsys.readouterr().err
+def test_retry_failed_is_refused_for_a_numerical_study(tmp_path, capsys):
+    assert main(["sweep", str(write_study(tmp_path)), "--in-process", "--out", str(tmp_path / "run"),
+                 "--retry-failed"]) == 2
+    assert "--retry-failed is for SITL studies (mode = \"sitl\"): numerical chunks do not fail" in \
+        capsys.readouterr().err
+    assert not (tmp_path / "run").exists()

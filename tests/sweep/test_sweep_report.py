@@ -1,11 +1,17 @@
-"""analysis.sweep_report: hand-checked shares, medians and parameter effects on a made-up set of rows, and the
-report of a real tiny run."""
+"""analysis.sweep_report: hand-checked shares, medians and parameter effects on a made-up set of rows, the
+report of a real tiny run; a SITL sweep's report (made-up rows by hand, and a run folder with a failed flight);
+the report reaches run folders through runlog only."""
+
+import json
 
 import numpy as np
 import pandas as pd
 import pytest
+from sweep_helpers import FakeFly
 
 from analysis import sweep_report as sr
+from etasmc_sitl.runlog.sweep import SITL_ROWS, read_manifest
+from etasmc_sitl.sweep.runner import run_sweep
 
 
 def made_up_rows():
@@ -54,8 +60,6 @@ def test_many_distinct_values_are_binned_by_quantile():
 
 
 def test_report_of_a_tiny_run(tiny_study, tmp_path):
-    from etasmc_sitl.sweep.runner import run_sweep
-
     study, raw = tiny_study
     run_sweep(study, raw, tmp_path / "run", in_process=True, progress=False)
     path = sr.write_report(tmp_path / "run", tmp_path / "report")
@@ -68,3 +72,68 @@ def test_report_of_a_tiny_run(tiny_study, tmp_path):
     assert set(h2h["metric"]) == {"events", "error", "both"} and h2h["share"].between(0, 1).all()
     assert sr.main([str(tmp_path / "run"), "--out", str(tmp_path / "r2"), "--no-plots"]) == 0
     assert (tmp_path / "r2" / "report.md").exists() and not (tmp_path / "r2" / "distributions.png").exists()
+
+
+def test_the_report_of_a_folder_that_is_no_sweep_exits_2(tmp_path, capsys):
+    assert sr.main([str(tmp_path)]) == 2
+    assert "not a sweep run folder (no manifest.json)" in capsys.readouterr().err
+
+
+def made_up_sitl_rows():
+    """2 winds x 1 D, 2 algorithms, 2 followers; scenario 1's alg37 flight failed for follower 2."""
+    rows = []
+    for s, wind in enumerate(("calm", "fan")):
+        for alg, ev, er in (("proposed", 100, 0.1), ("alg37", 200, 0.2)):
+            for f in (1, 2):
+                ok = not (s == 1 and alg == "alg37" and f == 2)
+                rows.append({"chunk": f"s{s:05d}", "algorithm": alg, "follower": f, "scenario": s, "seed": s,
+                             "cell": s, "repeat": 0, "n_followers": 2, "wind": wind, "spawn_distance_m": 0.5,
+                             "alg37_D": 0.3, "rate_hz": 50.0, "tau": 0.05, "loss": 0.0, "latency_ms": 0.0,
+                             "speed": 5.0, "aircraft": "qav250", "completed": ok,
+                             "reason": "completed" if ok else "LinkError: lost", "attempts": 1, "flight_wall_s": 5.0,
+                             "flight_dir": f"flights/s{s:05d}", "events": ev + 10 * f, "setpoint_messages": 300,
+                             "max_inter_event_s": 1.0, "min_inter_event_s": 0.02, "mean_consensus_error_m": er * f,
+                             "max_consensus_error_m": 3 * er * f, "fan_zone_mean_error_m": er})
+    return SITL_ROWS.tidy(pd.DataFrame(rows))
+
+
+def test_the_sitl_summary_by_hand():
+    rows = made_up_sitl_rows()
+    assert sr.sitl_varied_columns(rows) == ["wind"] and sr.completed_flights(rows) == 3
+    t = sr.sitl_summary(rows).set_index(["wind", "algorithm"])
+    assert t.loc[("calm", "alg37"), "events_per_follower"] == 215 and t.loc[("calm", "proposed"), "flights"] == 1
+    assert t.loc[("calm", "alg37"), "mean_consensus_error_m"] == pytest.approx(0.3)         # (0.2 + 0.4) / 2
+    assert t.loc[("calm", "alg37"), "max_consensus_error_m"] == pytest.approx(1.2)
+    assert t.loc[("fan", "alg37"), "completed"] == 0                 # one follower failed: the flight did not
+    assert np.isnan(t.loc[("fan", "alg37"), "events_per_follower"])
+    assert t.loc[("fan", "proposed"), "completed"] == 1
+
+
+def test_the_sitl_report_of_a_run_folder(two_flights, tmp_path):
+    study, raw = two_flights
+    out = tmp_path / "run"
+    fly = FakeFly(fail=[None, RuntimeError("lost a vehicle")])
+    run_sweep(study, raw, out, in_process=True, progress=False, chunk_fn=fly.task())
+    report = sr.write_report(out)
+    assert report == out / "report" / "report.md"
+    text = report.read_text()
+    assert text.startswith("# SITL sweep `two`")
+    assert "2 scenarios x 2 algorithms, 2 flights completed, 2 failed or incomplete" in text
+    assert "- scenario 1 (flights/s00001), proposed, follower 1: RuntimeError: lost a vehicle" in text
+    table = pd.read_csv(out / "report" / "summary.csv")
+    assert list(table.columns[:2]) == ["alg37_D", "algorithm"] and len(table) == 4
+    assert json.loads((out / "manifest.json").read_text())["mode"] == read_manifest(out)["mode"] == "sitl"
+    assert sr.main([str(out), "--out", str(tmp_path / "r2")]) == 0
+    assert (tmp_path / "r2" / "report.md").read_text() == text
+
+
+def test_the_report_imports_neither_the_sweep_nor_the_fleet():
+    """analysis.sweep_report reads run folders through etasmc_sitl.runlog only (checked in a fresh interpreter)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, analysis.sweep_report; "
+            "print(sorted(m for m in sys.modules if m.startswith(('etasmc_sitl.sweep', 'etasmc_sitl.fleet', "
+            "'etasmc_sitl.numerics', 'mavsdk', 'distributed'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"

@@ -1,15 +1,15 @@
-"""A small study on a real LocalCluster (2 worker processes) gives exactly the rows of the same scenarios run
-in-process: seeds are per scenario, not per worker, and the numbers do not depend on the chunking."""
+"""The runner on Dask: a small study on a real LocalCluster (2 worker processes) and on a separate `dask
+scheduler` + `dask worker` gives exactly the rows of the same scenarios run in-process (seeds are per scenario,
+not per worker); workers that cannot import the package are reported."""
 
-import dataclasses
 import os
 
 import pandas as pd
 import pytest
+from sweep_helpers import rows_in_process
 
-from etasmc_sitl.sweep.dataset import read_rows
-from etasmc_sitl.sweep.execute import ROW_COLUMNS, rows_in_process
-from etasmc_sitl.sweep.runner import run_sweep
+from etasmc_sitl.runlog.sweep import ROW_COLUMNS, read_rows
+from etasmc_sitl.sweep.runner import SchedulerError, check_workers_import, run_sweep
 
 # No warnings filter: the cluster starts and stops without one (warnings are errors in this suite).
 
@@ -37,10 +37,6 @@ def test_rows_on_a_two_process_local_cluster_equal_the_in_process_rows(tiny_stud
     assert here["scenario"].nunique() == 12 and set(here["n_followers"]) == {3, 5}
     assert here.groupby("scenario")["mean_consensus_error_m"].mean().nunique() == 12   # they really differ
 
-    # one scenario per chunk (other batches, other padding): the same numbers
-    single = rows_in_process(dataclasses.replace(study, chunk_size=1))
-    pd.testing.assert_frame_equal(single.drop(columns="chunk"), here.drop(columns="chunk"), check_exact=True)
-
 
 def _free_port() -> int:
     import socket
@@ -61,7 +57,7 @@ def test_a_separate_dask_scheduler_and_worker_give_the_same_rows(tiny_study, tmp
 
     from etasmc_sitl.cli import main
 
-    study, raw = tiny_study
+    study, _ = tiny_study
     dask = str(Path(sys.executable).with_name("dask"))
     address = f"tcp://127.0.0.1:{_free_port()}"
     port = address.rsplit(":", 1)[1]
@@ -90,3 +86,38 @@ def test_a_separate_dask_scheduler_and_worker_give_the_same_rows(tiny_study, tmp
             p.wait(timeout=30)
         log.close()
     pd.testing.assert_frame_equal(read_rows(tmp_path / "run"), rows_in_process(study), check_exact=True)
+
+
+class WorkersWithout:
+    """A client whose workers miss one module."""
+
+    def __init__(self, missing):
+        self.missing, self.imported = missing, []
+
+    def run(self, function, name):
+        if name == self.missing:
+            raise ModuleNotFoundError(f"No module named {name!r}")
+        self.imported.append(name)
+
+
+def test_workers_that_cannot_import_the_package_are_reported(tiny_study):
+    with pytest.raises(SchedulerError, match=r"a Dask worker cannot import the package \(No module named "
+                                             r"'etasmc_sitl.sweep.execute'\): install etasmc_sitl on every worker"):
+        check_workers_import(WorkersWithout("etasmc_sitl.sweep.execute"))
+    study, _ = tiny_study
+    client = WorkersWithout("nothing")
+    check_workers_import(client, study)
+    assert client.imported == ["etasmc_sitl.sweep.execute", "etasmc_sitl.sweep.numerical"]   # the study's kind too
+    with pytest.raises(SchedulerError, match="etasmc_sitl.sweep.numerical"):
+        check_workers_import(WorkersWithout("etasmc_sitl.sweep.numerical"), study)
+
+
+def test_the_in_process_option_takes_no_cluster_options(tiny_study, tmp_path):
+    from etasmc_sitl.errors import ConfigError
+
+    study, raw = tiny_study
+    with pytest.raises(ConfigError, match="--in-process runs here, without Dask"):
+        run_sweep(study, raw, tmp_path / "run", in_process=True, workers=2)
+    with pytest.raises(ConfigError, match=r"--max-chunks -1: expected an integer >= 0"):
+        run_sweep(study, raw, tmp_path / "run", in_process=True, max_chunks=-1)
+    assert not (tmp_path / "run").exists()

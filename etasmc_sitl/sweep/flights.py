@@ -1,0 +1,182 @@
+"""The scenarios of a SITL study: what `[vary]` may change in the base mission, the grid, and how scenario i's
+mission is drawn.
+
+    wind = ["", "../aircraft/wind/fan.toml"]   # wind table per scenario ("" = calm; relative to the study)
+    alg37_D = [0.15, 0.3, 0.6]                 # Alg 37's assumed bound D (alg37.disturbance_bound)
+    rate_hz = [20.0, 50.0]                     # the law's rate (law.rate_hz)
+    tau = {min = 0.03, max = 0.08}             # the proposed law's event threshold
+    loss = [0.0, 0.05]                         # datagram loss per direction (sim.loss)
+    latency_ms = [0.0, 20.0]                   # one-way link latency (sim.latency_ms)
+    spawn_distance_m = {min = 0.3, max = 1.0}  # each follower spawns this far from its slot (per follower,
+                                               # random direction in x-y, seeded per scenario)
+
+`design = "grid"`: scenario i flies grid cell `i % cells` (repeat `i // cells`) of the list-valued dimensions;
+ranges and `spawn_distance_m` are drawn per scenario from its seed. `design = "random"` draws every dimension
+per scenario. Scenario i's seed is `scenario_seed(study seed, i)`.
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from etasmc_sitl.config import build
+from etasmc_sitl.errors import ConfigError
+from etasmc_sitl.fleet.mission import Mission
+from etasmc_sitl.sweep.protocol import scenario_seed
+from etasmc_sitl.sweep.values import Choice, Dimension, dimension
+
+DESIGNS = ("grid", "random")
+# numeric dimensions: key -> (mission path, lower bound, lower bound open, upper bound, upper bound open)
+NUMERIC_DIMENSIONS: dict[str, tuple[tuple[str, str], float, bool, float, bool]] = {
+    "alg37_D": (("alg37", "disturbance_bound"), 0.0, True, math.inf, False),
+    "rate_hz": (("law", "rate_hz"), 0.0, True, 200.0, False),
+    "tau": (("proposed", "tau"), 0.0, True, math.inf, False),
+    "loss": (("sim", "loss"), 0.0, False, 1.0, True),
+    "latency_ms": (("sim", "latency_ms"), 0.0, False, math.inf, False),
+}
+
+
+def build_mission(data: dict[str, Any], base_path: str) -> Mission:
+    """A mission from a mapping of mission keys, read as the file `base_path` (relative paths against its folder)."""
+    return build(Mission, {**data, "source": base_path}, base_path)
+
+
+def wind_label(path: str) -> str:
+    """The row's `wind`: "calm" for "", else the file's stem ("fan")."""
+    return Path(path).stem if path else "calm"
+
+
+@dataclass(frozen=True)
+class SitlVary:
+    """The `[vary]` table of a SITL study (wind files are resolved by `SitlStudy`, which knows their folder)."""
+
+    wind: Any = None
+    alg37_D: Any = None
+    rate_hz: Any = None
+    tau: Any = None
+    loss: Any = None
+    latency_ms: Any = None
+    spawn_distance_m: Any = None
+
+    def __post_init__(self) -> None:
+        if self.wind is not None:
+            w = [self.wind] if isinstance(self.wind, str) else self.wind
+            if not isinstance(w, list) or not w or not all(isinstance(v, str) for v in w):
+                raise ConfigError(f"wind = {self.wind!r}: expected a wind table file, or a non-empty list of them "
+                                  "(\"\" = calm air), relative to the study file")
+            if len(set(w)) != len(w):
+                raise ConfigError(f"wind = {self.wind!r}: a file is listed twice")
+            object.__setattr__(self, "wind", Choice("wind", tuple(w)))
+        for key, (_, lo, lo_open, hi, hi_open) in NUMERIC_DIMENSIONS.items():
+            v = getattr(self, key)
+            if v is not None:
+                object.__setattr__(self, key, dimension(key, v, lo=lo, lo_open=lo_open, hi=hi, hi_open=hi_open))
+        if self.spawn_distance_m is not None:
+            object.__setattr__(self, "spawn_distance_m", dimension("spawn_distance_m", self.spawn_distance_m, lo=0,
+                                                                   hi=20.0))
+
+    def dimensions(self) -> dict[str, Dimension | Choice]:
+        """Every given dimension, in draw order (wind, the numeric ones, spawn_distance_m)."""
+        names = ("wind", *NUMERIC_DIMENSIONS, "spawn_distance_m")
+        return {n: getattr(self, n) for n in names if getattr(self, n) is not None}
+
+
+@dataclass(frozen=True)
+class Flight:
+    index: int
+    seed: int
+    mission: Mission             # the base mission, changed by the scenario
+    params: dict[str, Any]       # the row columns that describe the scenario
+
+
+@dataclass(frozen=True)
+class FlightSpace:
+    """The missions a SITL study draws from: its base mission (as loaded with [set] applied: `base_raw`; as
+    built: `base`), its `[vary]` with the wind files resolved (`winds`, in the order of `vary.wind`), its design,
+    seed, name and speed factor (the same for every flight)."""
+
+    base_raw: dict[str, Any]
+    base_path: str
+    base: Mission
+    vary: SitlVary
+    winds: tuple[str, ...]
+    design: str
+    seed: int
+    name: str
+    speed: float
+
+    def grid_axes(self) -> dict[str, tuple]:
+        """The list-valued dimensions with several values (grid design), in draw order; spawn distances and
+        ranges are drawn per scenario instead."""
+        if self.design != "grid":
+            return {}
+        out = {}
+        for name, d in self.vary.dimensions().items():
+            if name == "spawn_distance_m" or not d.varies:
+                continue
+            if isinstance(d, Choice) or d.values:
+                out[name] = d.values
+        return out
+
+    def cells(self) -> list[dict[str, Any]]:
+        axes = self.grid_axes()
+        return [dict(zip(axes, combo)) for combo in itertools.product(*axes.values())] or [{}]
+
+    def draw(self, index: int) -> Flight:
+        """Scenario `index`: the base mission changed by the scenario's grid cell and draws.
+        Draw order (fixed): wind, alg37_D, rate_hz, tau, loss, latency_ms, then per follower the spawn distance
+        and direction. A grid axis or a fixed value consumes no randomness."""
+        seed = scenario_seed(self.seed, index)
+        rng = np.random.default_rng(seed)
+        cells = self.cells()
+        cell_i = index % len(cells) if self.design == "grid" else -1
+        cell = cells[cell_i] if self.design == "grid" else {}
+        data = copy.deepcopy(self.base_raw)
+        base = self.base
+        v = self.vary
+        values: dict[str, Any] = {}
+        if v.wind is not None:
+            label = cell["wind"] if "wind" in cell else v.wind.sample(rng)
+            values["wind"] = self.winds[v.wind.values.index(label)]
+            data.setdefault("sim", {})["wind"] = values["wind"]
+        for key, (path, *_bounds) in NUMERIC_DIMENSIONS.items():
+            dim = getattr(v, key)
+            if dim is None:
+                continue
+            values[key] = float(cell[key]) if key in cell else dim.sample(rng)
+            data.setdefault(path[0], {})[path[1]] = values[key]
+        n = base.n_followers
+        x0 = np.asarray(base.sequence.leader_start, float)
+        slots = x0[None, :2] - np.asarray(base.formation.delta, float)[:, :2]
+        if v.spawn_distance_m is not None:
+            dist = v.spawn_distance_m.sample_many(rng, n)
+            ang = rng.uniform(0.0, 2 * math.pi, n)
+            spawn = slots + dist[:, None] * np.stack((np.cos(ang), np.sin(ang)), axis=-1)
+            data.setdefault("sim", {})["spawn"] = [[float(a), float(b)] for a, b in spawn]
+        data["name"] = f"{self.name}-s{index:05d}"
+        mission = build_mission(data, self.base_path)
+        spawn_now = np.asarray(mission.sim.spawn, float) if mission.sim.spawn else None
+        wind_path = mission.resolve(mission.sim.wind)
+        if mission.sim.aircraft == "kinematic" and wind_path is not None:
+            raise ConfigError(f"wind {mission.sim.wind!r} with aircraft 'kinematic': the kinematic stand-in has no "
+                              "drag; use qav250 or F450, or calm air")
+        if wind_path is not None and not wind_path.is_file():
+            raise ConfigError(f"sim.wind {mission.sim.wind!r}: no such file ({wind_path})")
+        params = {
+            "scenario": index, "seed": seed, "cell": cell_i, "repeat": index // len(cells) if cell_i >= 0 else 0,
+            "n_followers": n, "wind": wind_label(mission.sim.wind),
+            "spawn_distance_m": (float(np.mean(np.linalg.norm(spawn_now - slots, axis=-1)))
+                                 if spawn_now is not None else math.nan),
+            "alg37_D": float(mission.alg37.disturbance_bound), "rate_hz": float(mission.law.rate_hz),
+            "tau": float(mission.proposed.tau), "loss": float(mission.sim.loss),
+            "latency_ms": float(mission.sim.latency_ms), "speed": float(self.speed),
+            "aircraft": mission.sim.aircraft,
+        }
+        return Flight(index, seed, mission, params)

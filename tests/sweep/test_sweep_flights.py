@@ -1,0 +1,68 @@
+"""SITL scenarios: the grid's cells in order, per-scenario draws from the seed (spawn points, ranges), the
+base mission changed only where the study says."""
+
+import numpy as np
+from sweep_helpers import FAN, MISSIONS, TWO, write_study
+
+from etasmc_sitl.sweep.flights import wind_label
+from etasmc_sitl.sweep.study import load_study
+
+
+def test_the_shipped_grid_flies_every_cell_once():
+    study, _ = load_study(MISSIONS / "study_sitl.toml")
+    flights = [study.draw(i) for i in range(8)]
+    cells = [(f.params["wind"], f.params["alg37_D"]) for f in flights]
+    assert sorted(cells) == sorted((w, d) for w in ("calm", "fan") for d in (0.15, 0.3, 0.6, 1.2))
+    assert [f.params["cell"] for f in flights] == list(range(8)) and {f.params["repeat"] for f in flights} == {0}
+    for f in flights:
+        assert 0.4 <= f.params["spawn_distance_m"] <= 0.9
+        assert (f.mission.sim.wind == "") == (f.params["wind"] == "calm")
+        assert f.mission.alg37.disturbance_bound == f.params["alg37_D"]
+        assert f.mission.name == f"sitl-s{f.index:05d}"
+    again = study.draw(5)                                    # seeded per scenario
+    assert again.mission.sim.spawn == flights[5].mission.sim.spawn and again.seed == flights[5].seed
+
+
+def test_a_grid_with_repeats_numbers_its_cells_and_repeats(tmp_path):
+    study, _ = load_study(write_study(tmp_path, TWO.replace('design = "grid"', 'design = "grid"\nrepeats = 2')))
+    p = [study.draw(i).params for i in range(study.scenarios)]
+    assert study.scenarios == 4
+    assert [(x["cell"], x["repeat"], x["alg37_D"]) for x in p] == [(0, 0, 0.3), (1, 0, 0.6), (0, 1, 0.3), (1, 1, 0.6)]
+    assert len({x["spawn_distance_m"] for x in p}) == 4      # every scenario draws its own spawn points
+
+
+def test_spawn_points_lie_at_the_drawn_distance_from_the_slots(two_flights):
+    study, _ = two_flights
+    base = study.base_mission
+    slots = np.asarray(base.sequence.leader_start, float)[None, :2] - np.asarray(base.formation.delta, float)[:, :2]
+    for i in range(study.scenarios):
+        f = study.draw(i)
+        d = np.linalg.norm(np.asarray(f.mission.sim.spawn, float) - slots, axis=-1)
+        assert np.all((d >= 0.4 - 1e-12) & (d <= 0.8 + 1e-12))
+        assert f.params["spawn_distance_m"] == d.mean()
+
+
+def test_random_design_and_set_overrides(tmp_path):
+    text = TWO.replace('design = "grid"', 'design = "random"\nscenarios = 5').replace(
+        "alg37_D = [0.3, 0.6]", f'alg37_D = {{min = 0.2, max = 0.8}}\nrate_hz = [20.0, 50.0]\nwind = ["", "{FAN}"]')
+    study, _ = load_study(write_study(tmp_path, text))
+    assert study.scenarios == 5
+    f = [study.draw(i) for i in range(5)]
+    assert all(0.2 <= x.params["alg37_D"] <= 0.8 for x in f) and len({x.params["alg37_D"] for x in f}) == 5
+    assert {x.params["rate_hz"] for x in f} <= {20.0, 50.0}
+    assert all(x.mission.law.rate_hz == x.params["rate_hz"] for x in f)
+    assert all(x.mission.sequence.form_up_s == 2.0 and x.mission.sequence.hover_s == 1.0 for x in f)
+    assert all(x.params["cell"] == -1 and x.params["speed"] == 3.0 for x in f)
+    assert {x.params["wind"] for x in f} <= {"calm", "fan"}
+
+
+def test_unvaried_keys_keep_the_base_missions_values(two_flights):
+    study, _ = two_flights
+    f = study.draw(0)
+    base = study.base_mission
+    assert f.params["tau"] == base.proposed.tau and f.params["rate_hz"] == base.law.rate_hz
+    assert f.params["loss"] == base.sim.loss and f.params["wind"] == "calm" and f.params["aircraft"] == "qav250"
+
+
+def test_wind_labels():
+    assert (wind_label(""), wind_label("/a/b/fan.toml"), wind_label("gust")) == ("calm", "fan", "gust")
