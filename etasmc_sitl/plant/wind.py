@@ -6,9 +6,10 @@ every physics step for every vehicle). Turbulence is not evaluated here: it is J
 (Milspec or Tustin), and the field only carries its settings (`turbulence`), which the vehicle
 hands to JSBSim. All velocities are air-mass velocities (where the air goes), metres per second.
 
-Files are TOML (`load_wind`). Their vectors are in the frame named by `frame`: "ned" (north,
-east, down) or "paper" (the project's x east, y north, z up), converted with `etasmc_sitl.frames`
-only. Keys, all optional except where said:
+Files are TOML, read by the project's one loader (`etasmc_sitl.config`) into `WindTable` and
+checked with `etasmc_sitl.validate` (`load_wind`). Their vectors are in the frame named by `frame`:
+"ned" (north, east, down) or "paper" (the project's x east, y north, z up), converted with
+`etasmc_sitl.frames` only. Keys, all optional except where said:
 
     description = "..."
     frame = "ned" | "paper"
@@ -31,13 +32,14 @@ from __future__ import annotations
 import bisect
 import enum
 import math
-import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from etasmc_sitl import validate
+from etasmc_sitl.config import build, read_toml
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.frames import paper_to_ned
 
@@ -188,124 +190,139 @@ class WindField:
 
 CALM = WindField(description="calm")
 
-_TOP_KEYS = {"description", "frame", "steady", "gusts", "fan", "turbulence"}
+
+# ----------------------------------------------------------------- the file format
+# A wind table as written in its TOML file (vectors in the file's `frame`), read by the project's one
+# loader (`etasmc_sitl.config.build`: unknown keys and missing required keys are refused with the
+# file, the table and the keys accepted) and checked with `etasmc_sitl.validate`; `load_wind` then
+# turns it into the NED `WindField` above. Errors read "wind table <file> [<table>]: <key> = <value>:
+# <what is accepted>".
+
+def _vec3(name: str, value: object) -> Vec3:
+    a = validate.array(name, value, (3,))
+    return (float(a[0]), float(a[1]), float(a[2]))
+
+
+def _row(name: str, value: object, *, positive: bool = False, nonnegative: bool = False) -> tuple[float, ...]:
+    a = validate.array(name, value, (None,), positive_entries=positive, nonnegative=nonnegative)
+    if a.size == 0:
+        raise ConfigError(f"{name} = {value!r}: expected a non-empty list of finite numbers")
+    return tuple(float(x) for x in a)
+
+
+@dataclass(frozen=True, slots=True)
+class SteadySection:
+    vel_m_s: Vec3
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "vel_m_s", _vec3("vel_m_s", self.vel_m_s))
+
+
+@dataclass(frozen=True, slots=True)
+class GustSection:
+    time_s: tuple[float, ...]
+    vel_m_s: tuple[Vec3, ...]
+    interpolation: str = GustInterpolation.LINEAR.value
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "time_s", _row("time_s", self.time_s))
+        if not isinstance(self.vel_m_s, (list, tuple)) or not self.vel_m_s:
+            raise ConfigError(f"vel_m_s = {self.vel_m_s!r}: expected a list of [a, b, c] rows")
+        object.__setattr__(self, "vel_m_s", tuple(_vec3(f"vel_m_s[{i}]", v) for i, v in enumerate(self.vel_m_s)))
+        validate.choice("interpolation", self.interpolation, [m.value for m in GustInterpolation])
+
+
+@dataclass(frozen=True, slots=True)
+class FanSection:
+    position_m: Vec3
+    direction: Vec3
+    distance_m: tuple[float, ...]
+    centre_speed_m_s: tuple[float, ...]
+    half_width_m: tuple[float, ...]
+    outlet_height_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "position_m", _vec3("position_m", self.position_m))
+        object.__setattr__(self, "direction", _vec3("direction", self.direction))
+        if math.sqrt(sum(c * c for c in self.direction)) < 1e-9:
+            raise ConfigError(f"direction = {list(self.direction)!r}: expected a non-zero vector")
+        object.__setattr__(self, "distance_m", _row("distance_m", self.distance_m, nonnegative=True))
+        object.__setattr__(self, "centre_speed_m_s", _row("centre_speed_m_s", self.centre_speed_m_s, nonnegative=True))
+        object.__setattr__(self, "half_width_m", _row("half_width_m", self.half_width_m, positive=True))
+        v = validate.number("outlet_height_m", self.outlet_height_m)
+        if not math.isfinite(v):
+            raise ConfigError(f"outlet_height_m = {self.outlet_height_m!r}: expected a finite number")
+        object.__setattr__(self, "outlet_height_m", v)
+
+
+@dataclass(frozen=True, slots=True)
+class TurbulenceSection:
+    model: str
+    windspeed_at_20ft_m_s: float
+    severity: int
+
+    def __post_init__(self) -> None:
+        validate.choice("model", self.model, [m.name.lower() for m in TurbulenceModel])
+        w = validate.in_range("windspeed_at_20ft_m_s", self.windspeed_at_20ft_m_s, 0.0, 50.0,
+                              lo_open=False, hi_open=False)
+        object.__setattr__(self, "windspeed_at_20ft_m_s", w)
+        sev = self.severity
+        if isinstance(sev, bool) or not isinstance(sev, int) or not 0 <= sev <= 7:
+            raise ConfigError(f"severity = {sev!r}: expected a whole number in 0..7")
+
+
+@dataclass(frozen=True, slots=True)
+class WindTable:
+    """A wind table file's content, as written."""
+
+    description: str = ""
+    frame: str = "ned"
+    steady: SteadySection | None = None
+    gusts: GustSection | None = None
+    fan: FanSection | None = None
+    turbulence: TurbulenceSection | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.description, str):
+            raise ConfigError(f"description = {self.description!r}: expected a string")
+        validate.choice("frame", self.frame, _FRAMES)
+
+    def to_field(self, source: str = "") -> WindField:
+        """The NED wind field this table describes."""
+        def to_ned(xs: Vec3) -> Vec3:
+            a = paper_to_ned(np.array(xs)) if self.frame == "paper" else np.array(xs)
+            return (float(a[0]), float(a[1]), float(a[2]))
+
+        steady = to_ned(self.steady.vel_m_s) if self.steady is not None else (0.0, 0.0, 0.0)
+        gusts = fan = turbulence = None
+        if self.gusts is not None:
+            g = self.gusts
+            gusts = GustTable(g.time_s, tuple(to_ned(v) for v in g.vel_m_s), GustInterpolation(g.interpolation))
+        if self.fan is not None:
+            f = self.fan
+            pos = to_ned(f.position_m)
+            direction = to_ned(f.direction)
+            norm = math.sqrt(sum(c * c for c in direction))
+            fan = FanJet(origin_ned_m=(pos[0], pos[1], pos[2] - f.outlet_height_m),
+                         direction_ned=(direction[0] / norm, direction[1] / norm, direction[2] / norm),
+                         distance_m=f.distance_m, centre_speed_m_s=f.centre_speed_m_s, half_width_m=f.half_width_m)
+        if self.turbulence is not None:
+            t = self.turbulence
+            turbulence = Turbulence(TurbulenceModel[t.model.upper()], t.windspeed_at_20ft_m_s, t.severity)
+        return WindField(steady, gusts, fan, turbulence, self.description, source)
+
+
 _FRAMES = ("ned", "paper")
 
 
-def _err(path: Path, key: str, value: object, accepted: str) -> ConfigError:
-    return ConfigError(f"wind table {path}: {key} = {value!r} is not accepted; accepted: {accepted}")
-
-
-def _check_keys(path: Path, section: str, table: object, allowed: set[str], required: set[str]) -> dict:
-    if not isinstance(table, dict):
-        raise _err(path, section, table, "a table")
-    for k in table:
-        if k not in allowed:
-            raise _err(path, f"{section}.{k}", table[k], f"keys {sorted(allowed)}")
-    for k in required:
-        if k not in table:
-            raise _err(path, f"{section}.{k}", None, "a value (the key is required)")
-    return table
-
-
-def _number(path: Path, key: str, v: object) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
-        raise _err(path, key, v, "a finite number")
-    return float(v)
-
-
-def _vec(path: Path, key: str, v: object, to_ned) -> Vec3:
-    if not isinstance(v, list) or len(v) != 3:
-        raise _err(path, key, v, "a list of three finite numbers")
-    xs = [_number(path, key, x) for x in v]
-    return to_ned(xs)
-
-
-def _numbers(path: Path, key: str, v: object) -> tuple[float, ...]:
-    if not isinstance(v, list) or not v:
-        raise _err(path, key, v, "a non-empty list of finite numbers")
-    return tuple(_number(path, key, x) for x in v)
-
-
 def load_wind(path: str | Path) -> WindField:
-    """Read a wind table (TOML). Malformed -> ConfigError naming the file, key, value and what is accepted."""
+    """Read a wind table (TOML). Malformed -> ConfigError naming the file, table, key, value and what is
+    accepted."""
     p = Path(path)
+    where = f"wind table {p}"
+    raw = read_toml(p)
+    table = build(WindTable, raw, where)
     try:
-        raw = tomllib.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"wind table {p}: no such file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"wind table {p}: not valid TOML ({exc})") from None
-    _check_keys(p, "(top level)", raw, _TOP_KEYS, set())
-    frame = raw.get("frame", "ned")
-    if frame not in _FRAMES:
-        raise _err(p, "frame", frame, '"ned" or "paper"')
-
-    def to_ned(xs: list[float]) -> Vec3:
-        a = paper_to_ned(np.array(xs)) if frame == "paper" else np.array(xs)
-        return (float(a[0]), float(a[1]), float(a[2]))
-
-    description = raw.get("description", "")
-    if not isinstance(description, str):
-        raise _err(p, "description", description, "a string")
-
-    steady: Vec3 = (0.0, 0.0, 0.0)
-    if "steady" in raw:
-        t = _check_keys(p, "steady", raw["steady"], {"vel_m_s"}, {"vel_m_s"})
-        steady = _vec(p, "steady.vel_m_s", t["vel_m_s"], to_ned)
-
-    gusts = None
-    if "gusts" in raw:
-        t = _check_keys(p, "gusts", raw["gusts"], {"time_s", "vel_m_s", "interpolation"}, {"time_s", "vel_m_s"})
-        times = _numbers(p, "gusts.time_s", t["time_s"])
-        if not isinstance(t["vel_m_s"], list):
-            raise _err(p, "gusts.vel_m_s", t["vel_m_s"], "a list of [a, b, c] rows")
-        vels = tuple(_vec(p, "gusts.vel_m_s", row, to_ned) for row in t["vel_m_s"])
-        interp = t.get("interpolation", "linear")
-        try:
-            mode = GustInterpolation(interp)
-        except ValueError:
-            raise _err(p, "gusts.interpolation", interp, '"linear" or "step"') from None
-        try:
-            gusts = GustTable(times, vels, mode)
-        except ConfigError as exc:
-            raise ConfigError(f"wind table {p}: {exc}") from None
-
-    fan = None
-    if "fan" in raw:
-        keys = {"position_m", "direction", "outlet_height_m", "distance_m", "centre_speed_m_s", "half_width_m"}
-        t = _check_keys(p, "fan", raw["fan"], keys, keys - {"outlet_height_m"})
-        pos = _vec(p, "fan.position_m", t["position_m"], to_ned)
-        h = _number(p, "fan.outlet_height_m", t.get("outlet_height_m", 0.0))
-        direction = _vec(p, "fan.direction", t["direction"], to_ned)
-        norm = math.sqrt(sum(c * c for c in direction))
-        if norm < 1e-9:
-            raise _err(p, "fan.direction", t["direction"], "a non-zero vector")
-        try:
-            fan = FanJet(
-                origin_ned_m=(pos[0], pos[1], pos[2] - h),
-                direction_ned=(direction[0] / norm, direction[1] / norm, direction[2] / norm),
-                distance_m=_numbers(p, "fan.distance_m", t["distance_m"]),
-                centre_speed_m_s=_numbers(p, "fan.centre_speed_m_s", t["centre_speed_m_s"]),
-                half_width_m=_numbers(p, "fan.half_width_m", t["half_width_m"]),
-            )
-        except ConfigError as exc:
-            raise ConfigError(f"wind table {p}: {exc}") from None
-
-    turbulence = None
-    if "turbulence" in raw:
-        keys = {"model", "windspeed_at_20ft_m_s", "severity"}
-        t = _check_keys(p, "turbulence", raw["turbulence"], keys, keys)
-        model_name = t["model"]
-        models = {m.name.lower(): m for m in TurbulenceModel}
-        if model_name not in models:
-            raise _err(p, "turbulence.model", model_name, '"milspec" or "tustin"')
-        sev = t["severity"]
-        if isinstance(sev, bool) or not isinstance(sev, int) or not 0 <= sev <= 7:
-            raise _err(p, "turbulence.severity", sev, "a whole number 0..7")
-        w = _number(p, "turbulence.windspeed_at_20ft_m_s", t["windspeed_at_20ft_m_s"])
-        if not 0.0 <= w <= 50.0:
-            raise _err(p, "turbulence.windspeed_at_20ft_m_s", w, "0..50")
-        turbulence = Turbulence(models[model_name], w, sev)
-
-    return WindField(steady, gusts, fan, turbulence, description, str(p))
+        return table.to_field(str(p))
+    except ConfigError as exc:          # the tables' own checks (increasing rows, lengths): name the file
+        raise ConfigError(f"{where}: {exc}") from None
