@@ -1,6 +1,7 @@
 """The airframes JSBSim can fly here, and what the inner loop must know about each.
 
-* "qav250": ours, `aircraft/qav250/qav250.xml` (motor tables, lag, rotor drag all in the file; the
+* "qav250": ours, `aircraft/qav250/qav250.xml` (found by `etasmc_sitl.resources.data_dir`, in a checkout
+  or installed with the package; motor tables, lag, rotor drag all in the file; the
   thrust and torque tables and the rotor geometry are read back from it so the mixer inverts the
   very table JSBSim uses).
 * "F450": JSBSim's bundled quadrotor, loaded from `jsbsim.get_default_root_dir()`. Its files are
@@ -25,10 +26,10 @@ from pathlib import Path
 import jsbsim
 
 from etasmc_sitl.errors import ConfigError, PlantError
+from etasmc_sitl.resources import data_dir
 
 _log = logging.getLogger(__name__)
 
-AIRCRAFT_DIR = Path(__file__).resolve().parents[2] / "aircraft"
 AIRCRAFT_NAMES = ("qav250", "F450")
 YAW_SIGNS = (1.0, 1.0, -1.0, -1.0)
 
@@ -64,7 +65,7 @@ class Airframe:
 
 
 def _qav250_airframe() -> Airframe:
-    path = AIRCRAFT_DIR / "qav250" / "qav250.xml"
+    path = data_dir("aircraft") / "qav250" / "qav250.xml"
     root = ET.parse(path).getroot()
     def table(name: str) -> list[float]:
         el = root.find(f".//fcs_function[@name='{name}']//tableData")
@@ -231,7 +232,7 @@ def load_fdm(frame: Airframe, dt_s: float) -> jsbsim.FGFDMExec:
     fdm.set_debug_level(0)
     engine, systems = str(root / "engine"), str(root / "systems")
     if frame.name == "qav250":
-        ok = fdm.load_model_with_paths("qav250", str(AIRCRAFT_DIR), engine, systems)
+        ok = fdm.load_model_with_paths("qav250", str(data_dir("aircraft")), engine, systems)
     elif frame.name == "F450":
         src_dir = root / "aircraft" / "F450"
         text = (src_dir / "F450.xml").read_text(encoding="utf-8")
