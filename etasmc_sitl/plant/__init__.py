@@ -4,8 +4,9 @@
     from etasmc_sitl.plant.wind import load_wind
     v = make_vehicle("qav250", wind=load_wind("aircraft/wind/fan.toml"))
 
-`make_vehicle` is the one constructor the simulator and the tests use; `PARAMS` lists the inner
-loop's PX4-named parameters (defaults, ranges, units) for the MAVLink shim's PARAM protocol.
+`make_vehicle` is the one constructor the simulator and the tests use; `PARAMS` lists the plant's
+PX4-named parameters (defaults, ranges, units, as `ParamSpec`, the one parameter type the MAVLink
+shim's PARAM protocol serves too).
 """
 
 from __future__ import annotations
@@ -13,12 +14,12 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 from etasmc_sitl.plant.interface import Guidance, Setpoint, Vehicle, VehicleState
-from etasmc_sitl.plant.params import PARAMS, ParamSpec, resolve_params
+from etasmc_sitl.plant.params import PARAMS, ParamSpec, ParamType, resolve_params
 
 AIRCRAFT = ("qav250", "F450")
 
-__all__ = ["AIRCRAFT", "PARAMS", "Guidance", "ParamSpec", "Setpoint", "Vehicle", "VehicleState", "make_vehicle",
-           "resolve_params"]
+__all__ = ["AIRCRAFT", "PARAMS", "Guidance", "ParamSpec", "ParamType", "Setpoint", "Vehicle", "VehicleState",
+           "make_vehicle", "resolve_params"]
 
 
 def make_vehicle(aircraft: str = "qav250", *, spawn_ned_m: Sequence[float] = (0.0, 0.0, 0.0), yaw_rad: float = 0.0,

@@ -202,15 +202,19 @@ def real_time_factor(n_vehicles: int, *, sim_s: float = 4.0, aircraft: str = "qa
 
 
 def bare_jsbsim_real_time_factor(aircraft: str = "qav250", *, sim_s: float = 10.0) -> float:
-    """The same vehicle with no inner loop at all: JSBSim's own cost at the default physics rate
+    """The same airframe's FDM with no inner loop at all: JSBSim's own cost at the default physics rate
     (motors at a fixed hover-ish command, sitting on the ground)."""
-    v = make_vehicle(aircraft)
-    fdm = v._fdm
-    for prop in v.frame.cmd_properties:
-        fdm.set_property_value(prop, 0.3)
+    from etasmc_sitl.plant.airframes import airframe
+    from etasmc_sitl.plant.jsbsim_io import JsbsimFdm
+    from etasmc_sitl.plant.jsbsim_vehicle import DEFAULT_PHYSICS_RATE_HZ
+
+    fdm = JsbsimFdm(airframe(aircraft), 1.0 / DEFAULT_PHYSICS_RATE_HZ, spawn_ned_m=(0.0, 0.0, 0.0), yaw_rad=0.0)
+    fdm.set_all_motors(0.3)
     run = fdm.run
-    n = round(sim_s * v.physics_rate_hz)
+    n = round(sim_s * DEFAULT_PHYSICS_RATE_HZ)
     t0 = time.perf_counter()
     for _ in range(n):
         run()
-    return sim_s / (time.perf_counter() - t0)
+    elapsed = time.perf_counter() - t0
+    fdm.close()
+    return sim_s / elapsed

@@ -1,7 +1,8 @@
-"""Pure pieces of the PX4-style inner loop, on plain floats (no numpy: they run every physics step).
+"""Pure pieces of the PX4-style inner loop, on plain floats (no numpy: they run every physics step):
+PX4's attitude setpoint and attitude error, the quad-X mixer and the thrust table.
 
-Quaternions are (w, x, y, z) tuples, rotating body FRD to local NED. The stateful loops live in
-`jsbsim_vehicle.JsbsimVehicle`; what is here has no state and is tested on its own.
+Quaternions are (w, x, y, z) tuples, rotating body FRD to local NED (`etasmc_sitl.rotations`, where
+the quaternion algebra lives). The loops that use these are `etasmc_sitl.plant.inner_loop`.
 """
 
 from __future__ import annotations
@@ -12,66 +13,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from etasmc_sitl.rotations import body_z_in_ned, quat_conj, quat_from_matrix, quat_mul
+
 Quat = tuple[float, float, float, float]
-
-
-def wrap_pi(angle_rad: float) -> float:
-    """Wrap an angle to (-pi, pi]."""
-    a = math.fmod(angle_rad + math.pi, 2.0 * math.pi)
-    if a <= 0.0:
-        a += 2.0 * math.pi
-    return a - math.pi
-
-
-def quat_from_euler(roll_rad: float, pitch_rad: float, yaw_rad: float) -> Quat:
-    """ZYX Euler angles (yaw, then pitch, then roll) to a unit quaternion."""
-    cr, sr = math.cos(0.5 * roll_rad), math.sin(0.5 * roll_rad)
-    cp, sp = math.cos(0.5 * pitch_rad), math.sin(0.5 * pitch_rad)
-    cy, sy = math.cos(0.5 * yaw_rad), math.sin(0.5 * yaw_rad)
-    return (cr * cp * cy + sr * sp * sy,
-            sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy)
-
-
-def quat_mul(a: Quat, b: Quat) -> Quat:
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw)
-
-
-def quat_conj(q: Quat) -> Quat:
-    return (q[0], -q[1], -q[2], -q[3])
-
-
-def quat_dcm_z(q: Quat) -> tuple[float, float, float]:
-    """Third column of the rotation matrix: the body z axis expressed in NED."""
-    w, x, y, z = q
-    return (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), w * w - x * x - y * y + z * z)
-
-
-def quat_from_dcm(r: Sequence[Sequence[float]]) -> Quat:
-    """Rotation matrix (rows) to a unit quaternion with w >= 0."""
-    tr = r[0][0] + r[1][1] + r[2][2]
-    if tr > 0.0:
-        s = math.sqrt(tr + 1.0) * 2.0
-        q = (0.25 * s, (r[2][1] - r[1][2]) / s, (r[0][2] - r[2][0]) / s, (r[1][0] - r[0][1]) / s)
-    elif r[0][0] > r[1][1] and r[0][0] > r[2][2]:
-        s = math.sqrt(1.0 + r[0][0] - r[1][1] - r[2][2]) * 2.0
-        q = ((r[2][1] - r[1][2]) / s, 0.25 * s, (r[0][1] + r[1][0]) / s, (r[0][2] + r[2][0]) / s)
-    elif r[1][1] > r[2][2]:
-        s = math.sqrt(1.0 + r[1][1] - r[0][0] - r[2][2]) * 2.0
-        q = ((r[0][2] - r[2][0]) / s, (r[0][1] + r[1][0]) / s, 0.25 * s, (r[1][2] + r[2][1]) / s)
-    else:
-        s = math.sqrt(1.0 + r[2][2] - r[0][0] - r[1][1]) * 2.0
-        q = ((r[1][0] - r[0][1]) / s, (r[0][2] + r[2][0]) / s, (r[1][2] + r[2][1]) / s, 0.25 * s)
-    if q[0] < 0.0:
-        q = (-q[0], -q[1], -q[2], -q[3])
-    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
 
 
 def bodyz_to_attitude(bz: tuple[float, float, float], yaw_rad: float) -> Quat:
@@ -89,7 +33,7 @@ def bodyz_to_attitude(bz: tuple[float, float, float], yaw_rad: float) -> Quat:
     xx, xy, xz = xx / n, xy / n, xz / n
     # body_y = body_z x body_x
     yx, yy, yz = zy * xz - zz * xy, zz * xx - zx * xz, zx * xy - zy * xx
-    return quat_from_dcm(((xx, yx, zx), (xy, yy, zy), (xz, yz, zz)))
+    return quat_from_matrix(((xx, yx, zx), (xy, yy, zy), (xz, yz, zz)))
 
 
 def quat_between(src: tuple[float, float, float], dst: tuple[float, float, float]) -> Quat:
@@ -115,8 +59,8 @@ def attitude_error_rates(q: Quat, qd: Quat, gains: tuple[float, float, float], y
                          ) -> tuple[float, float, float]:
     """PX4's AttitudeControl::update without the feed-forward: body rate setpoint (rad/s) that turns
     attitude q toward qd, tilt first and yaw with weight `yaw_weight` (0..1)."""
-    e_z = quat_dcm_z(q)
-    e_z_d = quat_dcm_z(qd)
+    e_z = body_z_in_ned(q)
+    e_z_d = body_z_in_ned(qd)
     qd_red = quat_between(e_z, e_z_d)
     if abs(qd_red[1]) > 1.0 - 1e-5 or abs(qd_red[2]) > 1.0 - 1e-5:
         qd_red = qd

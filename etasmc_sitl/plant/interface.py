@@ -1,15 +1,18 @@
 """The seam between a simulated vehicle and whatever drives it (the MAVLink shim, tests, benchmarks).
 
 A `Vehicle` is a flight controller's view of one multirotor: it owns its physics and its inner
-loops, runs on its own clock, and takes guidance commands. Two implementations exist: the JSBSim one
-(`etasmc_sitl.plant.jsbsim_vehicle.JsbsimVehicle`, the real plant) and a kinematic stand-in
-(`etasmc_sitl.plant.kinematic.KinematicVehicle`, first-order velocity response, for fast logic tests).
-Everything here is NED / FRD, SI units. No MAVLink, no sockets.
+loops, runs on its own clock, takes guidance commands and serves its PX4-named parameters. Two
+implementations exist: the JSBSim one (`etasmc_sitl.plant.jsbsim_vehicle.JsbsimVehicle`, the real
+plant) and a kinematic stand-in (`etasmc_sitl.plant.kinematic.KinematicVehicle`, first-order velocity
+response, for fast logic tests); both take their guidance from `etasmc_sitl.plant.guidance`, so they
+answer every command the same way. The protocol is everything the shim and the simulator use: they
+call nothing else on a vehicle. Everything here is NED / FRD, SI units. No MAVLink, no sockets.
 """
 
 from __future__ import annotations
 
 import enum
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -56,6 +59,7 @@ class VehicleState:
     guidance: Guidance
     wind_ned_m_s: tuple[float, float, float]    # air-mass velocity applied at the vehicle this step
     wind_force_ned_n: tuple[float, float, float]  # aerodynamic (rotor/body drag) force on the vehicle
+    thrust_fraction: float                      # collective thrust now, 0..1 of what the rotors can give
 
 
 @runtime_checkable
@@ -73,14 +77,29 @@ class Vehicle(Protocol):
         """Run physics and inner loops for `duration_s` of vehicle time (a whole number of physics steps)."""
 
     def arm(self) -> None:
-        """Arm (motors to idle). Raises PlantError when not on the ground."""
+        """Arm (motors to idle, guidance GROUND). Raises PlantError when not on the ground."""
 
     def disarm(self) -> None:
-        """Disarm (motors off)."""
+        """Disarm (motors off, guidance IDLE), wherever the vehicle is (refusing a disarm in the air is
+        the commander's business)."""
 
     def set_guidance(self, guidance: Guidance, *, takeoff_alt_m: float | None = None) -> None:
-        """Switch what the inner loops do (TAKEOFF needs takeoff_alt_m, height above home, positive)."""
+        """Switch what the inner loops do (see `etasmc_sitl.plant.guidance.FlightTask.request`): IDLE
+        disarms; anything else on a disarmed vehicle is a PlantError; TAKEOFF climbs to
+        `takeoff_alt_m` above the ground it stands on, or MIS_TAKEOFF_ALT when None."""
 
     def set_setpoint(self, setpoint: Setpoint) -> None:
         """Replace the offboard setpoint (used while guidance is OFFBOARD). NaN fields are rejected by
         holding position and logging a warning, never by raising inside the simulation loop."""
+
+    @property
+    def params(self) -> Mapping[str, float]:
+        """The current value of each PX4-named parameter this vehicle has (a copy); each name's
+        type and range are `etasmc_sitl.plant.params.PARAMS[name]`."""
+
+    def set_param(self, name: str, value: float) -> None:
+        """Change one parameter now; ConfigError for an unknown name or a value the vehicle refuses
+        (nothing changes then)."""
+
+    def close(self) -> None:
+        """Release what the vehicle holds; it cannot be stepped or read after."""

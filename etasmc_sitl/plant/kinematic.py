@@ -2,40 +2,47 @@
 
 This is *not* a multirotor model. It exists so that the MAVLink shim, the simulator process and the
 ground station can be tested quickly and deterministically behind the same `Vehicle` seam as the
-JSBSim quadrotor. The commanded velocity comes from a PX4-like guidance layer (takeoff, hold, land,
-offboard position/velocity); the actual velocity follows it with time constant `vel_tau_s`:
+JSBSim quadrotor. Its guidance is the JSBSim vehicle's own (`etasmc_sitl.plant.guidance.FlightTask`
+and PX4's position P, `inner_loop.velocity_setpoint`), so it takes off, holds, lands and follows
+offboard setpoints by the same rules and refuses the same commands; the actual velocity then
+follows the commanded one with time constant `vel_tau_s`:
 
     dv/dt = (v_cmd - v) / vel_tau_s
 
-integrated exactly over each physics step. Roll and pitch are the tilt a multirotor would need for
-the current horizontal acceleration (small-angle, yaw-rotated), so attitude telemetry looks sane.
-The ground is the plane `down = spawn down`; the vehicle cannot go below it.
+integrated exactly over each physics step. The heading turns toward the guidance's heading
+setpoint at twice the error plus the yaw-rate feed-forward, within MPC_YAWRAUTO_MAX. Roll and pitch
+are the tilt a multirotor would need for the current horizontal acceleration (small-angle,
+yaw-rotated), so attitude telemetry looks sane; the collective thrust it reports is PX4's default
+hover thrust (MPC_THR_HOVER 0.5) in the air, 0 on the ground. The ground is the plane
+`down = spawn down`; the vehicle cannot go below it and is landed when it touches it.
+
+Its parameters are a subset of the plant's (`etasmc_sitl.plant.params.PARAMS`, same definitions);
+it also refuses a zero speed limit or gain (a stand-in that cannot move would stall a logic test
+without saying why).
 """
 
 from __future__ import annotations
 
 import logging
 import math
+from types import MappingProxyType
 
-from etasmc_sitl.errors import PlantError
-from etasmc_sitl.plant.control import wrap_pi as _wrap_pi
+from etasmc_sitl.errors import ConfigError, PlantError
+from etasmc_sitl.plant.guidance import FlightTask, checked_guidance
+from etasmc_sitl.plant.inner_loop import GRAVITY_M_S2, velocity_setpoint
 from etasmc_sitl.plant.interface import Guidance, Setpoint, VehicleState
+from etasmc_sitl.plant.params import PARAMS, unknown_parameter
+from etasmc_sitl.rotations import ned_to_heading, quat_from_euler, wrap_pi
 
 _log = logging.getLogger(__name__)
 
-GRAVITY_M_S2 = 9.80665
-
-# PX4 parameter names (multicopter position control) with PX4's defaults where they exist.
-DEFAULT_PARAMS: dict[str, float] = {
-    "MPC_XY_VEL_MAX": 12.0,      # m/s, horizontal speed limit
-    "MPC_Z_VEL_MAX_UP": 3.0,     # m/s, climb limit
-    "MPC_Z_VEL_MAX_DN": 1.5,     # m/s, descent limit
-    "MPC_TKO_SPEED": 1.5,        # m/s, takeoff climb speed
-    "MPC_LAND_SPEED": 0.7,       # m/s, landing descent speed
-    "MPC_XY_P": 0.95,            # 1/s, horizontal position gain
-    "MPC_Z_P": 1.0,              # 1/s, vertical position gain
-    "MPC_YAWRAUTO_MAX": 45.0,    # deg/s, yaw rate limit in auto/offboard
-}
+HOVER_THRUST_FRACTION = 0.5          # PX4's MPC_THR_HOVER default
+YAW_GAIN_1_S = 2.0                   # heading error -> yaw rate
+# its parameters (speed limits and gains must be > 0 here), defaults and ranges from PARAMS
+_POSITIVE = ("MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN", "MPC_TKO_SPEED", "MPC_LAND_SPEED",
+             "MPC_XY_P", "MPC_Z_P", "MPC_YAWRAUTO_MAX")
+PARAM_NAMES = (*_POSITIVE, "MIS_TAKEOFF_ALT")
+DEFAULT_PARAMS = MappingProxyType({name: PARAMS[name].default for name in PARAM_NAMES})
 
 
 def _clamp(x: float, lo: float, hi: float) -> float:
@@ -80,15 +87,11 @@ class KinematicVehicle:
         self._pos = [float(v) for v in spawn_ned_m]
         self._vel = [0.0, 0.0, 0.0]
         self._acc = [0.0, 0.0, 0.0]
-        self._yaw = _wrap_pi(float(yaw_rad))
+        self._yaw = wrap_pi(float(yaw_rad))
         self._yaw_rate = 0.0
         self._armed = False
         self._landed = True
-        self._guidance = Guidance.IDLE
-        self._setpoint = Setpoint()
-        self._hold_ned_m = tuple(self._pos)
-        self._hold_yaw = self._yaw
-        self._takeoff_down_m = self._ground_down_m
+        self._task = FlightTask(ground_down_m=self._ground_down_m, yaw_rad=self._yaw, params=self._params)
 
     # ------------------------------------------------------------------ parameters
     @property
@@ -97,13 +100,18 @@ class KinematicVehicle:
         return dict(self._params)
 
     def set_param(self, name: str, value: float) -> None:
-        """Set one parameter; unknown names and non-finite values raise PlantError."""
+        """Set one parameter: checked against its PX4 definition, and > 0 for the speeds and gains;
+        anything else is a ConfigError and changes nothing."""
         if name not in DEFAULT_PARAMS:
-            raise PlantError(f"unknown kinematic vehicle parameter {name!r}; known: {sorted(DEFAULT_PARAMS)}")
-        value = float(value)
-        if not math.isfinite(value) or value <= 0.0:
-            raise PlantError(f"parameter {name} must be a positive number, got {value!r}")
-        self._params[name] = value
+            raise unknown_parameter(name, DEFAULT_PARAMS)
+        v = PARAMS[name].check(value)
+        if name in _POSITIVE and v <= 0.0:
+            raise ConfigError(f"parameter {name}: value {v!r} refused by the kinematic vehicle; accepted: a number > 0 "
+                              f"in [{PARAMS[name].min_value:g}, {PARAMS[name].max_value:g}]")
+        self._params[name] = v
+
+    def close(self) -> None:
+        """Nothing to release."""
 
     # ------------------------------------------------------------------ Vehicle protocol
     @property
@@ -113,20 +121,9 @@ class KinematicVehicle:
     def state(self) -> VehicleState:
         yaw = self._yaw
         # tilt needed for the horizontal acceleration, in the heading frame (small angle)
-        an, ae = self._acc[0], self._acc[1]
-        a_fwd = math.cos(yaw) * an + math.sin(yaw) * ae
-        a_right = -math.sin(yaw) * an + math.cos(yaw) * ae
+        a_fwd, a_right, _ = ned_to_heading((self._acc[0], self._acc[1], 0.0), yaw)
         pitch = -math.atan2(a_fwd, GRAVITY_M_S2) if not self._landed else 0.0
         roll = math.atan2(a_right, GRAVITY_M_S2) if not self._landed else 0.0
-        cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-        cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-        cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-        quat = (
-            cr * cp * cy + sr * sp * sy,
-            sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy,
-        )
         return VehicleState(
             time_s=self._t_s,
             pos_ned_m=(self._pos[0], self._pos[1], self._pos[2]),
@@ -135,12 +132,13 @@ class KinematicVehicle:
             pitch_rad=pitch,
             yaw_rad=yaw,
             rates_frd_rad_s=(0.0, 0.0, self._yaw_rate),
-            quat_wxyz=quat,
+            quat_wxyz=quat_from_euler(roll, pitch, yaw),
             armed=self._armed,
             landed=self._landed,
-            guidance=self._guidance,
+            guidance=self._task.guidance,
             wind_ned_m_s=(0.0, 0.0, 0.0),
             wind_force_ned_n=(0.0, 0.0, 0.0),
+            thrust_fraction=HOVER_THRUST_FRACTION if self._armed and not self._landed else 0.0,
         )
 
     def advance(self, duration_s: float) -> None:
@@ -153,89 +151,26 @@ class KinematicVehicle:
             self._step(self._dt_s)
 
     def arm(self) -> None:
-        if not self._landed:
-            raise PlantError("cannot arm: vehicle is not on the ground")
+        self._task.arm(landed=self._landed, time_s=self._t_s)
         self._armed = True
-        if self._guidance is Guidance.IDLE:
-            self._guidance = Guidance.GROUND
 
     def disarm(self) -> None:
         self._armed = False
-        self._guidance = Guidance.IDLE
+        self._task.disarm()
         self._vel = [0.0, 0.0, 0.0] if self._landed else self._vel
 
     def set_guidance(self, guidance: Guidance, *, takeoff_alt_m: float | None = None) -> None:
-        if not isinstance(guidance, Guidance):
-            raise PlantError(f"guidance must be a Guidance, got {guidance!r}")
-        if guidance is Guidance.TAKEOFF:
-            if takeoff_alt_m is None or not (takeoff_alt_m > 0.0 and math.isfinite(takeoff_alt_m)):
-                raise PlantError(f"TAKEOFF needs a positive takeoff_alt_m, got {takeoff_alt_m!r}")
-            self._takeoff_down_m = self._ground_down_m - takeoff_alt_m
-            self._hold_ned_m = (self._pos[0], self._pos[1], self._takeoff_down_m)
-            self._hold_yaw = self._yaw
-        elif guidance is Guidance.HOLD:
-            self._hold_ned_m = tuple(self._pos)
-            self._hold_yaw = self._yaw
-        elif guidance is Guidance.LAND:
-            self._hold_ned_m = tuple(self._pos)
-            self._hold_yaw = self._yaw
-        if not self._armed and guidance not in (Guidance.IDLE,):
-            # a disarmed vehicle keeps its motors off whatever it is told
-            self._guidance = Guidance.IDLE
+        g = checked_guidance(guidance)
+        if g is Guidance.IDLE:
+            self.disarm()
             return
-        if guidance is Guidance.IDLE and self._armed:
-            guidance = Guidance.GROUND if self._landed else Guidance.HOLD
-        self._guidance = guidance
+        self._task.request(g, armed=self._armed, landed=self._landed, pos_ned_m=tuple(self._pos), time_s=self._t_s,
+                           takeoff_alt_m=takeoff_alt_m)
 
     def set_setpoint(self, setpoint: Setpoint) -> None:
-        fields = []
-        for vec in (setpoint.pos_ned_m, setpoint.vel_ned_m_s):
-            if vec is not None:
-                fields.extend(vec)
-        for scalar in (setpoint.yaw_rad, setpoint.yaw_rate_rad_s):
-            if scalar is not None:
-                fields.append(scalar)
-        if not _finite(fields):
-            _log.warning("non-finite setpoint %r rejected: holding position", setpoint)
-            self._setpoint = Setpoint(pos_ned_m=(self._pos[0], self._pos[1], self._pos[2]), yaw_rad=self._yaw)
-            return
-        self._setpoint = setpoint
+        self._task.set_setpoint(setpoint, tuple(self._pos))
 
     # ------------------------------------------------------------------ internals
-    def _position_velocity(self, target, ff=(0.0, 0.0, 0.0)) -> list[float]:
-        kxy, kz = self._params["MPC_XY_P"], self._params["MPC_Z_P"]
-        return [
-            kxy * (target[0] - self._pos[0]) + ff[0],
-            kxy * (target[1] - self._pos[1]) + ff[1],
-            kz * (target[2] - self._pos[2]) + ff[2],
-        ]
-
-    def _command(self) -> tuple[list[float], float | None, float]:
-        """Commanded velocity, yaw target (or None) and yaw rate for the current guidance."""
-        g = self._guidance
-        if g in (Guidance.IDLE, Guidance.GROUND):
-            return [0.0, 0.0, 0.0], None, 0.0
-        if g is Guidance.TAKEOFF:
-            v = self._position_velocity(self._hold_ned_m)
-            v[2] = max(v[2], -self._params["MPC_TKO_SPEED"])
-            return v, self._hold_yaw, 0.0
-        if g is Guidance.HOLD:
-            return self._position_velocity(self._hold_ned_m), self._hold_yaw, 0.0
-        if g is Guidance.LAND:
-            target = (self._hold_ned_m[0], self._hold_ned_m[1], self._pos[2])
-            v = self._position_velocity(target)
-            v[2] = self._params["MPC_LAND_SPEED"]
-            return v, self._hold_yaw, 0.0
-        sp = self._setpoint  # OFFBOARD
-        if sp.pos_ned_m is not None:
-            v = self._position_velocity(sp.pos_ned_m, sp.vel_ned_m_s or (0.0, 0.0, 0.0))
-        elif sp.vel_ned_m_s is not None:
-            v = list(sp.vel_ned_m_s)
-        else:
-            v = [0.0, 0.0, 0.0]
-        yaw_rate = sp.yaw_rate_rad_s if sp.yaw_rate_rad_s is not None else 0.0
-        return v, sp.yaw_rad, yaw_rate
-
     def _step(self, dt: float) -> None:
         self._t_s += dt
         if not self._armed:
@@ -243,14 +178,14 @@ class KinematicVehicle:
             if self._landed:
                 self._vel = [0.0, 0.0, 0.0]
                 return
-        v_cmd, yaw_target, yaw_rate_cmd = self._command()
-        # limits
-        vxy_max = self._params["MPC_XY_VEL_MAX"]
-        vxy = math.hypot(v_cmd[0], v_cmd[1])
-        if vxy > vxy_max:
-            v_cmd[0] *= vxy_max / vxy
-            v_cmd[1] *= vxy_max / vxy
-        v_cmd[2] = _clamp(v_cmd[2], -self._params["MPC_Z_VEL_MAX_UP"], self._params["MPC_Z_VEL_MAX_DN"])
+        task = self._task
+        g = task.guidance
+        flying = g is not Guidance.IDLE and g is not Guidance.GROUND
+        if flying:
+            xy_t, down_t, ff = task.targets(dt)
+            v_cmd = list(velocity_setpoint(xy_t, down_t, ff, self._pos, self._params, task.climb_limit_m_s()))
+        else:
+            v_cmd = [0.0, 0.0, 0.0]
         if not self._armed:
             v_cmd = [0.0, 0.0, 9.0]   # motors off: fall (crudely)
         # first-order response, exact over the step
@@ -260,14 +195,14 @@ class KinematicVehicle:
             self._acc[i] = dv / dt
             self._vel[i] += dv
             self._pos[i] += self._vel[i] * dt
-        # yaw
-        rate_max = math.radians(self._params["MPC_YAWRAUTO_MAX"])
-        if yaw_target is not None:
-            err = _wrap_pi(yaw_target - self._yaw)
-            self._yaw_rate = _clamp(2.0 * err, -rate_max, rate_max)
+        # heading
+        if flying:
+            rate_max = math.radians(self._params["MPC_YAWRAUTO_MAX"])
+            err = wrap_pi(task.yaw_sp_rad - self._yaw)
+            self._yaw_rate = _clamp(YAW_GAIN_1_S * err + task.yaw_rate_ff_rad_s, -rate_max, rate_max)
         else:
-            self._yaw_rate = _clamp(yaw_rate_cmd, -rate_max, rate_max) if self._guidance is Guidance.OFFBOARD else 0.0
-        self._yaw = _wrap_pi(self._yaw + self._yaw_rate * dt)
+            self._yaw_rate = 0.0
+        self._yaw = wrap_pi(self._yaw + self._yaw_rate * dt)
         # ground contact and landed detection
         if self._pos[2] >= self._ground_down_m:
             self._pos[2] = self._ground_down_m
@@ -277,12 +212,11 @@ class KinematicVehicle:
                 self._landed = True
                 self._vel = [0.0, 0.0, 0.0]
                 self._acc = [0.0, 0.0, 0.0]
-                if self._armed and self._guidance is Guidance.LAND:
-                    self._guidance = Guidance.GROUND
+                if self._armed:
+                    task.touched_down()
         elif self._landed and self._pos[2] < self._ground_down_m - 0.05:
             self._landed = False
         if self._landed:
             # friction: on the ground the vehicle does not slide
             self._vel[0] = self._vel[1] = 0.0
-        if self._guidance is Guidance.TAKEOFF and abs(self._pos[2] - self._takeoff_down_m) < 0.03:
-            self._guidance = Guidance.HOLD
+        task.check_takeoff(self._pos[2], self._t_s)

@@ -1,8 +1,13 @@
-"""The inner loop's parameters, named after PX4's, with defaults and ranges.
+"""PX4-named parameters: the one `ParamSpec` type, and the plant's parameters with defaults and ranges.
 
-The MAVLink shim serves PX4's PARAM protocol from `PARAMS` and a vehicle's `params` /
-`set_param`. Names, meanings and units follow PX4's multicopter controllers (mc_pos_control,
-mc_att_control, mc_rate_control) with two deliberate differences, both written in `unit`:
+One definition per parameter for the whole simulator: the plant's inner loop and guidance read these
+(`PARAMS`), the MAVLink shim serves them over PX4's PARAM protocol with its own commander parameters,
+which use the same `ParamSpec` (`etasmc_sitl.shim.params`). A value is checked by `ParamSpec.check`,
+never clamped: out of range, not finite or not whole for an INT32 is a ConfigError naming the
+parameter, the value and what is accepted.
+
+Names, meanings and units follow PX4's multicopter controllers (mc_pos_control, mc_att_control,
+mc_rate_control) and navigator, with two deliberate differences, both written in `unit`:
 
 * Rate-loop gains (MC_*RATE_P/I/D) are in physical units, angular acceleration per rate error
   ((rad/s^2)/(rad/s) = 1/s for P), because our mixer works in newtons and newton-metres through
@@ -14,39 +19,87 @@ Defaults are tuned for the QAV250 model; `AIRFRAME_DEFAULTS` holds per-airframe 
 (JSBSim's F450 has 60 ms motors and needs softer rate gains). PX4's stock values are noted
 where ours differ: the velocity loop is stiffer than PX4's stock 1.8/0.4/0.2 so that a 2 m/s
 step reaches 90 % within 1 s, as the project's acceptance asks.
+
+MIS_TAKEOFF_ALT's range is PX4's own metadata (PX4-Autopilot `src/modules/navigator/mission_params.c`:
+`@min 0`, `@max 80`, default 2.5 m); 0 is a valid value that makes a take-off without an altitude
+impossible (the shim denies it, the plant refuses a height that is not positive).
 """
 
 from __future__ import annotations
 
+import enum
 import math
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
 
 from etasmc_sitl.errors import ConfigError
 
 
+class ParamType(enum.Enum):
+    """How a parameter's value is stored (PX4's param_type_t: a 32-bit int or a 32-bit float)."""
+
+    INT32 = "int32"
+    REAL32 = "real32"
+
+
 @dataclass(frozen=True, slots=True)
 class ParamSpec:
-    """One parameter: PX4 name, default, inclusive range, unit and meaning."""
+    """One parameter: PX4 name (1-16 ASCII characters, as MAVLink's param_id), type, default,
+    inclusive range, unit and meaning."""
 
     name: str
+    type: ParamType
     default: float
-    min: float
-    max: float
-    unit: str
-    description: str
-    is_int: bool = False
+    min_value: float = -math.inf
+    max_value: float = math.inf
+    unit: str = ""
+    description: str = ""
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.min) and math.isfinite(self.max) and self.min <= self.max):
-            raise ConfigError(f"parameter {self.name}: bad range [{self.min}, {self.max}]")
-        if not self.min <= self.default <= self.max:
-            raise ConfigError(f"parameter {self.name}: default {self.default} outside [{self.min}, {self.max}]")
+        if not (1 <= len(self.name) <= 16) or not self.name.isascii():
+            raise ConfigError(f"parameter name {self.name!r} must be 1-16 ASCII characters")
+        if not isinstance(self.type, ParamType):
+            raise ConfigError(f"parameter {self.name}: type {self.type!r}; accepted: {[t.name for t in ParamType]}")
+        if math.isnan(self.min_value) or math.isnan(self.max_value) or not self.min_value <= self.max_value:
+            raise ConfigError(f"parameter {self.name}: bad range [{self.min_value}, {self.max_value}]")
+        if not (math.isfinite(self.default) and self.min_value <= self.default <= self.max_value):
+            raise ConfigError(f"parameter {self.name}: default {self.default!r} outside "
+                              f"[{self.min_value}, {self.max_value}]")
+        if self.type is ParamType.INT32 and self.default != math.floor(self.default):
+            raise ConfigError(f"parameter {self.name}: default {self.default!r} must be a whole number (INT32)")
+
+    @property
+    def accepted(self) -> str:
+        """What `check` accepts, in words: "a whole number in [0, 7]", "a finite number in [20, 89] deg"."""
+        kind = "a whole number" if self.type is ParamType.INT32 else "a finite number"
+        unit = f" {self.unit}" if self.unit else ""
+        return f"{kind} in [{self.min_value:g}, {self.max_value:g}]{unit}"
+
+    def check(self, value: object) -> float:
+        """`value` as it would be stored (a float); never clamped: a value that is not a number, not
+        finite, out of range or (INT32) not whole is a ConfigError with the name, the value and the range."""
+        accepted = f"accepted: {self.accepted}"
+        try:
+            v = float(value)            # type: ignore[arg-type]
+        except (TypeError, ValueError, OverflowError):
+            raise ConfigError(f"parameter {self.name}: value {value!r} is not a number; {accepted}") from None
+        if not math.isfinite(v):
+            raise ConfigError(f"parameter {self.name}: value {v!r} is not finite; {accepted}")
+        if not self.min_value <= v <= self.max_value:
+            raise ConfigError(f"parameter {self.name}: value {v!r} out of range; {accepted}")
+        if self.type is ParamType.INT32 and v != math.floor(v):
+            raise ConfigError(f"parameter {self.name}: value {v!r} is not a whole number; {accepted}")
+        return v
+
+
+def unknown_parameter(name: object, known: Iterable[str]) -> ConfigError:
+    """The error for a parameter name nobody defines, listing the accepted ones."""
+    return ConfigError(f"unknown parameter {name!r}; accepted: {', '.join(sorted(known))}")
 
 
 def _p(name: str, default: float, lo: float, hi: float, unit: str, description: str, is_int: bool = False) -> ParamSpec:
-    return ParamSpec(name, default, lo, hi, unit, description, is_int)
+    return ParamSpec(name, ParamType.INT32 if is_int else ParamType.REAL32, default, lo, hi, unit, description)
 
 
 _SPECS = (
@@ -68,7 +121,8 @@ _SPECS = (
     _p("MPC_TKO_SPEED", 1.5, 0.3, 5.0, "m/s", "takeoff climb rate (PX4 default 1.5)"),
     _p("MPC_LAND_SPEED", 0.7, 0.2, 2.0, "m/s", "landing descent rate (PX4 default 0.7)"),
     _p("MPC_YAWRAUTO_MAX", 45.0, 0.0, 360.0, "deg/s", "yaw rate limit in auto and offboard (PX4 default 45)"),
-    _p("MIS_TAKEOFF_ALT", 2.5, 0.1, 100.0, "m", "takeoff altitude when none is given (PX4 default 2.5)"),
+    # navigator (mission_params.c); the plant's guidance takes off to it when no height is given
+    _p("MIS_TAKEOFF_ALT", 2.5, 0.0, 80.0, "m", "take-off height above home when none is given (PX4: 2.5, 0..80)"),
     # attitude loop (mc_att_control)
     _p("MC_ROLL_P", 8.0, 0.0, 20.0, "1/s", "roll attitude gain (PX4 default 6.5)"),
     _p("MC_PITCH_P", 8.0, 0.0, 20.0, "1/s", "pitch attitude gain (PX4 default 6.5)"),
@@ -109,19 +163,11 @@ AIRFRAME_DEFAULTS: Mapping[str, Mapping[str, float]] = MappingProxyType({
 
 
 def check_param(name: str, value: float) -> float:
-    """Validate one parameter value; return it as float. Unknown name or bad value -> ConfigError."""
+    """Validate one plant parameter value; return it as float. Unknown name or bad value -> ConfigError."""
     spec = PARAMS.get(name)
     if spec is None:
-        raise ConfigError(f"unknown parameter {name!r}; accepted: {', '.join(sorted(PARAMS))}")
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"parameter {name}: value {value!r} is not a number") from None
-    if not math.isfinite(v) or not spec.min <= v <= spec.max:
-        raise ConfigError(f"parameter {name}: value {value!r} outside [{spec.min}, {spec.max}] {spec.unit}")
-    if spec.is_int and v != int(v):
-        raise ConfigError(f"parameter {name}: value {value!r} must be a whole number")
-    return v
+        raise unknown_parameter(name, PARAMS)
+    return spec.check(value)
 
 
 def resolve_params(aircraft: str, overrides: Mapping[str, float] | None = None) -> dict[str, float]:

@@ -15,6 +15,11 @@ from __future__ import annotations
 import enum
 import struct
 from collections.abc import Sequence
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from etasmc_sitl.shim.context import ShimContext
 
 PAYLOAD_LEN = 251
 HEADER = struct.Struct("<HBBBBBBI")     # 12 bytes
@@ -71,8 +76,13 @@ def nak_for(request_payload: Sequence[int]) -> list[int] | None:
     return list(reply.ljust(PAYLOAD_LEN, b"\0"))
 
 
-def parse_reply(payload: Sequence[int]) -> tuple[int, int, int, int, int, bytes]:
-    """(seq_number, session, opcode, size, req_opcode, data[:size]) of one FTP payload (for tests and tools)."""
-    raw = bytes(bytearray(int(b) & 0xFF for b in payload[:PAYLOAD_LEN])).ljust(PAYLOAD_LEN, b"\0")
-    seq, session, opcode, size, req_opcode, _burst, _pad, _offset = HEADER.unpack_from(raw)
-    return seq, session, opcode, size, req_opcode, raw[HEADER.size:HEADER.size + min(size, PAYLOAD_LEN - HEADER.size)]
+def on_file_transfer_protocol(shim: ShimContext, msg: Any) -> None:
+    """Every FTP request addressed to us gets a NAK at once; replies are nobody's request here."""
+    if not shim.addressed_to_me(msg.target_system, msg.target_component):
+        return
+    reply = nak_for(msg.payload)
+    if reply is None:
+        shim.counters.rx_ignored += 1
+        return
+    shim.queue(mavlink.MAVLink_file_transfer_protocol_message(msg.target_network, msg.get_srcSystem(),
+                                                              msg.get_srcComponent(), reply))

@@ -51,10 +51,6 @@ class FlightMode(enum.Enum):
             sub = 0
         return _BY_MAIN_SUB.get((main, sub))
 
-    @classmethod
-    def from_custom_mode(cls, custom_mode: int) -> "FlightMode | None":
-        return cls.from_main_sub((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
-
 
 _BY_MAIN_SUB = {m.value: m for m in FlightMode}
 

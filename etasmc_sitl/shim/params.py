@@ -1,4 +1,8 @@
-"""The PARAM protocol's table: PX4 names, types, defaults, limits, and PX4's bytewise value encoding.
+"""The table of parameters the PARAM protocol serves, the commander's own definitions, and PX4's wire encoding.
+
+Every definition is a `etasmc_sitl.plant.params.ParamSpec`: one type and one definition per parameter for
+the whole simulator (MIS_TAKEOFF_ALT, the navigator's and the plant's guidance's, is the plant's entry).
+The server that fills the table and answers PARAM_* messages is `etasmc_sitl.shim.param_server`.
 
 PX4 transports an INT32 parameter in PARAM_VALUE/PARAM_SET's float field by copying its four bytes
 (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE), not by converting the number; REAL32 is a float.
@@ -9,49 +13,31 @@ MAV_PARAM_TYPE than the parameter's, is refused with a ConfigError and the param
 
 from __future__ import annotations
 
-import enum
 import math
 import struct
-from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import common as mavlink
 
 from etasmc_sitl.errors import ConfigError
+from etasmc_sitl.plant.params import PARAMS as PLANT_PARAMS
+from etasmc_sitl.plant.params import ParamSpec, ParamType, unknown_parameter
 
+MAV_PARAM_TYPE = {ParamType.INT32: mavlink.MAV_PARAM_TYPE_INT32, ParamType.REAL32: mavlink.MAV_PARAM_TYPE_REAL32}
+R, I = ParamType.REAL32, ParamType.INT32
 
-class ParamType(enum.Enum):
-    INT32 = 6     # MAV_PARAM_TYPE_INT32
-    REAL32 = 9    # MAV_PARAM_TYPE_REAL32
-
-
-@dataclass(frozen=True, slots=True)
-class ParamSpec:
-    name: str
-    type: ParamType
-    default: float
-    min_value: float = -math.inf
-    max_value: float = math.inf
-    description: str = ""
-
-    def __post_init__(self) -> None:
-        if not (1 <= len(self.name) <= 16) or not self.name.isascii():
-            raise ConfigError(f"parameter name {self.name!r} must be 1-16 ASCII characters")
-        if not (self.min_value <= self.default <= self.max_value):
-            raise ConfigError(f"default of {self.name} ({self.default!r}) outside [{self.min_value}, {self.max_value}]")
-        if self.type is ParamType.INT32 and self.default != math.floor(self.default):
-            raise ConfigError(f"default of {self.name} ({self.default!r}) must be a whole number (INT32)")
-
-
-# Parameters the shim itself implements (commander / navigator side of PX4).
+# Parameters the shim itself implements (commander / navigator side of PX4), and MIS_TAKEOFF_ALT,
+# which the plant's guidance shares: its one definition is the plant's.
 SHIM_PARAMS: tuple[ParamSpec, ...] = (
-    ParamSpec("COM_OF_LOSS_T", ParamType.REAL32, 1.0, 0.0, 60.0, "offboard loss timeout, s (vehicle time)"),
-    ParamSpec("COM_OBL_RC_ACT", ParamType.INT32, 5, 0, 7, "offboard loss action: 4 Land, 5 Hold (0-2 -> Hold without RC)"),
-    ParamSpec("COM_DISARM_LAND", ParamType.REAL32, 2.0, -1.0, 20.0, "auto-disarm after landing, s (<= 0 off)"),
-    ParamSpec("COM_DISARM_PRFLT", ParamType.REAL32, 10.0, -1.0, 20.0, "auto-disarm if no takeoff after arming, s (<= 0 off)"),
-    ParamSpec("MIS_TAKEOFF_ALT", ParamType.REAL32, 2.5, 0.0, 80.0, "takeoff altitude above home, m"),
-    ParamSpec("SYS_FAILURE_EN", ParamType.INT32, 0, 0, 1, "enable MAV_CMD_INJECT_FAILURE"),
-    ParamSpec("NAV_MC_ALT_RAD", ParamType.REAL32, 0.05, 0.01, 5.0, "takeoff complete this close to its altitude, m (PX4 default 0.8)"),
+    ParamSpec("COM_OF_LOSS_T", R, 1.0, 0.0, 60.0, "s", "offboard loss timeout (vehicle time)"),
+    ParamSpec("COM_OBL_RC_ACT", I, 5, 0, 7, "", "offboard loss action: 4 Land, 5 Hold (0-2 -> Hold without RC)"),
+    ParamSpec("COM_DISARM_LAND", R, 2.0, -1.0, 20.0, "s", "auto-disarm after landing (<= 0 off)"),
+    ParamSpec("COM_DISARM_PRFLT", R, 10.0, -1.0, 20.0, "s", "auto-disarm if no takeoff after arming (<= 0 off)"),
+    PLANT_PARAMS["MIS_TAKEOFF_ALT"],
+    ParamSpec("SYS_FAILURE_EN", I, 0, 0, 1, "", "enable MAV_CMD_INJECT_FAILURE"),
+    ParamSpec("NAV_MC_ALT_RAD", R, 0.05, 0.01, 5.0, "m", "takeoff complete this close to its altitude (PX4 default 0.8)"),
     # PX4 SITL's battery simulator (src/modules/simulation/battery_simulator/battery_simulator_params.c)
-    ParamSpec("SIM_BAT_DRAIN", ParamType.REAL32, 60.0, 1.0, 86400.0, "simulated battery: full to empty while armed, s"),
-    ParamSpec("SIM_BAT_MIN_PCT", ParamType.REAL32, 50.0, 0.0, 100.0, "simulated battery: lowest state of charge, %"),
+    ParamSpec("SIM_BAT_DRAIN", R, 60.0, 1.0, 86400.0, "s", "simulated battery: full to empty while armed"),
+    ParamSpec("SIM_BAT_MIN_PCT", R, 50.0, 0.0, 100.0, "%", "simulated battery: lowest state of charge"),
 )
 
 
@@ -103,19 +89,8 @@ class ParamTable:
         """The value as it would be stored; raises ConfigError (name, value, accepted range) when refused."""
         spec = self._specs.get(name)
         if spec is None:
-            raise ConfigError(f"unknown parameter {name!r}; known: {', '.join(self._names)}")
-        accepted = f"accepted: {_range_text(spec)}"
-        try:
-            v = float(value)
-        except (TypeError, ValueError, OverflowError):
-            raise ConfigError(f"parameter {name}: value {value!r} is not a number; {accepted}") from None
-        if not math.isfinite(v):
-            raise ConfigError(f"parameter {name}: value {v!r} is not finite; {accepted}")
-        if not spec.min_value <= v <= spec.max_value:
-            raise ConfigError(f"parameter {name}: value {v!r} out of range; {accepted}")
-        if spec.type is ParamType.INT32 and v != math.floor(v):
-            raise ConfigError(f"parameter {name}: value {v!r} is not a whole number; {accepted}")
-        return v
+            raise unknown_parameter(name, self._names)
+        return spec.check(value)
 
     def set(self, name: str, value: float) -> float:
         """Store a value (never clamped: see `check`, which raises for anything refused); returns it."""
@@ -134,19 +109,33 @@ class ParamTable:
         message's MAV_PARAM_TYPE: another type than the parameter's is refused (ConfigError), as PX4 does."""
         spec = self._specs.get(name)
         if spec is None:
-            raise ConfigError(f"unknown parameter {name!r}; known: {', '.join(self._names)}")
-        if param_type is not None and int(param_type) != spec.type.value:
-            raise ConfigError(f"parameter {name} is {spec.type.name} (MAV_PARAM_TYPE {spec.type.value}), "
-                              f"PARAM_SET sent MAV_PARAM_TYPE {param_type}; accepted: {_range_text(spec)}")
+            raise unknown_parameter(name, self._names)
+        want = MAV_PARAM_TYPE[spec.type]
+        if param_type is not None and int(param_type) != want:
+            raise ConfigError(f"parameter {name} is {spec.type.name} (MAV_PARAM_TYPE {want}), "
+                              f"PARAM_SET sent MAV_PARAM_TYPE {param_type}; accepted: {spec.accepted}")
         if spec.type is ParamType.INT32:
             try:
                 return float(int_from_float_bytes(raw))
             except (OverflowError, struct.error, TypeError, ValueError):
                 raise ConfigError(f"parameter {name}: {raw!r} is not a 32-bit float carrying an INT32; "
-                                  f"accepted: {_range_text(spec)}") from None
+                                  f"accepted: {spec.accepted}") from None
         return float(raw)
 
 
-def _range_text(spec: ParamSpec) -> str:
-    kind = "a whole number" if spec.type is ParamType.INT32 else "a finite number"
-    return f"{kind} in [{spec.min_value:g}, {spec.max_value:g}]"
+def vehicle_param_spec(name: str, value: float) -> ParamSpec:
+    """The spec serving one of the vehicle's parameters: its definition in the plant's table, with the
+    vehicle's current value as the default, else a REAL32 without limits. A value outside the
+    documented range is a ConfigError (never clamped to another value)."""
+    spec = PLANT_PARAMS.get(name)
+    v = float(value)
+    if spec is None:
+        if not math.isfinite(v):
+            raise ConfigError(f"vehicle parameter {name} = {v!r}; accepted a finite number")
+        return ParamSpec(name, ParamType.REAL32, v)
+    try:
+        spec.check(v)
+    except ConfigError:
+        raise ConfigError(f"vehicle parameter {name} = {v!r} is outside its documented range; accepted "
+                          f"{spec.accepted} (etasmc_sitl.plant.params)") from None
+    return ParamSpec(name, spec.type, v, spec.min_value, spec.max_value, spec.unit, spec.description)

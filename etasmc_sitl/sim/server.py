@@ -20,6 +20,7 @@ share a datagram (PX4 does the same), at most `MAX_DATAGRAM_BYTES` long.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import selectors
@@ -29,8 +30,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from etasmc_sitl.errors import ConfigError, EtasmcError, LinkError
+from etasmc_sitl.errors import EtasmcError, LinkError
+from etasmc_sitl.plant import make_vehicle
 from etasmc_sitl.plant.interface import Vehicle
+from etasmc_sitl.plant.kinematic import KinematicVehicle
+from etasmc_sitl.plant.wind import WindField, load_wind
 from etasmc_sitl.shim import GeoReference, Px4Shim
 from etasmc_sitl.sim.config import SimOptions, SpawnFile, SpawnPoint
 from etasmc_sitl.sim.link import DelayLine, Impairment
@@ -45,30 +49,16 @@ PEER_TIMEOUT_S = 30.0
 RECV_BYTES = 65535
 
 
-def build_vehicle(options: SimOptions, index: int, spawn: SpawnPoint, wind: Any) -> Vehicle:
+def build_vehicle(options: SimOptions, index: int, spawn: SpawnPoint, wind: WindField | None) -> Vehicle:
     """The plant for one instance: the kinematic stand-in, or the JSBSim plant's `make_vehicle`."""
     if options.aircraft == "kinematic":
-        from etasmc_sitl.plant.kinematic import KinematicVehicle
-
         return KinematicVehicle(spawn_ned_m=spawn.ned_m, yaw_rad=spawn.yaw_rad)
-    try:
-        from etasmc_sitl.plant import make_vehicle
-    except ImportError:
-        raise ConfigError(
-            f"--aircraft {options.aircraft} needs the JSBSim plant (etasmc_sitl.plant.make_vehicle), "
-            "which this build does not have yet; use --aircraft kinematic") from None
     return make_vehicle(options.aircraft, spawn_ned_m=spawn.ned_m, yaw_rad=spawn.yaw_rad, wind=wind,
                         seed=options.seed * 1000 + index)
 
 
-def load_wind_file(options: SimOptions) -> Any:
-    if options.wind is None:
-        return None
-    try:
-        from etasmc_sitl.plant.wind import load_wind
-    except ImportError:
-        raise ConfigError("--wind needs etasmc_sitl.plant.wind, which this build does not have") from None
-    return load_wind(options.wind)
+def load_wind_file(options: SimOptions) -> WindField | None:
+    return None if options.wind is None else load_wind(options.wind)
 
 
 @dataclass(slots=True)
@@ -157,9 +147,7 @@ class Simulator:
                 sock.bind((o.host, o.local_port_base + i))
             except OSError as exc:
                 sock.close()
-                closer = getattr(vehicle, "close", None)
-                if closer is not None:
-                    closer()
+                vehicle.close()
                 raise LinkError(f"vehicle {i}: cannot bind UDP {o.host}:{o.local_port_base + i}: {exc}") from None
             sock.setblocking(False)
             lat_s, jit_s = o.latency_ms / 1000.0, o.jitter_ms / 1000.0
@@ -184,9 +172,7 @@ class Simulator:
             self._selector = None
         for sv in self.vehicles:
             sv.sock.close()
-            closer = getattr(sv.shim.vehicle, "close", None)
-            if closer is not None:
-                closer()
+            sv.shim.vehicle.close()
 
     def ready_record(self) -> dict[str, Any]:
         """The machine-readable ready line's content."""
@@ -239,8 +225,8 @@ class Simulator:
     def stopped_record(self) -> dict[str, Any]:
         totals: dict[str, int] = {}
         for sv in self.vehicles:
-            for name in sv.shim.counters.__slots__:
-                totals[name] = totals.get(name, 0) + getattr(sv.shim.counters, name)
+            for name, value in dataclasses.asdict(sv.shim.counters).items():
+                totals[name] = totals.get(name, 0) + value
         s = self.stats
         return {
             "event": "stopped", "vehicle_time_s": round(s.vehicle_time_s, 6), "wall_s": round(s.wall_s, 6),

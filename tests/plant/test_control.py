@@ -10,19 +10,12 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from etasmc_sitl.plant.airframes import YAW_SIGNS, airframe
-from etasmc_sitl.plant.control import (ThrustCurve, attitude_error_rates, bodyz_to_attitude, mix, mixer_matrix,
-                                       quat_dcm_z, quat_from_euler, wrap_pi)
+from etasmc_sitl.plant.control import ThrustCurve, attitude_error_rates, bodyz_to_attitude, mix, mixer_matrix
+from etasmc_sitl.rotations import body_z_in_ned, quat_from_euler
 
 A = 0.0884
 XY = ((A, A), (-A, -A), (A, -A), (-A, A))   # FR, AL, FL, AR (body FRD)
 K = 0.0101
-
-
-def test_wrap_pi():
-    assert wrap_pi(math.pi) == pytest.approx(math.pi)
-    assert wrap_pi(-math.pi) == pytest.approx(math.pi)
-    assert wrap_pi(3 * math.pi / 2) == pytest.approx(-math.pi / 2)
-    assert wrap_pi(0.1 - 4 * math.pi) == pytest.approx(0.1)
 
 
 def test_mixer_hover_splits_evenly():
@@ -77,7 +70,7 @@ def test_bodyz_to_attitude_pitch_forward():
     # accelerate north: body z leans back toward -north... thrust (-z) forward: bz = (-sin 0.2, 0, cos 0.2)
     q = bodyz_to_attitude((-math.sin(0.2), 0.0, math.cos(0.2)), 0.0)
     np.testing.assert_allclose(q, quat_from_euler(0.0, -0.2, 0.0), atol=1e-12)
-    np.testing.assert_allclose(quat_dcm_z(q), (-math.sin(0.2), 0.0, math.cos(0.2)), atol=1e-12)
+    np.testing.assert_allclose(body_z_in_ned(q), (-math.sin(0.2), 0.0, math.cos(0.2)), atol=1e-12)
 
 
 def test_attitude_error_small_roll_is_gain_times_angle():

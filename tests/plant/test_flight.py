@@ -125,7 +125,7 @@ def test_nan_setpoint_holds_position_and_warns(caplog):
     v.set_setpoint(Setpoint(vel_ned_m_s=(1.0, 0.0, 0.0)))
     v.advance(1.0)
     here = v.state().pos_ned_m
-    with caplog.at_level(logging.WARNING, logger="etasmc_sitl.plant.jsbsim_vehicle"):
+    with caplog.at_level(logging.WARNING, logger="etasmc_sitl.plant.guidance"):
         v.set_setpoint(Setpoint(vel_ned_m_s=(math.nan, 0.0, 0.0)))
     assert any("NaN" in r.getMessage() and "holding" in r.getMessage() for r in caplog.records)
     v.advance(4.0)

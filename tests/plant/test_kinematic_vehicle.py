@@ -69,3 +69,30 @@ def test_advance_keeps_whole_physics_steps():
     for _ in range(7):
         v.advance(0.0015)
     assert v.time_s == pytest.approx(0.01)
+
+
+def test_parameters_are_the_plants_own_definitions_plus_positive_speeds():
+    from etasmc_sitl.errors import ConfigError
+    from etasmc_sitl.plant import PARAMS
+
+    v = KinematicVehicle()
+    assert v.params == {name: PARAMS[name].default for name in v.params}
+    assert "MIS_TAKEOFF_ALT" in v.params and v.params["MPC_XY_VEL_MAX"] == 12.0
+    with pytest.raises(ConfigError, match=r"MPC_XY_VEL_MAX: value 30\.0 out of range; accepted: .*\[0, 20\] m/s"):
+        KinematicVehicle(params={"MPC_XY_VEL_MAX": 30.0})           # PX4's documented range, as for JSBSim
+    with pytest.raises(ConfigError, match=r"MPC_XY_VEL_MAX: value 0\.0 refused by the kinematic vehicle"):
+        v.set_param("MPC_XY_VEL_MAX", 0.0)
+    with pytest.raises(ConfigError, match=r"unknown parameter 'MC_ROLL_P'; accepted: MIS_TAKEOFF_ALT"):
+        v.set_param("MC_ROLL_P", 1.0)
+    v.set_param("MIS_TAKEOFF_ALT", 0.0)                            # PX4's range starts at 0
+    assert v.params["MPC_XY_VEL_MAX"] == 12.0 and v.params["MIS_TAKEOFF_ALT"] == 0.0
+
+
+def test_reports_px4s_hover_thrust_in_the_air_only():
+    v = KinematicVehicle()
+    assert v.state().thrust_fraction == 0.0
+    v.arm()
+    assert v.state().thrust_fraction == 0.0
+    v.set_guidance(Guidance.TAKEOFF, takeoff_alt_m=1.0)
+    v.advance(3.0)
+    assert v.state().thrust_fraction == 0.5

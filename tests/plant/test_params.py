@@ -20,7 +20,7 @@ def test_names_the_shim_needs_exist_with_px4_defaults():
 
 def test_every_default_is_in_range():
     for spec in PARAMS.values():
-        assert spec.min <= spec.default <= spec.max
+        assert spec.min_value <= spec.default <= spec.max_value
     for overrides in AIRFRAME_DEFAULTS.values():
         for name, value in overrides.items():
             check_param(name, value)
@@ -29,12 +29,15 @@ def test_every_default_is_in_range():
 def test_unknown_and_out_of_range():
     with pytest.raises(ConfigError, match=r"unknown parameter 'MPC_XY_VEL_MAXX'.*accepted: .*MPC_XY_VEL_MAX"):
         resolve_params("qav250", {"MPC_XY_VEL_MAXX": 1.0})
-    with pytest.raises(ConfigError, match=r"MPC_TILTMAX_AIR: value 120.*\[20.0, 89.0\] deg"):
+    with pytest.raises(ConfigError, match=r"MPC_TILTMAX_AIR: value 120.* out of range; accepted: a finite number in "
+                                          r"\[20, 89\] deg"):
         resolve_params("qav250", {"MPC_TILTMAX_AIR": 120})
     with pytest.raises(ConfigError, match="not a number"):
         check_param("MPC_XY_P", "fast")
-    with pytest.raises(ConfigError, match="outside"):
+    with pytest.raises(ConfigError, match="not finite"):
         check_param("MPC_XY_P", float("nan"))
+    with pytest.raises(ConfigError, match=r"IMU_GYRO_RATEMAX: value 500.5 is not a whole number"):
+        check_param("IMU_GYRO_RATEMAX", 500.5)
 
 
 def test_layering():

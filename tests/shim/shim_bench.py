@@ -9,6 +9,9 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 from pymavlink.generator.mavcrc import x25crc
 
+from etasmc_sitl.shim.ftp import HEADER as FTP_HEADER
+from etasmc_sitl.shim.ftp import PAYLOAD_LEN as FTP_PAYLOAD_LEN
+
 from etasmc_sitl.plant.interface import Setpoint
 from etasmc_sitl.plant.kinematic import KinematicVehicle
 from etasmc_sitl.shim import FlightMode, GeoReference, Px4Shim
@@ -154,3 +157,10 @@ def reassemble_statustexts(msgs: list[Any]) -> list[str]:
             del pending[m.id]
     assert not pending, f"unterminated chunked texts: {pending}"
     return texts
+
+
+def parse_ftp_reply(payload: list[int]) -> tuple[int, int, int, int, int, bytes]:
+    """(seq_number, session, opcode, size, req_opcode, data[:size]) of one MAVLink FTP payload."""
+    raw = bytes(bytearray(int(b) & 0xFF for b in payload[:FTP_PAYLOAD_LEN])).ljust(FTP_PAYLOAD_LEN, b"\0")
+    seq, session, opcode, size, req_opcode, _burst, _pad, _offset = FTP_HEADER.unpack_from(raw)
+    return seq, session, opcode, size, req_opcode, raw[FTP_HEADER.size:FTP_HEADER.size + min(size, FTP_PAYLOAD_LEN - FTP_HEADER.size)]

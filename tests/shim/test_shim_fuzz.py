@@ -38,7 +38,7 @@ INT_EXTREMES = {"int8": (-128, 127), "uint8": (0, 255), "int16": (-32768, 32767)
 LPOS = mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED
 HOME = mavlink.MAVLINK_MSG_ID_HOME_POSITION
 
-# every command `_dispatch_command` knows, with a valid baseline (harmless for a vehicle hovering in
+# every command `commands.COMMAND_HANDLERS` knows, with a valid baseline (harmless for a vehicle hovering in
 # OFFBOARD), plus unknown ones
 COMMANDS: dict[int, tuple[float, ...]] = {
     mavlink.MAV_CMD_COMPONENT_ARM_DISARM: (1, 0, 0, 0, 0, 0, 0),
@@ -107,7 +107,7 @@ def assert_flying_and_answering(b: Bench) -> None:
 
 
 def stream_intervals(b: Bench) -> dict[int, float]:
-    return {k: s.interval_s for k, s in b.shim._streams.items()}
+    return {k: s.interval_s for k, s in b.shim.streams.streams.items()}
 
 
 def _variants(base: tuple[float, ...]) -> Iterator[tuple[int, tuple[float, ...]]]:
@@ -163,15 +163,15 @@ def test_hostile_values_in_every_setpoint_field(mask):
                 f = dict.fromkeys(SETPOINT_FIELDS, 0.0)
                 f["z"] = -2.0
                 f[field] = value
-                last_rx, n = b.shim._offboard.last_rx_s, len(b.vehicle.setpoints)
+                last_rx, n = b.shim.commander._offboard.last_rx_s, len(b.vehicle.setpoints)
                 b.run(TICK_S)
                 b.send(b.gcs.set_position_target_local_ned_encode(
                     0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, mask, *(f[k] for k in SETPOINT_FIELDS)))
                 used = not mask & (1 << SETPOINT_BITS[field])
                 if used and not math.isfinite(value):          # refused: no proof of life, not applied
-                    assert b.shim._offboard.last_rx_s == last_rx and len(b.vehicle.setpoints) == n
+                    assert b.shim.commander._offboard.last_rx_s == last_rx and len(b.vehicle.setpoints) == n
                 else:
-                    assert b.shim._offboard.last_rx_s > last_rx
+                    assert b.shim.commander._offboard.last_rx_s > last_rx
                 b.velocity(0, 0, 0)                            # the stream itself stays alive
         # hostile integer fields too
         for frame in (0, 7, 255):
@@ -362,11 +362,11 @@ def test_mavlink1_frames_are_handled_like_mavlink2():
     out = b.send_bytes(b.frame(b.gcs.command_long_encode(1, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, NAN,
                                                          0, 0, 0, 0, 0, 0), mavlink1=True))
     assert [m.result for m in of_type(out, "COMMAND_ACK")] == [mavlink.MAV_RESULT_DENIED]
-    last = b.shim._offboard.last_rx_s
+    last = b.shim.commander._offboard.last_rx_s
     b.run(TICK_S)
     b.send_bytes(b.frame(b.gcs.set_position_target_local_ned_encode(0, 1, 1, 1, VEL_MASK, 0, 0, 0, NAN, 0, 0,
                                                                      0, 0, 0, 0, 0), mavlink1=True))
-    assert b.shim._offboard.last_rx_s == last
+    assert b.shim.commander._offboard.last_rx_s == last
     b.send_bytes(b.frame(b.gcs.set_position_target_local_ned_encode(0, 1, 1, 1, VEL_MASK, 0, 0, 0, 0.5, 0, 0,
                                                                      0, 0, 0, 0, 0), mavlink1=True))
-    assert b.shim._offboard.last_rx_s > last
+    assert b.shim.commander._offboard.last_rx_s > last

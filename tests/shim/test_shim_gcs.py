@@ -4,6 +4,7 @@ PX4 SITL's simulated battery."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -11,10 +12,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 from shim_bench import NAN, Bench, of_type, reassemble_statustexts
+from shim_bench import parse_ftp_reply as parse_reply
 
 from etasmc_sitl.shim import DEFAULT_STREAM_RATES_HZ, FlightMode
 from etasmc_sitl.shim.battery import BatteryPack, ChargeState, SimulatedBattery
-from etasmc_sitl.shim.ftp import FtpError, FtpOpcode, parse_reply
+from etasmc_sitl.shim.ftp import FtpError, FtpOpcode
 from etasmc_sitl.shim.messages import MAVLINK_MSG_ID_PROTOCOL_VERSION, MAVLink_protocol_version_message
 from etasmc_sitl.shim.params import float_bytes_from_int
 from etasmc_sitl.shim.statustext import statustext_chunks
@@ -76,7 +78,7 @@ def test_any_ftp_payload_gets_one_well_formed_answer_or_none(payload, network):
 def test_long_statustext_is_chunked_and_reassembles(length):
     b = Bench()
     text = "".join(chr(ord("a") + i % 26) for i in range(length))
-    b.shim._statustext(mavlink.MAV_SEVERITY_WARNING, text)
+    b.shim.statustext(mavlink.MAV_SEVERITY_WARNING, text)
     msgs = of_type(b._collect(), "STATUSTEXT")
     assert reassemble_statustexts(msgs) == [text]
     ids = {m.id for m in msgs}
@@ -92,8 +94,8 @@ def test_long_statustext_is_chunked_and_reassembles(length):
 def test_chunked_texts_get_different_non_zero_ids_and_very_long_ones_are_cut():
     b = Bench()
     for _ in range(3):
-        b.shim._statustext(mavlink.MAV_SEVERITY_INFO, "x" * 120)
-    b.shim._statustext(mavlink.MAV_SEVERITY_INFO, "y" * 1000)
+        b.shim.statustext(mavlink.MAV_SEVERITY_INFO, "x" * 120)
+    b.shim.statustext(mavlink.MAV_SEVERITY_INFO, "y" * 1000)
     msgs = of_type(b._collect(), "STATUSTEXT")
     assert len({m.id for m in msgs}) == 4 and 0 not in {m.id for m in msgs}
     assert reassemble_statustexts(msgs) == ["x" * 120] * 3 + ["y" * 399]
@@ -104,7 +106,7 @@ def test_chunked_texts_get_different_non_zero_ids_and_very_long_ones_are_cut():
 @given(st.text(alphabet=st.characters(min_codepoint=32, max_codepoint=126), max_size=399))
 def test_any_printable_text_reassembles(text):
     b = Bench()
-    b.shim._statustext(mavlink.MAV_SEVERITY_NOTICE, text)
+    b.shim.statustext(mavlink.MAV_SEVERITY_NOTICE, text)
     assert reassemble_statustexts(b._collect()) == [text]
 
 
@@ -187,12 +189,9 @@ def test_vfr_hud_reports_speed_heading_throttle_altitude_and_climb():
 
 
 def test_vfr_hud_throttle_from_the_plant_collective_when_it_has_one():
-    class Frame:
-        max_thrust_n = 40.0
-
     b = Bench()
-    b.vehicle.frame = Frame()
-    b.vehicle.thrust_total_n = lambda: 13.0
+    state = b.vehicle.state
+    b.vehicle.state = lambda: dataclasses.replace(state(), thrust_fraction=13.0 / 40.0)
     b.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     hud = of_type(b.run(0.3), "VFR_HUD")[-1]
     assert hud.throttle == round(100 * 13.0 / 40.0)

@@ -13,7 +13,7 @@ from shim_bench import NAN, TICK_S, Bench, of_type, raw_frame_v2, reassemble_sta
 
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.plant.kinematic import KinematicVehicle
-from etasmc_sitl.shim import FlightMode, ParamTable, Px4Shim
+from etasmc_sitl.shim import FlightMode, ParamTable, Px4Shim, commands, offboard
 from etasmc_sitl.shim.badinput import BadInput
 from etasmc_sitl.shim.params import SHIM_PARAMS, float_bytes_from_int, int_from_float_bytes
 from etasmc_sitl.shim.px4 import MAX_IGNORED_TYPES, MAX_SETPOINT_SOURCES
@@ -61,7 +61,7 @@ def test_message_interval_minus_one_disables_zero_restores_the_default():
     assert abs(len(of_type(b.run(2.0), "LOCAL_POSITION_NED")) - 60) <= 1
 
 
-# (command, params, why) for every command `_dispatch_command` knows and every float field it reads
+# (command, params, why) for every command `commands.COMMAND_HANDLERS` knows and every float field it reads
 MALFORMED = [
     (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (2,), "arm is 0 or 1"),
     (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (-1,), "arm is 0 or 1"),
@@ -100,7 +100,7 @@ def test_malformed_parameter_of_a_known_command_is_denied_and_changes_nothing(co
     assert ack.result == D, why
     b.run(0.5)
     assert (b.shim.mode, b.shim.armed) == (mode, armed)
-    assert not b.shim._failed and not b.shim.battery.forced_empty
+    assert not b.shim.commander.failed and not b.shim.battery.forced_empty
     assert b.shim.counters.rx_refused == 2 and b.shim.counters.handler_errors == 0
     no_tracebacks(caplog)
 
@@ -180,9 +180,17 @@ def test_param_table_set_raises_with_name_value_and_range():
 def test_out_of_range_overrides_and_vehicle_values_are_config_errors():
     with pytest.raises(ConfigError, match=r"COM_OF_LOSS_T: value 100\.0 out of range"):
         Bench(params={"COM_OF_LOSS_T": 100.0})
-    # the kinematic vehicle takes 30 m/s; the PARAM table documents 0..20: refused, not clamped to 20
+    # a vehicle reporting 30 m/s where the PARAM table documents 0..20: refused, not clamped to 20 (the
+    # kinematic vehicle itself now checks the same definition and refuses 30 m/s at construction)
+    class Fast(KinematicVehicle):
+        @property
+        def params(self) -> dict[str, float]:
+            return {**super().params, "MPC_XY_VEL_MAX": 30.0}
+
     with pytest.raises(ConfigError, match=r"vehicle parameter MPC_XY_VEL_MAX = 30\.0 is outside its documented range"):
-        Px4Shim(KinematicVehicle(params={"MPC_XY_VEL_MAX": 30.0}), sysid=1)
+        Px4Shim(Fast(), sysid=1)
+    with pytest.raises(ConfigError, match=r"MPC_XY_VEL_MAX: value 30\.0 out of range"):
+        KinematicVehicle(params={"MPC_XY_VEL_MAX": 30.0})
 
 
 def test_set_param_raises_when_the_vehicle_refuses_and_keeps_the_old_value():
@@ -374,11 +382,11 @@ def test_an_internal_error_is_a_counter_and_a_line_not_a_traceback(caplog, monke
     def broken(*_a, **_k):
         raise RuntimeError("boom")
 
-    monkeypatch.setattr(b.shim, "_set_mode_command", broken)
+    monkeypatch.setitem(commands.COMMAND_HANDLERS, mavlink.MAV_CMD_DO_SET_MODE, broken)
     for _ in range(5):
         ack = b.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 4, 6)    # still exactly one ACK, FAILED
         assert ack.result == mavlink.MAV_RESULT_FAILED
-    monkeypatch.setattr(b.shim, "_setpoint_from", broken)
+    monkeypatch.setattr(offboard, "setpoint_from", broken)
     b.velocity(1, 0, 0)
     assert b.shim.counters.handler_errors == 6
     assert len([r for r in caplog.records if "boom" in r.getMessage()]) == 1

@@ -25,7 +25,7 @@ def test_custom_mode_encoding_matches_px4():
     assert FlightMode.AUTO_LOITER.custom_mode == (4 << 16) | (3 << 24)
     assert FlightMode.AUTO_LAND.custom_mode == (4 << 16) | (6 << 24)
     for mode in FlightMode:
-        assert FlightMode.from_custom_mode(mode.custom_mode) is mode
+        assert FlightMode.from_main_sub((mode.custom_mode >> 16) & 0xFF, (mode.custom_mode >> 24) & 0xFF) is mode
     assert FlightMode.from_main_sub(4, 0) is None
     assert FlightMode.from_main_sub(6, 3) is FlightMode.OFFBOARD   # sub ignored outside AUTO
 

@@ -1,0 +1,358 @@
+"""PX4's commander for one vehicle, as a state machine with no MAVLink in it.
+
+What PX4's `commander` and `navigator` decide, and nothing of how it travels: the flight mode,
+arming and its checks, entry into Takeoff / Land / Hold / Offboard, the offboard-loss failsafe
+(COM_OF_LOSS_T, COM_OBL_RC_ACT), auto-disarm (COM_DISARM_LAND, COM_DISARM_PRFLT), the landed state.
+It drives a `Vehicle` (guidance, arming, setpoints) and reads the parameters by name; what it wants
+said goes into `events`, in order: a `Notice` (a line for the operator, as PX4's mavlink_log) or a
+`StateReport` (the mode or arming changed: PX4 sends a heartbeat at once). The MAVLink side
+(`etasmc_sitl.shim.px4`) turns those into STATUSTEXT and HEARTBEAT and command results into
+COMMAND_ACK; a test drives this class directly.
+
+Vehicle state: `state` is the latest snapshot; it is replaced by `observe` (once per update, after
+the vehicle advanced) and after every action the commander takes on the vehicle, so it always says
+what `vehicle.state()` would, without asking the plant again for every message.
+"""
+
+from __future__ import annotations
+
+import collections
+import enum
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from etasmc_sitl.errors import EtasmcError
+from etasmc_sitl.plant.interface import Guidance, Setpoint, Vehicle, VehicleState
+from etasmc_sitl.shim.modes import FlightMode, LandedState, OffboardLossAction
+
+if TYPE_CHECKING:
+    from etasmc_sitl.shim.battery import SimulatedBattery
+
+_log = logging.getLogger(__name__)
+
+HEALTH_FAILURES_TEXT = "Arming denied: Resolve system health failures first"   # PX4 commander's wording
+TAKEOFF_STILL_M_S = 0.3          # take-off complete: within NAV_MC_ALT_RAD of the height and slower than this
+OFFBOARD_LOSS_LOG_LEN = 16
+_MANUAL_MODES = (FlightMode.MANUAL, FlightMode.ALTCTL, FlightMode.POSCTL, FlightMode.STABILIZED, FlightMode.ACRO)
+
+
+class Sensor(enum.Enum):
+    """Sensors with a health flag, a preflight check and a failure-injection unit."""
+
+    GYRO = "gyro"
+    ACCEL = "accel"
+    MAG = "mag"
+    BARO = "baro"
+    GPS = "gps"
+
+
+class Severity(enum.Enum):
+    """How loud a notice is (PX4's mavlink_log_critical / _warning / _info)."""
+
+    CRITICAL = "critical"
+    WARNING = "warning"
+    INFO = "info"
+
+
+class Outcome(enum.Enum):
+    """What became of a request (the MAVLink side says MAV_RESULT)."""
+
+    ACCEPTED = "accepted"
+    TEMPORARILY_REJECTED = "temporarily rejected"
+    DENIED = "denied"
+    FAILED = "failed"
+
+
+@dataclass(frozen=True, slots=True)
+class Reply:
+    outcome: Outcome
+    text: str | None = None        # said with the answer (a refusal's reason)
+
+
+@dataclass(frozen=True, slots=True)
+class Notice:
+    severity: Severity
+    text: str
+
+
+@dataclass(frozen=True, slots=True)
+class StateReport:
+    """The mode or the arming state changed: report them now (the state as it was at that moment)."""
+
+    mode: FlightMode
+    state: VehicleState
+
+
+Event = Notice | StateReport
+ACCEPTED = Reply(Outcome.ACCEPTED)
+
+
+@dataclass(slots=True)
+class _OffboardInput:
+    setpoint: Setpoint | None = None
+    last_rx_s: float = -math.inf
+    last_rx_wall_s: float = -math.inf
+
+
+class Commander:
+    """One vehicle's commander. `param(name)` reads a parameter's current value (COM_OF_LOSS_T,
+    COM_OBL_RC_ACT, COM_DISARM_LAND, COM_DISARM_PRFLT, MIS_TAKEOFF_ALT, NAV_MC_ALT_RAD);
+    `home_down_m` is the down coordinate (plant frame) heights are measured from; `boot_s` the
+    vehicle time of boot. Boots in Hold (AUTO_LOITER), disarmed."""
+
+    def __init__(self, vehicle: Vehicle, state: VehicleState, *, param: Callable[[str], float],
+                 battery: SimulatedBattery, home_down_m: float, boot_s: float) -> None:
+        self._vehicle = vehicle
+        self.state = state
+        self._param = param
+        self._battery = battery
+        self._home_down_m = home_down_m
+        self._boot_s = boot_s
+        self.mode = FlightMode.AUTO_LOITER
+        self.events: list[Event] = []
+        self.failed: set[Sensor] = set()
+        # every offboard-loss failsafe: when (vehicle time since boot), and how long since the last setpoint
+        # in vehicle and wall time (a wall gap much shorter than the vehicle gap points at the simulator)
+        self.offboard_losses: collections.deque[dict[str, float]] = collections.deque(maxlen=OFFBOARD_LOSS_LOG_LEN)
+        self._offboard = _OffboardInput()
+        self._armed_at_s: float | None = None
+        self._landed_since_s: float | None = None
+        self._has_flown = False
+        self._takeoff_alt_m = param("MIS_TAKEOFF_ALT")
+
+    # ================================================================== what it knows
+    def observe(self, state: VehicleState) -> None:
+        """The vehicle's state after it advanced (once per update)."""
+        self.state = state
+
+    def height_m(self, st: VehicleState | None = None) -> float:
+        """Height above home (the ground the vehicle booted on)."""
+        return -((st or self.state).pos_ned_m[2] - self._home_down_m)
+
+    def landed_state(self, st: VehicleState | None = None) -> LandedState:
+        st = st or self.state
+        if st.landed:
+            return LandedState.ON_GROUND
+        if self.mode is FlightMode.AUTO_TAKEOFF:
+            return LandedState.TAKEOFF
+        if self.mode is FlightMode.AUTO_LAND:
+            return LandedState.LANDING
+        return LandedState.IN_AIR
+
+    def offboard_available(self) -> bool:
+        """PX4's 'offboard control signal': a setpoint arrived within COM_OF_LOSS_T (vehicle time)."""
+        return self._vehicle.time_s - self._offboard.last_rx_s <= self._param("COM_OF_LOSS_T")
+
+    def preflight_failures(self) -> list[str]:
+        """Reasons arming would be denied now (empty when armable), as PX4 words them: health failures
+        (sensors, battery) first, then PX4's closing line for them, then the mode's own refusals."""
+        reasons = [f"Preflight Fail: {s.value} sensor unhealthy" for s in Sensor if s in self.failed]
+        if self._battery.warning:
+            reasons.append("Low battery level")       # PX4's batteryCheck wording
+        if reasons:
+            reasons.append(HEALTH_FAILURES_TEXT)
+        if not self.state.landed:
+            reasons.append("Arming denied: vehicle not landed")
+        if self.mode is FlightMode.OFFBOARD and not self.offboard_available():
+            reasons.append("Arming denied: no offboard setpoints")
+        if self.mode in _MANUAL_MODES:
+            reasons.append("Arming denied: manual control lost")
+        return reasons
+
+    def healthy(self) -> bool:
+        """No failed sensor and no battery warning (PX4's pre-arm health)."""
+        return not self.failed and not self._battery.warning
+
+    # ================================================================== requests
+    def inject_failure(self, sensor: Sensor, *, failed: bool = True) -> None:
+        """Make a sensor unhealthy (or healthy again): its health flag and the arming checks follow."""
+        if failed:
+            self.failed.add(sensor)
+        else:
+            self.failed.discard(sensor)
+
+    def arm(self, *, force: bool = False) -> Reply:
+        """Arm (`force`: skip the checks, PX4's 21196); the selected mode takes over at once."""
+        st = self.state
+        if st.armed:
+            return ACCEPTED
+        failures = [] if force else self.preflight_failures()
+        if failures:       # PX4 reports every failed check, then denies
+            for text in failures:
+                self._say(Severity.CRITICAL, text)
+            return Reply(Outcome.DENIED)
+        try:
+            self._act(self._vehicle.arm)
+        except EtasmcError as exc:
+            return Reply(Outcome.DENIED, f"Arming denied: {exc}")
+        self._armed_at_s = st.time_s
+        self._has_flown = False
+        self._landed_since_s = None
+        if self.mode is FlightMode.AUTO_TAKEOFF:
+            self._act(self._vehicle.set_guidance, Guidance.TAKEOFF, takeoff_alt_m=self._takeoff_alt_m)
+        elif self.mode is FlightMode.OFFBOARD:
+            self._enter_offboard()
+        elif self.mode is FlightMode.AUTO_LAND:
+            self._act(self._vehicle.set_guidance, Guidance.LAND)
+        else:
+            self._act(self._vehicle.set_guidance, Guidance.GROUND)
+        self._say(Severity.INFO, "Armed by external command")
+        self._report()
+        return ACCEPTED
+
+    def disarm(self, *, force: bool = False) -> Reply:
+        """Disarm; in the air only when forced (PX4's 21196)."""
+        st = self.state
+        if not st.armed:
+            return ACCEPTED
+        if not st.landed and not force:
+            return Reply(Outcome.DENIED, "Disarming denied: not landed")
+        self._disarm("external command")
+        return ACCEPTED
+
+    def takeoff(self, alt_m: float) -> Reply:
+        """Take off to `alt_m` above home (then Hold); a height that is not positive is refused."""
+        if alt_m <= 0.0:
+            return Reply(Outcome.DENIED, "Takeoff denied: MIS_TAKEOFF_ALT is 0")
+        self._enter_takeoff(alt_m)
+        return ACCEPTED
+
+    def land(self) -> Reply:
+        """Land where the vehicle is."""
+        self._enter_land()
+        return ACCEPTED
+
+    def request_mode(self, mode: FlightMode) -> Reply:
+        """A mode change asked for (DO_SET_MODE): Hold, Land, Takeoff (to MIS_TAKEOFF_ALT), Offboard while
+        setpoints arrive; manual modes, Mission, Return... are not available here."""
+        if mode is self.mode:
+            return ACCEPTED
+        if mode is FlightMode.AUTO_LOITER:
+            self._enter_hold()
+        elif mode is FlightMode.AUTO_LAND:
+            self._enter_land()
+        elif mode is FlightMode.AUTO_TAKEOFF:
+            self._enter_takeoff(self._param("MIS_TAKEOFF_ALT"))
+        elif mode is FlightMode.OFFBOARD:
+            if not self.offboard_available():
+                return Reply(Outcome.TEMPORARILY_REJECTED, "Switching to Offboard is currently not available")
+            self._enter_offboard()
+        else:
+            return Reply(Outcome.TEMPORARILY_REJECTED, f"Switching to {mode.name} is currently not available")
+        return ACCEPTED
+
+    def offboard_setpoint(self, setpoint: Setpoint, *, wall_s: float) -> None:
+        """An offboard setpoint arrived (already decoded to the plant frame and checked finite): it
+        refreshes COM_OF_LOSS_T and, in Offboard, goes to the vehicle."""
+        ob = self._offboard
+        ob.setpoint = setpoint
+        ob.last_rx_s = self._vehicle.time_s
+        ob.last_rx_wall_s = wall_s
+        if self.mode is FlightMode.OFFBOARD:
+            self._act(self._vehicle.set_setpoint, setpoint)
+            st = self.state
+            if st.armed and st.guidance is not Guidance.OFFBOARD:
+                self._act(self._vehicle.set_guidance, Guidance.OFFBOARD)
+
+    # ================================================================== the tick
+    def update(self, wall_s: float) -> None:
+        """One commander tick on `state` (observed after the vehicle advanced): take-off complete,
+        the offboard-loss failsafe, the landed bookkeeping and auto-disarm."""
+        st = self.state
+        now = st.time_s
+        # takeoff finished -> Hold (PX4 switches to AUTO_LOITER at the takeoff altitude)
+        if self.mode is FlightMode.AUTO_TAKEOFF and st.armed and not st.landed:
+            reached = (self.height_m(st) >= self._takeoff_alt_m - self._param("NAV_MC_ALT_RAD")
+                       and abs(st.vel_ned_m_s[2]) < TAKEOFF_STILL_M_S)
+            if st.guidance is Guidance.HOLD or reached:
+                # the plant keeps climbing to the target and holds there itself
+                self._set_mode(FlightMode.AUTO_LOITER, "Takeoff complete, holding")
+        # offboard loss failsafe
+        if self.mode is FlightMode.OFFBOARD and not self.offboard_available():
+            ob = self._offboard
+            self.offboard_losses.append({"time_s": round(now - self._boot_s, 4),
+                                         "since_setpoint_s": round(now - ob.last_rx_s, 4),
+                                         "since_setpoint_wall_s": round(wall_s - ob.last_rx_wall_s, 4)})
+            action = OffboardLossAction.from_param(int(self._param("COM_OBL_RC_ACT")))
+            if action is OffboardLossAction.LAND:
+                self._enter_land("Failsafe: offboard signal lost, landing")
+            elif action is OffboardLossAction.DISARM:
+                self._set_mode(FlightMode.AUTO_LOITER, "Failsafe: offboard signal lost, disarming")
+                self._disarm("offboard loss")
+            else:
+                self._enter_hold("Failsafe: offboard signal lost, holding")
+        # landed detector bookkeeping and auto-disarm (on the tick's snapshot)
+        if st.armed:
+            if not st.landed:
+                self._has_flown = True
+                self._landed_since_s = None
+            elif self._landed_since_s is None:
+                self._landed_since_s = now
+            t_land = self._param("COM_DISARM_LAND")
+            t_prflt = self._param("COM_DISARM_PRFLT")
+            if st.landed and self._has_flown and t_land > 0 and now - self._landed_since_s >= t_land:
+                self._disarm("auto-disarm after landing")
+            elif (st.landed and not self._has_flown and t_prflt > 0 and self._armed_at_s is not None
+                  and now - self._armed_at_s >= t_prflt and self.mode is not FlightMode.AUTO_TAKEOFF):
+                self._disarm("auto-disarm: no takeoff")
+
+    def drain_events(self) -> list[Event]:
+        out, self.events = self.events, []
+        return out
+
+    # ================================================================== transitions
+    def _act(self, action: Callable[..., None], *args: object, **kwargs: object) -> None:
+        """Do something to the vehicle, then take its state again (even when the plant refused)."""
+        try:
+            action(*args, **kwargs)
+        finally:
+            self.state = self._vehicle.state()
+
+    def _say(self, severity: Severity, text: str) -> None:
+        self.events.append(Notice(severity, text))
+
+    def _report(self) -> None:
+        self.events.append(StateReport(self.mode, self.state))
+
+    def _set_mode(self, mode: FlightMode, text: str | None = None) -> None:
+        if mode is not self.mode:
+            self.mode = mode
+            if text:
+                self._say(Severity.INFO, text)
+            self._report()       # report the change at once
+
+    def _enter_hold(self, text: str | None = None) -> None:
+        st = self.state
+        if st.armed and not st.landed:
+            self._act(self._vehicle.set_guidance, Guidance.HOLD)
+        elif st.armed:
+            self._act(self._vehicle.set_guidance, Guidance.GROUND)
+        self._set_mode(FlightMode.AUTO_LOITER, text)
+
+    def _enter_land(self, text: str | None = None) -> None:
+        if self.state.armed:
+            self._act(self._vehicle.set_guidance, Guidance.LAND)
+        self._set_mode(FlightMode.AUTO_LAND, text)
+
+    def _enter_takeoff(self, alt_m: float) -> None:
+        self._takeoff_alt_m = alt_m
+        if self.state.armed:
+            self._act(self._vehicle.set_guidance, Guidance.TAKEOFF, takeoff_alt_m=alt_m)
+        self._set_mode(FlightMode.AUTO_TAKEOFF)
+
+    def _enter_offboard(self) -> None:
+        if self._offboard.setpoint is not None:
+            self._act(self._vehicle.set_setpoint, self._offboard.setpoint)
+        if self.state.armed:
+            self._act(self._vehicle.set_guidance, Guidance.OFFBOARD)
+        self._set_mode(FlightMode.OFFBOARD)
+
+    def _disarm(self, why: str) -> None:
+        self._act(self._vehicle.disarm)
+        self._armed_at_s = None
+        self._landed_since_s = None
+        self._say(Severity.INFO, f"Disarmed ({why})")
+        self._report()

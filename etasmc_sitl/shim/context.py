@@ -1,0 +1,69 @@
+"""What a message handler and a stream encoder may use of the shim: the seam between `Px4Shim` (the
+assembly, `etasmc_sitl.shim.px4`) and its collaborators' MAVLink code, so that they need not import it.
+
+`Px4Shim` is the one implementation; a handler is `(ShimContext, message) -> None`, an encoder
+`(ShimContext, VehicleState) -> message`.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+from etasmc_sitl.plant.interface import VehicleState
+from etasmc_sitl.shim.badinput import BadInput, BadInputLog
+from etasmc_sitl.shim.battery import SimulatedBattery
+from etasmc_sitl.shim.commander import Commander
+from etasmc_sitl.shim.modes import FlightMode
+from etasmc_sitl.shim.params import ParamTable
+from etasmc_sitl.shim.streams import StreamScheduler
+
+
+class ShimContext(Protocol):
+    sysid: int
+    wall_s: float                     # wall time of the datagram or update being handled
+    epoch_us: int                     # the vehicle clock's UNIX epoch (SYSTEM_TIME)
+    counters: Any                     # ShimCounters
+    bad_input: BadInputLog
+    battery: SimulatedBattery
+    commander: Commander
+    streams: StreamScheduler
+    local_origin_plant_ned_m: tuple[float, float, float]
+
+    @property
+    def mode(self) -> FlightMode: ...
+
+    @property
+    def time_s(self) -> float: ...
+
+    @property
+    def params(self) -> ParamTable: ...
+
+    def set_param(self, name: str, value: float) -> float: ...
+
+    def addressed_to_me(self, target_system: int, target_component: int | None = None) -> bool: ...
+
+    def queue(self, msg: Any, heartbeat: bool = False) -> None: ...
+
+    def send_message(self, msg_id: int) -> None: ...
+
+    def statustext(self, severity: int, text: str) -> None: ...
+
+    def refuse(self, kind: BadInput, detail: str, text: str | None = None, severity: int = ...) -> None: ...
+
+    def flush_commander(self) -> None: ...
+
+    def log_command(self, command: int, src_sys: int, src_comp: int, result: int) -> None: ...
+
+    def note_setpoint_source(self, src_sys: int, src_comp: int) -> None: ...
+
+    def fail_link(self, failed: bool) -> None: ...
+
+    def time_since_boot_s(self, st: VehicleState | None = None) -> float: ...
+
+    def local_position_ned_m(self, st: VehicleState | None = None) -> tuple[float, float, float]: ...
+
+    def global_position(self, st: VehicleState) -> tuple[float, float, float]: ...
+
+    def home_global(self) -> tuple[float, float, float]: ...
+
+    def throttle_fraction(self, st: VehicleState) -> float: ...

@@ -1,0 +1,208 @@
+"""Telemetry's content: one encoder per message PX4 sends, in `ENCODERS` (beside the receiver's table of
+message handlers).
+
+As PX4's one class per stream (`src/modules/mavlink/streams/`), each encoder is a function
+`(shim, state) -> message`: it reads one vehicle snapshot and the shim's commander, battery and frames,
+and builds a pymavlink message object, which the shim packs. When each is sent is
+`etasmc_sitl.shim.streams.StreamScheduler`'s business.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from etasmc_sitl.plant.interface import VehicleState
+from etasmc_sitl.rotations import ned_to_body
+from etasmc_sitl.shim.commander import Sensor
+from etasmc_sitl.shim.context import ShimContext
+from etasmc_sitl.shim.messages import MAVLINK_MSG_ID_PROTOCOL_VERSION, protocol_version_message
+from etasmc_sitl.shim.modes import FlightMode
+
+PX4_VERSION = (1, 15, 0)         # reported in AUTOPILOT_VERSION (firmware type: release)
+_PRESENT = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+            | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+            | mavlink.MAV_SYS_STATUS_AHRS | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY | mavlink.MAV_SYS_STATUS_PREARM_CHECK)
+SENSOR_STATUS_BIT = {
+    Sensor.GYRO: mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO,
+    Sensor.ACCEL: mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL,
+    Sensor.MAG: mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG,
+    Sensor.BARO: mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE,
+    Sensor.GPS: mavlink.MAV_SYS_STATUS_SENSOR_GPS,
+}
+_CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                 | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+
+
+_M = mavlink.MAVLink(None)      # message construction only (its *_encode methods hold no state); the shim packs
+def _i16(x: float) -> int:
+    return int(max(-32767, min(32767, round(x))))
+
+
+def _boot_ms(shim: ShimContext, st: VehicleState) -> int:
+    return int(shim.time_since_boot_s(st) * 1000.0) & 0xFFFFFFFF
+
+
+def _usec(shim: ShimContext, st: VehicleState) -> int:
+    return int(shim.time_since_boot_s(st) * 1e6)
+
+
+def heartbeat(mode: FlightMode, st: VehicleState) -> Any:
+    """HEARTBEAT for `mode` and the arming state of `st` (QUADROTOR, PX4, PX4's custom mode)."""
+    base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    if st.armed:
+        base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    if mode.is_auto or mode is FlightMode.OFFBOARD:
+        base |= (mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+                 | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED)
+    status = mavlink.MAV_STATE_ACTIVE if st.armed else mavlink.MAV_STATE_STANDBY
+    return _M.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base, mode.custom_mode, status)
+
+
+def _heartbeat(shim: ShimContext, st: VehicleState) -> Any:
+    return heartbeat(shim.mode, st)
+
+
+def _sys_status(shim: ShimContext, st: VehicleState) -> Any:
+    commander, bat = shim.commander, shim.battery
+    health = _PRESENT
+    for s in commander.failed:
+        health &= ~SENSOR_STATUS_BIT[s]
+    if bat.warning:
+        health &= ~mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+    if not commander.healthy():
+        health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
+    return _M.sys_status_encode(_PRESENT, _PRESENT, health, 200, int(round(bat.voltage_v * 1000.0)), -1,
+                                int(round(bat.remaining_fraction * 100.0)), 0, 0, 0, 0, 0, 0)
+
+
+def _battery_status(shim: ShimContext, st: VehicleState) -> Any:
+    # as PX4 SITL: no current sensor (-1), no temperature (INT16_MAX), one voltage per cell
+    bat = shim.battery
+    cells = [int(round(bat.cell_voltage_v * 1000.0))] * bat.pack.cells
+    voltages = cells + [0xFFFF] * (10 - len(cells))
+    return _M.battery_status_encode(
+        0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 0x7FFF, voltages, -1, -1, -1,
+        int(round(bat.remaining_fraction * 100.0)), 0, bat.charge_state.value)
+
+
+def _protocol_version(shim: ShimContext, st: VehicleState) -> Any:
+    return protocol_version_message()
+
+
+def _extended_sys_state(shim: ShimContext, st: VehicleState) -> Any:
+    return _M.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, shim.commander.landed_state(st).value)
+
+
+def _attitude(shim: ShimContext, st: VehicleState) -> Any:
+    r = st.rates_frd_rad_s
+    return _M.attitude_encode(_boot_ms(shim, st), st.roll_rad, st.pitch_rad, st.yaw_rad, r[0], r[1], r[2])
+
+
+def _attitude_quaternion(shim: ShimContext, st: VehicleState) -> Any:
+    q, r = st.quat_wxyz, st.rates_frd_rad_s
+    return _M.attitude_quaternion_encode(_boot_ms(shim, st), q[0], q[1], q[2], q[3], r[0], r[1], r[2])
+
+
+def _local_position_ned(shim: ShimContext, st: VehicleState) -> Any:
+    p, v = shim.local_position_ned_m(st), st.vel_ned_m_s
+    return _M.local_position_ned_encode(_boot_ms(shim, st), p[0], p[1], p[2], v[0], v[1], v[2])
+
+
+def _vfr_hud(shim: ShimContext, st: VehicleState) -> Any:
+    # no airspeed sensor: airspeed = groundspeed; heading deg; throttle %; altitude AMSL; climb up
+    alt = shim.global_position(st)[2]
+    v = st.vel_ned_m_s
+    speed = math.hypot(v[0], v[1])
+    heading = int(round(math.degrees(st.yaw_rad))) % 360
+    throttle = int(round(100.0 * shim.throttle_fraction(st)))
+    return _M.vfr_hud_encode(speed, speed, heading, throttle, alt, -v[2])
+
+
+def _global_position_int(shim: ShimContext, st: VehicleState) -> Any:
+    lat, lon, alt = shim.global_position(st)
+    v = st.vel_ned_m_s
+    hdg = int(round(math.degrees(st.yaw_rad) * 100.0)) % 36000
+    return _M.global_position_int_encode(
+        _boot_ms(shim, st), int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000.0)),
+        int(round(shim.commander.height_m(st) * 1000.0)), _i16(v[0] * 100.0), _i16(v[1] * 100.0),
+        _i16(v[2] * 100.0), hdg)
+
+
+def _gps_raw_int(shim: ShimContext, st: VehicleState) -> Any:
+    lat, lon, alt = shim.global_position(st)
+    v = st.vel_ned_m_s
+    gps_ok = Sensor.GPS not in shim.commander.failed
+    speed = int(min(math.hypot(v[0], v[1]) * 100.0, 65534))
+    cog = int(round(math.degrees(math.atan2(v[1], v[0])) * 100.0)) % 36000
+    return _M.gps_raw_int_encode(
+        _usec(shim, st), mavlink.GPS_FIX_TYPE_3D_FIX if gps_ok else mavlink.GPS_FIX_TYPE_NO_FIX,
+        int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000.0)),
+        70 if gps_ok else 9999, 100 if gps_ok else 9999, speed, cog, 12 if gps_ok else 0)
+
+
+def _home_position(shim: ShimContext, st: VehicleState) -> Any:
+    lat, lon, alt = shim.home_global()
+    return _M.home_position_encode(
+        int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000.0)),
+        0.0, 0.0, 0.0, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, _usec(shim, st))
+
+
+def _gps_global_origin(shim: ShimContext, st: VehicleState) -> Any:
+    lat, lon, alt = shim.home_global()
+    return _M.gps_global_origin_encode(int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000.0)),
+                                       _usec(shim, st))
+
+
+def _altitude(shim: ShimContext, st: VehicleState) -> Any:
+    alt = shim.global_position(st)[2]
+    h = shim.commander.height_m(st)
+    return _M.altitude_encode(_usec(shim, st), alt, alt, -shim.local_position_ned_m(st)[2], h, math.nan, h)
+
+
+def _odometry(shim: ShimContext, st: VehicleState) -> Any:
+    # as PX4: pose in the local NED frame, velocity in the body FRD frame
+    p, q, r = shim.local_position_ned_m(st), st.quat_wxyz, st.rates_frd_rad_s
+    vb = ned_to_body(q, st.vel_ned_m_s)
+    nan21 = [math.nan] * 21
+    return _M.odometry_encode(_usec(shim, st), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
+                              p[0], p[1], p[2], q, vb[0], vb[1], vb[2], r[0], r[1], r[2],
+                              nan21, nan21, 0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
+
+
+def _system_time(shim: ShimContext, st: VehicleState) -> Any:
+    # the vehicle's clock as UNIX time (it runs at the speed factor, as PX4 SITL's does)
+    return _M.system_time_encode(shim.epoch_us + _usec(shim, st), _boot_ms(shim, st))
+
+
+def _autopilot_version(shim: ShimContext, st: VehicleState) -> Any:
+    major, minor, patch = PX4_VERSION
+    sw = (major << 24) | (minor << 16) | (patch << 8) | 255
+    return _M.autopilot_version_encode(_CAPABILITIES, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
+                                       0x5349544C00 + shim.sysid)
+
+
+ENCODERS: dict[int, Callable[[ShimContext, VehicleState], Any]] = {
+    mavlink.MAVLINK_MSG_ID_HEARTBEAT: _heartbeat,
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS: _sys_status,
+    mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: _battery_status,
+    MAVLINK_MSG_ID_PROTOCOL_VERSION: _protocol_version,
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: _extended_sys_state,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: _attitude,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: _attitude_quaternion,
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: _local_position_ned,
+    mavlink.MAVLINK_MSG_ID_VFR_HUD: _vfr_hud,
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: _global_position_int,
+    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: _gps_raw_int,
+    mavlink.MAVLINK_MSG_ID_HOME_POSITION: _home_position,
+    mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: _gps_global_origin,
+    mavlink.MAVLINK_MSG_ID_ALTITUDE: _altitude,
+    mavlink.MAVLINK_MSG_ID_ODOMETRY: _odometry,
+    mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: _system_time,
+    mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: _autopilot_version,
+}

@@ -1,0 +1,89 @@
+"""Telemetry's schedule: the streams PX4 sends with their default rates, and when each is next due.
+
+`StreamScheduler` holds each stream's interval (vehicle time; 0 = off, only on request) and when it
+is next due, and the heartbeat's double rule: 1 Hz of vehicle time, and never more than 1 s of wall
+time apart, so a ground station keeps the link at any speed factor. What each stream carries is its
+encoder (`etasmc_sitl.shim.encoders.ENCODERS`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from etasmc_sitl.errors import ConfigError
+from etasmc_sitl.shim.messages import MAVLINK_MSG_ID_PROTOCOL_VERSION
+
+MAX_MESSAGE_ID = (1 << 24) - 1   # MAVLink 2 message ids are 24-bit
+HEARTBEAT_RATE_HZ = 1.0
+HEARTBEAT_MAX_WALL_GAP_S = 1.0
+MAX_STREAM_RATE_HZ = 250.0
+
+# Streams this shim can send, with their default rates in Hz of vehicle time (0 = only on request).
+DEFAULT_STREAM_RATES_HZ: dict[int, float] = {
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: 20.0,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 20.0,
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0,
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
+    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 5.0,
+    mavlink.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+    mavlink.MAVLINK_MSG_ID_ALTITUDE: 0.0,
+    mavlink.MAVLINK_MSG_ID_ODOMETRY: 0.0,
+    mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 0.0,
+    mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
+    mavlink.MAVLINK_MSG_ID_VFR_HUD: 4.0,              # PX4's default on a normal link
+    mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,       # PX4's default on a normal link
+}
+# what REQUEST_MESSAGE can ask for besides the streams
+ON_REQUEST_ONLY = (mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, mavlink.MAVLINK_MSG_ID_HEARTBEAT,
+                   MAVLINK_MSG_ID_PROTOCOL_VERSION)
+
+# ================================================================== scheduling
+@dataclass(slots=True)
+class Stream:
+    interval_s: float            # <= 0: off
+    next_s: float = 0.0
+
+
+class StreamScheduler:
+    """Every stream's interval and next due time, in vehicle time; the heartbeat's rule."""
+
+    def __init__(self, rates_hz: dict[int, float]) -> None:
+        self.default_rates_hz = dict(rates_hz)
+        self.streams: dict[int, Stream] = {}
+        for msg_id, hz in rates_hz.items():
+            if not (isinstance(msg_id, int) and 0 <= msg_id <= MAX_MESSAGE_ID and math.isfinite(hz) and hz >= 0.0):
+                raise ConfigError(f"stream rate {msg_id!r}: {hz!r} Hz; accepted a message id in 0..{MAX_MESSAGE_ID} "
+                                  "and a rate >= 0 Hz")
+            self.set_rate(msg_id, hz)
+        self._hb_next_s = -math.inf
+        self._hb_last_wall_s = -math.inf
+
+    def set_rate(self, msg_id: int, hz: float) -> None:
+        """A stream's rate, Hz of vehicle time (0 = off; at most MAX_STREAM_RATE_HZ); its phase is kept."""
+        hz = min(max(hz, 0.0), MAX_STREAM_RATE_HZ)
+        interval = 1.0 / hz if hz > 0.0 else 0.0
+        old = self.streams.get(msg_id)
+        self.streams[msg_id] = Stream(interval, old.next_s if old else 0.0)
+
+    def heartbeat_due(self, now_s: float, wall_s: float) -> bool:
+        """True (and the heartbeat counted as sent) at 1 Hz of vehicle time or after 1 s of wall time."""
+        if now_s >= self._hb_next_s or wall_s - self._hb_last_wall_s >= HEARTBEAT_MAX_WALL_GAP_S:
+            self._hb_last_wall_s = wall_s
+            self._hb_next_s = now_s + 1.0 / HEARTBEAT_RATE_HZ
+            return True
+        return False
+
+    def due(self, now_s: float) -> list[int]:
+        """The streams due at `now_s`, in their order; each is then scheduled one interval on."""
+        out = []
+        for msg_id, stream in self.streams.items():
+            if stream.interval_s > 0.0 and now_s >= stream.next_s:
+                out.append(msg_id)
+                nxt = stream.next_s + stream.interval_s
+                stream.next_s = nxt if nxt > now_s else now_s + stream.interval_s
+        return out
