@@ -24,12 +24,14 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from etasmc_sitl import validate
 from etasmc_sitl.config import build, read_toml
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.frames import paper_to_ned
+from etasmc_sitl.plant import AIRCRAFT as PLANT_AIRCRAFT
 from etasmc_sitl.shim.geo import GeoReference
 
-AIRCRAFT = ("qav250", "F450", "kinematic")
+AIRCRAFT = (*PLANT_AIRCRAFT, "kinematic")
 DEFAULT_SPACING_M = 2.0          # default spawn: a row along the paper frame's x (east)
 MAX_VEHICLES = 200
 
@@ -44,10 +46,8 @@ class SpawnPoint:
     heading_deg: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("x_m", "y_m", "z_m", "heading_deg"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ConfigError(f"{name} must be a finite number, got {v!r}")
+        for name, v in (("x_m", self.x_m), ("y_m", self.y_m), ("z_m", self.z_m), ("heading_deg", self.heading_deg)):
+            validate.in_range(name, v, -math.inf, math.inf)      # any finite number
 
     @property
     def ned_m(self) -> tuple[float, float, float]:
@@ -88,10 +88,16 @@ def default_spawn(n: int) -> SpawnFile:
     return SpawnFile(vehicle=tuple(SpawnPoint(x_m=DEFAULT_SPACING_M * i, y_m=0.0) for i in range(n)))
 
 
-def _port(name: str, value: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or not (1024 <= value <= 65535):
-        raise ConfigError(f"{name} must be a port number in 1024..65535, got {value!r}")
+def _whole(name: str, value: object, lo: int, hi: int) -> int:
+    """A whole number (a Python int, not a bool) in lo..hi (etasmc_sitl.validate has no integer check)."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(f"{name} = {value!r}: expected a whole number in [{lo}, {hi}]")
+    validate.in_range(name, value, lo, hi, lo_open=False, hi_open=False)
     return value
+
+
+def _port(name: str, value: int) -> int:
+    return _whole(name, value, 1024, 65535)
 
 
 @dataclass(frozen=True, slots=True)
@@ -120,22 +126,17 @@ class SimOptions:
     home: GeoReference | None = None   # overrides the spawn file's [reference] (default PX4's Zurich)
 
     def __post_init__(self) -> None:
-        if isinstance(self.vehicles, bool) or not isinstance(self.vehicles, int) or not (1 <= self.vehicles <= MAX_VEHICLES):
-            raise ConfigError(f"--vehicles must be a whole number in 1..{MAX_VEHICLES}, got {self.vehicles!r}")
-        if self.aircraft not in AIRCRAFT:
-            raise ConfigError(f"--aircraft {self.aircraft!r} is not known; accepted: {', '.join(AIRCRAFT)}")
-        if not (self.speed > 0.0) or math.isnan(self.speed):
-            raise ConfigError(f"--speed must be > 0 (or 'max'), got {self.speed!r}")
-        if not (0.0 <= self.loss < 1.0):
-            raise ConfigError(f"--loss must be a probability in [0, 1), got {self.loss!r}")
-        if not (0.0 <= self.latency_ms <= 10_000.0):
-            raise ConfigError(f"--latency-ms must be in [0, 10000], got {self.latency_ms!r}")
-        if not (0.0 <= self.jitter_ms <= 10_000.0):
-            raise ConfigError(f"--jitter-ms must be in [0, 10000], got {self.jitter_ms!r}")
-        if not (1e-4 <= self.tick_s <= 0.1):
-            raise ConfigError(f"tick_s must be in [0.0001, 0.1] s, got {self.tick_s!r}")
-        if self.duration_s is not None and not (self.duration_s > 0.0 and math.isfinite(self.duration_s)):
-            raise ConfigError(f"--duration must be a positive number of seconds, got {self.duration_s!r}")
+        _whole("--vehicles", self.vehicles, 1, MAX_VEHICLES)
+        validate.choice("--aircraft", self.aircraft, AIRCRAFT)
+        if not validate.number("--speed", self.speed) > 0.0:      # math.inf = 'max'; NaN is not > 0
+            raise ConfigError(f"--speed = {self.speed!r}: expected a number > 0 (or 'max')")
+        validate.in_range("--loss", self.loss, 0.0, 1.0, lo_open=False, hi_open=True)
+        validate.in_range("--latency-ms", self.latency_ms, 0.0, 10_000.0, lo_open=False, hi_open=False)
+        validate.in_range("--jitter-ms", self.jitter_ms, 0.0, 10_000.0, lo_open=False, hi_open=False)
+        validate.in_range("tick_s", self.tick_s, 1e-4, 0.1, lo_open=False, hi_open=False)
+        if self.duration_s is not None:
+            validate.positive("--duration", self.duration_s)
+        validate.positive("truth_rate_hz", self.truth_rate_hz)
         if self.aircraft == "kinematic" and self.wind is not None:
             raise ConfigError("--wind needs a physical aircraft (qav250 or F450); the kinematic stand-in has no drag")
         _port("--base-port", self.base_port)

@@ -29,10 +29,6 @@ class Impairment:
     def __post_init__(self) -> None:
         self._rng = random.Random(self.seed)
 
-    @property
-    def is_perfect(self) -> bool:
-        return self.loss == 0.0 and self.latency_s == 0.0 and self.jitter_s == 0.0
-
     def release_time(self, now_s: float) -> float | None:
         """When a datagram handed over at `now_s` arrives, or None when it is lost."""
         if self.loss > 0.0 and self._rng.random() < self.loss:

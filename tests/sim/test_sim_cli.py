@@ -18,12 +18,12 @@ from etasmc_sitl.sim.link import DelayLine, Impairment
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--vehicles", "0"], "--vehicles must be a whole number"),
-    (["--aircraft", "cessna"], "--aircraft 'cessna' is not known"),
-    (["--loss", "1.5"], "--loss must be a probability"),
-    (["--speed", "-2"], "--speed must be > 0"),
-    (["--latency-ms", "-1"], "--latency-ms must be in"),
-    (["--base-port", "80"], "--base-port must be a port number"),
+    (["--vehicles", "0"], "--vehicles = 0: expected a number in [1, 200]"),
+    (["--aircraft", "cessna"], "--aircraft = 'cessna': accepted values are 'qav250', 'F450', 'kinematic'"),
+    (["--loss", "1.5"], "--loss = 1.5: expected a number in [0.0, 1.0)"),
+    (["--speed", "-2"], "--speed = -2.0: expected a number > 0 (or 'max')"),
+    (["--latency-ms", "-1"], "--latency-ms = -1.0: expected a number in [0.0, 10000.0]"),
+    (["--base-port", "80"], "--base-port = 80: expected a number in [1024, 65535]"),
     (["--vehicles", "50"], "overlap the API ports"),
     (["--gcs-port", "14541", "--vehicles", "3"], "collides with a vehicle port"),
     (["--spawn", "/nonexistent/spawn.toml"], "no such file"),
@@ -32,6 +32,18 @@ from etasmc_sitl.sim.link import DelayLine, Impairment
 def test_bad_input_is_a_clear_error_with_exit_code_2(argv, message, capsys):
     assert main(["sim", *argv]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_spawn_points_must_be_finite_and_whole_numbers_whole():
+    from etasmc_sitl.sim.config import SpawnPoint
+
+    with pytest.raises(ConfigError, match=r"y_m = nan: expected a number in \(-inf, inf\)"):
+        SpawnPoint(x_m=0.0, y_m=math.nan)
+    with pytest.raises(ConfigError, match=r"--vehicles = 2.5: expected a whole number in \[1, 200\]"):
+        SimOptions(vehicles=2.5)
+    with pytest.raises(ConfigError, match=r"--speed = nan: expected a number > 0"):
+        SimOptions(vehicles=1, speed=math.nan)
+    assert SimOptions(vehicles=1, speed=math.inf).speed == math.inf
 
 
 def test_spawn_file_validated(tmp_path):
@@ -43,7 +55,7 @@ def test_spawn_file_validated(tmp_path):
     with pytest.raises(ConfigError, match="lists 1 vehicle"):
         SimOptions(vehicles=2, spawn=p).spawn_file()
     p.write_text("[reference]\nlat_deg = 95.0\nlon_deg = 0.0\nalt_amsl_m = 0.0\n[[vehicle]]\nx_m = 0\ny_m = 0\n")
-    with pytest.raises(ConfigError, match="latitude"):
+    with pytest.raises(ConfigError, match=r"\[reference\]: lat_deg = 95.0: expected a number in \[-85.0, 85.0\]"):
         load_spawn(p)
 
 
