@@ -70,10 +70,6 @@ class JsbsimFdm:
         self._n_wind = self._n_total_wind = self._n_aero = self._n_drag = ()
         self._n_thrust_total = None
 
-    @property
-    def closed(self) -> bool:
-        return self._fdm is None
-
     # ----------------------------------------------------------------- read
     def position_ned_m(self) -> Vec3:
         s = self._spawn

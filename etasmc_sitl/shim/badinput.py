@@ -66,9 +66,6 @@ class BadInputLog:
         s.last_line_wall_s = wall_s
         return True
 
-    def count(self, kind: BadInput) -> int:
-        return self._kinds[kind].total
-
     @property
     def counts(self) -> dict[str, int]:
         """Totals by kind name (JSON-ready), only the kinds that occurred."""

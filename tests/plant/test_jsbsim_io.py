@@ -40,7 +40,6 @@ def test_motors_spin_up_the_thrust():
 def test_closed_refuses():
     fdm = JsbsimFdm(airframe("F450"), 0.002, spawn_ned_m=(0.0, 0.0, 0.0), yaw_rad=0.0)
     fdm.close()
-    assert fdm.closed
     with pytest.raises(PlantError, match="closed"):
         fdm.run()
     with pytest.raises(PlantError, match="closed"):
