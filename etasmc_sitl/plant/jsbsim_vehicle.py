@@ -201,8 +201,7 @@ class JsbsimVehicle:
             guidance=self._task.guidance,
             wind_ned_m_s=io.total_wind_ned_m_s(),
             wind_force_ned_n=body_to_ned(q, io.aero_force_frd_n()),
-            # over one rotor's maximum, as the shim has always read it
-            thrust_fraction=io.thrust_total_n() / self._t_max,
+            thrust_fraction=io.thrust_total_n() / (4.0 * self._t_max),     # of the four rotors' maximum
         )
 
     def thrust_total_n(self) -> float:

@@ -260,3 +260,5 @@ def test_hover_thrust_equals_weight(aircraft, mass_kg):
     v.set_guidance(Guidance.TAKEOFF, takeoff_alt_m=1.0)
     v.advance(8.0)
     assert v.thrust_total_n() == pytest.approx(mass_kg * 9.80665, rel=0.01)
+    # the collective as a fraction of the four rotors' maximum (QAV250: thrust/weight 6.2, hover at 16 %)
+    assert v.state().thrust_fraction == pytest.approx(mass_kg * 9.80665 / (4 * v.frame.max_thrust_n), rel=0.01)

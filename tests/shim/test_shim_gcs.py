@@ -264,3 +264,21 @@ def test_battery_model_follows_px4_thresholds():
     assert bat.remaining_fraction == 0.0 and bat.voltage_v == pytest.approx(14.4)
     bat.update(21.0, False, 10.0, 0.0)
     assert bat.remaining_fraction == 1.0 and bat.voltage_v == pytest.approx(16.2)
+
+
+def test_vfr_hud_throttle_of_the_jsbsim_qav250_at_hover_is_its_hover_thrust():
+    # hover thrust / the four rotors' maximum: 0.843 kg x g / (4 x 12.75 N) = 16 % (thrust/weight 6.2)
+    from etasmc_sitl.plant import make_vehicle
+    from etasmc_sitl.shim import Px4Shim
+
+    shim = Px4Shim(make_vehicle("qav250"), sysid=1, params={"MIS_TAKEOFF_ALT": 1.0})
+    gcs = mavlink.MAVLink(None, srcSystem=245, srcComponent=190)
+    rx = mavlink.MAVLink(None)
+    shim.receive(gcs.command_long_encode(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0).pack(gcs))
+    shim.receive(gcs.command_long_encode(1, 1, mavlink.MAV_CMD_NAV_TAKEOFF, 0, *[NAN] * 7).pack(gcs))
+    huds = []
+    for i in range(600):
+        shim.step(0.01, i * 0.01)
+        for data, _ in shim.drain():
+            huds += [m for m in rx.parse_buffer(data) or [] if m.get_type() == "VFR_HUD"]
+    assert huds[-1].throttle == round(100 * 0.843 * 9.80665 / (4 * 12.75))
