@@ -49,12 +49,12 @@ from etasmc_sitl.fleet.leader import VirtualLeader
 from etasmc_sitl.fleet.links import link_budgets
 from etasmc_sitl.fleet.mission import Mission
 from etasmc_sitl.laws import registry
+from etasmc_sitl import geodesy, rotations
 from etasmc_sitl.frames import ned_to_paper, paper_to_ned
 from etasmc_sitl.runlog.flight import FlightRecorder
 
 log = logging.getLogger(__name__)
 
-EARTH_RADIUS_M = 6_378_137.0
 SAFETY_TIMEOUT_S = 5.0
 MAVSDK_SETPOINT_RATE_HZ = 20.0   # MAVSDK repeats the last offboard setpoint at this wall rate
 # PX4 enters OFFBOARD only with a setpoint stream of at least 2 Hz already arriving; PX4's own ROS 2
@@ -92,16 +92,8 @@ class FlightOutcome:
     preflight_table: str = ""
 
 
-def geo_offset_ned(home: tuple[float, float, float], ref: tuple[float, float, float]) -> np.ndarray:
-    """NED of `home` (lat, lon, alt) relative to `ref`, flat-earth (metres apart)."""
-    n = math.radians(home[0] - ref[0]) * EARTH_RADIUS_M
-    e = math.radians(home[1] - ref[1]) * EARTH_RADIUS_M * math.cos(math.radians(ref[0]))
-    return np.array((n, e, ref[2] - home[2]))
-
-
 def _yaw_deg(q_wxyz: tuple[float, float, float, float]) -> float:
-    w, x, y, z = q_wxyz
-    yaw = math.degrees(math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+    yaw = math.degrees(rotations.yaw_from_quat(q_wxyz))
     return yaw if math.isfinite(yaw) else 0.0
 
 
@@ -182,7 +174,10 @@ class Flight:
             slot = np.asarray(self.m.sequence.leader_start, float) - self.delta[k]
             base = paper_to_ned(np.array((slot[0], slot[1], 0.0)))
         for i, v in enumerate(self.links):
-            self.offsets_ned[i] = base + geo_offset_ned(homes[i], ref) - np.asarray(v.latest.home_local_ned_m)
+            # the vehicle's home in the paper frame's NED, by PX4's own projection and Earth radius (the same
+            # as the vehicle's: both ends of the link put the frames together the same way)
+            home_ned = np.asarray(geodesy.ned_offset_m(homes[i], ref))
+            self.offsets_ned[i] = base + home_ned - np.asarray(v.latest.home_local_ned_m)
 
     # ------------------------------------------------------------------ sequence
     async def preflight(self) -> None:

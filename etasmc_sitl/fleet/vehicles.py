@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from etasmc_sitl import rotations
 from etasmc_sitl.errors import LinkError
 
 log = logging.getLogger(__name__)
@@ -199,16 +200,12 @@ PUMPS = ("odometry", "armed", "in_air", "mode", "home", "health", "battery", "st
 
 
 def body_to_ned(q_wxyz: tuple[float, float, float, float], v_frd: tuple[float, float, float]) -> np.ndarray:
-    """Rotate a body-FRD vector into NED with the attitude quaternion (Hamilton, body -> NED)."""
-    w, x, y, z = q_wxyz
-    n = math.sqrt(w * w + x * x + y * y + z * z)
+    """Rotate a body-FRD vector into NED with the attitude quaternion (body -> NED); NaN when the
+    quaternion is not a finite, non-zero one (no attitude received yet)."""
+    n = math.sqrt(sum(c * c for c in q_wxyz))
     if not math.isfinite(n) or n == 0.0:
         return np.full(3, math.nan)
-    w, x, y, z = w / n, x / n, y / n, z / n
-    a, b, c = v_frd
-    return np.array(((1 - 2 * (y * y + z * z)) * a + 2 * (x * y - w * z) * b + 2 * (x * z + w * y) * c,
-                     2 * (x * y + w * z) * a + (1 - 2 * (x * x + z * z)) * b + 2 * (y * z - w * x) * c,
-                     2 * (x * z - w * y) * a + 2 * (y * z + w * x) * b + (1 - 2 * (x * x + y * y)) * c))
+    return np.array(rotations.body_to_ned(tuple(c / n for c in q_wxyz), v_frd))
 
 
 class SetpointSender:
