@@ -57,8 +57,7 @@ def main() -> int:
     study, raw = load_study(args.study)
     # warm numba's on-disk cache and the OS file cache (workers load the compiled kernels from it)
     from etasmc_sitl.sweep.execute import run_chunk
-    from etasmc_sitl.sweep.scenarios import plan_chunks
-    run_chunk(study, plan_chunks(study)[0])
+    run_chunk(study, study.plan()[0])
 
     configs = {"in_process": {"in_process": True}, "local_cluster_2_workers": {"workers": 2},
                "local_cluster_1_worker": {"workers": 1}}

@@ -19,7 +19,7 @@ if TYPE_CHECKING:
 
 def number(name: str, value: Any) -> float:
     """`value` as a float; a boolean, a string or anything else that is not a number is a ConfigError."""
-    if isinstance(value, bool):
+    if isinstance(value, (bool, str, bytes)):
         raise ConfigError(f"{name} = {value!r}: expected a number")
     try:
         return float(value)
@@ -72,6 +72,17 @@ def array(name: str, value: Any, shape: tuple[int | None, ...], *, positive_entr
 
 def _shape(shape: tuple[int | None, ...]) -> str:
     return "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
+
+
+def integer(name: str, value: Any, lo: int | None = None, hi: int | None = None) -> int:
+    """A whole number given as an integer (not 2.0, not "2", not True) in [lo, hi]; ConfigError otherwise."""
+    ok = isinstance(value, int) and not isinstance(value, bool) and (lo is None or value >= lo) \
+        and (hi is None or value <= hi)
+    if not ok:
+        accepted = f" in [{lo}, {hi}]" if lo is not None and hi is not None else (
+            f" >= {lo}" if lo is not None else (f" <= {hi}" if hi is not None else ""))
+        raise ConfigError(f"{name} = {value!r}: expected an integer{accepted}")
+    return value
 
 
 def choice(name: str, value: Any, accepted: typing.Iterable[str]) -> str:

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from etasmc_sitl.config import build, dump_toml, read_toml, to_plain
-from etasmc_sitl.validate import array, choice, in_range, positive
+from etasmc_sitl.validate import array, choice, in_range, integer, positive
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.laws import registry
 from etasmc_sitl.laws.baselines import Alg27Params, Alg37Params
@@ -100,8 +100,7 @@ class SimSpec:
     seed: int = 0                       # the simulator's seed: link impairment draws, turbulence
 
     def __post_init__(self) -> None:
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < 2**31:
-            raise ConfigError(f"seed = {self.seed!r}: expected a whole number in [0, 2**31)")
+        integer("seed", self.seed, 0, 2**31 - 1)
         if self.spawn:
             array("spawn", self.spawn, (None, 2))
         if not 0 <= float(self.loss) < 1:
@@ -135,9 +134,7 @@ class FrameSpec:
         choice("mode", self.mode, FRAME_MODES)
         names = ("reference_lat_deg", "reference_lon_deg", "reference_alt_m")
         given = [n for n in names if getattr(self, n) is not None]
-        k = self.reference_follower
-        if isinstance(k, bool) or not isinstance(k, int) or k < 0:
-            raise ConfigError(f"reference_follower = {k!r}: expected a follower number 1..N (0 = not used)")
+        k = integer("reference_follower", self.reference_follower, 0)
         if self.mode == "shared_local":
             if given or k:
                 raise ConfigError("mode = 'shared_local' uses no reference point: remove "

@@ -24,8 +24,8 @@ from etasmc_sitl.runlog.sweep import BASE_SCENARIO
 from etasmc_sitl.sweep.execute import run_draws
 from etasmc_sitl.sweep.protocol import Chunk
 from etasmc_sitl.sweep.scenarios import Draw, ScenarioSpace, Vary, chunks_by_follower_count
-from etasmc_sitl.sweep.values import algorithm_list, integer_at_least
-from etasmc_sitl.validate import positive
+from etasmc_sitl.sweep.values import algorithm_list
+from etasmc_sitl.validate import integer, positive
 
 
 @dataclass(frozen=True)
@@ -48,9 +48,9 @@ class NumericalStudy:
     base_dir: str = field(default=".", repr=False, compare=False)   # set by the loader, not by the file
 
     def __post_init__(self) -> None:
-        integer_at_least("scenarios", self.scenarios, 1)
-        integer_at_least("chunk_size", self.chunk_size, 1)
-        integer_at_least("seed", self.seed, 0)
+        integer("scenarios", self.scenarios, 1)
+        integer("chunk_size", self.chunk_size, 1)
+        integer("seed", self.seed, 0)
         algs = algorithm_list(self.algorithms)
         if self.duration_s is not None:
             object.__setattr__(self, "duration_s", positive("duration_s", self.duration_s))

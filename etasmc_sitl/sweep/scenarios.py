@@ -29,7 +29,7 @@ import numpy as np
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.laws.graph import random_spanning_graph
 from etasmc_sitl.numerics.scenario import DisturbanceSpec, FollowersSpec, GraphSpec, Scenario
-from etasmc_sitl.sweep.protocol import Chunk, Study, scenario_seed
+from etasmc_sitl.sweep.protocol import Chunk, scenario_seed
 from etasmc_sitl.sweep.values import Dimension, dimension
 from etasmc_sitl.validate import positive
 
@@ -238,8 +238,3 @@ def chunks_by_follower_count(space: ScenarioSpace, scenarios: int, chunk_size: i
         for k in range(0, len(idx), chunk_size):
             chunks.append(Chunk(f"n{n:03d}-c{k // chunk_size:05d}", n, tuple(idx[k:k + chunk_size])))
     return chunks
-
-
-def plan_chunks(study: Study) -> list[Chunk]:
-    """The chunks of a study, `study.plan()` (the name benchmarks/sweep.py imports)."""
-    return study.plan()

@@ -28,8 +28,8 @@ from etasmc_sitl.runlog.sweep import BASE_MISSION
 from etasmc_sitl.sweep.flights import DESIGNS, Flight, FlightSpace, SitlVary, build_mission
 from etasmc_sitl.sweep.fly import fly_scenario
 from etasmc_sitl.sweep.protocol import Chunk
-from etasmc_sitl.sweep.values import algorithm_list, integer_at_least
-from etasmc_sitl.validate import choice, in_range
+from etasmc_sitl.sweep.values import algorithm_list
+from etasmc_sitl.validate import choice, in_range, integer
 
 MISSION_KEYS = ("name, algorithms, graph, formation, law, sequence, sim, frame, safety, fan_zone, proposed, alg37, "
                 "alg27, description")
@@ -60,9 +60,9 @@ class SitlStudy:
         if not isinstance(self.mission, str) or not self.mission:
             raise ConfigError(f"mission = {self.mission!r}: expected the path of a mission file")
         choice("design", self.design, DESIGNS)
-        integer_at_least("repeats", self.repeats, 1)
-        integer_at_least("seed", self.seed, 0)
-        integer_at_least("attempts", self.attempts, 1)
+        integer("repeats", self.repeats, 1)
+        integer("seed", self.seed, 0)
+        integer("attempts", self.attempts, 1)
         object.__setattr__(self, "speed", in_range("speed", self.speed, 0, 50, lo_open=True, hi_open=False))
         if not isinstance(self.set, dict):
             raise ConfigError(f"set = {self.set!r}: expected a table of mission keys, e.g. [set.sequence]")
@@ -99,7 +99,7 @@ class SitlStudy:
             if self.repeats != 1:
                 raise ConfigError("repeats is for design = \"grid\"; with design = \"random\" set scenarios")
             s = self.scenarios if self.scenarios is not None else 8
-            object.__setattr__(self, "scenarios", integer_at_least("scenarios", s, 1))
+            object.__setattr__(self, "scenarios", integer("scenarios", s, 1))
         # every scenario must make a mission the fleet accepts (cheap next to one flight)
         for index in range(self.scenarios):
             try:

@@ -128,13 +128,6 @@ def dimension(name: str, value: Any, *, lo: float, lo_open: bool = False, hi: fl
     return Dimension(name, (number(value, "value"),), integer=integer)
 
 
-def integer_at_least(name: str, value: Any, lo: int) -> int:
-    """A whole number >= lo given as a TOML integer (etasmc_sitl.validate has numbers, not integers)."""
-    if isinstance(value, bool) or not isinstance(value, int) or value < lo:
-        raise ConfigError(f"{name} = {value!r}: expected an integer >= {lo}")
-    return value
-
-
 def algorithm_list(value: Any) -> list[str]:
     """A non-empty list of the registry's algorithm names (laws.registry.ALGORITHMS), without repeats."""
     if (not isinstance(value, list) or not value or any(a not in ALGORITHMS for a in value)

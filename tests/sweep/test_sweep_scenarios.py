@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from etasmc_sitl.sweep.protocol import scenario_seed
-from etasmc_sitl.sweep.scenarios import max_abs_disturbance, plan_chunks, polygon_offsets
+from etasmc_sitl.sweep.scenarios import max_abs_disturbance, polygon_offsets
 
 
 def test_seeds_are_per_scenario_and_rebuild_the_same_scenario(tiny_study):
@@ -42,7 +42,7 @@ def test_generated_scenarios_follow_the_study(tiny_study):
 def test_chunks_are_stable_and_hold_one_follower_count(tiny_study):
     study, _ = tiny_study
     chunks = study.plan()
-    assert chunks == study.plan() == plan_chunks(study)
+    assert chunks == study.plan()
     assert sorted(i for c in chunks for i in c.indices) == list(range(study.scenarios))
     assert all(len(c.indices) <= study.chunk_size for c in chunks)
     for c in chunks:

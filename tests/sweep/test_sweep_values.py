@@ -8,7 +8,7 @@ import pytest
 
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.laws.registry import ALGORITHMS
-from etasmc_sitl.sweep.values import Choice, Dimension, algorithm_list, dimension, integer_at_least
+from etasmc_sitl.sweep.values import Choice, Dimension, algorithm_list, dimension
 
 
 def test_the_three_forms_of_a_dimension():
@@ -54,13 +54,6 @@ def test_draws_stay_in_their_dimension_and_a_fixed_value_draws_nothing():
 def test_refused_dimensions_name_the_key_the_value_and_what_is_accepted(value, kw, match):
     with pytest.raises(ConfigError, match=match):
         dimension("tau", value, **kw)
-
-
-def test_integers():
-    assert integer_at_least("seed", 0, 0) == 0
-    for bad in (-1, 2.0, True, "3"):
-        with pytest.raises(ConfigError, match=rf"seed = {bad!r}: expected an integer >= 0".replace("(", r"\(")):
-            integer_at_least("seed", bad, 0)
 
 
 def test_the_algorithms_are_the_registrys():
