@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import collections
 import logging
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -347,6 +348,6 @@ class Px4Shim:
     def throttle_fraction(self, st: VehicleState) -> float:
         """Collective thrust 0..1 as the plant reports it; 0 when disarmed or not a number."""
         fraction = st.thrust_fraction
-        if not st.armed or not fraction == fraction:
+        if not st.armed or math.isnan(fraction):
             return 0.0
         return min(max(fraction, 0.0), 1.0)

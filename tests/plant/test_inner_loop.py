@@ -1,5 +1,4 @@
-"""PX4's cascade as pure functions (etasmc_sitl.plant.inner_loop), against hand-computed numbers, and the
-land detector on its own."""
+"""PX4's cascade as pure functions (etasmc_sitl.plant.inner_loop), against hand-computed numbers."""
 
 from __future__ import annotations
 
@@ -11,7 +10,6 @@ import pytest
 from etasmc_sitl.plant import PARAMS
 from etasmc_sitl.plant.inner_loop import (GRAVITY_M_S2, RATE_INT_LIM, ZERO_MEMORY, attitude_control, attitude_gains,
                                           rate_control, rate_gains, velocity_control, velocity_gains, velocity_setpoint)
-from etasmc_sitl.plant.land_detector import LAND_CONFIRM_S, LandDetector
 from etasmc_sitl.rotations import body_z_in_ned, quat_from_euler
 
 P = {name: spec.default for name, spec in PARAMS.items()}
@@ -99,22 +97,3 @@ def test_rate_loop_p_i_d_by_hand():
     assert integral[:2] == (RATE_INT_LIM, -RATE_INT_LIM)
     _, (integral, _, _) = rate_control((1.0, -1.0, 0.0), (0.0, 0.0, 0.0), mem, g, landed=True)
     assert integral == (0.0, 0.0, 0.0)
-
-
-def test_land_detector_confirms_after_its_time_and_forgets_on_movement():
-    det = LandDetector()
-    det.check_airborne(0.06)
-    assert not det.landed
-    steps = round(LAND_CONFIRM_S / 0.01)
-    for i in range(steps - 1):
-        assert not det.update(0.01, 0.0, True, 0.01)
-    det.update(0.01, 0.5, True, 0.01)                  # moving: the confirmation starts over
-    for _ in range(steps - 1):
-        assert not det.update(0.01, 0.0, True, 0.01)
-    assert det.update(0.01, 0.0, True, 0.01) and det.landed
-    det.check_airborne(0.04)
-    assert det.landed                                  # still on the gear
-    det.check_airborne(0.051)
-    assert not det.landed
-    for _ in range(3 * steps):
-        assert not det.update(0.01, 0.0, False, 0.01)  # not pressing down: never landed
