@@ -266,9 +266,7 @@ class TurbulenceSection:
         w = validate.in_range("windspeed_at_20ft_m_s", self.windspeed_at_20ft_m_s, 0.0, 50.0,
                               lo_open=False, hi_open=False)
         object.__setattr__(self, "windspeed_at_20ft_m_s", w)
-        sev = self.severity
-        if isinstance(sev, bool) or not isinstance(sev, int) or not 0 <= sev <= 7:
-            raise ConfigError(f"severity = {sev!r}: expected a whole number in 0..7")
+        validate.integer("severity", self.severity, 0, 7)
 
 
 @dataclass(frozen=True, slots=True)

@@ -88,16 +88,8 @@ def default_spawn(n: int) -> SpawnFile:
     return SpawnFile(vehicle=tuple(SpawnPoint(x_m=DEFAULT_SPACING_M * i, y_m=0.0) for i in range(n)))
 
 
-def _whole(name: str, value: object, lo: int, hi: int) -> int:
-    """A whole number (a Python int, not a bool) in lo..hi (etasmc_sitl.validate has no integer check)."""
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ConfigError(f"{name} = {value!r}: expected a whole number in [{lo}, {hi}]")
-    validate.in_range(name, value, lo, hi, lo_open=False, hi_open=False)
-    return value
-
-
 def _port(name: str, value: int) -> int:
-    return _whole(name, value, 1024, 65535)
+    return validate.integer(name, value, 1024, 65535)
 
 
 @dataclass(frozen=True, slots=True)
@@ -126,7 +118,7 @@ class SimOptions:
     home: GeoReference | None = None   # overrides the spawn file's [reference] (default PX4's Zurich)
 
     def __post_init__(self) -> None:
-        _whole("--vehicles", self.vehicles, 1, MAX_VEHICLES)
+        validate.integer("--vehicles", self.vehicles, 1, MAX_VEHICLES)
         validate.choice("--aircraft", self.aircraft, AIRCRAFT)
         if not validate.number("--speed", self.speed) > 0.0:      # math.inf = 'max'; NaN is not > 0
             raise ConfigError(f"--speed = {self.speed!r}: expected a number > 0 (or 'max')")

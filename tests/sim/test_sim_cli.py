@@ -18,12 +18,12 @@ from etasmc_sitl.sim.link import DelayLine, Impairment
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--vehicles", "0"], "--vehicles = 0: expected a number in [1, 200]"),
+    (["--vehicles", "0"], "--vehicles = 0: expected an integer in [1, 200]"),
     (["--aircraft", "cessna"], "--aircraft = 'cessna': accepted values are 'qav250', 'F450', 'kinematic'"),
     (["--loss", "1.5"], "--loss = 1.5: expected a number in [0.0, 1.0)"),
     (["--speed", "-2"], "--speed = -2.0: expected a number > 0 (or 'max')"),
     (["--latency-ms", "-1"], "--latency-ms = -1.0: expected a number in [0.0, 10000.0]"),
-    (["--base-port", "80"], "--base-port = 80: expected a number in [1024, 65535]"),
+    (["--base-port", "80"], "--base-port = 80: expected an integer in [1024, 65535]"),
     (["--vehicles", "50"], "overlap the API ports"),
     (["--gcs-port", "14541", "--vehicles", "3"], "collides with a vehicle port"),
     (["--spawn", "/nonexistent/spawn.toml"], "no such file"),
@@ -39,7 +39,7 @@ def test_spawn_points_must_be_finite_and_whole_numbers_whole():
 
     with pytest.raises(ConfigError, match=r"y_m = nan: expected a number in \(-inf, inf\)"):
         SpawnPoint(x_m=0.0, y_m=math.nan)
-    with pytest.raises(ConfigError, match=r"--vehicles = 2.5: expected a whole number in \[1, 200\]"):
+    with pytest.raises(ConfigError, match=r"--vehicles = 2.5: expected an integer in \[1, 200\]"):
         SimOptions(vehicles=2.5)
     with pytest.raises(ConfigError, match=r"--speed = nan: expected a number > 0"):
         SimOptions(vehicles=1, speed=math.nan)
