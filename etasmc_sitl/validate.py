@@ -27,6 +27,14 @@ def number(name: str, value: Any) -> float:
         raise ConfigError(f"{name} = {value!r}: expected a number") from None
 
 
+def finite(name: str, value: Any) -> float:
+    """Any finite number; otherwise ConfigError naming the key."""
+    v = number(name, value)
+    if not math.isfinite(v):
+        raise ConfigError(f"{name} = {value!r}: expected a finite number")
+    return v
+
+
 def positive(name: str, value: Any, *, allow_zero: bool = False) -> float:
     """A finite positive number (or >= 0 with allow_zero); otherwise ConfigError naming the key."""
     v = number(name, value)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from etasmc_sitl.errors import ConfigError
-from etasmc_sitl.validate import array, choice, in_range, integer, number, positive
+from etasmc_sitl.validate import array, choice, finite, in_range, integer, number, positive
 
 
 def test_number_takes_numbers_only():
@@ -14,6 +14,13 @@ def test_number_takes_numbers_only():
     for bad in (True, "5", b"5", None, [1.0]):
         with pytest.raises(ConfigError, match=r"x = .*: expected a number"):
             number("x", bad)
+
+
+def test_finite():
+    assert finite("x", -3) == -3.0
+    for bad in (math.inf, -math.inf, math.nan, "1"):
+        with pytest.raises(ConfigError, match=r"x = .*: expected a (finite )?number"):
+            finite("x", bad)
 
 
 def test_positive_and_in_range():

@@ -47,7 +47,7 @@ class SpawnPoint:
 
     def __post_init__(self) -> None:
         for name, v in (("x_m", self.x_m), ("y_m", self.y_m), ("z_m", self.z_m), ("heading_deg", self.heading_deg)):
-            validate.in_range(name, v, -math.inf, math.inf)      # any finite number
+            validate.finite(name, v)
 
     @property
     def ned_m(self) -> tuple[float, float, float]:

@@ -37,7 +37,7 @@ def test_bad_input_is_a_clear_error_with_exit_code_2(argv, message, capsys):
 def test_spawn_points_must_be_finite_and_whole_numbers_whole():
     from etasmc_sitl.sim.config import SpawnPoint
 
-    with pytest.raises(ConfigError, match=r"y_m = nan: expected a number in \(-inf, inf\)"):
+    with pytest.raises(ConfigError, match=r"y_m = nan: expected a finite number"):
         SpawnPoint(x_m=0.0, y_m=math.nan)
     with pytest.raises(ConfigError, match=r"--vehicles = 2.5: expected an integer in \[1, 200\]"):
         SimOptions(vehicles=2.5)
