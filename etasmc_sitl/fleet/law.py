@@ -44,6 +44,7 @@ class FollowerLaw:
         self.index = index
         self._row = graph.coupling(params.mu)[index]      # (N,)
         self._memory = None
+        self._nan3 = np.full(3, np.nan)
 
     def tick(self, xt_all: np.ndarray, dt_s: float, u0: np.ndarray, max_speed_m_s: float = math.inf) -> Tick:
         """One law tick: xt of every follower (N, 3), the sample interval, the leader's velocity u0."""
@@ -63,6 +64,10 @@ class FollowerLaw:
         substeps = max(1, math.ceil(dt_s / SUBSTEP_S - 1e-9))
         self._memory = law.advance(params, memory, xt_i, q, out, dt_s, substeps=substeps,
                                    input_applied=(cmd - u0)[None])
-        K, dh, _ = law.internals(memory)
-        return Tick(q[0], out.S[0], float(out.rho[0]), K[0], dh[0], out.ideal[0], out.applied[0], bool(out.event[0]),
+        if law.adaptive:
+            K, dh, _ = law.internals(memory)
+            K, dh = K[0], dh[0]
+        else:
+            K = dh = self._nan3
+        return Tick(q[0], out.S[0], float(out.rho[0]), K, dh, out.ideal[0], out.applied[0], bool(out.event[0]),
                     float(out.e_norm[0]), cmd, saturated)

@@ -131,15 +131,14 @@ def alg37_decide(params: Alg37Params, memory: SmcMemory, xt: np.ndarray, q: np.n
     ideal = q_eta - params.K1 * switch(S, params.switching, params.beta) - params.K2 * S
     applied, event, e_norm = zoh_trigger(memory.held, ideal, params.rho_b, memory.started)
     rho = np.full(xt.shape[:-1], params.K1)
-    return StepOut(ideal, applied, event, e_norm, S, rho, applied)
+    return StepOut(ideal, applied, event, e_norm, S, rho, applied, q_eta)
 
 
 def alg37_advance(params: Alg37Params, memory: SmcMemory, xt: np.ndarray, q: np.ndarray, out: StepOut,
                   dt_s: float, *, substeps: int = 1, input_applied: np.ndarray | None = None) -> SmcMemory:
     """The surface's integral advances; no observer, so what the plant received does not matter."""
     del xt, substeps, input_applied
-    return SmcMemory(memory.integral + fracpow(q, params.eta_value) * dt_s, out.held,
-                     np.ones_like(memory.started))
+    return SmcMemory(memory.integral + out.q_pow * dt_s, out.held, np.ones_like(memory.started))
 
 
 def alg37_threshold(params: Alg37Params, q: np.ndarray) -> np.ndarray:
@@ -164,7 +163,7 @@ def alg27_decide(params: Alg27Params, memory: HoldMemory, xt: np.ndarray, q: np.
                                         inclusive=True)
     zeros = np.zeros(xt.shape[:-1])
     return StepOut(params.gamma * q_alpha, params.gamma * held_q, event, e_norm, np.full_like(xt, np.nan), zeros,
-                   held_q)
+                   held_q, q_alpha)
 
 
 def alg27_advance(params: Alg27Params, memory: HoldMemory, xt: np.ndarray, q: np.ndarray, out: StepOut,

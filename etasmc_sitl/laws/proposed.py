@@ -121,6 +121,7 @@ class StepOut(NamedTuple):
     rho: np.ndarray       # (..., N)
     held: np.ndarray      # (..., N, n) what the trigger holds until the next event (the applied control,
                           # except for Alg 27, which holds q^alpha and applies gamma times it)
+    q_pow: np.ndarray     # (..., N, n) q^eta (q^alpha for Alg 27), computed once for decide and advance
 
 
 def init_memory(params: ProposedParams, xt0: np.ndarray) -> ProposedMemory:
@@ -165,7 +166,7 @@ def decide(params: ProposedParams, memory: ProposedMemory, xt: np.ndarray, q: np
     rho = K[..., 0] + K[..., 1] * xn + K[..., 2] * xn**2 + params.tau
     ideal = q_eta - rho[..., None] * switch(S, params.switching, params.beta) - params.lambda_diag * S - memory.dh
     applied, event, e_norm = zoh_trigger(memory.held, ideal, params.tau, memory.started)
-    return StepOut(ideal, applied, event, e_norm, S, rho, applied)
+    return StepOut(ideal, applied, event, e_norm, S, rho, applied, q_eta)
 
 
 def threshold(params: ProposedParams, q: np.ndarray) -> np.ndarray:
@@ -186,7 +187,7 @@ def advance(params: ProposedParams, memory: ProposedMemory, xt: np.ndarray, q: n
     what drives the plant, or it reads the saturation as a disturbance and winds up. The held value
     the trigger compares against stays the law's own.
     """
-    q_eta = fracpow(q, params.eta_value)
+    q_eta = out.q_pow
     xn = vnorm(xt)
     Sn = vnorm(out.S)
     xpow = xn[..., None] ** _POWERS   # (1, |xt|, |xt|^2)

@@ -46,6 +46,11 @@ class Law:
     internals: Callable[[Any], tuple[np.ndarray, np.ndarray, np.ndarray]] = _no_internals
     has_surface: bool = True                        # an integral sliding surface S (8)
 
+    @property
+    def adaptive(self) -> bool:
+        """It has adaptive gains and an observer (its internals are not NaN)."""
+        return self.internals is not _no_internals
+
     def step(self, params: Any, memory: Any, xt: np.ndarray, q: np.ndarray, dt_s: float, *,
              substeps: int = 1) -> tuple[StepOut, Any]:
         """One sample: (output at t, memory at t + dt_s)."""
