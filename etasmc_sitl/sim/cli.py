@@ -3,6 +3,8 @@
 Prints one JSON line on stdout when every vehicle is up:
     {"event": "ready", "vehicles": [{"instance": 0, "sysid": 1, "port": 14540, "vehicle_port": 14580, ...}], "speed": 1.0, ...}
 and one when it stops: {"event": "stopped", "vehicle_time_s": ..., "real_time_factor": ..., ...}.
+With --mocap-port both carry a "mocap" record (ports, rate, impairments; frames sent, untracked body-frames,
+bad datagrams); --param NAME=VALUE sets a PX4 parameter's initial value on every vehicle.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from pathlib import Path
 
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.shim.geo import GeoReference
-from etasmc_sitl.sim.config import AIRCRAFT, SimOptions
+from etasmc_sitl.sim.config import AIRCRAFT, DEFAULT_MOCAP_GROUP, MocapOptions, SimOptions, parse_dropout
 
 PARENT_CHECK_S = 0.25
 
@@ -70,7 +72,78 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="stop after T seconds of vehicle time (default: run until signalled)")
     p.add_argument("--exit-with-parent", action="store_true",
                    help="stop (with the stop record) when the process that started this one is gone")
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="initial value of a PX4 parameter on every vehicle, like an airframe file (repeatable)")
+    m = p.add_argument_group("motion capture", "an OptiTrack NatNet 3.1 server: one rigid body uav{sysid} per "
+                             "vehicle, frames on the vehicle clock (etasmc_sitl.sim.mocap)")
+    m.add_argument("--mocap-port", type=int, default=0, metavar="PORT",
+                   help="NatNet command port (default 0: no mocap server)")
+    m.add_argument("--mocap-data-port", type=int, default=None, metavar="PORT",
+                   help="where frames go (default: command port + 1)")
+    m.add_argument("--mocap-group", default=None, metavar="ADDR",
+                   help=f"multicast group of the frames (default {DEFAULT_MOCAP_GROUP})")
+    m.add_argument("--mocap-interface", default=None, metavar="ADDR",
+                   help="address to serve on and send multicast from (default 127.0.0.1)")
+    m.add_argument("--mocap-rate-hz", type=float, default=None, metavar="HZ",
+                   help="frames per second of vehicle time, 1..1000 (default 100)")
+    m.add_argument("--mocap-noise-m", type=float, default=None, metavar="STD",
+                   help="Gaussian noise on each position coordinate, metres (default 0)")
+    m.add_argument("--mocap-latency-ms", type=float, default=None, metavar="MS",
+                   help="exposure to sending, ms of vehicle time (default 0)")
+    m.add_argument("--mocap-dropout", action="append", default=[], metavar="BODY:START_S:DURATION_S",
+                   help="body (uav2 or 2) untracked from vehicle time START_S for DURATION_S (repeatable)")
+    m.add_argument("--mocap-dropout-rate", type=float, default=None, metavar="P",
+                   help="probability that a body is untracked in a frame (default 0)")
+    m.add_argument("--mocap-origin", default=None, metavar="X,Y,Z",
+                   help="the room frame's origin in the paper frame, metres (default 0,0,0)")
+    m.add_argument("--mocap-yaw-deg", type=float, default=None, metavar="DEG",
+                   help="the room frame's x axis from the paper frame's x, counter-clockwise (default 0)")
     p.set_defaults(func=run)
+
+
+_MOCAP_FLAGS = {"mocap_data_port": "data_port", "mocap_group": "group", "mocap_interface": "interface",
+                "mocap_rate_hz": "rate_hz", "mocap_noise_m": "noise_m", "mocap_latency_ms": "latency_ms",
+                "mocap_dropout_rate": "dropout_rate", "mocap_yaw_deg": "yaw_deg"}
+
+
+def _triple(flag: str, text: str) -> tuple[float, float, float]:
+    parts = text.split(",")
+    try:
+        if len(parts) != 3:
+            raise ValueError
+        x, y, z = (float(v) for v in parts)
+    except ValueError:
+        raise ConfigError(f"{flag} = {text!r}: expected X,Y,Z (three numbers, metres, paper frame)") from None
+    return x, y, z
+
+
+def _params(items: list[str]) -> tuple[tuple[str, float], ...]:
+    out = []
+    for text in items:
+        name, sep, value = text.partition("=")
+        try:
+            if not sep or not name.strip():
+                raise ValueError
+            out.append((name.strip(), float(value)))
+        except ValueError:
+            raise ConfigError(f"--param = {text!r}: expected NAME=VALUE, a PX4 parameter name and a number "
+                              "(e.g. MPC_XY_VEL_MAX=5)") from None
+    return tuple(out)
+
+
+def mocap_options_from_args(args: argparse.Namespace) -> MocapOptions | None:
+    given = {key: getattr(args, flag) for flag, key in _MOCAP_FLAGS.items() if getattr(args, flag) is not None}
+    if args.mocap_origin is not None:
+        given["origin_m"] = _triple("--mocap-origin", args.mocap_origin)
+    if args.mocap_dropout:
+        given["dropouts"] = tuple(parse_dropout(d) for d in args.mocap_dropout)
+    if not args.mocap_port:
+        if given:
+            flags = {v: k for k, v in _MOCAP_FLAGS.items()} | {"origin_m": "mocap_origin", "dropouts": "mocap_dropout"}
+            raise ConfigError(f"--{flags[next(iter(given))].replace('_', '-')} needs --mocap-port "
+                              "(without it there is no mocap server)")
+        return None
+    return MocapOptions(port=args.mocap_port, **given)
 
 
 def options_from_args(args: argparse.Namespace) -> SimOptions:
@@ -79,6 +152,7 @@ def options_from_args(args: argparse.Namespace) -> SimOptions:
         loss=args.loss, latency_ms=args.latency_ms, jitter_ms=args.jitter_ms, base_port=args.base_port,
         gcs_port=args.gcs_port, vehicle_port_base=args.vehicle_port_base, host=args.host, seed=args.seed,
         duration_s=args.duration, home=args.home, truth=args.truth,
+        mocap=mocap_options_from_args(args), params=_params(args.param),
     )
 
 

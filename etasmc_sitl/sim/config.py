@@ -20,6 +20,7 @@ It must list at least as many vehicles as `--vehicles`; the first N are used.
 
 from __future__ import annotations
 
+import ipaddress
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,13 +28,15 @@ from pathlib import Path
 from etasmc_sitl import validate
 from etasmc_sitl.config import build, read_toml
 from etasmc_sitl.errors import ConfigError
-from etasmc_sitl.frames import paper_to_ned
+from etasmc_sitl.frames import MocapFrame, paper_to_ned
 from etasmc_sitl.plant import AIRCRAFT as PLANT_AIRCRAFT
 from etasmc_sitl.shim.geo import GeoReference
 
 AIRCRAFT = (*PLANT_AIRCRAFT, "kinematic")
 DEFAULT_SPACING_M = 2.0          # default spawn: a row along the paper frame's x (east)
 MAX_VEHICLES = 200
+DEFAULT_MOCAP_GROUP = "239.255.42.99"      # Motive's default multicast group
+MOCAP_BODY_PREFIX = "uav"                  # rigid body of sysid i: "uav{i}"
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,6 +96,98 @@ def _port(name: str, value: int) -> int:
 
 
 @dataclass(frozen=True, slots=True)
+class Dropout:
+    """A scheduled loss of one rigid body: untracked from vehicle time `start_s` for `duration_s` seconds."""
+
+    sysid: int
+    start_s: float
+    duration_s: float
+
+    def __post_init__(self) -> None:
+        validate.integer("--mocap-dropout body", self.sysid, 1, MAX_VEHICLES)
+        validate.positive("--mocap-dropout start", self.start_s, allow_zero=True)
+        validate.positive("--mocap-dropout duration", self.duration_s)
+
+    @property
+    def body(self) -> str:
+        return f"{MOCAP_BODY_PREFIX}{self.sysid}"
+
+    def covers(self, t_s: float) -> bool:
+        return self.start_s <= t_s < self.start_s + self.duration_s
+
+
+def parse_dropout(text: str) -> Dropout:
+    """`BODY:START_S:DURATION_S`, BODY `uav{sysid}` or the sysid: `uav2:3.0:1.5`, `2:3:1.5`."""
+    what = (f"--mocap-dropout = {text!r}: expected BODY:START_S:DURATION_S with BODY {MOCAP_BODY_PREFIX}N or N "
+            "(a sysid), START_S >= 0 and DURATION_S > 0 seconds of vehicle time, e.g. uav2:3.0:1.5")
+    parts = text.strip().split(":")
+    if len(parts) != 3:
+        raise ConfigError(what)
+    body = parts[0].strip()
+    if body.lower().startswith(MOCAP_BODY_PREFIX):
+        body = body[len(MOCAP_BODY_PREFIX):]
+    try:
+        return Dropout(sysid=int(body), start_s=float(parts[1]), duration_s=float(parts[2]))
+    except (ValueError, ConfigError):
+        raise ConfigError(what) from None
+
+
+def _ipv4(name: str, value: str) -> ipaddress.IPv4Address:
+    try:
+        return ipaddress.IPv4Address(value)
+    except (ipaddress.AddressValueError, ValueError):
+        raise ConfigError(f"{name} = {value!r}: expected a dotted IPv4 address") from None
+
+
+@dataclass(frozen=True, slots=True)
+class MocapOptions:
+    """The simulator's motion-capture server (`etasmc_sitl.sim.mocap`): NatNet commands on `port`, frames to
+    the multicast `group` on `data_port` (default port + 1), sent from `interface`; one rigid body per
+    vehicle. `origin_m`/`yaw_deg` place the room frame in the paper frame (frames.MocapFrame). Impairments
+    are in vehicle time: Gaussian position noise, a latency between exposure and sending, scheduled dropouts
+    and a per-frame probability that a body goes untracked."""
+
+    port: int
+    data_port: int | None = None
+    group: str = DEFAULT_MOCAP_GROUP
+    interface: str = "127.0.0.1"
+    rate_hz: float = 100.0
+    noise_m: float = 0.0               # standard deviation of each position coordinate, metres
+    latency_ms: float = 0.0            # exposure -> sending, ms of vehicle time
+    dropouts: tuple[Dropout, ...] = ()
+    dropout_rate: float = 0.0          # probability that a body is untracked in one frame
+    origin_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    yaw_deg: float = 0.0
+
+    def __post_init__(self) -> None:
+        _port("--mocap-port", self.port)
+        _port("--mocap-data-port", self.data_port_resolved)
+        if self.data_port_resolved == self.port:
+            raise ConfigError(f"--mocap-data-port = {self.data_port}: must differ from --mocap-port")
+        if not _ipv4("--mocap-group", self.group).is_multicast:
+            raise ConfigError(f"--mocap-group = {self.group!r}: expected an IPv4 multicast address "
+                              "(224.0.0.0 to 239.255.255.255), e.g. 239.255.42.99")
+        _ipv4("--mocap-interface", self.interface)
+        validate.in_range("--mocap-rate-hz", self.rate_hz, 1.0, 1000.0, lo_open=False, hi_open=False)
+        validate.in_range("--mocap-noise-m", self.noise_m, 0.0, 10.0, lo_open=False, hi_open=False)
+        validate.in_range("--mocap-latency-ms", self.latency_ms, 0.0, 10_000.0, lo_open=False, hi_open=False)
+        validate.in_range("--mocap-dropout-rate", self.dropout_rate, 0.0, 1.0, lo_open=False, hi_open=True)
+        if len(self.origin_m) != 3:
+            raise ConfigError(f"--mocap-origin = {self.origin_m!r}: expected X,Y,Z")
+        for axis, v in zip("XYZ", self.origin_m):
+            validate.finite(f"--mocap-origin {axis}", v)
+        validate.finite("--mocap-yaw-deg", self.yaw_deg)
+
+    @property
+    def data_port_resolved(self) -> int:
+        return self.data_port if self.data_port is not None else self.port + 1
+
+    @property
+    def frame(self) -> MocapFrame:
+        return MocapFrame(origin_m=tuple(float(v) for v in self.origin_m), yaw_deg=float(self.yaw_deg))
+
+
+@dataclass(frozen=True, slots=True)
 class SimOptions:
     """Everything `etasmc-sitl sim` takes. Ports: instance i sends to `base_port + i` (MAVSDK's
     `udpin://0.0.0.0:<base_port + i>`), receives on its own `vehicle_port_base + i` (PX4 SITL's
@@ -116,6 +211,8 @@ class SimOptions:
     truth: Path | None = None          # ground-truth CSV (per vehicle: state, wind, drag force), or None
     truth_rate_hz: float = 20.0        # its rows per second of vehicle time
     home: GeoReference | None = None   # overrides the spawn file's [reference] (default PX4's Zurich)
+    mocap: MocapOptions | None = None  # the NatNet motion-capture server, or None (off)
+    params: tuple[tuple[str, float], ...] = ()   # every vehicle's initial PX4 parameter values (--param)
 
     def __post_init__(self) -> None:
         validate.integer("--vehicles", self.vehicles, 1, MAX_VEHICLES)
@@ -145,6 +242,21 @@ class SimOptions:
                 f"{self.base_port}..{self.base_port + n - 1}; set --vehicle-port-base")
         if self.gcs_port in api | local:
             raise ConfigError(f"--gcs-port {self.gcs_port} collides with a vehicle port")
+        names = [name for name, _ in self.params]
+        for name, value in self.params:
+            if not name or names.count(name) > 1:
+                raise ConfigError(f"--param {name!r}: every parameter once, by its PX4 name")
+            validate.finite(f"--param {name}", value)
+        if self.mocap is not None:
+            m = self.mocap
+            taken = api | local | {self.gcs_port}
+            for flag, port in (("--mocap-port", m.port), ("--mocap-data-port", m.data_port_resolved)):
+                if port in taken:
+                    raise ConfigError(f"{flag} {port} collides with a vehicle port or --gcs-port")
+            for d in m.dropouts:
+                if d.sysid > n:
+                    raise ConfigError(f"--mocap-dropout {d.body}: no such body with {n} vehicle(s); "
+                                      f"accepted {MOCAP_BODY_PREFIX}1..{MOCAP_BODY_PREFIX}{n}")
 
     @property
     def local_port_base(self) -> int:

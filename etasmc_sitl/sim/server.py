@@ -16,6 +16,10 @@ machine cannot keep up the loop falls behind by at most `MAX_LAG_S` of wall time
 for 0.2 s at speed 5 would otherwise run a whole second of vehicle time on the setpoints it read
 before the stall, and PX4's offboard failsafe (COM_OF_LOSS_T, 1 s) would fire for a stall of its own. Outgoing messages of one tick to one peer
 share a datagram (PX4 does the same), at most `MAX_DATAGRAM_BYTES` long.
+
+Motion capture (`options.mocap`, `etasmc_sitl.sim.mocap`): a NatNet server whose command socket shares the
+loop's selector and whose cameras expose on the tick's vehicle time (ticks x tick_s, the vehicles' time
+since boot), each vehicle a rigid body posed from its world NED truth.
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ from etasmc_sitl.plant.wind import WindField, load_wind
 from etasmc_sitl.shim import GeoReference, Px4Shim
 from etasmc_sitl.sim.config import SimOptions, SpawnFile, SpawnPoint
 from etasmc_sitl.sim.link import DelayLine, Impairment
+from etasmc_sitl.sim.mocap import BodyTruth, MocapServer
 
 _log = logging.getLogger(__name__)
 
@@ -73,6 +78,7 @@ class SimVehicle:
     spawn_ned_m: tuple[float, float, float]
     rx_link: Impairment
     tx_link: Impairment
+    world_offset_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)   # plant coordinates -> world NED
     peers: dict[tuple[str, int], float] = field(default_factory=dict)   # learned addr -> last wall s
     send_errors: int = 0
     failed: str | None = None          # why its plant stopped, if it did
@@ -84,6 +90,10 @@ class SimVehicle:
     @property
     def port(self) -> int:
         return self.sock.getsockname()[1]
+
+    def world_pos_ned_m(self, st: Any) -> tuple[float, float, float]:
+        """The vehicle's true position in the common (world) NED frame."""
+        return tuple(p + w for p, w in zip(st.pos_ned_m, self.world_offset_ned_m))
 
 
 @dataclass(slots=True)
@@ -112,6 +122,8 @@ class Simulator:
         self._impaired = options.loss > 0 or options.latency_ms > 0 or options.jitter_ms > 0
         self._truth_fh: Any = None
         self._truth_next_s = 0.0
+        self.mocap: MocapServer | None = None
+        self._ticks_done = 0             # ticks run since open(): vehicle time since boot = ticks * tick_s
 
     # ------------------------------------------------------------------ lifetime
     def __enter__(self) -> "Simulator":
@@ -139,8 +151,12 @@ class Simulator:
             vehicle = build_vehicle(o, i, point, wind)
             st0 = vehicle.state()
             world_offset = tuple(s - p for s, p in zip(point.ned_m, st0.pos_ned_m))
-            shim = Px4Shim(vehicle, sysid=i + 1, reference=reference, world_offset_ned_m=world_offset,
-                           epoch_s=epoch_s)
+            try:
+                shim = Px4Shim(vehicle, sysid=i + 1, reference=reference, world_offset_ned_m=world_offset,
+                               epoch_s=epoch_s, **({"params": dict(o.params)} if o.params else {}))
+            except BaseException:
+                vehicle.close()
+                raise
             sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             try:
                 sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
@@ -157,13 +173,20 @@ class Simulator:
                 spawn_ned_m=point.ned_m,
                 rx_link=Impairment(o.loss, lat_s, jit_s, seed=(o.seed * 1_000_003 + 2 * i) & 0xFFFFFFFF),
                 tx_link=Impairment(o.loss, lat_s, jit_s, seed=(o.seed * 1_000_003 + 2 * i + 1) & 0xFFFFFFFF),
+                world_offset_ned_m=world_offset,
             )
             self.vehicles.append(sv)
             self._selector.register(sock, selectors.EVENT_READ, sv)
             shim.update(now)
             self._flush(sv, now)
+        if o.mocap is not None:
+            self.mocap = MocapServer(o.mocap, [sv.sysid for sv in self.vehicles], seed=o.seed, clock=self.clock)
+            self.mocap.open()
+            self._selector.register(self.mocap.command_socket, selectors.EVENT_READ, self.mocap)
 
     def close(self) -> None:
+        if self.mocap is not None:
+            self.mocap.close()
         if self._truth_fh is not None:
             self._truth_fh.close()
             self._truth_fh = None
@@ -189,6 +212,8 @@ class Simulator:
             "event": "ready", "vehicles": vehicles, "speed": "max" if math.isinf(o.speed) else o.speed,
             "aircraft": o.aircraft, "gcs_port": o.gcs_port, "host": o.host,
             "loss": o.loss, "latency_ms": o.latency_ms, "jitter_ms": o.jitter_ms, "seed": o.seed,
+            "params": dict(o.params),
+            "mocap": self.mocap.ready_record() if self.mocap is not None else None,
         }
 
     # ------------------------------------------------------------------ ground truth
@@ -217,7 +242,8 @@ class Simulator:
             if sv.failed is not None:
                 continue
             st = sv.shim.vehicle.state()
-            vals = [sv.shim.time_since_boot_s(st), sv.instance, sv.sysid, *st.pos_ned_m, *st.vel_ned_m_s, *st.wind_ned_m_s,
+            vals = [sv.shim.time_since_boot_s(st), sv.instance, sv.sysid, *sv.world_pos_ned_m(st), *st.vel_ned_m_s,
+                    *st.wind_ned_m_s,
                     *st.wind_force_ned_n]
             fh.write(",".join(f"{v:.6g}" if isinstance(v, float) else str(v) for v in vals)
                      + f",{sv.shim.mode.name}\n")
@@ -237,7 +263,16 @@ class Simulator:
             "failed_vehicles": {sv.instance: sv.failed for sv in self.vehicles if sv.failed is not None},
             "ignored_types": _merge(sv.shim.ignored_types for sv in self.vehicles),
             "per_vehicle": [self._vehicle_record(sv) for sv in self.vehicles],
+            "mocap": self.mocap.stopped_record() if self.mocap is not None else None,
         }
+
+    def _body_truths(self) -> list[BodyTruth]:
+        """Every vehicle's true pose for the mocap cameras (world NED, FRD attitude)."""
+        out = []
+        for sv in self.vehicles:
+            st = sv.shim.vehicle.state()
+            out.append(BodyTruth(sv.sysid, sv.world_pos_ned_m(st), st.vel_ned_m_s, st.quat_wxyz))
+        return out
 
     @staticmethod
     def _vehicle_record(sv: SimVehicle) -> dict[str, Any]:
@@ -269,7 +304,10 @@ class Simulator:
         while not done and not should_stop():
             now = clock()
             for key, _ in ready:
-                self._receive(key.data, now)
+                if key.data is self.mocap:
+                    self.mocap.receive(now)
+                else:
+                    self._receive(key.data, now)
             if self._impaired:
                 self._deliver_due(now)
             n = 0
@@ -307,6 +345,9 @@ class Simulator:
                 _log.error("vehicle %d (sysid %d) stopped: %s", sv.instance, sv.sysid, exc)
                 continue
             self._flush(sv, now)
+        self._ticks_done += 1
+        if self.mocap is not None:
+            self.mocap.tick(self._ticks_done * dt, now, self._body_truths)
         self._write_truth()
 
     def _receive(self, sv: SimVehicle, now: float) -> None:

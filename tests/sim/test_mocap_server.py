@@ -1,0 +1,413 @@
+"""The simulator's NatNet motion-capture server: the cameras' schedule, poses and impairments (pure, fake
+clocks), the command port's answers, the flags, the simulator in-process against a raw multicast listener,
+and end to end: the simulator process read by the unmodified `motioncapture` client (libmotioncapture).
+
+The client runs in a child process of the test: its `connect` and `waitForNextFrame` block without a timeout
+and hold the GIL, so in the test process a lost frame would hang the test beyond any deadline."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import random
+import selectors
+import socket
+import struct
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+
+import numpy as np
+import pytest
+from sim_harness import free_port_block, running_sim
+
+from etasmc_sitl.cli import main
+from etasmc_sitl.errors import ConfigError
+from etasmc_sitl.frames import MocapFrame
+from etasmc_sitl.sim import natnet
+from etasmc_sitl.sim.config import Dropout, MocapOptions, SimOptions, parse_dropout
+from etasmc_sitl.sim.mocap import BodyTruth, MocapCamera, MocapServer
+from etasmc_sitl.sim.natnet import NatMessage
+from etasmc_sitl.sim.server import Simulator
+
+GROUP = "239.255.42.99"
+IDENTITY = (1.0, 0.0, 0.0, 0.0)
+DEADLINE_S = 20.0
+
+
+def _udp_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind(("0.0.0.0", port))
+            return True
+        except OSError:
+            return False
+
+
+def free_mocap_port() -> int:
+    """A command port p with p and p + 1 (the data port) free."""
+    rng = random.Random(os.getpid() ^ time.monotonic_ns())
+    for _ in range(200):
+        p = rng.randrange(20000, 59000, 2) + 60
+        if _udp_free(p) and _udp_free(p + 1):
+            return p
+    raise AssertionError("no free pair of UDP ports for the mocap server")
+
+
+def _ticks(camera: MocapCamera, truth: Callable[[float], list[BodyTruth]], t_end_s: float, dt_s: float = 0.01,
+           wall: Callable[[float], float] = lambda t: 1000.0 + t):
+    """Run the camera as the simulator does (a tick every dt_s); yield (tick time, frames sent at it)."""
+    n = 0
+    while (n + 1) * dt_s <= t_end_s + 1e-9:
+        n += 1
+        t = n * dt_s
+        yield t, camera.advance(t, wall(t), lambda: truth(t))
+
+
+def _still(*positions_ned: tuple[float, float, float], quat=IDENTITY) -> Callable[[float], list[BodyTruth]]:
+    return lambda t: [BodyTruth(i + 1, p, (0.0, 0.0, 0.0), quat) for i, p in enumerate(positions_ned)]
+
+
+def _same_rotation(q, want, atol=1e-6) -> bool:
+    q, want = np.asarray(q, float), np.asarray(want, float)
+    return bool(np.allclose(q, want, atol=atol) or np.allclose(q, -want, atol=atol))
+
+
+# ----------------------------------------------------------------------------------- the cameras, pure
+def test_frames_are_exposed_on_the_vehicle_clock_and_leave_after_the_latency():
+    cam = MocapCamera(MocapOptions(port=30000, rate_hz=120.0, latency_ms=25.0), [1], seed=0)
+    sent = []
+    for t, frames in _ticks(cam, _still((0.0, 0.0, 0.0)), 2.0, wall=lambda t: 1000.0 + 2.0 * t):
+        for f in frames:                       # first tick at or after exposure + latency
+            assert t >= f.exposure_s + 0.025 - 1e-9 and t - 0.01 < f.exposure_s + 0.025 - 1e-9
+            # the exposure's wall time, interpolated between ticks (here wall = 1000 + 2 t: speed 0.5); before
+            # the first tick there is nothing to interpolate from: that tick's wall time
+            want = 1000.0 + 2.0 * max(f.exposure_s, 0.01)
+            assert f.mid_exposure_wall_s == pytest.approx(want, abs=1e-9)
+            sent.append(f)
+    assert cam.counters.frames_exposed == 240                        # 120 per vehicle second
+    assert [f.frame_number for f in sent] == list(range(1, len(sent) + 1))
+    assert all(f.exposure_s == f.frame_number / 120.0 for f in sent)
+    assert len(sent) == math.floor((2.0 - 0.025) * 120.0 + 1e-9)    # the rest still waits out its latency
+
+
+def test_poses_in_the_room_frame_hand_checked():
+    # truth NED (4, 3, -2) = paper (3, 4, 2); heading north (identity FRD/NED) = FLU yawed 90 deg in the
+    # paper frame; the room frame at paper (1, 1, 0) turned 90 deg: paper (3, 4) -> room (3, -2), attitude 0
+    opts = MocapOptions(port=30000, origin_m=(1.0, 1.0, 0.0), yaw_deg=90.0)
+    cam = MocapCamera(opts, [1, 2], seed=0)
+    yaw_east = (math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4))   # FRD heading east
+    truth = lambda t: [BodyTruth(1, (4.0, 3.0, -2.0), (0.0, 0.0, 0.0), IDENTITY),     # noqa: E731
+                       BodyTruth(2, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), yaw_east)]
+    (_, frames), = list(_ticks(cam, truth, 0.01))
+    b1, b2 = frames[0].bodies
+    assert b1.tracked and b1.body_id == 1 and b2.body_id == 2
+    np.testing.assert_allclose(b1.position_m, (3.0, -2.0, 2.0), atol=1e-12)
+    x, y, z, w = b1.quat_xyzw
+    assert _same_rotation((w, x, y, z), IDENTITY)
+    np.testing.assert_allclose(b2.position_m, MocapFrame((1.0, 1.0, 0.0), 90.0).from_paper((0.0, 0.0, 0.0)))
+    x, y, z, w = b2.quat_xyzw                 # heading east: paper yaw 0, room yaw -90 deg
+    assert _same_rotation((w, x, y, z), (math.cos(-math.pi / 4), 0.0, 0.0, math.sin(-math.pi / 4)))
+    assert w >= 0.0
+
+
+def test_a_moving_body_is_posed_at_its_exposure_time_between_ticks():
+    cam = MocapCamera(MocapOptions(port=30000, rate_hz=120.0), [1], seed=0)
+    moving = lambda t: [BodyTruth(1, (1.5 * t, 0.0, -1.0), (1.5, 0.0, 0.0), IDENTITY)]   # noqa: E731 north
+    n = 0
+    for _, frames in _ticks(cam, moving, 1.0):
+        for f in frames:
+            x, y, z = f.bodies[0].position_m            # paper = room: y north
+            assert (x, z) == (0.0, 1.0) and y == pytest.approx(1.5 * f.exposure_s, abs=1e-12)
+            n += 1
+    assert n == 120
+
+
+def test_noise_is_gaussian_with_the_std_asked_and_seeded():
+    def positions(seed: int) -> np.ndarray:
+        cam = MocapCamera(MocapOptions(port=30000, noise_m=0.01), [1, 2], seed=seed)
+        out = [b.position_m for _, fr in _ticks(cam, _still((0.0, 0.0, 0.0), (5.0, -3.0, -1.0)), 10.0)
+               for f in fr for b in f.bodies]
+        return np.array(out).reshape(-1, 2, 3)
+
+    a = positions(7)
+    assert a.shape == (1000, 2, 3)
+    err = a - np.array([(0.0, 0.0, 0.0), (-3.0, 5.0, 1.0)])
+    assert 0.009 < err.std() < 0.011 and abs(err.mean()) < 0.001
+    np.testing.assert_array_equal(a, positions(7))
+    assert not np.array_equal(a, positions(8))
+
+
+def test_scheduled_and_random_dropouts():
+    opts = MocapOptions(port=30000, dropouts=(Dropout(2, 0.5, 0.25),))
+    cam = MocapCamera(opts, [1, 2], seed=0)
+    for _, frames in _ticks(cam, _still((0.0, 0.0, 0.0), (1.0, 0.0, 0.0)), 1.0):
+        for f in frames:
+            b1, b2 = f.bodies
+            assert b1.tracked
+            assert b2.tracked == (not 0.5 <= f.exposure_s < 0.75)
+            if not b2.tracked:
+                assert b2.position_m == (0.0, 0.0, 0.0) and b2.quat_xyzw == (0.0, 0.0, 0.0, 1.0)
+    assert cam.counters.untracked_scheduled == 25 and cam.counters.untracked_random == 0
+
+    cam = MocapCamera(MocapOptions(port=30000, dropout_rate=0.2), [1, 2, 3], seed=0)
+    lost = sum(not b.tracked for _, fr in _ticks(cam, _still(*[(0.0, 0.0, 0.0)] * 3), 20.0) for f in fr
+               for b in f.bodies)
+    assert lost == cam.counters.untracked_random and 0.17 < lost / 6000 < 0.23
+
+
+def test_a_body_without_a_finite_truth_is_untracked():
+    cam = MocapCamera(MocapOptions(port=30000), [1, 2], seed=0)
+    bad = lambda t: [BodyTruth(1, (math.nan, 0.0, 0.0), (0.0, 0.0, 0.0), IDENTITY),    # noqa: E731
+                     BodyTruth(2, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), IDENTITY)]
+    (_, frames), = list(_ticks(cam, bad, 0.01))
+    assert [b.tracked for b in frames[0].bodies] == [False, True] and cam.counters.untracked_invalid == 1
+
+
+# ------------------------------------------------------------------------------------ the command port
+def test_command_answers_and_malformed_datagrams_counted():
+    server = MocapServer(MocapOptions(port=30000, data_port=30005, group="239.1.2.3"), [1, 2, 3], seed=0)
+    addr = ("127.0.0.1", 5555)
+    info = natnet.decode_server_info(server.answer(natnet.packet(NatMessage.CONNECT), addr, 0.0))
+    assert (info.natnet_version, info.data_port, info.multicast, info.multicast_group, info.clock_ticks_per_s) \
+        == ((3, 1, 0, 0), 30005, True, "239.1.2.3", 1_000_000)
+    defs = server.answer(natnet.packet(NatMessage.REQUEST_MODELDEF), addr, 0.0)
+    assert natnet.decode_model_definitions(defs) == [(1, "uav1"), (2, "uav2"), (3, "uav3")]
+    for other in (NatMessage.KEEPALIVE, NatMessage.REQUEST, 999):
+        assert server.answer(natnet.packet(other, b"x"), addr, 0.0) == natnet.unrecognized_request()
+    for junk in (b"", b"\x00", b"\x00\x00\x00", b"\x00\x00\x09\x00abc", b"\x04\x00\x00\x00extra"):
+        assert server.answer(junk, addr, 0.0) is None
+    assert server.counters.bad_datagrams == 5
+    assert server.counters.requests == {"CONNECT": 1, "REQUEST_MODELDEF": 1, "KEEPALIVE": 1, "REQUEST": 1,
+                                        "id 999": 1}
+    assert server.stopped_record()["clients"] == 1
+
+
+# ------------------------------------------------------------------------------------------- the flags
+@pytest.mark.parametrize("argv, message", [
+    (["--mocap-noise-m", "0.1"], "--mocap-noise-m needs --mocap-port"),
+    (["--mocap-dropout", "uav1:1:1"], "--mocap-dropout needs --mocap-port"),
+    (["--mocap-port", "80"], "--mocap-port = 80: expected an integer in [1024, 65535]"),
+    (["--mocap-port", "30000", "--mocap-data-port", "30000"], "--mocap-data-port = 30000: must differ"),
+    (["--mocap-port", "30000", "--mocap-rate-hz", "0"], "--mocap-rate-hz = 0.0: expected a number in [1.0, 1000.0]"),
+    (["--mocap-port", "30000", "--mocap-rate-hz", "2000"], "expected a number in [1.0, 1000.0]"),
+    (["--mocap-port", "30000", "--mocap-noise-m", "-1"], "--mocap-noise-m = -1.0: expected a number in [0.0, 10.0]"),
+    (["--mocap-port", "30000", "--mocap-latency-ms", "nan"], "--mocap-latency-ms = nan: expected a number in"),
+    (["--mocap-port", "30000", "--mocap-dropout-rate", "1"], "--mocap-dropout-rate = 1.0: expected a number in"),
+    (["--mocap-port", "30000", "--mocap-group", "10.0.0.1"], "expected an IPv4 multicast address"),
+    (["--mocap-port", "30000", "--mocap-interface", "localhost"], "--mocap-interface = 'localhost': expected a dotted"),
+    (["--mocap-port", "30000", "--mocap-dropout", "uav2:1"], "expected BODY:START_S:DURATION_S"),
+    (["--mocap-port", "30000", "--mocap-dropout", "uav1:1:0"], "DURATION_S > 0"),
+    (["--mocap-port", "30000", "--mocap-dropout", "cf1:1:1"], "with BODY uavN or N"),
+    (["--mocap-port", "30000", "--mocap-dropout", "uav3:1:1"], "no such body with 1 vehicle(s); accepted uav1..uav1"),
+    (["--mocap-port", "30000", "--mocap-origin", "1,2"], "--mocap-origin = '1,2': expected X,Y,Z"),
+    (["--mocap-port", "30000", "--mocap-yaw-deg", "inf"], "--mocap-yaw-deg = inf: expected a finite number"),
+    (["--mocap-port", "14540"], "--mocap-port 14540 collides with a vehicle port"),
+    (["--mocap-port", "14579"], "--mocap-data-port 14580 collides with a vehicle port"),
+    (["--param", "MPC_XY_VEL_MAX"], "--param = 'MPC_XY_VEL_MAX': expected NAME=VALUE"),
+    (["--param", "MPC_XY_VEL_MAX=fast"], "expected NAME=VALUE, a PX4 parameter name and a number"),
+    (["--param", "MPC_XY_VEL_MAX=1", "--param", "MPC_XY_VEL_MAX=2"], "every parameter once"),
+])
+def test_bad_mocap_and_param_flags_exit_2_with_a_clear_message(argv, message, capsys):
+    assert main(["sim", "--aircraft", "kinematic", *argv]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_unknown_param_name_is_refused_before_anything_runs(capsys):
+    base, gcs = free_port_block(1)
+    argv = ["sim", "--aircraft", "kinematic", "--base-port", str(base), "--gcs-port", str(gcs), "--param", "NOPE=1"]
+    assert main(argv) == 2
+    assert "unknown parameter 'NOPE'; known: " in capsys.readouterr().err
+
+
+def test_parse_dropout_accepts_body_names_and_sysids():
+    assert parse_dropout("uav2:3.0:1.5") == Dropout(2, 3.0, 1.5) == parse_dropout(" 2:3:1.5 ")
+    assert parse_dropout("UAV12:0:0.01").body == "uav12"
+    with pytest.raises(ConfigError, match="expected BODY:START_S:DURATION_S"):
+        parse_dropout("uav2:-1:1")
+    assert Dropout(1, 2.0, 1.0).covers(2.0) and not Dropout(1, 2.0, 1.0).covers(3.0)
+
+
+def test_params_reach_every_vehicle_and_the_ready_record():
+    base, gcs = free_port_block(2)
+    o = SimOptions(vehicles=2, aircraft="kinematic", base_port=base, gcs_port=gcs,
+                   params=(("MPC_XY_VEL_MAX", 5.0), ("COM_OF_LOSS_T", 2.0)))
+    with Simulator(o) as sim:
+        assert [sv.shim.params.get("MPC_XY_VEL_MAX") for sv in sim.vehicles] == [5.0, 5.0]
+        assert [sv.shim.params.get("COM_OF_LOSS_T") for sv in sim.vehicles] == [2.0, 2.0]
+        ready = sim.ready_record()
+        assert ready["params"] == {"MPC_XY_VEL_MAX": 5.0, "COM_OF_LOSS_T": 2.0} and ready["mocap"] is None
+
+
+# ------------------------------------------------------------------------------- the simulator in-process
+def _listener(data_port: int, group: str = GROUP, interface: str = "127.0.0.1") -> socket.socket:
+    """A raw NatNet data socket, joined as libmotioncapture joins (SO_REUSEADDR, the group on the interface)."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
+    s.bind(("", data_port))
+    s.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP, socket.inet_aton(group) + socket.inet_aton(interface))
+    return s
+
+
+def _drain(s: socket.socket) -> list[natnet.Frame]:
+    s.setblocking(False)
+    out = []
+    while True:
+        try:
+            out.append(natnet.decode_frame_of_data(s.recv(65535)))
+        except BlockingIOError:
+            return out
+
+
+@pytest.mark.parametrize("latency_ms, sent", [(0.0, 100), (30.0, 97)])
+def test_simulator_sends_rate_frames_per_vehicle_second_to_the_group(latency_ms, sent):
+    base, gcs = free_port_block(3)
+    port = free_mocap_port()
+    mocap = MocapOptions(port=port, latency_ms=latency_ms, origin_m=(2.0, 0.0, 0.0))
+    o = SimOptions(vehicles=3, aircraft="kinematic", base_port=base, gcs_port=gcs, speed=math.inf, duration_s=1.0,
+                   mocap=mocap)
+    rx = _listener(port + 1)
+    try:
+        with Simulator(o) as sim:
+            ready = sim.ready_record()["mocap"]
+            sim.run()
+            stopped = sim.stopped_record()["mocap"]
+        frames = _drain(rx)
+    finally:
+        rx.close()
+    assert ready["bodies"] == [{"name": "uav1", "id": 1}, {"name": "uav2", "id": 2}, {"name": "uav3", "id": 3}]
+    assert (ready["command_port"], ready["data_port"], ready["rate_hz"]) == (port, port + 1, 100.0)
+    assert stopped["frames_exposed"] == 100 and stopped["frames_sent"] == sent == len(frames)
+    assert [f.frame_number for f in frames] == list(range(1, sent + 1))
+    assert all(f.stamps.timestamp_s == f.frame_number / 100.0 for f in frames)
+    assert all(f.stamps.transmit_ticks >= f.stamps.mid_exposure_ticks for f in frames)
+    for f in frames:                  # default spawn: a row along paper x, 2 m apart; room origin at x = 2
+        assert [b.body_id for b in f.bodies] == [1, 2, 3] and all(b.tracked for b in f.bodies)
+        np.testing.assert_allclose([b.position_m for b in f.bodies], [(-2.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                                                                      (2.0, 0.0, 0.0)], atol=1e-6)
+
+
+# ------------------------------------------------------------------------- end to end, motioncapture
+CLIENT = r"""
+import json, sys
+import motioncapture
+mc = motioncapture.connect("optitrack", {"hostname": "127.0.0.1", "port_command": sys.argv[1],
+                                         "interface_ip": "127.0.0.1"})
+print(json.dumps({"connected": True}), flush=True)
+while True:
+    mc.waitForNextFrame()
+    print(json.dumps({name: [*map(float, b.position), b.rotation.w, b.rotation.x, b.rotation.y, b.rotation.z]
+                      for name, b in mc.rigidBodies.items()}), flush=True)
+"""
+
+
+class Client:
+    """The motioncapture client in a child process: one JSON line per frame (name -> x y z w qx qy qz)."""
+
+    def __init__(self, proc: subprocess.Popen) -> None:
+        self.proc = proc
+        self.sel = selectors.DefaultSelector()
+        self.sel.register(proc.stdout, selectors.EVENT_READ)
+
+    def lines(self, timeout_s: float, what: str) -> Iterator[dict]:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+            if self.sel.select(min(left, 0.5)):
+                line = self.proc.stdout.readline()
+                if not line:
+                    raise AssertionError(f"the motioncapture client exited ({self.proc.wait()}) while waiting for "
+                                         f"{what}: {self.proc.stderr.read()}")
+                yield json.loads(line)
+
+    def wait_for(self, predicate, timeout_s: float, what: str) -> dict:
+        for rec in self.lines(timeout_s, what):
+            if predicate(rec):
+                return rec
+        raise AssertionError("unreachable")
+
+
+@contextmanager
+def motioncapture_client(port: int) -> Iterator[Client]:
+    proc = subprocess.Popen([sys.executable, "-c", CLIENT, str(port)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        yield Client(proc)
+    finally:
+        proc.kill()
+        proc.wait()
+        proc.stdout.close()
+        proc.stderr.close()
+
+
+def test_motioncapture_client_reads_the_bodies_and_sees_a_dropout(tmp_path):
+    spawn = tmp_path / "spawn.toml"
+    spawn.write_text("[[vehicle]]\nx_m = 0.0\ny_m = 0.0\n\n[[vehicle]]\nx_m = 3.0\ny_m = 1.0\nheading_deg = 90\n\n"
+                     "[[vehicle]]\nx_m = -2.0\ny_m = 4.0\nz_m = 0.5\nheading_deg = 180\n")
+    port = free_mocap_port()
+    noise_m = 0.002
+    # uav2 is lost for 1 s every 2 s of vehicle time: whenever the client is up, a loss is near
+    windows = [(2.0 * k, 1.0) for k in range(1, 30)]
+    dropouts = [a for start, dur in windows for a in ("--mocap-dropout", f"uav2:{start}:{dur}")]
+    room = MocapFrame((1.0, 2.0, 0.0), 30.0)
+    args = ["--spawn", str(spawn), "--mocap-port", str(port), "--mocap-origin", "1,2,0", "--mocap-yaw-deg", "30",
+            "--mocap-noise-m", str(noise_m), "--seed", "3", *dropouts]
+    want_pos = {f"uav{i + 1}": room.from_paper(p) for i, p in enumerate([(0, 0, 0), (3, 1, 0), (-2, 4, 0.5)])}
+    half = lambda deg: (math.cos(math.radians(deg) / 2), 0.0, 0.0, math.sin(math.radians(deg) / 2))  # noqa: E731
+    # FLU in the paper frame: heading 0 (north) = yaw 90 deg, 90 = 0, 180 = -90; the room's yaw taken off
+    want_q = {"uav1": half(90 - 30), "uav2": half(0 - 30), "uav3": half(-90 - 30)}
+    rx = _listener(port + 1)
+    try:
+        with running_sim(3, *args) as sim:
+            assert sim.ready["mocap"]["natnet_version"] == "3.1.0.0"
+            with motioncapture_client(port) as client:
+                client.wait_for(lambda r: r.get("connected"), DEADLINE_S, "the client to connect")
+                every = client.wait_for(lambda r: set(r) == {"uav1", "uav2", "uav3"}, DEADLINE_S,
+                                        "a frame with all three bodies")
+                for name, v in every.items():
+                    np.testing.assert_allclose(v[:3], want_pos[name], atol=6 * noise_m, err_msg=name)
+                    assert _same_rotation(v[3:], want_q[name], atol=1e-5), (name, v[3:])
+                client.wait_for(lambda r: set(r) == {"uav1", "uav3"}, DEADLINE_S, "uav2 to drop out")
+                client.wait_for(lambda r: "uav2" in r, 5.0, "uav2 to come back")
+            frames = _drain(rx)
+        stopped = sim.stopped["mocap"]
+    finally:
+        rx.close()
+    assert stopped["requests"] == {"CONNECT": 1, "REQUEST_MODELDEF": 1} and stopped["bad_datagrams"] == 0
+    assert stopped["untracked_scheduled"] > 0 and stopped["frames_sent"] >= len(frames) > 100
+    # every frame on the wire: exposed at frame / rate, uav2 untracked exactly inside its windows
+    for f in frames:
+        t = f.stamps.timestamp_s
+        assert t == f.frame_number / 100.0
+        lost = any(s <= t < s + d for s, d in windows)
+        assert [b.tracked for b in f.bodies] == [True, not lost, True], t
+    # the noise: std as asked (loose), no bias
+    err = np.array([[np.subtract(b.position_m, want_pos[f"uav{b.body_id}"]) for b in f.bodies if b.body_id != 2]
+                    for f in frames])
+    assert 0.7 * noise_m < err.std() < 1.3 * noise_m and np.all(np.abs(err.mean(axis=(0, 1))) < 0.3 * noise_m)
+
+
+def test_garbage_on_the_command_port_is_counted_and_the_server_answers_on(tmp_path):
+    port = free_mocap_port()
+    junk = [b"", b"\x00", b"\x00\x00\x00", struct.pack("<HH", 0, 100) + b"ab", struct.pack("<HH", 4, 0) + b"tail",
+            bytes(random.Random(1).getrandbits(8) for _ in range(700)), b"\xff" * 65000]
+    assert all(natnet.parse_header(j) is None for j in junk)
+    with running_sim(1, "--mocap-port", str(port)) as sim:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.settimeout(DEADLINE_S)
+            for j in junk:
+                s.sendto(j, ("127.0.0.1", port))
+            # datagrams are handled in order: these answers mean every piece of junk was read before them
+            s.sendto(natnet.packet(NatMessage.KEEPALIVE), ("127.0.0.1", port))
+            assert natnet.parse_header(s.recv(65535)) == (NatMessage.UNRECOGNIZED_REQUEST, b"")
+            s.sendto(natnet.packet(NatMessage.CONNECT), ("127.0.0.1", port))
+            assert natnet.decode_server_info(s.recv(65535)).data_port == port + 1
+    m = sim.stopped["mocap"]
+    assert m["bad_datagrams"] == len(junk) and m["requests"] == {"CONNECT": 1, "KEEPALIVE": 1}
+    assert sim.stopped["failed_vehicles"] == {}
