@@ -29,6 +29,8 @@ class BadInput(enum.Enum):
     SETPOINT = "offboard setpoint refused: a used field is not finite"
     PARAM_VALUE = "PARAM_SET refused"
     UNKNOWN_PARAM = "parameter request or set for an unknown name"
+    VISION = "external vision sample refused: a field not finite, or an unsupported frame / estimator type"
+    EV_NOT_FUSED = "external vision sample not fused (as PX4 would not fuse it)"
     HANDLER_ERROR = "internal error while handling a message (a bug: please report)"
 
 

@@ -3,6 +3,15 @@
 What PX4's `commander` and `navigator` decide, and nothing of how it travels: the flight mode,
 arming and its checks, entry into Takeoff / Land / Hold / Offboard, the offboard-loss failsafe
 (COM_OF_LOSS_T, COM_OBL_RC_ACT), auto-disarm (COM_DISARM_LAND, COM_DISARM_PRFLT), the landed state.
+Position requirements of each mode and the position-loss failsafe follow PX4's commander
+(`ModeUtil/mode_requirements.cpp`, `failsafe/failsafe.cpp` checkModeFallback): the commander asks a
+`Navigation` whether the local and the global position are valid (always, with GNSS; see
+`etasmc_sitl.shim.vision` for the external-vision case). A mode whose requirements are not met is
+refused; a mode that can no longer run falls back Hold -> Return -> Land -> Descend, the first that
+can run (Return is not modelled and never can). Descend (PX4's NAVIGATION_STATE_DESCEND, reported as
+AUTO_LAND as PX4's custom mode does) lands without position control; here the plant's LAND guidance
+flies it (holding its true horizontal position: PX4 would hold a level attitude and drift with the
+wind). PX4 does not leave the failsafe mode when the position comes back: neither does this.
 It drives a `Vehicle` (guidance, arming, setpoints) and reads the parameters by name; what it wants
 said goes into `events`, in order: a `Notice` (a line for the operator, as PX4's mavlink_log) or a
 `StateReport` (the mode or arming changed: PX4 sends a heartbeat at once). The MAVLink side
@@ -22,7 +31,7 @@ import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 from etasmc_sitl.errors import EtasmcError
 from etasmc_sitl.plant.interface import Guidance, Setpoint, Vehicle, VehicleState
@@ -37,6 +46,22 @@ HEALTH_FAILURES_TEXT = "Arming denied: Resolve system health failures first"   #
 TAKEOFF_STILL_M_S = 0.3          # take-off complete: within NAV_MC_ALT_RAD of the height and slower than this
 OFFBOARD_LOSS_LOG_LEN = 16
 _MANUAL_MODES = (FlightMode.MANUAL, FlightMode.ALTCTL, FlightMode.POSCTL, FlightMode.STABILIZED, FlightMode.ACRO)
+NO_LOCAL_POSITION = "No valid local position estimate"      # PX4's modeCheck wording
+NO_GLOBAL_POSITION = "No valid global position estimate"
+# (needs local position, needs global position) of a multicopter's modes: mode_requirements.cpp
+# (Land needs it 'relaxed', Return also a home; Offboard needs its setpoints' estimate, see offboard_available)
+MODE_NEEDS: dict[FlightMode, tuple[bool, bool]] = {
+    FlightMode.POSCTL: (True, False),
+    FlightMode.AUTO_MISSION: (True, True),
+    FlightMode.AUTO_LOITER: (True, True),
+    FlightMode.AUTO_RTL: (True, True),
+    FlightMode.AUTO_TAKEOFF: (True, False),
+    FlightMode.AUTO_LAND: (True, False),
+    FlightMode.AUTO_FOLLOW_TARGET: (True, False),
+    FlightMode.AUTO_PRECLAND: (True, False),
+}
+MODE_LABEL = {FlightMode.AUTO_LOITER: "Hold", FlightMode.AUTO_RTL: "Return", FlightMode.AUTO_LAND: "Land",
+              FlightMode.AUTO_TAKEOFF: "Takeoff", FlightMode.OFFBOARD: "Offboard", FlightMode.AUTO_MISSION: "Mission"}
 
 
 class Sensor(enum.Enum):
@@ -90,6 +115,24 @@ Event = Notice | StateReport
 ACCEPTED = Reply(Outcome.ACCEPTED)
 
 
+class Navigation(Protocol):
+    """What the estimator tells the commander (PX4's failsafe_flags local/global_position_invalid)."""
+
+    def local_position_valid(self) -> bool: ...
+
+    def global_position_valid(self) -> bool: ...
+
+
+class _AlwaysValid:
+    """GNSS and the simulator's truth: both positions are always valid."""
+
+    def local_position_valid(self) -> bool:
+        return True
+
+    def global_position_valid(self) -> bool:
+        return True
+
+
 @dataclass(slots=True)
 class _OffboardInput:
     setpoint: Setpoint | None = None
@@ -104,8 +147,13 @@ class Commander:
     vehicle time of boot. Boots in Hold (AUTO_LOITER), disarmed."""
 
     def __init__(self, vehicle: Vehicle, state: VehicleState, *, param: Callable[[str], float],
-                 battery: SimulatedBattery, home_down_m: float, boot_s: float) -> None:
+                 battery: SimulatedBattery, home_down_m: float, boot_s: float,
+                 nav: Navigation | None = None) -> None:
         self._vehicle = vehicle
+        self._nav: Navigation = nav or _AlwaysValid()
+        # in PX4's Descend failsafe (position lost): mode AUTO_LAND, no position control, until disarmed
+        # or another mode is chosen
+        self.descending = False
         self.state = state
         self._param = param
         self._battery = battery
@@ -143,8 +191,33 @@ class Commander:
         return LandedState.IN_AIR
 
     def offboard_available(self) -> bool:
-        """PX4's 'offboard control signal': a setpoint arrived within COM_OF_LOSS_T (vehicle time)."""
-        return self._vehicle.time_s - self._offboard.last_rx_s <= self._param("COM_OF_LOSS_T")
+        """PX4's 'offboard control signal': a setpoint arrived within COM_OF_LOSS_T (vehicle time), and
+        the local position its position / velocity setpoints need is valid (PX4's offboardCheck)."""
+        recent = self._vehicle.time_s - self._offboard.last_rx_s <= self._param("COM_OF_LOSS_T")
+        return recent and self._nav.local_position_valid()
+
+    @property
+    def nav_state(self) -> str:
+        """PX4's navigation state name: the mode's, or DESCEND in the position-loss failsafe."""
+        return "DESCEND" if self.descending else self.mode.name
+
+    def mode_failures(self, mode: FlightMode) -> list[str]:
+        """Why `mode` cannot run now (its position requirements, as PX4's modeCheck words them)."""
+        local, global_ = MODE_NEEDS.get(mode, (False, False))
+        out = []
+        if local and not self._nav.local_position_valid():
+            out.append(NO_LOCAL_POSITION)
+        if global_ and not self._nav.global_position_valid():
+            out.append(NO_GLOBAL_POSITION)
+        return out
+
+    def can_run(self, mode: FlightMode) -> bool:
+        """Whether `mode`'s requirements are met (Return is not modelled: never)."""
+        return mode is not FlightMode.AUTO_RTL and not self.mode_failures(mode)
+
+    def position_failures(self) -> list[str]:
+        """Arming-check failures of the current mode's position requirements ("Preflight Fail: ...")."""
+        return [f"Preflight Fail: {r}" for r in self.mode_failures(self.mode)]
 
     def preflight_failures(self) -> list[str]:
         """Reasons arming would be denied now (empty when armable), as PX4 words them: health failures
@@ -152,6 +225,7 @@ class Commander:
         reasons = [f"Preflight Fail: {s.value} sensor unhealthy" for s in Sensor if s in self.failed]
         if self._battery.warning:
             reasons.append("Low battery level")       # PX4's batteryCheck wording
+        reasons += self.position_failures()
         if reasons:
             reasons.append(HEALTH_FAILURES_TEXT)
         if not self.state.landed:
@@ -214,22 +288,43 @@ class Commander:
         return ACCEPTED
 
     def takeoff(self, alt_m: float) -> Reply:
-        """Take off to `alt_m` above home (then Hold); a height that is not positive is refused."""
+        """Take off to `alt_m` above home (then Hold); a height that is not positive is refused, and so is
+        Takeoff when its local position is not valid."""
         if alt_m <= 0.0:
             return Reply(Outcome.DENIED, "Takeoff denied: MIS_TAKEOFF_ALT is 0")
+        refused = self._refuse_mode(FlightMode.AUTO_TAKEOFF)
+        if refused:
+            return refused
         self._enter_takeoff(alt_m)
         return ACCEPTED
 
     def land(self) -> Reply:
-        """Land where the vehicle is."""
+        """Land where the vehicle is (refused without a local position, as PX4's Land mode)."""
+        refused = self._refuse_mode(FlightMode.AUTO_LAND)
+        if refused:
+            return refused
         self._enter_land()
         return ACCEPTED
+
+    def _refuse_mode(self, mode: FlightMode) -> Reply | None:
+        """PX4's printRejectMode: the refusal of a mode whose requirements are not met, else None."""
+        if mode is self.mode and not self.descending:
+            return None
+        failures = self.mode_failures(mode)
+        if not failures:
+            return None
+        label = MODE_LABEL.get(mode, mode.name)
+        return Reply(Outcome.TEMPORARILY_REJECTED,
+                     f"Switching to mode '{label}' is currently not possible: {'; '.join(failures)}")
 
     def request_mode(self, mode: FlightMode) -> Reply:
         """A mode change asked for (DO_SET_MODE): Hold, Land, Takeoff (to MIS_TAKEOFF_ALT), Offboard while
         setpoints arrive; manual modes, Mission, Return... are not available here."""
-        if mode is self.mode:
+        if mode is self.mode and not self.descending:
             return ACCEPTED
+        refused = self._refuse_mode(mode)
+        if refused:
+            return refused
         if mode is FlightMode.AUTO_LOITER:
             self._enter_hold()
         elif mode is FlightMode.AUTO_LAND:
@@ -267,8 +362,9 @@ class Commander:
         if self.mode is FlightMode.AUTO_TAKEOFF and st.armed and not st.landed:
             reached = (self.height_m(st) >= self._takeoff_alt_m - self._param("NAV_MC_ALT_RAD")
                        and abs(st.vel_ned_m_s[2]) < TAKEOFF_STILL_M_S)
-            if st.guidance is Guidance.HOLD or reached:
-                # the plant keeps climbing to the target and holds there itself
+            if (st.guidance is Guidance.HOLD or reached) and self.can_run(FlightMode.AUTO_LOITER):
+                # the plant keeps climbing to the target and holds there itself; without a global
+                # position PX4 cannot switch to Hold and stays in Takeoff, loitering at its height
                 self._set_mode(FlightMode.AUTO_LOITER, "Takeoff complete, holding")
         # offboard loss failsafe
         if self.mode is FlightMode.OFFBOARD and not self.offboard_available():
@@ -277,13 +373,19 @@ class Commander:
                                          "since_setpoint_s": round(now - ob.last_rx_s, 4),
                                          "since_setpoint_wall_s": round(wall_s - ob.last_rx_wall_s, 4)})
             action = OffboardLossAction.from_param(int(self._param("COM_OBL_RC_ACT")))
-            if action is OffboardLossAction.LAND:
-                self._enter_land("Failsafe: offboard signal lost, landing")
-            elif action is OffboardLossAction.DISARM:
+            if action is OffboardLossAction.DISARM:
                 self._set_mode(FlightMode.AUTO_LOITER, "Failsafe: offboard signal lost, disarming")
                 self._disarm("offboard loss")
-            else:
+            elif action is OffboardLossAction.LAND and self.can_run(FlightMode.AUTO_LAND):
+                self._enter_land("Failsafe: offboard signal lost, landing")
+            elif action is OffboardLossAction.HOLD and self.can_run(FlightMode.AUTO_LOITER):
                 self._enter_hold("Failsafe: offboard signal lost, holding")
+            else:
+                wanted = FlightMode.AUTO_LAND if action is OffboardLossAction.LAND else FlightMode.AUTO_LOITER
+                self._fall_back(wanted, "No offboard signal")
+        # a mode that can no longer run (its position lost): PX4's mode fallback
+        elif st.armed and not self.descending and not self.can_run(self.mode) and self.mode in MODE_NEEDS:
+            self._fall_back(self.mode)
         # landed detector bookkeeping and auto-disarm (on the tick's snapshot)
         if st.armed:
             if not st.landed:
@@ -318,11 +420,35 @@ class Commander:
         self.events.append(StateReport(self.mode, self.state))
 
     def _set_mode(self, mode: FlightMode, text: str | None = None) -> None:
+        self.descending = False          # any mode chosen leaves the Descend failsafe (it re-enters itself)
         if mode is not self.mode:
             self.mode = mode
             if text:
                 self._say(Severity.INFO, text)
             self._report()       # report the change at once
+
+    def _fall_back(self, wanted: FlightMode, cause: str | None = None) -> None:
+        """PX4's failsafe fallback for `wanted`, which cannot run: Hold -> Return -> Land -> Descend,
+        the first that can (Return never can here), with PX4's notice and the reason (the local
+        position's loss first, else `cause` and what `wanted` lacks)."""
+        if not self._nav.local_position_valid():
+            reasons = [NO_LOCAL_POSITION]
+        else:
+            reasons = ([cause] if cause else []) + self.mode_failures(wanted)
+        chain = [m for m in (FlightMode.AUTO_LOITER, FlightMode.AUTO_RTL, FlightMode.AUTO_LAND)
+                 if wanted is FlightMode.AUTO_LOITER or m is not FlightMode.AUTO_LOITER]
+        target = next((m for m in chain if self.can_run(m)), None)
+        if target is None:
+            # Descend needs only the attitude: land without position control
+            self._say(Severity.CRITICAL, f"Failsafe activated, triggering Descend: {'; '.join(reasons)}")
+            self._enter_land()
+            self.descending = True
+            return
+        self._say(Severity.CRITICAL, f"Failsafe activated, triggering {MODE_LABEL[target]}: {'; '.join(reasons)}")
+        if target is FlightMode.AUTO_LOITER:
+            self._enter_hold()
+        else:
+            self._enter_land()
 
     def _enter_hold(self, text: str | None = None) -> None:
         st = self.state
@@ -352,6 +478,7 @@ class Commander:
 
     def _disarm(self, why: str) -> None:
         self._act(self._vehicle.disarm)
+        self.descending = False
         self._armed_at_s = None
         self._landed_since_s = None
         self._say(Severity.INFO, f"Disarmed ({why})")

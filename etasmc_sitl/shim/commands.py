@@ -93,6 +93,10 @@ def takeoff(shim: ShimContext, p: Params) -> CommandReply:
         alt = shim.params.get("MIS_TAKEOFF_ALT")
     elif not math.isfinite(alt_amsl):
         raise BadParam(f"param7 (altitude) = {alt_amsl!r}, accepted NaN (MIS_TAKEOFF_ALT) or metres AMSL")
+    elif not shim.has_global_position():
+        # no global home without GNSS: an altitude AMSL means nothing here
+        return CommandReply(D, "Takeoff denied: no global position for an altitude AMSL (send NaN for "
+                               "MIS_TAKEOFF_ALT)")
     else:
         alt = alt_amsl - shim.home_global()[2]
         if alt <= 0.0:

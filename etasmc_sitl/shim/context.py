@@ -16,6 +16,7 @@ from etasmc_sitl.shim.commander import Commander
 from etasmc_sitl.shim.modes import FlightMode
 from etasmc_sitl.shim.params import ParamTable
 from etasmc_sitl.shim.streams import StreamScheduler
+from etasmc_sitl.shim.vision import LocalFrame, VisionAiding
 
 
 class ShimContext(Protocol):
@@ -27,7 +28,21 @@ class ShimContext(Protocol):
     battery: SimulatedBattery
     commander: Commander
     streams: StreamScheduler
-    local_origin_plant_ned_m: tuple[float, float, float]
+    vision: VisionAiding              # EKF2's aiding (external vision without GNSS)
+
+    @property
+    def local_origin_plant_ned_m(self) -> tuple[float, float, float]: ...
+
+    @property
+    def vision_mode(self) -> bool: ...
+
+    def local_frame(self) -> LocalFrame: ...
+
+    def local_position_valid(self) -> bool: ...
+
+    def has_global_position(self) -> bool: ...
+
+    def ignore(self, msg: Any) -> None: ...
 
     @property
     def mode(self) -> FlightMode: ...

@@ -2,9 +2,11 @@
 message handlers).
 
 As PX4's one class per stream (`src/modules/mavlink/streams/`), each encoder is a function
-`(shim, state) -> message`: it reads one vehicle snapshot and the shim's commander, battery and frames,
-and builds a pymavlink message object, which the shim packs. When each is sent is
-`etasmc_sitl.shim.streams.StreamScheduler`'s business.
+`(shim, state) -> message | None`: it reads one vehicle snapshot and the shim's commander, battery and
+frames, and builds a pymavlink message object, which the shim packs, or None when PX4 would send
+nothing (no global position in external-vision mode: no GLOBAL_POSITION_INT, GPS_RAW_INT,
+HOME_POSITION, GPS_GLOBAL_ORIGIN; no valid local position: no LOCAL_POSITION_NED, ODOMETRY). When each
+is sent is `etasmc_sitl.shim.streams.StreamScheduler`'s business.
 """
 
 from __future__ import annotations
@@ -69,15 +71,24 @@ def _heartbeat(shim: ShimContext, st: VehicleState) -> Any:
 
 
 def _sys_status(shim: ShimContext, st: VehicleState) -> Any:
+    # in external-vision mode (MAVSDK: global position ok = GPS bit present, enabled and healthy; local
+    # position ok = that, or VISION_POSITION's) the GPS is not used and the vision position is
     commander, bat = shim.commander, shim.battery
-    health = _PRESENT
+    present = _PRESENT
+    if shim.vision_mode:
+        present = (present & ~mavlink.MAV_SYS_STATUS_SENSOR_GPS)
+        if shim.vision.horizontal:
+            present |= mavlink.MAV_SYS_STATUS_SENSOR_VISION_POSITION
+    health = present
     for s in commander.failed:
         health &= ~SENSOR_STATUS_BIT[s]
+    if not shim.local_position_valid():
+        health &= ~mavlink.MAV_SYS_STATUS_SENSOR_VISION_POSITION
     if bat.warning:
         health &= ~mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
-    if not commander.healthy():
+    if not commander.healthy() or commander.position_failures():
         health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
-    return _M.sys_status_encode(_PRESENT, _PRESENT, health, 200, int(round(bat.voltage_v * 1000.0)), -1,
+    return _M.sys_status_encode(present, present, health, 200, int(round(bat.voltage_v * 1000.0)), -1,
                                 int(round(bat.remaining_fraction * 100.0)), 0, 0, 0, 0, 0, 0)
 
 
@@ -100,31 +111,38 @@ def _extended_sys_state(shim: ShimContext, st: VehicleState) -> Any:
 
 
 def _attitude(shim: ShimContext, st: VehicleState) -> Any:
+    # the yaw in the local frame (the vision frame's with EKF2_EV_CTRL bit 3)
     r = st.rates_frd_rad_s
-    return _M.attitude_encode(_boot_ms(shim, st), st.roll_rad, st.pitch_rad, st.yaw_rad, r[0], r[1], r[2])
+    yaw = shim.local_frame().yaw_to_local(st.yaw_rad)
+    return _M.attitude_encode(_boot_ms(shim, st), st.roll_rad, st.pitch_rad, yaw, r[0], r[1], r[2])
 
 
 def _attitude_quaternion(shim: ShimContext, st: VehicleState) -> Any:
-    q, r = st.quat_wxyz, st.rates_frd_rad_s
+    q, r = shim.local_frame().quat_to_local(st.quat_wxyz), st.rates_frd_rad_s
     return _M.attitude_quaternion_encode(_boot_ms(shim, st), q[0], q[1], q[2], q[3], r[0], r[1], r[2])
 
 
 def _local_position_ned(shim: ShimContext, st: VehicleState) -> Any:
-    p, v = shim.local_position_ned_m(st), st.vel_ned_m_s
+    if not shim.local_position_valid():
+        return None
+    p, v = shim.local_position_ned_m(st), shim.local_frame().vec_to_local(st.vel_ned_m_s)
     return _M.local_position_ned_encode(_boot_ms(shim, st), p[0], p[1], p[2], v[0], v[1], v[2])
 
 
 def _vfr_hud(shim: ShimContext, st: VehicleState) -> Any:
-    # no airspeed sensor: airspeed = groundspeed; heading deg; throttle %; altitude AMSL; climb up
-    alt = shim.global_position(st)[2]
+    # no airspeed sensor: airspeed = groundspeed; heading deg; throttle %; altitude AMSL (without a
+    # global position: the local altitude, -z); climb up
+    alt = shim.global_position(st)[2] if shim.has_global_position() else -shim.local_position_ned_m(st)[2]
     v = st.vel_ned_m_s
     speed = math.hypot(v[0], v[1])
-    heading = int(round(math.degrees(st.yaw_rad))) % 360
+    heading = int(round(math.degrees(shim.local_frame().yaw_to_local(st.yaw_rad)))) % 360
     throttle = int(round(100.0 * shim.throttle_fraction(st)))
     return _M.vfr_hud_encode(speed, speed, heading, throttle, alt, -v[2])
 
 
 def _global_position_int(shim: ShimContext, st: VehicleState) -> Any:
+    if not shim.has_global_position():
+        return None
     lat, lon, alt = shim.global_position(st)
     v = st.vel_ned_m_s
     hdg = int(round(math.degrees(st.yaw_rad) * 100.0)) % 36000
@@ -135,6 +153,8 @@ def _global_position_int(shim: ShimContext, st: VehicleState) -> Any:
 
 
 def _gps_raw_int(shim: ShimContext, st: VehicleState) -> Any:
+    if not shim.has_global_position():     # the mocap room has no GPS receiver: PX4 sends none
+        return None
     lat, lon, alt = shim.global_position(st)
     v = st.vel_ned_m_s
     gps_ok = Sensor.GPS not in shim.commander.failed
@@ -147,6 +167,8 @@ def _gps_raw_int(shim: ShimContext, st: VehicleState) -> Any:
 
 
 def _home_position(shim: ShimContext, st: VehicleState) -> Any:
+    if not shim.has_global_position():     # PX4 streams HOME_POSITION only with a global home (valid_hpos)
+        return None
     lat, lon, alt = shim.home_global()
     return _M.home_position_encode(
         int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000.0)),
@@ -154,21 +176,26 @@ def _home_position(shim: ShimContext, st: VehicleState) -> Any:
 
 
 def _gps_global_origin(shim: ShimContext, st: VehicleState) -> Any:
+    if not shim.has_global_position():     # no EKF origin without GNSS (or SET_GPS_GLOBAL_ORIGIN)
+        return None
     lat, lon, alt = shim.home_global()
     return _M.gps_global_origin_encode(int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000.0)),
                                        _usec(shim, st))
 
 
 def _altitude(shim: ShimContext, st: VehicleState) -> Any:
-    alt = shim.global_position(st)[2]
+    alt = shim.global_position(st)[2] if shim.has_global_position() else math.nan
     h = shim.commander.height_m(st)
     return _M.altitude_encode(_usec(shim, st), alt, alt, -shim.local_position_ned_m(st)[2], h, math.nan, h)
 
 
 def _odometry(shim: ShimContext, st: VehicleState) -> Any:
     # as PX4: pose in the local NED frame, velocity in the body FRD frame
-    p, q, r = shim.local_position_ned_m(st), st.quat_wxyz, st.rates_frd_rad_s
-    vb = ned_to_body(q, st.vel_ned_m_s)
+    if not shim.local_position_valid():
+        return None
+    frame = shim.local_frame()
+    p, q, r = shim.local_position_ned_m(st), frame.quat_to_local(st.quat_wxyz), st.rates_frd_rad_s
+    vb = ned_to_body(st.quat_wxyz, st.vel_ned_m_s)
     nan21 = [math.nan] * 21
     return _M.odometry_encode(_usec(shim, st), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
                               p[0], p[1], p[2], q, vb[0], vb[1], vb[2], r[0], r[1], r[2],
@@ -187,7 +214,7 @@ def _autopilot_version(shim: ShimContext, st: VehicleState) -> Any:
                                        0x5349544C00 + shim.sysid)
 
 
-ENCODERS: dict[int, Callable[[ShimContext, VehicleState], Any]] = {
+ENCODERS: dict[int, Callable[[ShimContext, VehicleState], Any | None]] = {
     mavlink.MAVLINK_MSG_ID_HEARTBEAT: _heartbeat,
     mavlink.MAVLINK_MSG_ID_SYS_STATUS: _sys_status,
     mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: _battery_status,

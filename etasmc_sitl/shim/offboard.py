@@ -20,6 +20,7 @@ from etasmc_sitl.plant.interface import Setpoint, VehicleState
 from etasmc_sitl.rotations import heading_to_ned
 from etasmc_sitl.shim.badinput import BadInput
 from etasmc_sitl.shim.context import ShimContext
+from etasmc_sitl.shim.vision import LocalFrame
 
 # type_mask bits of SET_POSITION_TARGET_LOCAL_NED
 _IGN_YAW, _IGN_YAW_RATE = 1 << 10, 1 << 11
@@ -41,13 +42,16 @@ def non_finite_fields(msg: Any) -> list[str]:
     return [name for bit, name in SETPOINT_FIELDS if not mask & (1 << bit) and not math.isfinite(getattr(msg, name))]
 
 
-def setpoint_from(msg: Any, st: VehicleState, origin_ned_m: tuple[float, float, float]) -> Setpoint | None:
-    """SET_POSITION_TARGET_LOCAL_NED -> a plant-frame Setpoint (local positions are relative to
-    `origin_ned_m`, the local frame's origin in the plant frame); None when it controls nothing or its
-    frame is not one of PX4's local ones."""
+def setpoint_from(msg: Any, st: VehicleState, frame: LocalFrame | tuple[float, float, float]) -> Setpoint | None:
+    """SET_POSITION_TARGET_LOCAL_NED -> a plant-frame Setpoint. `frame` maps plant to local
+    coordinates (`LocalFrame`); a tuple is the local origin in the plant frame (plant axes). Local
+    positions, velocities and yaws go through it; body frames rotate by the true heading. None when
+    it controls nothing or its frame is not one of PX4's local ones."""
+    if not isinstance(frame, LocalFrame):
+        frame = LocalFrame.at_origin(frame)
     mask = msg.type_mask
-    frame = msg.coordinate_frame
-    if frame not in _FRAMES:
+    coord = msg.coordinate_frame
+    if coord not in _FRAMES:
         return None
     use_pos = (mask & _POS_BITS) != _POS_BITS
     use_vel = (mask & _VEL_BITS) != _VEL_BITS
@@ -55,23 +59,32 @@ def setpoint_from(msg: Any, st: VehicleState, origin_ned_m: tuple[float, float, 
     yaw_rate = None if mask & _IGN_YAW_RATE else msg.yaw_rate
     if not (use_pos or use_vel or yaw is not None or yaw_rate is not None):
         return None
-    body = frame in _BODY
+    body = coord in _BODY
 
-    def rotate(v: tuple[float, float, float]) -> tuple[float, float, float]:
-        return heading_to_ned(v, st.yaw_rad) if body else v
+    def to_plant(raw: tuple[float, float, float], first_bit: int) -> tuple[float, float, float]:
+        """A vector of the setpoint's frame in the plant frame. Body frames rotate by the true heading
+        (axes the mask ignores are then those of the result); local ones go through `frame`, their
+        ignored axes zeroed first (they may hold anything)."""
+        if body:
+            return heading_to_ned(raw, st.yaw_rad)
+        return frame.vec_to_plant(tuple(0.0 if mask & (1 << (first_bit + i)) else raw[i] for i in range(3)))
 
     pos = vel = None
+    cur = st.pos_ned_m
     if use_pos:
-        p = rotate((msg.x, msg.y, msg.z))
-        base = st.pos_ned_m if frame in _OFFSET or body else origin_ned_m
-        cur = st.pos_ned_m
-        # axes the mask ignores keep the current position
-        pos = tuple((cur[i] if mask & (1 << i) else base[i] + p[i]) for i in range(3))
+        xyz = (msg.x, msg.y, msg.z)
+        if coord in _OFFSET or body:
+            p = to_plant(xyz, 0)
+            # axes the mask ignores keep the current position
+            pos = tuple((cur[i] if mask & (1 << i) else cur[i] + p[i]) for i in range(3))
+        else:
+            cur_local = frame.to_local(cur)
+            pos = frame.to_plant(tuple(cur_local[i] if mask & (1 << i) else xyz[i] for i in range(3)))
     if use_vel:
-        v = rotate((msg.vx, msg.vy, msg.vz))
+        v = to_plant((msg.vx, msg.vy, msg.vz), 3)
         vel = tuple(0.0 if mask & (1 << (3 + i)) else v[i] for i in range(3))
-    if yaw is not None and body:
-        yaw = st.yaw_rad + yaw
+    if yaw is not None:
+        yaw = st.yaw_rad + yaw if body else frame.yaw_to_plant(yaw)
     if not use_pos and not use_vel:
         # yaw only: hold where we are
         pos = st.pos_ned_m
@@ -87,7 +100,7 @@ def on_set_position_target_local_ned(shim: ShimContext, msg: Any) -> None:
     if bad:
         shim.refuse(BadInput.SETPOINT, f"type_mask {msg.type_mask:#06x}, not finite: {', '.join(bad)}")
         return
-    sp = setpoint_from(msg, shim.commander.state, shim.local_origin_plant_ned_m)
+    sp = setpoint_from(msg, shim.commander.state, shim.local_frame())
     if sp is None:
         shim.counters.rx_ignored += 1
         return

@@ -38,6 +38,14 @@ SHIM_PARAMS: tuple[ParamSpec, ...] = (
     # PX4 SITL's battery simulator (src/modules/simulation/battery_simulator/battery_simulator_params.c)
     ParamSpec("SIM_BAT_DRAIN", R, 60.0, 1.0, 86400.0, "s", "simulated battery: full to empty while armed"),
     ParamSpec("SIM_BAT_MIN_PCT", R, 50.0, 0.0, 100.0, "%", "simulated battery: lowest state of charge"),
+    # EKF2's aiding sources (etasmc_sitl.shim.vision), PX4's names, types, defaults and ranges:
+    # src/modules/ekf2/params_external_vision.yaml, params_gnss.yaml, module.yaml (PX4-Autopilot)
+    ParamSpec("EKF2_EV_CTRL", I, 0, 0, 15, "", "external vision aiding bits: 1 hor. pos, 2 vert. pos, 4 vel, 8 yaw"),
+    ParamSpec("EKF2_EV_DELAY", R, 0.0, 0.0, 300.0, "ms", "external vision delay relative to IMU measurements"),
+    ParamSpec("EKF2_GPS_CTRL", I, 7, 0, 15, "", "GNSS aiding bits: 1 lon/lat, 2 alt, 4 vel, 8 dual-antenna heading"),
+    ParamSpec("EKF2_HGT_REF", I, 1, 0, 3, "", "height reference: 0 baro, 1 GNSS, 2 range, 3 vision"),
+    ParamSpec("EKF2_NOAID_TOUT", I, 5_000_000, 500_000, 10_000_000, "us",
+              "maximum inertial dead-reckoning time, then the horizontal position is invalid"),
 )
 
 

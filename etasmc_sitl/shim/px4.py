@@ -36,6 +36,13 @@ offboard setpoints) has its origin where the vehicle was created, as PX4's EKF o
 booted; `world_offset_ned_m` takes plant coordinates to the world frame whose origin is
 `reference` (lat, lon, alt), used for GLOBAL_POSITION_INT and HOME_POSITION (PX4's projection,
 `etasmc_sitl.geodesy`).
+
+Without GNSS (EKF2_GPS_CTRL bit 0 clear; `params=` sets it before the first message, like a PX4
+airframe file) the vehicle is in external-vision mode (`etasmc_sitl.shim.vision`): its local frame is
+the frame of the poses it receives (VISION_POSITION_ESTIMATE / ODOMETRY, the mocap room's), its local
+position EKF2's estimate from them, invalid before the first and EKF2_NOAID_TOUT after the last; it
+sends no GLOBAL_POSITION_INT, GPS_RAW_INT, HOME_POSITION or GPS_GLOBAL_ORIGIN (no global position, no
+global home), and the commander refuses what PX4 refuses without them (`commander.MODE_NEEDS`).
 """
 
 from __future__ import annotations
@@ -43,6 +50,7 @@ from __future__ import annotations
 import collections
 import logging
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -61,6 +69,7 @@ from etasmc_sitl.shim.params import ParamTable
 from etasmc_sitl.shim.receiver import MESSAGE_HANDLERS, MavlinkReceiver
 from etasmc_sitl.shim.statustext import next_chunk_id, statustext_chunks
 from etasmc_sitl.shim.streams import DEFAULT_STREAM_RATES_HZ, StreamScheduler
+from etasmc_sitl.shim.vision import VISION_HANDLERS, LocalFrame, VisionAiding
 
 _log = logging.getLogger(__name__)
 
@@ -85,6 +94,7 @@ class ShimCounters:
     rx_refused: int = 0        # well-formed, for us, refused for a malformed value (command, setpoint, param)
     commands: int = 0          # commands answered (one COMMAND_ACK each)
     setpoints: int = 0         # offboard setpoints accepted
+    vision_samples: int = 0    # external-vision samples fused (VISION_POSITION_ESTIMATE, ODOMETRY)
     tx_messages: int = 0
     commander_errors: int = 0  # plant refused an action the commander took (logged)
     handler_errors: int = 0    # internal errors while handling a message (a bug; logged, rate-limited)
@@ -100,7 +110,7 @@ class Px4Shim:
         sysid: int,
         reference: GeoReference = GeoReference(),
         world_offset_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
-        params: dict[str, float] | None = None,
+        params: Mapping[str, float] | None = None,
         stream_rates_hz: dict[int, float] | None = None,
         epoch_s: float = 1_767_225_600.0,
     ) -> None:
@@ -129,6 +139,8 @@ class Px4Shim:
         self._silent = False
         self._silence_next: bool | None = None
 
+        # initial parameter values (a PX4 airframe file), applied before the first message; an unknown
+        # name or a value out of range is a ConfigError naming it and what is accepted
         self._param_server = ParamServer(vehicle, self.sysid)
         for name, value in (params or {}).items():
             if name not in self.params:
@@ -136,12 +148,13 @@ class Px4Shim:
             self.set_param(name, value)
 
         st0 = vehicle.state()
-        self.local_origin_plant_ned_m = st0.pos_ned_m          # local (0,0,0) in plant coordinates
+        self._boot_origin_plant_ned_m = st0.pos_ned_m          # local (0,0,0) in plant coordinates (GNSS)
+        self.vision = VisionAiding(self.params.get, st0)
         self._world_offset = tuple(float(v) for v in world_offset_ned_m)
         self._t0_s = st0.time_s
         self.epoch_us = int(epoch_s * 1e6)
         self.commander = Commander(vehicle, st0, param=self.params.get, battery=self.battery,
-                                   home_down_m=st0.pos_ned_m[2], boot_s=st0.time_s)
+                                   home_down_m=st0.pos_ned_m[2], boot_s=st0.time_s, nav=self.vision)
         self.streams = StreamScheduler({**DEFAULT_STREAM_RATES_HZ, **(stream_rates_hz or {})})
 
     # ================================================================== public API
@@ -166,6 +179,30 @@ class Px4Shim:
     def offboard_losses(self) -> collections.deque[dict[str, float]]:
         """Every offboard-loss failsafe: vehicle time since boot, time since the last setpoint (vehicle, wall)."""
         return self.commander.offboard_losses
+
+    @property
+    def vision_mode(self) -> bool:
+        """External-vision mode: GNSS position not fused (EKF2_GPS_CTRL bit 0 clear)."""
+        return self.vision.active
+
+    def local_frame(self) -> LocalFrame:
+        """The map plant NED -> local NED now: the boot point with GNSS; the latest vision sample's fit
+        in vision mode (the boot point before the first)."""
+        frame = self.vision.frame if self.vision.active else None
+        return frame or LocalFrame.at_origin(self._boot_origin_plant_ned_m)
+
+    @property
+    def local_origin_plant_ned_m(self) -> tuple[float, float, float]:
+        """Where the local (0, 0, 0) is in plant coordinates (the mocap room's origin in vision mode)."""
+        return self.local_frame().to_plant((0.0, 0.0, 0.0))
+
+    def local_position_valid(self) -> bool:
+        """The commander's view of the local position (always with GNSS)."""
+        return self.vision.local_position_valid()
+
+    def has_global_position(self) -> bool:
+        """A global position and home exist (not in vision mode)."""
+        return not self.vision.active
 
     @property
     def local_origin_world_ned_m(self) -> tuple[float, float, float]:
@@ -208,8 +245,9 @@ class Px4Shim:
         return self.commander.landed_state(st)
 
     def local_position_ned_m(self, st: VehicleState | None = None) -> tuple[float, float, float]:
+        """The local position PX4 reports: the truth with GNSS, EKF2's vision estimate in vision mode."""
         st = st or self.commander.state
-        return tuple(p - o for p, o in zip(st.pos_ned_m, self.local_origin_plant_ned_m))
+        return self.local_frame().to_local(st.pos_ned_m)
 
     def time_since_boot_s(self, st: VehicleState | None = None) -> float:
         """The vehicle clock as MAVLink reports it (time_boot_ms, ODOMETRY's time_usec)."""
@@ -224,9 +262,10 @@ class Px4Shim:
         for msg in self._receiver.messages(self, datagram, wall_s):
             c.rx_messages += 1
             handler = MESSAGE_HANDLERS.get(msg.get_msgId())
+            if handler is None and self.vision.active:
+                handler = VISION_HANDLERS.get(msg.get_msgId())
             if handler is None:
-                c.rx_ignored += 1
-                self.ignored_types.add(msg.get_type())
+                self.ignore(msg)
                 continue
             try:
                 handler(self, msg)
@@ -247,6 +286,7 @@ class Px4Shim:
         commander = self.commander
         st = self.vehicle.state()
         commander.observe(st)
+        self.vision.observe(st)
         now = st.time_s
         self.battery.update(now, st.armed, self.params.get("SIM_BAT_DRAIN"), self.params.get("SIM_BAT_MIN_PCT"))
         try:
@@ -259,7 +299,9 @@ class Px4Shim:
         if self.streams.heartbeat_due(now, wall_s):
             self.queue(heartbeat(commander.mode, st), heartbeat=True)
         for msg_id in self.streams.due(now):
-            self.queue(ENCODERS[msg_id](self, st))
+            msg = ENCODERS[msg_id](self, st)
+            if msg is not None:          # None: PX4 would not send it now (no global position, ...)
+                self.queue(msg)
 
     def drain(self) -> list[tuple[bytes, bool]]:
         """Everything queued for sending since the last drain: (bytes, is_heartbeat). Nothing while the
@@ -274,6 +316,11 @@ class Px4Shim:
         return out
 
     # ================================================================== for the handlers and encoders
+    def ignore(self, msg: Any) -> None:
+        """A well-formed message this vehicle does not handle (now): counted by type."""
+        self.counters.rx_ignored += 1
+        self.ignored_types.add(msg.get_type())
+
     def addressed_to_me(self, target_system: int, target_component: int | None = None) -> bool:
         """Whether a message is for this vehicle (or broadcast); one for another is counted in rx_foreign."""
         mine = target_system in (0, self.sysid) and (target_component is None
@@ -293,7 +340,9 @@ class Px4Shim:
         if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
             self.queue(heartbeat(self.commander.mode, st), heartbeat=True)
         else:
-            self.queue(ENCODERS[msg_id](self, st))
+            msg = ENCODERS[msg_id](self, st)
+            if msg is not None:
+                self.queue(msg)
 
     def statustext(self, severity: int, text: str) -> None:
         """One STATUSTEXT, or several chunks of one (MAVLink 2 `id` / `chunk_seq`) when over 50 characters."""
