@@ -19,12 +19,17 @@ import numpy as np
 from etasmc_sitl.config import build, dump_toml, read_toml, to_plain
 from etasmc_sitl.validate import array, choice, in_range, integer, positive
 from etasmc_sitl.errors import ConfigError
+from etasmc_sitl.frames import MocapFrame
 from etasmc_sitl.laws import registry
 from etasmc_sitl.laws.baselines import Alg27Params, Alg37Params
 from etasmc_sitl.laws.proposed import ProposedParams
 from etasmc_sitl.numerics.scenario import GraphSpec
 
 FRAME_MODES = ("home_offsets", "shared_local")
+SEQUENCE_MODES = ("auto", "offboard")
+POSITION_SOURCES = ("px4", "mocap")
+FORWARD_KINDS = ("vision_position_estimate", "odometry", "none")
+MOCAP_TYPES = ("vicon", "optitrack", "optitrack_closed_source", "qualisys", "vrpn", "nokov", "fzmotion")
 
 
 @dataclass(frozen=True)
@@ -39,9 +44,18 @@ class FormationSpec:
 class SequenceSpec:
     """Take off to `takeoff_alt_m`, start the law with the leader hovering at `leader_start` for
     `form_up_s`, then the leader moves in a straight line to `leader_end` at `leader_speed_m_s`, hovers
-    `hover_s`, and every vehicle lands."""
+    `hover_s`, and every vehicle lands.
+
+    `takeoff` / `landing`: "auto" uses PX4's Takeoff and Land modes; "offboard" flies them as offboard
+    velocity setpoints (climb at `climb_m_s` from the ground in OFFBOARD, descend at `descent_m_s` until PX4's
+    land detector reports landed and it disarms), for indoor flight where a mode that needs more than a
+    local position is not wanted (docs/mocap.md)."""
 
     takeoff_alt_m: float = 0.5
+    takeoff: str = "auto"
+    landing: str = "auto"
+    climb_m_s: float = 0.5
+    descent_m_s: float = 0.3
     form_up_s: float = 8.0
     leader_start: list[float] = field(default_factory=lambda: [-2.5, 0.0, 0.5])
     leader_end: list[float] = field(default_factory=lambda: [1.5, 0.0, 0.5])
@@ -57,6 +71,10 @@ class SequenceSpec:
         positive("leader_speed_m_s", self.leader_speed_m_s)
         positive("leader_accel_m_s2", self.leader_accel_m_s2)
         positive("hover_s", self.hover_s, allow_zero=True)
+        choice("takeoff", self.takeoff, SEQUENCE_MODES)
+        choice("landing", self.landing, SEQUENCE_MODES)
+        in_range("climb_m_s", self.climb_m_s, 0.0, 3.0, hi_open=False)
+        in_range("descent_m_s", self.descent_m_s, 0.0, 1.5, hi_open=False)
         if a[2] <= 0 or b[2] <= 0:
             raise ConfigError(f"leader_start / leader_end: heights {a[2]}, {b[2]} must be > 0 (z is up)")
 
@@ -88,6 +106,37 @@ class LawSpec:
 
 
 @dataclass(frozen=True)
+class SimMocapSpec:
+    """The simulator's motion-capture server (OptiTrack NatNet, read by the `motioncapture` library), used in
+    SITL when `[positions] source = "mocap"`: `rate_hz` frames per simulated second, Gaussian position noise
+    `noise_m` (standard deviation), `latency_ms` from exposure to sending, and `dropouts`: rows
+    [body, start_s, duration_s] of simulated time during which that body is untracked (occluded markers)."""
+
+    rate_hz: float = 100.0
+    noise_m: float = 0.0
+    latency_ms: float = 0.0
+    dropouts: list[list] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        in_range("rate_hz", self.rate_hz, 1.0, 1000.0, lo_open=False, hi_open=False)
+        positive("noise_m", self.noise_m, allow_zero=True)
+        positive("latency_ms", self.latency_ms, allow_zero=True)
+        for row in self.dropouts:
+            if not (isinstance(row, list) and len(row) == 3 and isinstance(row[0], str) and row[0]
+                    and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in row[1:])
+                    and row[1] >= 0 and row[2] > 0):
+                raise ConfigError(f"dropouts row {row!r}: expected [body name, start_s >= 0, duration_s > 0], "
+                                  "e.g. [\"uav2\", 12.0, 1.5]")
+
+    def flags(self) -> list[str]:
+        out = ["--mocap-rate-hz", repr(float(self.rate_hz)), "--mocap-noise-m", repr(float(self.noise_m)),
+               "--mocap-latency-ms", repr(float(self.latency_ms))]
+        for body, start, duration in self.dropouts:
+            out += ["--mocap-dropout", f"{body}:{float(start)!r}:{float(duration)!r}"]
+        return out
+
+
+@dataclass(frozen=True)
 class SimSpec:
     """How `fly` starts the simulator when no --connect is given (paths relative to the mission file)."""
 
@@ -98,15 +147,99 @@ class SimSpec:
     latency_ms: float = 0.0
     jitter_ms: float = 0.0
     seed: int = 0                       # the simulator's seed: link impairment draws, turbulence
+    params: dict[str, float] = field(default_factory=dict)   # every vehicle's PX4 parameters at boot (--param)
+    mocap: SimMocapSpec = field(default_factory=SimMocapSpec)
 
     def __post_init__(self) -> None:
         integer("seed", self.seed, 0, 2**31 - 1)
+        if not isinstance(self.params, dict) or not all(
+                isinstance(k, str) and k and isinstance(v, (int, float)) and not isinstance(v, bool)
+                for k, v in self.params.items()):
+            raise ConfigError(f"params = {self.params!r}: expected a table of PX4 parameter names to numbers, "
+                              "e.g. {{ EKF2_GPS_CTRL = 0 }}")
         if self.spawn:
             array("spawn", self.spawn, (None, 2))
         if not 0 <= float(self.loss) < 1:
             raise ConfigError(f"loss = {self.loss!r}: expected a probability in [0, 1)")
         positive("latency_ms", self.latency_ms, allow_zero=True)
         positive("jitter_ms", self.jitter_ms, allow_zero=True)
+
+
+@dataclass(frozen=True)
+class MocapSpec:
+    """The motion-capture system the ground station reads (the paper's Vicon room), through the client library
+    `motioncapture` (libmotioncapture: `type` is its backend name). In SITL `hostname` may stay "": the
+    simulator's own mocap server is used. `bodies` name each follower's rigid body (default: uav1, uav2, ...
+    by system id). The room frame is z up with its origin at `origin_m` of the paper frame and its x axis
+    `yaw_deg` from the paper frame's (frames.MocapFrame). Each body's pose is forwarded to its vehicle's PX4
+    as external vision (`forward`: MAVSDK's Mocap plugin, VISION_POSITION_ESTIMATE or ODOMETRY, at
+    `forward_rate_hz` of wall time; "none" when PX4 gets its position another way); a body unseen for
+    `lost_timeout_s` is lost: its forwarding stops (PX4 then fails over, as with a real occlusion).
+    `port` (0: the backend's default) and `interface_ip` ("": the backend's default) are passed to the
+    backends that take them (optitrack: the NatNet command port and the local interface that joins
+    Motive's multicast group). In SITL `fly` replaces type, hostname, port and interface by the simulator's
+    NatNet server; with --connect they are the real system's."""
+
+    type: str = "vicon"
+    hostname: str = ""
+    port: int = 0
+    interface_ip: str = ""
+    bodies: list[str] = field(default_factory=list)
+    origin_m: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    yaw_deg: float = 0.0
+    forward: str = "vision_position_estimate"
+    forward_rate_hz: float = 50.0
+    lost_timeout_s: float = 0.2
+    connect_timeout_s: float = 10.0
+
+    def __post_init__(self) -> None:
+        if self.type not in MOCAP_TYPES:
+            raise ConfigError(f"type = {self.type!r}: expected a motioncapture backend's name: "
+                              f"{', '.join(MOCAP_TYPES)}")
+        if not isinstance(self.hostname, str):
+            raise ConfigError(f"hostname = {self.hostname!r}: expected a host name or address")
+        if not isinstance(self.interface_ip, str):
+            raise ConfigError(f"interface_ip = {self.interface_ip!r}: expected this machine's address on the mocap "
+                              "network, or \"\" for the backend's default")
+        integer("port", self.port, 0, 65535)
+        if not isinstance(self.bodies, list) or not all(isinstance(b, str) and b for b in self.bodies) \
+                or len(set(self.bodies)) != len(self.bodies):
+            raise ConfigError(f"bodies = {self.bodies!r}: expected distinct rigid-body names, one per follower")
+        array("origin_m", self.origin_m, (3,))
+        in_range("yaw_deg", self.yaw_deg, -360.0, 360.0, lo_open=False, hi_open=False)
+        choice("forward", self.forward, FORWARD_KINDS)
+        in_range("forward_rate_hz", self.forward_rate_hz, 1.0, 200.0, lo_open=False, hi_open=False)
+        in_range("lost_timeout_s", self.lost_timeout_s, 0.0, 5.0, hi_open=False)
+        in_range("connect_timeout_s", self.connect_timeout_s, 0.0, 120.0, hi_open=False)
+
+    def client_config(self) -> dict[str, str]:
+        """The backend's configuration, as `motioncapture.connect` takes it (strings)."""
+        cfg = {"hostname": self.hostname} if self.hostname else {}
+        if self.port:
+            cfg["port_command" if self.type.startswith("optitrack") else "port"] = str(self.port)
+        if self.interface_ip:
+            cfg["interface_ip"] = self.interface_ip
+        return cfg
+
+    def body(self, follower: int, sysid: int) -> str:
+        """Follower i's (0-based) rigid-body name."""
+        return self.bodies[follower] if self.bodies else f"uav{sysid}"
+
+    @property
+    def frame(self) -> MocapFrame:
+        return MocapFrame(tuple(float(v) for v in self.origin_m), float(self.yaw_deg))
+
+
+@dataclass(frozen=True)
+class PositionsSpec:
+    """Where the law's positions come from: "px4", each vehicle's own telemetry (ODOMETRY, on its clock), or
+    "mocap", the motion-capture system read by the ground station (on the mocap system's clock)."""
+
+    source: str = "px4"
+    mocap: MocapSpec = field(default_factory=MocapSpec)
+
+    def __post_init__(self) -> None:
+        choice("source", self.source, POSITION_SOURCES)
 
 
 @dataclass(frozen=True)
@@ -227,6 +360,7 @@ class Mission:
     sim: SimSpec = field(default_factory=SimSpec)
     frame: FrameSpec = field(default_factory=FrameSpec)
     safety: SafetySpec = field(default_factory=SafetySpec)
+    positions: PositionsSpec = field(default_factory=PositionsSpec)
     fan_zone: list[list[float]] = field(default_factory=list)   # [[xmin, xmax], [ymin, ymax]] paper frame
     proposed: ProposedParams = field(default_factory=ProposedParams)
     alg37: Alg37Params = field(default_factory=Alg37Params)
@@ -241,6 +375,13 @@ class Mission:
             raise ConfigError(f"sim.spawn has {len(self.sim.spawn)} rows, the graph has {n} followers")
         for a in self.algorithms:
             choice("algorithms", a, registry.ALGORITHMS)
+        if self.positions.source == "mocap":
+            if self.frame.mode != "shared_local":
+                raise ConfigError("positions.source = 'mocap' needs frame.mode = 'shared_local' (every vehicle's local "
+                                  "frame is the mocap room's, in NED)")
+            if self.positions.mocap.bodies and len(self.positions.mocap.bodies) != n:
+                raise ConfigError(f"positions.mocap.bodies names {len(self.positions.mocap.bodies)} bodies, the graph "
+                                  f"has {n} followers")
         if self.frame.reference_follower > n:
             raise ConfigError(f"frame.reference_follower = {self.frame.reference_follower}: the graph has {n} followers")
         if self.fan_zone:

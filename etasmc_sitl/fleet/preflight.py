@@ -11,7 +11,11 @@ parameters the flight relies on read back from it and acceptable:
     COM_DISARM_LAND > 0 (the flight ends when every vehicle has landed and disarmed itself)
     MIS_TAKEOFF_ALT the mission's take-off altitude (set by the flight, read back)
 
-and every link can carry the telemetry the flight asks for (`links.link_budgets`). Every problem of
+and every link can carry the telemetry the flight asks for (`links.link_budgets`). With positions from
+motion capture forwarded to PX4 (the paper's Vicon setup) also: EKF2_EV_CTRL fuses the external vision's
+horizontal and vertical position, EKF2_HGT_REF is vision, and each vehicle's own position (what its
+EKF made of the forwarded poses) is where its mocap body is: a body named for the wrong vehicle, or a
+vehicle not using the poses, would fly the formation with swapped or stale positions. Every problem of
 every vehicle is collected, so one refusal names all of them.
 """
 
@@ -34,6 +38,9 @@ from etasmc_sitl.fleet.mission import Mission
 SETPOINT_PERIOD_S = 0.05                 # MAVSDK repeats offboard setpoints at 20 Hz
 PARAM_READ_TIMEOUT_S = 3.0
 UNSAFE_OFFBOARD_LOSS_ACTIONS = {6: "Terminate", 7: "Disarm"}
+EV_POSITION_BITS = 0b11              # EKF2_EV_CTRL: bit 0 horizontal position, bit 1 vertical position
+EKF2_HGT_REF_VISION = 3
+BODY_VEHICLE_TOLERANCE_M = 0.3
 
 
 class PreflightRefused(EtasmcError):
@@ -94,10 +101,45 @@ class VehicleCheck:
         return not self.problems
 
 
-async def read_params(v: vh.VehicleLink) -> tuple[dict[str, float], list[str]]:
-    """The gate's parameters, read back from the vehicle (a lost answer is asked again)."""
+MOCAP_PARAM_CHECKS = (
+    ParamCheck("EKF2_EV_CTRL", "int", lambda v, m: (
+        None if int(v) & EV_POSITION_BITS == EV_POSITION_BITS else
+        f"EKF2_EV_CTRL = {v:g}: the external vision's horizontal and vertical position are not fused (bits 0 and 1, "
+        "value 3 or more); the forwarded mocap poses would not be the vehicle's position")),
+    ParamCheck("EKF2_HGT_REF", "int", lambda v, m: (
+        None if int(v) == EKF2_HGT_REF_VISION else
+        f"EKF2_HGT_REF = {v:g}: the height reference is not vision (3); indoors the barometer drifts from the mocap")),
+)
+
+
+def body_problems(body: str, body_pos_m, vehicle_pos_m) -> list[str]:
+    """A mocap body not seen, or not where its vehicle says it is."""
+    if not np.all(np.isfinite(body_pos_m)):
+        return [f"its motion-capture body {body!r} is not in the frames (occluded, or named otherwise?)"]
+    d = float(np.linalg.norm(np.asarray(body_pos_m) - np.asarray(vehicle_pos_m)))
+    if not math.isfinite(d) or d > BODY_VEHICLE_TOLERANCE_M:
+        return [f"it reports its position {d:.2f} m from its body {body!r} (accepted {BODY_VEHICLE_TOLERANCE_M:g} m): the "
+                "wrong body for this vehicle, or the vehicle does not use the forwarded poses"]
+    return []
+
+
+def shared_link_problems(v: vh.VehicleLink, links: list[vh.VehicleLink]) -> list[str]:
+    """Forwarded mocap poses need a link of the vehicle's own: VISION_POSITION_ESTIMATE and ODOMETRY have no
+    target system, so MAVSDK sends them to every vehicle on the link, and each would take the others'
+    bodies for its own position."""
+    others = sorted(o.sysid for o in links if o is not v and o.url == v.url)
+    if not others:
+        return []
+    return [f"it shares the link {v.url} with vehicle(s) {others}: the mocap poses forwarded to it would reach "
+            "them too (VISION_POSITION_ESTIMATE has no target system) and each would take the others' bodies for "
+            "its own position; give every vehicle its own link (one --connect URL each)"]
+
+
+async def read_params(v: vh.VehicleLink, *, mocap: bool = False) -> tuple[dict[str, float], list[str]]:
+    """The gate's parameters, read back from the vehicle (a lost answer is asked again); with `mocap`, the
+    external-vision ones too."""
     values, problems = {}, []
-    for check in PARAM_CHECKS:
+    for check in PARAM_CHECKS + (MOCAP_PARAM_CHECKS if mocap else ()):
         getter = v.param.get_param_float if check.kind == "float" else v.param.get_param_int
         try:
             values[check.name] = float(await vh.command(lambda g=getter, n=check.name: g(n), PARAM_READ_TIMEOUT_S,
@@ -134,7 +176,7 @@ def check_vehicle(mission: Mission, i: int, v: vh.VehicleLink, position_m: np.nd
         p.append(f"battery {lt.battery_percent:.0f} % (accepted: >= [safety] min_battery_percent = "
                  f"{s.min_battery_percent:g} %)")
     p.extend(param_problems)
-    for check in PARAM_CHECKS:
+    for check in PARAM_CHECKS + MOCAP_PARAM_CHECKS:
         if check.name in params:
             problem = check.problem(params[check.name], mission)
             if problem:

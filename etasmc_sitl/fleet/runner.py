@@ -41,11 +41,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from etasmc_sitl.errors import ConfigError, EtasmcError, LinkError
+from etasmc_sitl.fleet import mocap
 from etasmc_sitl.fleet import preflight as pf
 from etasmc_sitl.fleet import vehicles as vh
 from etasmc_sitl.fleet.interrupts import Interrupts, Stopper, StopRequested
 from etasmc_sitl.fleet.law import FollowerLaw
 from etasmc_sitl.fleet.leader import VirtualLeader
+from etasmc_sitl.fleet.mocap import MocapSource
 from etasmc_sitl.fleet.links import link_budgets
 from etasmc_sitl.fleet.mission import Mission
 from etasmc_sitl.laws import registry
@@ -119,7 +121,7 @@ class Flight:
 
     def __init__(self, mission: Mission, algorithm: str, links: list[vh.VehicleLink], recorder: FlightRecorder,
                  *, speed: float = 1.0, progress: bool = True, stopper: Stopper | None = None,
-                 urls: list[str] | None = None) -> None:
+                 urls: list[str] | None = None, mocap: MocapSource | None = None) -> None:
         self.m = mission
         self.algorithm = algorithm
         self.links = list(links)
@@ -128,6 +130,8 @@ class Flight:
         self.progress = progress
         self.stopper = stopper
         self.urls = list(urls or [])
+        self.mocap = mocap
+        self.bodies = [mission.positions.mocap.body(i, v.sysid) for i, v in enumerate(self.links)]
         self.leader = VirtualLeader(mission.sequence)
         self.delta = np.asarray(mission.formation.delta, float)
         n = len(self.links)
@@ -185,17 +189,22 @@ class Flight:
             await vh.set_rates(v)
         need_home = self.m.frame.mode == "home_offsets"
 
+        bodies = dict(zip((v.sysid for v in self.links), self.bodies))
+
         def missing(v: vh.VehicleLink) -> list[str]:
             lt = v.latest
+            seen = self.mocap is None or self.mocap.bodies[bodies[v.sysid]].pos_m is not None
             return [what for what, ok in (
                 ("a health report", lt.health_detail != vh.NO_HEALTH_REPORT),
                 ("ODOMETRY (position and clock)", lt.time_s is not None),
                 ("BATTERY_STATUS", math.isfinite(lt.battery_percent)),
-                ("HOME_POSITION", lt.home_lat_lon_alt is not None or not need_home)) if not ok]
+                ("HOME_POSITION", lt.home_lat_lon_alt is not None or not need_home),
+                (f"its motion-capture body {bodies[v.sysid]!r} in the mocap frames", seen)) if not ok]
 
         try:
             await vh.wait_until(lambda: not any(missing(v) for v in self.links), self.m.safety.connect_timeout_s,
-                                "every vehicle's health report, position, clock, battery and home")
+                                "every vehicle's health report, position, clock, battery and home"
+                                + (" and its mocap body" if self.mocap is not None else ""))
         except LinkError as exc:
             raise LinkError(f"{exc}: " + "; ".join(f"vehicle {v.sysid} lacks {', '.join(missing(v))}"
                                                     for v in self.links if missing(v))) from None
@@ -213,10 +222,16 @@ class Flight:
         """Every pre-arm check of every vehicle; PreflightRefused (nothing armed) when any fails."""
         budgets = link_budgets(self.urls, len(self.links), vh.TELEMETRY_RATE_HZ, self.m.safety.link_bytes_per_s) \
             if self.urls else []
-        pos = self.paper_positions()
+        pos = self.positions()
+        own = self.paper_positions()
+        forwarding = self.mocap is not None and self.m.positions.mocap.forward != "none"
         checks = []
         for i, v in enumerate(self.links):
-            params, problems = await pf.read_params(v)
+            params, problems = await pf.read_params(v, mocap=forwarding)
+            if self.mocap is not None:
+                problems += pf.body_problems(self.bodies[i], pos[i], own[i])
+            if forwarding:
+                problems += pf.shared_link_problems(v, self.links)
             link = budgets[min(i * len(budgets) // len(self.links), len(budgets) - 1)] if budgets else None
             checks.append(pf.check_vehicle(self.m, i, v, pos[i], params, problems, link))
         self.checks = checks
@@ -244,6 +259,39 @@ class Flight:
                             f"every vehicle in the air at {0.9 * alt:.2f} m or more above its ground: "
                             + ", ".join(f"{v.sysid}: {ground[i] - v.latest.pos_ned_m[2]:.2f} m, "
                                         f"in_air={v.latest.in_air}" for i, v in enumerate(self.links)))
+
+    async def take_off_offboard(self) -> None:
+        """Indoor take-off without PX4's Takeoff mode, the vehicles already in OFFBOARD on the ground
+        (`start_offboard`): arm in OFFBOARD, climb at `climb_m_s` until 95 % of the take-off altitude above
+        the vehicle's own ground, then hold (zero velocity). Needs only a local position (the mocap's)."""
+        seq = self.m.sequence
+        alt = seq.takeoff_alt_m
+        ground = [float(v.latest.pos_ned_m[2]) for v in self.links]     # before anything arms
+        self.phase = "takeoff"
+        self.armed_any = True
+
+        async def one(i: int, v: vh.VehicleLink) -> None:
+            await vh.command(v.action.arm, 10.0, f"vehicle {v.sysid}: arm")
+            await vh.wait_until(lambda: v.latest.armed, self.wall(3.0), f"vehicle {v.sysid} to report armed")
+            v.sender.send(0.0, 0.0, -seq.climb_m_s, self.yaw_deg[i])
+            await vh.wait_until(lambda: ground[i] - v.latest.pos_ned_m[2] >= 0.95 * alt,
+                                self.wall(self.m.safety.takeoff_timeout_s),
+                                f"vehicle {v.sysid} at {0.95 * alt:.2f} m above its ground (climbing in OFFBOARD)")
+            v.sender.send(0.0, 0.0, 0.0, self.yaw_deg[i])
+
+        await _all([one(i, v) for i, v in enumerate(self.links)])
+
+    async def land_offboard(self) -> None:
+        """Indoor landing without PX4's Land mode: descend in OFFBOARD at `descent_m_s` until PX4's land detector
+        reports the vehicle landed and PX4 disarms it (COM_DISARM_LAND)."""
+        seq = self.m.sequence
+        mine = [i for i in range(len(self.links)) if i not in self.taken_over]
+        for i in mine:
+            self.links[i].sender.send(0.0, 0.0, seq.descent_m_s, self.yaw_deg[i])
+        await vh.wait_until(lambda: all(not self.links[i].latest.armed and not self.links[i].latest.in_air
+                                        for i in mine),
+                            self.wall(self.m.safety.land_timeout_s),
+                            f"every vehicle landed and disarmed (descending at {seq.descent_m_s:g} m/s in OFFBOARD)")
 
     async def start_offboard(self) -> None:
         async def stream(i: int, v: vh.VehicleLink) -> None:
@@ -296,6 +344,13 @@ class Flight:
             v = self.links[i]
             if v.latest.flight_mode in MANUAL_MODES:
                 self._take_over(i, v.latest.flight_mode)
+                return
+            if down(i):
+                return                           # landed and disarmed already (the indoor landing, a failsafe)
+            if self.m.sequence.landing == "offboard" and v.latest.flight_mode == "OFFBOARD":
+                # indoors: descend in OFFBOARD (PX4's Hold, which `offboard stop` asks for, needs a global
+                # position); PX4's land detector disarms it on the ground
+                v.sender.send(0.0, 0.0, self.m.sequence.descent_m_s, self.yaw_deg[i])
                 return
             # a vehicle heard from is asked until it answers; a silent one once (its radio may hear)
             attempts, timeout_s = (1, 2.0) if silent(i) else (3, SAFETY_TIMEOUT_S)
@@ -411,32 +466,61 @@ class Flight:
                 return f"outside [safety] geofence_box = {s.geofence_box}"
         return None
 
+    # ------------------------------------------------------------------ the law's clock and positions
+    def _clock_s(self, i: int) -> float:
+        """The clock follower i's law ticks on: the mocap system's, or its vehicle's (ODOMETRY)."""
+        return self.mocap.time_s if self.mocap is not None else self.links[i].latest.pos_time_s
+
+    async def _wait_clock(self, i: int, t_s: float, timeout_s: float) -> None:
+        if self.mocap is not None:
+            await self.mocap.wait_time(t_s, timeout_s)
+        else:
+            await vh.wait_vehicle_time(self.links[i], t_s, timeout_s)
+
+    def _position_wall_s(self, j: int) -> float:
+        """When follower j's position last arrived (time.monotonic())."""
+        if self.mocap is not None:
+            return self.mocap.bodies[self.bodies[j]].wall_s
+        return self.links[j].latest.wall_s
+
+    def positions(self) -> np.ndarray:
+        """Every follower's latest position for the law, paper frame, (N, 3)."""
+        return self.mocap.positions(self.bodies) if self.mocap is not None else self.paper_positions()
+
     async def law_task(self, i: int, law: FollowerLaw) -> None:
         v = self.links[i]
         period = 1.0 / self.m.law.rate_hz
-        t0 = v.latest.pos_time_s
+        t0 = self._clock_s(i)
         self.t0_vehicle[i] = t0
         k = 0
         last_t = t0
         sm = self.m.safety
         over_error_since = saturated_since = math.nan
         while True:
-            # the next tick, and strictly newer telemetry than the last one (no tick twice on one sample)
+            # the next tick, and strictly newer positions than the last ones (no tick twice on one sample)
             t_target = max(t0 + k * period, last_t + 0.5 * period) if k else t0
-            await vh.wait_vehicle_time(v, t_target, self.wall(sm.vehicle_timeout_s, slack_s=0.5))
-            now_v = v.latest.pos_time_s
+            await self._wait_clock(i, t_target, self.wall(sm.vehicle_timeout_s, slack_s=0.5))
+            now_v = self._clock_s(i)
             tick_wall = time.monotonic()
-            data_age_wall = tick_wall - v.latest.wall_s
+            data_age_wall = tick_wall - self._position_wall_s(i)
             t_m = now_v - t0
+            if self.mocap is not None and not self.mocap.bodies[self.bodies[i]].seen_within(
+                    sm.vehicle_timeout_s / self.speed, tick_wall):
+                raise LinkError(f"motion capture: body {self.bodies[i]} (follower {i + 1}) unseen for more than "
+                                f"{sm.vehicle_timeout_s:g} s at mission time {t_m:.2f} s")
             if t_m > self.leader.duration_s:
                 return
             if v.latest.flight_mode != "OFFBOARD":
                 self._take_over(i, v.latest.flight_mode)
                 if sm.takeover_policy == "continue":
                     return
+                cause = "its pilot, or a PX4 failsafe"
+                if self.mocap is not None and self.mocap.bodies[self.bodies[i]].lost:
+                    cause = (f"PX4's failsafe, most likely: its mocap body {self.bodies[i]} was lost, its external "
+                             "vision stopped")
                 raise SafetyStop(f"vehicle {v.sysid} (follower {i + 1}) left OFFBOARD for {v.latest.flight_mode} "
-                                 f"without our command at mission time {t_m:.2f} s: taken over (its pilot, or a "
-                                 "PX4 failsafe); takeover_policy = 'hold': the others hold and land")
+                                 f"without our command at mission time {t_m:.2f} s: taken over ({cause}); "
+                                 "takeover_policy = 'hold': the others hold and land")
             # own telemetry freshness is checked by the clock wait; neighbours by their last position
             stale = self._stale_neighbours(i)
             if stale and max(stale.values()) > sm.neighbour_timeout_s:
@@ -446,7 +530,7 @@ class Flight:
                 self.held.add(i)
                 return
             x0, u0 = self.leader.state(t_m)
-            pos = self.paper_positions()
+            pos = self.positions()
             breach = self._geofence_breach(pos[i])
             if breach:
                 raise SafetyStop(f"geofence: follower {i + 1} (sysid {v.sysid}) at ({pos[i][0]:.1f}, {pos[i][1]:.1f}, "
@@ -480,7 +564,7 @@ class Flight:
             latency_wall = time.monotonic() - tick_wall + data_age_wall
             vel = ned_to_paper(v.latest.vel_ned_m_s)
             self.rec.tick(_row(self.algorithm, i + 1, v.sysid, t_m, now_v, pos[i], vel, x0, u0, xt[i], tick, cmd,
-                               stale, latency_wall))
+                               stale, latency_wall, self.m.positions.source))
             k = max(k + 1, int(math.floor((now_v - t0) / period)) + 1)   # skip ticks missed under load
 
     def _stale_neighbours(self, i: int) -> dict[int, float]:
@@ -489,7 +573,7 @@ class Flight:
         limit = 2.0 / vh.TELEMETRY_RATE_HZ + 0.2 * self.speed
         out = {}
         for j in self.neighbours[i]:
-            age = (now - self.links[j].latest.wall_s) * self.speed
+            age = (now - self._position_wall_s(j)) * self.speed
             if age > limit:
                 out[j] = age
         return out
@@ -514,17 +598,33 @@ class Flight:
     async def _sequence(self, laws: list[FollowerLaw], dry_run: bool) -> str:
         self.phase = "preflight"
         await self.preflight()
+        indoor = self.m.sequence.takeoff == "offboard"
+        if indoor:
+            # OFFBOARD on the ground first: PX4 judges arming in the current mode, and its boot mode (Hold)
+            # needs a global position that an indoor vehicle has not got
+            self.phase = "offboard"
+            await self.start_offboard()
+            with contextlib.suppress(LinkError):    # PX4's health follows the mode within a report or two
+                await vh.wait_until(lambda: all(v.latest.health_ok for v in self.links), self.wall(3.0),
+                                    "every vehicle armable in OFFBOARD")
         self.phase = "gate"
         await self.gate()
         if dry_run:
-            return "dry run: connected, every check passed, nothing armed"
+            return ("dry run: connected, every check passed, nothing armed"
+                    + (" (the vehicles were switched to OFFBOARD on the ground for it)" if indoor else ""))
         self.freeze_garbage()
-        self.phase = "takeoff"
-        await self.take_off()
-        self.phase = "offboard"
-        await self.start_offboard()
+        if indoor:
+            await self.take_off_offboard()
+        else:
+            self.phase = "takeoff"
+            await self.take_off()
+            self.phase = "offboard"
+            await self.start_offboard()
         self.phase = "law"
         await self.law_phase(laws)
+        if self.m.sequence.landing == "offboard" and not self.taken_over and not self.held:
+            self.phase = "landing"
+            await self.land_offboard()
         return "completed"
 
     async def fly(self, *, dry_run: bool = False, run: FlightRun | None = None) -> FlightOutcome:
@@ -542,6 +642,11 @@ class Flight:
                 pumps = [tg.create_task(vh.pump(v, w), name=f"pump-{v.sysid}-{w}")
                          for v in self.links for w in vh.PUMPS]
                 pumps += [tg.create_task(v.sender.run(), name=f"setpoints-{v.sysid}") for v in self.links]
+                mc = self.m.positions.mocap
+                if self.mocap is not None and mc.forward != "none":
+                    pumps += [tg.create_task(mocap.forward(self.mocap, self.bodies[i], v.mocap, mc.forward,
+                                                           mc.forward_rate_hz, mc.lost_timeout_s / self.speed),
+                                             name=f"mocap-{v.sysid}") for i, v in enumerate(self.links)]
                 try:
                     seq = self._sequence(laws, dry_run)
                     reason = await (stopper.run(seq, lambda: self.phase) if stopper else seq)
@@ -607,8 +712,10 @@ class Flight:
         return out
 
 
-def _row(alg, f, sysid, t_m, now_v, pos, vel, x0, u0, xt, tick, cmd, stale, latency_wall) -> dict:
-    r = {"algorithm": alg, "follower": f, "sysid": int(sysid), "t_s": float(t_m), "vehicle_time_s": float(now_v)}
+def _row(alg, f, sysid, t_m, now_v, pos, vel, x0, u0, xt, tick, cmd, stale, latency_wall, source) -> dict:
+    # vehicle_time_s: the clock the law ticked on (the vehicle's, or the mocap system's: position_source)
+    r = {"algorithm": alg, "follower": f, "sysid": int(sysid), "t_s": float(t_m), "vehicle_time_s": float(now_v),
+         "position_source": source}
     for name, vec in (("", pos), ("v", vel), ("leader_", x0), ("leader_v", u0), ("xt_", xt), ("S_", tick.S),
                       ("K", tick.K), ("dh_", tick.dh), ("q_", tick.q), ("ideal_", tick.ideal),
                       ("applied_", tick.applied), ("cmd_", cmd)):
@@ -640,7 +747,8 @@ async def fly_mission(mission: Mission, algorithm: str, urls: list[str], recorde
     """Connect to the vehicles at `urls`, fly `algorithm` once (follower i = the i-th of `sysids`),
     record into `recorder`. Always returns an outcome for the project's own errors; `run.outcome` is the
     same outcome, up to date, if the flight is cancelled from outside. Stop requests come from `stopper`
-    (or one made here from `interrupts`)."""
+    (or one made here from `interrupts`). With `[positions] source = "mocap"` the mocap system of
+    `positions.mocap` is connected to first (nothing is armed when it does not answer)."""
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 
     n = mission.n_followers
@@ -655,13 +763,14 @@ async def fly_mission(mission: Mission, algorithm: str, urls: list[str], recorde
     try:
         vh.route_mavsdk_logs()
         cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-        async with Mavsdk(cfg) as mavsdk:
+        async with contextlib.AsyncExitStack() as links:
+            mavsdks = [await links.enter_async_context(Mavsdk(cfg)) for _ in urls]   # one per link: vh.connect
             try:
-                found = await stopper.run(vh.connect(mavsdk, urls, sysids, mission.safety.connect_timeout_s),
+                found = await stopper.run(vh.connect(mavsdks, urls, sysids, mission.safety.connect_timeout_s),
                                           "connect")
                 # give every other vehicle on these links one heartbeat period (1 s) to show itself
                 await stopper.run(asyncio.sleep(1.2), "connect")
-                extra = sorted(set(await vh.count_systems(mavsdk)) - set(sysids))
+                extra = sorted(set(await vh.count_systems(mavsdks)) - set(sysids))
             except StopRequested as exc:
                 base.interrupted, base.reason = exc.signame, str(exc)
                 return base
@@ -673,9 +782,20 @@ async def fly_mission(mission: Mission, algorithm: str, urls: list[str], recorde
                 base.reason = (f"the mission has {n} followers (system ids {sysids}) but vehicles {extra} also "
                                "answer: refusing to fly with a follower count that does not match the vehicles")
                 return base
-            flight = Flight(mission, algorithm, [found[s] for s in sysids], recorder, speed=speed,
-                            progress=progress, stopper=stopper, urls=urls)
-            return await flight.fly(dry_run=dry_run, run=run)
+            async with contextlib.AsyncExitStack() as stack:
+                mocap_source = None
+                if mission.positions.source == "mocap":
+                    mc = mission.positions.mocap
+                    try:
+                        mocap_source = await stack.enter_async_context(MocapSource(
+                            mc.type, mc.client_config(), [mc.body(i, s) for i, s in enumerate(sysids)], mc.frame,
+                            speed=speed, connect_timeout_s=mc.connect_timeout_s))
+                    except LinkError as exc:           # the mocap system did not answer: nothing armed
+                        base.reason, base.phase = str(exc), "motion capture"
+                        return base
+                flight = Flight(mission, algorithm, [found[s] for s in sysids], recorder, speed=speed,
+                                progress=progress, stopper=stopper, urls=urls, mocap=mocap_source)
+                return await flight.fly(dry_run=dry_run, run=run)
     finally:
         if own_stopper:
             stopper.close()

@@ -44,6 +44,17 @@ def _udp_free(port: int) -> bool:
             return False
 
 
+def free_udp_pair() -> int:
+    """A UDP port p with p and p + 1 both free (the simulator's NatNet command and data ports)."""
+    for _ in range(200):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("0.0.0.0", 0))
+            port = s.getsockname()[1]
+        if port < 65535 and _udp_free(port) and _udp_free(port + 1):
+            return port
+    raise LinkError("no two consecutive free UDP ports for the simulator's motion-capture server")
+
+
 def free_port_block(n: int, preferred: int | None = None) -> tuple[int, int]:
     """(base_port, gcs_port) with base..base+n-1, base+40..base+40+n-1 and gcs all free."""
     def ok(base: int, gcs: int) -> bool:

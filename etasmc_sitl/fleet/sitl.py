@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import json
 import logging
 import math
@@ -19,11 +20,11 @@ from pathlib import Path
 
 import pandas as pd
 
-from etasmc_sitl.errors import ConfigError, EtasmcError
+from etasmc_sitl.errors import ConfigError, EtasmcError, LinkError
 from etasmc_sitl.fleet.interrupts import Interrupts, Stopper, StopRequested
 from etasmc_sitl.fleet.mission import Mission
 from etasmc_sitl.fleet.runner import FlightOutcome, FlightRun, fly_mission
-from etasmc_sitl.fleet.simproc import Simulator, SimulatorExited
+from etasmc_sitl.fleet.simproc import Simulator, SimulatorExited, free_udp_pair
 from etasmc_sitl.runlog.flight import FlightRecorder, flight_summary, read_records
 
 log = logging.getLogger(__name__)
@@ -31,6 +32,7 @@ log = logging.getLogger(__name__)
 # the simulator's own reference when the mission places its frame by a follower (reference_follower):
 # PX4 SITL's default home
 SIM_DEFAULT_REFERENCE = (47.397742, 8.545594, 488.0)
+SIM_MOCAP_INTERFACE = "127.0.0.1"     # the simulator's NatNet multicast goes out on loopback; the client joins there
 
 
 @dataclass
@@ -58,7 +60,8 @@ def write_spawn(mission: Mission, path: Path, sysids: list[int] | None = None) -
     return path
 
 
-def sim_args(mission: Mission, out: Path, speed: float, algorithm: str, sysids: list[int] | None = None) -> list[str]:
+def sim_args(mission: Mission, out: Path, speed: float, algorithm: str, sysids: list[int] | None = None,
+             mocap_port: int = 0) -> list[str]:
     s = mission.sim
     args = ["--aircraft", s.aircraft, "--speed", repr(speed), "--truth", str(out / f"truth-{algorithm}.csv"),
             "--exit-with-parent"]
@@ -71,7 +74,23 @@ def sim_args(mission: Mission, out: Path, speed: float, algorithm: str, sysids: 
         args += ["--loss", repr(s.loss), "--latency-ms", repr(s.latency_ms), "--jitter-ms", repr(s.jitter_ms)]
     if s.seed:
         args += ["--seed", str(s.seed)]
+    for name, value in sorted(s.params.items()):
+        args += ["--param", f"{name}={value!r}"]
+    if mission.positions.source == "mocap" and mocap_port:
+        mc = mission.positions.mocap
+        args += ["--mocap-port", str(mocap_port), "--mocap-interface", SIM_MOCAP_INTERFACE,
+                 "--mocap-origin", ",".join(repr(float(v)) for v in mc.origin_m), "--mocap-yaw-deg",
+                 repr(float(mc.yaw_deg)), *s.mocap.flags()]
     return args
+
+
+def sitl_mocap(mission: Mission, port: int) -> Mission:
+    """The mission with its mocap system replaced by the simulator's NatNet server (libmotioncapture's
+    `optitrack` backend on loopback); the room frame and the bodies stay the mission's."""
+    positions = mission.positions
+    mc = dataclasses.replace(positions.mocap, type="optitrack", hostname="127.0.0.1", port=port,
+                             interface_ip=SIM_MOCAP_INTERFACE)
+    return dataclasses.replace(mission, positions=dataclasses.replace(positions, mocap=mc))
 
 
 def check_sitl(mission: Mission, sysids: list[int] | None) -> None:
@@ -162,8 +181,15 @@ async def _fly_sitl(mission: Mission, alg: str, out: Path, recorder: FlightRecor
     so its death ends the flight at once (with the outcome so far and the reason)."""
     stopper = Stopper(interrupts)
     run = FlightRun(FlightOutcome(alg, False, "the simulator did not start", phase="simulator start-up"))
-    sim = Simulator(sim_args(mission, out, speed, alg, sysids), mission.n_followers, out / f"sim-{alg}.log",
-                    base_port=base_port, stopper=stopper)
+    mocap_port = 0
+    if mission.positions.source == "mocap":
+        try:
+            mocap_port = free_udp_pair()
+        except LinkError as exc:
+            return FlightOutcome(alg, False, str(exc), phase="simulator start-up")
+        mission = sitl_mocap(mission, mocap_port)
+    sim = Simulator(sim_args(mission, out, speed, alg, sysids, mocap_port), mission.n_followers,
+                    out / f"sim-{alg}.log", base_port=base_port, stopper=stopper)
     try:
         async with sim:
             try:

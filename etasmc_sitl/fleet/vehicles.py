@@ -64,6 +64,8 @@ class VehicleLink:
     telemetry: Any
     offboard: Any
     param: Any = None
+    mocap: Any = None
+    url: str = ""                        # the link (MAVSDK connection) it was found on
     latest: Latest = field(default_factory=Latest)
     setpoint_calls: int = 0
     sender: "SetpointSender" = field(init=False)
@@ -103,24 +105,31 @@ def route_mavsdk_logs() -> None:
     log_subscribe(handler)
 
 
-async def connect(mavsdk: Any, urls: list[str], sysids: list[int], timeout_s: float) -> dict[int, VehicleLink]:
-    """Add every URL and wait until a system with each wanted sysid has an autopilot."""
+async def connect(mavsdks: list[Any], urls: list[str], sysids: list[int], timeout_s: float) -> dict[int, VehicleLink]:
+    """Add URL k to MAVSDK instance k and wait until a system with each wanted sysid has an autopilot.
+
+    One MAVSDK instance per link, not one for all: MAVSDK sends a message without a target system
+    (VISION_POSITION_ESTIMATE, ODOMETRY: the forwarded mocap poses) on every connection it has, so with
+    one instance every vehicle would receive every body's pose and take it for its own."""
     from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.mocap import MocapAsync
     from mavsdk.asyncio.plugins.offboard import OffboardAsync
     from mavsdk.asyncio.plugins.param import ParamAsync
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
-    for url in urls:
+    for mavsdk, url in zip(mavsdks, urls, strict=True):
         await mavsdk.add_any_connection(url)
     found: dict[int, VehicleLink] = {}
     try:
         async with asyncio.timeout(timeout_s):
             while len(found) < len(sysids):
-                for system in await mavsdk.get_systems():
-                    sid = await system.get_system_id()
-                    if sid in sysids and sid not in found and await system.has_autopilot():
-                        found[sid] = VehicleLink(sid, system, ActionAsync(system), TelemetryAsync(system),
-                                                 OffboardAsync(system), ParamAsync(system))
+                for mavsdk, url in zip(mavsdks, urls):
+                    for system in await mavsdk.get_systems():
+                        sid = await system.get_system_id()
+                        if sid in sysids and sid not in found and await system.has_autopilot():
+                            found[sid] = VehicleLink(sid, system, ActionAsync(system), TelemetryAsync(system),
+                                                     OffboardAsync(system), ParamAsync(system), MocapAsync(system),
+                                                     url=url)
                 await asyncio.sleep(0.05)
     except TimeoutError:
         missing = sorted(set(sysids) - set(found))
@@ -129,8 +138,9 @@ async def connect(mavsdk: Any, urls: list[str], sysids: list[int], timeout_s: fl
     return found
 
 
-async def count_systems(mavsdk: Any) -> list[int]:
-    return sorted([await s.get_system_id() for s in await mavsdk.get_systems()])
+async def count_systems(mavsdks: list[Any]) -> list[int]:
+    """Every system id seen on any link."""
+    return sorted({await s.get_system_id() for mavsdk in mavsdks for s in await mavsdk.get_systems()})
 
 
 async def set_rates(v: VehicleLink) -> None:
@@ -189,9 +199,11 @@ async def _pump(v: VehicleLink, which: str) -> None:
             del lt.status_texts[:-STATUS_TEXTS_KEPT]
     elif which == "health":
         async for h in t.subscribe_health():
-            lt.health_ok = bool(h.is_armable and h.is_local_position_ok and h.is_home_position_ok)
+            # the home position is the frame's business (home_offsets needs it, a mocap room does not)
+            lt.health_ok = bool(h.is_armable and h.is_local_position_ok)
             lt.health_detail = (f"armable={h.is_armable}, local_position_ok={h.is_local_position_ok}, "
-                                f"home_position_ok={h.is_home_position_ok}")
+                                f"home_position_ok={h.is_home_position_ok}, "
+                                f"global_position_ok={h.is_global_position_ok}")
     else:
         raise LinkError(f"unknown telemetry stream {which!r}; accepted: {', '.join(PUMPS)}")
 

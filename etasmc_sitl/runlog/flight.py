@@ -23,7 +23,7 @@ import pyarrow.parquet as pq
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.runlog.stats import follower_stats
 
-SUMMARY_COLUMNS = ["algorithm", "follower", "sysid", "events", "setpoint_messages", "max_inter_event_s",
+SUMMARY_COLUMNS = ["algorithm", "follower", "sysid", "position_source", "events", "setpoint_messages", "max_inter_event_s",
                    "min_inter_event_s", "mean_consensus_error_m", "max_consensus_error_m", "fan_zone_mean_error_m"]
 EVENT_COLUMNS = ["algorithm", "follower", "sysid", "t_s", "vehicle_time_s", "cmd_vx", "cmd_vy", "cmd_vz",
                  "cmd_north_m_s", "cmd_east_m_s", "cmd_down_m_s"]
@@ -144,7 +144,10 @@ def flight_summary(records: pd.DataFrame, setpoint_messages: dict[tuple[str, int
         s = follower_stats(g["event"].to_numpy(bool), err, g["t_s"].to_numpy(), transient_s=0.0)
         zone = in_zone(g["x"].to_numpy(), g["y"].to_numpy(), fan_zone)
         sysid = int(g["sysid"].iloc[0]) if "sysid" in g and len(g) else -1
-        rows.append({"algorithm": alg, "follower": int(f), "sysid": sysid, "events": s["events"],
+        # where the law's positions came from: the vehicles' telemetry ("px4") or motion capture ("mocap")
+        source = str(g["position_source"].iloc[0]) if "position_source" in g and len(g) else "px4"
+        rows.append({"algorithm": alg, "follower": int(f), "sysid": sysid, "position_source": source,
+                     "events": s["events"],
                      "setpoint_messages": (setpoint_messages or {}).get((alg, int(f)), math.nan),
                      "max_inter_event_s": s["max_inter_event_s"], "min_inter_event_s": s["min_inter_event_s"],
                      "mean_consensus_error_m": s["mean_consensus_error_m"],
