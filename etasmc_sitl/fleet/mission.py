@@ -110,7 +110,8 @@ class SimMocapSpec:
     """The simulator's motion-capture server (OptiTrack NatNet, read by the `motioncapture` library), used in
     SITL when `[positions] source = "mocap"`: `rate_hz` frames per simulated second, Gaussian position noise
     `noise_m` (standard deviation), `latency_ms` from exposure to sending, and `dropouts`: rows
-    [body, start_s, duration_s] of simulated time during which that body is untracked (occluded markers)."""
+    [body, start_s, duration_s] of simulated time during which that body is untracked (occluded markers);
+    start_s may be "takeoff+S": S seconds after that vehicle left the ground."""
 
     rate_hz: float = 100.0
     noise_m: float = 0.0
@@ -121,18 +122,29 @@ class SimMocapSpec:
         in_range("rate_hz", self.rate_hz, 1.0, 1000.0, lo_open=False, hi_open=False)
         positive("noise_m", self.noise_m, allow_zero=True)
         positive("latency_ms", self.latency_ms, allow_zero=True)
+        def number(v) -> bool:
+            return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+        def start(v) -> bool:
+            if isinstance(v, str) and v.lower().startswith("takeoff+"):
+                try:
+                    v = float(v[len("takeoff+"):])
+                except ValueError:
+                    return False
+            return number(v) and v >= 0
+
         for row in self.dropouts:
             if not (isinstance(row, list) and len(row) == 3 and isinstance(row[0], str) and row[0]
-                    and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in row[1:])
-                    and row[1] >= 0 and row[2] > 0):
-                raise ConfigError(f"dropouts row {row!r}: expected [body name, start_s >= 0, duration_s > 0], "
-                                  "e.g. [\"uav2\", 12.0, 1.5]")
+                    and start(row[1]) and number(row[2]) and row[2] > 0):
+                raise ConfigError(f"dropouts row {row!r}: expected [body name, start_s >= 0 or \"takeoff+S\", "
+                                  "duration_s > 0], e.g. [\"uav2\", 12.0, 1.5] or [\"uav2\", \"takeoff+5\", 30]")
 
     def flags(self) -> list[str]:
         out = ["--mocap-rate-hz", repr(float(self.rate_hz)), "--mocap-noise-m", repr(float(self.noise_m)),
                "--mocap-latency-ms", repr(float(self.latency_ms))]
         for body, start, duration in self.dropouts:
-            out += ["--mocap-dropout", f"{body}:{float(start)!r}:{float(duration)!r}"]
+            at = start if isinstance(start, str) else repr(float(start))
+            out += ["--mocap-dropout", f"{body}:{at}:{float(duration)!r}"]
         return out
 
 

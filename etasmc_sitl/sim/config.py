@@ -97,11 +97,14 @@ def _port(name: str, value: int) -> int:
 
 @dataclass(frozen=True, slots=True)
 class Dropout:
-    """A scheduled loss of one rigid body: untracked from vehicle time `start_s` for `duration_s` seconds."""
+    """A scheduled loss of one rigid body: untracked from vehicle time `start_s` for `duration_s` seconds,
+    or, with `after_takeoff`, from `start_s` after the vehicle first left the ground (a phase a test can
+    count on, whatever the connection took)."""
 
     sysid: int
     start_s: float
     duration_s: float
+    after_takeoff: bool = False
 
     def __post_init__(self) -> None:
         validate.integer("--mocap-dropout body", self.sysid, 1, MAX_VEHICLES)
@@ -112,22 +115,33 @@ class Dropout:
     def body(self) -> str:
         return f"{MOCAP_BODY_PREFIX}{self.sysid}"
 
-    def covers(self, t_s: float) -> bool:
+    def covers(self, t_s: float, airborne_since_s: float | None = None) -> bool:
+        """Is the body untracked at vehicle time `t_s`? (`airborne_since_s`: when the vehicle first left
+        the ground, None while it has not.)"""
+        if self.after_takeoff:
+            if airborne_since_s is None:
+                return False
+            t_s -= airborne_since_s
         return self.start_s <= t_s < self.start_s + self.duration_s
 
 
 def parse_dropout(text: str) -> Dropout:
-    """`BODY:START_S:DURATION_S`, BODY `uav{sysid}` or the sysid: `uav2:3.0:1.5`, `2:3:1.5`."""
+    """`BODY:START_S:DURATION_S`, BODY `uav{sysid}` or the sysid: `uav2:3.0:1.5`, `2:3:1.5`; START_S as
+    `takeoff+S`: S seconds after the vehicle first left the ground (`uav2:takeoff+5:30`)."""
     what = (f"--mocap-dropout = {text!r}: expected BODY:START_S:DURATION_S with BODY {MOCAP_BODY_PREFIX}N or N "
-            "(a sysid), START_S >= 0 and DURATION_S > 0 seconds of vehicle time, e.g. uav2:3.0:1.5")
+            "(a sysid), START_S >= 0 (vehicle time, or takeoff+S: S after it left the ground) and DURATION_S > 0 "
+            "seconds, e.g. uav2:3.0:1.5 or uav2:takeoff+5:30")
     parts = text.strip().split(":")
+    after = False
+    if len(parts) == 3 and parts[1].strip().lower().startswith("takeoff+"):
+        after, parts[1] = True, parts[1].strip()[len("takeoff+"):]
     if len(parts) != 3:
         raise ConfigError(what)
     body = parts[0].strip()
     if body.lower().startswith(MOCAP_BODY_PREFIX):
         body = body[len(MOCAP_BODY_PREFIX):]
     try:
-        return Dropout(sysid=int(body), start_s=float(parts[1]), duration_s=float(parts[2]))
+        return Dropout(sysid=int(body), start_s=float(parts[1]), duration_s=float(parts[2]), after_takeoff=after)
     except (ValueError, ConfigError):
         raise ConfigError(what) from None
 

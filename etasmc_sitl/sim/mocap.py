@@ -77,6 +77,7 @@ class BodyTruth:
     pos_ned_m: tuple[float, float, float]
     vel_ned_m_s: tuple[float, float, float]
     quat_wxyz: tuple[float, float, float, float]
+    landed: bool = True                  # on the ground (the plant's land detector)
 
 
 @dataclass(frozen=True, slots=True)
@@ -114,6 +115,7 @@ class MocapCamera:
         noise_seq, drop_seq = np.random.SeedSequence([seed & 0xFFFFFFFF, 0x4D4F4341]).spawn(2)   # "MOCA"
         self._noise_rng = np.random.default_rng(noise_seq)
         self._drop_rng = np.random.default_rng(drop_seq)
+        self._airborne_since: dict[int, float] = {}    # sysid -> exposure time it was first seen off the ground
         self._latency_s = options.latency_ms / 1000.0
         self._next_frame = 1
         self._queue: collections.deque[ExposedFrame] = collections.deque()
@@ -163,7 +165,10 @@ class MocapCamera:
         out = []
         for i, s in enumerate(states):
             tracked = True
-            if any(d.sysid == s.sysid and d.covers(t_e) for d in o.dropouts):
+            if not s.landed and s.sysid not in self._airborne_since:
+                self._airborne_since[s.sysid] = t_e
+            airborne = self._airborne_since.get(s.sysid)
+            if any(d.sysid == s.sysid and d.covers(t_e, airborne) for d in o.dropouts):
                 c.untracked_scheduled += 1
                 tracked = False
             elif lost[i]:
@@ -313,7 +318,8 @@ class MocapServer:
             "command_port": o.port, "data_port": o.data_port_resolved, "group": o.group, "interface": o.interface,
             "natnet_version": ".".join(map(str, natnet.NATNET_VERSION)), "clock_ticks_per_s": CLOCK_TICKS_PER_S,
             "rate_hz": o.rate_hz, "noise_m": o.noise_m, "latency_ms": o.latency_ms, "dropout_rate": o.dropout_rate,
-            "dropouts": [{"body": d.body, "start_s": d.start_s, "duration_s": d.duration_s} for d in o.dropouts],
+            "dropouts": [{"body": d.body, "start_s": d.start_s, "duration_s": d.duration_s,
+                          "after_takeoff": d.after_takeoff} for d in o.dropouts],
             "origin_m": list(o.origin_m), "yaw_deg": o.yaw_deg,
             "bodies": [{"name": body_name(s), "id": s} for s in self.camera.sysids],
         }

@@ -271,7 +271,7 @@ class Simulator:
         out = []
         for sv in self.vehicles:
             st = sv.shim.vehicle.state()
-            out.append(BodyTruth(sv.sysid, sv.world_pos_ned_m(st), st.vel_ned_m_s, st.quat_wxyz))
+            out.append(BodyTruth(sv.sysid, sv.world_pos_ned_m(st), st.vel_ned_m_s, st.quat_wxyz, st.landed))
         return out
 
     @staticmethod
@@ -284,6 +284,9 @@ class Simulator:
                 "commands": shim.counters.commands, "armed": bool(st.armed), "landed": bool(st.landed),
                 "mode": shim.mode.name, "position_ned_m": [round(float(x), 4) for x in st.pos_ned_m],
                 "vehicle_time_s": round(shim.time_since_boot_s(st), 6), "failed": sv.failed,
+                "nav_state": shim.commander.nav_state, "external_vision": shim.vision_mode,
+                "vision_samples": shim.counters.vision_samples,
+                "local_position_valid": shim.vision.local_position_valid(),
                 **shim.input_record()}
 
     # ------------------------------------------------------------------ the loop

@@ -159,6 +159,19 @@ def test_scheduled_and_random_dropouts():
     assert lost == cam.counters.untracked_random and 0.17 < lost / 6000 < 0.23
 
 
+def test_a_dropout_after_take_off_counts_from_leaving_the_ground():
+    cam = MocapCamera(MocapOptions(port=30000, dropouts=(parse_dropout("uav1:takeoff+0.205:0.1"),)), [1], seed=0)
+    # on the ground until t = 0.5 s, then flying: untracked in [0.705, 0.805)
+    truth = lambda t: [BodyTruth(1, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), IDENTITY, landed=t < 0.5)]   # noqa: E731
+    seen = [(f.exposure_s, f.bodies[0].tracked) for _, fr in _ticks(cam, truth, 1.0) for f in fr]
+    lost = [t for t, tracked in seen if not tracked]
+    assert len(lost) == 10 == cam.counters.untracked_scheduled       # 0.1 s at 100 Hz
+    assert (min(lost), max(lost)) == pytest.approx((0.71, 0.80))      # exposures on a 10 ms grid
+    d = parse_dropout("2:TAKEOFF+5:30")
+    assert (d.sysid, d.start_s, d.duration_s, d.after_takeoff) == (2, 5.0, 30.0, True)
+    assert not d.covers(100.0, None) and d.covers(10.0, 4.0) and not d.covers(3.0, 0.0)
+
+
 def test_a_body_without_a_finite_truth_is_untracked():
     cam = MocapCamera(MocapOptions(port=30000), [1, 2], seed=0)
     bad = lambda t: [BodyTruth(1, (math.nan, 0.0, 0.0), (0.0, 0.0, 0.0), IDENTITY),    # noqa: E731

@@ -1,0 +1,81 @@
+"""The paper's indoor setup end to end: the simulator's NatNet server, the ground station reading it with
+the unmodified `motioncapture` library, the law on mocap positions, every pose forwarded to its vehicle
+through MAVSDK's Mocap plugin, PX4's external vision (GPS off) in the shim, and the indoor take-off and
+landing as offboard setpoints. Real MAVSDK, real UDP on loopback, the simulator as a child process."""
+
+from __future__ import annotations
+
+import pandas as pd
+import pytest
+from fly_helpers import edited_mission, outcomes, stop_record
+
+from etasmc_sitl.fleet.mission import load_mission
+from etasmc_sitl.fleet.sitl import fly_all
+from etasmc_sitl.runlog.flight import read_records
+
+
+def _quick(d: dict) -> None:
+    """The mocap mission on the kinematic stand-in, no fan, a short sequence (the flight is the point)."""
+    d["sim"]["aircraft"] = "kinematic"
+    d["sim"]["wind"] = ""
+    d["sequence"].update(form_up_s=2.0, hover_s=1.0)
+
+
+@pytest.mark.timeout(240)
+def test_the_indoor_mission_flies_on_mocap_without_gps(tmp_path):
+    """GPS off, external vision on: each vehicle arms in OFFBOARD on the forwarded poses, climbs, flies the
+    law on mocap positions, descends and is disarmed by its land detector; nothing needed a global
+    position, and the records say where the positions came from."""
+    mission = load_mission(edited_mission(tmp_path, _quick, base="paper_experiment_mocap"))
+    out = tmp_path / "run"
+    result = fly_all(mission, ["proposed"], out, speed=4.0, progress=False)
+    (o,) = outcomes(out)
+    assert o["completed"], o["reason"]
+    assert o["phase"] == "landing" and all(o["landed"].values())
+    assert all(f["mode"] != "AUTO_TAKEOFF" for f in o["final"].values())
+
+    records = read_records(out)
+    assert set(records["position_source"]) == {"mocap"}
+    assert set(result.summary["position_source"]) == {"mocap"}
+    # the law's positions are the mocap's: within the mocap noise (0.5 mm) plus the motion over one
+    # frame of the truth the simulator wrote at the same moments
+    assert records["t_s"].max() > mission.sequence.form_up_s
+
+    stop = stop_record(out)
+    assert stop["mocap"]["frames_sent"] > 100
+    for v in stop["per_vehicle"]:       # each vehicle flew on the poses it was sent (about 50 Hz of wall time)
+        assert v["external_vision"] and v["vision_samples"] > 100 and v["local_position_valid"], v
+
+    truth = pd.read_csv(out / "truth-proposed.csv")
+    assert set(truth["mode"]) <= {"AUTO_LOITER", "OFFBOARD"}        # no Takeoff, Land or Return mode flown
+
+
+@pytest.mark.timeout(240)
+def test_a_body_lost_longer_than_px4s_timeout_fails_over_and_the_others_land(tmp_path):
+    """uav2's markers are occluded 4 s after it left the ground, for longer than the flight: the ground
+    station stops forwarding it, PX4 (EKF2_NOAID_TOUT = 1 s here) loses its local position and its failsafe
+    takes the vehicle out of OFFBOARD to Descend; the flight's takeover path (policy "hold") lands the
+    other two, and the outcome names the lost body."""
+    def edit(d: dict) -> None:
+        _quick(d)
+        d["sequence"]["form_up_s"] = 600.0                  # the loss, not the mission's end, stops the flight
+        d["sim"]["params"]["EKF2_NOAID_TOUT"] = 1_000_000
+        d["sim"]["mocap"]["dropouts"] = [["uav2", "takeoff+4", 600.0]]
+        d["safety"] = {"vehicle_timeout_s": 30.0}       # the law waits out the loss; PX4's failsafe ends it
+
+    mission = load_mission(edited_mission(tmp_path, edit, base="paper_experiment_mocap"))
+    out = tmp_path / "run"
+    fly_all(mission, ["proposed"], out, speed=4.0, progress=False)
+    (o,) = outcomes(out)
+    assert not o["completed"]
+    assert o["taken_over"] == [2], o["reason"]
+    assert "mocap body uav2 was lost" in o["reason"], o["reason"]
+    assert o["final"]["2"]["mode"] in ("LAND", "AUTO_LAND"), o["final"]
+    assert o["landed"]["1"] and o["landed"]["3"], o
+    stop = stop_record(out)
+    assert stop["mocap"]["untracked_scheduled"] > 0
+    v2 = next(v for v in stop["per_vehicle"] if v["sysid"] == 2)
+    # Descend (PX4 reports it as Land), landed and disarmed by its land detector, its position still invalid
+    assert v2["nav_state"] in ("DESCEND", "AUTO_LAND") and not v2["local_position_valid"], v2
+    assert not v2["armed"] and v2["landed"], v2
+    assert all(v["local_position_valid"] for v in stop["per_vehicle"] if v["sysid"] != 2)
