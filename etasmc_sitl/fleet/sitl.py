@@ -117,6 +117,10 @@ def fly_all(mission: Mission, algorithms: list[str], out: Path, *, speed: float 
     the whole call (main thread only), unless the caller passes its own `interrupts`."""
     if not connect:
         check_sitl(mission, sysids)
+    elif mission.positions.source == "mocap" and not mission.positions.mocap.hostname:
+        raise ConfigError("[positions.mocap] hostname is empty: with --connect the ground station reads the real "
+                          f"motion-capture system ({mission.positions.mocap.type}); set its address (in SITL the "
+                          "simulator's own server is used)")
     out.mkdir(parents=True, exist_ok=True)
     (out / "mission.toml").write_text(mission.to_toml())
     result = FlyResult()

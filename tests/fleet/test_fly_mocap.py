@@ -53,13 +53,12 @@ def test_the_indoor_mission_flies_on_mocap_without_gps(tmp_path):
 @pytest.mark.timeout(240)
 def test_a_body_lost_longer_than_px4s_timeout_fails_over_and_the_others_land(tmp_path):
     """uav2's markers are occluded 4 s after it left the ground, for longer than the flight: the ground
-    station stops forwarding it, PX4 (EKF2_NOAID_TOUT = 1 s here) loses its local position and its failsafe
+    station stops forwarding it, PX4 (EKF2_NOAID_TOUT, 5 s) loses its local position and its failsafe
     takes the vehicle out of OFFBOARD to Descend; the flight's takeover path (policy "hold") lands the
     other two, and the outcome names the lost body."""
     def edit(d: dict) -> None:
         _quick(d)
         d["sequence"]["form_up_s"] = 600.0                  # the loss, not the mission's end, stops the flight
-        d["sim"]["params"]["EKF2_NOAID_TOUT"] = 1_000_000
         d["sim"]["mocap"]["dropouts"] = [["uav2", "takeoff+4", 600.0]]
         d["safety"] = {"vehicle_timeout_s": 30.0}       # the law waits out the loss; PX4's failsafe ends it
 

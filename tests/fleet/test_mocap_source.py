@@ -163,3 +163,13 @@ async def test_probe_reports_the_library_error():
 async def _until(cond, step_s: float = 0.005) -> None:
     while not cond():
         await asyncio.sleep(step_s)
+
+
+def test_real_vehicles_need_the_mocap_address(tmp_path):
+    """With --connect the mission's own mocap system is read: an empty hostname is refused up front."""
+    from etasmc_sitl.fleet.sitl import fly_all
+
+    m = load_mission(MISSIONS / "paper_experiment_mocap.toml")
+    with pytest.raises(ConfigError, match=r"\[positions.mocap\] hostname is empty"):
+        fly_all(m, ["proposed"], tmp_path / "run", connect=["udpin://0.0.0.0:14540"], progress=False)
+    assert not (tmp_path / "run").exists()
