@@ -14,8 +14,10 @@
 2. Flight results: `missions/paper_experiment_mocap.toml` against `missions/paper_experiment.toml`, both
    algorithms, --repeat flights each (the simulator's seed varied), at --speed: per algorithm and mission
    the mean consensus error and the events per follower (medians over the flights), and how many completed.
+   At speed 1 by default: the simulator's link latency (the mocap mission's Wi-Fi, 10 +- 5 ms) is wall time,
+   so at speed S it is S times longer in vehicle time (at speed 5 the proposed law oscillates on it).
 
-Run: .venv/bin/python benchmarks/mocap.py [--repeat 3] [--speed 5] [--listen-s 20] [--out benchmarks/results]
+Run: .venv/bin/python benchmarks/mocap.py [--repeat 3] [--speed 1] [--listen-s 20] [--out benchmarks/results]
 """
 
 from __future__ import annotations
@@ -49,7 +51,7 @@ from etasmc_sitl.sim import natnet
 group, port, seconds = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-s.bind(("127.0.0.1", port))
+s.bind(("", port))
 s.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP, socket.inet_aton(group) + socket.inet_aton("127.0.0.1"))
 s.settimeout(5.0)
 out, end = [], time.monotonic() + seconds
@@ -98,7 +100,7 @@ def fly(path: Path, seed: int, speed: float, tmp: Path) -> tuple[pd.DataFrame, p
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--speed", type=float, default=5.0)
+    ap.add_argument("--speed", type=float, default=1.0)   # the Wi-Fi latency is wall time: speed 1 keeps it
     ap.add_argument("--listen-s", type=float, default=20.0)
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
     args = ap.parse_args()

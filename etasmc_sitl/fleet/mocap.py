@@ -87,6 +87,9 @@ class MocapSource:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._connect = connect
+        self._slot: tuple | None = None          # the newest frame not yet taken by the event loop
+        self._slot_lock = threading.Lock()
+        self.coalesced = 0                       # frames replaced by a newer one before the loop took them
         self.error: BaseException | None = None
 
     async def __aenter__(self) -> "MocapSource":
@@ -122,10 +125,24 @@ class MocapSource:
                 return
             wall = time.monotonic()
             stamp = getattr(client, "timestamp", None)       # the library's frame time, where it has one
-            try:
-                self._loop.call_soon_threadsafe(self._publish, bodies, wall, stamp)
-            except RuntimeError:      # the loop is closed: the flight is over
-                return
+            # latest value: a frame that arrives before the loop took the previous one replaces it (at
+            # speed 5 the simulator's 100 Hz are 500 frames a wall second, more than the law needs)
+            with self._slot_lock:
+                idle = self._slot is None
+                if not idle:
+                    self.coalesced += 1
+                self._slot = (bodies, wall, stamp)
+            if idle:
+                try:
+                    self._loop.call_soon_threadsafe(self._take)
+                except RuntimeError:      # the loop is closed: the flight is over
+                    return
+
+    def _take(self) -> None:
+        with self._slot_lock:
+            slot, self._slot = self._slot, None
+        if slot is not None:
+            self._publish(*slot)
 
     def _publish(self, bodies: dict, wall: float, stamp: float | None) -> None:
         t = float(stamp) if stamp is not None and math.isfinite(float(stamp)) else wall * self.speed

@@ -145,10 +145,19 @@ class MocapCamera:
             self.counters.frames_exposed += 1
             self._next_frame += 1
         self._last_t_s, self._last_wall_s = t_s, wall_s
+        return self.release(t_s)
+
+    def release(self, t_s: float) -> list[ExposedFrame]:
+        """The exposed frames whose sending time has come by vehicle time `t_s` (between ticks too), oldest
+        first."""
         due = []
         while self._queue and self._queue[0].send_at_s <= t_s + EPS_S:
             due.append(self._queue.popleft())
         return due
+
+    def next_send_s(self) -> float | None:
+        """The vehicle time the oldest waiting frame is due to leave, None when none waits."""
+        return self._queue[0].send_at_s if self._queue else None
 
     def _expose(self, t_e: float, t_s: float, states: Sequence[BodyTruth]) -> tuple[RigidBodyPose, ...]:
         o, c = self.options, self.counters
@@ -295,6 +304,14 @@ class MocapServer:
         """One simulator tick at vehicle time `t_s`: expose what is due and send what has waited long enough."""
         for f in self.camera.advance(t_s, wall_s, truth):
             self._send(f)
+
+    def send_due(self, t_s: float) -> None:
+        """Between ticks: send the frames due by vehicle time `t_s` (a latency shorter than a tick is kept)."""
+        for f in self.camera.release(t_s):
+            self._send(f)
+
+    def next_send_s(self) -> float | None:
+        return self.camera.next_send_s()
 
     def _send(self, f: ExposedFrame) -> None:
         sock = self._data_socket

@@ -327,6 +327,14 @@ class Simulator:
                 stats.lag_resets += 1
                 next_tick = now
             wake = next_tick
+            if self.mocap is not None and tick_wall_s > 0.0:
+                # mocap frames leave at exposure + latency, between ticks: vehicle time runs on from the
+                # last tick (at wall next_tick - tick_wall_s) at the speed factor
+                last_tick_wall, last_tick_v = next_tick - tick_wall_s, self._ticks_done * o.tick_s
+                self.mocap.send_due(last_tick_v + min(tick_wall_s, max(0.0, clock() - last_tick_wall)) * o.speed)
+                due_v = self.mocap.next_send_s()
+                if due_v is not None:
+                    wake = min(wake, last_tick_wall + (due_v - last_tick_v) / o.speed)
             for line in (self._inbound, self._outbound):
                 r = line.next_release_s()
                 if r is not None and r < wake:
