@@ -140,3 +140,19 @@ def test_ragged_adjacency_exits_two_naming_the_key(tmp_path, capsys):
     scenario = _write_scenario(tmp_path / "ragged.toml", ragged)
     assert main(["table1", "--scenario", str(scenario), "--out", str(tmp_path / "run"), "--no-plots"]) == 2
     assert f"{scenario} [graph]: adjacency" in capsys.readouterr().err
+
+
+def test_table1_for_each_observer_variant(tmp_path):
+    """`--observer all`: Table 1 for the observer as printed, off and with the floor, a sub-folder each, and
+    the observer's tracking error printed with each."""
+    scenario = _write_scenario(tmp_path / "short.toml", lambda d: d["time"].update(duration_s=3.0))
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        code = main(["table1", "--scenario", str(scenario), "--out", str(tmp_path / "run"), "--no-plots",
+                     "--observer", "all", "--algorithms", "proposed"])
+    assert code == 0
+    text = buf.getvalue()
+    for o in ("paper", "off", "floor"):
+        assert f"== observer = '{o}'" in text and (tmp_path / "run" / f"observer-{o}" / "table1.csv").is_file()
+        assert f"observer ({o}" in text
+    assert "G_floor = 2" in text

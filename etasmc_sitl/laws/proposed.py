@@ -34,6 +34,11 @@ from etasmc_sitl.laws.power import fracpow, odd_ratio, vnorm
 from etasmc_sitl.laws.trigger import zoh_trigger
 
 SWITCHING = ("tanh", "sign")
+# The disturbance observer (4)-(5): "paper" as printed; "off": no observer (dh = 0 throughout); "floor": as
+# printed, but the gains k1..k4 are computed from max(G, G_floor), so that they cannot leak below what the
+# disturbance's rate needs (with the paper's gains dG/dt = |E| - alpha_g G holds G near 1-1.7 and the estimate
+# barely tracks: issue 11, README "The observer").
+OBSERVERS = ("paper", "off", "floor")
 _POWERS = np.arange(3.0)
 
 
@@ -54,6 +59,8 @@ class ProposedParams:
     switching: str = "tanh"
     beta: float = 10.0                     # slope of tanh(beta S); unused with "sign"
     observer_eps: float = 1e-9
+    observer: str = "paper"                # OBSERVERS: the observer as printed, none, or with a floor on G
+    G_floor: float = 2.0                   # with observer = "floor": the gains use max(G, G_floor)
 
     def __post_init__(self) -> None:
         positive("tau", self.tau)
@@ -63,9 +70,10 @@ class ProposedParams:
         object.__setattr__(self, "_eta", odd_ratio("eta", self.eta))
         array("alpha", self.alpha, (3,), positive_entries=True)
         array("K_init", self.K_init, (3,), positive_entries=True)
-        for name in ("c1", "c2", "c3", "c4", "alpha_g", "G_init", "beta", "observer_eps"):
+        for name in ("c1", "c2", "c3", "c4", "alpha_g", "G_init", "beta", "observer_eps", "G_floor"):
             positive(name, getattr(self, name))
         choice("switching", self.switching, SWITCHING)
+        choice("observer", self.observer, OBSERVERS)
         check_observer_gains(self.c1, self.c2, self.c3, self.c4)
 
     @property
@@ -88,7 +96,13 @@ class ProposedParams:
                 "K0_init": self.K_init[0], "K1_init": self.K_init[1], "K2_init": self.K_init[2],
                 "c1": self.c1, "c2": self.c2, "c3": self.c3, "c4": self.c4, "alpha_g": self.alpha_g,
                 "G_init": self.G_init, "tanh": 1.0 if self.switching == "tanh" else 0.0, "beta": self.beta,
-                "observer_eps": self.observer_eps}
+                "observer_eps": self.observer_eps, "observer_on": 0.0 if self.observer == "off" else 1.0,
+                "G_gain_floor": self.gain_floor}
+
+    @property
+    def gain_floor(self) -> float:
+        """The least G the observer's gains are computed from (0: none, as printed)."""
+        return float(self.G_floor) if self.observer == "floor" else 0.0
 
 
 def check_observer_gains(c1: float, c2: float, c3: float, c4: float) -> None:
@@ -148,7 +162,7 @@ def observer_derivatives(params: ProposedParams, xh: np.ndarray, dh: np.ndarray,
     """Right-hand sides of (4)-(5): (dxh/dt, ddh/dt, dG/dt)."""
     E = xh - xt
     En = vnorm(E)[..., None]
-    Gc = G[..., None]
+    Gc = np.maximum(G, params.gain_floor)[..., None]
     k1, k2, k3, k4 = params.c1 * np.sqrt(Gc), params.c2 * Gc, params.c3 * Gc, params.c4 * Gc**2
     eps = params.observer_eps
     dxh = -k1 * E / np.sqrt(En + eps) - k2 * E + dh + ut
@@ -195,10 +209,13 @@ def advance(params: ProposedParams, memory: ProposedMemory, xt: np.ndarray, q: n
     ut = out.applied if input_applied is None else input_applied
     h = dt_s / substeps
     K, xh, dh, G = memory.K, memory.xh, memory.dh, memory.G
+    observe = params.observer != "off"
     for _ in range(substeps):
         dK = Sn[..., None] * xpow - alpha * K
-        dxh, ddh, dG = observer_derivatives(params, xh, dh, G, xt, ut)
-        K, xh, dh, G = K + dK * h, xh + dxh * h, dh + ddh * h, G + dG * h
+        K = K + dK * h
+        if observe:
+            dxh, ddh, dG = observer_derivatives(params, xh, dh, G, xt, ut)
+            xh, dh, G = xh + dxh * h, dh + ddh * h, G + dG * h
     return ProposedMemory(integral=memory.integral + q_eta * dt_s, K=K, xh=xh, dh=dh, G=G, held=out.held,
                           started=np.ones_like(memory.started))
 

@@ -14,6 +14,7 @@ import sys
 import traceback
 from pathlib import Path
 
+from etasmc_sitl.laws.proposed import OBSERVERS
 from etasmc_sitl.laws.registry import ALGORITHMS
 from etasmc_sitl.numerics.engine import ENGINES
 from etasmc_sitl.resources import default_scenario
@@ -32,6 +33,9 @@ def register_table1(sub: argparse._SubParsersAction) -> None:
                    help="numba (compiled, default) or numpy (the pure law functions stepped from Python)")
     p.add_argument("--algorithms", default=",".join(ALGORITHMS),
                    help=f"comma-separated subset of {','.join(ALGORITHMS)}")
+    p.add_argument("--observer", choices=(*OBSERVERS, "all"), default=None,
+                   help="the proposed law's disturbance observer: paper (as printed), off, floor (gains from "
+                        "max(G, G_floor)), or all three in turn (a sub-folder each); default: the scenario's")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.set_defaults(func=run_table1)
 
@@ -52,20 +56,36 @@ def register_sensitivity(sub: argparse._SubParsersAction) -> None:
 
 
 def run_table1(args: argparse.Namespace) -> int:
-    from analysis.paper_table1 import format_table1
+    import dataclasses
+
     from etasmc_sitl.numerics.scenario import load_scenario
-    from etasmc_sitl.numerics.study import run_study
     from etasmc_sitl.runlog.folders import default_out_dir
 
     scenario = load_scenario(args.scenario or default_scenario())
     algorithms = tuple(a.strip() for a in args.algorithms.split(",") if a.strip())
-    result = run_study(scenario, engine=args.engine, algorithms=algorithms)
     out = args.out or default_out_dir("table1")
+    if args.observer is None:
+        _table1_once(scenario, algorithms, args, out)
+        return 0
+    variants = OBSERVERS if args.observer == "all" else (args.observer,)
+    for k, observer in enumerate(variants):
+        sc = dataclasses.replace(scenario, proposed=dataclasses.replace(scenario.proposed, observer=observer))
+        if len(variants) > 1:
+            print(("\n" if k else "") + f"== observer = {observer!r}")
+        _table1_once(sc, algorithms, args, out / f"observer-{observer}" if len(variants) > 1 else out)
+    return 0
+
+
+def _table1_once(scenario, algorithms: tuple[str, ...], args: argparse.Namespace, out: Path) -> None:
+    from analysis.paper_table1 import format_table1
+    from etasmc_sitl.numerics.study import run_study
+
+    result = run_study(scenario, engine=args.engine, algorithms=algorithms)
     write_study_run(result, out, plots=not args.no_plots)
     print(format_table1(result.table1_rows, scenario.n_followers == 5))
     print()
-    print(f"switching: {scenario.proposed.switching}"
-          + (f" (beta = {scenario.proposed.beta:g})" if scenario.proposed.switching == "tanh" else ""),
+    p = scenario.proposed
+    print(f"switching: {p.switching}" + (f" (beta = {p.beta:g})" if p.switching == "tanh" else ""),
           f"| Alg 37 designed for D = {scenario.alg37.disturbance_bound:.4g}: K1 = {scenario.alg37.K1:.4g}, "
           f"rho_b = {scenario.alg37.rho_b:.4g} | Theorem 1 omega = {result.theorem1_omega:.4g}")
     if result.zeno_rows:
@@ -73,8 +93,13 @@ def run_table1(args: argparse.Namespace) -> int:
         print(f"Theorem 2: smallest bound {min(r['inter_event_bound_s'] for r in z):.4g} s; gaps below their bound: "
               f"{sum(r['gaps_below_their_bound'] for r in z)}; smallest gap after 2 s: "
               f"{min(r['min_gap_samples_after_transient'] for r in z)} samples")
+    if result.observer_rows:
+        o = result.observer_rows
+        mean = sum(r["mean_abs_d_minus_dh"] for r in o) / len(o)
+        print(f"observer ({p.observer}" + (f", G_floor = {p.G_floor:g}" if p.observer == "floor" else "")
+              + f"): after 2 s |d - dh| mean {mean:.3f}, max {max(r['max_abs_d_minus_dh'] for r in o):.3f} "
+              f"against |d| mean {o[0]['mean_abs_d']:.3f}")
     print(f"run folder: {out}")
-    return 0
 
 
 def write_study_run(result, out: Path, *, plots: bool = True) -> None:

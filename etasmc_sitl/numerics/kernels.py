@@ -33,12 +33,14 @@ _NJIT = dict(cache=True, fastmath=False, nogil=True)
 # entry for the kernel. A change of layout is a change of this file, which also refreshes numba's cache.
 LAYOUTS = {
     "proposed": ("tau", "lambda_x", "lambda_y", "lambda_z", "eta", "alpha_0", "alpha_1", "alpha_2", "K0_init",
-                 "K1_init", "K2_init", "c1", "c2", "c3", "c4", "alpha_g", "G_init", "tanh", "beta", "observer_eps"),
+                 "K1_init", "K2_init", "c1", "c2", "c3", "c4", "alpha_g", "G_init", "tanh", "beta", "observer_eps",
+                 "observer_on", "G_gain_floor"),
     "alg37": ("eta", "K1", "K2", "rho_b", "tanh", "beta"),
     "alg27": ("alpha", "gamma", "threshold_factor", "beta"),
 }
 (PR_TAU, PR_LAMBDA_X, PR_LAMBDA_Y, PR_LAMBDA_Z, PR_ETA, PR_ALPHA_0, PR_ALPHA_1, PR_ALPHA_2, PR_K0_INIT, PR_K1_INIT,
- PR_K2_INIT, PR_C1, PR_C2, PR_C3, PR_C4, PR_ALPHA_G, PR_G_INIT, PR_TANH, PR_BETA, PR_OBSERVER_EPS) = range(20)
+ PR_K2_INIT, PR_C1, PR_C2, PR_C3, PR_C4, PR_ALPHA_G, PR_G_INIT, PR_TANH, PR_BETA, PR_OBSERVER_EPS, PR_OBSERVER_ON,
+ PR_G_GAIN_FLOOR) = range(22)
 A37_ETA, A37_K1, A37_K2, A37_RHO_B, A37_TANH, A37_BETA = range(6)
 A27_ALPHA, A27_GAMMA, A27_THRESHOLD_FACTOR, A27_BETA = range(4)
 
@@ -205,20 +207,23 @@ def _scenario_loop(alg, P, indptr, indices, weights, xt0, dist, T, dt, transient
                 K[i, 0] = K0 + (Sn - P[PR_ALPHA_0] * K0) * dt
                 K[i, 1] = K1 + (Sn * xn - P[PR_ALPHA_1] * K1) * dt
                 K[i, 2] = K2 + (Sn * xn * xn - P[PR_ALPHA_2] * K2) * dt
-                Gi = G[i]
-                k1, k2, k3, k4 = P[PR_C1] * math.sqrt(Gi), P[PR_C2] * Gi, P[PR_C3] * Gi, P[PR_C4] * Gi * Gi
                 for c in range(3):
-                    E[c] = xh[i, c] - xt[i, c]
-                En = math.sqrt(E[0] ** 2 + E[1] ** 2 + E[2] ** 2)
-                eps = P[PR_OBSERVER_EPS]
-                sq = math.sqrt(En + eps)
-                for c in range(3):
-                    dxh = -k1 * E[c] / sq - k2 * E[c] + dh[i, c] + held[i, c]
-                    ddh = -k3 * E[c] / (En + eps) - k4 * E[c]
-                    xh[i, c] += dxh * dt
-                    dh[i, c] += ddh * dt
                     integ[i, c] += qe[c] * dt
-                G[i] = Gi + (En - P[PR_ALPHA_G] * Gi) * dt
+                if P[PR_OBSERVER_ON] > 0.5:
+                    Gi = G[i]
+                    Gg = max(Gi, P[PR_G_GAIN_FLOOR])
+                    k1, k2, k3, k4 = P[PR_C1] * math.sqrt(Gg), P[PR_C2] * Gg, P[PR_C3] * Gg, P[PR_C4] * Gg * Gg
+                    for c in range(3):
+                        E[c] = xh[i, c] - xt[i, c]
+                    En = math.sqrt(E[0] ** 2 + E[1] ** 2 + E[2] ** 2)
+                    eps = P[PR_OBSERVER_EPS]
+                    sq = math.sqrt(En + eps)
+                    for c in range(3):
+                        dxh = -k1 * E[c] / sq - k2 * E[c] + dh[i, c] + held[i, c]
+                        ddh = -k3 * E[c] / (En + eps) - k4 * E[c]
+                        xh[i, c] += dxh * dt
+                        dh[i, c] += ddh * dt
+                    G[i] = Gi + (En - P[PR_ALPHA_G] * Gi) * dt
             elif alg == ALG37:
                 for c in range(3):
                     integ[i, c] += qe[c] * dt

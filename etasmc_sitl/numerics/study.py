@@ -3,6 +3,7 @@ Theorem 2 figures. `etasmc-sitl table1` writes them (`runlog.study`) and draws t
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from dataclasses import dataclass
 from functools import cached_property
@@ -35,6 +36,7 @@ class StudyResult:
     table1_rows: list[dict]       # one per (algorithm, follower): TABLE1_COLUMNS and more
     zeno_rows: list[dict]         # per follower of the proposed law: bound, gaps, violations
     theorem1_omega: float
+    observer_rows: list[dict] = dataclasses.field(default_factory=list)   # per follower: |d - dh|
 
     def summary(self) -> dict:
         """summary.json's values."""
@@ -91,6 +93,30 @@ def zeno_check(scenario: Scenario, rec: RunRecord) -> list[dict]:
     return rows
 
 
+def observer_check(scenario: Scenario, rec: RunRecord) -> list[dict]:
+    """How well the proposed law's disturbance observer tracks the disturbance it estimates: per follower,
+    after the transient, the mean, RMS and max of |d - dh| against the mean |d|, and per axis the
+    correlation of dh with d. (The observer of (4)-(5) estimates d on the relative dynamics; here d is
+    the same for every follower.)"""
+    after = rec.t_s > TRANSIENT_S
+    if not after.any():                              # a run no longer than the transient: nothing to judge
+        return []
+    d = rec.disturbance[after]                       # (T, 3)
+    d_norm = np.linalg.norm(d, axis=-1)
+    rows = []
+    for i in range(rec.n_followers):
+        dh = rec.dh[after, i]
+        err = np.linalg.norm(d - dh, axis=-1)
+        row = {"follower": i + 1, "observer": scenario.proposed.observer,
+               "mean_abs_d": float(d_norm.mean()), "mean_abs_d_minus_dh": float(err.mean()),
+               "rms_abs_d_minus_dh": float(np.sqrt(np.mean(err ** 2))), "max_abs_d_minus_dh": float(err.max())}
+        for c, axis in enumerate("xyz"):
+            ok = np.std(d[:, c]) > 0 and np.std(dh[:, c]) > 0
+            row[f"corr_d_dh_{axis}"] = float(np.corrcoef(d[:, c], dh[:, c])[0, 1]) if ok else float("nan")
+        rows.append(row)
+    return rows
+
+
 def run_study(scenario: Scenario, *, engine: str = "numba", algorithms: tuple[str, ...] = ALGORITHMS) -> StudyResult:
     for a in algorithms:
         registry.check(a)
@@ -109,4 +135,5 @@ def run_study(scenario: Scenario, *, engine: str = "numba", algorithms: tuple[st
             s = follower_stats(rec.event[:, i], err[:, i], rec.t_s, transient_s=TRANSIENT_S)
             rows.append({"algorithm": alg, "follower": i + 1, **s,
                          "inter_event_bound_s": bound.get(i + 1, np.nan) if alg == "proposed" else np.nan})
-    return StudyResult(scenario, records, rows, zeno, omega)
+    observer = observer_check(scenario, records["proposed"]) if "proposed" in records else []
+    return StudyResult(scenario, records, rows, zeno, omega, observer)

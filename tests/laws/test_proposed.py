@@ -254,3 +254,26 @@ def test_batch_of_scenarios_equals_one_at_a_time():
             np.testing.assert_allclose(x, y[b], rtol=1e-13)
         for x, y in zip(m, new):
             np.testing.assert_allclose(x, y[b], rtol=1e-13)
+
+
+def test_observer_variants_are_named_and_checked():
+    assert ProposedParams().observer == "paper" and ProposedParams().gain_floor == 0.0
+    assert ProposedParams(observer="floor", G_floor=3.0).gain_floor == 3.0
+    assert ProposedParams(observer="off").kernel_values()["observer_on"] == 0.0
+    with pytest.raises(ConfigError, match="observer = 'kalman'"):
+        ProposedParams(observer="kalman")
+    with pytest.raises(ConfigError, match="G_floor"):
+        ProposedParams(observer="floor", G_floor=0.0)
+
+
+def test_the_floor_raises_the_gains_not_G():
+    """With observer = "floor" the gains k1..k4 use max(G, G_floor); G itself adapts by (5) as printed."""
+    zero = np.zeros((1, 3))
+    xt = np.array([[-0.1, 0.0, 0.0]])                 # E = xh - xt = (0.1, 0, 0)
+    G = np.array([0.5])
+    _, ddh_p, dG_p = proposed.observer_derivatives(ProposedParams(), zero, zero, G, xt, zero)
+    _, ddh_f, dG_f = proposed.observer_derivatives(ProposedParams(observer="floor", G_floor=2.0), zero, zero, G, xt,
+                                                   zero)
+    np.testing.assert_allclose(dG_p, dG_f)                          # G's own law unchanged
+    # ddh = -k3 E/|E| - k4 E with k3 = c3 G, k4 = c4 G^2: every term at least 4 times larger with G = 2
+    assert abs(ddh_f[0, 0]) > 4 * abs(ddh_p[0, 0])

@@ -51,6 +51,17 @@ def test_numba_matches_numpy_on_every_signal(short, algorithm):
     _assert_records_agree(numpy_rec, numba_rec)
 
 
+@pytest.mark.parametrize("observer", ["off", "floor"])
+def test_numba_matches_numpy_for_each_observer_variant(short, observer):
+    scenario = dataclasses.replace(short, proposed=dataclasses.replace(short.proposed, observer=observer))
+    a, b = simulate(scenario, "proposed", "numpy"), simulate(scenario, "proposed", "numba")
+    _assert_records_agree(a, b)
+    if observer == "off":                           # no observer: no estimate, G never moves
+        assert np.all(a.dh == 0.0) and np.all(a.G == short.proposed.G_init)
+    else:
+        assert np.all(a.G[1:] != a.G[0])            # G still adapts above the floor's gains
+
+
 @pytest.mark.parametrize("algorithm", ["proposed", "alg37"])
 def test_numba_matches_numpy_with_sign_switching(short, algorithm):
     scenario = dataclasses.replace(_short(short, 0.8),

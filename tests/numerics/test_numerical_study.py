@@ -173,3 +173,39 @@ def test_pure_sign_switching_chatters(result):
     assert np.all(fraction > 0.8), fraction
     tanh_rate = _table(result, "proposed")["events"].to_numpy() / 30.0
     assert np.all(fraction / 0.001 > 50 * tanh_rate), (fraction, tanh_rate)
+
+
+@pytest.fixture(scope="module")
+def variants():
+    """The study with each observer variant of the proposed law (the baselines do not change)."""
+    base = load_scenario(MISSION)
+    return {o: run_study(dataclasses.replace(base, proposed=dataclasses.replace(base.proposed, observer=o)),
+                         engine="numba", algorithms=("proposed", "alg37")) for o in ("paper", "off", "floor")}
+
+
+def test_the_observer_as_printed_barely_tracks_and_the_floor_makes_it_track(variants):
+    """Issue 11: with the paper's gains dG/dt = |E| - alpha_g G holds G near 1-1.7, and after the transient
+    |d - dh| is 0.3 m/s on average against |d| of 0.4; with the gains computed from max(G, 2) it is below
+    0.01; without an observer it is |d| itself."""
+    def mean_err(o):
+        return np.mean([r["mean_abs_d_minus_dh"] for r in variants[o].observer_rows])
+
+    d = variants["paper"].observer_rows[0]["mean_abs_d"]
+    assert 0.2 < mean_err("paper") < d
+    assert mean_err("floor") < 0.01 and all(r["corr_d_dh_x"] > 0.99 for r in variants["floor"].observer_rows)
+    assert mean_err("off") == pytest.approx(d)
+
+
+def test_the_papers_ordering_appears_when_the_observer_tracks(variants):
+    """MEASURED: as printed, Alg 37 (by its rule) has the lower mean error (test_measured_ordering_...); with the
+    observer that tracks (floor), the proposed law is below Alg 37 for every follower with about half the
+    events, which is Table 1's claim. Without an observer it is worst of the three variants."""
+    def table(o, alg):
+        t = variants[o].table1
+        return t[t["algorithm"] == alg].set_index("follower")
+
+    p, a = table("floor", "proposed"), table("floor", "alg37")
+    assert (p["mean_consensus_error_m"] < a["mean_consensus_error_m"]).all()
+    assert (p["events"] < 0.6 * a["events"]).all()
+    err = {o: table(o, "proposed")["mean_consensus_error_m"].mean() for o in variants}
+    assert err["floor"] < err["paper"] < err["off"], err
