@@ -197,6 +197,11 @@ class Commander:
         return recent and self._nav.local_position_valid()
 
     @property
+    def last_setpoint(self) -> Setpoint | None:
+        """The last offboard setpoint accepted (plant frame), None before the first."""
+        return self._offboard.setpoint
+
+    @property
     def nav_state(self) -> str:
         """PX4's navigation state name: the mode's, or DESCEND in the position-loss failsafe."""
         return "DESCEND" if self.descending else self.mode.name

@@ -29,6 +29,8 @@ class ShimContext(Protocol):
     commander: Commander
     streams: StreamScheduler
     vision: VisionAiding              # EKF2's aiding (external vision without GNSS)
+    flight_log: Any                   # shim.flight_log.FlightLogger, or None (no logging)
+    log_server: Any                   # shim.log_handler.LogServer
 
     @property
     def local_origin_plant_ned_m(self) -> tuple[float, float, float]: ...

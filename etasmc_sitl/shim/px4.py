@@ -9,6 +9,8 @@ stream, as PX4 itself is split:
     offboard      etasmc_sitl.shim.offboard    SET_POSITION_TARGET_LOCAL_NED -> Setpoint
     parameters    etasmc_sitl.shim.param_server  the PARAM protocol over one ParamSpec table (shim.params)
     missions, ftp                              empty plan, NAKs
+    logger        etasmc_sitl.shim.flight_log  a ULog per flight (arming to disarming), PX4's topics
+    log protocol  etasmc_sitl.shim.log_handler LOG_REQUEST_LIST / _DATA / _END, LOG_ERASE over those files
     streams       etasmc_sitl.shim.encoders    ENCODERS, one per stream; shim.streams their schedule
 
 Each collaborator's MAVLink code sees the shim through `etasmc_sitl.shim.context.ShimContext` only.
@@ -50,6 +52,7 @@ from __future__ import annotations
 import collections
 import logging
 import math
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -58,12 +61,15 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from etasmc_sitl.errors import ConfigError, EtasmcError
 from etasmc_sitl.plant.interface import Vehicle, VehicleState
+from etasmc_sitl.plant.params import ParamType
 from etasmc_sitl.shim.badinput import BadInput, BadInputLog, BoundedCounts
 from etasmc_sitl.shim.battery import SimulatedBattery
 from etasmc_sitl.shim.commander import Commander, Notice, Sensor, Severity, StateReport
 from etasmc_sitl.shim.geo import GeoReference
 from etasmc_sitl.shim.modes import FlightMode, LandedState
 from etasmc_sitl.shim.encoders import ENCODERS, heartbeat
+from etasmc_sitl.shim.flight_log import FlightLogger
+from etasmc_sitl.shim.log_handler import LogServer
 from etasmc_sitl.shim.param_server import ParamServer
 from etasmc_sitl.shim.params import ParamTable
 from etasmc_sitl.shim.receiver import MESSAGE_HANDLERS, MavlinkReceiver
@@ -113,6 +119,7 @@ class Px4Shim:
         params: Mapping[str, float] | None = None,
         stream_rates_hz: dict[int, float] | None = None,
         epoch_s: float = 1_767_225_600.0,
+        log_dir: str | os.PathLike[str] | None = None,
     ) -> None:
         if not (1 <= int(sysid) <= 254):
             raise ConfigError(f"sysid must be in 1..254, got {sysid!r}")
@@ -138,6 +145,9 @@ class Px4Shim:
         # PX4's "mavlink_signal" failure: the vehicle keeps flying but sends nothing (a dead radio)
         self._silent = False
         self._silence_next: bool | None = None
+        # PX4's logger (a ULog per flight into `log_dir`; None: no logging) and the log protocol over it
+        self.flight_log: FlightLogger | None = None
+        self.log_server = LogServer()
 
         # initial parameter values (a PX4 airframe file), applied before the first message; an unknown
         # name or a value out of range is a ConfigError naming it and what is accepted
@@ -156,6 +166,7 @@ class Px4Shim:
         self.commander = Commander(vehicle, st0, param=self.params.get, battery=self.battery,
                                    home_down_m=st0.pos_ned_m[2], boot_s=st0.time_s, nav=self.vision)
         self.streams = StreamScheduler({**DEFAULT_STREAM_RATES_HZ, **(stream_rates_hz or {})})
+        self.flight_log = FlightLogger(log_dir) if log_dir is not None else None
 
     # ================================================================== public API
     @property
@@ -215,7 +226,10 @@ class Px4Shim:
         Never clamps: a value out of range, not finite or not whole for an INT32 raises ConfigError
         (with the name, the value and the accepted range), one the vehicle refuses raises the vehicle's
         EtasmcError; either way the parameter keeps its old value."""
-        return self._param_server.set(name, value)
+        stored = self._param_server.set(name, value)
+        if self.flight_log is not None:
+            self.flight_log.param_changed(name, stored, self.params.spec(name).type is ParamType.INT32)
+        return stored
 
     def input_record(self) -> dict[str, Any]:
         """What this vehicle was sent, JSON-ready (for a simulator's stop record): the command log, the
@@ -302,6 +316,15 @@ class Px4Shim:
             msg = ENCODERS[msg_id](self, st)
             if msg is not None:          # None: PX4 would not send it now (no global position, ...)
                 self.queue(msg)
+        if self.flight_log is not None:
+            self.flight_log.update(self, st)
+        self.log_server.pump(self)
+
+    def close(self) -> None:
+        """End the flight log being written (a vehicle stopped while armed) and the log transfer."""
+        if self.flight_log is not None:
+            self.flight_log.close()
+        self.log_server.end()
 
     def drain(self) -> list[tuple[bytes, bool]]:
         """Everything queued for sending since the last drain: (bytes, is_heartbeat). Nothing while the
@@ -352,6 +375,8 @@ class Px4Shim:
             self._statustext_id = text_id = next_chunk_id(self._statustext_id)
         for data, seq in chunks:
             self.queue(self._tx.statustext_encode(severity, data, text_id, seq))
+        if self.flight_log is not None:
+            self.flight_log.text(self, severity, text)
 
     def refuse(self, kind: BadInput, detail: str, text: str | None = None,
                severity: int = mavlink.MAV_SEVERITY_WARNING) -> None:

@@ -4,7 +4,8 @@ Prints one JSON line on stdout when every vehicle is up:
     {"event": "ready", "vehicles": [{"instance": 0, "sysid": 1, "port": 14540, "vehicle_port": 14580, ...}], "speed": 1.0, ...}
 and one when it stops: {"event": "stopped", "vehicle_time_s": ..., "real_time_factor": ..., ...}.
 With --mocap-port both carry a "mocap" record (ports, rate, impairments; frames sent, untracked body-frames,
-bad datagrams); --param NAME=VALUE sets a PX4 parameter's initial value on every vehicle.
+bad datagrams); --param NAME=VALUE sets a PX4 parameter's initial value on every vehicle. Each vehicle in
+the ready record names its "log_dir" (ULogs, served over MAVLink's log protocol) and its "tlog" (or null).
 """
 
 from __future__ import annotations
@@ -72,6 +73,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="stop after T seconds of vehicle time (default: run until signalled)")
     p.add_argument("--exit-with-parent", action="store_true",
                    help="stop (with the stop record) when the process that started this one is gone")
+    p.add_argument("--tlog-dir", type=Path, default=None, metavar="DIR",
+                   help="write DIR/vehicle-{sysid}.tlog: every MAVLink packet each vehicle sends and receives "
+                        "(received: after the link impairment), timestamped as MAVProxy/QGroundControl do")
+    p.add_argument("--log-dir", type=Path, default=None, metavar="DIR",
+                   help="keep each vehicle's ULogs (one per flight, arming to disarming) in DIR/vehicle-{sysid}/ "
+                        "(default: a temporary directory, removed when the simulator exits)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="initial value of a PX4 parameter on every vehicle, like an airframe file (repeatable)")
     m = p.add_argument_group("motion capture", "an OptiTrack NatNet 3.1 server: one rigid body uav{sysid} per "
@@ -153,6 +160,7 @@ def options_from_args(args: argparse.Namespace) -> SimOptions:
         gcs_port=args.gcs_port, vehicle_port_base=args.vehicle_port_base, host=args.host, seed=args.seed,
         duration_s=args.duration, home=args.home, truth=args.truth,
         mocap=mocap_options_from_args(args), params=_params(args.param),
+        tlog_dir=args.tlog_dir, log_dir=args.log_dir,
     )
 
 

@@ -227,6 +227,8 @@ class SimOptions:
     home: GeoReference | None = None   # overrides the spawn file's [reference] (default PX4's Zurich)
     mocap: MocapOptions | None = None  # the NatNet motion-capture server, or None (off)
     params: tuple[tuple[str, float], ...] = ()   # every vehicle's initial PX4 parameter values (--param)
+    tlog_dir: Path | None = None       # DIR/vehicle-{sysid}.tlog: every datagram each vehicle sent and got
+    log_dir: Path | None = None        # DIR/vehicle-{sysid}/: its ULogs (None: a temporary directory)
 
     def __post_init__(self) -> None:
         validate.integer("--vehicles", self.vehicles, 1, MAX_VEHICLES)
@@ -261,6 +263,10 @@ class SimOptions:
             if not name or names.count(name) > 1:
                 raise ConfigError(f"--param {name!r}: every parameter once, by its PX4 name")
             validate.finite(f"--param {name}", value)
+        for flag, d in (("--tlog-dir", self.tlog_dir), ("--log-dir", self.log_dir)):
+            if d is not None and Path(d).exists() and not Path(d).is_dir():
+                raise ConfigError(f"{flag} {d}: exists and is not a directory; accepted a directory (created "
+                                  "if missing)")
         if self.mocap is not None:
             m = self.mocap
             taken = api | local | {self.gcs_port}

@@ -28,13 +28,16 @@ import dataclasses
 import logging
 import math
 import selectors
+import shutil
 import socket
+import tempfile
 import time
+from pathlib import Path
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from etasmc_sitl.errors import EtasmcError, LinkError
+from etasmc_sitl.errors import ConfigError, EtasmcError, LinkError
 from etasmc_sitl.plant import make_vehicle
 from etasmc_sitl.plant.interface import Vehicle
 from etasmc_sitl.plant.kinematic import KinematicVehicle
@@ -43,6 +46,7 @@ from etasmc_sitl.shim import GeoReference, Px4Shim
 from etasmc_sitl.sim.config import SimOptions, SpawnFile, SpawnPoint
 from etasmc_sitl.sim.link import DelayLine, Impairment
 from etasmc_sitl.sim.mocap import BodyTruth, MocapServer
+from etasmc_sitl.sim.tlog import TlogWriter
 
 _log = logging.getLogger(__name__)
 
@@ -82,6 +86,8 @@ class SimVehicle:
     peers: dict[tuple[str, int], float] = field(default_factory=dict)   # learned addr -> last wall s
     send_errors: int = 0
     failed: str | None = None          # why its plant stopped, if it did
+    tlog: TlogWriter | None = None     # every packet it sent and received (--tlog-dir)
+    log_dir: Path | None = None        # where its ULogs are
 
     @property
     def sysid(self) -> int:
@@ -124,6 +130,7 @@ class Simulator:
         self._truth_next_s = 0.0
         self.mocap: MocapServer | None = None
         self._ticks_done = 0             # ticks run since open(): vehicle time since boot = ticks * tick_s
+        self._tmp_log_root: Path | None = None   # the logs' directory when --log-dir is not given (removed)
 
     # ------------------------------------------------------------------ lifetime
     def __enter__(self) -> "Simulator":
@@ -146,14 +153,25 @@ class Simulator:
         self._open_truth()
         now = self.clock()
         epoch_s = time.time()        # one UNIX epoch for every vehicle clock (SYSTEM_TIME)
+        if o.log_dir is None:
+            self._tmp_log_root = Path(tempfile.mkdtemp(prefix="etasmc-sim-logs-"))
+        log_root = o.log_dir if o.log_dir is not None else self._tmp_log_root
+        for d in (log_root, o.tlog_dir):
+            if d is not None:
+                try:
+                    Path(d).mkdir(parents=True, exist_ok=True)
+                except OSError as exc:
+                    raise ConfigError(f"cannot create directory {d}: {exc.strerror}") from None
         for i in range(o.vehicles):
             point = spawn.vehicle[i]
             vehicle = build_vehicle(o, i, point, wind)
             st0 = vehicle.state()
             world_offset = tuple(s - p for s, p in zip(point.ned_m, st0.pos_ned_m))
+            log_dir = Path(log_root) / f"vehicle-{i + 1}"
             try:
                 shim = Px4Shim(vehicle, sysid=i + 1, reference=reference, world_offset_ned_m=world_offset,
-                               epoch_s=epoch_s, **({"params": dict(o.params)} if o.params else {}))
+                               epoch_s=epoch_s, log_dir=log_dir,
+                               **({"params": dict(o.params)} if o.params else {}))
             except BaseException:
                 vehicle.close()
                 raise
@@ -173,9 +191,11 @@ class Simulator:
                 spawn_ned_m=point.ned_m,
                 rx_link=Impairment(o.loss, lat_s, jit_s, seed=(o.seed * 1_000_003 + 2 * i) & 0xFFFFFFFF),
                 tx_link=Impairment(o.loss, lat_s, jit_s, seed=(o.seed * 1_000_003 + 2 * i + 1) & 0xFFFFFFFF),
-                world_offset_ned_m=world_offset,
+                world_offset_ned_m=world_offset, log_dir=log_dir,
             )
             self.vehicles.append(sv)
+            if o.tlog_dir is not None:
+                sv.tlog = TlogWriter(Path(o.tlog_dir) / f"vehicle-{sv.sysid}.tlog")
             self._selector.register(sock, selectors.EVENT_READ, sv)
             shim.update(now)
             self._flush(sv, now)
@@ -195,7 +215,13 @@ class Simulator:
             self._selector = None
         for sv in self.vehicles:
             sv.sock.close()
+            sv.shim.close()
             sv.shim.vehicle.close()
+            if sv.tlog is not None:
+                sv.tlog.close()
+        if self._tmp_log_root is not None:
+            shutil.rmtree(self._tmp_log_root, ignore_errors=True)
+            self._tmp_log_root = None
 
     def ready_record(self) -> dict[str, Any]:
         """The machine-readable ready line's content."""
@@ -207,6 +233,7 @@ class Simulator:
                 "instance": sv.instance, "sysid": sv.sysid, "port": sv.api_addr[1], "vehicle_port": sv.port,
                 "spawn_ned_m": [round(v, 6) for v in sv.spawn_ned_m],
                 "home": {"lat_deg": lat, "lon_deg": lon, "alt_amsl_m": alt},
+                "log_dir": str(sv.log_dir), "tlog": str(sv.tlog.path) if sv.tlog is not None else None,
             })
         return {
             "event": "ready", "vehicles": vehicles, "speed": "max" if math.isinf(o.speed) else o.speed,
@@ -378,6 +405,8 @@ class Simulator:
 
     def _deliver_in(self, sv: SimVehicle, data: bytes, addr: tuple[str, int], now: float) -> None:
         before = sv.shim.counters.rx_messages
+        if sv.tlog is not None:
+            sv.tlog.write_datagram(data)
         sv.shim.receive(data, now)
         if sv.shim.counters.rx_messages > before and addr != sv.api_addr:
             sv.peers[addr] = now
@@ -393,6 +422,8 @@ class Simulator:
         out = sv.shim.drain()
         if not out:
             return
+        if sv.tlog is not None:
+            sv.tlog.write_frames(b for b, _ in out)
         every = _chunks([b for b, _ in out])
         heartbeats = [b for b, hb in out if hb]
         peers = sv.peers

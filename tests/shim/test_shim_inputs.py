@@ -17,6 +17,7 @@ from etasmc_sitl.shim import FlightMode, ParamTable, Px4Shim, commands, offboard
 from etasmc_sitl.shim.badinput import BadInput
 from etasmc_sitl.shim.params import SHIM_PARAMS, float_bytes_from_int, int_from_float_bytes
 from etasmc_sitl.shim.px4 import MAX_IGNORED_TYPES, MAX_SETPOINT_SOURCES
+from etasmc_sitl.shim.receiver import MESSAGE_HANDLERS
 
 A, D = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED
 U = mavlink.MAV_RESULT_UNSUPPORTED
@@ -315,11 +316,7 @@ def test_huge_setpoints_are_passed_on_not_clamped_and_the_plant_limits_speed():
 
 
 # ------------------------------------------------------------------ 7. bounded bookkeeping
-HANDLED = {mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_COMMAND_LONG, mavlink.MAVLINK_MSG_ID_COMMAND_INT,
-           mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED, mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST,
-           mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ, mavlink.MAVLINK_MSG_ID_PARAM_SET,
-           mavlink.MAVLINK_MSG_ID_TIMESYNC, mavlink.MAVLINK_MSG_ID_SET_MODE, mavlink.MAVLINK_MSG_ID_PING,
-           mavlink.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL}
+HANDLED = set(MESSAGE_HANDLERS)        # the receiver's table (commands, params, setpoints, log protocol...)
 
 
 def test_ignored_types_hold_at_most_32_names_then_other():

@@ -28,6 +28,8 @@ from etasmc_sitl.sim.link import DelayLine, Impairment
     (["--gcs-port", "14541", "--vehicles", "3"], "collides with a vehicle port"),
     (["--spawn", "/nonexistent/spawn.toml"], "no such file"),
     (["--aircraft", "kinematic", "--wind", "aircraft/wind/none.toml"], "needs a physical aircraft"),
+    (["--tlog-dir", str(REPO / "pyproject.toml")], "pyproject.toml: exists and is not a directory; accepted a directory"),
+    (["--log-dir", str(REPO / "pyproject.toml")], "--log-dir " + str(REPO / "pyproject.toml") + ": exists and is not"),
 ])
 def test_bad_input_is_a_clear_error_with_exit_code_2(argv, message, capsys):
     assert main(["sim", *argv]) == 2
