@@ -75,6 +75,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--base-port", type=_port, default=None, help="SITL: first MAVLink port (default: a free block)")
     p.add_argument("--aircraft", default=None, help="SITL: override the mission's airframe (qav250, F450, kinematic)")
     p.add_argument("--no-progress", action="store_true", help="no progress display")
+    p.add_argument("--no-logs", action="store_true",
+                   help="do not download the vehicles' ULogs after each flight (default: logs/ALG-sysidN.ulg)")
+    p.add_argument("--logs-timeout", type=_speed, default=60.0, metavar="S",
+                   help="wall seconds allowed for each vehicle's ULog download (default 60); a slower one is "
+                        "abandoned and its reason written to outcome.json")
+    p.add_argument("--no-tlog", action="store_true", help="do not write the ground station's ground-ALG.tlog")
     p.add_argument("--no-compare", action="store_true", help="skip the comparison report (written by default "
                    "when two or more algorithms flew)")
     p.set_defaults(func=run)
@@ -110,13 +116,16 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError("--base-port and --aircraft are for SITL; with --connect nothing is started")
     out = args.out or default_out_dir(f"fly-{mission.name}")
     result = fly_all(mission, algorithms, out, speed=args.speed, connect=args.connect, sysids=args.sysids,
-                     dry_run=args.dry_run, base_port=args.base_port, progress=not args.no_progress)
+                     dry_run=args.dry_run, base_port=args.base_port, progress=not args.no_progress,
+                     logs=not args.no_logs, logs_timeout_s=args.logs_timeout, tlog=not args.no_tlog)
     if result.summary is not None and not args.dry_run:
         print(result.summary.to_string(index=False, float_format=lambda v: f"{v:.4f}"))
     for o in result.outcomes:
         if o.preflight_table and (args.dry_run or o.refused):
             print(f"pre-arm checks ({o.algorithm}):\n{o.preflight_table}")
         print(f"{o.algorithm}: {o.reason} ({o.wall_s:.1f} s wall, ended in {o.phase or 'start-up'})")
+        for f, lg in sorted(o.logs.items()):
+            print(f"  follower {f} (sysid {lg['sysid']}) ULog: {lg['path'] or lg['reason']}")
     if (result.summary is not None and result.summary["algorithm"].nunique() > 1 and not args.no_compare
             and not result.interrupted):
         from analysis.compare import comparison, verdicts, write_report

@@ -41,9 +41,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from etasmc_sitl.errors import ConfigError, EtasmcError, LinkError
+from etasmc_sitl.fleet import logs as ulogs
 from etasmc_sitl.fleet import mocap
 from etasmc_sitl.fleet import preflight as pf
 from etasmc_sitl.fleet import vehicles as vh
+from etasmc_sitl.fleet.capture import TlogCapture
 from etasmc_sitl.fleet.interrupts import Interrupts, Stopper, StopRequested
 from etasmc_sitl.fleet.law import FollowerLaw
 from etasmc_sitl.fleet.leader import VirtualLeader
@@ -92,6 +94,10 @@ class FlightOutcome:
     time_to_land_s: float = math.nan      # wall s from the start of the landing to every vehicle down
     final: dict[int, dict] = field(default_factory=dict)         # follower -> armed, in_air, mode at the end
     preflight_table: str = ""
+    # follower -> its ULog after the flight (fleet/logs.py): {"sysid", "path" (run-folder relative), "bytes",
+    # ...} or {"sysid", "path": None, "reason"}
+    logs: dict[int, dict] = field(default_factory=dict)
+    tlog: dict = field(default_factory=dict)                     # the ground tlog: {"path", "packets"}
 
 
 def _yaw_deg(q_wxyz: tuple[float, float, float, float]) -> float:
@@ -148,6 +154,8 @@ class Flight:
         self.armed_any = False
         self._frozen = False
         self.checks: list[pf.VehicleCheck] = []
+        self.logs = True                  # download every vehicle's ULog once it is down (logs.py)
+        self.logs_timeout_s = 60.0
 
     # ------------------------------------------------------------------ frames
     def wall(self, vehicle_s: float, slack_s: float = 5.0) -> float:
@@ -442,8 +450,6 @@ class Flight:
                             laws_tg.create_task(self.law_task(i, law), name=f"law-{i + 1}")
                 finally:
                     progress.cancel()
-                    if self.progress:
-                        sys.stderr.write("\n")
         except* EtasmcError as eg:
             raise _first_leaf(eg) from None
 
@@ -579,20 +585,38 @@ class Flight:
         return out
 
     async def progress_task(self) -> None:
+        """The law phase's progress on stderr: a tqdm bar on a terminal; otherwise (a pipe, a CI log) one plain
+        line per tenth of the mission, and never a carriage return."""
         if not self.progress:
             return
         total = self.leader.duration_s
-        while True:
-            await asyncio.sleep(0.5)
-            v = self.links[0]
-            if v.latest.time_s is None:
-                continue
-            t_m = max(0.0, v.latest.time_s - self.t0_vehicle[0])
-            frac = min(1.0, t_m / total)
-            bar = "#" * int(30 * frac)
-            sys.stderr.write(f"\r{self.algorithm:>8} [{bar:<30}] {t_m:5.1f}/{total:.1f} s  "
-                             f"{self.leader.phase(t_m):8s} events {sum(self.events.values()):4d}")
-            sys.stderr.flush()
+        tty = sys.stderr.isatty()
+        bar = None
+        if tty:
+            from tqdm import tqdm
+
+            bar = tqdm(total=round(total, 1), desc=f"{self.algorithm:>8}", unit="s", file=sys.stderr, leave=True,
+                       bar_format="{desc} {bar} {n:.1f}/{total:.1f} s {postfix}", dynamic_ncols=True)
+        next_line = 0.0
+        try:
+            while True:
+                await asyncio.sleep(0.5)
+                v = self.links[0]
+                if v.latest.time_s is None:
+                    continue
+                t_m = min(total, max(0.0, v.latest.time_s - self.t0_vehicle[0]))
+                status = f"{self.leader.phase(t_m)} events {sum(self.events.values())}"
+                if bar is not None:
+                    bar.n = round(t_m, 1)
+                    bar.set_postfix_str(status, refresh=False)
+                    bar.refresh()
+                elif t_m >= next_line:
+                    sys.stderr.write(f"{self.algorithm}: {t_m:5.1f}/{total:.1f} s {status}\n")
+                    sys.stderr.flush()
+                    next_line = t_m + total / 10.0
+        finally:
+            if bar is not None:
+                bar.close()
 
     # ------------------------------------------------------------------ the whole flight
     async def _sequence(self, laws: list[FollowerLaw], dry_run: bool) -> str:
@@ -647,6 +671,7 @@ class Flight:
                     pumps += [tg.create_task(mocap.forward(self.mocap, self.bodies[i], v.mocap, mc.forward,
                                                            mc.forward_rate_hz, mc.lost_timeout_s / self.speed),
                                              name=f"mocap-{v.sysid}") for i, v in enumerate(self.links)]
+                cancelled = False
                 try:
                     seq = self._sequence(laws, dry_run)
                     reason = await (stopper.run(seq, lambda: self.phase) if stopper else seq)
@@ -659,6 +684,7 @@ class Flight:
                     outcome.reason = str(exc)
                 except asyncio.CancelledError:
                     outcome.reason = f"cancelled during {self.phase}"
+                    cancelled = True
                     raise
                 finally:
                     outcome.phase = self.phase      # before the landing: where the flight ended
@@ -675,6 +701,10 @@ class Flight:
                         if note:
                             outcome.completed = False
                             outcome.reason += f"; landing: {note}"
+                        # the vehicles are down: their logs, while telemetry (and mocap forwarding) still run
+                        if not cancelled:
+                            outcome.logs = await _download_logs(self, outcome, stopper, self.logs,
+                                                                self.logs_timeout_s)
                     for p in pumps:
                         p.cancel()
             if self.held and outcome.completed:
@@ -731,6 +761,24 @@ def _row(alg, f, sysid, t_m, now_v, pos, vel, x0, u0, xt, tick, cmd, stale, late
     return r
 
 
+async def _download_logs(flight: Flight, outcome: FlightOutcome, stopper: Stopper | None, wanted: bool,
+                         timeout_s: float) -> dict[int, dict]:
+    """Every vehicle's ULog after the landing, or the reason why not; never raises (bar cancellation)."""
+    def none(reason: str) -> dict[int, dict]:
+        return {i + 1: {"sysid": v.sysid, "path": None, "reason": reason} for i, v in enumerate(flight.links)}
+
+    if not wanted:
+        return none("not downloaded: --no-logs")
+    if stopper is not None and stopper.first.is_set():
+        return none(f"not downloaded: interrupted by {stopper.signame}")
+    landed = {i + 1: not v.latest.armed and not v.latest.in_air for i, v in enumerate(flight.links)}
+    coro = ulogs.download_all(flight.links, flight.rec.out, flight.algorithm, timeout_s, landed)
+    try:
+        return await (stopper.run(coro, "log download") if stopper is not None else coro)
+    except StopRequested as exc:
+        return none(f"not downloaded: interrupted by {exc.signame} during the download")
+
+
 @dataclass
 class FlightRun:
     """What a flight has produced so far: its outcome, kept up to date while it flies, so that whoever ran
@@ -743,12 +791,17 @@ class FlightRun:
 async def fly_mission(mission: Mission, algorithm: str, urls: list[str], recorder: FlightRecorder, *,
                       speed: float = 1.0, sysids: list[int] | None = None, dry_run: bool = False,
                       progress: bool = True, interrupts: Interrupts | None = None, stopper: Stopper | None = None,
-                      run: FlightRun | None = None) -> FlightOutcome:
+                      run: FlightRun | None = None, logs: bool = True, logs_timeout_s: float = 60.0,
+                      tlog: bool = True) -> FlightOutcome:
     """Connect to the vehicles at `urls`, fly `algorithm` once (follower i = the i-th of `sysids`),
     record into `recorder`. Always returns an outcome for the project's own errors; `run.outcome` is the
     same outcome, up to date, if the flight is cancelled from outside. Stop requests come from `stopper`
     (or one made here from `interrupts`). With `[positions] source = "mocap"` the mocap system of
-    `positions.mocap` is connected to first (nothing is armed when it does not answer)."""
+    `positions.mocap` is connected to first (nothing is armed when it does not answer).
+
+    With `tlog`, everything MAVSDK receives is written to `ground-ALG.tlog` in the run folder (`capture.py`).
+    With `logs`, once the flight has ended and the vehicles are down, each vehicle's latest ULog is downloaded
+    to `logs/ALG-sysidN.ulg` (`logs.py`, each under `logs_timeout_s`); `outcome.logs` says what became of each."""
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 
     n = mission.n_followers
@@ -764,10 +817,16 @@ async def fly_mission(mission: Mission, algorithm: str, urls: list[str], recorde
         vh.route_mavsdk_logs()
         cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         async with contextlib.AsyncExitStack() as links:
+            capture = None
+            if tlog:     # closed last (entered first): after the MAVSDK instances stop forwarding
+                capture = links.enter_context(TlogCapture(recorder.out / f"ground-{algorithm}.tlog"))
+                # run.outcome is the outcome returned, whichever way this ends
+                links.callback(lambda: setattr(run.outcome, "tlog", {"path": capture.path.name,
+                                                                     "packets": capture.writer.packets}))
             mavsdks = [await links.enter_async_context(Mavsdk(cfg)) for _ in urls]   # one per link: vh.connect
             try:
-                found = await stopper.run(vh.connect(mavsdks, urls, sysids, mission.safety.connect_timeout_s),
-                                          "connect")
+                found = await stopper.run(vh.connect(mavsdks, urls, sysids, mission.safety.connect_timeout_s,
+                                                     forward_to=capture.url if capture else None), "connect")
                 # give every other vehicle on these links one heartbeat period (1 s) to show itself
                 await stopper.run(asyncio.sleep(1.2), "connect")
                 extra = sorted(set(await vh.count_systems(mavsdks)) - set(sysids))
@@ -795,6 +854,7 @@ async def fly_mission(mission: Mission, algorithm: str, urls: list[str], recorde
                         return base
                 flight = Flight(mission, algorithm, [found[s] for s in sysids], recorder, speed=speed,
                                 progress=progress, stopper=stopper, urls=urls, mocap=mocap_source)
+                flight.logs, flight.logs_timeout_s = logs, logs_timeout_s
                 return await flight.fly(dry_run=dry_run, run=run)
     finally:
         if own_stopper:

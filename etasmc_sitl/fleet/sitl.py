@@ -112,9 +112,11 @@ def check_sitl(mission: Mission, sysids: list[int] | None) -> None:
 
 def fly_all(mission: Mission, algorithms: list[str], out: Path, *, speed: float = 1.0,
             connect: list[str] | None = None, sysids: list[int] | None = None, dry_run: bool = False,
-            base_port: int | None = None, progress: bool = True, interrupts: Interrupts | None = None) -> FlyResult:
+            base_port: int | None = None, progress: bool = True, interrupts: Interrupts | None = None,
+            logs: bool = True, logs_timeout_s: float = 60.0, tlog: bool = True) -> FlyResult:
     """Fly each algorithm in turn (stopping at the first that does not complete). Signals are caught for
-    the whole call (main thread only), unless the caller passes its own `interrupts`."""
+    the whole call (main thread only), unless the caller passes its own `interrupts`. `logs`: download every
+    vehicle's ULog after each flight (`logs/ALG-sysidN.ulg`); `tlog`: write `ground-ALG.tlog`."""
     if not connect:
         check_sitl(mission, sysids)
     elif mission.positions.source == "mocap" and not mission.positions.mocap.hostname:
@@ -132,7 +134,8 @@ def fly_all(mission: Mission, algorithms: list[str], out: Path, *, speed: float 
                     if intr.requested:
                         break
                     outcome = _fly_one(mission, alg, out, recorder, speed=speed, connect=connect, sysids=sysids,
-                                       dry_run=dry_run, base_port=base_port, progress=progress, interrupts=intr)
+                                       dry_run=dry_run, base_port=base_port, progress=progress, interrupts=intr,
+                                       logs=dict(logs=logs, logs_timeout_s=logs_timeout_s, tlog=tlog))
                     result.outcomes.append(outcome)
                     messages |= {(alg, f): n for f, n in outcome.setpoint_messages.items()}
                     _write_outcomes(out, result.outcomes)
@@ -168,19 +171,19 @@ def _finite(obj):
 
 
 def _fly_one(mission: Mission, alg: str, out: Path, recorder: FlightRecorder, *, speed, connect, sysids, dry_run,
-             base_port, progress, interrupts: Interrupts) -> FlightOutcome:
+             base_port, progress, interrupts: Interrupts, logs: dict) -> FlightOutcome:
     if connect:
         try:
             return asyncio.run(fly_mission(mission, alg, list(connect), recorder, speed=1.0, sysids=sysids,
-                                           dry_run=dry_run, progress=progress, interrupts=interrupts))
+                                           dry_run=dry_run, progress=progress, interrupts=interrupts, **logs))
         except EtasmcError as exc:
             return FlightOutcome(alg, False, str(exc), refused=isinstance(exc, ConfigError))
     return asyncio.run(_fly_sitl(mission, alg, out, recorder, speed=speed, sysids=sysids, dry_run=dry_run,
-                                 base_port=base_port, progress=progress, interrupts=interrupts))
+                                 base_port=base_port, progress=progress, interrupts=interrupts, logs=logs))
 
 
 async def _fly_sitl(mission: Mission, alg: str, out: Path, recorder: FlightRecorder, *, speed, sysids, dry_run,
-                    base_port, progress, interrupts: Interrupts) -> FlightOutcome:
+                    base_port, progress, interrupts: Interrupts, logs: dict) -> FlightOutcome:
     """One SITL flight: the simulator is a child process and `watch()` of it a task of the flight's TaskGroup,
     so its death ends the flight at once (with the outcome so far and the reason)."""
     stopper = Stopper(interrupts)
@@ -200,7 +203,7 @@ async def _fly_sitl(mission: Mission, alg: str, out: Path, recorder: FlightRecor
                 async with asyncio.TaskGroup() as tg:
                     watch = tg.create_task(sim.watch(), name="simulator")
                     await fly_mission(mission, alg, sim.urls, recorder, speed=speed, sysids=sysids, dry_run=dry_run,
-                                      progress=progress, stopper=stopper, run=run)
+                                      progress=progress, stopper=stopper, run=run, **logs)
                     watch.cancel()
             except* SimulatorExited as eg:
                 run.outcome.completed = False

@@ -65,6 +65,7 @@ class VehicleLink:
     offboard: Any
     param: Any = None
     mocap: Any = None
+    log_files: Any = None                # MAVSDK LogFiles: the vehicle's ULogs after the flight (fleet/logs.py)
     url: str = ""                        # the link (MAVSDK connection) it was found on
     latest: Latest = field(default_factory=Latest)
     setpoint_calls: int = 0
@@ -105,20 +106,28 @@ def route_mavsdk_logs() -> None:
     log_subscribe(handler)
 
 
-async def connect(mavsdks: list[Any], urls: list[str], sysids: list[int], timeout_s: float) -> dict[int, VehicleLink]:
+async def connect(mavsdks: list[Any], urls: list[str], sysids: list[int], timeout_s: float,
+                  forward_to: str | None = None) -> dict[int, VehicleLink]:
     """Add URL k to MAVSDK instance k and wait until a system with each wanted sysid has an autopilot.
+    With `forward_to` (a `udpout://` URL: the ground tlog, `capture.py`), every instance also gets that
+    connection, both with MAVSDK's forwarding on: what arrives on the link is copied there.
 
     One MAVSDK instance per link, not one for all: MAVSDK sends a message without a target system
     (VISION_POSITION_ESTIMATE, ODOMETRY: the forwarded mocap poses) on every connection it has, so with
     one instance every vehicle would receive every body's pose and take it for its own."""
+    from mavsdk.asyncio.enums import ForwardingOption
     from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.log_files import LogFilesAsync
     from mavsdk.asyncio.plugins.mocap import MocapAsync
     from mavsdk.asyncio.plugins.offboard import OffboardAsync
     from mavsdk.asyncio.plugins.param import ParamAsync
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
+    forwarding = ForwardingOption.ON if forward_to else ForwardingOption.OFF
     for mavsdk, url in zip(mavsdks, urls, strict=True):
-        await mavsdk.add_any_connection(url)
+        await mavsdk.add_any_connection(url, forwarding)
+        if forward_to:
+            await mavsdk.add_any_connection(forward_to, ForwardingOption.ON)
     found: dict[int, VehicleLink] = {}
     try:
         async with asyncio.timeout(timeout_s):
@@ -129,7 +138,7 @@ async def connect(mavsdks: list[Any], urls: list[str], sysids: list[int], timeou
                         if sid in sysids and sid not in found and await system.has_autopilot():
                             found[sid] = VehicleLink(sid, system, ActionAsync(system), TelemetryAsync(system),
                                                      OffboardAsync(system), ParamAsync(system), MocapAsync(system),
-                                                     url=url)
+                                                     LogFilesAsync(system), url=url)
                 await asyncio.sleep(0.05)
     except TimeoutError:
         missing = sorted(set(sysids) - set(found))

@@ -1,0 +1,103 @@
+"""The ground station's logs end to end: `etasmc-sitl fly` (a subprocess, stderr a pipe) on the simulator,
+three kinematic vehicles, one short flight. Its ground tlog is read with pymavlink; outcome.json says, for
+every vehicle, where its ULog went or why it did not; the progress display wrote lines, no carriage return;
+the downloaded ULogs, ingested by `etasmc-sitl ulog`, put every vehicle where the ground station's own
+records have it, at the same vehicle times."""
+
+from __future__ import annotations
+
+import collections
+import importlib.util
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+
+from fly_helpers import REPO, edited_mission
+from etasmc_sitl.cli import main
+from etasmc_sitl.runlog.flight import read_records
+
+GCS_SYSID = 245
+SIM_SERVES_LOGS = importlib.util.find_spec("etasmc_sitl.shim.log_handler") is not None
+
+
+def _quick(d: dict) -> None:
+    d["sim"]["aircraft"] = "kinematic"
+    d["sim"]["wind"] = ""
+    d["sequence"].update(form_up_s=2.0, hover_s=1.0)
+
+
+@pytest.fixture(scope="module")
+def flown(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("groundlogs")
+    mission = edited_mission(tmp, _quick)
+    out = tmp / "run"
+    proc = subprocess.run([sys.executable, "-m", "etasmc_sitl.cli", "fly", str(mission), "--algorithm", "proposed",
+                           "--speed", "3", "--out", str(out), "--logs-timeout", "60"], cwd=REPO,
+                          capture_output=True, text=True, timeout=200)
+    return out, proc
+
+
+@pytest.mark.timeout(240)
+def test_the_ground_tlog_holds_every_vehicles_telemetry(flown):
+    out, proc = flown
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    (o,) = json.loads((out / "outcome.json").read_text())
+    assert o["tlog"]["path"] == "ground-proposed.tlog" and o["tlog"]["packets"] > 0
+    conn = mavutil.mavlink_connection(str(out / "ground-proposed.tlog"), dialect="common")
+    seen = collections.Counter()
+    stamps = []
+    while (msg := conn.recv_match()) is not None:
+        assert msg.get_type() != "BAD_DATA"
+        seen[(msg.get_srcSystem(), msg.get_type())] += 1
+        stamps.append(msg._timestamp)
+    for sysid in (1, 2, 3):
+        assert seen[(sysid, "HEARTBEAT")] >= 3, sorted(seen.items())
+        assert seen[(sysid, "ODOMETRY")] >= 50, sorted(seen.items())
+    assert seen[(GCS_SYSID, "HEARTBEAT")] >= 1          # MAVSDK's own (untargeted) messages are in it too
+    assert sum(seen.values()) == o["tlog"]["packets"]
+    # reception times: UNIX epoch seconds, in order, spanning the flight
+    assert np.all(np.diff(stamps) >= 0) and stamps[-1] - stamps[0] > 5.0 and stamps[0] > 1.6e9
+
+
+@pytest.mark.timeout(240)
+def test_every_vehicle_has_a_log_or_a_reason_and_the_progress_has_no_carriage_return(flown):
+    out, proc = flown
+    (o,) = json.loads((out / "outcome.json").read_text())
+    assert o["completed"], o["reason"]
+    assert sorted(o["logs"]) == ["1", "2", "3"]
+    for f, lg in o["logs"].items():
+        assert lg["sysid"] == int(f)
+        assert (lg["path"] is not None and (out / lg["path"]).is_file()) or lg["reason"], lg
+    assert "\r" not in proc.stderr
+    assert "proposed:   0.0/" in proc.stderr or "proposed: " in proc.stderr
+
+
+@pytest.mark.timeout(240)
+@pytest.mark.skipif(not SIM_SERVES_LOGS, reason="the simulator does not serve MAVLink's log protocol yet")
+def test_the_downloaded_ulogs_agree_with_the_ground_records(flown, tmp_path):
+    out, proc = flown
+    (o,) = json.loads((out / "outcome.json").read_text())
+    for f, lg in o["logs"].items():
+        assert lg["path"] == f"logs/proposed-sysid{f}.ulg", lg
+        assert lg["bytes"] == (out / lg["path"]).stat().st_size > 0
+    ingested = tmp_path / "ulog"
+    logs = [str(out / lg["path"]) for lg in o["logs"].values()]
+    assert main(["ulog", *logs, "--align", str(out), "--out", str(ingested)]) == 0
+    mine, theirs = read_records(out), read_records(ingested)
+    assert set(theirs.position_source) == {"ulog"}
+    for (alg, f), g in mine.groupby(["algorithm", "follower"]):
+        u = theirs[(theirs.algorithm == alg) & (theirs.follower == f)]
+        assert set(u.sysid) == set(g.sysid)
+        # the same time base: t_s - vehicle_time_s equal (the law's start)
+        assert (u.vehicle_time_s - u.t_s).iloc[0] == pytest.approx((g.vehicle_time_s - g.t_s).iloc[0], abs=1e-6)
+        inside = g[(g.vehicle_time_s > u.vehicle_time_s.min()) & (g.vehicle_time_s < u.vehicle_time_s.max())]
+        assert len(inside) > 0.8 * len(g)
+        for axis in "xyz":
+            at = np.interp(inside.vehicle_time_s, u.vehicle_time_s, u[axis])
+            gap = np.abs(at - inside[axis])
+            assert np.percentile(gap, 95) < 0.05, f"follower {f} {axis}: 95th percentile {np.percentile(gap, 95):.3f} m"
+    assert main(["compare", str(out), str(ingested), "--no-figures", "--out", str(tmp_path / "cmp")]) == 0
