@@ -1,9 +1,11 @@
-"""`etasmc-sitl compare RUN_DIR... [--out DIR]`: compare flight runs against Algorithm 37."""
+"""`etasmc-sitl compare RUN_DIR... [--out DIR] [--format png|svg|pdf]`: compare flight runs against Algorithm 37."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
+
+FORMATS = ("png", "svg", "pdf")   # analysis.figures.FORMATS (not imported here: matplotlib would load for --help)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -12,6 +14,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("runs", nargs="+", type=Path, metavar="RUN_DIR", help="run folders written by `etasmc-sitl fly`")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: <first run>/compare)")
     p.add_argument("--no-figures", action="store_true")
+    p.add_argument("--format", choices=FORMATS, default="png", dest="fmt",
+                   help="file format of the figures (default png, 150 dpi)")
     p.set_defaults(func=run)
 
 
@@ -19,9 +23,9 @@ def run(args: argparse.Namespace) -> int:
     from analysis.compare import comparison, verdicts, write_report
 
     out = args.out or (args.runs[0] / "compare")
-    path = write_report(args.runs, out, figures=not args.no_figures)
+    path = write_report(args.runs, out, figures=not args.no_figures, fmt=args.fmt)
     df = comparison(args.runs)
-    cols = ["run", "algorithm", "follower", "events", "setpoint_messages", "mean_consensus_error_m",
+    cols = ["run", "mission", "algorithm", "follower", "events", "setpoint_messages", "mean_consensus_error_m",
             "max_consensus_error_m", "fan_zone_mean_error_m", "error_vs_alg37"]
     print(df[cols].to_string(index=False, float_format=lambda v: f"{v:.4f}"))
     v = verdicts(df)

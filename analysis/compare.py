@@ -81,34 +81,150 @@ def measured_disturbance(records: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
-def write_report(run_dirs: list[Path], out: Path, *, figures: bool = True) -> Path:
+def by_mission(df: pd.DataFrame) -> pd.DataFrame:
+    """One row per (mission, algorithm, follower): the mean over the runs of that mission of events, messages,
+    mean, max and fan-zone error (`runs` says how many)."""
+    cols = ["events", "setpoint_messages", "mean_consensus_error_m", "max_consensus_error_m", "fan_zone_mean_error_m"]
+    g = df.groupby(["mission", "algorithm", "follower"], sort=False)
+    out = g[cols].mean().reset_index()
+    out.insert(3, "runs", g.size().to_numpy())
+    return out
+
+
+def mission_differences(df: pd.DataFrame) -> pd.DataFrame:
+    """Each mission against the first one (the reference, e.g. fan on against fan off): per algorithm and
+    follower, the change in events, mean error and fan-zone error. Empty with a single mission."""
+    m = by_mission(df)
+    missions = list(dict.fromkeys(m["mission"]))
+    if len(missions) < 2:
+        return pd.DataFrame()
+    ref = m[m["mission"] == missions[0]].set_index(["algorithm", "follower"])
+    rows = []
+    for other in missions[1:]:
+        o = m[m["mission"] == other].set_index(["algorithm", "follower"])
+        for key in o.index.intersection(ref.index):
+            a, b = ref.loc[key], o.loc[key]
+            rows.append({"mission": other, "against": missions[0], "algorithm": key[0], "follower": key[1],
+                         "events": b["events"], "events_change": b["events"] - a["events"],
+                         "mean_error_m": b["mean_consensus_error_m"],
+                         "mean_error_change_m": b["mean_consensus_error_m"] - a["mean_consensus_error_m"],
+                         "fan_zone_error_m": b["fan_zone_mean_error_m"],
+                         "fan_zone_error_change_m": b["fan_zone_mean_error_m"] - a["fan_zone_mean_error_m"]})
+    return pd.DataFrame(rows)
+
+
+def verdict_text(df: pd.DataFrame) -> list[str]:
+    """The written verdict, from the numbers: per mission, the proposed law against Alg 37 (followers where it
+    is lower, mean and fan-zone errors, events) and, with several missions, what the difference of mission does."""
+    lines = []
+    m = by_mission(df)
+    for mission, g in m.groupby("mission", sort=False):
+        p, b = g[g["algorithm"] == "proposed"].set_index("follower"), g[g["algorithm"] == BASELINE].set_index("follower")
+        if p.empty or b.empty:
+            continue
+        common = p.index.intersection(b.index)
+        lower = int((p.loc[common, "mean_consensus_error_m"] < b.loc[common, "mean_consensus_error_m"]).sum())
+        pe, be = p["mean_consensus_error_m"].mean(), b["mean_consensus_error_m"].mean()
+        pz, bz = p["fan_zone_mean_error_m"].mean(), b["fan_zone_mean_error_m"].mean()
+        pv, bv = p["events"].sum(), b["events"].sum()
+        runs = int(g["runs"].max())
+        zone = (f" In the fan zone the proposed law's mean error is {pz:.3f} m against Alg 37's {bz:.3f} m "
+                f"({_pct(pz, bz)}), lower for {int((p.loc[common, 'fan_zone_mean_error_m'] < b.loc[common, 'fan_zone_mean_error_m']).sum())} "
+                f"of {len(common)} followers." if np.isfinite(pz) and np.isfinite(bz) else
+                " No follower entered the fan zone (or the mission has none).")
+        lines.append(f"- **{mission}** ({runs} run{'s' if runs > 1 else ''}): the proposed law's mean consensus error "
+                     f"is lower than Alg 37's for {lower} of {len(common)} followers ({pe:.3f} m against {be:.3f} m "
+                     f"on average, {_pct(pe, be)}), with {pv:.0f} events against {bv:.0f} ({_pct(pv, bv)})." + zone)
+    d = mission_differences(df)
+    if not d.empty:
+        for (other, ref, alg), g in d.groupby(["mission", "against", "algorithm"], sort=False):
+            z = g["fan_zone_error_change_m"]
+            lines.append(f"- **{other} against {ref}**, {LABEL.get(alg, alg)}: mean error changes by "
+                         f"{g['mean_error_change_m'].mean():+.3f} m on average over the followers, the fan-zone "
+                         f"error by {z.mean():+.3f} m, events by {g['events_change'].sum():+.0f}.")
+    if not lines:
+        lines.append("- No run has both the proposed law and Alg 37: nothing to compare.")
+    return lines
+
+
+LABEL = {"proposed": "proposed law", "alg37": "Alg 37"}
+
+
+def _pct(a: float, b: float) -> str:
+    if not (np.isfinite(a) and np.isfinite(b)) or b == 0:
+        return "n/a"
+    return f"{100.0 * (a - b) / b:+.0f} %"
+
+
+def write_report(run_dirs: list[Path], out: Path, *, figures: bool = True, fmt: str = "png") -> Path:
+    """comparison.csv, verdicts.csv, by_mission.csv, mission_differences.csv (with several missions), the
+    figures (as `fmt`: png, svg or pdf) and report.md with numbered, captioned figures and a written verdict."""
+    if figures:
+        from analysis.figures import check_format
+
+        check_format(fmt)
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     df = comparison(run_dirs)
     df.to_csv(out / "comparison.csv", index=False)
     v = verdicts(df)
     v.to_csv(out / "verdicts.csv", index=False)
+    bm = by_mission(df)
+    bm.to_csv(out / "by_mission.csv", index=False)
+    diff = mission_differences(df)
+    if not diff.empty:
+        diff.to_csv(out / "mission_differences.csv", index=False)
     lines = ["# Flight comparison: proposed ET-ASMC vs Algorithm 37", ""]
-    for d in run_dirs:
-        records, _, mission = load_run(d)
-        lines += [f"## {Path(d).name} ({mission.get('name', '?')})", "",
-                  mission.get("description", ""), ""]
-        alg37 = mission.get("alg37", {})
-        if alg37:
-            D = alg37.get("disturbance_bound")
-            lines += [f"Alg 37 designed for D = {D} m/s: K1 = {alg37.get('k1_factor', 0) * D:.3g}, "
-                      f"rho_b = {alg37.get('rho_b_fraction', 0) * (alg37.get('k1_factor', 0) - 1) * D:.3g}.", ""]
-        sub = df[df["run"] == Path(d).name][SUMMARY_COLUMNS + ["error_vs_alg37"]]
-        lines += [_markdown(sub), ""]
-        if not records.empty:
-            lines += ["Disturbance as flown (|v - u|, m/s):", "", _markdown(measured_disturbance(records)), ""]
-        if figures:
-            from analysis import flight_figures
+    number = 0
 
-            truth = {alg: pd.read_csv(f) for alg in records["algorithm"].unique()
-                     if (f := Path(d) / f"truth-{alg}.csv").is_file()}
-            names = flight_figures.write_all(records, out, prefix=Path(d).name, truth=truth)
-            lines += [f"![{n}]({n})" for n in names] + [""]
-    lines += ["## Verdicts", "", _markdown(v) if not v.empty else "(no run with both algorithms)", ""]
+    def figure_lines(fig) -> list[str]:
+        nonlocal number
+        number += 1
+        paper = f" (paper {fig.paper})" if fig.paper else ""
+        return [f"![Figure {number}]({fig.name})", "", f"*Figure {number}{paper}.* {fig.caption}", ""]
+
+    missions = list(dict.fromkeys(df["mission"]))
+    for mission in missions:
+        dirs = [d for d in run_dirs if df.loc[df["run"] == Path(d).name, "mission"].eq(mission).any()]
+        lines += [f"## Mission {mission} ({len(dirs)} run{'s' if len(dirs) > 1 else ''})", ""]
+        for d in dirs:
+            records, _, m = load_run(d)
+            lines += [f"### {Path(d).name}", "", m.get("description", ""), ""]
+            wind = (m.get("sim") or {}).get("wind") or ""
+            lines += [f"Wind: {Path(wind).name if wind else 'none (calm air)'}; fan zone (x, y box, m): "
+                      f"{m.get('fan_zone') or 'none'}.", ""]
+            alg37 = m.get("alg37", {})
+            if alg37:
+                D = alg37.get("disturbance_bound")
+                lines += [f"Alg 37 designed for D = {D} m/s: K1 = {alg37.get('k1_factor', 0) * D:.3g}, "
+                          f"rho_b = {alg37.get('rho_b_fraction', 0) * (alg37.get('k1_factor', 0) - 1) * D:.3g}.", ""]
+            sub = df[df["run"] == Path(d).name][SUMMARY_COLUMNS + ["error_vs_alg37"]]
+            lines += [_markdown(sub), ""]
+            if not records.empty:
+                lines += ["Disturbance as flown (|v - u|, m/s):", "", _markdown(measured_disturbance(records)), ""]
+            if figures and not records.empty:
+                from analysis import flight_figures
+
+                truth = {alg: pd.read_csv(f) for alg in records["algorithm"].unique()
+                         if (f := Path(d) / f"truth-{alg}.csv").is_file()}
+                for fig in flight_figures.write_all(records, out, prefix=Path(d).name, mission=m, truth=truth,
+                                                    run_dir=Path(d), fmt=fmt):
+                    lines += figure_lines(fig)
+    lines += ["## By mission", "", "Means over the runs of each mission.", "", _markdown(bm), ""]
+    if not diff.empty:
+        lines += [f"## Missions compared (each against {missions[0]})", "", _markdown(diff), ""]
+    if figures:
+        from analysis import flight_figures
+        from analysis.figures import save_figure, styled
+
+        name = f"events_vs_error.{fmt}"
+        with styled():
+            save_figure(flight_figures.events_vs_error(df), out / name)
+        lines += figure_lines(flight_figures.Figure_(
+            name, "", "Events against mean consensus error (a) over the law phase and (b) inside the fan zone, "
+            "one point per UAV of every run; marker: algorithm, colour: mission."))
+    lines += ["## Verdicts", "", _markdown(v) if not v.empty else "(no run with both algorithms)", "",
+              "## Verdict", ""] + verdict_text(df) + [""]
     path = out / "report.md"
     path.write_text("\n".join(lines))
     return path

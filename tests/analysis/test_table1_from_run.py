@@ -15,8 +15,9 @@ from etasmc_sitl.numerics.study import run_study
 from etasmc_sitl.runlog.stats import TABLE1_COLUMNS
 
 MISSION = Path(__file__).resolve().parents[2] / "missions" / "numerical_study.toml"
-FIGURES = ("trajectories.png", "consensus_errors.png", "adaptive_gains.png", "observer_follower1.png",
-           "measurement_error.png", "event_raster.png", "input_follower3.png")
+FIGURES = ("fig02_graph.png", "fig03_trajectories.png", "fig04_adaptive_gains.png", "fig05_observer_follower1.png",
+           "fig06_measurement_error.png", "fig07_event_raster.png", "fig08_input_follower3.png",
+           "fig09_consensus_errors.png")
 
 
 def short_scenario(duration_s: float = 3.0):
