@@ -341,6 +341,9 @@ def topology(adjacency, leader, *, title: str, names: list[str] | None = None) -
     a = np.asarray(adjacency, float)
     b = np.asarray(leader, float)
     n = b.size
+    if b.ndim != 1 or a.shape != (n, n):
+        raise ConfigError(f"graph: adjacency of shape {a.shape} and leader of shape {b.shape}; expected an (N, N) "
+                          "adjacency and N leader weights")
     names = names or ["0"] + [str(i) for i in range(1, n + 1)]
     depth = np.full(n + 1, -1)
     depth[0] = 0

@@ -161,3 +161,8 @@ def test_topology_draws_one_arrow_per_link():
     assert len(arrows) == 6
     assert "-1" in fig.texts[0].get_text()      # the Laplacian is printed beside it
 
+
+
+def test_topology_refuses_a_graph_of_the_wrong_shape():
+    with pytest.raises(ConfigError, match=r"adjacency of shape \(2, 3\).*expected an \(N, N\)"):
+        figures.topology([[0, 1, 0], [1, 0, 0]], [1, 1], title="t")
