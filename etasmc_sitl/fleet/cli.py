@@ -83,6 +83,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-tlog", action="store_true", help="do not write the ground station's ground-ALG.tlog")
     p.add_argument("--no-compare", action="store_true", help="skip the comparison report (written by default "
                    "when two or more algorithms flew)")
+    p.add_argument("--format", choices=("png", "svg", "pdf"), default="png", dest="fmt",
+                   help="file format of the comparison's figures (150 dpi)")
     p.set_defaults(func=run)
 
 
@@ -130,7 +132,7 @@ def run(args: argparse.Namespace) -> int:
             and not result.interrupted):
         from analysis.compare import comparison, verdicts, write_report
 
-        report = write_report([out], out / "compare")
+        report = write_report([out], out / "compare", fmt=args.fmt)
         v = verdicts(comparison([out]))
         for r in v.itertuples():
             print(f"proposed vs alg37: lower mean consensus error for {r.proposed_better_for} of {r.followers} "

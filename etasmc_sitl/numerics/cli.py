@@ -36,7 +36,9 @@ def register_table1(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--observer", choices=(*OBSERVERS, "all"), default=None,
                    help="the proposed law's disturbance observer: paper (as printed), off, floor (gains from "
                         "max(G, G_floor)), or all three in turn (a sub-folder each); default: the scenario's")
-    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--format", choices=("png", "svg", "pdf"), default="png", dest="fmt",
+                   help="file format of the figures (150 dpi)")
+    p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.set_defaults(func=run_table1)
 
 
@@ -81,7 +83,7 @@ def _table1_once(scenario, algorithms: tuple[str, ...], args: argparse.Namespace
     from etasmc_sitl.numerics.study import run_study
 
     result = run_study(scenario, engine=args.engine, algorithms=algorithms)
-    write_study_run(result, out, plots=not args.no_plots)
+    write_study_run(result, out, plots=not args.no_plots, fmt=args.fmt)
     print(format_table1(result.table1_rows, scenario.n_followers == 5))
     print()
     p = scenario.proposed
@@ -102,7 +104,7 @@ def _table1_once(scenario, algorithms: tuple[str, ...], args: argparse.Namespace
     print(f"run folder: {out}")
 
 
-def write_study_run(result, out: Path, *, plots: bool = True) -> None:
+def write_study_run(result, out: Path, *, plots: bool = True, fmt: str = "png") -> None:
     """The study's run folder (`runlog.study`) and, with `plots`, its figures (`analysis.figures`).
 
     With figures the work is spread over the two cores: the parquet file and the tables (pandas' import
@@ -128,7 +130,7 @@ def write_study_run(result, out: Path, *, plots: bool = True) -> None:
 
     writer = _fork_call(files)
     try:
-        figures.study_figures(result.records, delta, result.scenario, out)
+        figures.study_figures(result.records, delta, result.scenario, out, fmt=fmt)
     finally:
         if not _join(writer):
             log.warning("the process writing timeseries.parquet and the tables failed; writing them here")

@@ -33,7 +33,7 @@ def test_all_figures_written_with_their_paper_numbers(study, tmp_path):
         data = p.read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n"
         assert 10_000 < len(data) < 1_000_000, (p.name, len(data))
-        width, height = int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+        width = int.from_bytes(data[16:20], "big")
         assert width >= 7 * 150 - 1, (p.name, width)       # 150 dpi at a journal's ~7 in width
 
 

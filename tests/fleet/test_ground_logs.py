@@ -50,10 +50,13 @@ def test_the_ground_tlog_holds_every_vehicles_telemetry(flown):
     conn = mavutil.mavlink_connection(str(out / "ground-proposed.tlog"), dialect="common")
     seen = collections.Counter()
     stamps = []
-    while (msg := conn.recv_match()) is not None:
-        assert msg.get_type() != "BAD_DATA"
-        seen[(msg.get_srcSystem(), msg.get_type())] += 1
-        stamps.append(msg._timestamp)
+    try:
+        while (msg := conn.recv_match()) is not None:
+            assert msg.get_type() != "BAD_DATA"
+            seen[(msg.get_srcSystem(), msg.get_type())] += 1
+            stamps.append(msg._timestamp)
+    finally:
+        conn.close()
     for sysid in (1, 2, 3):
         assert seen[(sysid, "HEARTBEAT")] >= 3, sorted(seen.items())
         assert seen[(sysid, "ODOMETRY")] >= 50, sorted(seen.items())

@@ -44,7 +44,10 @@ def test_a_written_tlog_reads_back_in_mavutil(tmp_path):
     assert struct.unpack(">Q", raw[:8])[0] == 1_700_000_000_250_000      # big-endian UNIX microseconds
     conn = mavutil.mavlink_connection(str(path), dialect="common")
     got = []
-    while (msg := conn.recv_match()) is not None:
-        got.append((msg.get_srcSystem(), msg.get_type(), msg._timestamp))
+    try:
+        while (msg := conn.recv_match()) is not None:
+            got.append((msg.get_srcSystem(), msg.get_type(), msg._timestamp))
+    finally:
+        conn.close()
     assert [(s, t) for s, t, _ in got] == [(1, "HEARTBEAT"), (1, "ODOMETRY"), (2, "HEARTBEAT")]
     assert [ts for *_, ts in got] == pytest.approx([1_700_000_000.25, 1_700_000_000.25, 1_700_000_000.5])
