@@ -13,7 +13,8 @@ import numpy as np
 import pandas as pd
 
 from etasmc_sitl.errors import ConfigError
-from etasmc_sitl.runlog.flight import SUMMARY_COLUMNS, flight_summary, read_mission, read_records
+from etasmc_sitl.runlog.flight import (SUMMARY_COLUMNS, flight_summary, read_mission, read_records, read_summary,
+                                      read_truth, truth_path)
 
 BASELINE = "alg37"
 
@@ -27,7 +28,7 @@ def load_run(run_dir: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict]:
     records = read_records(run_dir)
     mission = read_mission(run_dir)
     if (run_dir / "summary.csv").is_file():
-        summary = pd.read_csv(run_dir / "summary.csv")
+        summary = read_summary(run_dir)
     else:  # an interrupted run: rebuild from what was recorded
         summary = flight_summary(records, None, mission.get("fan_zone") or None)
     return records, summary, mission
@@ -74,7 +75,7 @@ def measured_disturbance(records: pd.DataFrame) -> pd.DataFrame:
     paper frame): what the observer estimates and what Alg 37's bound D must cover."""
     out = []
     for (alg, f), g in records.groupby(["algorithm", "follower"]):
-        d = np.stack([g[f"v{c}"] - g[f"cmd_{c}"] for c in "xyz"], axis=1)
+        d = np.stack([g[f"vel_{c}_m_s"] - g[f"cmd_{c}_m_s"] for c in "xyz"], axis=1)
         n = np.linalg.norm(d, axis=1)
         out.append({"algorithm": alg, "follower": f, "max_disturbance_m_s": float(n.max()),
                     "p95_disturbance_m_s": float(np.percentile(n, 95))})
@@ -205,8 +206,8 @@ def write_report(run_dirs: list[Path], out: Path, *, figures: bool = True, fmt: 
             if figures and not records.empty:
                 from analysis import flight_figures
 
-                truth = {alg: pd.read_csv(f) for alg in records["algorithm"].unique()
-                         if (f := Path(d) / f"truth-{alg}.csv").is_file()}
+                truth = {alg: read_truth(f) for alg in records["algorithm"].unique()
+                         if (f := truth_path(Path(d), alg)).is_file()}
                 for fig in flight_figures.write_all(records, out, prefix=Path(d).name, mission=m, truth=truth,
                                                     run_dir=Path(d), fmt=fmt):
                     lines += figure_lines(fig)

@@ -18,11 +18,15 @@ import pandas as pd
 from analysis.figures import (ALG_COLORS, check_format, follower_color, new_figure, save_figure, styled,
                               topology)
 
-# the record columns the figures read (etasmc_sitl.runlog.flight's records.parquet)
-COLUMNS = {"t": "t_s", "pos": ("x", "y", "z"), "vel": ("vx", "vy", "vz"), "xt": ("xt_x", "xt_y", "xt_z"),
-           "leader_pos": ("leader_x", "leader_y", "leader_z"), "leader_vel": ("leader_vx", "leader_vy", "leader_vz"),
-           "cmd": ("cmd_x", "cmd_y", "cmd_z"), "dh": ("dh_x", "dh_y", "dh_z"), "rho": "rho",
-           "K": ("K0", "K1", "K2"), "event": "event", "e_norm": "e_norm"}
+# the record columns the figures read (etasmc_sitl.runlog.flight's records.parquet; units and frames in
+# etasmc_sitl.runlog.dictionary, docs/records.md)
+COLUMNS = {"t": "t_s", "pos": ("pos_x_m", "pos_y_m", "pos_z_m"), "vel": ("vel_x_m_s", "vel_y_m_s", "vel_z_m_s"),
+           "xt": ("xt_x_m", "xt_y_m", "xt_z_m"), "leader_pos": ("leader_pos_x_m", "leader_pos_y_m", "leader_pos_z_m"),
+           "leader_vel": ("leader_vel_x_m_s", "leader_vel_y_m_s", "leader_vel_z_m_s"),
+           "cmd": ("cmd_x_m_s", "cmd_y_m_s", "cmd_z_m_s"), "dh": ("dh_x_m_s", "dh_y_m_s", "dh_z_m_s"),
+           "rho": "rho_m_s", "K": ("K0_m_s", "K1_1_s", "K2_1_m_s"), "event": "event", "e_norm": "e_norm_m_s"}
+# the simulator's truth CSV (world NED)
+TRUTH_WIND = ("wind_north_m_s", "wind_east_m_s", "wind_down_m_s")
 LABELS = {"proposed": "proposed ET-ASMC", "alg37": "Alg 37"}
 SHORT = {"proposed": "proposed", "alg37": "Alg 37"}
 PHASE_COLORS = {"form-up": "0.93", "leader moving": "#fff2cc", "hover": "0.86"}
@@ -278,8 +282,11 @@ def disturbance(g: pd.DataFrame, truth: pd.DataFrame | None = None, follower: in
     if truth is not None and not truth.empty:
         t0 = float(h["vehicle_time_s"].iloc[0] - h[COLUMNS["t"]].iloc[0])
         for sysid, tr in truth.groupby("sysid"):
-            f = int(g.loc[g["sysid"] == sysid, "follower"].iloc[0]) if (g["sysid"] == sysid).any() else int(sysid)
-            wind = ned_to_paper(tr[["wind_n_m_s", "wind_e_m_s", "wind_d_m_s"]].to_numpy(float))
+            if "follower" in tr and int(tr["follower"].iloc[0]) > 0:       # fly's truth files name the follower
+                f = int(tr["follower"].iloc[0])
+            else:
+                f = int(g.loc[g["sysid"] == sysid, "follower"].iloc[0]) if (g["sysid"] == sysid).any() else int(sysid)
+            wind = ned_to_paper(tr[list(TRUTH_WIND)].to_numpy(float))
             ax.plot(tr["vehicle_time_s"] - t0, np.linalg.norm(wind, axis=1), color=follower_color(f), lw=1.0,
                     label=_uav(f))
         ax.legend(ncol=3, loc="upper right")
@@ -328,8 +335,8 @@ def measurement_error(g: pd.DataFrame, alg: str, threshold: float | None = None)
 
 
 def control_input(g: pd.DataFrame, alg: str):
-    """Fig. 19: the norm of the control input |u_i| of each UAV, i.e. the velocity setpoint sent (cmd_x,
-    cmd_y, cmd_z, paper frame), held between events (steps), and the leader's speed |u0|."""
+    """Fig. 19: the norm of the control input |u_i| of each UAV, i.e. the velocity setpoint sent (cmd_x_m_s,
+    cmd_y_m_s, cmd_z_m_s, paper frame), held between events (steps), and the leader's speed |u0|."""
     fig = new_figure(7.5, 3.2)
     ax = fig.subplots()
     fig.subplots_adjust(left=0.09, right=0.81, top=0.88, bottom=0.14)

@@ -15,9 +15,11 @@ import pandas as pd
 
 from etasmc_sitl.errors import EtasmcError
 from etasmc_sitl.runlog.records import read_timeseries
+from etasmc_sitl.runlog.study import read_zeno
 from etasmc_sitl.runlog.stats import TABLE1_COLUMNS, TRANSIENT_S, follower_stats
 
-NEEDED_COLUMNS = ["algorithm", "follower", "t_s", "event", "xt_x", "xt_y", "xt_z"]
+XT = ["xt_x_m", "xt_y_m", "xt_z_m"]
+NEEDED_COLUMNS = ["algorithm", "follower", "t_s", "event", *XT]
 
 
 def table1_from_run(run_dir: str | Path, *, transient_s: float = TRANSIENT_S) -> pd.DataFrame:
@@ -41,7 +43,7 @@ def table1_from_timeseries(ts: pd.DataFrame, bounds: dict[int, float] | None = N
     rows = []
     for (alg, follower), f in ts.groupby(["algorithm", "follower"], sort=False, observed=True):
         f = f.sort_values("t_s", kind="stable")
-        xt = f[["xt_x", "xt_y", "xt_z"]].to_numpy(dtype=np.float64)
+        xt = f[XT].to_numpy(dtype=np.float64)
         s = follower_stats(f["event"].to_numpy(bool), np.linalg.norm(xt, axis=-1), f["t_s"].to_numpy(float),
                            transient_s=transient_s)
         rows.append({"algorithm": str(alg), "follower": int(follower), **s,
@@ -58,7 +60,7 @@ def zeno_bounds(run_dir: str | Path) -> dict[int, float]:
     if not path.is_file() or path.stat().st_size == 0:
         return {}
     try:
-        z = pd.read_csv(path)
+        z = read_zeno(run_dir)
     except pd.errors.EmptyDataError:
         return {}
     if z.empty or "inter_event_bound_s" not in z:

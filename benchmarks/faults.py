@@ -69,7 +69,7 @@ def watchdog_verdict(records, safety) -> str | None:
 
     for f, g in records.groupby("follower"):
         t = g["t_s"].to_numpy()
-        err = np.sqrt(g["xt_x"] ** 2 + g["xt_y"] ** 2 + g["xt_z"] ** 2).to_numpy()
+        err = np.sqrt(g["xt_x_m"] ** 2 + g["xt_y_m"] ** 2 + g["xt_z_m"] ** 2).to_numpy()
         sat = longest_run_s(t, g["saturated"].to_numpy(bool))
         over = longest_run_s(t, err > safety.max_error_m)
         if sat >= safety.max_saturation_s:

@@ -19,3 +19,7 @@ class PlantError(EtasmcError):
 
 class LinkError(EtasmcError):
     """A MAVLink / MAVSDK link failed: timeout, refusal, loss of a vehicle."""
+
+
+class RecordError(EtasmcError, ValueError):
+    """A run-folder file's columns do not match the data dictionary (`etasmc_sitl.runlog.dictionary`)."""

@@ -76,7 +76,8 @@ def test_timeseries_parquet_is_readable(run):
     T = int(round(DURATION_S / 0.001)) + 1
     assert len(df) == 3 * T * 5
     assert set(df["algorithm"].astype(str)) == {"proposed", "alg37", "alg27"}
-    for col in ("t_s", "follower", "x", "y", "z", "xt_x", "S_x", "rho", "K0", "dh_x", "ideal_x", "applied_x",
+    for col in ("t_s", "follower", "pos_x_m", "pos_y_m", "pos_z_m", "xt_x_m", "S_x_m", "rho_m_s", "K0_m_s", "dh_x_m_s",
+                "ideal_x_m_s", "applied_x_m_s",
                 "event"):
         assert col in df.columns, col
     # the events in the time series are those counted in table1.csv
@@ -90,7 +91,7 @@ def test_positions_start_at_the_scenario_file(run):
     _, scenario, out, _ = run
     df = pd.read_parquet(out / "timeseries.parquet")
     first = df[(df["algorithm"].astype(str) == "proposed") & (df["t_s"] == 0.0)].sort_values("follower")
-    np.testing.assert_allclose(first[["x", "y", "z"]].to_numpy(),
+    np.testing.assert_allclose(first[["pos_x_m", "pos_y_m", "pos_z_m"]].to_numpy(),
                                load_scenario(scenario).followers.initial_position, atol=1e-5)   # float32
 
 

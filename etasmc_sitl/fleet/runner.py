@@ -56,6 +56,7 @@ from etasmc_sitl.laws import registry
 from etasmc_sitl import geodesy, rotations
 from etasmc_sitl.frames import ned_to_paper, paper_to_ned
 from etasmc_sitl.runlog.flight import FlightRecorder
+from etasmc_sitl.runlog.records import K_COLUMNS
 
 log = logging.getLogger(__name__)
 
@@ -564,8 +565,8 @@ class Flight:
                 v.sender.send(*cmd_ned, self.yaw_deg[i])
                 self.events[i] += 1
                 self.rec.event({"algorithm": self.algorithm, "follower": i + 1, "sysid": v.sysid, "t_s": t_m,
-                                "vehicle_time_s": now_v, "cmd_vx": cmd[0], "cmd_vy": cmd[1], "cmd_vz": cmd[2],
-                                "cmd_north_m_s": cmd_ned[0], "cmd_east_m_s": cmd_ned[1],
+                                "vehicle_time_s": now_v, "cmd_x_m_s": cmd[0], "cmd_y_m_s": cmd[1],
+                                "cmd_z_m_s": cmd[2], "cmd_north_m_s": cmd_ned[0], "cmd_east_m_s": cmd_ned[1],
                                 "cmd_down_m_s": cmd_ned[2]})
             latency_wall = time.monotonic() - tick_wall + data_age_wall
             vel = ned_to_paper(v.latest.vel_ned_m_s)
@@ -743,18 +744,21 @@ class Flight:
 
 
 def _row(alg, f, sysid, t_m, now_v, pos, vel, x0, u0, xt, tick, cmd, stale, latency_wall, source) -> dict:
+    """One row of records.parquet: the columns, units and frames of runlog.dictionary (docs/records.md)."""
     # vehicle_time_s: the clock the law ticked on (the vehicle's, or the mocap system's: position_source)
     r = {"algorithm": alg, "follower": f, "sysid": int(sysid), "t_s": float(t_m), "vehicle_time_s": float(now_v),
          "position_source": source}
-    for name, vec in (("", pos), ("v", vel), ("leader_", x0), ("leader_v", u0), ("xt_", xt), ("S_", tick.S),
-                      ("K", tick.K), ("dh_", tick.dh), ("q_", tick.q), ("ideal_", tick.ideal),
-                      ("applied_", tick.applied), ("cmd_", cmd)):
-        keys = ("0", "1", "2") if name == "K" else ("x", "y", "z")
-        for kk, val in zip(keys, vec):
-            r[f"{name}{kk}"] = float(val)
-    r["rho"] = tick.rho
+    for stem, unit, vec in (("pos", "m", pos), ("vel", "m_s", vel), ("leader_pos", "m", x0),
+                            ("leader_vel", "m_s", u0), ("xt", "m", xt), ("S", "m", tick.S), ("dh", "m_s", tick.dh),
+                            ("q", "m_s", tick.q), ("ideal", "m_s", tick.ideal), ("applied", "m_s", tick.applied),
+                            ("cmd", "m_s", cmd)):
+        for axis, val in zip("xyz", vec):
+            r[f"{stem}_{axis}_{unit}"] = float(val)
+    for name, val in zip(K_COLUMNS, tick.K):
+        r[name] = float(val)
+    r["rho_m_s"] = tick.rho
     r["event"] = tick.event
-    r["e_norm"] = tick.e_norm
+    r["e_norm_m_s"] = tick.e_norm
     r["saturated"] = tick.saturated
     r["stale_neighbours"] = len(stale)
     r["ground_latency_wall_s"] = float(latency_wall)   # position arrival -> setpoint handed to MAVSDK

@@ -25,7 +25,8 @@ from etasmc_sitl.fleet.interrupts import Interrupts, Stopper, StopRequested
 from etasmc_sitl.fleet.mission import Mission
 from etasmc_sitl.fleet.runner import FlightOutcome, FlightRun, fly_mission
 from etasmc_sitl.fleet.simproc import Simulator, SimulatorExited, free_udp_pair
-from etasmc_sitl.runlog.flight import FlightRecorder, flight_summary, read_records
+from etasmc_sitl.runlog.flight import (FlightRecorder, add_followers_to_truth, flight_summary, read_records,
+                                      truth_path, write_summary)
 
 log = logging.getLogger(__name__)
 
@@ -63,7 +64,7 @@ def write_spawn(mission: Mission, path: Path, sysids: list[int] | None = None) -
 def sim_args(mission: Mission, out: Path, speed: float, algorithm: str, sysids: list[int] | None = None,
              mocap_port: int = 0) -> list[str]:
     s = mission.sim
-    args = ["--aircraft", s.aircraft, "--speed", repr(speed), "--truth", str(out / f"truth-{algorithm}.csv"),
+    args = ["--aircraft", s.aircraft, "--speed", repr(speed), "--truth", str(truth_path(out, algorithm)),
             "--exit-with-parent"]
     wind = mission.resolve(s.wind)
     if wind is not None:
@@ -146,7 +147,7 @@ def fly_all(mission: Mission, algorithms: list[str], out: Path, *, speed: float 
             records = read_records(out)
             if not records.empty:
                 result.summary = flight_summary(records, messages, mission.fan_zone or None)
-                result.summary.to_csv(out / "summary.csv", index=False)
+                write_summary(result.summary, out)
             if intr.requested:
                 result.interrupted = intr.first.name
                 result.exit_code = intr.exit_code
@@ -168,6 +169,15 @@ def _finite(obj):
     if isinstance(obj, (list, tuple)):
         return [_finite(v) for v in obj]
     return obj
+
+
+def _truth_followers(out: Path, alg: str, order: list[int]) -> None:
+    """The simulator's truth CSV knows system ids only: give it the follower of each (follower i flies the
+    i-th of `order`), once the simulator has stopped. A truth file that cannot be rewritten stays as it is."""
+    try:
+        add_followers_to_truth(truth_path(out, alg), {s: i + 1 for i, s in enumerate(order)})
+    except (OSError, ValueError) as exc:     # pandas' ParserError and EmptyDataError are ValueErrors
+        log.warning("truth-%s.csv kept without its follower column: %s", alg, exc)
 
 
 def _fly_one(mission: Mission, alg: str, out: Path, recorder: FlightRecorder, *, speed, connect, sysids, dry_run,
@@ -214,6 +224,7 @@ async def _fly_sitl(mission: Mission, alg: str, out: Path, recorder: FlightRecor
         return FlightOutcome(alg, False, str(exc), phase="simulator start-up")
     finally:
         stopper.close()
+        _truth_followers(out, alg, sysids or list(range(1, mission.n_followers + 1)))
     outcome = run.outcome
     if sim.stopped:
         (out / f"sim-{alg}.json").write_text(json.dumps(sim.stopped, indent=2))

@@ -21,12 +21,13 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from etasmc_sitl.errors import ConfigError
+from etasmc_sitl.runlog import dictionary
 from etasmc_sitl.runlog.stats import follower_stats
 
-SUMMARY_COLUMNS = ["algorithm", "follower", "sysid", "position_source", "events", "setpoint_messages", "max_inter_event_s",
-                   "min_inter_event_s", "mean_consensus_error_m", "max_consensus_error_m", "fan_zone_mean_error_m"]
-EVENT_COLUMNS = ["algorithm", "follower", "sysid", "t_s", "vehicle_time_s", "cmd_vx", "cmd_vy", "cmd_vz",
-                 "cmd_north_m_s", "cmd_east_m_s", "cmd_down_m_s"]
+# every column's unit, frame and meaning: runlog.dictionary (docs/records.md)
+SUMMARY_COLUMNS = list(dictionary.columns(dictionary.SUMMARY))
+EVENT_COLUMNS = list(dictionary.columns(dictionary.EVENTS))
+XT = ["xt_x_m", "xt_y_m", "xt_z_m"]
 
 
 class FlightRecorder:
@@ -42,11 +43,13 @@ class FlightRecorder:
                               "give a new --out (or remove the old folder)")
         self.parts_dir.mkdir(parents=True, exist_ok=True)
         self._rows: list[dict[str, Any]] = []
+        self._checked: set[str] = set()        # the last row's keys found in the dictionary
         self._part = 0
         self._flush_every = flush_every
         self._events_fh = (out / "events.csv").open("w", newline="")
         self._events = csv.writer(self._events_fh)
         self._events.writerow(EVENT_COLUMNS)
+        self._event_keys = set(EVENT_COLUMNS)
         self._events_fh.flush()
         self._queue: queue.Queue = queue.Queue()
         self._error: BaseException | None = None
@@ -54,11 +57,18 @@ class FlightRecorder:
         self._writer.start()
 
     def tick(self, row: dict[str, Any]) -> None:
+        """One row of records.parquet; RecordError if it has a column the data dictionary does not know."""
+        if row.keys() != self._checked:
+            dictionary.check(dictionary.RECORDS, row)
+            self._checked = set(row)
         self._rows.append(row)
         if len(self._rows) >= self._flush_every:
             self._hand_over()
 
     def event(self, row: dict[str, Any]) -> None:
+        """One line of events.csv; RecordError if the row has a column the data dictionary does not know."""
+        if len(row) != len(EVENT_COLUMNS) or row.keys() != self._event_keys:
+            dictionary.check(dictionary.EVENTS, row)
         self._events.writerow([row[c] for c in EVENT_COLUMNS])
         self._events_fh.flush()
 
@@ -76,7 +86,7 @@ class FlightRecorder:
                     return
                 number, rows = item
                 try:
-                    table = pa.Table.from_pylist(rows)
+                    table = dictionary.with_metadata(dictionary.RECORDS, pa.Table.from_pylist(rows))
                     tmp = self.parts_dir / f".part-{number:05d}.tmp"
                     pq.write_table(table, tmp, compression="snappy", use_dictionary=["algorithm"])
                     tmp.rename(self.parts_dir / f"part-{number:05d}.parquet")   # visible only when whole
@@ -118,11 +128,19 @@ def read_mission(run_dir: Path) -> dict[str, Any]:
         return tomllib.load(fh)
 
 
+def _renamed(df: pd.DataFrame) -> pd.DataFrame:
+    """The columns of a run folder written before the naming rule under their new names."""
+    old = dictionary.renames(df.columns)
+    return df.rename(columns=old) if old else df
+
+
 def read_records(run_dir: Path) -> pd.DataFrame:
-    parts = sorted((run_dir / "records.parquet").glob("part-*.parquet"))
+    """records.parquet of a flight run folder (fly's or `etasmc-sitl ulog`'s), old column names mapped to the
+    new ones (`dictionary.RENAMED`), sorted by algorithm, follower and time."""
+    parts = sorted((Path(run_dir) / "records.parquet").glob("part-*.parquet"))
     if not parts:
         return pd.DataFrame()
-    df = pd.concat([pd.read_parquet(p) for p in parts], ignore_index=True)
+    df = _renamed(pd.concat([pd.read_parquet(p) for p in parts], ignore_index=True))
     df["algorithm"] = df["algorithm"].astype(str)
     return df.sort_values(["algorithm", "follower", "t_s"], kind="stable").reset_index(drop=True)
 
@@ -140,9 +158,9 @@ def flight_summary(records: pd.DataFrame, setpoint_messages: dict[tuple[str, int
     sent and the mean error while the follower is inside the fan zone (paper-frame x-y box)."""
     rows = []
     for (alg, f), g in records.groupby(["algorithm", "follower"], sort=True):
-        err = np.sqrt(g["xt_x"] ** 2 + g["xt_y"] ** 2 + g["xt_z"] ** 2).to_numpy()
+        err = np.linalg.norm(g[XT].to_numpy(float), axis=1)
         s = follower_stats(g["event"].to_numpy(bool), err, g["t_s"].to_numpy(), transient_s=0.0)
-        zone = in_zone(g["x"].to_numpy(), g["y"].to_numpy(), fan_zone)
+        zone = in_zone(g["pos_x_m"].to_numpy(), g["pos_y_m"].to_numpy(), fan_zone)
         sysid = int(g["sysid"].iloc[0]) if "sysid" in g and len(g) else -1
         # where the law's positions came from: the vehicles' telemetry ("px4") or motion capture ("mocap")
         source = str(g["position_source"].iloc[0]) if "position_source" in g and len(g) else "px4"
@@ -154,3 +172,46 @@ def flight_summary(records: pd.DataFrame, setpoint_messages: dict[tuple[str, int
                      "max_consensus_error_m": s["max_consensus_error_m"],
                      "fan_zone_mean_error_m": float(err[zone].mean()) if zone.any() else math.nan})
     return pd.DataFrame(rows, columns=SUMMARY_COLUMNS)
+
+
+def write_summary(summary: pd.DataFrame, run_dir: Path) -> Path:
+    """summary.csv of a flight run folder (checked against the data dictionary)."""
+    dictionary.check(dictionary.SUMMARY, summary.columns)
+    path = Path(run_dir) / dictionary.SUMMARY
+    summary.to_csv(path, index=False)
+    return path
+
+
+def read_summary(run_dir: Path) -> pd.DataFrame:
+    return _renamed(pd.read_csv(Path(run_dir) / dictionary.SUMMARY))
+
+
+def read_events(run_dir: Path) -> pd.DataFrame:
+    """events.csv, old column names (cmd_vx...) mapped to the new ones."""
+    return _renamed(pd.read_csv(Path(run_dir) / dictionary.EVENTS))
+
+
+def truth_path(run_dir: Path, algorithm: str) -> Path:
+    return Path(run_dir) / f"truth-{algorithm}.csv"
+
+
+def read_truth(path: Path) -> pd.DataFrame:
+    """A simulator truth CSV, old column names (north_m, wind_n_m_s...) mapped to the new ones."""
+    return _renamed(pd.read_csv(path))
+
+
+def add_followers_to_truth(path: Path, follower_of_sysid: dict[int, int]) -> None:
+    """Give a truth CSV (the simulator knows system ids only) its `follower` column, after `sysid`; replaced
+    whole. Nothing to do when the file is absent or already has the column."""
+    path = Path(path)
+    if not path.is_file():
+        return
+    df = read_truth(path)
+    if "follower" in df.columns:
+        return
+    df.insert(int(df.columns.get_loc("sysid")) + 1, "follower",
+              [follower_of_sysid.get(int(s), -1) for s in df["sysid"]])
+    dictionary.check(dictionary.TRUTH, df.columns)
+    tmp = path.with_name(f".{path.name}.tmp")
+    df.to_csv(tmp, index=False, float_format="%.6g")
+    tmp.replace(path)

@@ -2,7 +2,8 @@
 scenario, as the engines produce it) and `timeseries.parquet` on disk, with its writer and reader.
 
 Long format on disk, one row per (algorithm, sample, follower). Signals are float32 (7 significant
-digits, plenty for metres and m/s, half the disk); time is float64.
+digits, plenty for metres and m/s, half the disk); time is float64. Column names, units and frames:
+`runlog.dictionary` (docs/records.md), attached to the file as field metadata.
 """
 
 from __future__ import annotations
@@ -15,10 +16,13 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from etasmc_sitl.runlog import dictionary
+
 if TYPE_CHECKING:
     import pandas as pd
 
 XYZ = ("x", "y", "z")
+K_COLUMNS = ("K0_m_s", "K1_1_s", "K2_1_m_s")     # K_0..2 of (11): m/s, 1/s, 1/(m s)
 
 
 @dataclass
@@ -53,8 +57,8 @@ class RunRecord:
         return self.xt + self.leader_pos[:, None, :] - np.asarray(delta)[None]
 
 
-def _vec(prefix: str, a: np.ndarray) -> dict[str, np.ndarray]:
-    return {f"{prefix}_{c}": a[..., k].reshape(-1).astype(np.float32) for k, c in enumerate(XYZ)}
+def _vec(prefix: str, a: np.ndarray, unit: str) -> dict[str, np.ndarray]:
+    return {f"{prefix}_{c}_{unit}": a[..., k].reshape(-1).astype(np.float32) for k, c in enumerate(XYZ)}
 
 
 def record_table(rec: RunRecord, delta: np.ndarray) -> pa.Table:
@@ -64,20 +68,19 @@ def record_table(rec: RunRecord, delta: np.ndarray) -> pa.Table:
         "t_s": np.repeat(rec.t_s, N),
     }
     pos = rec.position(delta)
-    cols |= {c: pos[..., k].reshape(-1).astype(np.float32) for k, c in enumerate(XYZ)}
-    cols |= _vec("xt", rec.xt) | _vec("S", rec.S)
-    cols["rho"] = rec.rho.reshape(-1).astype(np.float32)
-    cols |= {f"K{j}": rec.K[..., j].reshape(-1).astype(np.float32) for j in range(3)}
-    cols |= _vec("dh", rec.dh)
+    cols |= _vec("pos", pos, "m") | _vec("xt", rec.xt, "m") | _vec("S", rec.S, "m")
+    cols["rho_m_s"] = rec.rho.reshape(-1).astype(np.float32)
+    cols |= {name: rec.K[..., j].reshape(-1).astype(np.float32) for j, name in enumerate(K_COLUMNS)}
+    cols |= _vec("dh", rec.dh, "m_s")
     cols["G"] = rec.G.reshape(-1).astype(np.float32)
-    cols |= _vec("q", rec.q) | _vec("ideal", rec.ideal) | _vec("applied", rec.applied)
+    cols |= _vec("q", rec.q, "m_s") | _vec("ideal", rec.ideal, "m_s") | _vec("applied", rec.applied, "m_s")
     cols["event"] = rec.event.reshape(-1)
-    cols["e_norm"] = rec.e_norm.reshape(-1).astype(np.float32)
-    cols["threshold"] = rec.threshold.reshape(-1).astype(np.float32)
-    cols |= _vec("leader", np.repeat(rec.leader_pos, N, axis=0).reshape(T, N, 3))
-    cols |= _vec("d", np.repeat(rec.disturbance, N, axis=0).reshape(T, N, 3))
+    cols["e_norm_m_s"] = rec.e_norm.reshape(-1).astype(np.float32)
+    cols["threshold_m_s"] = rec.threshold.reshape(-1).astype(np.float32)
+    cols |= _vec("leader_pos", np.repeat(rec.leader_pos, N, axis=0).reshape(T, N, 3), "m")
+    cols |= _vec("d", np.repeat(rec.disturbance, N, axis=0).reshape(T, N, 3), "m_s")
     algorithm = pa.DictionaryArray.from_arrays(pa.array(np.zeros(T * N, dtype=np.int8)), pa.array([rec.algorithm]))
-    return pa.table({"algorithm": algorithm, **cols})
+    return dictionary.with_metadata(dictionary.TIMESERIES, pa.table({"algorithm": algorithm, **cols}))
 
 
 def write_timeseries(path: Path, records: list[RunRecord], delta: np.ndarray) -> None:
@@ -97,9 +100,16 @@ def write_timeseries(path: Path, records: list[RunRecord], delta: np.ndarray) ->
 
 
 def read_timeseries(path: Path, columns: list[str] | None = None) -> pd.DataFrame:
-    """The time series of a study run (all columns, or only `columns`: reading 7 of 38 is 30x faster)."""
+    """The time series of a study run (all columns, or only `columns`: reading 7 of 38 is 30x faster).
+    A file written before the naming rule is read with its old names mapped to the new ones (`columns` are
+    new names either way)."""
     import pandas as pd
 
-    df = pd.read_parquet(path, columns=columns)
+    old = dictionary.renames(pq.read_schema(path).names)
+    new_to_old = {n: o for o, n in old.items()}
+    read = None if columns is None else [new_to_old.get(c, c) for c in columns]
+    df = pd.read_parquet(path, columns=read)
+    if old:
+        df = df.rename(columns=old)
     df["algorithm"] = df["algorithm"].astype(str)
     return df

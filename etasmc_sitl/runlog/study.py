@@ -16,6 +16,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from etasmc_sitl.runlog import dictionary
 from etasmc_sitl.runlog.stats import TABLE1_COLUMNS
 
 CONFIG, SUMMARY, TABLE1, ZENO, TIMESERIES = "config.toml", "summary.json", "table1.csv", "zeno.csv", "timeseries.parquet"
@@ -28,12 +29,15 @@ def write_config_and_summary(out: Path, config_toml: str, summary: dict[str, Any
 
 
 def write_tables(out: Path, table1_rows: list[dict], zeno_rows: list[dict]) -> None:
-    """table1.csv (exactly TABLE1_COLUMNS) and zeno.csv."""
+    """table1.csv (exactly TABLE1_COLUMNS) and zeno.csv, their columns checked against the data dictionary."""
     import pandas as pd
 
     out.mkdir(parents=True, exist_ok=True)
+    zeno = pd.DataFrame(zeno_rows)          # no rows (the proposed law not run): an empty file, as before
+    dictionary.check(TABLE1, TABLE1_COLUMNS)
+    dictionary.check(ZENO, zeno.columns)
     pd.DataFrame(table1_rows).reindex(columns=TABLE1_COLUMNS).to_csv(out / TABLE1, index=False)
-    pd.DataFrame(zeno_rows).to_csv(out / ZENO, index=False)
+    zeno.to_csv(out / ZENO, index=False)
 
 
 def read_table1(out: Path):

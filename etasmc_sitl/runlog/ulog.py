@@ -1,10 +1,12 @@
 """PX4 ULogs (read with pyulog) as flight records, so `compare` puts a vehicle's own log beside the ground
 station's records of the same flight and beside its SITL rehearsal.
 
-What one ULog becomes (one row per `vehicle_local_position` sample, the records' columns):
-  - `x, y, z`, `vx, vy, vz`: vehicle_local_position (local NED of that vehicle) plus the vehicle's frame
-    offset, turned into the paper frame (x east, y north, z up) by `etasmc_sitl.frames`;
-  - `cmd_x, cmd_y, cmd_z`: the velocity setpoint the vehicle was flying to at that sample (the last
+What one ULog becomes (one row per `vehicle_local_position` sample, the records' columns: the data
+dictionary's "records.parquet (ulog)", docs/records.md):
+  - `pos_x_m, pos_y_m, pos_z_m`, `vel_x_m_s, vel_y_m_s, vel_z_m_s`: vehicle_local_position (local NED of that
+    vehicle) plus the vehicle's frame offset, turned into the paper frame (x east, y north, z up) by
+    `etasmc_sitl.frames`;
+  - `cmd_x_m_s, cmd_y_m_s, cmd_z_m_s`: the velocity setpoint the vehicle was flying to at that sample (the last
     trajectory_setpoint at or before it, PX4 >= 1.14 `velocity[0..2]` or older `vx, vy, vz`; else
     vehicle_local_position_setpoint), paper frame; `event` is true at the first sample after the
     setpoint changed value (MAVSDK repeats an unchanged one at 20 Hz: a change is one of the law's events);
@@ -12,9 +14,10 @@ What one ULog becomes (one row per `vehicle_local_position` sample, the records'
   - `t_s`: 0 at the vehicle's first sample in OFFBOARD (vehicle_status nav_state 14), unless `t0_s` gives
     the vehicle time of mission time 0 (the ground station's law start, from its records: `time_zero`);
   - only the samples while the vehicle was in OFFBOARD, unless `whole_flight`;
-  - `leader_*`, `xt_*` (hence the consensus error) when a `leader(t_s) -> (x0, u0)` and the follower's
-    formation offset `delta` are given (from the mission); otherwise NaN;
-  - `algorithm`, `follower`, `sysid`, `position_source = "ulog"`; the law's internals (S, K, rho...) NaN.
+  - `leader_pos_*`, `leader_vel_*`, `xt_*` (hence the consensus error) when a `leader(t_s) -> (x0, u0)` and
+    the follower's formation offset `delta` are given (from the mission); otherwise NaN;
+  - `algorithm`, `follower`, `sysid`, `position_source = "ulog"`; `e_norm_m_s` NaN (the trigger's error is
+    the ground station's, not in the vehicle's log); the law's internals (S, K, rho...) absent.
 
 Frame offset (`frame_offset_ned`): each vehicle's local frame starts at its own origin
 (vehicle_local_position ref_lat, ref_lon, ref_alt); placed against the paper frame's origin on the globe
@@ -35,6 +38,7 @@ import pandas as pd
 from etasmc_sitl import geodesy
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.frames import ned_to_paper
+from etasmc_sitl.runlog import dictionary
 
 LOGS_DIR = "logs"
 NAV_STATE_OFFBOARD = 14           # PX4 vehicle_status.nav_state NAVIGATION_STATE_OFFBOARD
@@ -211,8 +215,8 @@ def ulog_records(path: Path, *, follower: int, sysid: int | None = None, algorit
     n = len(t)
     df = pd.DataFrame({"algorithm": algorithm, "follower": int(follower), "sysid": int(sysid), "t_s": t,
                        "vehicle_time_s": vt, "position_source": POSITION_SOURCE,
-                       "x": pos[:, 0], "y": pos[:, 1], "z": pos[:, 2],
-                       "vx": vel[:, 0], "vy": vel[:, 1], "vz": vel[:, 2]})
+                       "pos_x_m": pos[:, 0], "pos_y_m": pos[:, 1], "pos_z_m": pos[:, 2],
+                       "vel_x_m_s": vel[:, 0], "vel_y_m_s": vel[:, 1], "vel_z_m_s": vel[:, 2]})
     if leader is not None and delta is not None:
         states = [leader(float(tt)) for tt in t]
         x0 = np.array([s[0] for s in states]).reshape(n, 3)
@@ -220,11 +224,13 @@ def ulog_records(path: Path, *, follower: int, sysid: int | None = None, algorit
         xt = pos - x0 + np.asarray(delta, float)
     else:
         x0 = u0 = xt = np.full((n, 3), math.nan)
-    for prefix, arr in (("leader_", x0), ("leader_v", u0), ("xt_", xt), ("cmd_", cmd)):
+    for stem, unit, arr in (("leader_pos", "m", x0), ("leader_vel", "m_s", u0), ("xt", "m", xt),
+                            ("cmd", "m_s", cmd)):
         for k, axis in enumerate("xyz"):
-            df[f"{prefix}{axis}"] = arr[:, k]
+            df[f"{stem}_{axis}_{unit}"] = arr[:, k]
     df["event"] = event[keep]
-    df["e_norm"] = np.linalg.norm(xt, axis=1)
+    df["e_norm_m_s"] = math.nan
+    dictionary.check(dictionary.ULOG_RECORDS, df.columns)
     return df
 
 
@@ -238,17 +244,17 @@ def write_ulog_run(records: pd.DataFrame, out: Path, *, mission_toml: str | None
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from etasmc_sitl.runlog.flight import flight_summary
+    from etasmc_sitl.runlog.flight import flight_summary, write_summary
 
     out = Path(out)
     parts = out / "records.parquet"
     if parts.exists() and any(parts.iterdir()):
         raise ConfigError(f"{out} already holds flight records; a run folder is written once: give a new --out")
     parts.mkdir(parents=True, exist_ok=True)
-    pq.write_table(pa.Table.from_pandas(records, preserve_index=False), parts / "part-00000.parquet",
-                   compression="snappy")
+    table = dictionary.with_metadata(dictionary.ULOG_RECORDS, pa.Table.from_pandas(records, preserve_index=False))
+    pq.write_table(table, parts / "part-00000.parquet", compression="snappy")
     if mission_toml:
         (out / "mission.toml").write_text(mission_toml)
-    flight_summary(records, None, fan_zone or None).to_csv(out / "summary.csv", index=False)
+    write_summary(flight_summary(records, None, fan_zone or None), out)
     (out / "sources.json").write_text(json.dumps(sources or [], indent=2))
     return out

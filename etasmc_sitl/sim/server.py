@@ -42,6 +42,7 @@ from etasmc_sitl.plant import make_vehicle
 from etasmc_sitl.plant.interface import Vehicle
 from etasmc_sitl.plant.kinematic import KinematicVehicle
 from etasmc_sitl.plant.wind import WindField, load_wind
+from etasmc_sitl.runlog import dictionary
 from etasmc_sitl.shim import GeoReference, Px4Shim
 from etasmc_sitl.sim.config import SimOptions, SpawnFile, SpawnPoint
 from etasmc_sitl.sim.link import DelayLine, Impairment
@@ -244,10 +245,10 @@ class Simulator:
         }
 
     # ------------------------------------------------------------------ ground truth
-    # vehicle_time_s: the MAVLink clock (time since boot), as in the ground station's records
-    TRUTH_COLUMNS = ("vehicle_time_s", "instance", "sysid", "north_m", "east_m", "down_m", "vn_m_s", "ve_m_s",
-                     "vd_m_s", "wind_n_m_s", "wind_e_m_s", "wind_d_m_s", "force_n_n", "force_e_n", "force_d_n",
-                     "mode")
+    # vehicle_time_s: the MAVLink clock (time since boot), as in the ground station's records; the names,
+    # units and frames are the data dictionary's (runlog.dictionary, docs/records.md): world NED, keyed on
+    # sysid (the simulator knows no followers: `fly` adds that column once the simulator has stopped)
+    TRUTH_COLUMNS = tuple(c for c in dictionary.columns(dictionary.TRUTH) if c != "follower")
 
     def _open_truth(self) -> None:
         """What the ground station cannot know: each vehicle's true state, the wind at it and the drag

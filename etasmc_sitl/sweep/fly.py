@@ -25,6 +25,7 @@ import pandas as pd
 import psutil
 
 from etasmc_sitl.fleet.sitl import fly_all
+from etasmc_sitl.runlog.flight import read_summary
 from etasmc_sitl.runlog.sweep import FLIGHTS, SITL_ROWS, SITL_STAT_COLUMNS
 from etasmc_sitl.sweep.flights import Flight
 from etasmc_sitl.sweep.ports import is_port_error, reserve_port_block
@@ -93,7 +94,7 @@ def _read_back(out: Path) -> tuple[list[dict[str, Any]], pd.DataFrame | None]:
     with contextlib.suppress(OSError, ValueError):
         outcomes = json.loads((out / "outcome.json").read_text())
     with contextlib.suppress(OSError, ValueError, pd.errors.EmptyDataError):
-        summary = pd.read_csv(out / "summary.csv")
+        summary = read_summary(out)
     return outcomes, summary
 
 

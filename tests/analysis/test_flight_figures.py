@@ -34,11 +34,12 @@ def _records(alg: str, scale: float, n: int = 400, dt: float = 0.05) -> pd.DataF
         vel = cmd + 0.1                                     # v != u: Fig. 19 must plot u
         event = (np.arange(n) % (5 + i)) == 0
         frame = {"algorithm": alg, "follower": i + 1, "sysid": i + 1, "t_s": t, "vehicle_time_s": t + 12.0,
-                 "position_source": "px4", "event": event, "e_norm": np.where(event, 0.0, 0.04) + 0.9 * (t == 0),
-                 "rho": 0.5 + 0.1 * t, "K0": 1 + 0.01 * t, "K1": 0.1 + 0 * t, "K2": 0.1 + 0 * t}
+                 "position_source": "px4", "event": event, "e_norm_m_s": np.where(event, 0.0, 0.04) + 0.9 * (t == 0),
+                 "rho_m_s": 0.5 + 0.1 * t, "K0_m_s": 1 + 0.01 * t, "K1_1_s": 0.1 + 0 * t, "K2_1_m_s": 0.1 + 0 * t}
         for k, c in enumerate("xyz"):
-            frame |= {c: pos[:, k], f"v{c}": vel[:, k], f"leader_{c}": lead[:, k], f"leader_v{c}": lead_v[:, k],
-                      f"xt_{c}": xt[:, k], f"cmd_{c}": cmd[:, k], f"dh_{c}": 0.01 * t}
+            frame |= {f"pos_{c}_m": pos[:, k], f"vel_{c}_m_s": vel[:, k], f"leader_pos_{c}_m": lead[:, k],
+                      f"leader_vel_{c}_m_s": lead_v[:, k], f"xt_{c}_m": xt[:, k], f"cmd_{c}_m_s": cmd[:, k],
+                      f"dh_{c}_m_s": 0.01 * t}
         rows.append(pd.DataFrame(frame))
     return pd.concat(rows, ignore_index=True)
 
@@ -96,7 +97,7 @@ def test_fig19_is_the_norm_of_the_commanded_velocity(runs):
     with styled():
         fig = ff.control_input(g, "proposed")
     h = g[g["follower"] == 1]
-    want = np.linalg.norm(h[["cmd_x", "cmd_y", "cmd_z"]].to_numpy(), axis=1)
+    want = np.linalg.norm(h[["cmd_x_m_s", "cmd_y_m_s", "cmd_z_m_s"]].to_numpy(), axis=1)
     line = next(ln for ln in fig.axes[0].lines if ln.get_label() == "UAV1")
     np.testing.assert_allclose(line.get_ydata(), want)
     assert line.get_drawstyle() == "steps-post"

@@ -87,8 +87,8 @@ def test_a_folder_without_a_time_series_is_refused(tmp_path):
 
 def test_missing_columns_are_named():
     with pytest.raises(EtasmcError, match=r"lacks columns \['event'"):
-        table1_from_timeseries(pd.DataFrame({"algorithm": [], "follower": [], "t_s": [], "xt_x": [], "xt_y": [],
-                                             "xt_z": []}))
+        table1_from_timeseries(pd.DataFrame({"algorithm": [], "follower": [], "t_s": [], "xt_x_m": [],
+                                             "xt_y_m": [], "xt_z_m": []}))
 
 
 def test_hand_made_time_series():
@@ -98,7 +98,7 @@ def test_hand_made_time_series():
     for f, ev in ((1, [0, 1, 4]), (2, [0])):
         for k in range(6):
             rows.append({"algorithm": "alg37", "follower": f, "t_s": t[k], "event": k in ev,
-                         "xt_x": 3.0 * f, "xt_y": 4.0 * f, "xt_z": 0.0})
+                         "xt_x_m": 3.0 * f, "xt_y_m": 4.0 * f, "xt_z_m": 0.0})
     got = table1_from_timeseries(pd.DataFrame(rows).sample(frac=1.0, random_state=1))  # order must not matter
     assert got["events"].tolist() == [3, 1]
     assert got["max_inter_event_s"].iloc[0] == pytest.approx(1.5)

@@ -233,7 +233,10 @@ def test_sysids_order_is_honoured_and_recorded(tmp_path):
     assert rec.groupby("follower")["sysid"].unique().map(list).to_dict() == {1: [3], 2: [1], 3: [2]}
     # follower 1 flew from its own spawn point (the vehicle with sysid 3 stood there)
     first = rec[rec.follower == 1].iloc[0]
-    assert math.hypot(first.x - mission.sim.spawn[0][0], first.y - mission.sim.spawn[0][1]) < 0.3
+    assert math.hypot(first.pos_x_m - mission.sim.spawn[0][0], first.pos_y_m - mission.sim.spawn[0][1]) < 0.3
+    # the simulator's truth knows system ids only; fly gave it the same followers
+    truth = pd.read_csv(tmp_path / "run" / "truth-proposed.csv")
+    assert truth.groupby("sysid")["follower"].unique().map(list).to_dict() == {3: [1], 1: [2], 2: [3]}
     for name in ("summary.csv", "events.csv"):
         df = pd.read_csv(tmp_path / "run" / name)
         assert dict(zip(df.follower, df.sysid)) == {1: 3, 2: 1, 3: 2}, name

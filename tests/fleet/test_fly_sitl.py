@@ -17,6 +17,7 @@ import pytest
 
 from etasmc_sitl.fleet.mission import load_mission
 from etasmc_sitl.fleet.sitl import fly_all
+from etasmc_sitl.runlog import dictionary
 from etasmc_sitl.runlog.flight import SUMMARY_COLUMNS, read_records
 
 MISSIONS = Path(__file__).resolve().parents[2] / "missions"
@@ -67,7 +68,13 @@ def test_record_is_complete(fan):
     assert list(summary.columns) == SUMMARY_COLUMNS
     assert sorted(zip(summary.algorithm, summary.follower)) == [(a, f) for a in ("alg37", "proposed") for f in (1, 2, 3)]
     events = pd.read_csv(out / "events.csv")
+    assert list(events.columns) == list(dictionary.columns(dictionary.EVENTS))
     counted = events.groupby(["algorithm", "follower"]).size()
+    # the simulator's truth, NED and keyed on sysid, with the follower fly gave it (follower i = sysid i here)
+    for alg in ("proposed", "alg37"):
+        truth = pd.read_csv(out / f"truth-{alg}.csv")
+        assert list(truth.columns) == list(dictionary.columns(dictionary.TRUTH))
+        assert (truth["follower"] == truth["sysid"]).all() and set(truth["sysid"]) == {1, 2, 3}
     for r in summary.itertuples():
         assert r.events == counted[(r.algorithm, r.follower)] == rec[(rec.algorithm == r.algorithm)
                                                                         & (rec.follower == r.follower)]["event"].sum()
@@ -81,15 +88,15 @@ def test_formation_forms_and_follows_the_leader(fan):
     mission, out, result = fan
     rec = read_records(out)
     seq = mission.sequence
-    err = np.sqrt(rec.xt_x ** 2 + rec.xt_y ** 2 + rec.xt_z ** 2)
+    err = np.sqrt(rec.xt_x_m ** 2 + rec.xt_y_m ** 2 + rec.xt_z_m ** 2)
     for (alg, f), g in rec.assign(err=err).groupby(["algorithm", "follower"]):
         formed = g[(g.t_s > seq.form_up_s - 2.0) & (g.t_s < seq.form_up_s)]["err"]
         assert formed.mean() < 0.3, f"{alg} follower {f}: formation not formed before the leader moves"
         end = g[g.t_s > g.t_s.max() - 2.0]
         assert end["err"].mean() < 0.3, f"{alg} follower {f}: not in its slot at the end"
         # the leader really went from start to end, and the follower went with it
-        assert end["leader_x"].iloc[-1] == pytest.approx(seq.leader_end[0])
-        assert end["x"].mean() == pytest.approx(seq.leader_end[0] - mission.formation.delta[f - 1][0], abs=0.4)
+        assert end["leader_pos_x_m"].iloc[-1] == pytest.approx(seq.leader_end[0])
+        assert end["pos_x_m"].mean() == pytest.approx(seq.leader_end[0] - mission.formation.delta[f - 1][0], abs=0.4)
 
 
 @pytest.mark.timeout(240)

@@ -100,7 +100,8 @@ def test_the_downloaded_ulogs_agree_with_the_ground_records(flown, tmp_path):
         inside = g[(g.vehicle_time_s > u.vehicle_time_s.min()) & (g.vehicle_time_s < u.vehicle_time_s.max())]
         assert len(inside) > 0.8 * len(g)
         for axis in "xyz":
-            at = np.interp(inside.vehicle_time_s, u.vehicle_time_s, u[axis])
-            gap = np.abs(at - inside[axis])
+            col = f"pos_{axis}_m"
+            at = np.interp(inside.vehicle_time_s, u.vehicle_time_s, u[col])
+            gap = np.abs(at - inside[col])
             assert np.percentile(gap, 95) < 0.05, f"follower {f} {axis}: 95th percentile {np.percentile(gap, 95):.3f} m"
     assert main(["compare", str(out), str(ingested), "--no-figures", "--out", str(tmp_path / "cmp")]) == 0

@@ -12,7 +12,8 @@ from etasmc_sitl.runlog.flight import SUMMARY_COLUMNS, FlightRecorder, flight_su
 
 
 def _row(alg, f, t, event, err):
-    return {"algorithm": alg, "follower": f, "t_s": t, "x": 0.0, "y": 0.0, "xt_x": err, "xt_y": 0.0, "xt_z": 0.0,
+    return {"algorithm": alg, "follower": f, "t_s": t, "pos_x_m": 0.0, "pos_y_m": 0.0, "xt_x_m": err, "xt_y_m": 0.0,
+            "xt_z_m": 0.0,
             "event": event}
 
 
@@ -44,8 +45,8 @@ def test_a_failed_write_is_reported(tmp_path):
 
 def test_events_csv_is_flushed_per_line(tmp_path):
     rec = FlightRecorder(tmp_path)
-    rec.event({"algorithm": "alg37", "follower": 2, "sysid": 2, "t_s": 1.0, "vehicle_time_s": 5.0, "cmd_vx": 0.1,
-               "cmd_vy": 0.2, "cmd_vz": 0.0, "cmd_north_m_s": 0.2, "cmd_east_m_s": 0.1, "cmd_down_m_s": -0.0})
+    rec.event({"algorithm": "alg37", "follower": 2, "sysid": 2, "t_s": 1.0, "vehicle_time_s": 5.0, "cmd_x_m_s": 0.1,
+               "cmd_y_m_s": 0.2, "cmd_z_m_s": 0.0, "cmd_north_m_s": 0.2, "cmd_east_m_s": 0.1, "cmd_down_m_s": -0.0})
     assert len(pd.read_csv(tmp_path / "events.csv")) == 1      # before close
     rec.close()
 

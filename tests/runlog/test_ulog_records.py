@@ -60,18 +60,18 @@ def test_a_ulog_becomes_records_in_the_paper_frame(tmp_path):
     assert set(df.position_source) == {"ulog"}
     t = df.vehicle_time_s.to_numpy()
     # paper x = east + 20, y = north + 10, z = -down
-    np.testing.assert_allclose(df.x, 2 * t + 20.0, atol=1e-5)
-    np.testing.assert_allclose(df.y, t + 10.0, atol=1e-5)
-    np.testing.assert_allclose(df.z, 1.0, atol=1e-6)
-    np.testing.assert_allclose(df[["vx", "vy", "vz"]].to_numpy()[0], (2.0, 1.0, 0.0), atol=1e-6)
+    np.testing.assert_allclose(df.pos_x_m, 2 * t + 20.0, atol=1e-5)
+    np.testing.assert_allclose(df.pos_y_m, t + 10.0, atol=1e-5)
+    np.testing.assert_allclose(df.pos_z_m, 1.0, atol=1e-6)
+    np.testing.assert_allclose(df[["vel_x_m_s", "vel_y_m_s", "vel_z_m_s"]].to_numpy()[0], (2.0, 1.0, 0.0), atol=1e-6)
     # the setpoint held since its last sample: 2.0 s has none yet (first at 2.05 s); NED (0.5, 0, 0) -> y 0.5
-    assert np.isnan(df.cmd_x.iloc[0])
+    assert np.isnan(df.cmd_x_m_s.iloc[0])
     at = df.set_index(df.vehicle_time_s.round(1))
-    np.testing.assert_allclose(at.loc[2.1, ["cmd_x", "cmd_y", "cmd_z"]].to_numpy(float), (0.0, 0.5, 0.0), atol=1e-6)
-    np.testing.assert_allclose(at.loc[3.1, ["cmd_x", "cmd_y", "cmd_z"]].to_numpy(float), (0.25, 0.0, 0.1), atol=1e-6)
+    np.testing.assert_allclose(at.loc[2.1, ["cmd_x_m_s", "cmd_y_m_s", "cmd_z_m_s"]].to_numpy(float), (0.0, 0.5, 0.0), atol=1e-6)
+    np.testing.assert_allclose(at.loc[3.1, ["cmd_x_m_s", "cmd_y_m_s", "cmd_z_m_s"]].to_numpy(float), (0.25, 0.0, 0.1), atol=1e-6)
     # events: the first setpoint (2.05 -> sample 2.1) and the change at 3.05 (-> 3.1); repeats are not events
     assert list(df.vehicle_time_s[df.event].round(1)) == [2.1, 3.1]
-    assert df.xt_x.isna().all()        # no leader given
+    assert df.xt_x_m.isna().all()        # no leader given
 
 
 def test_offsets_from_the_local_origin_and_the_leader(tmp_path):
@@ -82,8 +82,8 @@ def test_offsets_from_the_local_origin_and_the_leader(tmp_path):
     df = ul.ulog_records(path, follower=1, offset_ned_m=off, algorithm="alg37",
                          leader=lambda t: (np.array((1.0, 2.0, 3.0)), np.zeros(3)), delta=np.array((0.5, 0.0, 0.0)))
     assert set(df.algorithm) == {"alg37"} and set(df.sysid) == {2}    # the sysid from vehicle_status
-    np.testing.assert_allclose(df.xt_x, df.x - 1.0 + 0.5)
-    np.testing.assert_allclose(df.e_norm, np.sqrt(df.xt_x ** 2 + df.xt_y ** 2 + df.xt_z ** 2))
+    np.testing.assert_allclose(df.xt_x_m, df.pos_x_m - 1.0 + 0.5)
+    assert df.e_norm_m_s.isna().all()            # the trigger's error is the ground station's, not in the log
 
 
 def test_time_zero_given_and_whole_flight(tmp_path):

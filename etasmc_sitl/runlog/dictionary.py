@@ -1,0 +1,296 @@
+"""The data dictionary of every run-folder file: each column's unit, frame and meaning, per file. The one
+source of truth: the writers check what they write against it (an unknown column raises `RecordError`) and
+attach it to parquet files as field metadata; `docs/records.md` is generated from it
+(`python -m etasmc_sitl.runlog.dictionary`, `--check` to compare); the readers rename the columns of run
+folders written before the names below (`RENAMED`, one table) so old runs still read.
+
+The naming rule (NAMING_RULE, also at the top of docs/records.md):
+- a dimensional column ends in its unit: `_m`, `_m_s` (m/s), `_s`, `_1_s` (1/s), `_1_m_s` (1/(m s)), `_n`
+  (newton): the first token is the numerator (`1` if none), the others divide it (UNIT_SUFFIX);
+- a vector component says its frame before the unit: paper frame `_x/_y/_z` (x east, y north, z up), NED
+  `_north/_east/_down`;
+- labels, flags, counts and pure numbers carry no unit;
+- one quantity has one name in every file; the paper's symbols (xt, S, K0..K2, rho, dh, q, G, e) are kept
+  as the stem where the paper names the quantity, with the equation in the description.
+
+Standard library only: the simulator (which writes the truth CSV) imports it without pandas or pyarrow.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable
+
+from etasmc_sitl.errors import RecordError
+
+NAMING_RULE = """\
+- A dimensional column ends in its unit: `_m`, `_m_s` (m/s), `_s`, `_1_s` (1/s), `_1_m_s` (1/(m s)), `_n`
+  (newton). The first token is the numerator (`1` when there is none), the tokens after it divide it.
+- A vector component names its frame before the unit: the paper frame as `_x`, `_y`, `_z` (x east, y north,
+  z up), NED as `_north`, `_east`, `_down`.
+- Labels, flags, counts and pure numbers carry no unit (unit `-` below).
+- One quantity has one name in every file. The paper's symbols (xt, S, K0..K2, rho, dh, q, G, e) stay the
+  stem where the paper names the quantity; the description gives the equation.
+- A row about a vehicle has both `sysid` (its MAVLink system id) and `follower` (its index in the paper's
+  formation, 1..N). The numerical study simulates followers, not vehicles: its files have `follower` only."""
+
+UNIT_SUFFIX = {"m": "_m", "m/s": "_m_s", "s": "_s", "1/s": "_1_s", "1/(m s)": "_1_m_s", "N": "_n"}
+NO_UNIT = "-"
+PAPER, NED = "paper", "NED"
+AXES = {PAPER: ("x", "y", "z"), NED: ("north", "east", "down")}
+
+
+@dataclass(frozen=True)
+class Column:
+    name: str
+    unit: str            # a key of UNIT_SUFFIX, or NO_UNIT
+    frame: str           # PAPER, NED or ""
+    description: str
+
+
+@dataclass(frozen=True)
+class RunFile:
+    name: str            # the file's name in the run folder
+    written_by: str
+    description: str
+    columns: tuple[str, ...]
+
+
+def _vec(stem: str, unit: str, frame: str, what: str) -> list[Column]:
+    return [Column(f"{stem}_{a}{UNIT_SUFFIX[unit]}", unit, frame, f"{what}, {a} component")
+            for a in AXES[frame]]
+
+
+_ALL: list[Column] = [
+    Column("algorithm", NO_UNIT, "", "the law flown or simulated: proposed, alg37 or alg27"),
+    Column("follower", NO_UNIT, "", "the follower's index in the paper's formation, 1..N"),
+    Column("sysid", NO_UNIT, "", "the vehicle's MAVLink system id"),
+    Column("instance", NO_UNIT, "", "the simulator's vehicle instance, 0..N-1 (system id = instance + 1)"),
+    Column("position_source", NO_UNIT, "",
+           "where the law's positions came from: px4 (vehicle telemetry), mocap (motion capture) or ulog "
+           "(the vehicle's own log, `etasmc-sitl ulog`)"),
+    Column("mode", NO_UNIT, "", "the vehicle's PX4 flight mode"),
+    Column("t_s", "s", "", "mission time: 0 at the law's start (numerical study: simulation time)"),
+    Column("vehicle_time_s", "s", "",
+           "the clock the law ticked on: the vehicle's time since boot, or the motion-capture system's "
+           "(position_source); in the truth CSV the simulator's vehicle time since boot"),
+    *_vec("pos", "m", PAPER, "the follower's position x_i"),
+    *_vec("vel", "m/s", PAPER, "the follower's velocity as measured"),
+    *_vec("leader_pos", "m", PAPER, "the virtual leader's position x0"),
+    *_vec("leader_vel", "m/s", PAPER, "the virtual leader's velocity u0"),
+    *_vec("xt", "m", PAPER, "the relative state xt_i = x_i - x0 + delta_i (36); |xt_i| is the consensus error"),
+    *_vec("S", "m", PAPER, "the integral sliding surface S_i (8); NaN for alg27"),
+    Column("rho_m_s", "m/s", "",
+           "the switching gain rho_i = K0 + K1 |xt| + K2 |xt|^2 + tau (10); K1 for alg37, 0 for alg27"),
+    Column("K0_m_s", "m/s", "", "the adaptive gain K_0 of (11); NaN for the baselines"),
+    Column("K1_1_s", "1/s", "", "the adaptive gain K_1 of (11); NaN for the baselines"),
+    Column("K2_1_m_s", "1/(m s)", "", "the adaptive gain K_2 of (11); NaN for the baselines"),
+    *_vec("dh", "m/s", PAPER, "the disturbance observer's estimate dh_i (4)-(5); NaN for the baselines"),
+    Column("G", NO_UNIT, "",
+           "the observer's adaptive gain G (5), a pure number as the paper uses it (c1..c4 carry no units); "
+           "NaN for the baselines"),
+    *_vec("q", "m/s", PAPER, "the consensus term q_i (7) (q^eta enters the control (13) as a velocity)"),
+    *_vec("ideal", "m/s", PAPER, "the ideal relative control ut_i (13), before the trigger"),
+    *_vec("applied", "m/s", PAPER, "the relative control held since the last event"),
+    *_vec("cmd", "m/s", PAPER,
+          "the velocity command u_i = ut_i + u0 sent at an event and held between events, after saturation"),
+    *_vec("cmd", "m/s", NED, "the velocity command as sent to PX4 (MAVSDK's VelocityNedYaw)"),
+    *_vec("d", "m/s", PAPER, "the disturbance d(t) applied in the numerical study, the same for every follower"),
+    Column("event", NO_UNIT, "", "true when the trigger fired at this sample (a new command was sent)"),
+    Column("e_norm_m_s", "m/s", "",
+           "the trigger's measurement error |held - ideal| before the event decision (14)-(16); NaN in ULog "
+           "records"),
+    Column("threshold_m_s", "m/s", "", "the trigger threshold: tau (proposed), rho_b (alg37), eps (alg27)"),
+    Column("saturated", NO_UNIT, "", "true when the law asked for more than [safety] max_speed_m_s"),
+    Column("stale_neighbours", NO_UNIT, "", "how many neighbours' positions were older than two telemetry periods"),
+    Column("ground_latency_wall_s", "s", "",
+           "wall time from the position's arrival to the setpoint handed to MAVSDK"),
+    *_vec("pos", "m", NED, "the vehicle's true position in the simulator's world NED frame"),
+    *_vec("vel", "m/s", NED, "the vehicle's true velocity"),
+    *_vec("wind", "m/s", NED, "the wind at the vehicle"),
+    *_vec("wind_force", "N", NED, "the drag force the wind put on the vehicle"),
+    # statistics (summary.csv, table1.csv, zeno.csv)
+    Column("events", NO_UNIT, "", "how many events the follower's trigger fired"),
+    Column("setpoint_messages", NO_UNIT, "",
+           "velocity setpoint messages that reached the vehicle (counted by the simulator; else MAVSDK's estimate)"),
+    Column("max_inter_event_s", "s", "", "the longest time between two consecutive events"),
+    Column("min_inter_event_s", "s", "", "the shortest time between two consecutive events"),
+    Column("min_inter_event_after_transient_s", "s", "",
+           "the shortest inter-event time among gaps that end after the start-up transient (2 s)"),
+    Column("mean_consensus_error_m", "m", "", "the mean over the samples of |xt_i|: Table 1's mean consensus error"),
+    Column("max_consensus_error_m", "m", "", "the largest |xt_i|"),
+    Column("fan_zone_mean_error_m", "m", "",
+           "the mean |xt_i| while the follower was inside the mission's fan_zone (paper-frame x-y box)"),
+    Column("inter_event_bound_s", "s", "",
+           "Theorem 2's lower bound on the inter-event time (the smallest over the events); proposed law only"),
+    Column("min_gap_samples_after_transient", NO_UNIT, "",
+           "min_inter_event_after_transient_s in integration steps (-1 when there is no such gap)"),
+    Column("events_before_transient", NO_UNIT, "", "events during the start-up transient (2 s)"),
+    Column("gaps_below_their_bound", NO_UNIT, "", "inter-event times shorter than Theorem 2's bound at their event"),
+]
+COLUMNS: dict[str, Column] = {c.name: c for c in _ALL}
+assert len(COLUMNS) == len(_ALL), "a column is defined twice"
+
+_RECORDS_COMMON = ("algorithm", "follower", "sysid", "t_s", "vehicle_time_s", "position_source",
+                   "pos_x_m", "pos_y_m", "pos_z_m", "vel_x_m_s", "vel_y_m_s", "vel_z_m_s",
+                   "leader_pos_x_m", "leader_pos_y_m", "leader_pos_z_m",
+                   "leader_vel_x_m_s", "leader_vel_y_m_s", "leader_vel_z_m_s", "xt_x_m", "xt_y_m", "xt_z_m")
+_LAW = ("S_x_m", "S_y_m", "S_z_m", "K0_m_s", "K1_1_s", "K2_1_m_s", "dh_x_m_s", "dh_y_m_s", "dh_z_m_s",
+        "q_x_m_s", "q_y_m_s", "q_z_m_s", "ideal_x_m_s", "ideal_y_m_s", "ideal_z_m_s",
+        "applied_x_m_s", "applied_y_m_s", "applied_z_m_s")
+_CMD = ("cmd_x_m_s", "cmd_y_m_s", "cmd_z_m_s")
+_STATS = ("events", "max_inter_event_s", "min_inter_event_s", "mean_consensus_error_m")
+
+RECORDS, ULOG_RECORDS, EVENTS, SUMMARY = "records.parquet", "records.parquet (ulog)", "events.csv", "summary.csv"
+TIMESERIES, TABLE1, ZENO, TRUTH = "timeseries.parquet", "table1.csv", "zeno.csv", "truth-ALG.csv"
+
+FILES: dict[str, RunFile] = {f.name: f for f in (
+    RunFile(RECORDS, "`etasmc-sitl fly` (runlog.flight.FlightRecorder)",
+            "one row per law tick of each follower (a parquet dataset: one part file per flush)",
+            _RECORDS_COMMON + _LAW + _CMD + ("rho_m_s", "event", "e_norm_m_s", "saturated", "stale_neighbours",
+                                             "ground_latency_wall_s")),
+    RunFile(ULOG_RECORDS, "`etasmc-sitl ulog` (runlog.ulog): records.parquet of a run folder made from PX4 ULogs",
+            "one row per vehicle_local_position sample while in OFFBOARD; the law's internals are absent",
+            _RECORDS_COMMON + _CMD + ("event", "e_norm_m_s")),
+    RunFile(EVENTS, "`etasmc-sitl fly`", "one line per event (a setpoint sent), flushed at once",
+            ("algorithm", "follower", "sysid", "t_s", "vehicle_time_s", *_CMD,
+             "cmd_north_m_s", "cmd_east_m_s", "cmd_down_m_s")),
+    RunFile(SUMMARY, "`etasmc-sitl fly` and `etasmc-sitl ulog` (runlog.flight.flight_summary)",
+            "Table 1's statistics of a flight, per algorithm and follower",
+            ("algorithm", "follower", "sysid", "position_source", "events", "setpoint_messages", "max_inter_event_s",
+             "min_inter_event_s", "mean_consensus_error_m", "max_consensus_error_m", "fan_zone_mean_error_m")),
+    RunFile(TRUTH, "`etasmc-sitl sim --truth` (sim.server); `fly` adds `follower` once the simulator has stopped",
+            "the simulator's ground truth, one line per vehicle every 1/truth_rate_hz of vehicle time, in the "
+            "simulator's world NED frame (its origin is the simulator's reference, not the mission's paper origin)",
+            ("vehicle_time_s", "instance", "sysid", "follower", "pos_north_m", "pos_east_m", "pos_down_m",
+             "vel_north_m_s", "vel_east_m_s", "vel_down_m_s", "wind_north_m_s", "wind_east_m_s", "wind_down_m_s",
+             "wind_force_north_n", "wind_force_east_n", "wind_force_down_n", "mode")),
+    RunFile(TIMESERIES, "`etasmc-sitl table1` (runlog.records.write_timeseries)",
+            "every sample of the numerical study, one row per (algorithm, sample, follower); signals float32",
+            ("algorithm", "follower", "t_s", "pos_x_m", "pos_y_m", "pos_z_m", "xt_x_m", "xt_y_m", "xt_z_m",
+             "S_x_m", "S_y_m", "S_z_m", "rho_m_s", "K0_m_s", "K1_1_s", "K2_1_m_s", "dh_x_m_s", "dh_y_m_s", "dh_z_m_s",
+             "G", "q_x_m_s", "q_y_m_s", "q_z_m_s", "ideal_x_m_s", "ideal_y_m_s", "ideal_z_m_s",
+             "applied_x_m_s", "applied_y_m_s", "applied_z_m_s", "event", "e_norm_m_s", "threshold_m_s",
+             "leader_pos_x_m", "leader_pos_y_m", "leader_pos_z_m", "d_x_m_s", "d_y_m_s", "d_z_m_s")),
+    RunFile(TABLE1, "`etasmc-sitl table1` (runlog.study.write_tables)", "Table 1, one row per (algorithm, follower)",
+            ("algorithm", "follower", *_STATS, "inter_event_bound_s")),
+    RunFile(ZENO, "`etasmc-sitl table1` (runlog.study.write_tables)",
+            "Theorem 2's bound per follower of the proposed law against the measured inter-event times",
+            ("follower", "inter_event_bound_s", "min_inter_event_s", "min_inter_event_after_transient_s",
+             "min_gap_samples_after_transient", "events_before_transient", "gaps_below_their_bound")),
+)}
+
+# old name -> new name, for run folders written before the naming rule (one table for every file: no old
+# name meant two things). ULog records of that time had e_norm = |xt| (read as e_norm_m_s: it is plotted as a
+# trigger error; recompute |xt| from xt_*_m where it matters).
+RENAMED: dict[str, str] = {
+    **{a: f"pos_{a}_m" for a in "xyz"}, **{f"v{a}": f"vel_{a}_m_s" for a in "xyz"},
+    **{f"leader_{a}": f"leader_pos_{a}_m" for a in "xyz"}, **{f"leader_v{a}": f"leader_vel_{a}_m_s" for a in "xyz"},
+    **{f"xt_{a}": f"xt_{a}_m" for a in "xyz"}, **{f"S_{a}": f"S_{a}_m" for a in "xyz"},
+    **{f"{s}_{a}": f"{s}_{a}_m_s" for s in ("dh", "q", "ideal", "applied", "cmd", "d") for a in "xyz"},
+    "K0": "K0_m_s", "K1": "K1_1_s", "K2": "K2_1_m_s", "rho": "rho_m_s", "e_norm": "e_norm_m_s",
+    "threshold": "threshold_m_s",
+    **{f"cmd_v{a}": f"cmd_{a}_m_s" for a in "xyz"},
+    "north_m": "pos_north_m", "east_m": "pos_east_m", "down_m": "pos_down_m",
+    "vn_m_s": "vel_north_m_s", "ve_m_s": "vel_east_m_s", "vd_m_s": "vel_down_m_s",
+    "wind_n_m_s": "wind_north_m_s", "wind_e_m_s": "wind_east_m_s", "wind_d_m_s": "wind_down_m_s",
+    "force_n_n": "wind_force_north_n", "force_e_n": "wind_force_east_n", "force_d_n": "wind_force_down_n",
+}
+
+
+def columns(file: str) -> tuple[str, ...]:
+    """The columns of a run-folder file, in the order written."""
+    return _file(file).columns
+
+
+def _file(file: str) -> RunFile:
+    try:
+        return FILES[file]
+    except KeyError:
+        raise RecordError(f"{file!r} is not a run-folder file of the data dictionary; known: "
+                          f"{', '.join(FILES)}") from None
+
+
+def check(file: str, names: Iterable[str]) -> None:
+    """RecordError unless every name is a column of `file` in the dictionary."""
+    known = set(_file(file).columns)
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise RecordError(f"{file}: column(s) {', '.join(map(repr, unknown))} are not in the data dictionary "
+                          f"(etasmc_sitl/runlog/dictionary.py); the file's columns are: {', '.join(sorted(known))}")
+
+
+def renames(names: Iterable[str]) -> dict[str, str]:
+    """old -> new for the old names among `names` whose new name is not there already (for DataFrame.rename)."""
+    names = list(names)
+    present = set(names)
+    return {n: RENAMED[n] for n in names if n in RENAMED and RENAMED[n] not in present}
+
+
+def field_metadata(name: str) -> dict[bytes, bytes]:
+    c = COLUMNS[name]
+    return {b"unit": c.unit.encode(), b"frame": c.frame.encode(), b"description": c.description.encode()}
+
+
+def with_metadata(file: str, table: Any) -> Any:
+    """A pyarrow Table checked against the dictionary (RecordError on an unknown column), with each field's
+    unit, frame and description as field metadata and the file's name in the schema metadata."""
+    import pyarrow as pa
+
+    check(file, table.column_names)
+    fields = [f.with_metadata(field_metadata(f.name)) for f in table.schema]
+    meta = dict(table.schema.metadata or {})
+    meta[b"etasmc_sitl.file"] = file.encode()
+    meta[b"etasmc_sitl.dictionary"] = b"docs/records.md"
+    return table.cast(pa.schema(fields, metadata=meta))
+
+
+# -- docs/records.md ---------------------------------------------------------------------------------------
+
+DOC = Path("docs") / "records.md"
+
+
+def markdown() -> str:
+    """docs/records.md, generated from the dictionary."""
+    lines = ["# Run records: the data dictionary", "",
+             "Generated from `etasmc_sitl/runlog/dictionary.py` by `python -m etasmc_sitl.runlog.dictionary`; do "
+             "not edit by hand (`tests/runlog/test_dictionary.py` fails when the two disagree). Parquet files carry "
+             "the same unit, frame and description as field metadata "
+             "(`pyarrow.parquet.read_schema(path).field(name).metadata`).", "",
+             "## The naming rule", "", NAMING_RULE, "",
+             "## Renamed columns", "",
+             "Run folders written before this rule are read with their old names mapped to the new ones "
+             "(`runlog` readers, `dictionary.RENAMED`):", "",
+             "| old | new |", "|---|---|"]
+    lines += [f"| `{o}` | `{n}` |" for o, n in RENAMED.items()]
+    for f in FILES.values():
+        lines += ["", f"## {f.name}", "", f"{f.description[0].upper()}{f.description[1:]}. Written by {f.written_by}.",
+                  "", "| column | unit | frame | description |", "|---|---|---|---|"]
+        for name in f.columns:
+            c = COLUMNS[name]
+            lines.append(f"| `{c.name}` | {c.unit} | {c.frame or '-'} | {c.description} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m etasmc_sitl.runlog.dictionary",
+                                description="write docs/records.md from the data dictionary")
+    p.add_argument("--out", type=Path, default=DOC, help="where to write it (default: %(default)s)")
+    p.add_argument("--check", action="store_true", help="write nothing; exit 1 if the file differs")
+    args = p.parse_args(argv)
+    text = markdown()
+    if args.check:
+        same = args.out.is_file() and args.out.read_text() == text
+        if not same:
+            sys.stderr.write(f"{args.out} is not what the dictionary generates; run "
+                             "python -m etasmc_sitl.runlog.dictionary\n")
+        return 0 if same else 1
+    args.out.write_text(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
