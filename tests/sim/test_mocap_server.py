@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import random
 import selectors
 import socket
@@ -27,6 +26,7 @@ from sim_harness import free_port_block, running_sim
 from etasmc_sitl.cli import main
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.frames import MocapFrame
+from etasmc_sitl.fleet.simproc import free_udp_pair
 from etasmc_sitl.sim import natnet
 from etasmc_sitl.sim.config import Dropout, MocapOptions, SimOptions, parse_dropout
 from etasmc_sitl.sim.mocap import BodyTruth, MocapCamera, MocapServer
@@ -38,23 +38,9 @@ IDENTITY = (1.0, 0.0, 0.0, 0.0)
 DEADLINE_S = 20.0
 
 
-def _udp_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        try:
-            s.bind(("0.0.0.0", port))
-            return True
-        except OSError:
-            return False
-
-
 def free_mocap_port() -> int:
     """A command port p with p and p + 1 (the data port) free."""
-    rng = random.Random(os.getpid() ^ time.monotonic_ns())
-    for _ in range(200):
-        p = rng.randrange(20000, 59000, 2) + 60
-        if _udp_free(p) and _udp_free(p + 1):
-            return p
-    raise AssertionError("no free pair of UDP ports for the mocap server")
+    return free_udp_pair()
 
 
 def _ticks(camera: MocapCamera, truth: Callable[[float], list[BodyTruth]], t_end_s: float, dt_s: float = 0.01,

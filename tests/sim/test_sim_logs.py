@@ -96,6 +96,9 @@ async def test_mavsdk_downloads_the_flights_ulog_and_the_tlog_holds_both_directi
     assert stamps == sorted(stamps) and stamps[-1] - stamps[0] > 5.0 / SPEED
 
 
+MARKER = 100_000          # PING seq of the end marker
+
+
 def test_tlog_records_what_the_vehicle_got_after_the_impairment(tmp_path: Path) -> None:
     """With --loss 0.5 a datagram the link dropped never reaches the vehicle, nor its tlog: the tlog's
     received messages are exactly the ones the vehicle counted."""
@@ -105,8 +108,19 @@ def test_tlog_records_what_the_vehicle_got_after_the_impairment(tmp_path: Path) 
         with RawClient(sim.vehicle_port(0)) as client:
             for seq in range(sent):
                 client.send(client.mav.ping_encode(seq, seq, 0, 0))
-            client.wait_for(lambda m: m.get_type() == "PING" and m.target_system == 250, 10.0, "a PING reply")
+            # a marker PING until its reply comes back (each way may be lost): the vehicle handles its
+            # datagrams in order, so by then it has handled every one of the 200 (no wait on the clock)
+            for k in range(200):
+                client.send(client.mav.ping_encode(0, MARKER + k, 0, 0))
+                try:
+                    client.wait_for(lambda m: m.get_type() == "PING" and m.target_system == 250 and m.seq >= MARKER,
+                                    0.5, "the marker's PING reply")
+                    break
+                except AssertionError:
+                    continue
+            else:
+                raise AssertionError("no reply to 200 marker PINGs at 50 % loss each way")
     received = [m for m in _read_tlog(tlog_path) if m.get_srcSystem() == 250]
-    pings = [m.seq for m in received if m.get_type() == "PING"]
+    pings = [m.seq for m in received if m.get_type() == "PING" and m.seq < MARKER]
     assert len(received) == sim.stopped["counters"]["rx_messages"]
     assert 0.3 * sent < len(pings) < 0.7 * sent and pings == sorted(pings)
