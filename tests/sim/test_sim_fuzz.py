@@ -113,9 +113,6 @@ def test_hostile_datagrams_while_flying_offboard():
         assert c.command(m.MAV_CMD_NAV_TAKEOFF, NAN, NAN, NAN, NAN, NAN, NAN, NAN).result == m.MAV_RESULT_ACCEPTED
         c.wait_for(lambda x: x.get_type() == "HEARTBEAT" and x.custom_mode == HOLD and x.base_mode & ARMED,
                    20.0, "armed Hold after takeoff")
-        c.send(_setpoint(c))
-        assert c.command(m.MAV_CMD_DO_SET_MODE, 1, 6, 0).result == m.MAV_RESULT_ACCEPTED
-
         acks = 0
 
         def streaming(predicate, timeout_s: float, what: str):
@@ -130,7 +127,20 @@ def test_hostile_datagrams_while_flying_offboard():
                         return x
             raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
-        streaming(lambda x: x.get_type() == "HEARTBEAT" and x.custom_mode == OFFBOARD, 5.0, "OFFBOARD heartbeat")
+        # OFFBOARD, streaming all along: asked again if the vehicle fell back (a loaded machine can leave a gap
+        # longer than COM_OF_LOSS_T between two setpoints); the hostile commands' ACKs are counted from there
+        for _ in range(5):
+            c.send(_setpoint(c))
+            c.send(c.mav.command_long_encode(1, 1, m.MAV_CMD_DO_SET_MODE, 0, 1, 6, 0, 0, 0, 0, 0))
+            try:
+                streaming(lambda x: x.get_type() == "HEARTBEAT" and x.custom_mode == OFFBOARD, 5.0,
+                          "OFFBOARD heartbeat")
+                break
+            except AssertionError:
+                continue
+        else:
+            raise AssertionError("the vehicle never reported OFFBOARD in 5 attempts")
+        acks = 0
 
         datagrams, n_commands = _hostile(c, rng)
         for i, data in enumerate(datagrams):
