@@ -5,13 +5,12 @@ landing as offboard setpoints. Real MAVSDK, real UDP on loopback, the simulator 
 
 from __future__ import annotations
 
-import pandas as pd
 import pytest
 from fly_helpers import edited_mission, outcomes, stop_record
 
 from etasmc_sitl.fleet.mission import load_mission
 from etasmc_sitl.fleet.sitl import fly_all
-from etasmc_sitl.runlog.flight import read_records
+from etasmc_sitl.runlog.flight import read_records, read_truth
 
 
 def _quick(d: dict) -> None:
@@ -46,8 +45,11 @@ def test_the_indoor_mission_flies_on_mocap_without_gps(tmp_path):
     for v in stop["per_vehicle"]:       # each vehicle flew on the poses it was sent (about 50 Hz of wall time)
         assert v["external_vision"] and v["vision_samples"] > 100 and v["local_position_valid"], v
 
-    truth = pd.read_csv(out / "truth-proposed.csv")
-    assert set(truth["mode"]) <= {"AUTO_LOITER", "OFFBOARD"}        # no Takeoff, Land or Return mode flown
+    # no Takeoff, Land or Return mode flown: every vehicle off the ground was in OFFBOARD (on the ground,
+    # disarmed, after the flight's link closes PX4 may fall back from OFFBOARD; Hold needs a global position)
+    truth = read_truth(out / "truth-proposed.csv")
+    airborne = truth[truth["pos_down_m"] < -0.05]
+    assert len(airborne) > 100 and set(airborne["mode"]) == {"OFFBOARD"}, set(airborne["mode"])
 
 
 @pytest.mark.timeout(240)
