@@ -32,7 +32,7 @@ def _speed(text: str) -> float:
     return v
 
 
-def _sysids(text: str) -> list[int]:
+def sysid_list(text: str) -> list[int]:
     parts = [p.strip() for p in text.split(",")]
     try:
         ids = [int(p) for p in parts]
@@ -67,7 +67,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--connect", nargs="+", metavar="URL", default=None,
                    help="fly the vehicles at these MAVSDK URLs (serial:///dev/ttyACM0:57600, udpin://0.0.0.0:14540 "
                         "...) instead of starting the simulator")
-    p.add_argument("--sysids", type=_sysids, default=None,
+    p.add_argument("--sysids", type=sysid_list, default=None,
                    help="comma-separated system ids of followers 1..N in that order (default 1..N)")
     p.add_argument("--out", type=Path, default=None, help="run folder (default: a new folder under runs/)")
     p.add_argument("--dry-run", action="store_true",

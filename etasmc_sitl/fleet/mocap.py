@@ -28,7 +28,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -54,14 +54,6 @@ class BodySample:
     def seen_within(self, seconds: float, now_wall_s: float | None = None) -> bool:
         now = time.monotonic() if now_wall_s is None else now_wall_s
         return self.pos_m is not None and now - self.wall_s <= seconds
-
-
-@dataclass
-class MocapFrameTimes:
-    """The arrival of frames, for the latency figure: (frame time, arrival wall s) of the last frames."""
-
-    frame_s: list[float] = field(default_factory=list)
-    arrival_wall_s: list[float] = field(default_factory=list)
 
 
 class MocapSource:
@@ -124,14 +116,13 @@ class MocapSource:
                 log.error("motion capture stopped: %s", exc)
                 return
             wall = time.monotonic()
-            stamp = getattr(client, "timestamp", None)       # the library's frame time, where it has one
             # latest value: a frame that arrives before the loop took the previous one replaces it (at
             # speed 5 the simulator's 100 Hz are 500 frames a wall second, more than the law needs)
             with self._slot_lock:
                 idle = self._slot is None
                 if not idle:
                     self.coalesced += 1
-                self._slot = (bodies, wall, stamp)
+                self._slot = (bodies, wall)
             if idle:
                 try:
                     self._loop.call_soon_threadsafe(self._take)
@@ -144,8 +135,8 @@ class MocapSource:
         if slot is not None:
             self._publish(*slot)
 
-    def _publish(self, bodies: dict, wall: float, stamp: float | None) -> None:
-        t = float(stamp) if stamp is not None and math.isfinite(float(stamp)) else wall * self.speed
+    def _publish(self, bodies: dict, wall: float) -> None:
+        t = wall * self.speed                     # the mocap clock: arrival (the binding hides the frame stamp)
         self.time_s = t
         self.frames += 1
         for name, (p_room, q_room) in bodies.items():

@@ -22,13 +22,13 @@ log = logging.getLogger(__name__)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from etasmc_sitl.fleet.cli import _sysids
+    from etasmc_sitl.fleet.cli import sysid_list
 
     p = sub.add_parser("ulog", help="convert PX4 ULogs to flight records (a run folder `compare` reads)",
                        description=__doc__.splitlines()[0])
     p.add_argument("logs", nargs="+", type=Path, metavar="LOG.ulg", help="PX4 ULog files (one per vehicle)")
     p.add_argument("--out", type=Path, default=None, help="run folder to write (default: a new one under runs/)")
-    p.add_argument("--sysids", type=_sysids, default=None,
+    p.add_argument("--sysids", type=sysid_list, default=None,
                    help="comma-separated system ids of followers 1..N in that order (default: follower = sysid)")
     p.add_argument("--algorithm", default=None,
                    help="algorithm name for every log (default: from the file name ALG-sysidN.ulg, else 'ulog')")

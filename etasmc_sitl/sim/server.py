@@ -47,7 +47,7 @@ from etasmc_sitl.shim import GeoReference, Px4Shim
 from etasmc_sitl.sim.config import SimOptions, SpawnFile, SpawnPoint
 from etasmc_sitl.sim.link import DelayLine, Impairment
 from etasmc_sitl.sim.mocap import BodyTruth, MocapServer
-from etasmc_sitl.sim.tlog import TlogWriter
+from etasmc_sitl.runlog.tlog import TlogWriter
 
 _log = logging.getLogger(__name__)
 
@@ -407,7 +407,7 @@ class Simulator:
     def _deliver_in(self, sv: SimVehicle, data: bytes, addr: tuple[str, int], now: float) -> None:
         before = sv.shim.counters.rx_messages
         if sv.tlog is not None:
-            sv.tlog.write_datagram(data)
+            sv.tlog.write_datagram(data, time.time())      # wall clock: as a ground station stamps
         sv.shim.receive(data, now)
         if sv.shim.counters.rx_messages > before and addr != sv.api_addr:
             sv.peers[addr] = now
@@ -424,7 +424,7 @@ class Simulator:
         if not out:
             return
         if sv.tlog is not None:
-            sv.tlog.write_frames(b for b, _ in out)
+            sv.tlog.write_datagram(b"".join(b for b, _ in out), time.time())   # one record per message
         every = _chunks([b for b, _ in out])
         heartbeats = [b for b, hb in out if hb]
         peers = sv.peers
