@@ -533,7 +533,11 @@ class Flight:
             if stale and max(stale.values()) > sm.neighbour_timeout_s:
                 log.warning("follower %d: neighbours %s silent for more than %.2f s: holding", i + 1,
                             sorted(j + 1 for j in stale), sm.neighbour_timeout_s)
-                await vh.command(v.action.hold, SAFETY_TIMEOUT_S, f"vehicle {v.sysid}: hold")
+                if self.m.sequence.takeoff == "offboard":
+                    # indoors PX4's Hold needs a global position and is refused: hold in OFFBOARD instead
+                    v.sender.send(0.0, 0.0, 0.0, self.yaw_deg[i])
+                else:
+                    await vh.command(v.action.hold, SAFETY_TIMEOUT_S, f"vehicle {v.sysid}: hold")
                 self.held.add(i)
                 return
             x0, u0 = self.leader.state(t_m)
