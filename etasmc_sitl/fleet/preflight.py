@@ -34,6 +34,7 @@ from etasmc_sitl.errors import EtasmcError, LinkError
 from etasmc_sitl.fleet import vehicles as vh
 from etasmc_sitl.fleet.links import USABLE_FRACTION, LinkBudget
 from etasmc_sitl.fleet.mission import Mission
+from etasmc_sitl.runlog import dictionary
 
 SETPOINT_PERIOD_S = 0.05                 # MAVSDK repeats offboard setpoints at 20 Hz
 PARAM_READ_TIMEOUT_S = 3.0
@@ -187,15 +188,14 @@ def check_vehicle(mission: Mission, i: int, v: vh.VehicleLink, position_m: np.nd
     return c
 
 
-TABLE_COLUMNS = ("follower", "sysid", "x_m", "y_m", "z_m", "slot_x_m", "slot_y_m", "distance_to_slot_m",
-                 "battery_percent", "mode", "armed", *(c.name for c in PARAM_CHECKS), "link", "verdict")
+TABLE_COLUMNS = dictionary.columns(dictionary.PREFLIGHT)   # preflight-ALG.csv, units in docs/records.md
 
 
 def table_rows(checks: list[VehicleCheck]) -> list[dict[str, Any]]:
     rows = []
     for c in checks:
-        r = {"follower": c.follower, "sysid": c.sysid, "x_m": c.position_m[0], "y_m": c.position_m[1],
-             "z_m": c.position_m[2], "slot_x_m": c.slot_m[0], "slot_y_m": c.slot_m[1],
+        r = {"follower": c.follower, "sysid": c.sysid, "pos_x_m": c.position_m[0], "pos_y_m": c.position_m[1],
+             "pos_z_m": c.position_m[2], "slot_pos_x_m": c.slot_m[0], "slot_pos_y_m": c.slot_m[1],
              "distance_to_slot_m": c.distance_to_slot_m, "battery_percent": c.battery_percent, "mode": c.mode,
              "armed": c.armed, **{k: c.params.get(k, math.nan) for k in (pc.name for pc in PARAM_CHECKS)},
              "link": c.link, "verdict": "ok" if c.ok else "; ".join(c.problems)}

@@ -97,10 +97,10 @@ def _table1_once(scenario, algorithms: tuple[str, ...], args: argparse.Namespace
               f"{min(r['min_gap_samples_after_transient'] for r in z)} samples")
     if result.observer_rows:
         o = result.observer_rows
-        mean = sum(r["mean_abs_d_minus_dh"] for r in o) / len(o)
+        mean = sum(r["mean_abs_d_minus_dh_m_s"] for r in o) / len(o)
         print(f"observer ({p.observer}" + (f", G_floor = {p.G_floor:g}" if p.observer == "floor" else "")
-              + f"): after 2 s |d - dh| mean {mean:.3f}, max {max(r['max_abs_d_minus_dh'] for r in o):.3f} "
-              f"against |d| mean {o[0]['mean_abs_d']:.3f}")
+              + f"): after 2 s |d - dh| mean {mean:.3f}, max {max(r['max_abs_d_minus_dh_m_s'] for r in o):.3f} "
+              f"against |d| mean {o[0]['mean_abs_d_m_s']:.3f}")
     print(f"run folder: {out}")
 
 
@@ -121,7 +121,7 @@ def write_study_run(result, out: Path, *, plots: bool = True, fmt: str = "png") 
 
     def files() -> None:
         write_timeseries(out / study_files.TIMESERIES, list(result.records.values()), delta)
-        study_files.write_tables(out, result.table1_rows, result.zeno_rows)
+        study_files.write_tables(out, result.table1_rows, result.zeno_rows, result.observer_rows)
 
     if not plots:
         files()

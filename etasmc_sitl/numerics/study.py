@@ -108,8 +108,9 @@ def observer_check(scenario: Scenario, rec: RunRecord) -> list[dict]:
         dh = rec.dh[after, i]
         err = np.linalg.norm(d - dh, axis=-1)
         row = {"follower": i + 1, "observer": scenario.proposed.observer,
-               "mean_abs_d": float(d_norm.mean()), "mean_abs_d_minus_dh": float(err.mean()),
-               "rms_abs_d_minus_dh": float(np.sqrt(np.mean(err ** 2))), "max_abs_d_minus_dh": float(err.max())}
+               "mean_abs_d_m_s": float(d_norm.mean()), "mean_abs_d_minus_dh_m_s": float(err.mean()),
+               "rms_abs_d_minus_dh_m_s": float(np.sqrt(np.mean(err ** 2))),
+               "max_abs_d_minus_dh_m_s": float(err.max())}
         for c, axis in enumerate("xyz"):
             ok = np.std(d[:, c]) > 0 and np.std(dh[:, c]) > 0
             row[f"corr_d_dh_{axis}"] = float(np.corrcoef(d[:, c], dh[:, c])[0, 1]) if ok else float("nan")

@@ -10,6 +10,9 @@ The naming rule (NAMING_RULE, also at the top of docs/records.md):
 - a vector component says its frame before the unit: paper frame `_x/_y/_z` (x east, y north, z up), NED
   `_north/_east/_down`;
 - labels, flags, counts and pure numbers carry no unit;
+- a column that repeats a parameter keeps the parameter's own name (a scenario or mission key such as `tau`,
+  `beta`, `alg37_D`, a PX4 parameter such as `COM_OF_LOSS_T`), so a row matches the file that set it; its
+  unit is in the dictionary (`Column.parameter`);
 - one quantity has one name in every file; the paper's symbols (xt, S, K0..K2, rho, dh, q, G, e) are kept
   as the stem where the paper names the quantity, with the equation in the description.
 
@@ -32,12 +35,16 @@ NAMING_RULE = """\
 - A vector component names its frame before the unit: the paper frame as `_x`, `_y`, `_z` (x east, y north,
   z up), NED as `_north`, `_east`, `_down`.
 - Labels, flags, counts and pure numbers carry no unit (unit `-` below).
+- A column that repeats a parameter keeps the parameter's own name, so that a row matches the file that set
+  it: a scenario or study key (`tau`, `beta`, `amplitude`, `alg37_D`, ...; `max_abs_d` is the scenario's
+  max |d|) or a PX4 parameter (`COM_OF_LOSS_T`, ...). Its unit is in the tables below (column "parameter").
 - One quantity has one name in every file. The paper's symbols (xt, S, K0..K2, rho, dh, q, G, e) stay the
   stem where the paper names the quantity; the description gives the equation.
 - A row about a vehicle has both `sysid` (its MAVLink system id) and `follower` (its index in the paper's
   formation, 1..N). The numerical study simulates followers, not vehicles: its files have `follower` only."""
 
-UNIT_SUFFIX = {"m": "_m", "m/s": "_m_s", "s": "_s", "1/s": "_1_s", "1/(m s)": "_1_m_s", "N": "_n"}
+UNIT_SUFFIX = {"m": "_m", "m/s": "_m_s", "s": "_s", "1/s": "_1_s", "1/(m s)": "_1_m_s", "N": "_n",
+               "1/m": "_1_m", "rad/s": "_rad_s", "Hz": "_hz", "ms": "_ms", "%": "_percent"}
 NO_UNIT = "-"
 PAPER, NED = "paper", "NED"
 AXES = {PAPER: ("x", "y", "z"), NED: ("north", "east", "down")}
@@ -49,6 +56,7 @@ class Column:
     unit: str            # a key of UNIT_SUFFIX, or NO_UNIT
     frame: str           # PAPER, NED or ""
     description: str
+    parameter: bool = False   # repeats a parameter under its own name: no unit suffix (NAMING_RULE)
 
 
 @dataclass(frozen=True)
@@ -81,6 +89,7 @@ _ALL: list[Column] = [
     *_vec("vel", "m/s", PAPER, "the follower's velocity as measured"),
     *_vec("leader_pos", "m", PAPER, "the virtual leader's position x0"),
     *_vec("leader_vel", "m/s", PAPER, "the virtual leader's velocity u0"),
+    *_vec("slot_pos", "m", PAPER, "the follower's slot at the leader's start, x0(0) - delta_i")[:2],
     *_vec("xt", "m", PAPER, "the relative state xt_i = x_i - x0 + delta_i (36); |xt_i| is the consensus error"),
     *_vec("S", "m", PAPER, "the integral sliding surface S_i (8); NaN for alg27"),
     Column("rho_m_s", "m/s", "",
@@ -130,6 +139,65 @@ _ALL: list[Column] = [
            "min_inter_event_after_transient_s in integration steps (-1 when there is no such gap)"),
     Column("events_before_transient", NO_UNIT, "", "events during the start-up transient (2 s)"),
     Column("gaps_below_their_bound", NO_UNIT, "", "inter-event times shorter than Theorem 2's bound at their event"),
+    # the pre-arm gate (preflight-ALG.csv)
+    Column("distance_to_slot_m", "m", "", "horizontal distance from the vehicle to its slot at the leader's start"),
+    Column("battery_percent", "%", "", "the battery's remaining charge as the vehicle reports it"),
+    Column("armed", NO_UNIT, "", "true when the vehicle reported itself armed"),
+    Column("link", NO_UNIT, "", "the link's budget: what the vehicles on it need against what it carries"),
+    Column("verdict", NO_UNIT, "", "ok, or the problems that refuse the flight, '; '-separated"),
+    Column("COM_OF_LOSS_T", "s", "", "PX4: offboard loss timeout", parameter=True),
+    Column("COM_OBL_RC_ACT", NO_UNIT, "", "PX4: the action on offboard loss (an enum)", parameter=True),
+    Column("MPC_XY_VEL_MAX", "m/s", "", "PX4: horizontal velocity limit", parameter=True),
+    Column("COM_DISARM_LAND", "s", "", "PX4: time to disarm after landing", parameter=True),
+    Column("MIS_TAKEOFF_ALT", "m", "", "PX4: take-off altitude", parameter=True),
+    # the observer's tracking (observer.csv)
+    Column("observer", NO_UNIT, "", "the proposed law's observer variant: paper (as printed), off or floor",
+           parameter=True),
+    Column("mean_abs_d_m_s", "m/s", "", "the mean |d| after the transient (2 s)"),
+    Column("mean_abs_d_minus_dh_m_s", "m/s", "", "the mean |d - dh_i| after the transient: the observer's error"),
+    Column("rms_abs_d_minus_dh_m_s", "m/s", "", "the RMS of |d - dh_i| after the transient"),
+    Column("max_abs_d_minus_dh_m_s", "m/s", "", "the largest |d - dh_i| after the transient"),
+    *[Column(f"corr_d_dh_{a}", NO_UNIT, "", f"the correlation of dh_i with d on the paper frame's {a} axis after "
+             "the transient (NaN when either is constant)") for a in "xyz"],
+    # sweep rows and sensitivity tables: the scenario's parameters (their scenario-file names) and outcomes
+    Column("chunk", NO_UNIT, "", "the sweep chunk that produced the row (its part file's key)"),
+    Column("scenario", NO_UNIT, "", "the scenario's index in the study"),
+    Column("seed", NO_UNIT, "", "the scenario's random seed", parameter=True),
+    Column("n_followers", NO_UNIT, "", "how many followers the scenario has", parameter=True),
+    Column("edges", NO_UNIT, "", "edges of the follower graph", parameter=True),
+    Column("leader_links", NO_UNIT, "", "followers that hear the leader", parameter=True),
+    Column("extra_edges", NO_UNIT, "", "edges added to the spanning tree", parameter=True),
+    Column("initial_distance_m", "m", "", "the followers' initial distance from their slots"),
+    Column("tau", "m/s", "", "the proposed law's trigger threshold tau (14)", parameter=True),
+    Column("beta", "1/m", "", "the proposed law's tanh slope beta: tanh(beta S)", parameter=True),
+    Column("switching", NO_UNIT, "", "the proposed law's switching function: tanh or sign", parameter=True),
+    Column("amplitude", "m/s", "", "the disturbance's amplitude scale", parameter=True),
+    Column("w1_rad_s", "rad/s", "", "the disturbance's first angular frequency"),
+    Column("w2_rad_s", "rad/s", "", "the disturbance's second angular frequency"),
+    Column("max_abs_d", "m/s", "", "the scenario's max |d| over the run (what Alg 37's D must cover)",
+           parameter=True),
+    Column("alg37_D", "m/s", "", "Alg 37's stated disturbance bound D", parameter=True),
+    Column("alg37_D_factor", NO_UNIT, "", "Alg 37's D as a multiple of max_abs_d", parameter=True),
+    Column("alg37_k1_factor", NO_UNIT, "", "Alg 37's K1 as a multiple of D", parameter=True),
+    Column("alg37_rho_b_fraction", NO_UNIT, "", "Alg 37's trigger threshold rho_b as a fraction of K1 - D",
+           parameter=True),
+    Column("alg37_K1", "m/s", "", "Alg 37's switching gain K1", parameter=True),
+    Column("alg37_rho_b", "m/s", "", "Alg 37's trigger threshold rho_b", parameter=True),
+    Column("alg27_eps", "m/s", "", "Alg 27's trigger threshold eps", parameter=True),
+    Column("cell", NO_UNIT, "", "the SITL study's grid cell", parameter=True),
+    Column("repeat", NO_UNIT, "", "the repeat of the cell", parameter=True),
+    Column("wind", NO_UNIT, "", "the wind table flown", parameter=True),
+    Column("spawn_distance_m", "m", "", "the followers' spawn distance from their slots"),
+    Column("rate_hz", "Hz", "", "the law's rate"),
+    Column("loss", NO_UNIT, "", "the link's packet-loss probability (0..1)", parameter=True),
+    Column("latency_ms", "ms", "", "the link's one-way latency"),
+    Column("speed", NO_UNIT, "", "the simulator's speed factor (vehicle s per wall s)", parameter=True),
+    Column("aircraft", NO_UNIT, "", "the simulator's aircraft model", parameter=True),
+    Column("completed", NO_UNIT, "", "true when the flight went through every phase"),
+    Column("reason", NO_UNIT, "", "why a flight did not complete (empty when it did)"),
+    Column("attempts", NO_UNIT, "", "how many times the flight was tried"),
+    Column("flight_wall_s", "s", "", "the flight's wall time"),
+    Column("flight_dir", NO_UNIT, "", "the flight's run folder, relative to the sweep's"),
 ]
 COLUMNS: dict[str, Column] = {c.name: c for c in _ALL}
 assert len(COLUMNS) == len(_ALL), "a column is defined twice"
@@ -146,6 +214,18 @@ _STATS = ("events", "max_inter_event_s", "min_inter_event_s", "mean_consensus_er
 
 RECORDS, ULOG_RECORDS, EVENTS, SUMMARY = "records.parquet", "records.parquet (ulog)", "events.csv", "summary.csv"
 TIMESERIES, TABLE1, ZENO, TRUTH = "timeseries.parquet", "table1.csv", "zeno.csv", "truth-ALG.csv"
+PREFLIGHT, OBSERVER = "preflight-ALG.csv", "observer.csv"
+SWEEP_ROWS, SWEEP_SITL_ROWS = "rows/part-CHUNK.parquet (numerical)", "rows/part-CHUNK.parquet (sitl)"
+SWEEP_PARAMS = ("scenario", "seed", "n_followers", "edges", "leader_links", "extra_edges", "initial_distance_m",
+                 "tau", "beta", "amplitude", "w1_rad_s", "w2_rad_s", "max_abs_d", "alg37_D", "alg37_D_factor",
+                 "alg37_k1_factor", "alg37_rho_b_fraction", "alg37_K1", "alg37_rho_b", "alg27_eps")
+SWEEP_STATS = ("events", "min_inter_event_s", "max_inter_event_s", "min_inter_event_after_transient_s",
+                "mean_consensus_error_m", "max_consensus_error_m")
+SITL_PARAMS = ("scenario", "seed", "cell", "repeat", "n_followers", "wind", "spawn_distance_m", "alg37_D",
+                "rate_hz", "tau", "loss", "latency_ms", "speed", "aircraft")
+SITL_OUTCOME = ("completed", "reason", "attempts", "flight_wall_s", "flight_dir")
+SITL_STATS = ("events", "setpoint_messages", "max_inter_event_s", "min_inter_event_s",
+               "mean_consensus_error_m", "max_consensus_error_m", "fan_zone_mean_error_m")
 
 FILES: dict[str, RunFile] = {f.name: f for f in (
     RunFile(RECORDS, "`etasmc-sitl fly` (runlog.flight.FlightRecorder)",
@@ -181,6 +261,22 @@ FILES: dict[str, RunFile] = {f.name: f for f in (
             "Theorem 2's bound per follower of the proposed law against the measured inter-event times",
             ("follower", "inter_event_bound_s", "min_inter_event_s", "min_inter_event_after_transient_s",
              "min_gap_samples_after_transient", "events_before_transient", "gaps_below_their_bound")),
+    RunFile(OBSERVER, "`etasmc-sitl table1` (runlog.study.write_tables)",
+            "how well the proposed law's disturbance observer (4)-(5) tracks d, per follower, after the transient",
+            ("follower", "observer", "mean_abs_d_m_s", "mean_abs_d_minus_dh_m_s", "rms_abs_d_minus_dh_m_s",
+             "max_abs_d_minus_dh_m_s", "corr_d_dh_x", "corr_d_dh_y", "corr_d_dh_z")),
+    RunFile(PREFLIGHT, "`etasmc-sitl fly` (fleet.preflight.write_csv), ALG the algorithm",
+            "the pre-arm gate's table: one row per vehicle, what it reported and the verdict",
+            ("follower", "sysid", "pos_x_m", "pos_y_m", "pos_z_m", "slot_pos_x_m", "slot_pos_y_m",
+             "distance_to_slot_m", "battery_percent", "mode", "armed", "COM_OF_LOSS_T", "COM_OBL_RC_ACT",
+             "MPC_XY_VEL_MAX", "COM_DISARM_LAND", "MIS_TAKEOFF_ALT", "link", "verdict")),
+    RunFile(SWEEP_ROWS, "`etasmc-sitl sweep` of a numerical study (runlog.sweep.write_part)",
+            "one row per (scenario, algorithm, follower): the scenario's parameters, then Table 1's statistics",
+            ("chunk", "algorithm", "follower") + SWEEP_PARAMS + SWEEP_STATS),
+    RunFile(SWEEP_SITL_ROWS, "`etasmc-sitl sweep` of a SITL study (runlog.sweep.write_part)",
+            "one row per (scenario, algorithm, follower): the scenario's parameters, the flight's outcome, then "
+            "the flight summary's statistics",
+            ("chunk", "algorithm", "follower") + SITL_PARAMS + SITL_OUTCOME + SITL_STATS),
 )}
 
 # old name -> new name, for run folders written before the naming rule (one table for every file: no old
@@ -271,7 +367,8 @@ def markdown() -> str:
                   "", "| column | unit | frame | description |", "|---|---|---|---|"]
         for name in f.columns:
             c = COLUMNS[name]
-            lines.append(f"| `{c.name}` | {c.unit} | {c.frame or '-'} | {c.description} |")
+            what = f"{c.description} (a parameter, named as where it is set)" if c.parameter else c.description
+            lines.append(f"| `{c.name}` | {c.unit} | {c.frame or '-'} | {what} |")
     return "\n".join(lines) + "\n"
 
 

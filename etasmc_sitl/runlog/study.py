@@ -4,6 +4,7 @@
     summary.json         Theorem 1's omega, the switching and beta, Alg 37's K1 and rho_b
     table1.csv           Table 1: TABLE1_COLUMNS, one row per (algorithm, follower)
     zeno.csv             Theorem 2's bound per follower of the proposed law against the measured gaps
+    observer.csv         the proposed law's observer: |d - dh| and corr(d, dh) per follower after the transient
     timeseries.parquet   every sample (`records.write_timeseries`)
 
 The writers take plain rows and text, so the study that fills them and the reports that read them never
@@ -20,6 +21,7 @@ from etasmc_sitl.runlog import dictionary
 from etasmc_sitl.runlog.stats import TABLE1_COLUMNS
 
 CONFIG, SUMMARY, TABLE1, ZENO, TIMESERIES = "config.toml", "summary.json", "table1.csv", "zeno.csv", "timeseries.parquet"
+OBSERVER = dictionary.OBSERVER
 
 
 def write_config_and_summary(out: Path, config_toml: str, summary: dict[str, Any]) -> None:
@@ -28,8 +30,9 @@ def write_config_and_summary(out: Path, config_toml: str, summary: dict[str, Any
     (out / SUMMARY).write_text(json.dumps(summary, indent=2))
 
 
-def write_tables(out: Path, table1_rows: list[dict], zeno_rows: list[dict]) -> None:
-    """table1.csv (exactly TABLE1_COLUMNS) and zeno.csv, their columns checked against the data dictionary."""
+def write_tables(out: Path, table1_rows: list[dict], zeno_rows: list[dict], observer_rows: list[dict] = ()) -> None:
+    """table1.csv (exactly TABLE1_COLUMNS), zeno.csv and observer.csv (when the proposed law ran), their
+    columns checked against the data dictionary."""
     import pandas as pd
 
     out.mkdir(parents=True, exist_ok=True)
@@ -38,6 +41,10 @@ def write_tables(out: Path, table1_rows: list[dict], zeno_rows: list[dict]) -> N
     dictionary.check(ZENO, zeno.columns)
     pd.DataFrame(table1_rows).reindex(columns=TABLE1_COLUMNS).to_csv(out / TABLE1, index=False)
     zeno.to_csv(out / ZENO, index=False)
+    if observer_rows:
+        observer = pd.DataFrame(list(observer_rows)).reindex(columns=dictionary.columns(OBSERVER))
+        dictionary.check(OBSERVER, observer.columns)
+        observer.to_csv(out / OBSERVER, index=False, float_format="%.6g")
 
 
 def read_table1(out: Path):
@@ -50,3 +57,11 @@ def read_zeno(out: Path):
     import pandas as pd
 
     return pd.read_csv(Path(out) / ZENO)
+
+
+def read_observer(out: Path):
+    """observer.csv, or None for a run without the proposed law (or written before the file existed)."""
+    import pandas as pd
+
+    path = Path(out) / OBSERVER
+    return pd.read_csv(path) if path.is_file() else None

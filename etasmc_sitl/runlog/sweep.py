@@ -33,6 +33,7 @@ import pyarrow.parquet as pq
 
 from etasmc_sitl import __version__
 from etasmc_sitl.errors import ConfigError
+from etasmc_sitl.runlog import dictionary
 from etasmc_sitl.runlog.folders import RUNS
 
 ROWS = "rows"
@@ -42,21 +43,12 @@ BASE_SCENARIO = "base_scenario.toml"
 BASE_MISSION = "base_mission.toml"
 FLIGHTS = "flights"
 
-# -- numerical studies: the scenario's parameters, then Table 1's statistics (numerics.batch.run_batch)
-PARAM_COLUMNS = ("scenario", "seed", "n_followers", "edges", "leader_links", "extra_edges", "initial_distance_m",
-                 "tau", "beta", "amplitude", "w1_rad_s", "w2_rad_s", "max_abs_d", "alg37_D", "alg37_D_factor",
-                 "alg37_k1_factor", "alg37_rho_b_fraction", "alg37_K1", "alg37_rho_b", "alg27_eps")
-STAT_COLUMNS = ("events", "min_inter_event_s", "max_inter_event_s", "min_inter_event_after_transient_s",
-                "mean_consensus_error_m", "max_consensus_error_m")
-ROW_COLUMNS = ("chunk", "algorithm", "follower") + PARAM_COLUMNS + STAT_COLUMNS
-
-# -- SITL studies: the scenario's parameters, the flight's outcome, then the flight summary's statistics
-SITL_PARAM_COLUMNS = ("scenario", "seed", "cell", "repeat", "n_followers", "wind", "spawn_distance_m", "alg37_D",
-                      "rate_hz", "tau", "loss", "latency_ms", "speed", "aircraft")
-SITL_OUTCOME_COLUMNS = ("completed", "reason", "attempts", "flight_wall_s", "flight_dir")
-SITL_STAT_COLUMNS = ("events", "setpoint_messages", "max_inter_event_s", "min_inter_event_s",
-                     "mean_consensus_error_m", "max_consensus_error_m", "fan_zone_mean_error_m")
-SITL_ROW_COLUMNS = ("chunk", "algorithm", "follower") + SITL_PARAM_COLUMNS + SITL_OUTCOME_COLUMNS + SITL_STAT_COLUMNS
+# -- the rows' columns: the data dictionary's (units and descriptions in docs/records.md)
+PARAM_COLUMNS, STAT_COLUMNS = dictionary.SWEEP_PARAMS, dictionary.SWEEP_STATS
+ROW_COLUMNS = dictionary.columns(dictionary.SWEEP_ROWS)            # numerics.batch.run_batch
+SITL_PARAM_COLUMNS, SITL_OUTCOME_COLUMNS, SITL_STAT_COLUMNS = (dictionary.SITL_PARAMS, dictionary.SITL_OUTCOME,
+                                                               dictionary.SITL_STATS)
+SITL_ROW_COLUMNS = dictionary.columns(dictionary.SWEEP_SITL_ROWS)  # sweep.sitl
 
 
 @dataclass(frozen=True)
@@ -116,10 +108,14 @@ def part_path(root: str | Path, key: str) -> Path:
 
 def write_part(root: str | Path, key: str, rows: pd.DataFrame) -> Path:
     """Write chunk `key`'s rows atomically (a temporary file, flushed, then renamed over the part)."""
+    import pyarrow as pa
+
     final = part_path(root, key)
     tmp = final.with_name(f".{final.name}.tmp")
+    file = dictionary.SWEEP_SITL_ROWS if "completed" in rows.columns else dictionary.SWEEP_ROWS
+    table = dictionary.with_metadata(file, pa.Table.from_pandas(rows, preserve_index=False))
     with tmp.open("wb") as fh:
-        rows.to_parquet(fh, index=False)
+        pq.write_table(table, fh)
         fh.flush()
         os.fsync(fh.fileno())
     os.replace(tmp, final)

@@ -116,3 +116,22 @@ def test_command_line(run_dir, capsys, tmp_path):
     assert "proposed" in text and "alg27" in text and "inter_event_bound_s" in text
     assert main([str(tmp_path)]) == 2
     assert "no timeseries.parquet" in capsys.readouterr().err
+
+
+def test_observer_csv_recomputes_from_the_time_series(run_dir):
+    """observer.csv's |d - dh| after the transient is what the time series' own d and dh give."""
+    from etasmc_sitl.runlog.records import read_timeseries
+    from etasmc_sitl.runlog.study import read_observer
+
+    out, result = run_dir
+    obs = read_observer(out)
+    assert obs["follower"].tolist() == [1, 2, 3, 4, 5] and (obs["observer"] == "paper").all()
+    ts = read_timeseries(out / "timeseries.parquet")
+    p = ts[(ts["algorithm"] == "proposed") & (ts["t_s"] > 2.0)]
+    for f, g in p.groupby("follower"):
+        d = g[["d_x_m_s", "d_y_m_s", "d_z_m_s"]].to_numpy(float)
+        dh = g[["dh_x_m_s", "dh_y_m_s", "dh_z_m_s"]].to_numpy(float)
+        row = obs[obs["follower"] == f].iloc[0]
+        # the time series is float32: agreement to ~1e-5
+        assert row["mean_abs_d_minus_dh_m_s"] == pytest.approx(np.linalg.norm(d - dh, axis=1).mean(), rel=1e-4)
+        assert row["max_abs_d_minus_dh_m_s"] == pytest.approx(np.linalg.norm(d - dh, axis=1).max(), rel=1e-4)

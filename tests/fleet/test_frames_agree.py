@@ -27,4 +27,4 @@ def test_the_ground_station_sees_the_vehicles_where_the_simulator_put_them(tmp_p
         rows = list(csv.DictReader(fh))
     assert [int(r["follower"]) for r in rows] == [1, 2, 3]
     for r, (x, y) in zip(rows, FAR):
-        assert float(r["x_m"]) == pytest.approx(x, abs=0.01) and float(r["y_m"]) == pytest.approx(y, abs=0.01), r
+        assert float(r["pos_x_m"]) == pytest.approx(x, abs=0.01) and float(r["pos_y_m"]) == pytest.approx(y, abs=0.01), r

@@ -188,9 +188,9 @@ def test_the_observer_as_printed_barely_tracks_and_the_floor_makes_it_track(vari
     |d - dh| is 0.3 m/s on average against |d| of 0.4; with the gains computed from max(G, 2) it is below
     0.01; without an observer it is |d| itself."""
     def mean_err(o):
-        return np.mean([r["mean_abs_d_minus_dh"] for r in variants[o].observer_rows])
+        return np.mean([r["mean_abs_d_minus_dh_m_s"] for r in variants[o].observer_rows])
 
-    d = variants["paper"].observer_rows[0]["mean_abs_d"]
+    d = variants["paper"].observer_rows[0]["mean_abs_d_m_s"]
     assert 0.2 < mean_err("paper") < d
     assert mean_err("floor") < 0.01 and all(r["corr_d_dh_x"] > 0.99 for r in variants["floor"].observer_rows)
     assert mean_err("off") == pytest.approx(d)

@@ -31,6 +31,9 @@ def test_docs_records_md_is_generated_from_the_dictionary():
 @pytest.mark.parametrize("name", sorted(dd.COLUMNS))
 def test_every_column_follows_the_naming_rule(name):
     c = dd.COLUMNS[name]
+    if c.parameter:                  # named as where it is set (a scenario key, a PX4 parameter)
+        assert c.description and not c.frame
+        return
     if c.unit == dd.NO_UNIT:
         assert not any(name.endswith(s) for s in ("_m", "_s", "_n")), f"{name}: a unit suffix without a unit"
     else:
@@ -50,6 +53,13 @@ def test_every_file_column_and_every_new_name_is_defined():
     # a row about a vehicle names both its system id and its follower
     for name in (dd.RECORDS, dd.ULOG_RECORDS, dd.EVENTS, dd.SUMMARY, dd.TRUTH):
         assert {"sysid", "follower"} <= set(dd.columns(name)), name
+
+
+def test_the_gates_parameter_columns_are_the_parameters_it_reads():
+    from etasmc_sitl.fleet import preflight
+
+    assert set(c.name for c in preflight.PARAM_CHECKS) <= set(dd.columns(dd.PREFLIGHT))
+    assert preflight.TABLE_COLUMNS == dd.columns(dd.PREFLIGHT)
 
 
 def test_gains_carry_the_units_of_the_law():
