@@ -65,6 +65,13 @@ def _shade_phases(ax, spans, *, label: bool = False) -> None:
         ax.axvspan(a, b, color=PHASE_COLORS.get(name, "0.9"), zorder=0, lw=0, label=name if label else None)
 
 
+def _phase_handles(spans) -> list:
+    """Legend entries for the shaded phases (a figure that shades them says what the shades are)."""
+    from matplotlib.patches import Patch
+
+    return [Patch(color=PHASE_COLORS.get(n, "0.9"), label=n) for n, _, _ in spans]
+
+
 def thresholds(mission: Mapping) -> dict[str, float]:
     """The trigger threshold of each algorithm from the run's mission: tau (proposed), rho_b (Alg 37:
     rho_b_fraction (K1 - D) with K1 = k1_factor D)."""
@@ -228,9 +235,8 @@ def tracking(g: pd.DataFrame, alg: str, err_max: float | None = None):
         axes[3].set_ylim(0, 1.05 * err_max)
     axes[3].set_xlabel("mission time (s)")
     handles, labels = axes[0].get_legend_handles_labels()
-    from matplotlib.patches import Patch
-    handles += [Patch(color=PHASE_COLORS[n], label=n) for n, _, _ in spans]
-    axes[0].legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+    axes[0].legend(handles=handles + _phase_handles(spans), loc="upper left", bbox_to_anchor=(1.01, 1.0),
+                   borderaxespad=0.0)
     for ax in axes:
         ax.grid(alpha=0.3)
     num = "Fig. 15" if alg == "proposed" else "Fig. 20" if alg == "alg37" else alg
@@ -328,6 +334,7 @@ def measurement_error(g: pd.DataFrame, alg: str, threshold: float | None = None)
     note = (f"dashed: {what} = {threshold:g} m/s; " if threshold is not None else "") + \
         "the scale ends at the 99.5th percentile of |e| (the first sample of each UAV is off it)"
     axes[0].text(1.0, 1.02, note, transform=axes[0].transAxes, ha="right", va="bottom", fontsize=7)
+    axes[0].legend(handles=_phase_handles(spans), loc="upper right", ncol=len(spans), fontsize=6.5)
     axes[-1].set_xlabel("mission time (s)")
     num = "Fig. 18. " if alg == "proposed" else ""
     fig.suptitle(f"{num}Measurement error of the event trigger, {LABELS.get(alg, alg)}")
@@ -350,7 +357,9 @@ def control_input(g: pd.DataFrame, alg: str):
     ax.set_ylabel("|u_i| (m/s)")
     ax.set_xlabel("mission time (s)")
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+    handles, _ = ax.get_legend_handles_labels()
+    ax.legend(handles=handles + _phase_handles(spans), loc="upper left", bbox_to_anchor=(1.01, 1.0),
+              borderaxespad=0.0)
     num = "Fig. 19. " if alg == "proposed" else ""
     fig.suptitle(f"{num}Norm of the control input (velocity setpoint sent), {LABELS.get(alg, alg)}")
     return fig
@@ -403,6 +412,7 @@ def topdown(by_alg: Mapping[str, pd.DataFrame], mission: Mapping, fan: FanJet | 
         marks = [spans[0][1]] + [b for _, _, b in spans]
         if len(spans) > 1:      # and the middle of the leader's move
             marks.insert(2, 0.5 * (spans[1][1] + spans[1][2]))
+        last_leader = None
         for k, ts in enumerate(marks[:snapshots]):
             pts = []
             for f, h in g.groupby("follower"):
@@ -415,8 +425,14 @@ def topdown(by_alg: Mapping[str, pd.DataFrame], mission: Mapping, fan: FanJet | 
             for x, y, f in pts:
                 ax.plot(x, y, "o", ms=3.5, color=follower_color(f), mec="k", mew=0.4)
             ax.plot(lx[j], ly[j], "*", color="k", ms=6)
-            low = min(pts, key=lambda p: p[1])      # the time under the formation's lowest UAV
-            ax.text(low[0], low[1] - 0.3, f"{ts:.1f} s", fontsize=6, ha="center", va="top", color="0.15",
+            # the time under the formation's lowest UAV; above its highest when the leader has not moved
+            # since the last snapshot (the hover's end: the two formations overlap, and so would the labels)
+            here = np.array((lx[j], ly[j]))
+            over = last_leader is not None and float(np.linalg.norm(here - last_leader)) < 1.0
+            last_leader = here
+            at = max(pts, key=lambda p: p[1]) if over else min(pts, key=lambda p: p[1])
+            ax.text(at[0], at[1] + (0.3 if over else -0.3), f"{ts:.1f} s", fontsize=6, ha="center",
+                    va="bottom" if over else "top", color="0.15",
                     bbox={"fc": "white", "ec": "none", "alpha": 0.7, "pad": 0.3})
         ax.set_aspect("equal", adjustable="box")
         ax.set_xlim(x0, x1)
@@ -499,7 +515,9 @@ def overlay(prop: pd.DataFrame, alg37: pd.DataFrame, mission: Mapping):
         ax.set_title(y=1.0, loc="left", label=f"{_uav(f)}: " + ", ".join(parts))
         ax.grid(alpha=0.3)
     axes[0].set_ylim(0, None)
-    axes[0].legend(loc="upper right", ncol=2)
+    handles, _ = axes[0].get_legend_handles_labels()
+    axes[0].legend(handles=handles + _phase_handles(spans), loc="upper right", ncol=len(handles) + len(spans),
+                   fontsize=6.5)
     axes[-1].set_xlabel("mission time (s)")
     fig.suptitle("Consensus error, proposed law against Alg 37")
     return fig
