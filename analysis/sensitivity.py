@@ -1,7 +1,8 @@
 """The sensitivity study's report and figures, from its run folder (read through `etasmc_sitl.runlog`):
 `etasmc-sitl sensitivity` runs the study (`etasmc_sitl.numerics.sensitivity`), writes the folder, then
-calls `write_report` here. Parts (a)-(d) as in the numerics module: beta x tau, Alg 37 against D and its
-design factors, events against error (Pareto), sign() chattering.
+calls `write_report` here. Parts as in the numerics module: (a) the proposed law's beta x tau, (a') Alg 37's
+beta x K1 x rho_b, (b) Alg 37 against D, (c) events against error over both laws' whole knob sets (Pareto
+and the best error within an event budget, two error measures), (d) sign() chattering.
 
 Writes a PNG per part and report.md (the numbers and the orderings as they come out; nothing is tuned to
 make one law win).
@@ -16,29 +17,12 @@ import numpy as np
 import pandas as pd
 
 from etasmc_sitl.runlog.sensitivity import SensitivityRun, read_sensitivity_run
+from etasmc_sitl.runlog.stats import pareto_front
 
 log = logging.getLogger(__name__)
 
 # The paper's Table 1, summed over its 5 followers (events) and averaged (mean error), for the Pareto plot.
 PAPER_POINTS = {"proposed": (592, 0.0505), "alg37": (1667, 0.10642), "alg27": (1674, 0.40460)}
-
-
-def alg37_at_equal_events(pareto: pd.DataFrame) -> pd.DataFrame:
-    """For each proposed-law point: Alg 37's mean error at the same total events, interpolated (in log events)
-    along its rho_b curve for each k1_factor; NaN outside the curve's range."""
-    pareto = pareto[pareto["source"] == "c"]
-    prop = pareto[pareto["algorithm"] == "proposed"]
-    out = prop[["value", "total_events", "mean_consensus_error_m"]].rename(
-        columns={"value": "tau", "mean_consensus_error_m": "proposed_error_m"}).reset_index(drop=True)
-    a37 = pareto[pareto["algorithm"] == "alg37"]
-    for k1, curve in a37.groupby("k1_factor"):
-        c = curve.sort_values("total_events")
-        x, y = np.log(c["total_events"].to_numpy(float)), c["mean_consensus_error_m"].to_numpy()
-        xq = np.log(out["total_events"].to_numpy(float))
-        yq = np.interp(xq, x, y)
-        yq[(xq < x.min()) | (xq > x.max())] = np.nan
-        out[f"alg37_error_m_k1_{k1:g}"] = yq
-    return out
 
 
 # -- the folder's report ---------------------------------------------------------------------------------
@@ -53,27 +37,76 @@ def write_report(folder: Path, *, plots: bool = True) -> list[Path]:
 
 # -- figures ---------------------------------------------------------------------------------------------
 
+def _as_printed(result: SensitivityRun) -> pd.DataFrame:
+    """(a)'s runs with the scenario's own observer (the law as the scenario sets it)."""
+    bt = result.beta_tau
+    return bt[bt["observer"] == result.scenario.proposed.observer] if "observer" in bt else bt
+
+
+LAW_STYLE = {"proposed": ("tab:red", "o", "-", "proposed (observer as printed)"),
+             "proposed_floor": ("tab:orange", "D", "--", "proposed, observer floor (a variant)"),
+             "alg37": ("tab:blue", "s", "-", "Alg 37"), "alg27": ("tab:green", "^", "-", "Alg 27")}
+
+
 def sensitivity_figures(result: SensitivityRun, out: Path) -> list[Path]:
     from analysis.figures import new_figure, save_png
 
     paths = []
     sc = result.scenario
     # (a) beta x tau
-    df = result.beta_tau
+    df = _as_printed(result)
     fig = new_figure(10.0, 4.0)
     ax_ev, ax_err = fig.subplots(1, 2)
-    for tau, part in df.groupby("tau"):
-        ax_ev.plot(part["beta"], part["total_events"], "o-", ms=3, lw=1, label=f"tau = {tau:g}")
-        ax_err.plot(part["beta"], part["mean_consensus_error_m"], "o-", ms=3, lw=1)
+    taus = sorted(df["tau"].unique())
+    cmap = __import__("matplotlib").colormaps["viridis"]
+    for k, (tau, part) in enumerate(df.groupby("tau")):
+        c = cmap(k / max(1, len(taus) - 1))
+        ax_ev.plot(part["beta"], part["total_events"], "o-", ms=3, lw=1, color=c, label=f"tau = {tau:g}")
+        ax_err.plot(part["beta"], part["mean_consensus_error_m"], "o-", ms=3, lw=1, color=c)
     for ax, ylabel in ((ax_ev, "total events (all followers)"), (ax_err, "mean consensus error (m)")):
-        ax.set(xscale="log", yscale="log", xlabel="beta of tanh(beta S)", ylabel=ylabel)
+        ax.set(xscale="log", yscale="log", xlabel="beta of tanh(beta S) (1/m)", ylabel=ylabel)
         ax.axvline(sc.proposed.beta, color="0.6", ls=":", lw=1)
         ax.grid(alpha=0.3)
-    ax_ev.legend(fontsize=7)
-    fig.suptitle(f"Proposed law: events and error against beta and tau ({sc.time.duration_s:g} s, "
+    ax_ev.legend(fontsize=6.5, ncol=2, title="tau (m/s)", title_fontsize=7)
+    fig.suptitle(f"(a) Proposed law: events and error against beta and tau ({sc.time.duration_s:g} s, "
                  f"{sc.n_followers} followers; dotted: the scenario's beta)", fontsize=10)
     fig.subplots_adjust(left=0.08, right=0.98, bottom=0.13, top=0.88, wspace=0.28)
     paths.append(out / "sensitivity_beta_tau.png")
+    save_png(fig, paths[-1])
+
+    # (a') Alg 37's knobs at the stated D: one panel per k1_factor, lines per rho_b_fraction
+    df = result.alg37_knobs
+    k1s = sorted(df["alg37_k1_factor"].unique())
+    fig = new_figure(3.0 * len(k1s) + 1.0, 5.6)
+    axes = np.atleast_2d(fig.subplots(2, len(k1s), sharex=True, sharey="row"))
+    if axes.shape[0] != 2:
+        axes = axes.T
+    fracs = sorted(df["alg37_rho_b_fraction"].unique())
+    for j, k1 in enumerate(k1s):
+        part = df[np.isclose(df["alg37_k1_factor"], k1)]
+        for k, (frac, curve) in enumerate(part.groupby("alg37_rho_b_fraction")):
+            c = cmap(k / max(1, len(fracs) - 1))
+            curve = curve.sort_values("alg37_beta")
+            axes[0, j].plot(curve["alg37_beta"], curve["total_events"], "s-", ms=2.5, lw=0.9, color=c,
+                            label=f"{frac:g}")
+            axes[1, j].plot(curve["alg37_beta"], curve["mean_consensus_error_m"], "s-", ms=2.5, lw=0.9, color=c)
+        axes[0, j].set_title(f"K1 = {k1:g} D", fontsize=9)
+        axes[1, j].set_xlabel("beta of tanh(beta S) (1/m)")
+        betas = df["alg37_beta"].to_numpy(float)
+        for ax in axes[:, j]:
+            ax.set(xscale="log", yscale="log")
+            if betas.min() == betas.max():          # one beta: a decade around it (log limits must differ)
+                ax.set_xlim(betas.min() / 3.0, betas.max() * 3.0)
+            ax.axvline(sc.alg37.beta, color="0.6", ls=":", lw=1)
+            ax.grid(alpha=0.3)
+    axes[0, 0].set_ylabel("total events")
+    axes[1, 0].set_ylabel("mean consensus error (m)")
+    axes[0, -1].legend(fontsize=6.5, title="rho_b / (K1 - D)", title_fontsize=7, loc="upper left",
+                       bbox_to_anchor=(1.02, 1.0))
+    fig.suptitle(f"(a') Alg 37 over its knobs at the stated D = {sc.alg37.disturbance_bound:.3f} m/s "
+                 f"(dotted: the scenario's beta = {sc.alg37.beta:g})", fontsize=10)
+    fig.subplots_adjust(left=0.07, right=0.88, bottom=0.1, top=0.88, wspace=0.1, hspace=0.15)
+    paths.append(out / "sensitivity_alg37_knobs.png")
     save_png(fig, paths[-1])
 
     # (b) Alg 37 vs D
@@ -81,58 +114,49 @@ def sensitivity_figures(result: SensitivityRun, out: Path) -> list[Path]:
     base = sc.alg37
     fig = new_figure(10.0, 4.0)
     ax_err, ax_ev = fig.subplots(1, 2)
-    for k1, part in df[np.isclose(df["rho_b_fraction"], base.rho_b_fraction)].groupby("k1_factor"):
-        part = part.sort_values("D")
-        ax_err.plot(part["D"], part["mean_consensus_error_m"], "o-", ms=3, lw=1, label=f"K1 = {k1:g} D")
-        ax_ev.plot(part["D"], part["total_events"], "o-", ms=3, lw=1)
+    for k1, part in df[np.isclose(df["alg37_rho_b_fraction"], base.rho_b_fraction)].groupby("alg37_k1_factor"):
+        part = part.sort_values("alg37_D")
+        ax_err.plot(part["alg37_D"], part["mean_consensus_error_m"], "o-", ms=3, lw=1, label=f"K1 = {k1:g} D")
+        ax_ev.plot(part["alg37_D"], part["total_events"], "o-", ms=3, lw=1)
     for ax, ylabel in ((ax_err, "mean consensus error (m)"), (ax_ev, "total events")):
         ax.axvline(result.max_abs_d, color="k", ls="--", lw=0.8)
         ax.axvline(sc.disturbance.bound, color="0.5", ls=":", lw=1)
-        ax.set(xlabel="assumed disturbance bound D", ylabel=ylabel, yscale="log")
+        ax.set(xlabel="assumed disturbance bound D (m/s)", ylabel=ylabel, yscale="log")
         ax.grid(alpha=0.3)
-    ax_err.legend(fontsize=7, title=f"rho_b = {base.rho_b_fraction:g} (K1 - D)", title_fontsize=7)
     ref = reference_pair(result)
     if ref is not None:
         ax_err.axhline(ref[1], color="tab:red", lw=0.8, label="proposed law (needs no D)")
-        ax_err.legend(fontsize=7, title=f"rho_b = {base.rho_b_fraction:g} (K1 - D)", title_fontsize=7)
-    fig.suptitle(f"Alg 37 against its assumed bound D (dashed: true max |d| = {result.max_abs_d:.3f}; "
+    ax_err.legend(fontsize=7, title=f"rho_b = {base.rho_b_fraction:g} (K1 - D)", title_fontsize=7)
+    fig.suptitle(f"(b) Alg 37 against its assumed bound D (dashed: true max |d| = {result.max_abs_d:.3f} m/s; "
                  f"dotted: stated bound {sc.disturbance.bound:.3f})", fontsize=10)
     fig.subplots_adjust(left=0.08, right=0.98, bottom=0.13, top=0.88, wspace=0.28)
     paths.append(out / "sensitivity_alg37_D.png")
     save_png(fig, paths[-1])
 
-    # (c) Pareto
-    df = result.pareto[result.pareto["source"] == "c"]
-    fig = new_figure(7.5, 5.2)
-    ax = fig.subplots()
-    style = {"proposed": ("tab:red", "o"), "alg37": ("tab:blue", "s"), "alg27": ("tab:green", "^")}
-    grid_p = result.beta_tau
-    ax.plot(grid_p["total_events"], grid_p["mean_consensus_error_m"], "o", color="tab:red", ms=3, alpha=0.25,
-            label="proposed, beta x tau grid of (a)")
-    grid_a = result.alg37_D[result.alg37_D["D_bounds_d"]]
-    ax.plot(grid_a["total_events"], grid_a["mean_consensus_error_m"], "s", color="tab:blue", ms=3, alpha=0.2,
-            label="Alg 37, D x K1 x rho_b grid of (b), D >= max |d|")
-    for (alg, k1), part in df.groupby(["algorithm", df["k1_factor"].fillna(0)], sort=False):
-        color, marker = style[alg]
-        part = part.sort_values("value")   # along the knob, not along events (events are not monotone in tau)
-        label = {"proposed": f"proposed, tau varied (beta = {sc.proposed.beta:g})",
-                 "alg37": f"Alg 37, rho_b varied (K1 = {k1:g} D, D = {sc.alg37.disturbance_bound:.3f})",
-                 "alg27": "Alg 27, eps varied"}[alg]
-        ax.plot(part["total_events"], part["mean_consensus_error_m"], marker=marker, color=color, ms=4, lw=1,
-                ls="-" if k1 in (0, sc.alg37.k1_factor) else "--", label=label)
-        if alg == "proposed":
-            for r in part.iloc[::2].itertuples():
-                ax.annotate(f"{r.value:g}", (r.total_events, r.mean_consensus_error_m), fontsize=6,
-                            xytext=(3, 3), textcoords="offset points", color=color)
-    for alg, (ev, err) in PAPER_POINTS.items():
-        if sc.n_followers == 5:
-            ax.plot(ev, err, marker=style[alg][1], color=style[alg][0], ms=9, mfc="none", ls="none")
-    ax.set(xscale="log", yscale="log", xlabel="total events (all followers)", ylabel="mean consensus error (m)",
-           title="Events against error (labels: tau); hollow large markers: the paper's Table 1")
-    ax.title.set_fontsize(9)
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=7)
-    fig.subplots_adjust(left=0.12, right=0.97, bottom=0.1, top=0.93)
+    # (c) every honest run; each law's front; two error measures
+    par = result.pareto
+    fig = new_figure(11.0, 4.8)
+    axes = fig.subplots(1, 2, sharex=True, sharey=True)
+    for ax, measure, title in ((axes[0], "mean_consensus_error_m", "Table 1's measure: mean over all samples"),
+                               (axes[1], "mean_consensus_error_after_5s_m", "mean from t = 5 s on")):
+        for law, g in par.groupby("law", sort=False):
+            color, marker, ls, label = LAW_STYLE.get(law, ("k", "x", "-", law))
+            ax.plot(g["total_events"], g[measure], marker, color=color, ms=2.5, alpha=0.25, ls="none")
+            front = g.iloc[np.flatnonzero(_front(g, measure))].sort_values("total_events")
+            ax.plot(front["total_events"], front[measure], marker=marker, color=color, ms=3.5, lw=1.2, ls=ls,
+                    drawstyle="steps-post", label=f"{label}: {len(g)} runs, front")
+        ax.set(xscale="log", yscale="log", xlabel="total events (all followers)", title=title)
+        ax.title.set_fontsize(9)
+        ax.grid(alpha=0.3, which="both")
+    if sc.n_followers == 5:
+        for alg, (ev, err) in PAPER_POINTS.items():
+            color, marker = LAW_STYLE[alg][:2]
+            axes[0].plot(ev, err, marker=marker, color=color, ms=9, mfc="none", ls="none")
+    axes[0].set_ylabel("mean consensus error (m)")
+    axes[1].legend(fontsize=7, loc="lower left")
+    fig.suptitle("(c) Events against error over each law's whole knob set (dots: runs; lines: each law's front; "
+                 "hollow large markers: the paper's Table 1)", fontsize=9.5)
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.11, top=0.88, wspace=0.08)
     paths.append(out / "pareto.png")
     save_png(fig, paths[-1])
 
@@ -140,6 +164,10 @@ def sensitivity_figures(result: SensitivityRun, out: Path) -> list[Path]:
     paths.append(out / "sign_chattering.png")
     save_png(_sign_window_figure(result), paths[-1])
     return paths
+
+
+def _front(g: pd.DataFrame, measure: str) -> np.ndarray:
+    return pareto_front(g["total_events"].to_numpy(float), g[measure].to_numpy(float))
 
 
 def _sign_window_figure(result: SensitivityRun):
@@ -151,7 +179,7 @@ def _sign_window_figure(result: SensitivityRun):
     for col, sw in enumerate(("tanh", "sign")):
         win = result.sign_window[result.sign_window["switching"] == sw]
         t, event = win["t_s"].to_numpy(), win["event"].to_numpy(bool)
-        axes[0, col].plot(t, win["S_x"], color="tab:purple", lw=0.9)
+        axes[0, col].plot(t, win["S_x_m" if "S_x_m" in win else "S_x"], color="tab:purple", lw=0.9)
         axes[0, col].axhline(0, color="0.5", lw=0.6)
         ts, held = held_steps(t, win[["applied_x_m_s"]].to_numpy(), event)
         axes[1, col].plot(t, win["ideal_x_m_s"], color="0.5", lw=0.8, label="ideal")
@@ -163,7 +191,7 @@ def _sign_window_figure(result: SensitivityRun):
         axes[0, col].set_title(f"{sw}: follower 1, {n_ev} events in {sc.time.duration_s:g} s; "
                                f"{window_s * 1e3:g} ms shown", fontsize=9)
         axes[1, col].set_xlabel("t (s)")
-    axes[0, 0].set_ylabel("S_x")
+    axes[0, 0].set_ylabel("S_x (m)")
     axes[1, 0].set_ylabel("ut_x (m/s)")
     axes[1, 0].legend(fontsize=7, loc="upper right")
     fig.suptitle(f"Proposed law, tanh(beta S) with beta = {sc.proposed.beta:g} against sign(S) (ticks: events)",
@@ -180,29 +208,33 @@ def _cmp(a: float, b: float, fewer: str, more: str) -> str:
 
 def report(result: SensitivityRun) -> str:
     sc = result.scenario
-    bt, a37, par, sg = result.beta_tau, result.alg37_D, result.pareto, result.sign
+    bt, knobs, a37, par, sg = _as_printed(result), result.alg37_knobs, result.alg37_D, result.pareto, result.sign
     p, b37 = sc.proposed, sc.alg37
     lines = [f"# Sensitivity study: `{sc.name}`", "",
              f"{sc.n_followers} followers, {sc.time.duration_s:g} s at dt = {sc.time.dt_s:g} s "
              f"({sc.time.n_samples} samples), every run with the batched compiled kernel "
              "(`etasmc_sitl.numerics.batch.run_batch`). \"Events\" are summed over the followers; "
-             "\"error\" is the mean over followers of the time mean of |xt_i| (Table 1's measure). "
-             f"True max |d(t)| over the run: {result.max_abs_d:.4f}; the bound stated from the form of (37): "
-             f"{sc.disturbance.bound:.4f}.", ""]
+             "\"error\" is the mean over followers of the time mean of |xt_i| (Table 1's measure), and "
+             "\"error after 5 s\" the same from t = 5 s on (the start from 0.5-1.2 m off the slots weighs heavily "
+             f"in the first). True max |d(t)| over the run: {result.max_abs_d:.4f} m/s; the bound stated from the "
+             f"form of (37): {sc.disturbance.bound:.4f} m/s. Both laws are swept over their whole set of knobs: "
+             f"the proposed law over beta x tau ({len(bt)} runs, observer `{p.observer}` as the scenario sets it), "
+             f"Alg 37 over beta x K1 factor x rho_b fraction at the stated D ({len(knobs)} runs) and over D with "
+             f"its factors ({len(a37)} runs). Command: `etasmc-sitl sensitivity --out DIR`.", ""]
 
-    # the reference pair
     ref = reference_pair(result)
     if ref is not None:
         ep, erp, ea, era = ref
         lines += ["## The scenario as written", "",
                   f"Proposed law (tanh, beta = {p.beta:g}, tau = {p.tau:g}): **{ep} events, error {erp:.4f} m**. "
                   f"Alg 37 by its design rule (D = {b37.disturbance_bound:.4g}, K1 = {b37.k1_factor:g} D = "
-                  f"{b37.K1:.4g}, rho_b = {b37.rho_b_fraction:g} (K1 - D) = {b37.rho_b:.4g}): "
+                  f"{b37.K1:.4g}, rho_b = {b37.rho_b_fraction:g} (K1 - D) = {b37.rho_b:.4g}, beta = {b37.beta:g}): "
                   f"**{ea} events, error {era:.4f} m**.", "",
                   f"The proposed law fires {_cmp(ep, ea, 'fewer', 'more')} events than Alg 37 ({ep} vs {ea}) and "
                   f"its mean error is {_cmp(erp, era, 'lower', 'higher')} ({erp:.4f} vs {era:.4f} m). "
-                  "The paper reports the proposed law better on both counts; a single operating point cannot "
-                  "settle a comparison of laws that trade events against error, so see the Pareto part.", ""]
+                  "The paper reports the proposed law better on both counts. One operating point of each cannot "
+                  "settle a comparison of laws that trade events against error: part (c) compares each law's "
+                  "best design within the same event budget.", ""]
 
     # (a)
     lines += ["## (a) Proposed law: beta x tau", "",
@@ -210,6 +242,8 @@ def report(result: SensitivityRun) -> str:
               _md(bt.pivot(index="beta", columns="tau", values="total_events"), "{:.0f}"), "",
               "Mean consensus error, m:", "",
               _md(bt.pivot(index="beta", columns="tau", values="mean_consensus_error_m"), "{:.4f}"), "",
+              "Mean consensus error after 5 s, m:", "",
+              _md(bt.pivot(index="beta", columns="tau", values="mean_consensus_error_after_5s_m"), "{:.4f}"), "",
               "Smallest inter-event gap after the 2 s transient, s:", "",
               _md(bt.pivot(index="beta", columns="tau", values="min_inter_event_after_transient_s"), "{:.3f}"), ""]
     b_lo, b_hi = bt[bt["beta"] == bt["beta"].min()], bt[bt["beta"] == bt["beta"].max()]
@@ -228,62 +262,71 @@ def report(result: SensitivityRun) -> str:
                   "means a stronger switching term, which keeps S smaller and makes the ideal control move faster "
                   "(a plausible reading of why the event count does not simply fall with tau).", ""]
 
+    # (a')
+    at_k1 = knobs[np.isclose(knobs["alg37_k1_factor"], b37.k1_factor)]
+    lines += ["## (a') Alg 37 over its knobs at the stated D", "",
+              f"D = {b37.disturbance_bound:.4g} m/s as stated; K1 = k1_factor D, rho_b = rho_b_fraction (K1 - D), "
+              f"tanh(beta S). At K1 = {b37.k1_factor:g} D, total events (rows: beta; columns: rho_b fraction):", "",
+              _md(at_k1.pivot(index="alg37_beta", columns="alg37_rho_b_fraction", values="total_events"), "{:.0f}"),
+              "", "and mean consensus error, m:", "",
+              _md(at_k1.pivot(index="alg37_beta", columns="alg37_rho_b_fraction", values="mean_consensus_error_m"),
+                  "{:.4f}"), ""]
+    lo = knobs.loc[knobs["total_events"].idxmin()]
+    lines += [f"Over all {len(knobs)} runs Alg 37 fires {int(knobs['total_events'].min())} to "
+              f"{int(knobs['total_events'].max())} events (fewest at beta = {lo['alg37_beta']:g}, K1 = "
+              f"{lo['alg37_k1_factor']:g} D, rho_b = {lo['alg37_rho_b_fraction']:g} (K1 - D), error "
+              f"{lo['mean_consensus_error_m']:.4f} m): the scenario's beta = {b37.beta:g} is one slice of it.", ""]
+
     # (b)
-    base = a37[np.isclose(a37["k1_factor"], b37.k1_factor) & np.isclose(a37["rho_b_fraction"], b37.rho_b_fraction)]
-    view = base[["D", "D_over_max_abs_d", "K1", "rho_b", "D_bounds_d", "total_events", "mean_consensus_error_m",
-                 "worst_follower_error_m"]].copy()
+    base = a37[np.isclose(a37["alg37_k1_factor"], b37.k1_factor)
+               & np.isclose(a37["alg37_rho_b_fraction"], b37.rho_b_fraction)]
+    view = base[["alg37_D", "alg37_D_factor", "alg37_K1", "alg37_rho_b", "D_bounds_d", "total_events",
+                 "mean_consensus_error_m", "mean_consensus_error_after_5s_m", "worst_follower_error_m"]].copy()
     lines += ["## (b) Alg 37 against its assumed bound D", "",
-              f"K1 = {b37.k1_factor:g} D and rho_b = {b37.rho_b_fraction:g} (K1 - D) (the scenario's design factors); "
-              "D_bounds_d says whether D really bounds |d|:", "",
-              _md(view.set_index("D"), "{:.4g}"), ""]
-    lines += ["Against the design factors at the stated D (mean error, m; rows k1_factor, columns "
-              "rho_b_fraction):", "",
-              _md(a37[np.isclose(a37["D"], b37.disturbance_bound)].pivot(
-                  index="k1_factor", columns="rho_b_fraction", values="mean_consensus_error_m"), "{:.4f}"), "",
-              "and total events:", "",
-              _md(a37[np.isclose(a37["D"], b37.disturbance_bound)].pivot(
-                  index="k1_factor", columns="rho_b_fraction", values="total_events"), "{:.0f}"), ""]
-    exact = base[np.isclose(base["D_over_max_abs_d"], 1.0)]
+              f"K1 = {b37.k1_factor:g} D and rho_b = {b37.rho_b_fraction:g} (K1 - D) (the scenario's design factors), "
+              f"beta = {b37.beta:g}; D_bounds_d says whether D really bounds |d|:", "",
+              _md(view.set_index("alg37_D"), "{:.4g}"), ""]
+    exact = base[np.isclose(base["alg37_D_factor"], 1.0)]
     if len(exact):
         e = exact.iloc[0]
-        lines += [f"Designed with the true max |d| (D = {e['D']:.4f}, K1 = {e['K1']:.4f}, rho_b = {e['rho_b']:.4f}), "
-                  f"Alg 37 fires {int(e['total_events'])} events with error {e['mean_consensus_error_m']:.4f} m.", ""]
-    small = base[base["D_over_max_abs_d"] < 1]
+        lines += [f"Designed with the true max |d| (D = {e['alg37_D']:.4f}, K1 = {e['alg37_K1']:.4f}, rho_b = "
+                  f"{e['alg37_rho_b']:.4f}), Alg 37 fires {int(e['total_events'])} events with error "
+                  f"{e['mean_consensus_error_m']:.4f} m (`etasmc-sitl table1` prints this design beside the stated "
+                  "one).", ""]
+    small = base[base["alg37_D_factor"] < 1]
     if len(small) and ref is not None:
         worse = small[small["mean_consensus_error_m"] > erp]
         lines += [f"With D below the true max |d| (the design's assumption broken), Alg 37's error at "
-                  f"D = {small['D'].min():.3g} is {small['mean_consensus_error_m'].iloc[0]:.4f} m; its error exceeds "
-                  f"the proposed law's {erp:.4f} m for D <= "
-                  f"{worse['D'].max():.3g}." if len(worse) else
+                  f"D = {small['alg37_D'].min():.3g} is {small['mean_consensus_error_m'].iloc[0]:.4f} m; its error "
+                  f"exceeds the proposed law's {erp:.4f} m for D <= {worse['alg37_D'].max():.3g}." if len(worse) else
                   f"Even with D below the true max |d|, Alg 37's error stays below the proposed law's {erp:.4f} m "
-                  "in this sweep: here a too small D shrinks K1 but the sliding term and K2 S still hold the "
-                  "disturbance of (37) (smooth, slow) well enough.", ""]
+                  "in this sweep.", ""]
 
     # (c)
-    eq = alg37_at_equal_events(par)
-    lines += ["## (c) Events against error (Pareto)", "",
-              "Each point is one run; `pareto_optimal` in pareto.csv marks the points no other point beats on both "
-              "events and error. Alg 37's error at the proposed law's event count (interpolated along its rho_b "
-              "curve; empty where the curve does not reach):", "",
-              _md(eq.set_index("tau"), "{:.4g}"), ""]
-    front = par[par["pareto_optimal"]].sort_values("total_events")
+    bud = result.budget
+    front = par[par["pareto_optimal"]].drop_duplicates(subset=["algorithm", "total_events", "mean_consensus_error_m"])
     counts = front["algorithm"].value_counts()
-    front = front.drop_duplicates(subset=["algorithm", "total_events", "mean_consensus_error_m"])
-    counts = front["algorithm"].value_counts()
-    lines += [f"Over every run of the study (the curves, the beta x tau grid of (a) and Alg 37's grid of (b) with "
-              f"D >= max |d|: {len(par)} runs), the front has {len(front)} distinct points: "
+    lines += ["## (c) Events against error, each law over its whole knob set", "",
+              f"Every honest run ({len(par)}: (a), (a'), (b) with D >= max |d|, Alg 27 with eps varied, and (a) "
+              "again with the tracking observer `floor` as a named variant). The front of the paper's three laws "
+              f"(all-samples error) has {len(front)} distinct points: "
               + ", ".join(f"{counts.get(a, 0)} {a}" for a in ("proposed", "alg37", "alg27"))
-              + ". Along the front, by increasing events (stretches of one algorithm):", "",
-              _md(front_segments(front), "{:.4g}"), ""]
-    cols = [c for c in eq.columns if c.startswith("alg37_error_m_k1_")]
-    if cols:
-        both = eq.dropna(subset=cols, how="all")
-        best = np.nanmin(both[cols].to_numpy(), axis=1)          # the better Alg 37 curve at that event count
-        better = both["proposed_error_m"].to_numpy() < best
-        lines += [f"At equal events, the proposed law has a lower error than the better Alg 37 curve at "
-                  f"{int(better.sum())} of the {len(both)} of its operating points that Alg 37's curves reach"
-                  + (f" (tau = {', '.join(f'{t:g}' for t in both['tau'][better])})" if better.any() else "") + ".",
-                  ""]
+              + ". Along it, by increasing events:", "",
+              _md(front_segments(front), "{:.4g}"), "",
+              "Each law's best error within an event budget E (the smallest error among its runs with at most E "
+              "events in total; `event_budget.csv`), with the design that gives it; the ratio is the proposed "
+              "law's (as printed) over Alg 37's:", ""]
+    for measure, title in (("mean_consensus_error_m", "Table 1's measure (all samples)"),
+                           ("mean_consensus_error_after_5s_m", "error after 5 s")):
+        m = bud[bud["measure"] == measure].dropna(subset=["proposed_best_error_m", "alg37_best_error_m"])
+        view = m[["event_budget", "proposed_best_error_m", "proposed_design", "alg37_best_error_m", "alg37_design",
+                  "proposed_over_alg37", "proposed_floor_best_error_m"]]
+        lines += [f"*{title}:*", "", _md(view.set_index("event_budget"), "{:.4g}"), ""]
+    lines += _budget_verdict(bud)
+    lines += ["The best-of-a-set comparison favours the larger set a little (Alg 37 has three knobs and "
+              f"{len(knobs) + int(a37['D_bounds_d'].sum())} honest runs, the proposed law two knobs and {len(bt)} "
+              "runs); the fronts are step functions of the grids, so a difference of a few per cent is within the "
+              "grid's resolution.", ""]
 
     # (d)
     lines += ["## (d) Pure sign(): chattering", "",
@@ -300,6 +343,27 @@ def report(result: SensitivityRun) -> str:
     return "\n".join(lines)
 
 
+def _budget_verdict(bud: pd.DataFrame) -> list[str]:
+    """What the budget table says, in words, computed from it (nothing is written in advance)."""
+    out = []
+    for measure, name in (("mean_consensus_error_m", "On Table 1's measure"),
+                          ("mean_consensus_error_after_5s_m", "On the error after 5 s")):
+        m = bud[bud["measure"] == measure].dropna(subset=["proposed_over_alg37"])
+        if m.empty:
+            continue
+        r = m["proposed_over_alg37"].to_numpy()
+        lower = m[r < 1]["event_budget"].tolist()
+        out.append(f"{name}, over budgets {int(m['event_budget'].min())}-{int(m['event_budget'].max())} events the "
+                   f"proposed law's best error is {100 * (r.min() - 1):+.0f} % to {100 * (r.max() - 1):+.0f} % of "
+                   f"Alg 37's best; it is lower at {len(lower)} of {len(m)} budgets"
+                   + (f" ({', '.join(str(b) for b in lower)})" if lower else "") + ".")
+        if "proposed_floor_best_error_m" in m:
+            f = (m["proposed_floor_best_error_m"] / m["alg37_best_error_m"]).to_numpy()
+            out[-1] += (f" With the tracking observer (`floor`) the proposed law's best is {100 * (f.min() - 1):+.0f} % "
+                        f"to {100 * (f.max() - 1):+.0f} % of Alg 37's.")
+    return [" ".join(out), ""] if out else []
+
+
 def front_segments(front: pd.DataFrame) -> pd.DataFrame:
     """Consecutive runs of one algorithm along the front (sorted by events)."""
     f = front.sort_values("total_events")
@@ -312,11 +376,11 @@ def front_segments(front: pd.DataFrame) -> pd.DataFrame:
 
 def reference_pair(result: SensitivityRun) -> tuple[int, float, int, float] | None:
     """(events, error) of the proposed law and of Alg 37 exactly as the scenario sets them, if in the grids."""
-    sc, bt, a37 = result.scenario, result.beta_tau, result.alg37_D
+    sc, bt, a37 = result.scenario, _as_printed(result), result.alg37_D
     p, b = sc.proposed, sc.alg37
     rp = bt[np.isclose(bt["beta"], p.beta) & np.isclose(bt["tau"], p.tau)] if p.switching == "tanh" else bt.iloc[:0]
-    ra = a37[np.isclose(a37["D"], b.disturbance_bound) & np.isclose(a37["k1_factor"], b.k1_factor)
-             & np.isclose(a37["rho_b_fraction"], b.rho_b_fraction)]
+    ra = a37[np.isclose(a37["alg37_D"], b.disturbance_bound) & np.isclose(a37["alg37_k1_factor"], b.k1_factor)
+             & np.isclose(a37["alg37_rho_b_fraction"], b.rho_b_fraction)]
     if rp.empty or ra.empty:
         return None
     return (int(rp["total_events"].iloc[0]), float(rp["mean_consensus_error_m"].iloc[0]),

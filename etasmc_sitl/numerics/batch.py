@@ -19,10 +19,11 @@ from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.numerics import kernels
 from etasmc_sitl.laws import registry
 from etasmc_sitl.numerics.scenario import Scenario
-from etasmc_sitl.runlog.stats import TRANSIENT_S
+from etasmc_sitl.runlog.stats import LATE_S, TRANSIENT_S
 
-STATS_COLUMNS = ("events", "min_inter_event_s", "max_inter_event_s", "min_inter_event_after_transient_s",
-                 "sum_consensus_error_m", "max_consensus_error_m")
+# the kernel's statistics by their index in `kernels.run_batch_stats`' last axis
+STATS_COLUMNS = {"events": 0, "min_inter_event_s": 1, "max_inter_event_s": 2, "min_inter_event_after_transient_s": 3,
+                 "sum_consensus_error_m": 4, "max_consensus_error_m": 5, "sum_consensus_error_after_5s_m": 7}
 
 
 @dataclass(frozen=True)
@@ -87,19 +88,22 @@ def run_packed(batch: Batch, transient_s: float = TRANSIENT_S) -> np.ndarray:
 
 def run_batch(scenarios: Sequence[Scenario], algorithm: str, transient_s: float = TRANSIENT_S) -> pd.DataFrame:
     """Per (scenario, follower) statistics: one row each, `scenario` the index in `scenarios` (0-based),
-    `follower` 1..N, the columns of `STATS_COLUMNS` and `mean_consensus_error_m` (time mean of |xt_i| over
-    all samples, the paper's measure). Inter-event gaps are NaN for a follower with fewer than two events."""
+    `follower` 1..N, the columns of `STATS_COLUMNS`, `mean_consensus_error_m` (time mean of |xt_i| over
+    all samples, the paper's measure) and `mean_consensus_error_after_5s_m` (from t = LATE_S = 5 s on).
+    Inter-event gaps are NaN for a follower with fewer than two events."""
     batch = pack_batch(scenarios, algorithm)
-    return stats_frame(run_packed(batch, transient_s), batch.n_samples)
+    return stats_frame(run_packed(batch, transient_s), batch.n_samples, batch.dt_s)
 
 
-def stats_frame(stats: np.ndarray, n_samples: int) -> pd.DataFrame:
+def stats_frame(stats: np.ndarray, n_samples: int, dt_s: float) -> pd.DataFrame:
     B, N = stats.shape[:2]
-    cols = {name: stats[..., k].reshape(-1) for k, name in enumerate(STATS_COLUMNS)}
+    cols = {name: stats[..., k].reshape(-1) for name, k in STATS_COLUMNS.items()}
     df = pd.DataFrame({"scenario": np.repeat(np.arange(B), N), "follower": np.tile(np.arange(1, N + 1), B),
                        **cols})
     df["events"] = df["events"].round().astype(np.int64)
     for c in ("min_inter_event_s", "max_inter_event_s", "min_inter_event_after_transient_s"):
         df[c] = df[c].where(np.isfinite(df[c]) & (df["events"] >= 2), np.nan)
     df["mean_consensus_error_m"] = df["sum_consensus_error_m"] / n_samples
+    late = n_samples - kernels.late_samples(LATE_S, dt_s)
+    df["mean_consensus_error_after_5s_m"] = df["sum_consensus_error_after_5s_m"] / late if late > 0 else np.nan
     return df

@@ -101,7 +101,26 @@ def _table1_once(scenario, algorithms: tuple[str, ...], args: argparse.Namespace
         print(f"observer ({p.observer}" + (f", G_floor = {p.G_floor:g}" if p.observer == "floor" else "")
               + f"): after 2 s |d - dh| mean {mean:.3f}, max {max(r['max_abs_d_minus_dh_m_s'] for r in o):.3f} "
               f"against |d| mean {o[0]['mean_abs_d_m_s']:.3f}")
+    late = {}
+    for r in result.table1_rows:
+        late.setdefault(r["algorithm"], []).append(r["mean_consensus_error_after_5s_m"])
+    print("mean consensus error after 5 s: " + ", ".join(f"{a} {sum(v) / len(v):.4f} m" for a, v in late.items()))
+    if result.alg37_design_rows:
+        print(_alg37_designs_line(result))
     print(f"run folder: {out}")
+
+
+def _alg37_designs_line(result) -> str:
+    """Alg 37 at its two design points, totals over the followers (alg37_designs.csv has them per follower)."""
+    parts = []
+    for design in dict.fromkeys(r["design"] for r in result.alg37_design_rows):
+        rows = [r for r in result.alg37_design_rows if r["design"] == design]
+        n = len(rows)
+        parts.append(f"{design} = {rows[0]['alg37_D']:.4g} (K1 {rows[0]['alg37_K1']:.4g}, rho_b "
+                     f"{rows[0]['alg37_rho_b']:.4g}): {sum(r['events'] for r in rows)} events, error "
+                     f"{sum(r['mean_consensus_error_m'] for r in rows) / n:.4f} m (after 5 s "
+                     f"{sum(r['mean_consensus_error_after_5s_m'] for r in rows) / n:.4f})")
+    return "Alg 37 at " + "; at ".join(parts)
 
 
 def write_study_run(result, out: Path, *, plots: bool = True, fmt: str = "png") -> None:
@@ -121,7 +140,8 @@ def write_study_run(result, out: Path, *, plots: bool = True, fmt: str = "png") 
 
     def files() -> None:
         write_timeseries(out / study_files.TIMESERIES, list(result.records.values()), delta)
-        study_files.write_tables(out, result.table1_rows, result.zeno_rows, result.observer_rows)
+        study_files.write_tables(out, result.table1_rows, result.zeno_rows, result.observer_rows,
+                                 result.alg37_design_rows)
 
     if not plots:
         files()

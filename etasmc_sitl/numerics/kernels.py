@@ -20,12 +20,12 @@ from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.laws import registry
 from etasmc_sitl.numerics.scenario import Scenario
 from etasmc_sitl.runlog.records import RunRecord
-from etasmc_sitl.runlog.stats import TRANSIENT_S
+from etasmc_sitl.runlog.stats import LATE_S, TRANSIENT_S
 
 CODES = {name: code for code, name in enumerate(registry.ALGORITHMS)}
 PROPOSED, ALG37, ALG27 = CODES["proposed"], CODES["alg37"], CODES["alg27"]
 N_PARAMS = 24
-N_STATS = 8  # events, min_gap, max_gap, min_gap_after_transient, sum|xt|, max|xt|, max sdot at events, unused
+N_STATS = 8  # events, min_gap, max_gap, min_gap_after_transient, sum|xt|, max|xt|, unused, sum|xt| from late_s
 _NJIT = dict(cache=True, fastmath=False, nogil=True)
 
 # The parameter vector P each law's kernel reads: the names of its entries, in order, as each parameter
@@ -90,7 +90,7 @@ def _sw(s, tanh_mode, beta):
 
 
 @numba.njit(**_NJIT)
-def _scenario_loop(alg, P, indptr, indices, weights, xt0, dist, T, dt, transient_samples,
+def _scenario_loop(alg, P, indptr, indices, weights, xt0, dist, T, dt, transient_samples, late_samples,
                    stats, rec, rec_flags, rec_scalars):
     """One scenario. rec (T, N, 3, 10) and rec_flags (T, N) / rec_scalars (T, N, 4) are zero-size
     when not recording. rec channels: xt, S, K, dh, q, ideal, applied; scalars: rho, G, e_norm, thr."""
@@ -121,6 +121,7 @@ def _scenario_loop(alg, P, indptr, indices, weights, xt0, dist, T, dt, transient
         stats[i, 4] = 0.0
         stats[i, 5] = 0.0
         stats[i, 6] = 0.0
+        stats[i, 7] = 0.0
     amp, w1, w2 = dist[0], dist[1], dist[2]
     for k in range(T):
         t = k * dt
@@ -198,6 +199,8 @@ def _scenario_loop(alg, P, indptr, indices, weights, xt0, dist, T, dt, transient
                 if record:
                     rec_flags[k, i] = True
             stats[i, 4] += xn
+            if k >= late_samples:
+                stats[i, 7] += xn
             if xn > stats[i, 5]:
                 stats[i, 5] = xn
             # memory updates (explicit Euler), with the control now applied
@@ -238,32 +241,38 @@ def _scenario_loop(alg, P, indptr, indices, weights, xt0, dist, T, dt, transient
 
 
 @numba.njit(parallel=True, cache=True, nogil=True)
-def _batch(alg, P, indptr, indices, weights, xt0, dist, T, dt, transient_samples, stats):
+def _batch(alg, P, indptr, indices, weights, xt0, dist, T, dt, transient_samples, late_samples, stats):
     B = xt0.shape[0]
     empty4 = np.zeros((0, 1, 3, 10))
     emptyf = np.zeros((0, 1), dtype=np.bool_)
     emptys = np.zeros((0, 1, 4))
     for b in numba.prange(B):
         _scenario_loop(alg, P[b], indptr[b], indices[b], weights[b], xt0[b], dist[b], T, dt,
-                       transient_samples, stats[b], empty4, emptyf, emptys)
+                       transient_samples, late_samples, stats[b], empty4, emptyf, emptys)
 
 
 def run_batch_stats(algorithm: str, params: np.ndarray, indptr: np.ndarray, indices: np.ndarray,
                     weights: np.ndarray, xt0: np.ndarray, dist: np.ndarray, n_samples: int, dt_s: float,
-                    transient_s: float = TRANSIENT_S) -> np.ndarray:
+                    transient_s: float = TRANSIENT_S, late_s: float = LATE_S) -> np.ndarray:
     """Statistics (B, N, N_STATS) for a batch of B scenarios of one algorithm.
 
     params (B, N_PARAMS); indptr (B, N+1), indices/weights (B, nnz_max) (pad with zeros); xt0 (B, N, 3);
     dist (B, 3) = amplitude, w1, w2. Columns: events, min gap s, max gap s, min gap after transient s,
-    sum |xt| (divide by n_samples for the mean), max |xt|.
+    sum |xt| (divide by n_samples for the mean), max |xt|, (unused), sum |xt| over the samples at or after
+    late_s (divide by their count).
     """
     B, N = xt0.shape[0], xt0.shape[1]
     stats = np.zeros((B, N, N_STATS))
     _batch(CODES[algorithm], np.ascontiguousarray(params, float), np.ascontiguousarray(indptr, np.int64),
            np.ascontiguousarray(indices, np.int64), np.ascontiguousarray(weights, float),
            np.ascontiguousarray(xt0, float), np.ascontiguousarray(dist, float), int(n_samples), float(dt_s),
-           int(round(transient_s / dt_s)), stats)
+           int(round(transient_s / dt_s)), late_samples(late_s, dt_s), stats)
     return stats
+
+
+def late_samples(late_s: float, dt_s: float) -> int:
+    """The first sample at or after late_s (sample k is at k dt)."""
+    return int(math.ceil(late_s / dt_s - 1e-9))
 
 
 def simulate_recorded(scenario: Scenario, algorithm: str) -> RunRecord:
@@ -283,7 +292,8 @@ def simulate_recorded(scenario: Scenario, algorithm: str) -> RunRecord:
     stats = np.zeros((N, N_STATS))
     P = pack_params(scenario, algorithm)
     _scenario_loop(CODES[algorithm], P, indptr, indices, weights, scenario.initial_relative_state(),
-                   dist_params(scenario), T, dt, int(round(TRANSIENT_S / dt)), stats, rec, flags, scal)
+                   dist_params(scenario), T, dt, int(round(TRANSIENT_S / dt)), late_samples(LATE_S, dt), stats, rec,
+                   flags, scal)
     t = np.arange(T) * dt
     x0, u0 = scenario.leader.position_velocity(t)
     G = scal[..., 1] if algorithm == "proposed" else np.full((T, N), np.nan)

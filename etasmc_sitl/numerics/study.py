@@ -37,6 +37,7 @@ class StudyResult:
     zeno_rows: list[dict]         # per follower of the proposed law: bound, gaps, violations
     theorem1_omega: float
     observer_rows: list[dict] = dataclasses.field(default_factory=list)   # per follower: |d - dh|
+    alg37_design_rows: list[dict] = dataclasses.field(default_factory=list)   # per (design, follower)
 
     def summary(self) -> dict:
         """summary.json's values."""
@@ -118,6 +119,29 @@ def observer_check(scenario: Scenario, rec: RunRecord) -> list[dict]:
     return rows
 
 
+ALG37_DESIGNS = ("stated D", "D = max |d|")
+
+
+def alg37_designs(scenario: Scenario, stated: RunRecord, engine: str) -> list[dict]:
+    """Alg 37 at two design points, by its rule (K1 = k1_factor D, rho_b = rho_b_fraction (K1 - D)): D as
+    the scenario states it (Table 1's run, `stated`) and D = the true max |d(t)| over the run, the least D
+    its assumption allows. A row per (design, follower)."""
+    t = np.arange(scenario.time.n_samples) * scenario.time.dt_s
+    max_d = float(np.max(np.linalg.norm(scenario.disturbance.at(t), axis=-1)))
+    true_d = dataclasses.replace(scenario, alg37=dataclasses.replace(scenario.alg37, disturbance_bound=max_d))
+    rows = []
+    for design, sc, rec in ((ALG37_DESIGNS[0], scenario, stated),
+                            (ALG37_DESIGNS[1], true_d, simulate(true_d, "alg37", engine))):
+        err = np.linalg.norm(rec.xt, axis=-1)
+        for i in range(rec.n_followers):
+            st = follower_stats(rec.event[:, i], err[:, i], rec.t_s, transient_s=TRANSIENT_S)
+            rows.append({"design": design, "follower": i + 1, "alg37_D": sc.alg37.disturbance_bound,
+                         "alg37_K1": sc.alg37.K1, "alg37_rho_b": sc.alg37.rho_b, "events": st["events"],
+                         "mean_consensus_error_m": st["mean_consensus_error_m"],
+                         "mean_consensus_error_after_5s_m": st["mean_consensus_error_after_5s_m"]})
+    return rows
+
+
 def run_study(scenario: Scenario, *, engine: str = "numba", algorithms: tuple[str, ...] = ALGORITHMS) -> StudyResult:
     for a in algorithms:
         registry.check(a)
@@ -137,4 +161,5 @@ def run_study(scenario: Scenario, *, engine: str = "numba", algorithms: tuple[st
             rows.append({"algorithm": alg, "follower": i + 1, **s,
                          "inter_event_bound_s": bound.get(i + 1, np.nan) if alg == "proposed" else np.nan})
     observer = observer_check(scenario, records["proposed"]) if "proposed" in records else []
-    return StudyResult(scenario, records, rows, zeno, omega, observer)
+    designs = alg37_designs(scenario, records["alg37"], engine) if "alg37" in records else []
+    return StudyResult(scenario, records, rows, zeno, omega, observer, designs)

@@ -198,6 +198,33 @@ _ALL: list[Column] = [
     Column("attempts", NO_UNIT, "", "how many times the flight was tried"),
     Column("flight_wall_s", "s", "", "the flight's wall time"),
     Column("flight_dir", NO_UNIT, "", "the flight's run folder, relative to the sweep's"),
+    # the sensitivity study's tables (etasmc-sitl sensitivity)
+    Column("total_events", NO_UNIT, "", "events summed over the followers"),
+    Column("mean_consensus_error_after_5s_m", "m", "",
+           "the mean of |xt_i| over the samples from t = 5 s on (for a scenario: the mean over its followers)"),
+    Column("worst_follower_error_m", "m", "", "the largest follower's mean consensus error in the scenario"),
+    Column("alg37_beta", "1/m", "", "Alg 37's tanh slope beta", parameter=True),
+    Column("law", NO_UNIT, "",
+           "the law a run belongs to in the comparison: proposed (observer as the scenario sets it), "
+           "proposed_floor (the tracking observer, a named variant), alg37, alg27"),
+    Column("source", NO_UNIT, "", "the part of the study the run comes from: a, a', b or c"),
+    Column("D_is_stated_bound", NO_UNIT, "", "true for the bound stated from the form of (37)"),
+    Column("D_bounds_d", NO_UNIT, "", "true when D >= the true max |d| (an honest Alg 37 design)"),
+    Column("K1_above_max_abs_d", NO_UNIT, "", "true when Alg 37's K1 exceeds the true max |d|"),
+    Column("pareto_optimal", NO_UNIT, "",
+           "no run of the paper's three laws has both fewer-or-equal events and a lower-or-equal error"),
+    Column("front_of_law", NO_UNIT, "", "on the events-error front of its own law's runs"),
+    Column("measure", NO_UNIT, "", "the error measure of the row: a column name of the runs"),
+    Column("event_budget", NO_UNIT, "", "the most events (all followers) a run may fire to count in the row"),
+    *[c for law in ("proposed", "alg37", "alg27", "proposed_floor") for c in (
+        Column(f"{law}_best_error_m", "m", "", f"the smallest error (the row's measure) of {law} within the budget"),
+        Column(f"{law}_events", NO_UNIT, "", f"the events of that run of {law} (-1: no run within the budget)"),
+        Column(f"{law}_design", NO_UNIT, "", f"that run's knobs ({law})"))],
+    Column("proposed_over_alg37", NO_UNIT, "", "proposed_best_error_m / alg37_best_error_m"),
+    Column("event_rate_1_s", "1/s", "", "events per second of the run"),
+    Column("fraction_of_samples_with_event", NO_UNIT, "", "events / samples"),
+    Column("events_in_run", NO_UNIT, "", "follower 1's events over the whole run"),
+    Column("design", NO_UNIT, "", "Alg 37's design point: 'stated D' (Table 1) or 'D = max |d|' (the true max)"),
 ]
 COLUMNS: dict[str, Column] = {c.name: c for c in _ALL}
 assert len(COLUMNS) == len(_ALL), "a column is defined twice"
@@ -214,7 +241,7 @@ _STATS = ("events", "max_inter_event_s", "min_inter_event_s", "mean_consensus_er
 
 RECORDS, ULOG_RECORDS, EVENTS, SUMMARY = "records.parquet", "records.parquet (ulog)", "events.csv", "summary.csv"
 TIMESERIES, TABLE1, ZENO, TRUTH = "timeseries.parquet", "table1.csv", "zeno.csv", "truth-ALG.csv"
-PREFLIGHT, OBSERVER = "preflight-ALG.csv", "observer.csv"
+PREFLIGHT, OBSERVER, ALG37_DESIGNS = "preflight-ALG.csv", "observer.csv", "alg37_designs.csv"
 SWEEP_ROWS, SWEEP_SITL_ROWS = "rows/part-CHUNK.parquet (numerical)", "rows/part-CHUNK.parquet (sitl)"
 SWEEP_PARAMS = ("scenario", "seed", "n_followers", "edges", "leader_links", "extra_edges", "initial_distance_m",
                  "tau", "beta", "amplitude", "w1_rad_s", "w2_rad_s", "max_abs_d", "alg37_D", "alg37_D_factor",
@@ -265,6 +292,10 @@ FILES: dict[str, RunFile] = {f.name: f for f in (
             "how well the proposed law's disturbance observer (4)-(5) tracks d, per follower, after the transient",
             ("follower", "observer", "mean_abs_d_m_s", "mean_abs_d_minus_dh_m_s", "rms_abs_d_minus_dh_m_s",
              "max_abs_d_minus_dh_m_s", "corr_d_dh_x", "corr_d_dh_y", "corr_d_dh_z")),
+    RunFile(ALG37_DESIGNS, "`etasmc-sitl table1` (runlog.study.write_tables)",
+            "Alg 37 at two design points by its rule: the stated D (Table 1's run) and D = the true max |d|",
+            ("design", "follower", "alg37_D", "alg37_K1", "alg37_rho_b", "events", "mean_consensus_error_m",
+             "mean_consensus_error_after_5s_m")),
     RunFile(PREFLIGHT, "`etasmc-sitl fly` (fleet.preflight.write_csv), ALG the algorithm",
             "the pre-arm gate's table: one row per vehicle, what it reported and the verdict",
             ("follower", "sysid", "pos_x_m", "pos_y_m", "pos_z_m", "slot_pos_x_m", "slot_pos_y_m",
@@ -278,6 +309,40 @@ FILES: dict[str, RunFile] = {f.name: f for f in (
             "the flight summary's statistics",
             ("chunk", "algorithm", "follower") + SITL_PARAMS + SITL_OUTCOME + SITL_STATS),
 )}
+
+_SENS_STATS = ("total_events", "mean_consensus_error_m", "mean_consensus_error_after_5s_m", "worst_follower_error_m",
+               "min_inter_event_s", "min_inter_event_after_transient_s")
+_ALG37_KNOBS = ("alg37_beta", "alg37_k1_factor", "alg37_rho_b_fraction", "alg37_K1", "alg37_rho_b")
+SENSITIVITY_FILES = {f.name: f for f in (
+    RunFile("sensitivity_beta_tau.csv", "`etasmc-sitl sensitivity` (runlog.sensitivity)",
+            "(a) the proposed law over beta x tau, per observer variant: one row per scenario",
+            ("observer", "beta", "tau") + _SENS_STATS),
+    RunFile("sensitivity_alg37_knobs.csv", "`etasmc-sitl sensitivity` (runlog.sensitivity)",
+            "(a') Alg 37 at its stated D over beta x k1_factor x rho_b_fraction: one row per scenario",
+            _ALG37_KNOBS + _SENS_STATS),
+    RunFile("sensitivity_alg37_D.csv", "`etasmc-sitl sensitivity` (runlog.sensitivity)",
+            "(b) Alg 37 against its assumed bound D, with its design factors: one row per scenario",
+            ("alg37_D", "alg37_D_factor", "D_is_stated_bound") + _ALG37_KNOBS
+            + ("D_bounds_d", "K1_above_max_abs_d") + _SENS_STATS),
+    RunFile("pareto.csv", "`etasmc-sitl sensitivity` (runlog.sensitivity)",
+            "(c) every honest run of the study on the events-error plane, with the fronts flagged",
+            ("law", "algorithm", "source", "observer", "beta", "tau") + _SENS_STATS + _ALG37_KNOBS
+            + ("alg37_D", "alg27_eps", "pareto_optimal", "front_of_law")),
+    RunFile("event_budget.csv", "`etasmc-sitl sensitivity` (runlog.sensitivity)",
+            "(c) each law's best error within an event budget, per error measure",
+            ("measure", "event_budget") + tuple(f"{law}_{k}" for law in ("proposed", "alg37", "alg27", "proposed_floor")
+                                                for k in ("best_error_m", "events", "design"))
+            + ("proposed_over_alg37",)),
+    RunFile("sign_chattering.csv", "`etasmc-sitl sensitivity` (runlog.sensitivity)",
+            "(d) events per follower with tanh(beta S) and with sign(S)",
+            ("algorithm", "switching", "beta", "follower", "events", "min_inter_event_s", "max_inter_event_s",
+             "min_inter_event_after_transient_s", "max_consensus_error_m", "mean_consensus_error_m",
+             "mean_consensus_error_after_5s_m", "event_rate_1_s", "fraction_of_samples_with_event")),
+    RunFile("sign_window.csv", "`etasmc-sitl sensitivity` (runlog.sensitivity)",
+            "(d) follower 1 of the proposed law in a short window, with tanh(beta S) and with sign(S)",
+            ("switching", "t_s", "S_x_m", "ideal_x_m_s", "applied_x_m_s", "event", "events_in_run")),
+)}
+FILES.update(SENSITIVITY_FILES)
 
 # old name -> new name, for run folders written before the naming rule (one table for every file: no old
 # name meant two things). ULog records of that time had e_norm = |xt| (read as e_norm_m_s: it is plotted as a

@@ -1,11 +1,15 @@
 """The sensitivity study's run folder: its tables (CSV), the scenario it ran (config.toml) and the plain
 values a report needs of it (summary.json); written by the command after the runs, read by analysis.
 
-    sensitivity_beta_tau.csv   (a) the proposed law, beta x tau
-    sensitivity_alg37_D.csv    (b) Alg 37 against its stated bound D and its design factors
-    pareto.csv                 (c) every run on the events-error plane, `pareto_optimal` flagged
-    sign_chattering.csv        (d) events per follower with tanh(beta S) and sign(S)
-    sign_window.csv            (d) follower 1's S_x, ideal and applied ut_x and events in a short window
+    sensitivity_beta_tau.csv     (a) the proposed law, beta x tau
+    sensitivity_alg37_knobs.csv  (a') Alg 37 at its stated D, beta x k1_factor x rho_b_fraction
+    sensitivity_alg37_D.csv      (b) Alg 37 against its assumed bound D and its design factors
+    pareto.csv                   (c) every honest run on the events-error plane, fronts flagged
+    event_budget.csv             (c) each law's best error within an event budget, two error measures
+    sign_chattering.csv          (d) events per follower with tanh(beta S) and sign(S)
+    sign_window.csv              (d) follower 1's S_x_m, ideal and applied ut_x and events in a short window
+
+Columns that repeat a scenario parameter keep its name (`beta`, `tau`, `alg37_k1_factor`, ...; docs/records.md).
 """
 
 from __future__ import annotations
@@ -18,8 +22,10 @@ from types import SimpleNamespace
 import pandas as pd
 
 from etasmc_sitl.errors import ConfigError
+from etasmc_sitl.runlog import dictionary
 
-TABLES = {"beta_tau": "sensitivity_beta_tau.csv", "alg37_D": "sensitivity_alg37_D.csv", "pareto": "pareto.csv",
+TABLES = {"beta_tau": "sensitivity_beta_tau.csv", "alg37_knobs": "sensitivity_alg37_knobs.csv",
+          "alg37_D": "sensitivity_alg37_D.csv", "pareto": "pareto.csv", "budget": "event_budget.csv",
           "sign": "sign_chattering.csv", "sign_window": "sign_window.csv"}
 SUMMARY = "summary.json"
 CONFIG = "config.toml"
@@ -34,8 +40,10 @@ class SensitivityRun:
     scenario: SimpleNamespace
     max_abs_d: float
     beta_tau: pd.DataFrame
+    alg37_knobs: pd.DataFrame
     alg37_D: pd.DataFrame
     pareto: pd.DataFrame
+    budget: pd.DataFrame
     sign: pd.DataFrame
     sign_window: pd.DataFrame
 
@@ -48,6 +56,7 @@ def write_sensitivity_run(out: Path, tables: dict[str, pd.DataFrame], summary: d
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     for key, name in TABLES.items():
+        dictionary.check(name, tables[key].columns)
         tables[key].to_csv(out / name, index=False, float_format="%.6g")
         paths.append(out / name)
     (out / SUMMARY).write_text(json.dumps(summary, indent=2))

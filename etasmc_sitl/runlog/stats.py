@@ -10,9 +10,13 @@ TABLE1_COLUMNS = ["algorithm", "follower", "events", "max_inter_event_s", "min_i
 # the start-up transient of the numerical study (the followers start 0.5-1.2 m off their slots): the
 # smallest inter-event gap "after the transient" counts gaps that end after it, and figures shade it
 TRANSIENT_S = 2.0
+# the consensus error "after the start": its time mean from LATE_S on, beside the all-samples mean (Table 1's
+# measure, which the start-up error from 0.5-1.2 m dominates)
+LATE_S = 5.0
 
 
-def follower_stats(event: np.ndarray, err_m: np.ndarray, t_s: np.ndarray, *, transient_s: float = TRANSIENT_S) -> dict:
+def follower_stats(event: np.ndarray, err_m: np.ndarray, t_s: np.ndarray, *, transient_s: float = TRANSIENT_S,
+                   late_s: float = LATE_S) -> dict:
     """Statistics of one follower. err_m is |xt_i(t)| per sample; its plain mean over the samples is the
     paper's "mean consensus error" (the samples are uniform in the numerical study)."""
     idx = np.flatnonzero(event)
@@ -26,4 +30,14 @@ def follower_stats(event: np.ndarray, err_m: np.ndarray, t_s: np.ndarray, *, tra
         "mean_consensus_error_m": float(np.mean(err_m)),
         "max_consensus_error_m": float(np.max(err_m)),
         "min_inter_event_after_transient_s": float(after.min()) if after.size else np.nan,
+        "mean_consensus_error_after_5s_m" if late_s == LATE_S else f"mean_consensus_error_after_{late_s:g}s_m":
+            float(np.mean(err_m[t_s >= late_s - 1e-9])) if np.any(t_s >= late_s - 1e-9) else np.nan,
     }
+
+
+def pareto_front(events: np.ndarray, error: np.ndarray) -> np.ndarray:
+    """True where no other point has both fewer-or-equal events and lower-or-equal error (one strictly)."""
+    ev, er = np.asarray(events, float), np.asarray(error, float)
+    dominated = ((ev[None, :] <= ev[:, None]) & (er[None, :] <= er[:, None])
+                 & ((ev[None, :] < ev[:, None]) | (er[None, :] < er[:, None]))).any(axis=1)
+    return ~dominated

@@ -5,6 +5,7 @@
     table1.csv           Table 1: TABLE1_COLUMNS, one row per (algorithm, follower)
     zeno.csv             Theorem 2's bound per follower of the proposed law against the measured gaps
     observer.csv         the proposed law's observer: |d - dh| and corr(d, dh) per follower after the transient
+    alg37_designs.csv    Alg 37 at the stated D and at D = the true max |d|, per follower
     timeseries.parquet   every sample (`records.write_timeseries`)
 
 The writers take plain rows and text, so the study that fills them and the reports that read them never
@@ -21,7 +22,7 @@ from etasmc_sitl.runlog import dictionary
 from etasmc_sitl.runlog.stats import TABLE1_COLUMNS
 
 CONFIG, SUMMARY, TABLE1, ZENO, TIMESERIES = "config.toml", "summary.json", "table1.csv", "zeno.csv", "timeseries.parquet"
-OBSERVER = dictionary.OBSERVER
+OBSERVER, ALG37_DESIGNS = dictionary.OBSERVER, dictionary.ALG37_DESIGNS
 
 
 def write_config_and_summary(out: Path, config_toml: str, summary: dict[str, Any]) -> None:
@@ -30,9 +31,10 @@ def write_config_and_summary(out: Path, config_toml: str, summary: dict[str, Any
     (out / SUMMARY).write_text(json.dumps(summary, indent=2))
 
 
-def write_tables(out: Path, table1_rows: list[dict], zeno_rows: list[dict], observer_rows: list[dict] = ()) -> None:
-    """table1.csv (exactly TABLE1_COLUMNS), zeno.csv and observer.csv (when the proposed law ran), their
-    columns checked against the data dictionary."""
+def write_tables(out: Path, table1_rows: list[dict], zeno_rows: list[dict], observer_rows: list[dict] = (),
+                 alg37_design_rows: list[dict] = ()) -> None:
+    """table1.csv (exactly TABLE1_COLUMNS), zeno.csv, observer.csv (when the proposed law ran) and
+    alg37_designs.csv (when Alg 37 ran), their columns checked against the data dictionary."""
     import pandas as pd
 
     out.mkdir(parents=True, exist_ok=True)
@@ -45,6 +47,9 @@ def write_tables(out: Path, table1_rows: list[dict], zeno_rows: list[dict], obse
         observer = pd.DataFrame(list(observer_rows)).reindex(columns=dictionary.columns(OBSERVER))
         dictionary.check(OBSERVER, observer.columns)
         observer.to_csv(out / OBSERVER, index=False, float_format="%.6g")
+    if alg37_design_rows:
+        designs = pd.DataFrame(list(alg37_design_rows)).reindex(columns=dictionary.columns(ALG37_DESIGNS))
+        designs.to_csv(out / ALG37_DESIGNS, index=False, float_format="%.6g")
 
 
 def read_table1(out: Path):

@@ -12,9 +12,9 @@ from etasmc_sitl.numerics.sensitivity import Grids, run_sensitivity
 from etasmc_sitl.runlog.sensitivity import read_sensitivity_run, write_sensitivity_run
 
 MISSION = Path(__file__).resolve().parents[2] / "missions" / "numerical_study.toml"
-TINY = Grids(beta=(5.0, 10.0), tau=(0.2, 0.35, 0.5), d_factor=(0.5, 1.0), k1_factor=(1.5, 2.0),
-             rho_b_fraction=(0.5,), pareto_tau=(0.2, 0.35), pareto_rho_b_fraction=(0.3, 0.5),
-             pareto_k1_factor=(1.5,), pareto_eps=(0.35,))
+TINY = Grids(beta=(5.0, 10.0), tau=(0.2, 0.35, 0.5), alg37_beta=(10.0,), k1_factor=(1.5, 2.0),
+             rho_b_fraction=(0.3, 0.5), d_factor=(0.5, 1.0), d_k1_factor=(1.5, 2.0), d_rho_b_fraction=(0.5,),
+             eps=(0.35,), budgets=(100, 300, 1000))
 
 
 def short(duration_s=4.0):
@@ -33,11 +33,11 @@ def folder(tmp_path_factory):
 def test_figures_and_report_from_the_folder(folder):
     out, r = folder
     files = write_report(out)
-    for name in ("sensitivity_beta_tau.png", "sensitivity_alg37_D.png", "pareto.png", "sign_chattering.png",
-                 "report.md"):
+    for name in ("sensitivity_beta_tau.png", "sensitivity_alg37_knobs.png", "sensitivity_alg37_D.png", "pareto.png",
+                 "sign_chattering.png", "report.md"):
         assert out / name in files and (out / name).stat().st_size > 0, name
     text = (out / "report.md").read_text()
-    for heading in ("## The scenario as written", "## (a)", "## (b)", "## (c)", "## (d)"):
+    for heading in ("## The scenario as written", "## (a)", "## (a')", "## (b)", "## (c)", "## (d)"):
         assert heading in text
     # the report of the folder is the report of the run: the numbers survive the CSV round trip
     assert f"{r.max_abs_d:.4f}" in text

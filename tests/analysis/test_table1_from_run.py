@@ -135,3 +135,20 @@ def test_observer_csv_recomputes_from_the_time_series(run_dir):
         # the time series is float32: agreement to ~1e-5
         assert row["mean_abs_d_minus_dh_m_s"] == pytest.approx(np.linalg.norm(d - dh, axis=1).mean(), rel=1e-4)
         assert row["max_abs_d_minus_dh_m_s"] == pytest.approx(np.linalg.norm(d - dh, axis=1).max(), rel=1e-4)
+
+
+def test_alg37_at_two_design_points(run_dir):
+    """alg37_designs.csv: Table 1's Alg 37 (the stated D) and Alg 37 designed for the true max |d|, by its rule."""
+    out, result = run_dir
+    d = pd.read_csv(out / "alg37_designs.csv")
+    assert list(dict.fromkeys(d["design"])) == ["stated D", "D = max |d|"]
+    stated, true = d[d["design"] == "stated D"], d[d["design"] == "D = max |d|"]
+    sc = result.scenario
+    assert stated["alg37_D"].unique() == pytest.approx([sc.alg37.disturbance_bound])
+    assert true["alg37_D"].unique() == pytest.approx([0.6404], abs=1e-4)      # |d| of (37) peaks at t = 0.89 s
+    np.testing.assert_allclose(true["alg37_K1"], sc.alg37.k1_factor * true["alg37_D"], rtol=1e-5)   # %.6g
+    np.testing.assert_allclose(true["alg37_rho_b"], sc.alg37.rho_b_fraction * (true["alg37_K1"] - true["alg37_D"]),
+                               rtol=1e-5)
+    # the stated design's rows are Table 1's Alg 37 rows
+    t1 = pd.read_csv(out / "table1.csv")
+    assert stated["events"].tolist() == t1.loc[t1["algorithm"] == "alg37", "events"].tolist()

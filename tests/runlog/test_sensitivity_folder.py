@@ -8,7 +8,14 @@ from etasmc_sitl.runlog.sensitivity import TABLES, read_sensitivity_run, write_s
 
 
 def _tables():
-    return {k: pd.DataFrame({"a": [1.0, 2.5], "flag": [True, False], "name": ["x", "y"]}) for k in TABLES}
+    """Each table with three of its own columns (the data dictionary's): a number, a flag, a text."""
+    from etasmc_sitl.runlog import dictionary
+
+    out = {}
+    for k, name in TABLES.items():
+        a, b, c = dictionary.columns(name)[:3]
+        out[k] = pd.DataFrame({a: [1.0, 2.5], b: [True, False], c: ["x", "y"]})
+    return out
 
 
 def test_round_trip(tmp_path):
@@ -19,6 +26,15 @@ def test_round_trip(tmp_path):
     assert run.max_abs_d == 0.64 and run.scenario.time.duration_s == 4.0 and run.scenario.alg37.K1 == 1.3
     for key in TABLES:
         pd.testing.assert_frame_equal(getattr(run, key), _tables()[key])
+
+
+def test_a_column_outside_the_dictionary_is_refused(tmp_path):
+    from etasmc_sitl.errors import RecordError
+
+    tables = _tables()
+    tables["pareto"] = tables["pareto"].assign(D=1.0)      # the old name of alg37_D
+    with pytest.raises(RecordError, match=r"pareto.csv: column\(s\) 'D' are not in the data dictionary"):
+        write_sensitivity_run(tmp_path, tables, {}, "")
 
 
 def test_refusals(tmp_path):
