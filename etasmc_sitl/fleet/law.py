@@ -63,7 +63,7 @@ class FollowerLaw:
         # an observer is driven by what the vehicle was actually told (after saturation), sub-stepped
         substeps = max(1, math.ceil(dt_s / SUBSTEP_S - 1e-9))
         self._memory = law.advance(params, memory, xt_i, q, out, dt_s, substeps=substeps,
-                                   input_applied=(cmd - u0)[None])
+                                   input_applied=(cmd - u0)[None], leader_velocity=np.asarray(u0, float)[None])
         if law.adaptive:
             K, dh, _ = law.internals(memory)
             K, dh = K[0], dh[0]

@@ -135,9 +135,10 @@ def alg37_decide(params: Alg37Params, memory: SmcMemory, xt: np.ndarray, q: np.n
 
 
 def alg37_advance(params: Alg37Params, memory: SmcMemory, xt: np.ndarray, q: np.ndarray, out: StepOut,
-                  dt_s: float, *, substeps: int = 1, input_applied: np.ndarray | None = None) -> SmcMemory:
+                  dt_s: float, *, substeps: int = 1, input_applied: np.ndarray | None = None,
+                  leader_velocity: np.ndarray | None = None) -> SmcMemory:
     """The surface's integral advances; no observer, so what the plant received does not matter."""
-    del xt, substeps, input_applied
+    del xt, substeps, input_applied, leader_velocity
     return SmcMemory(memory.integral + out.q_pow * dt_s, out.held, np.ones_like(memory.started))
 
 
@@ -167,7 +168,8 @@ def alg27_decide(params: Alg27Params, memory: HoldMemory, xt: np.ndarray, q: np.
 
 
 def alg27_advance(params: Alg27Params, memory: HoldMemory, xt: np.ndarray, q: np.ndarray, out: StepOut,
-                  dt_s: float, *, substeps: int = 1, input_applied: np.ndarray | None = None) -> HoldMemory:
+                  dt_s: float, *, substeps: int = 1, input_applied: np.ndarray | None = None,
+                  leader_velocity: np.ndarray | None = None) -> HoldMemory:
     """Memoryless between events: only the held q^alpha."""
-    del params, xt, q, dt_s, substeps, input_applied
+    del params, xt, q, dt_s, substeps, input_applied, leader_velocity
     return HoldMemory(out.held, np.ones_like(memory.started))

@@ -12,6 +12,12 @@ Symbols (paper equation numbers; ALGORITHM.md items 1-7):
        |E| is never exactly zero in floating point but can underflow the divisions; they are guarded by
        `observer_eps` (|E| + eps in the denominators), which changes nothing measurable.
        ut fed to the observer is the control actually applied (held), which is what drives the plant.
+       With `observer = "loop"` (a flight variant, not the paper's) the model (4) is driven by the vehicle's
+       velocity as a first-order model of its closed velocity loop predicts it, vm' = (u - vm)/T with
+       u = ut + u0 the velocity command and T = `loop_tau_s` (identified from the plant's step response),
+       relative to the leader: dxh/dt = ... + dh + (vm - u0). On a vehicle whose velocity follows the
+       command with a lag, the paper's model reads that lag as a disturbance and feeds it back; this one
+       estimates only what the loop model does not explain (the wind, and the model's error).
 - ideal control (13): ut = q^eta - rho sw(S) - Lambda S - dh, sw = sign or tanh(beta S) (item 7)
 - event trigger (14)-(16): applied = ideal sampled at the last event and held; event when |held - ideal| > tau.
 
@@ -38,7 +44,8 @@ SWITCHING = ("tanh", "sign")
 # printed, but the gains k1..k4 are computed from max(G, G_floor), so that they cannot leak below what the
 # disturbance's rate needs (with the paper's gains dG/dt = |E| - alpha_g G holds G near 1-1.7 and the estimate
 # barely tracks: issue 11, README "The observer").
-OBSERVERS = ("paper", "off", "floor")
+# "loop": the flight variant above (docs/flight.md "The flight observer").
+OBSERVERS = ("paper", "off", "floor", "loop")
 _POWERS = np.arange(3.0)
 
 
@@ -61,6 +68,7 @@ class ProposedParams:
     observer_eps: float = 1e-9
     observer: str = "paper"                # OBSERVERS: the observer as printed, none, or with a floor on G
     G_floor: float = 2.0                   # with observer = "floor": the gains use max(G, G_floor)
+    loop_tau_s: float = 0.0                # with observer = "loop": the velocity loop's time constant T (> 0)
 
     def __post_init__(self) -> None:
         positive("tau", self.tau)
@@ -74,6 +82,11 @@ class ProposedParams:
             positive(name, getattr(self, name))
         choice("switching", self.switching, SWITCHING)
         choice("observer", self.observer, OBSERVERS)
+        if not (np.isfinite(self.loop_tau_s) and self.loop_tau_s >= 0):
+            raise ConfigError(f"loop_tau_s = {self.loop_tau_s!r}: expected a time constant >= 0 s")
+        if self.observer == "loop" and not self.loop_tau_s > 0:
+            raise ConfigError("observer = 'loop' needs loop_tau_s > 0: the time constant (s) of the vehicle's "
+                              "closed velocity loop, e.g. from benchmarks/velocity_loop.py")
         check_observer_gains(self.c1, self.c2, self.c3, self.c4)
 
     @property
@@ -124,6 +137,7 @@ class ProposedMemory(NamedTuple):
     G: np.ndarray         # (..., N)
     held: np.ndarray      # (..., N, n)
     started: np.ndarray   # (..., N) bool: an event has happened (the first sample always fires)
+    vm: np.ndarray        # (..., N, n) observer "loop": the modelled vehicle velocity (absolute)
 
 
 class StepOut(NamedTuple):
@@ -150,6 +164,7 @@ def init_memory(params: ProposedParams, xt0: np.ndarray) -> ProposedMemory:
         G=np.full(lead, float(params.G_init)),
         held=np.zeros_like(xt0),
         started=np.zeros(lead, dtype=bool),
+        vm=np.zeros_like(xt0),   # observer "loop": the vehicle hovers when the law starts
     )
 
 
@@ -189,7 +204,8 @@ def threshold(params: ProposedParams, q: np.ndarray) -> np.ndarray:
 
 
 def advance(params: ProposedParams, memory: ProposedMemory, xt: np.ndarray, q: np.ndarray, out: StepOut,
-            dt_s: float, *, substeps: int = 1, input_applied: np.ndarray | None = None) -> ProposedMemory:
+            dt_s: float, *, substeps: int = 1, input_applied: np.ndarray | None = None,
+            leader_velocity: np.ndarray | None = None) -> ProposedMemory:
     """Memory at t + dt_s: the ODEs (11), (4)-(5) and the integral of (8) by explicit Euler in `substeps`
     equal steps, with xt, q and the applied control held over the sample (they are sampled signals).
     The numerical study samples at 1 ms with one Euler step; the fleet's law ticks at 20-50 Hz and
@@ -200,6 +216,9 @@ def advance(params: ProposedParams, memory: ProposedMemory, xt: np.ndarray, q: n
     held output (a vehicle whose commands are saturated): the observer's model (4) must be driven by
     what drives the plant, or it reads the saturation as a disturbance and winds up. The held value
     the trigger compares against stays the law's own.
+
+    `leader_velocity` (u0, (..., n) or (n,)) is needed by the "loop" observer only: its velocity model is
+    driven by the absolute command ut + u0 and enters (4) relative to the leader (zero when not given).
     """
     q_eta = out.q_pow
     xn = vnorm(xt)
@@ -210,14 +229,23 @@ def advance(params: ProposedParams, memory: ProposedMemory, xt: np.ndarray, q: n
     h = dt_s / substeps
     K, xh, dh, G = memory.K, memory.xh, memory.dh, memory.G
     observe = params.observer != "off"
+    loop = params.observer == "loop"
+    vm = memory.vm
+    if loop:
+        u0 = np.zeros_like(ut) if leader_velocity is None else np.broadcast_to(leader_velocity, ut.shape)
+        cmd = ut + u0
+        lag = 1.0 - np.exp(-h / params.loop_tau_s)    # the first-order model's exact step over h
     for _ in range(substeps):
         dK = Sn[..., None] * xpow - alpha * K
         K = K + dK * h
         if observe:
-            dxh, ddh, dG = observer_derivatives(params, xh, dh, G, xt, ut)
+            drive = (vm - u0) if loop else ut
+            dxh, ddh, dG = observer_derivatives(params, xh, dh, G, xt, drive)
             xh, dh, G = xh + dxh * h, dh + ddh * h, G + dG * h
+            if loop:
+                vm = vm + (cmd - vm) * lag
     return ProposedMemory(integral=memory.integral + q_eta * dt_s, K=K, xh=xh, dh=dh, G=G, held=out.held,
-                          started=np.ones_like(memory.started))
+                          started=np.ones_like(memory.started), vm=vm)
 
 
 def internals(memory: ProposedMemory) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

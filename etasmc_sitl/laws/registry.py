@@ -41,7 +41,7 @@ class Law:
     params_type: type
     init: Callable[[Any, np.ndarray], Any]          # (params, xt0) -> memory
     decide: Callable[..., StepOut]                  # (params, memory, xt, q) -> StepOut
-    advance: Callable[..., Any]                     # (params, memory, xt, q, out, dt_s, *, substeps, input_applied)
+    advance: Callable[..., Any]                     # (params, memory, xt, q, out, dt_s, *, substeps, input_applied, leader_velocity)
     threshold: Callable[[Any, np.ndarray], np.ndarray]   # (params, q) -> (..., N)
     internals: Callable[[Any], tuple[np.ndarray, np.ndarray, np.ndarray]] = _no_internals
     has_surface: bool = True                        # an integral sliding surface S (8)

@@ -14,9 +14,9 @@ import sys
 import traceback
 from pathlib import Path
 
-from etasmc_sitl.laws.proposed import OBSERVERS
 from etasmc_sitl.laws.registry import ALGORITHMS
 from etasmc_sitl.numerics.engine import ENGINES
+from etasmc_sitl.numerics.scenario import NUMERICAL_OBSERVERS
 from etasmc_sitl.resources import default_scenario
 
 log = logging.getLogger(__name__)
@@ -33,7 +33,7 @@ def register_table1(sub: argparse._SubParsersAction) -> None:
                    help="numba (compiled, default) or numpy (the pure law functions stepped from Python)")
     p.add_argument("--algorithms", default=",".join(ALGORITHMS),
                    help=f"comma-separated subset of {','.join(ALGORITHMS)}")
-    p.add_argument("--observer", choices=(*OBSERVERS, "all"), default=None,
+    p.add_argument("--observer", choices=(*NUMERICAL_OBSERVERS, "all"), default=None,
                    help="the proposed law's disturbance observer: paper (as printed), off, floor (gains from "
                         "max(G, G_floor)), or all three in turn (a sub-folder each); default: the scenario's")
     p.add_argument("--format", choices=("png", "svg", "pdf"), default="png", dest="fmt",
@@ -69,7 +69,7 @@ def run_table1(args: argparse.Namespace) -> int:
     if args.observer is None:
         _table1_once(scenario, algorithms, args, out)
         return 0
-    variants = OBSERVERS if args.observer == "all" else (args.observer,)
+    variants = NUMERICAL_OBSERVERS if args.observer == "all" else (args.observer,)
     for k, observer in enumerate(variants):
         sc = dataclasses.replace(scenario, proposed=dataclasses.replace(scenario.proposed, observer=observer))
         if len(variants) > 1:

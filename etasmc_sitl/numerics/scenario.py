@@ -20,7 +20,7 @@ from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.laws.baselines import Alg27Params, Alg37Params
 from etasmc_sitl.laws import registry
 from etasmc_sitl.laws.graph import Graph
-from etasmc_sitl.laws.proposed import ProposedParams
+from etasmc_sitl.laws.proposed import OBSERVERS, ProposedParams
 
 
 @dataclass(frozen=True)
@@ -136,6 +136,10 @@ class DisturbanceSpec:
         return 2 * self.amplitude * math.sqrt(3)
 
 
+# the observer variants of the numerical study (the law's OBSERVERS but "loop", which models a vehicle)
+NUMERICAL_OBSERVERS = tuple(o for o in OBSERVERS if o != "loop")
+
+
 @dataclass(frozen=True)
 class Scenario:
     graph: GraphSpec
@@ -155,6 +159,11 @@ class Scenario:
             raise ConfigError(
                 f"followers: {len(self.followers.delta)} followers given (delta, initial_position), "
                 f"but the graph has {n}")
+        if self.proposed.observer not in NUMERICAL_OBSERVERS:
+            raise ConfigError(
+                f"[proposed] observer = {self.proposed.observer!r}: the numerical study's followers are single "
+                "integrators, with no velocity loop to model; accepted here: "
+                f"{', '.join(map(repr, NUMERICAL_OBSERVERS))} ('loop' is for flights)")
 
     @property
     def n_followers(self) -> int:

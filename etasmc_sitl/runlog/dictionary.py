@@ -225,6 +225,11 @@ _ALL: list[Column] = [
     Column("fraction_of_samples_with_event", NO_UNIT, "", "events / samples"),
     Column("events_in_run", NO_UNIT, "", "follower 1's events over the whole run"),
     Column("design", NO_UNIT, "", "Alg 37's design point: 'stated D' (Table 1) or 'D = max |d|' (the true max)"),
+    # a flight's observer against the wind-induced disturbance (observer_tracking-ALG.csv, runlog.observer)
+    *_vec("d_wind", "m/s", PAPER,
+          "the wind-induced disturbance in the flight observer's model: d' = F/m - d/T (runlog.observer)"),
+    *_vec("rms_d_minus_dh", "m/s", PAPER, "the RMS of d_wind - dh over the law's ticks"),
+    *_vec("rms_d", "m/s", PAPER, "the RMS of d_wind over the law's ticks (the residual's scale)"),
 ]
 COLUMNS: dict[str, Column] = {c.name: c for c in _ALL}
 assert len(COLUMNS) == len(_ALL), "a column is defined twice"
@@ -242,6 +247,7 @@ _STATS = ("events", "max_inter_event_s", "min_inter_event_s", "mean_consensus_er
 RECORDS, ULOG_RECORDS, EVENTS, SUMMARY = "records.parquet", "records.parquet (ulog)", "events.csv", "summary.csv"
 TIMESERIES, TABLE1, ZENO, TRUTH = "timeseries.parquet", "table1.csv", "zeno.csv", "truth-ALG.csv"
 PREFLIGHT, OBSERVER, ALG37_DESIGNS = "preflight-ALG.csv", "observer.csv", "alg37_designs.csv"
+OBSERVER_TRACKING = "observer_tracking.csv"
 SWEEP_ROWS, SWEEP_SITL_ROWS = "rows/part-CHUNK.parquet (numerical)", "rows/part-CHUNK.parquet (sitl)"
 SWEEP_PARAMS = ("scenario", "seed", "n_followers", "edges", "leader_links", "extra_edges", "initial_distance_m",
                  "tau", "beta", "amplitude", "w1_rad_s", "w2_rad_s", "max_abs_d", "alg37_D", "alg37_D_factor",
@@ -296,6 +302,12 @@ FILES: dict[str, RunFile] = {f.name: f for f in (
             "Alg 37 at two design points by its rule: the stated D (Table 1's run) and D = the true max |d|",
             ("design", "follower", "alg37_D", "alg37_K1", "alg37_rho_b", "events", "mean_consensus_error_m",
              "mean_consensus_error_after_5s_m")),
+    RunFile(OBSERVER_TRACKING, "`etasmc-sitl fly` in SITL (runlog.observer), `etasmc-sitl compare`",
+            "per (algorithm, follower) with an observer: the recorded dh against the wind-induced disturbance the "
+            "simulator applied, in the observer's first-order loop model (runlog.observer)",
+            ("algorithm", "follower", "sysid", "mean_abs_d_m_s", "mean_abs_d_minus_dh_m_s",
+             "corr_d_dh_x", "corr_d_dh_y", "corr_d_dh_z", "rms_d_minus_dh_x_m_s", "rms_d_minus_dh_y_m_s",
+             "rms_d_minus_dh_z_m_s", "rms_d_x_m_s", "rms_d_y_m_s", "rms_d_z_m_s")),
     RunFile(PREFLIGHT, "`etasmc-sitl fly` (fleet.preflight.write_csv), ALG the algorithm",
             "the pre-arm gate's table: one row per vehicle, what it reported and the verdict",
             ("follower", "sysid", "pos_x_m", "pos_y_m", "pos_z_m", "slot_pos_x_m", "slot_pos_y_m",

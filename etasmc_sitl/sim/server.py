@@ -315,6 +315,9 @@ class Simulator:
                 "nav_state": shim.commander.nav_state, "external_vision": shim.vision_mode,
                 "vision_samples": shim.counters.vision_samples,
                 "local_position_valid": shim.vision.local_position_valid(),
+                # the airframe's mass: with the truth's wind force it gives the wind's acceleration (the
+                # flight observer's diagnostics, runlog.flight.wind_disturbance); null for a model without one
+                "mass_kg": _float_or_none(getattr(shim.vehicle, "mass_kg", None)),
                 **shim.input_record()}
 
     # ------------------------------------------------------------------ the loop
@@ -477,3 +480,7 @@ def _chunks(messages: list[bytes]) -> list[bytes]:
     if cur:
         out.append(b"".join(cur))
     return out
+
+
+def _float_or_none(x) -> float | None:
+    return None if x is None else float(x)

@@ -30,6 +30,7 @@ def hand_memory(**overrides) -> ProposedMemory:
         G=np.array([4.0]),
         held=np.zeros((1, 3)),
         started=np.array([False]),
+        vm=np.zeros((1, 3)),
     )
     return m._replace(**overrides)
 
