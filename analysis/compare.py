@@ -1,7 +1,8 @@
 """Compare flight runs (SITL or real): the Table 1 statistics per algorithm and follower, messages
 sent, error in the fan zone, a Markdown report and the paper's experiment figures (Figs. 15-20).
 
-Reads run folders only (records.parquet/, mission.toml, summary.csv, events.csv).
+Reads run folders only (records.parquet/, mission.toml, summary.csv, events.csv; truth-ALG.csv and
+sim-ALG.json of SITL runs for the observer's diagnostics).
 """
 
 from __future__ import annotations
@@ -17,6 +18,33 @@ from etasmc_sitl.runlog.flight import (SUMMARY_COLUMNS, flight_summary, read_mis
                                       read_truth, truth_path)
 
 BASELINE = "alg37"
+
+
+def observer_diagnostics(run_dir: Path, records: pd.DataFrame, mission: dict) -> tuple[pd.DataFrame, pd.DataFrame,
+                                                                                       str]:
+    """(observer_tracking rows, d_wind per truth row, a note) of the proposed law's flight in a SITL run
+    folder: the recorded dh against the wind-induced disturbance the simulator applied (runlog.observer).
+    Empty frames and the reason when the run cannot say (a real flight, no mass, no loop_tau_s)."""
+    import json
+
+    from etasmc_sitl.runlog.observer import observer_tracking, wind_disturbance
+
+    empty = pd.DataFrame()
+    tau = float((mission.get("proposed") or {}).get("loop_tau_s") or 0.0)
+    if "proposed" not in set(records.get("algorithm", [])):
+        return empty, empty, "no proposed-law flight"
+    truth_file, sim_file = truth_path(Path(run_dir), "proposed"), Path(run_dir) / "sim-proposed.json"
+    if not truth_file.is_file() or not sim_file.is_file():
+        return empty, empty, "no simulator truth (a real flight, or the simulator's record is missing)"
+    if not tau > 0:
+        return empty, empty, ("the mission sets no [proposed] loop_tau_s (the velocity loop's time constant the "
+                              "diagnostics model the disturbance with; benchmarks/velocity_loop.py)")
+    stopped = json.loads(sim_file.read_text())
+    mass = {int(v["sysid"]): v.get("mass_kg") for v in stopped.get("per_vehicle", []) if v.get("mass_kg")}
+    if not mass:
+        return empty, empty, "the simulator's record has no airframe mass (a kinematic model, or an older run)"
+    d_wind = wind_disturbance(read_truth(truth_file), mass, tau)
+    return observer_tracking(records, d_wind, algorithm="proposed"), d_wind, ""
 
 
 def load_run(run_dir: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict]:
@@ -185,6 +213,7 @@ def write_report(run_dirs: list[Path], out: Path, *, figures: bool = True, fmt: 
         return [f"![Figure {number}]({fig.name})", "", f"*Figure {number}{paper}.* {fig.caption}", ""]
 
     missions = list(dict.fromkeys(df["mission"]))
+    tracked: list[pd.DataFrame] = []
     for mission in missions:
         dirs = [d for d in run_dirs if df.loc[df["run"] == Path(d).name, "mission"].eq(mission).any()]
         lines += [f"## Mission {mission} ({len(dirs)} run{'s' if len(dirs) > 1 else ''})", ""]
@@ -201,16 +230,34 @@ def write_report(run_dirs: list[Path], out: Path, *, figures: bool = True, fmt: 
                           f"rho_b = {alg37.get('rho_b_fraction', 0) * (alg37.get('k1_factor', 0) - 1) * D:.3g}.", ""]
             sub = df[df["run"] == Path(d).name][SUMMARY_COLUMNS + ["error_vs_alg37"]]
             lines += [_markdown(sub), ""]
+            d_wind = pd.DataFrame()
             if not records.empty:
                 lines += ["Disturbance as flown (|v - u|, m/s):", "", _markdown(measured_disturbance(records)), ""]
+                tracking, d_wind, why = observer_diagnostics(Path(d), records, m)
+                p = m.get("proposed") or {}
+                if not tracking.empty:
+                    tracking.insert(0, "run", Path(d).name)
+                    tracked.append(tracking)
+                    lines += [f"The proposed law's observer (`{p.get('observer', 'paper')}`) against the wind-induced "
+                              "disturbance the simulator applied, in the observer's first-order loop model (T = "
+                              f"{p.get('loop_tau_s')} s; runlog.observer): correlation and RMS residual per "
+                              "paper-frame axis over the law phase; `observer_tracking.csv`:", "",
+                              _markdown(tracking.drop(columns=["run"])), ""]
+                elif why:
+                    lines += [f"Observer diagnostics: none ({why}).", ""]
             if figures and not records.empty:
                 from analysis import flight_figures
 
                 truth = {alg: read_truth(f) for alg in records["algorithm"].unique()
                          if (f := truth_path(Path(d), alg)).is_file()}
                 for fig in flight_figures.write_all(records, out, prefix=Path(d).name, mission=m, truth=truth,
-                                                    run_dir=Path(d), fmt=fmt):
+                                                    run_dir=Path(d), fmt=fmt,
+                                                    d_wind=d_wind if not d_wind.empty else None):
                     lines += figure_lines(fig)
+    if tracked:
+        from etasmc_sitl.runlog.observer import write_observer_tracking
+
+        write_observer_tracking(pd.concat(tracked, ignore_index=True), out / "observer_tracking.csv")
     lines += ["## By mission", "", "Means over the runs of each mission.", "", _markdown(bm), ""]
     if not diff.empty:
         lines += [f"## Missions compared (each against {missions[0]})", "", _markdown(diff), ""]

@@ -147,10 +147,11 @@ def _uav(f) -> str:
 
 def write_all(records: pd.DataFrame, out: Path, prefix: str, *, mission: Mapping | None = None,
               truth: Mapping[str, pd.DataFrame] | None = None, run_dir: Path | None = None,
-              fmt: str = "png") -> list[Figure_]:
+              fmt: str = "png", d_wind: pd.DataFrame | None = None) -> list[Figure_]:
     """Every figure of one flight run folder, as `fmt` files named `<prefix>_figNN_...`; returns what was
     written, in report order. `truth`: algorithm -> the simulator's ground-truth CSV as a frame (wind at the
-    vehicles for Fig. 17)."""
+    vehicles for Fig. 17); `d_wind`: the proposed flight's wind-induced disturbance per truth row
+    (runlog.observer.wind_disturbance), drawn against the observer's estimate."""
     check_format(fmt)
     mission = mission or {}
     out = Path(out)
@@ -188,10 +189,15 @@ def write_all(records: pd.DataFrame, out: Path, prefix: str, *, mission: Mapping
             save(gains(g), "fig16_gains_proposed", "Fig. 16", "Adaptive switching gain rho_i (10) and the gains "
                  "K0, K1, K2 (11) of each UAV, proposed law.")
             tr = (truth or {}).get("proposed")
-            save(disturbance(g, tr), "fig17_disturbance_uav1_proposed", "Fig. 17", "Disturbance estimation of "
-                 "UAV1: the observer's dh (solid) against the disturbance as flown v - u (grey), per axis; (d) "
-                 "the wind speed the simulator applied at each UAV" + ("" if tr is not None else " (no truth file)")
-                 + ".")
+            save(disturbance(g, tr, d_wind=d_wind), "fig17_disturbance_uav1_proposed", "Fig. 17", "Disturbance "
+                 "estimation of UAV1: the observer's dh (solid) against the disturbance as flown v - u (grey)"
+                 + (" and the wind-induced disturbance the simulator applied (black dashed, runlog.observer)"
+                    if d_wind is not None else "") + ", per axis; (d) the wind speed the simulator applied at "
+                 "each UAV" + ("" if tr is not None else " (no truth file)") + ".")
+            if d_wind is not None:
+                save(observer_tracking_figure(g, d_wind), "observer_tracking_proposed", "", "The observer's "
+                     "estimate dh (solid) of every UAV against the wind-induced disturbance the simulator applied "
+                     "(dashed) on the fan's axis (paper y) and along the path (x), with the correlation.")
         for alg, g in by_alg.items():
             save(measurement_error(g, alg, thr.get(alg)), f"fig18_measurement_error_{alg}",
                  "Fig. 18" if alg == "proposed" else "", f"{LABELS.get(alg, alg)}: measurement error |e_i| of the "
@@ -265,7 +271,41 @@ def gains(g: pd.DataFrame):
     return fig
 
 
-def disturbance(g: pd.DataFrame, truth: pd.DataFrame | None = None, follower: int = 1):
+def _d_wind_of(h: pd.DataFrame, d_wind: pd.DataFrame) -> np.ndarray:
+    from etasmc_sitl.runlog.observer import d_wind_at_ticks
+
+    return d_wind_at_ticks(h, d_wind)
+
+
+def observer_tracking_figure(g: pd.DataFrame, d_wind: pd.DataFrame):
+    """dh against d_wind for every UAV, on the paper x and y axes (the jet blows along -y)."""
+    followers = sorted(g["follower"].unique())
+    fig = new_figure(7.5, 1.6 * len(followers) + 0.9)
+    axes = np.atleast_2d(fig.subplots(len(followers), 2, sharex=True, sharey=True))
+    fig.subplots_adjust(left=0.1, right=0.98, top=1 - 0.6 / (1.6 * len(followers) + 0.9),
+                        bottom=0.45 / (1.6 * len(followers) + 0.9), hspace=0.4, wspace=0.08)
+    for row, f in zip(axes, followers):
+        h = g[g["follower"] == f]
+        dw = _d_wind_of(h, d_wind)
+        t = h[COLUMNS["t"]].to_numpy()
+        for k, ax in zip((0, 1), row):
+            dh = h[COLUMNS["dh"][k]].to_numpy(float)
+            ok = np.isfinite(dw[:, k]).all() and np.std(dw[:, k]) > 0 and np.std(dh) > 0
+            corr = float(np.corrcoef(dw[:, k], dh)[0, 1]) if ok else float("nan")
+            ax.plot(t, dw[:, k], color="k", ls="--", lw=0.9, label="d_wind (simulator)")
+            ax.plot(t, dh, color=follower_color(int(f)), lw=1.1, label="dh (observer)")
+            ax.set_title(y=1.0, loc="left", label=f"{_uav(f)}, {'xy'[k]}: corr {corr:.2f}", fontsize=8)
+            ax.grid(alpha=0.3)
+        row[0].set_ylabel("m/s")
+    axes[0, 0].legend(fontsize=6.5, loc="upper left")
+    for ax in axes[-1]:
+        ax.set_xlabel("mission time (s)")
+    fig.suptitle("The observer against the wind-induced disturbance, proposed law")
+    return fig
+
+
+def disturbance(g: pd.DataFrame, truth: pd.DataFrame | None = None, follower: int = 1,
+                d_wind: pd.DataFrame | None = None):
     """Fig. 17: UAV1's observer estimate dh against the disturbance as flown, d = v - u (velocity achieved
     minus commanded, paper frame), per axis; below, the wind speed the simulator applied at each UAV (from the
     ground-truth file), which shows when and where each one was in the jet. One y axis per panel."""
@@ -280,10 +320,12 @@ def disturbance(g: pd.DataFrame, truth: pd.DataFrame | None = None, follower: in
     for k, ax in enumerate(axes[:3]):
         ax.plot(t, h[COLUMNS["vel"][k]] - h[COLUMNS["cmd"][k]], color="0.55", lw=0.8, label="v - u (as flown)")
         ax.plot(t, h[COLUMNS["dh"][k]], color=c, lw=1.2, label="dh (observer)")
+        if d_wind is not None:
+            ax.plot(t, _d_wind_of(h, d_wind)[:, k], color="k", ls="--", lw=0.9, label="d_wind (simulator)")
         ax.set_ylabel(f"d_{'xyz'[k]} (m/s)")
         ax.set_title(y=1.0, loc="left", label=f"({'abc'[k]}) {'XYZ'[k]} disturbance of {_uav(follower)}")
         ax.grid(alpha=0.3)
-    axes[0].legend(ncol=2, loc="upper right")
+    axes[0].legend(ncol=3, loc="upper right")
     ax = axes[3]
     if truth is not None and not truth.empty:
         t0 = float(h["vehicle_time_s"].iloc[0] - h[COLUMNS["t"]].iloc[0])

@@ -224,6 +224,7 @@ _ALL: list[Column] = [
     Column("event_rate_1_s", "1/s", "", "events per second of the run"),
     Column("fraction_of_samples_with_event", NO_UNIT, "", "events / samples"),
     Column("events_in_run", NO_UNIT, "", "follower 1's events over the whole run"),
+    Column("run", NO_UNIT, "", "the flight run folder's name (`compare` of several runs)"),
     Column("design", NO_UNIT, "", "Alg 37's design point: 'stated D' (Table 1) or 'D = max |d|' (the true max)"),
     # a flight's observer against the wind-induced disturbance (observer_tracking-ALG.csv, runlog.observer)
     *_vec("d_wind", "m/s", PAPER,
@@ -305,7 +306,7 @@ FILES: dict[str, RunFile] = {f.name: f for f in (
     RunFile(OBSERVER_TRACKING, "`etasmc-sitl fly` in SITL (runlog.observer), `etasmc-sitl compare`",
             "per (algorithm, follower) with an observer: the recorded dh against the wind-induced disturbance the "
             "simulator applied, in the observer's first-order loop model (runlog.observer)",
-            ("algorithm", "follower", "sysid", "mean_abs_d_m_s", "mean_abs_d_minus_dh_m_s",
+            ("run", "algorithm", "follower", "sysid", "mean_abs_d_m_s", "mean_abs_d_minus_dh_m_s",
              "corr_d_dh_x", "corr_d_dh_y", "corr_d_dh_z", "rms_d_minus_dh_x_m_s", "rms_d_minus_dh_y_m_s",
              "rms_d_minus_dh_z_m_s", "rms_d_x_m_s", "rms_d_y_m_s", "rms_d_z_m_s")),
     RunFile(PREFLIGHT, "`etasmc-sitl fly` (fleet.preflight.write_csv), ALG the algorithm",

@@ -109,7 +109,7 @@ def observer_tracking(records: pd.DataFrame, d_wind: pd.DataFrame, *, algorithm:
             row[f"rms_d_minus_dh_{a}_m_s"] = float(np.sqrt(np.mean(res[:, c] ** 2)))
             row[f"rms_d_{a}_m_s"] = float(np.sqrt(np.mean(d[:, c] ** 2)))
         rows.append(row)
-    return pd.DataFrame(rows, columns=dictionary.columns(OBSERVER_TRACKING))
+    return pd.DataFrame(rows, columns=[c for c in dictionary.columns(OBSERVER_TRACKING) if c != "run"])
 
 
 def d_wind_at_ticks(records: pd.DataFrame, d_wind: pd.DataFrame) -> np.ndarray:
