@@ -150,9 +150,16 @@ class SimMocapSpec:
 
 @dataclass(frozen=True)
 class SimSpec:
-    """How `fly` starts the simulator when no --connect is given (paths relative to the mission file)."""
+    """How `fly` starts the simulator when no --connect is given (paths relative to the mission file).
+
+    `velocity_loop` names the vehicles' position/velocity-loop gain profile (`etasmc_sitl.plant.VELOCITY_LOOPS`):
+    "px4_default", a stock PX4 QAV250 (the missions meant to carry to real vehicles), or "stiff", this
+    project's stiffer tuning and the default when the mission names none. `params` set single parameters
+    on top of it (a `params` entry wins over the profile's value). With --connect neither applies: a real
+    vehicle flies its own parameters."""
 
     aircraft: str = "qav250"
+    velocity_loop: str = "stiff"        # = etasmc_sitl.plant.DEFAULT_VELOCITY_LOOP (tests/fleet/test_mission_velocity_loop.py)
     wind: str = ""                      # wind table file, "" = calm
     spawn: list[list[float]] = field(default_factory=list)   # ground positions (x, y) per follower, paper frame
     loss: float = 0.0
@@ -163,6 +170,9 @@ class SimSpec:
     mocap: SimMocapSpec = field(default_factory=SimMocapSpec)
 
     def __post_init__(self) -> None:
+        from etasmc_sitl.sim.config import VELOCITY_LOOPS    # the simulator's names (fleet imports no plant)
+
+        choice("velocity_loop", self.velocity_loop, VELOCITY_LOOPS)
         integer("seed", self.seed, 0, 2**31 - 1)
         if not isinstance(self.params, dict) or not all(
                 isinstance(k, str) and k and isinstance(v, (int, float)) and not isinstance(v, bool)

@@ -64,8 +64,8 @@ def write_spawn(mission: Mission, path: Path, sysids: list[int] | None = None) -
 def sim_args(mission: Mission, out: Path, speed: float, algorithm: str, sysids: list[int] | None = None,
              mocap_port: int = 0) -> list[str]:
     s = mission.sim
-    args = ["--aircraft", s.aircraft, "--speed", repr(speed), "--truth", str(truth_path(out, algorithm)),
-            "--exit-with-parent"]
+    args = ["--aircraft", s.aircraft, "--velocity-loop", s.velocity_loop, "--speed", repr(speed),
+            "--truth", str(truth_path(out, algorithm)), "--exit-with-parent"]
     wind = mission.resolve(s.wind)
     if wind is not None:
         args += ["--wind", str(wind)]

@@ -31,7 +31,7 @@ from etasmc_sitl.plant.inner_loop import (ZERO_MEMORY, attitude_control, attitud
 from etasmc_sitl.plant.interface import Guidance, Setpoint, VehicleState
 from etasmc_sitl.plant.jsbsim_io import JsbsimFdm
 from etasmc_sitl.plant.land_detector import MIN_THRUST_MARGIN, LandDetector
-from etasmc_sitl.plant.params import check_param, resolve_params
+from etasmc_sitl.plant.params import DEFAULT_VELOCITY_LOOP, check_param, resolve_params
 from etasmc_sitl.plant.wind import CALM, WindField
 from etasmc_sitl.rotations import body_to_ned, quat_from_euler, wrap_pi
 
@@ -49,7 +49,8 @@ class JsbsimVehicle:
 
     def __init__(self, frame: Airframe, *, spawn_ned_m: Sequence[float] = (0.0, 0.0, 0.0), yaw_rad: float = 0.0,
                  wind: WindField | None = None, physics_rate_hz: float | None = None,
-                 params: Mapping[str, float] | None = None, seed: int = 0) -> None:
+                 params: Mapping[str, float] | None = None, seed: int = 0,
+                 velocity_loop: str = DEFAULT_VELOCITY_LOOP) -> None:
         if len(spawn_ned_m) != 3 or not _finite(spawn_ned_m):
             raise ConfigError(f"spawn_ned_m {spawn_ned_m!r}: accepted three finite numbers (north, east, down)")
         if not _finite((yaw_rad,)):
@@ -62,7 +63,7 @@ class JsbsimVehicle:
         self.frame = frame
         self._physics_rate_hz = float(rate)
         self._dt = 1.0 / self._physics_rate_hz
-        self._p = resolve_params(frame.name, params)
+        self._p = resolve_params(frame.name, params, velocity_loop=velocity_loop)
         self._check_rates(self._p)
         self._spawn = (float(spawn_ned_m[0]), float(spawn_ned_m[1]), float(spawn_ned_m[2]))
         self._wind = wind if wind is not None else CALM

@@ -17,8 +17,24 @@ mc_rate_control) and navigator, with two deliberate differences, both written in
 
 Defaults are tuned for the QAV250 model; `AIRFRAME_DEFAULTS` holds per-airframe departures
 (JSBSim's F450 has 60 ms motors and needs softer rate gains). PX4's stock values are noted
-where ours differ: the velocity loop is stiffer than PX4's stock 1.8/0.4/0.2 so that a 2 m/s
-step reaches 90 % within 1 s, as the project's acceptance asks.
+where ours differ.
+
+The position and velocity loops' gains (`VELOCITY_LOOP_PARAMS`: MPC_XY_P, MPC_Z_P, MPC_{XY,Z}_VEL_{P,I,D}_ACC)
+come as named profiles, one table (`VELOCITY_LOOPS`):
+
+* "px4_default": PX4's stock values for the paper's 250 mm quad, the Holybro QAV250 on a Pixhawk 4 mini:
+  the mc_pos_control module's defaults (PX4-Autopilot
+  `src/modules/mc_pos_control/multicopter_position_control_gain_params.c`: MPC_XY_P 0.95, MPC_Z_P 1.0,
+  MPC_XY_VEL_P/I/D_ACC 1.8/0.4/0.2, MPC_Z_VEL_P/I/D_ACC 4.0/2.0/0.0) with the one velocity-loop value the
+  QAV250 airframe sets (`ROMFS/px4fmu_common/init.d/airframes/4052_holybro_qav250`:
+  `param set-default MPC_Z_VEL_I_ACC 1.7`; it sets no MPC_XY_*). What a stock Pixhawk flies.
+* "stiff": this project's tuning before issue 11 (MPC_XY_VEL_P/I_ACC 3.0/1.8, MPC_Z_VEL_P/I_ACC 5.0/3.0),
+  so that a 2 m/s step reaches 90 % within 1 s, the plant's acceptance; the figures recorded before
+  the profiles existed were flown on it.
+
+`DEFAULT_VELOCITY_LOOP` ("stiff") is the profile of a vehicle, simulator or mission that names none, and the
+`ParamSpec` defaults of those eight parameters are its values, so `PARAMS`, `resolve_params` and what the
+shim serves agree. Missions meant to carry to real vehicles name "px4_default" (`[sim] velocity_loop`).
 
 MIS_TAKEOFF_ALT's range is PX4's own metadata (PX4-Autopilot `src/modules/navigator/mission_params.c`:
 `@min 0`, `@max 80`, default 2.5 m); 0 is a valid value that makes a take-off without an altitude
@@ -102,16 +118,56 @@ def _p(name: str, default: float, lo: float, hi: float, unit: str, description: 
     return ParamSpec(name, ParamType.INT32 if is_int else ParamType.REAL32, default, lo, hi, unit, description)
 
 
+# ----------------------------------------------------------------- velocity-loop profiles
+VELOCITY_LOOP_PARAMS = ("MPC_XY_P", "MPC_Z_P", "MPC_XY_VEL_P_ACC", "MPC_XY_VEL_I_ACC", "MPC_XY_VEL_D_ACC",
+                        "MPC_Z_VEL_P_ACC", "MPC_Z_VEL_I_ACC", "MPC_Z_VEL_D_ACC")
+"""The parameters a velocity-loop profile sets: every gain of PX4's position and velocity loops."""
+
+_PROFILE_ROWS = {
+    #               MPC_XY_P  MPC_Z_P  MPC_XY_VEL_ P  I    D    MPC_Z_VEL_ P  I    D
+    "px4_default": (0.95,     1.0,                1.8, 0.4, 0.2,           4.0, 1.7, 0.0),
+    "stiff":       (0.95,     1.0,                3.0, 1.8, 0.2,           5.0, 3.0, 0.0),
+}
+VELOCITY_LOOPS: Mapping[str, Mapping[str, float]] = MappingProxyType({
+    name: MappingProxyType(dict(zip(VELOCITY_LOOP_PARAMS, row))) for name, row in _PROFILE_ROWS.items()})
+"""Named velocity-loop profiles (see the module docstring): "px4_default" = a stock PX4 QAV250 (module
+defaults, MPC_Z_VEL_I_ACC 1.7 from airframe 4052_holybro_qav250), "stiff" = this project's stiffer tuning."""
+
+DEFAULT_VELOCITY_LOOP = "stiff"
+"""The profile of anything that names none (a vehicle, `etasmc-sitl sim`, a mission without
+`[sim] velocity_loop`): the tuning every figure recorded before the profiles was measured on."""
+
+PX4_MODULE_DEFAULTS: Mapping[str, float] = MappingProxyType({
+    "MPC_XY_P": 0.95, "MPC_Z_P": 1.0, "MPC_XY_VEL_P_ACC": 1.8, "MPC_XY_VEL_I_ACC": 0.4, "MPC_XY_VEL_D_ACC": 0.2,
+    "MPC_Z_VEL_P_ACC": 4.0, "MPC_Z_VEL_I_ACC": 2.0, "MPC_Z_VEL_D_ACC": 0.0})
+"""mc_pos_control's own defaults (multicopter_position_control_gain_params.c), before any airframe file."""
+
+
+def velocity_loop_params(name: object) -> Mapping[str, float]:
+    """The profile `name`'s parameter values; an unknown name is a ConfigError listing the accepted ones."""
+    if not isinstance(name, str) or name not in VELOCITY_LOOPS:
+        raise ConfigError(f"velocity_loop = {name!r}: accepted values are "
+                          f"{', '.join(map(repr, VELOCITY_LOOPS))}")
+    return VELOCITY_LOOPS[name]
+
+
+def _vl(name: str, lo: float, hi: float, unit: str, what: str) -> ParamSpec:
+    stock = VELOCITY_LOOPS["px4_default"][name]
+    module = PX4_MODULE_DEFAULTS[name]
+    px4 = f"PX4 default {module:g}" + ("" if stock == module else f", QAV250 airframe {stock:g}")
+    return _p(name, VELOCITY_LOOPS[DEFAULT_VELOCITY_LOOP][name], lo, hi, unit, f"{what} ({px4})")
+
+
 _SPECS = (
-    # position and velocity loop (mc_pos_control)
-    _p("MPC_XY_P", 0.95, 0.0, 5.0, "1/s", "horizontal position gain (PX4 default 0.95)"),
-    _p("MPC_Z_P", 1.0, 0.0, 5.0, "1/s", "vertical position gain (PX4 default 1.0)"),
-    _p("MPC_XY_VEL_P_ACC", 3.0, 0.0, 20.0, "(m/s^2)/(m/s)", "horizontal velocity P (PX4 default 1.8)"),
-    _p("MPC_XY_VEL_I_ACC", 1.8, 0.0, 60.0, "(m/s^2)/m", "horizontal velocity I (PX4 default 0.4)"),
-    _p("MPC_XY_VEL_D_ACC", 0.2, 0.0, 2.0, "(m/s^2)/(m/s^2)", "horizontal velocity D (PX4 default 0.2)"),
-    _p("MPC_Z_VEL_P_ACC", 5.0, 0.0, 30.0, "(m/s^2)/(m/s)", "vertical velocity P (PX4 default 4.0)"),
-    _p("MPC_Z_VEL_I_ACC", 3.0, 0.0, 60.0, "(m/s^2)/m", "vertical velocity I (PX4 default 2.0)"),
-    _p("MPC_Z_VEL_D_ACC", 0.0, 0.0, 2.0, "(m/s^2)/(m/s^2)", "vertical velocity D (PX4 default 0.0)"),
+    # position and velocity loop (mc_pos_control); defaults: the DEFAULT_VELOCITY_LOOP profile
+    _vl("MPC_XY_P", 0.0, 5.0, "1/s", "horizontal position gain"),
+    _vl("MPC_Z_P", 0.0, 5.0, "1/s", "vertical position gain"),
+    _vl("MPC_XY_VEL_P_ACC", 0.0, 20.0, "(m/s^2)/(m/s)", "horizontal velocity P"),
+    _vl("MPC_XY_VEL_I_ACC", 0.0, 60.0, "(m/s^2)/m", "horizontal velocity I"),
+    _vl("MPC_XY_VEL_D_ACC", 0.0, 2.0, "(m/s^2)/(m/s^2)", "horizontal velocity D"),
+    _vl("MPC_Z_VEL_P_ACC", 0.0, 30.0, "(m/s^2)/(m/s)", "vertical velocity P"),
+    _vl("MPC_Z_VEL_I_ACC", 0.0, 60.0, "(m/s^2)/m", "vertical velocity I"),
+    _vl("MPC_Z_VEL_D_ACC", 0.0, 2.0, "(m/s^2)/(m/s^2)", "vertical velocity D"),
     _p("MPC_XY_VEL_MAX", 12.0, 0.0, 20.0, "m/s", "horizontal velocity limit (PX4 default 12)"),
     _p("MPC_Z_VEL_MAX_UP", 3.0, 0.5, 8.0, "m/s", "climb rate limit (PX4 default 3)"),
     _p("MPC_Z_VEL_MAX_DN", 1.5, 0.5, 4.0, "m/s", "descent rate limit (PX4 default 1.5)"),
@@ -170,9 +226,12 @@ def check_param(name: str, value: float) -> float:
     return spec.check(value)
 
 
-def resolve_params(aircraft: str, overrides: Mapping[str, float] | None = None) -> dict[str, float]:
-    """PX4 defaults, then the airframe's own defaults, then `overrides` (each validated)."""
+def resolve_params(aircraft: str, overrides: Mapping[str, float] | None = None, *,
+                   velocity_loop: str = DEFAULT_VELOCITY_LOOP) -> dict[str, float]:
+    """The defaults, then the velocity-loop profile (`VELOCITY_LOOPS`; unknown name -> ConfigError), then the
+    airframe's own defaults, then `overrides` (each validated): an override of one parameter wins."""
     values = {name: spec.default for name, spec in PARAMS.items()}
+    values.update(velocity_loop_params(velocity_loop))
     values.update(AIRFRAME_DEFAULTS.get(aircraft, {}))
     for name, value in (overrides or {}).items():
         values[name] = check_param(name, value)

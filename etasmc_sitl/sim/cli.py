@@ -4,7 +4,8 @@ Prints one JSON line on stdout when every vehicle is up:
     {"event": "ready", "vehicles": [{"instance": 0, "sysid": 1, "port": 14540, "vehicle_port": 14580, ...}], "speed": 1.0, ...}
 and one when it stops: {"event": "stopped", "vehicle_time_s": ..., "real_time_factor": ..., ...}.
 With --mocap-port both carry a "mocap" record (ports, rate, impairments; frames sent, untracked body-frames,
-bad datagrams); --param NAME=VALUE sets a PX4 parameter's initial value on every vehicle. Each vehicle in
+bad datagrams); --param NAME=VALUE sets a PX4 parameter's initial value on every vehicle, --velocity-loop NAME
+those of a velocity-loop profile (the ready record's "params" lists them all). Each vehicle in
 the ready record names its "log_dir" (ULogs, served over MAVLink's log protocol) and its "tlog" (or null).
 """
 
@@ -21,7 +22,8 @@ from pathlib import Path
 
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.shim.geo import GeoReference
-from etasmc_sitl.sim.config import AIRCRAFT, DEFAULT_MOCAP_GROUP, MocapOptions, SimOptions, parse_dropout
+from etasmc_sitl.sim.config import (AIRCRAFT, DEFAULT_MOCAP_GROUP, DEFAULT_VELOCITY_LOOP, VELOCITY_LOOPS, MocapOptions,
+                                    SimOptions, initial_params, parse_dropout)
 
 PARENT_CHECK_S = 0.25
 
@@ -81,6 +83,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "(default: a temporary directory, removed when the simulator exits)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="initial value of a PX4 parameter on every vehicle, like an airframe file (repeatable)")
+    p.add_argument("--velocity-loop", default=None, metavar="NAME",
+                   help=f"the position/velocity loops' gain profile, one of {', '.join(VELOCITY_LOOPS)}: its "
+                        "MPC_* values become every vehicle's initial parameters (a --param of one of them wins); "
+                        f"px4_default is a stock PX4 QAV250 (default: the vehicles' own, {DEFAULT_VELOCITY_LOOP})")
     m = p.add_argument_group("motion capture", "an OptiTrack NatNet 3.1 server: one rigid body uav{sysid} per "
                              "vehicle, frames on the vehicle clock (etasmc_sitl.sim.mocap)")
     m.add_argument("--mocap-port", type=int, default=0, metavar="PORT",
@@ -159,7 +165,8 @@ def options_from_args(args: argparse.Namespace) -> SimOptions:
         loss=args.loss, latency_ms=args.latency_ms, jitter_ms=args.jitter_ms, base_port=args.base_port,
         gcs_port=args.gcs_port, vehicle_port_base=args.vehicle_port_base, host=args.host, seed=args.seed,
         duration_s=args.duration, home=args.home, truth=args.truth,
-        mocap=mocap_options_from_args(args), params=_params(args.param),
+        mocap=mocap_options_from_args(args),
+        params=initial_params(args.aircraft, args.velocity_loop, _params(args.param)),
         tlog_dir=args.tlog_dir, log_dir=args.log_dir,
     )
 

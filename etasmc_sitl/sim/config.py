@@ -30,6 +30,9 @@ from etasmc_sitl.config import build, read_toml
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.frames import MocapFrame, paper_to_ned
 from etasmc_sitl.plant import AIRCRAFT as PLANT_AIRCRAFT
+from etasmc_sitl.plant import DEFAULT_VELOCITY_LOOP, VELOCITY_LOOPS
+from etasmc_sitl.plant.kinematic import PARAM_NAMES as KINEMATIC_PARAM_NAMES
+from etasmc_sitl.plant.params import velocity_loop_params
 from etasmc_sitl.shim.geo import GeoReference
 
 AIRCRAFT = (*PLANT_AIRCRAFT, "kinematic")
@@ -89,6 +92,33 @@ def load_spawn(path: str | Path) -> SpawnFile:
 
 def default_spawn(n: int) -> SpawnFile:
     return SpawnFile(vehicle=tuple(SpawnPoint(x_m=DEFAULT_SPACING_M * i, y_m=0.0) for i in range(n)))
+
+
+def check_params(params: tuple[tuple[str, float], ...]) -> None:
+    """Initial parameter values: each name once, each value finite (the vehicle checks names and ranges)."""
+    names = [name for name, _ in params]
+    for name, value in params:
+        if not name or names.count(name) > 1:
+            raise ConfigError(f"--param {name!r}: every parameter once, by its PX4 name")
+        validate.finite(f"--param {name}", value)
+
+
+def initial_params(aircraft: str, velocity_loop: str | None,
+                   params: tuple[tuple[str, float], ...] = ()) -> tuple[tuple[str, float], ...]:
+    """Every vehicle's initial parameters: the velocity-loop profile's values (`etasmc_sitl.plant.VELOCITY_LOOPS`;
+    None: none, the vehicles keep their defaults, the profile `DEFAULT_VELOCITY_LOOP`), then `params` (--param),
+    each of which wins over the profile's value, as a PX4 airframe file's `param set-default` lines and a
+    later `param set`. The kinematic stand-in has no velocity loop: of a profile it takes the position
+    gains it has (MPC_XY_P, MPC_Z_P). An unknown profile is a ConfigError naming the accepted ones."""
+    check_params(params)
+    validate.choice("--aircraft", aircraft, AIRCRAFT)
+    if velocity_loop is None:
+        return tuple(params)
+    profile = dict(velocity_loop_params(validate.choice("--velocity-loop", velocity_loop, VELOCITY_LOOPS)))
+    if aircraft == "kinematic":
+        profile = {k: v for k, v in profile.items() if k in KINEMATIC_PARAM_NAMES}
+    explicit = dict(params)
+    return tuple((k, float(v)) for k, v in profile.items() if k not in explicit) + tuple(params)
 
 
 def _port(name: str, value: int) -> int:
@@ -226,7 +256,9 @@ class SimOptions:
     truth_rate_hz: float = 20.0        # its rows per second of vehicle time
     home: GeoReference | None = None   # overrides the spawn file's [reference] (default PX4's Zurich)
     mocap: MocapOptions | None = None  # the NatNet motion-capture server, or None (off)
-    params: tuple[tuple[str, float], ...] = ()   # every vehicle's initial PX4 parameter values (--param)
+    # every vehicle's initial PX4 parameter values (--param; the CLI puts --velocity-loop's in first:
+    # `initial_params`)
+    params: tuple[tuple[str, float], ...] = ()
     tlog_dir: Path | None = None       # DIR/vehicle-{sysid}.tlog: every datagram each vehicle sent and got
     log_dir: Path | None = None        # DIR/vehicle-{sysid}/: its ULogs (None: a temporary directory)
 
@@ -258,11 +290,7 @@ class SimOptions:
                 f"{self.base_port}..{self.base_port + n - 1}; set --vehicle-port-base")
         if self.gcs_port in api | local:
             raise ConfigError(f"--gcs-port {self.gcs_port} collides with a vehicle port")
-        names = [name for name, _ in self.params]
-        for name, value in self.params:
-            if not name or names.count(name) > 1:
-                raise ConfigError(f"--param {name!r}: every parameter once, by its PX4 name")
-            validate.finite(f"--param {name}", value)
+        check_params(self.params)
         for flag, d in (("--tlog-dir", self.tlog_dir), ("--log-dir", self.log_dir)):
             if d is not None and Path(d).exists() and not Path(d).is_dir():
                 raise ConfigError(f"{flag} {d}: exists and is not a directory; accepted a directory (created "
