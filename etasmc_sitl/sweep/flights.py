@@ -2,6 +2,8 @@
 mission is drawn.
 
     wind = ["", "../aircraft/wind/fan.toml"]   # wind table per scenario ("" = calm; relative to the study)
+    fan_outlet_speed_m_s = [0, 6, 12]          # or: the study's fan_table (default: the base mission's wind
+    fan_outlet_diameter_m = [0.5, 1.0]         #   table) scaled by free-jet similarity (sweep.fanjet); 0 = calm
     alg37_D = [0.15, 0.3, 0.6]                 # Alg 37's assumed bound D (alg37.disturbance_bound)
     rate_hz = [20.0, 50.0]                     # the law's rate (law.rate_hz)
     tau = {min = 0.03, max = 0.08}             # the proposed law's event threshold
@@ -13,11 +15,16 @@ mission is drawn.
 `design = "grid"`: scenario i flies grid cell `i % cells` (repeat `i // cells`) of the list-valued dimensions;
 ranges and `spawn_distance_m` are drawn per scenario from its seed. `design = "random"` draws every dimension
 per scenario. Scenario i's seed is `scenario_seed(study seed, i)`.
+
+A scenario with a scaled fan table carries the table's text (`Flight.wind_table`); its mission names the file
+(`fan_12ms_1m.toml`) but only `Flight.prepare(folder)` writes it, into the flight's folder, and returns the
+mission that flies it.
 """
 
 from __future__ import annotations
 
 import copy
+import dataclasses
 import itertools
 import math
 from dataclasses import dataclass
@@ -29,6 +36,7 @@ import numpy as np
 from etasmc_sitl.config import build
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.fleet.mission import Mission
+from etasmc_sitl.sweep.fanjet import BaseFan, scaled_table_text, table_name
 from etasmc_sitl.sweep.protocol import scenario_seed
 from etasmc_sitl.sweep.values import Choice, Dimension, dimension
 
@@ -40,6 +48,12 @@ NUMERIC_DIMENSIONS: dict[str, tuple[tuple[str, str], float, bool, float, bool]] 
     "tau": (("proposed", "tau"), 0.0, True, math.inf, False),
     "loss": (("sim", "loss"), 0.0, False, 1.0, True),
     "latency_ms": (("sim", "latency_ms"), 0.0, False, math.inf, False),
+}
+# the fan's outlet (sweep.fanjet): key -> (lower bound, lower bound open); the diameter's upper bound is the
+# base fan's (2 x its outlet height), checked by SitlStudy once the base table is read
+FAN_DIMENSIONS: dict[str, tuple[float, bool]] = {
+    "fan_outlet_speed_m_s": (0.0, False),
+    "fan_outlet_diameter_m": (0.0, True),
 }
 
 
@@ -58,6 +72,8 @@ class SitlVary:
     """The `[vary]` table of a SITL study (wind files are resolved by `SitlStudy`, which knows their folder)."""
 
     wind: Any = None
+    fan_outlet_speed_m_s: Any = None
+    fan_outlet_diameter_m: Any = None
     alg37_D: Any = None
     rate_hz: Any = None
     tau: Any = None
@@ -74,6 +90,13 @@ class SitlVary:
             if len(set(w)) != len(w):
                 raise ConfigError(f"wind = {self.wind!r}: a file is listed twice")
             object.__setattr__(self, "wind", Choice("wind", tuple(w)))
+        for key, (lo, lo_open) in FAN_DIMENSIONS.items():
+            v = getattr(self, key)
+            if v is not None:
+                if self.wind is not None:
+                    raise ConfigError(f"[vary] {key} and wind both choose the wind table: give wind (files) or "
+                                      "fan_outlet_speed_m_s / fan_outlet_diameter_m (a scaled fan), not both")
+                object.__setattr__(self, key, dimension(key, v, lo=lo, lo_open=lo_open))
         for key, (_, lo, lo_open, hi, hi_open) in NUMERIC_DIMENSIONS.items():
             v = getattr(self, key)
             if v is not None:
@@ -83,24 +106,45 @@ class SitlVary:
                                                                    hi=20.0))
 
     def dimensions(self) -> dict[str, Dimension | Choice]:
-        """Every given dimension, in draw order (wind, the numeric ones, spawn_distance_m)."""
-        names = ("wind", *NUMERIC_DIMENSIONS, "spawn_distance_m")
+        """Every given dimension, in draw order (wind, the fan's, the numeric ones, spawn_distance_m)."""
+        names = ("wind", *FAN_DIMENSIONS, *NUMERIC_DIMENSIONS, "spawn_distance_m")
         return {n: getattr(self, n) for n in names if getattr(self, n) is not None}
+
+
+    @property
+    def scales_fan(self) -> bool:
+        """True when the wind is a fan scaled per scenario (either fan dimension given)."""
+        return self.fan_outlet_speed_m_s is not None or self.fan_outlet_diameter_m is not None
 
 
 @dataclass(frozen=True)
 class Flight:
     index: int
     seed: int
-    mission: Mission             # the base mission, changed by the scenario
+    mission: Mission             # the base mission, changed by the scenario (see `prepare`)
     params: dict[str, Any]       # the row columns that describe the scenario
+    # a scaled fan table: (file name, TOML text); the mission's sim.wind names the file, `prepare` writes it
+    wind_table: tuple[str, str] | None = None
+
+    def prepare(self, folder: str | Path) -> Mission:
+        """The mission to fly from `folder` (created if need be): with a scaled fan table, the table written
+        there and sim.wind pointing at it (absolute); otherwise `mission` itself."""
+        if self.wind_table is None:
+            return self.mission
+        name, text = self.wind_table
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        path = (folder / name).resolve()
+        path.write_text(text)
+        return dataclasses.replace(self.mission, sim=dataclasses.replace(self.mission.sim, wind=str(path)))
 
 
 @dataclass(frozen=True)
 class FlightSpace:
     """The missions a SITL study draws from: its base mission (as loaded with [set] applied: `base_raw`; as
     built: `base`), its `[vary]` with the wind files resolved (`winds`, in the order of `vary.wind`), its design,
-    seed, name and speed factor (the same for every flight)."""
+    seed, name and speed factor (the same for every flight); `fan`: the base fan table the fan dimensions scale
+    (None without them)."""
 
     base_raw: dict[str, Any]
     base_path: str
@@ -111,6 +155,7 @@ class FlightSpace:
     seed: int
     name: str
     speed: float
+    fan: BaseFan | None = None
 
     def grid_axes(self) -> dict[str, tuple]:
         """The list-valued dimensions with several values (grid design), in draw order; spawn distances and
@@ -131,8 +176,9 @@ class FlightSpace:
 
     def draw(self, index: int) -> Flight:
         """Scenario `index`: the base mission changed by the scenario's grid cell and draws.
-        Draw order (fixed): wind, alg37_D, rate_hz, tau, loss, latency_ms, then per follower the spawn distance
-        and direction. A grid axis or a fixed value consumes no randomness."""
+        Draw order (fixed): wind, fan_outlet_speed_m_s, fan_outlet_diameter_m, alg37_D, rate_hz, tau, loss,
+        latency_ms, then per follower the spawn distance and direction. A grid axis or a fixed value consumes no
+        randomness."""
         seed = scenario_seed(self.seed, index)
         rng = np.random.default_rng(seed)
         cells = self.cells()
@@ -146,6 +192,23 @@ class FlightSpace:
             label = cell["wind"] if "wind" in cell else v.wind.sample(rng)
             values["wind"] = self.winds[v.wind.values.index(label)]
             data.setdefault("sim", {})["wind"] = values["wind"]
+        wind_table = None
+        if v.scales_fan:
+            fan = self.fan
+            if fan is None:
+                raise ConfigError("[vary] fan_outlet_*: no base fan table (the study's fan_table)")
+            outlet = {}
+            for key, default in (("fan_outlet_speed_m_s", fan.outlet_speed_m_s),
+                                 ("fan_outlet_diameter_m", fan.outlet_diameter_m)):
+                dim = getattr(v, key)
+                outlet[key] = default if dim is None else float(cell[key]) if key in cell else float(dim.sample(rng))
+            speed_m_s, diameter_m = outlet["fan_outlet_speed_m_s"], outlet["fan_outlet_diameter_m"]
+            if speed_m_s == 0.0:
+                data.setdefault("sim", {})["wind"] = ""
+            else:
+                name = table_name(fan, speed_m_s, diameter_m) + ".toml"
+                wind_table = (name, scaled_table_text(fan, speed_m_s, diameter_m))
+                data.setdefault("sim", {})["wind"] = name
         for key, (path, *_bounds) in NUMERIC_DIMENSIONS.items():
             dim = getattr(v, key)
             if dim is None:
@@ -167,7 +230,7 @@ class FlightSpace:
         if mission.sim.aircraft == "kinematic" and wind_path is not None:
             raise ConfigError(f"wind {mission.sim.wind!r} with aircraft 'kinematic': the kinematic stand-in has no "
                               "drag; use qav250 or F450, or calm air")
-        if wind_path is not None and not wind_path.is_file():
+        if wind_path is not None and wind_table is None and not wind_path.is_file():
             raise ConfigError(f"sim.wind {mission.sim.wind!r}: no such file ({wind_path})")
         params = {
             "scenario": index, "seed": seed, "cell": cell_i, "repeat": index // len(cells) if cell_i >= 0 else 0,
@@ -179,4 +242,4 @@ class FlightSpace:
             "latency_ms": float(mission.sim.latency_ms), "speed": float(self.speed),
             "aircraft": mission.sim.aircraft,
         }
-        return Flight(index, seed, mission, params)
+        return Flight(index, seed, mission, params, wind_table)

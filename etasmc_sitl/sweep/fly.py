@@ -4,7 +4,8 @@ on a fresh simulator) on the task's own block of ports, and turn its outcome int
 The flights land in `<run>/flights/<chunk>/` (the fleet's whole run folder). A simulator that cannot have its
 ports is retried on a new block, up to `attempts` times. A flight that fails for any other reason is a row with
 `completed = False` and its reason; it does not stop the sweep. So is a follower of a completed flight that
-recorded no law tick (it held from the start because a neighbour's telemetry was stale).
+recorded no law tick (it held from the start because a neighbour's telemetry was stale). With
+`independent_flights`, each algorithm has its own fly_all and folder (`flights/<chunk>/<algorithm>/`).
 """
 
 from __future__ import annotations
@@ -52,14 +53,25 @@ def _install_reaper() -> None:
 
 
 def fly_scenario(flight: Flight, algorithms: Sequence[str], run_dir: Path, key: str, *, speed: float,
-                 attempts: int, fly: Callable | None = None) -> pd.DataFrame:
+                 attempts: int, independent: bool = False, fly: Callable | None = None) -> pd.DataFrame:
     """Rows of one scenario: fly `flight.mission` with every algorithm into `run_dir/flights/<key>/` and turn its
     summary into rows. Never raises for a failed flight: its rows say completed = False and why.
-    `fly`: stands in for fleet.sitl.fly_all (tests)."""
+    `independent`: each algorithm flown by its own fly_all into `flights/<key>/<algorithm>/`, so that a failed
+    flight does not leave the algorithms after it unflown. `fly`: stands in for fleet.sitl.fly_all (tests)."""
     fly = fly or fly_all
     _install_reaper()
     rel = Path(FLIGHTS) / key
-    out = Path(run_dir) / rel
+    groups = [([a], rel / a) for a in algorithms] if independent else [(list(algorithms), rel)]
+    frames = [_fly_group(flight, algs, Path(run_dir), folder, key, speed=speed, attempts=attempts, fly=fly)
+              for algs, folder in groups]
+    return SITL_ROWS.tidy(pd.concat(frames, ignore_index=True))
+
+
+def _fly_group(flight: Flight, algorithms: list[str], run_dir: Path, rel: Path, key: str, *, speed: float,
+               attempts: int, fly: Callable) -> pd.DataFrame:
+    """One fly_all of `algorithms` into `run_dir/rel` (retried on a new block of ports up to `attempts` times
+    when the simulator cannot have its ports), as rows."""
+    out = run_dir / rel
     t0 = time.monotonic()
     outcomes: list[dict[str, Any]] = []
     summary: pd.DataFrame | None = None
@@ -70,9 +82,9 @@ def fly_scenario(flight: Flight, algorithms: Sequence[str], run_dir: Path, key: 
             shutil.rmtree(out)            # a leftover of an interrupted run, or of a failed attempt
         error, outcomes, summary = "", [], None
         try:
+            mission = flight.prepare(out)          # a scaled fan table is written into the flight's folder
             with reserve_port_block(flight.mission.n_followers) as base:
-                result = fly(flight.mission, list(algorithms), out, speed=float(speed), base_port=base,
-                             progress=False)
+                result = fly(mission, list(algorithms), out, speed=float(speed), base_port=base, progress=False)
             outcomes = [dataclasses.asdict(o) for o in result.outcomes]
             summary = result.summary
             break

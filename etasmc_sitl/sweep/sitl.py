@@ -6,6 +6,11 @@ algorithms, and under `[vary]` the mission parameters that change per scenario (
 = one task = one chunk (`s00003`): its flights land in `OUT/flights/s00003/`, its rows in
 `OUT/rows/part-s00003.parquet` (`sweep.fly`). Every scenario's mission is built and checked when the study
 loads, before anything flies. See missions/study_sitl.toml and docs/sweep.md.
+
+`[vary] fan_outlet_speed_m_s` / `fan_outlet_diameter_m` scale a base fan table (`fan_table`, default: the base
+mission's own wind table) per scenario (`sweep.fanjet`); `independent_flights = true` flies each algorithm of a
+scenario on its own (`flights/s00003/<algorithm>/`), so that one law's failed flight does not leave the next
+unflown. See missions/study_fan.toml.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ from etasmc_sitl.config import read_toml
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.fleet.mission import Mission
 from etasmc_sitl.runlog.sweep import BASE_MISSION
+from etasmc_sitl.sweep.fanjet import BaseFan, check_outlet, load_base_fan
 from etasmc_sitl.sweep.flights import DESIGNS, Flight, FlightSpace, SitlVary, build_mission
 from etasmc_sitl.sweep.fly import fly_scenario
 from etasmc_sitl.sweep.protocol import Chunk
@@ -52,6 +58,11 @@ class SitlStudy:
     seed: int = 0
     speed: float = 5.0                             # simulator speed factor, the same for every flight
     attempts: int = 3                              # a simulator that cannot bind its ports: retry on a new block
+    # true: each algorithm of a scenario flown by its own fly_all into flights/<chunk>/<algorithm>/ (a failed
+    # flight does not leave the algorithms after it unflown); false: one fly_all of them all, in turn
+    independent_flights: bool = False
+    fan_table: str = ""                            # the base fan that [vary] fan_outlet_* scale (relative to the
+                                                   # study file); "": the base mission's wind table
     set: dict[str, Any] = field(default_factory=dict)   # fixed changes to the base mission (any mission key)
     vary: SitlVary = field(default_factory=SitlVary)
     base_dir: str = field(default=".", repr=False, compare=False)   # set by the loader, not by the file
@@ -63,6 +74,10 @@ class SitlStudy:
         integer("repeats", self.repeats, 1)
         integer("seed", self.seed, 0)
         integer("attempts", self.attempts, 1)
+        if not isinstance(self.independent_flights, bool):
+            raise ConfigError(f"independent_flights = {self.independent_flights!r}: accepted: true or false")
+        if not isinstance(self.fan_table, str):
+            raise ConfigError(f"fan_table = {self.fan_table!r}: expected the path of a wind table with a [fan]")
         object.__setattr__(self, "speed", in_range("speed", self.speed, 0, 50, lo_open=True, hi_open=False))
         if not isinstance(self.set, dict):
             raise ConfigError(f"set = {self.set!r}: expected a table of mission keys, e.g. [set.sequence]")
@@ -86,7 +101,7 @@ class SitlStudy:
         algs = self.algorithms if self.algorithms is not None else list(base.algorithms)
         object.__setattr__(self, "algorithms", algorithm_list(algs))
         space = FlightSpace(merged, str(base_path), base, self.vary, self._resolve_winds(), self.design,
-                            self.seed, self.name, self.speed)
+                            self.seed, self.name, self.speed, self._base_fan(base))
         object.__setattr__(self, "_space", space)
         if self.design == "grid":
             n_cells = len(space.cells())
@@ -123,6 +138,36 @@ class SitlStudy:
             resolved.append(str(p))
         return tuple(resolved)
 
+    def _base_fan(self, base: Mission) -> BaseFan | None:
+        """The base fan table of the fan dimensions (None without them), checked with every outlet diameter."""
+        v = self.vary
+        if not v.scales_fan:
+            if self.fan_table:
+                raise ConfigError(f"fan_table = {self.fan_table!r}: it is the base fan of [vary] "
+                                  "fan_outlet_speed_m_s / fan_outlet_diameter_m, and the study gives neither")
+            return None
+        if self.fan_table:
+            path, what = (Path(self.base_dir) / self.fan_table).resolve(), f"fan_table = {self.fan_table!r}"
+        elif base.sim.wind:
+            path, what = base.resolve(base.sim.wind).resolve(), f"the base mission's sim.wind {base.sim.wind!r}"
+        else:
+            raise ConfigError("[vary] fan_outlet_speed_m_s / fan_outlet_diameter_m scale a base fan table: set "
+                              "fan_table = \"...\" (e.g. \"../aircraft/wind/fan.toml\") or give the base mission "
+                              "one (sim.wind)")
+        if not path.is_file():
+            raise ConfigError(f"{what}: not a file (looked for {path})")
+        try:
+            fan = load_base_fan(path)
+        except ConfigError as exc:
+            raise ConfigError(f"{what}: {exc}") from None
+        if v.fan_outlet_diameter_m is not None:
+            d = v.fan_outlet_diameter_m
+            try:
+                check_outlet(fan, 0.0, d.largest)
+            except ConfigError as exc:
+                raise ConfigError(f"[vary] fan_outlet_diameter_m = {d.describe()}: {exc}") from None
+        return fan
+
     @property
     def base_mission(self) -> Mission:
         """The base mission with [set] applied."""
@@ -134,8 +179,12 @@ class SitlStudy:
 
     # -- sweep.protocol.Study
     def fingerprint(self, raw: dict[str, Any]) -> str:
-        """What a rerun must match to resume: the study's own keys, the base mission's and wind files' text."""
+        """What a rerun must match to resume: the study's own keys, the base mission's, wind files' and base fan
+        table's text."""
         winds = {w: Path(w).read_text() for w in self._space.winds if w}
+        fan = self._space.fan
+        if fan is not None:
+            winds[fan.path] = Path(fan.path).read_text()
         text = json.dumps({"study": raw, "base": self._base_text, "winds": winds}, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()
 
@@ -159,7 +208,7 @@ class SitlStudy:
             raise ConfigError(f"chunk {chunk.key}: a SITL chunk needs its run folder (its flights are written there)")
         (index,) = chunk.indices
         return fly_scenario(self.draw(index), self.algorithms, run_dir, chunk.key, speed=self.speed,
-                            attempts=self.attempts, fly=fly)
+                            attempts=self.attempts, independent=self.independent_flights, fly=fly)
 
     def default_workers(self) -> int:
         """A simulator and its ground station keep about two cores busy at speed 5: one flight per two cores."""

@@ -63,6 +63,33 @@ spawn_distance_m = {{min = 0.4, max = 0.8}}
 """
 
 
+# the fan scaled per scenario (sweep.fanjet): calm air and a 3 m/s jet from a 1 m outlet, each algorithm flown on
+# its own; the same short windless mission as TWO
+FAN_TWO = f"""
+mode = "sitl"
+name = "fan-two"
+mission = "{MISSIONS / 'paper_experiment_nowind.toml'}"
+algorithms = ["proposed", "alg37"]
+design = "grid"
+seed = 3
+speed = 3.0
+independent_flights = true
+fan_table = "{FAN}"
+
+[set.sequence]
+form_up_s = 2.0
+hover_s = 1.0
+
+[set.safety]
+neighbour_timeout_s = 3.0
+
+[vary]
+fan_outlet_speed_m_s = [0.0, 3.0]
+fan_outlet_diameter_m = 1.0
+spawn_distance_m = {{min = 0.4, max = 0.8}}
+"""
+
+
 def write_study(tmp_path: Path, text: str = TINY, name: str = "study.toml") -> Path:
     path = tmp_path / name
     path.write_text(text)

@@ -2,7 +2,7 @@
 base mission changed only where the study says."""
 
 import numpy as np
-from sweep_helpers import FAN, MISSIONS, TWO, write_study
+from sweep_helpers import FAN, FAN_TWO, MISSIONS, TWO, write_study
 
 from etasmc_sitl.sweep.flights import wind_label
 from etasmc_sitl.sweep.study import load_study
@@ -66,3 +66,35 @@ def test_unvaried_keys_keep_the_base_missions_values(two_flights):
 
 def test_wind_labels():
     assert (wind_label(""), wind_label("/a/b/fan.toml"), wind_label("gust")) == ("calm", "fan", "gust")
+
+
+def test_fan_dimensions_make_calm_air_or_a_scaled_table_that_prepare_writes(tmp_path):
+    study, _ = load_study(write_study(tmp_path, FAN_TWO))
+    calm, fan = study.draw(0), study.draw(1)
+    assert (calm.params["wind"], calm.mission.sim.wind, calm.wind_table) == ("calm", "", None)
+    assert calm.prepare(tmp_path / "calm") is calm.mission and not (tmp_path / "calm").exists()
+    assert fan.params["wind"] == "fan_3ms_1m" and fan.mission.sim.wind == "fan_3ms_1m.toml"
+    name, text = fan.wind_table
+    assert name == "fan_3ms_1m.toml" and "outlet speed 3 m/s" in text
+    flown = fan.prepare(tmp_path / "s1")
+    assert flown.sim.wind == str((tmp_path / "s1" / name).resolve()) and (tmp_path / "s1" / name).read_text() == text
+    assert flown.to_toml() != fan.mission.to_toml() and flown.alg37 == fan.mission.alg37
+    assert study.draw(1).wind_table == fan.wind_table                       # drawn again, the same table
+
+
+def test_a_fan_dimension_left_out_keeps_the_base_fans_value(tmp_path):
+    text = FAN_TWO.replace("fan_outlet_diameter_m = 1.0\n", "").replace("[0.0, 3.0]", "[0.0, 3.0, 6.0]")
+    study, _ = load_study(write_study(tmp_path, text))
+    assert [study.draw(i).params["wind"] for i in range(3)] == ["calm", "fan_3ms_0.5m", "fan_6ms_0.5m"]
+    text = FAN_TWO.replace("fan_outlet_speed_m_s = [0.0, 3.0]\n", "").replace(
+        "fan_outlet_diameter_m = 1.0", "fan_outlet_diameter_m = [0.5, 1.0]")
+    study, _ = load_study(write_study(tmp_path, text))
+    assert [study.draw(i).params["wind"] for i in range(2)] == ["fan_6ms_0.5m", "fan_6ms_1m"]
+
+
+def test_fan_ranges_are_drawn_per_scenario(tmp_path):
+    text = FAN_TWO.replace('design = "grid"', 'design = "random"\nscenarios = 4').replace(
+        "fan_outlet_speed_m_s = [0.0, 3.0]", "fan_outlet_speed_m_s = {min = 1.0, max = 12.0}")
+    study, _ = load_study(write_study(tmp_path, text))
+    labels = [study.draw(i).params["wind"] for i in range(4)]
+    assert len(set(labels)) == 4 and all(w.startswith("fan_") and w.endswith("ms_1m") for w in labels)

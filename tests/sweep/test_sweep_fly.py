@@ -3,7 +3,7 @@ follower without a record is not completed; a simulator that cannot bind is retr
 sweep flies only the missing scenarios, --retry-failed only the failed ones."""
 
 import pytest
-from sweep_helpers import TWO, FakeFly, write_study
+from sweep_helpers import FAN_TWO, TWO, FakeFly, write_study
 
 from etasmc_sitl.errors import ConfigError, LinkError
 from etasmc_sitl.runlog.sweep import SITL_ROW_COLUMNS, read_rows
@@ -105,3 +105,27 @@ def test_retry_failed_flies_only_the_failed_scenarios_again(two_flights, tiny_st
     with pytest.raises(ConfigError, match="--retry-failed is for SITL studies"):
         run_sweep(numerical, numerical_raw, tmp_path / "num", in_process=True, progress=False, retry_failed=True)
     assert not (tmp_path / "num").exists()
+
+
+def test_independent_flights_fly_every_algorithm_on_its_own(tmp_path):
+    """With independent_flights, a failed first flight leaves the second flown (one fly_all and one folder per
+    algorithm), and each flies the scaled fan table written into its own folder."""
+    study, _ = load_study(write_study(tmp_path, FAN_TWO))
+    fly = FakeFly(fail=[RuntimeError("SafetyStop: divergence"), None])
+    seen = []
+
+    def spy(mission, algorithms, out, **kw):
+        seen.append((algorithms, out, mission.sim.wind))
+        return fly(mission, algorithms, out, **kw)
+
+    rows = study.run(study.plan()[1], tmp_path / "run", fly=spy)
+    run = tmp_path / "run" / "flights" / "s00001"
+    assert [(a, o) for a, o, _ in seen] == [(["proposed"], run / "proposed"), (["alg37"], run / "alg37")]
+    assert [w for *_, w in seen] == [str((run / a / "fan_3ms_1m.toml").resolve()) for a in ("proposed", "alg37")]
+    assert list(rows.columns) == list(SITL_ROW_COLUMNS)
+    assert rows["algorithm"].tolist() == ["proposed"] * 3 + ["alg37"] * 3
+    first, second = rows[rows["algorithm"] == "proposed"], rows[rows["algorithm"] == "alg37"]
+    assert not first["completed"].any() and set(first["reason"]) == {"RuntimeError: SafetyStop: divergence"}
+    assert second["completed"].all() and second["events"].tolist() == [11, 12, 13]
+    assert (first["flight_dir"] == "flights/s00001/proposed").all()
+    assert (second["flight_dir"] == "flights/s00001/alg37").all()

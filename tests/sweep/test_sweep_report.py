@@ -1,17 +1,19 @@
 """analysis.sweep_report: hand-checked shares, medians and parameter effects on a made-up set of rows, the
 report of a real tiny run; a SITL sweep's report (made-up rows by hand, and a run folder with a failed flight);
-the report reaches run folders through runlog only."""
+a fan study's medians, onsets and verdict by hand, and its report of a run folder; the report reaches run
+folders through runlog only."""
 
 import json
 
 import numpy as np
 import pandas as pd
 import pytest
-from sweep_helpers import FakeFly
+from sweep_helpers import FAN_TWO, FakeFly, write_study
 
 from analysis import sweep_report as sr
 from etasmc_sitl.runlog.sweep import SITL_ROWS, read_manifest
 from etasmc_sitl.sweep.runner import run_sweep
+from etasmc_sitl.sweep.study import load_study
 
 
 def made_up_rows():
@@ -125,6 +127,96 @@ def test_the_sitl_report_of_a_run_folder(two_flights, tmp_path):
     assert json.loads((out / "manifest.json").read_text())["mode"] == read_manifest(out)["mode"] == "sitl"
     assert sr.main([str(out), "--out", str(tmp_path / "r2")]) == 0
     assert (tmp_path / "r2" / "report.md").read_text() == text
+
+
+# per (algorithm, outlet diameter): outlet speed -> (fan-zone error m, events per follower); None: the flights of
+# repeats 0 and 1 did not complete (such a flight counts as above every limit, events too). Calm air: proposed
+# 0.15 m / 100 events, Alg 37 0.12 m / 200. The onsets by hand in the comments.
+FAN_CASES = {
+    ("proposed", 0.5): {3: (0.2, 100), 6: (0.35, 100), 9: (0.6, 100)},        # 2x calm (0.3) at 6, 0.5 m at 9
+    ("alg37", 0.5): {3: (0.25, 200), 6: (0.55, 300), 9: (0.9, 450)},          # 2x (0.24) at 3, 0.5 m at 6; ev 9
+    ("proposed", 1.0): {3: (0.2, 100), 6: (None, 100), 9: (0.3, 100)},        # 6: 2 of 3 repeats failed
+    ("alg37", 1.0): {3: (0.3, 200), 6: (0.4, 200), 9: (0.45, 200)},           # 2x at 3, never 0.5 m
+}
+CALM = {"proposed": (0.15, 100), "alg37": (0.12, 200)}
+
+
+def made_up_fan_rows():
+    rows, scenario = [], 0
+    cells = [("calm", None, CALM)] * 2 + [
+        (f"fan_{u}ms_{d:g}m", u, {a: FAN_CASES[(a, d)][u] for a in ("proposed", "alg37")})
+        for u in (3, 6, 9) for d in (0.5, 1.0)]
+    for repeat in range(3):
+        for cell, (wind, _, values) in enumerate(cells):
+            for alg in ("proposed", "alg37"):
+                err, ev = values[alg]
+                ok = not (err is None and repeat < 2)
+                err = 0.2 if err is None else err
+                for f, k in ((1, 0.9), (2, 1.1)):                # follower means = the value
+                    x = err * k * (1 + 0.01 * (repeat - 1))       # repeats around the value: median = value
+                    rows.append({"chunk": f"s{scenario:05d}", "algorithm": alg, "follower": f, "scenario": scenario,
+                                 "seed": scenario, "cell": cell, "repeat": repeat, "n_followers": 2, "wind": wind,
+                                 "spawn_distance_m": 0.5, "alg37_D": 0.3, "rate_hz": 50.0, "tau": 0.05, "loss": 0.0,
+                                 "latency_ms": 0.0, "speed": 2.0, "aircraft": "qav250", "completed": ok,
+                                 "reason": "completed" if ok else "SafetyStop: divergence", "attempts": 1,
+                                 "flight_wall_s": 15.0, "flight_dir": f"flights/s{scenario:05d}/{alg}",
+                                 "events": ev * k, "setpoint_messages": 300, "max_inter_event_s": 1.0,
+                                 "min_inter_event_s": 0.02, "mean_consensus_error_m": x / 2,
+                                 "max_consensus_error_m": 3 * x, "fan_zone_mean_error_m": x})
+            scenario += 1
+    return SITL_ROWS.tidy(pd.DataFrame(rows))
+
+
+def test_fan_labels_carry_the_outlet():
+    assert sr.fan_outlet("fan_12ms_1m") == (12.0, 1.0) and sr.fan_outlet("bigfan_2.5ms_0.75m") == (2.5, 0.75)
+    assert sr.fan_outlet("calm")[0] == 0.0 and np.isnan(sr.fan_outlet("calm")[1])
+    assert np.isnan(sr.fan_outlet("gusts")).all()
+    assert sr.is_fan_study({"varied": ["fan_outlet_speed_m_s"]}) and not sr.is_fan_study({"varied": ["wind"]})
+
+
+def test_fan_medians_onsets_and_verdict_by_hand():
+    flights = sr.fan_flights(made_up_fan_rows())
+    assert len(flights) == 8 * 3 * 2 and flights["completed"].sum() == 48 - 2
+    t = sr.fan_summary(flights, ["proposed", "alg37"])
+    calm = t[t["fan_outlet_speed_m_s"] == 0].set_index("algorithm")
+    assert len(calm) == 2 and calm["fan_outlet_diameter_m"].isna().all() and (calm["flights"] == 6).all()
+    assert calm.loc["proposed", "fan_zone_mean_error_m_median"] == pytest.approx(0.15)
+    assert calm.loc["alg37", "events_per_follower_median"] == pytest.approx(200)
+    row = t[(t["fan_outlet_speed_m_s"] == 6) & (t["fan_outlet_diameter_m"] == 1.0) & (t["algorithm"] == "proposed")]
+    assert (row["flights"].item(), row["completed"].item()) == (3, 1)
+    row = t[(t["fan_outlet_speed_m_s"] == 9) & (t["fan_outlet_diameter_m"] == 0.5) & (t["algorithm"] == "alg37")]
+    assert row["fan_zone_mean_error_m_median"].item() == pytest.approx(0.9)
+    assert row["max_consensus_error_m_median"].item() == pytest.approx(3 * 0.9 * 1.1)     # the worst follower
+    o = sr.fan_onsets(flights, ["proposed", "alg37"]).set_index(["algorithm", "fan_outlet_diameter_m"])
+    got = o[["speed_error_over_relative_m_s", "speed_error_over_absolute_m_s", "speed_events_over_relative_m_s"]]
+    expected = {("proposed", 0.5): (6, 9, np.nan), ("alg37", 0.5): (3, 6, 9),
+                ("proposed", 1.0): (6, 6, 6), ("alg37", 1.0): (3, np.nan, np.nan)}
+    for key, want in expected.items():
+        np.testing.assert_array_equal(got.loc[key].to_numpy(float), np.array(want, float), err_msg=str(key))
+    assert o.loc[("alg37", 0.5), "calm_fan_zone_mean_error_m"] == pytest.approx(0.12)
+    answer, lines = sr.fan_verdict(o.reset_index())
+    assert answer == "mixed" and sr._first(np.nan, np.nan) == "neither" and sr._first(6.0, 6.0) == "same"
+    assert "- outlet 0.5 m, fan-zone error above 0.5 m: **Alg 37 first** (Alg 37 at 6 m/s, proposed at 9 m/s)" in lines
+    assert ("- outlet 1 m, fan-zone error above 0.5 m: **the proposed law first** (Alg 37 at -, proposed at 6 m/s)"
+            in lines)
+    assert "- outlet 1 m, events above 2 x calm: **the proposed law first** (Alg 37 at -, proposed at 6 m/s)" in lines
+    assert "- outlet 0.5 m, events above 2 x calm: **Alg 37 first** (Alg 37 at 9 m/s, proposed at -)" in lines
+    one = o.reset_index()
+    one = one[one["fan_outlet_diameter_m"] == 0.5]
+    assert sr.fan_verdict(one)[0] == "yes"
+
+
+def test_the_fan_report_of_a_run_folder(tmp_path):
+    study, raw = load_study(write_study(tmp_path, FAN_TWO))
+    out = tmp_path / "run"
+    run_sweep(study, raw, out, in_process=True, progress=False, chunk_fn=FakeFly().task())
+    text = sr.write_report(out).read_text()
+    assert "## Fan strength" in text and "### Does Alg 37 become unacceptably high first?" in text
+    assert "![fan study](fan_study.png)" in text
+    for name in ("fan_flights.csv", "fan_summary.csv", "fan_onsets.csv", "fan_study.png", "summary.csv"):
+        assert (out / "report" / name).is_file(), name
+    t = pd.read_csv(out / "report" / "fan_summary.csv")
+    assert t["fan_outlet_speed_m_s"].tolist() == [0.0, 0.0, 3.0, 3.0] and (t["completed"] == 1).all()
 
 
 def test_the_report_imports_neither_the_sweep_nor_the_fleet():
