@@ -10,8 +10,19 @@ vehicle 3 law periods (60 ms) late, over a grid of beta and a common scale s of 
 gains c1..c4 = (0.1, 0.1, 0.3, 0.3) (condition (6) holds for every s <= 1 when it holds at s = 1), and
 reports the mean consensus error of the proposed law alone. Nothing of Alg 37 enters the choice.
 
+The vehicles fly the mission's velocity-loop profile ([sim] velocity_loop). `--observers` adds the flight
+observer variant `loop` (the model (4) driven by a first-order model of the closed velocity loop, time
+constant `--loop-tau`, by default T + L of the profile's identified step response in
+benchmarks/results/velocity_loop.json) at the same scales of the paper's gains.
+
+The rule, fixed before any result: among the designs within 10 % of the least windless mean error, the
+smallest beta (the most stability margin: the switching term's loop gain is rho * beta), then the `loop`
+observer before the paper's (it keeps the paper's structure without reading the loop's lag as a
+disturbance), then the largest observer scale (the most of the paper's gains).
+
 Run: .venv/bin/python missions/tune_proposed.py [--mission missions/paper_experiment_nowind.toml]
          [--out runs/tune] [--betas 0.5,1,2,3,5,10] [--scales 1,0.3,0.1,0.03] [--delay-ticks 3]
+         [--observers paper,loop] [--loop-tau S]
 """
 
 from __future__ import annotations
@@ -19,6 +30,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import itertools
+import json
 import sys
 from pathlib import Path
 
@@ -45,7 +57,8 @@ def fly_direct(mission: Mission, algorithm: str, *, settle_s: float = 8.0, delay
     link's latency the design must tolerate)."""
     dt = 1.0 / mission.law.rate_hz
     spawn = mission.sim.spawn or [[2.0 * i, 0.0] for i in range(mission.n_followers)]
-    vehicles = [make_vehicle(mission.sim.aircraft, spawn_ned_m=tuple(map(float, paper_to_ned([x, y, 0.0]))))
+    vehicles = [make_vehicle(mission.sim.aircraft, spawn_ned_m=tuple(map(float, paper_to_ned([x, y, 0.0]))),
+                             velocity_loop=mission.sim.velocity_loop)
                 for x, y in spawn]
     try:
         for v in vehicles:
@@ -98,18 +111,27 @@ def main() -> int:
     ap.add_argument("--scales", default="1,0.3,0.1,0.03")
     ap.add_argument("--delay-ticks", type=int, default=3,
                     help="command latency in law periods the design must tolerate (default 3 = 60 ms at 50 Hz)")
+    ap.add_argument("--observers", default="paper",
+                    help="comma-separated observer variants to try: paper, loop (default: paper)")
+    ap.add_argument("--loop-tau", type=float, default=None,
+                    help="the loop observer's time constant, s (default: T + L of the mission's velocity-loop "
+                         "profile in benchmarks/results/velocity_loop.json)")
     args = ap.parse_args()
     base = load_mission(args.mission)
     p = base.proposed
+    observers = [o.strip() for o in args.observers.split(",") if o.strip()]
+    tau_loop = args.loop_tau if args.loop_tau is not None else identified_loop_tau(base.sim.velocity_loop)
     rows = []
-    for beta, s in itertools.product([float(b) for b in args.betas.split(",")],
-                                     [float(x) for x in args.scales.split(",")]):
+    for observer, beta, s in itertools.product(observers, [float(b) for b in args.betas.split(",")],
+                                               [float(x) for x in args.scales.split(",")]):
         c1, c2, c3, c4 = (s * c for c in PAPER_OBSERVER_GAINS)
-        q = dataclasses.replace(p, beta=beta, c1=c1, c2=c2, c3=c3, c4=c4)
+        q = dataclasses.replace(p, beta=beta, c1=c1, c2=c2, c3=c3, c4=c4, observer=observer,
+                                loop_tau_s=tau_loop if observer == "loop" else p.loop_tau_s)
         r = fly_direct(dataclasses.replace(base, proposed=q), "proposed", delay_ticks=args.delay_ticks)
-        rows.append({"beta": beta, "observer_scale": s, "c1": q.c1, "c2": q.c2, "c3": q.c3, "c4": q.c4,
-                     "delay_ticks": args.delay_ticks, **r})
-        print(f"beta {beta:5g}  observer scale {s:4g}:  mean |xt| {r['mean_consensus_error_m']:.3f} m  "
+        rows.append({"velocity_loop": base.sim.velocity_loop, "observer": observer, "beta": beta,
+                     "observer_scale": s, "c1": q.c1, "c2": q.c2, "c3": q.c3, "c4": q.c4,
+                     "loop_tau_s": q.loop_tau_s, "delay_ticks": args.delay_ticks, **r})
+        print(f"{observer:5s} beta {beta:5g}  observer scale {s:4g}:  mean |xt| {r['mean_consensus_error_m']:.3f} m  "
               f"max {r['max_consensus_error_m']:.2f} m  events {r['events']}", flush=True)
     df = pd.DataFrame(rows).sort_values("mean_consensus_error_m")
     args.out.mkdir(parents=True, exist_ok=True)
@@ -119,10 +141,22 @@ def main() -> int:
     # the one keeping the most of the paper's observer (the law's answer to the unknown wind; a design
     # that switched it off to win in calm air would throw that away)
     ok = df[df["mean_consensus_error_m"] <= 1.10 * df["mean_consensus_error_m"].min()]
-    best = ok.sort_values(["beta", "observer_scale"], ascending=[True, False]).iloc[0]
-    print(f"\nchosen on the windless mission: beta = {best.beta:g}, observer scale = {best.observer_scale:g} "
-          f"(c1..c4 = {best.c1:.3g}, {best.c2:.3g}, {best.c3:.3g}, {best.c4:.3g}); written {args.out / 'tune_proposed.csv'}")
+    ok = ok.assign(_paper_observer=(ok["observer"] != "loop"))
+    best = ok.sort_values(["beta", "_paper_observer", "observer_scale"], ascending=[True, True, False]).iloc[0]
+    print(f"\nchosen on the windless mission ({base.sim.velocity_loop} loop): observer = {best.observer}, "
+          f"beta = {best.beta:g}, observer scale = {best.observer_scale:g} (c1..c4 = {best.c1:.3g}, {best.c2:.3g}, "
+          f"{best.c3:.3g}, {best.c4:.3g}; loop_tau_s = {best.loop_tau_s:g}); written {args.out / 'tune_proposed.csv'}")
     return 0
+
+
+def identified_loop_tau(profile: str) -> float:
+    """T + L (s) of the profile's horizontal velocity step, from benchmarks/results/velocity_loop.json (the
+    first-order model with the delay folded into the lag)."""
+    path = ROOT / "benchmarks" / "results" / "velocity_loop.json"
+    if not path.is_file():
+        raise SystemExit(f"{path} is missing: run benchmarks/velocity_loop.py, or give --loop-tau")
+    fit = json.loads(path.read_text())["profiles"][profile]["axes"]["north"]["fit"]
+    return round(float(fit["time_constant_s"]) + float(fit["delay_s"]), 3)
 
 
 if __name__ == "__main__":
