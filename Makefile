@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml constraints.txt
 
 # The main job: the paper's flight experiment in SITL, proposed law and Alg 37, and their comparison.
 demo: $(STAMP)
-	$(BIN)/etasmc-sitl fly missions/paper_experiment.toml --speed 5
+	$(BIN)/etasmc-sitl fly missions/paper_experiment.toml --speed 1
 
 table1: $(STAMP)
 	$(BIN)/etasmc-sitl table1

@@ -44,8 +44,9 @@ SWITCHING = ("tanh", "sign")
 # printed, but the gains k1..k4 are computed from max(G, G_floor), so that they cannot leak below what the
 # disturbance's rate needs (with the paper's gains dG/dt = |E| - alpha_g G holds G near 1-1.7 and the estimate
 # barely tracks: issue 11, README "The observer").
-# "loop": the flight variant above (docs/flight.md "The flight observer").
-OBSERVERS = ("paper", "off", "floor", "loop")
+# "loop": the flight variant above (docs/replication.md, item 4); "loop_floor": "loop" with the gains of "floor".
+OBSERVERS = ("paper", "off", "floor", "loop", "loop_floor")
+LOOP_OBSERVERS = ("loop", "loop_floor")     # the variants that model the vehicle's velocity loop
 _POWERS = np.arange(3.0)
 
 
@@ -84,9 +85,9 @@ class ProposedParams:
         choice("observer", self.observer, OBSERVERS)
         if not (np.isfinite(self.loop_tau_s) and self.loop_tau_s >= 0):
             raise ConfigError(f"loop_tau_s = {self.loop_tau_s!r}: expected a time constant >= 0 s")
-        if self.observer == "loop" and not self.loop_tau_s > 0:
-            raise ConfigError("observer = 'loop' needs loop_tau_s > 0: the time constant (s) of the vehicle's "
-                              "closed velocity loop, e.g. from benchmarks/velocity_loop.py")
+        if self.observer in LOOP_OBSERVERS and not self.loop_tau_s > 0:
+            raise ConfigError(f"observer = {self.observer!r} needs loop_tau_s > 0: the time constant (s) of the "
+                              "vehicle's closed velocity loop, e.g. T + L from benchmarks/velocity_loop.py")
         check_observer_gains(self.c1, self.c2, self.c3, self.c4)
 
     @property
@@ -115,7 +116,7 @@ class ProposedParams:
     @property
     def gain_floor(self) -> float:
         """The least G the observer's gains are computed from (0: none, as printed)."""
-        return float(self.G_floor) if self.observer == "floor" else 0.0
+        return float(self.G_floor) if self.observer in ("floor", "loop_floor") else 0.0
 
 
 def check_observer_gains(c1: float, c2: float, c3: float, c4: float) -> None:
@@ -229,7 +230,7 @@ def advance(params: ProposedParams, memory: ProposedMemory, xt: np.ndarray, q: n
     h = dt_s / substeps
     K, xh, dh, G = memory.K, memory.xh, memory.dh, memory.G
     observe = params.observer != "off"
-    loop = params.observer == "loop"
+    loop = params.observer in LOOP_OBSERVERS
     vm = memory.vm
     if loop:
         u0 = np.zeros_like(ut) if leader_velocity is None else np.broadcast_to(leader_velocity, ut.shape)

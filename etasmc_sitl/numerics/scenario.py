@@ -20,7 +20,7 @@ from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.laws.baselines import Alg27Params, Alg37Params
 from etasmc_sitl.laws import registry
 from etasmc_sitl.laws.graph import Graph
-from etasmc_sitl.laws.proposed import OBSERVERS, ProposedParams
+from etasmc_sitl.laws.proposed import LOOP_OBSERVERS, OBSERVERS, ProposedParams
 
 
 @dataclass(frozen=True)
@@ -137,7 +137,7 @@ class DisturbanceSpec:
 
 
 # the observer variants of the numerical study (the law's OBSERVERS but "loop", which models a vehicle)
-NUMERICAL_OBSERVERS = tuple(o for o in OBSERVERS if o != "loop")
+NUMERICAL_OBSERVERS = tuple(o for o in OBSERVERS if o not in LOOP_OBSERVERS)
 
 
 @dataclass(frozen=True)
@@ -163,7 +163,7 @@ class Scenario:
             raise ConfigError(
                 f"[proposed] observer = {self.proposed.observer!r}: the numerical study's followers are single "
                 "integrators, with no velocity loop to model; accepted here: "
-                f"{', '.join(map(repr, NUMERICAL_OBSERVERS))} ('loop' is for flights)")
+                f"{', '.join(map(repr, NUMERICAL_OBSERVERS))} ('loop' and 'loop_floor' are for flights)")
 
     @property
     def n_followers(self) -> int:
