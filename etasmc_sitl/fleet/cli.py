@@ -74,6 +74,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="connect and run every pre-arm check, print the table, arm nothing")
     p.add_argument("--base-port", type=_port, default=None, help="SITL: first MAVLink port (default: a free block)")
     p.add_argument("--aircraft", default=None, help="SITL: override the mission's airframe (qav250, F450, kinematic)")
+    p.add_argument("--velocity-loop", default=None, metavar="PROFILE",
+                   help="SITL: override the mission's [sim] velocity_loop (px4_default: stock PX4; stiff: for SITL "
+                        "faster than real time, where the stock loop leaves the proposed law no latency margin)")
     p.add_argument("--no-progress", action="store_true", help="no progress display")
     p.add_argument("--no-logs", action="store_true",
                    help="do not download the vehicles' ULogs after each flight (default: logs/ALG-sysidN.ulg)")
@@ -107,6 +110,9 @@ def run(args: argparse.Namespace) -> int:
     mission = load_mission(find_mission_file(args.mission))
     if args.aircraft:
         mission = dataclasses.replace(mission, sim=dataclasses.replace(mission.sim, aircraft=args.aircraft))
+    if args.velocity_loop:
+        # SimSpec checks the name (ConfigError naming the profiles)
+        mission = dataclasses.replace(mission, sim=dataclasses.replace(mission.sim, velocity_loop=args.velocity_loop))
     algorithms = algorithms_of(args.algorithm, mission)
     if args.sysids is not None and len(args.sysids) != mission.n_followers:
         raise ConfigError(f"--sysids gives {len(args.sysids)} system ids, the mission has {mission.n_followers} "
@@ -114,8 +120,9 @@ def run(args: argparse.Namespace) -> int:
     if args.connect:
         for url in args.connect:
             parse_url(url)
-        if args.base_port is not None or args.aircraft:
-            raise ConfigError("--base-port and --aircraft are for SITL; with --connect nothing is started")
+        if args.base_port is not None or args.aircraft or args.velocity_loop:
+            raise ConfigError("--base-port, --aircraft and --velocity-loop are for SITL; with --connect nothing is "
+                              "started (a real vehicle flies its own PX4 parameters)")
     out = args.out or default_out_dir(f"fly-{mission.name}")
     result = fly_all(mission, algorithms, out, speed=args.speed, connect=args.connect, sysids=args.sysids,
                      dry_run=args.dry_run, base_port=args.base_port, progress=not args.no_progress,
