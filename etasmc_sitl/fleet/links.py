@@ -11,6 +11,23 @@ plus the messages its telemetry subscriptions need) and what it sends (offboard 
 MAVSDK repeats at 20 Hz), against a link's capacity. Frame sizes are MAVLink 2's (12 bytes of header
 and checksum, unsigned) with the payload lengths of common.xml; PX4 also streams messages of its own
 on the link, so the budget must leave half of the capacity free.
+
+The telemetry rate (`telemetry_rate_hz`): ODOMETRY at twice the law's rate, so that a sample stamped at or
+just after every tick's time is there however a real PX4 phases its stream, and a late or lost one is
+replaced by one half a law period older; when a link cannot carry that (a configured capacity, a radio),
+or the ground station would take more than GROUND_ODOMETRY_BUDGET_HZ samples per wall second (a simulator
+run faster than real time), the law's own rate (a late or lost sample is then extrapolated from the one a
+whole period older; the ticks keep their times either way); when a link cannot carry even that, the gate
+refuses with the numbers. The ground station's budget: MAVSDK's Python binding turns each ODOMETRY into
+Python objects in its callback thread, about 0.1 ms of CPU each on a 2-core machine (measured: three idle
+vehicles at speed 5, the ground station's CPU at 50 and at 100 Hz); three vehicles at 100 Hz and speed 5
+are 1500 a second, and MAVSDK then dropped callbacks ("a subscriber is not keeping up") on a loaded machine.
+
+The links: at twice a 50 Hz law one vehicle needs 24.7 kB/s. A cheap Wi-Fi bridge on the autopilot's TELEM
+port (ESP8266 at 921,600 baud: 92 kB/s, `[safety] link_bytes_per_s = 92160`) carries that for a vehicle of
+its own, and 50 Hz (12.4 kB/s each) for three sharing one bridge; a 57,600 baud radio (5.8 kB/s) carries
+neither. UDP and TCP links are taken as unlimited unless `link_bytes_per_s` says what they carry. PX4 may
+send less than asked (its per-link MAV_x_RATE): the ticks then extrapolate more often.
 """
 
 from __future__ import annotations
@@ -29,6 +46,8 @@ DOWNLINK_MESSAGES = {"ODOMETRY": (233, None), "HEARTBEAT": (9, 1.0), "SYS_STATUS
 UPLINK_MESSAGES = {"SET_POSITION_TARGET_LOCAL_NED": (53, 20.0)}     # MAVSDK's offboard repetition
 USABLE_FRACTION = 0.5
 SERIAL_BITS_PER_BYTE = 10     # 8N1: start + 8 data + stop
+TELEMETRY_PER_LAW_TICK = 2    # ODOMETRY samples per law period, when the links carry them
+GROUND_ODOMETRY_BUDGET_HZ = 1000.0   # ODOMETRY samples per wall second, all vehicles, the ground station takes
 
 
 @dataclass(frozen=True)
@@ -125,3 +144,23 @@ def link_budgets(urls: list[str], n_vehicles: int, telemetry_rate_hz: float,
         need = per_url * max(telemetry_bytes_s(telemetry_rate_hz), setpoint_bytes_s())
         out.append(LinkBudget(u, per_url, need, cap))
     return out
+
+
+def ground_station_ok(n_vehicles: int, rate_hz: float, speed: float = 1.0) -> bool:
+    """n_vehicles' ODOMETRY at rate_hz of vehicle time, at the simulator's speed factor, within the ground
+    station's GROUND_ODOMETRY_BUDGET_HZ samples per wall second."""
+    return n_vehicles * rate_hz * speed <= GROUND_ODOMETRY_BUDGET_HZ
+
+
+def telemetry_rate_hz(urls: list[str], n_vehicles: int, law_rate_hz: float,
+                      capacity_override_bytes_s: float = 0.0, *, speed: float = 1.0) -> float:
+    """ODOMETRY's rate for a flight (Hz of vehicle time): TELEMETRY_PER_LAW_TICK x the law's rate when every
+    link's budget has room for it (no URLs: nothing to judge) and the ground station's (n_vehicles x rate x
+    speed samples per wall second within GROUND_ODOMETRY_BUDGET_HZ), else the law's rate (whose link budget
+    the gate then judges)."""
+    high = TELEMETRY_PER_LAW_TICK * law_rate_hz
+    if not ground_station_ok(n_vehicles, high, speed):
+        return law_rate_hz
+    if not urls or all(b.ok for b in link_budgets(urls, n_vehicles, high, capacity_override_bytes_s)):
+        return high
+    return law_rate_hz

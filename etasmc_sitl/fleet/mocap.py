@@ -72,6 +72,7 @@ class MocapSource:
         self.connect_timeout_s = connect_timeout_s
         self.bodies = {name: BodySample(name) for name in bodies}
         self.time_s = math.nan                   # the newest frame's mocap time
+        self.wall_s = -math.inf                  # time.monotonic() of its arrival
         self.frames = 0
         self._new = asyncio.Event()
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -137,7 +138,7 @@ class MocapSource:
 
     def _publish(self, bodies: dict, wall: float) -> None:
         t = wall * self.speed                     # the mocap clock: arrival (the binding hides the frame stamp)
-        self.time_s = t
+        self.time_s, self.wall_s = t, wall
         self.frames += 1
         for name, (p_room, q_room) in bodies.items():
             if not (np.all(np.isfinite(p_room)) and all(math.isfinite(c) for c in q_room)):
@@ -148,6 +149,11 @@ class MocapSource:
             b.time_s, b.wall_s = t, wall
             b.frames += 1
         self._new.set()
+
+    @property
+    def new_frame(self) -> asyncio.Event:
+        """Set at every frame; a waiter clears it, then waits (after checking what it waits for)."""
+        return self._new
 
     async def wait_time(self, t_s: float, timeout_s: float) -> None:
         """Until a frame stamped at mocap time >= t_s has arrived (LinkError after timeout_s of wall time)."""

@@ -2,7 +2,8 @@
 
 The sequence, each step keyed to what PX4 reports (never to a sleep):
   connect    every wanted system id found, no other vehicle on the links
-  preflight  telemetry rates set; every vehicle healthy, with local and home position and a battery
+  preflight  telemetry rates set (ODOMETRY at `links.telemetry_rate_hz`: twice the law's rate when every
+             link carries it); every vehicle healthy, with local and home position and a battery
              report; the local frames put into the paper frame; MIS_TAKEOFF_ALT set
   gate       `preflight.py`: slot distance, battery, health, PX4 parameters, link budget; nothing arms
              unless every vehicle passes (`--dry-run` stops here and prints the table)
@@ -11,7 +12,7 @@ The sequence, each step keyed to what PX4 reports (never to a sleep):
   offboard   per vehicle: a zero-velocity setpoint stream at 20 Hz for OFFBOARD_PRESTREAM_S of
              vehicle time, then offboard start (repeated while PX4 refuses: TEMPORARILY_REJECTED or
              a lost answer) until its heartbeat reports OFFBOARD
-  law        one law task per follower on its vehicle's clock; the geofence and the divergence
+  law        one law task per follower on its vehicle's clock (the ticks below); the geofence and the divergence
              watchdog end the phase (reason in the outcome); a vehicle that leaves OFFBOARD without
              our command is taken over by its pilot: it gets no further command, and the others
              follow `[safety] takeover_policy`
@@ -24,6 +25,30 @@ second one during the landing stops waiting for touchdown (the vehicles were tol
 
 Lifetimes: one TaskGroup for the flight (telemetry pumps of every vehicle), one for the law tasks.
 Run records are written while flying; the outcome always says how and in which phase the flight ended.
+
+Ticks (`TickSchedule`, pure), the design: follower i's law ticks at t_k = t0 + k / rate_hz of its own clock,
+its vehicle's ODOMETRY stamps (time since boot; with motion capture the mocap clock), t0 the newest stamp
+when the law starts; the law's dt is the time between the ticks served, records and events carry t_k as
+`vehicle_time_s` and k / rate_hz as `t_s`.
+  - Tick k is served as soon as a sample stamped t_k or later has arrived (less a quarter of a sample
+    period: the stamps are whole microseconds, and a real PX4's jitter).
+  - A sample that does not come is not waited for: when the clock, estimated as the newest stamp plus the
+    wall time since its arrival x the clock's rate (measured over its last samples, at most the speed
+    factor), is half a sample period past t_k, the tick is served on the newest sample, if that is at most
+    one sample period old: one late or lost sample costs no tick. Two missing: the tick waits for data, and
+    without any for `[safety] vehicle_timeout_s` LinkError ends the flight, as before.
+  - ODOMETRY runs at twice the law's rate where the links and the ground station's budget allow
+    (`links.telemetry_rate_hz`; SITL at speed 5: the law's rate), so a sample stamped at t_k is there
+    however the stream is phased, and a late one is replaced by one half a period older.
+  - Every follower's newest sample (its own and its neighbours') is moved to t_k by that follower's measured
+    velocity (ODOMETRY's), at most two sample periods either way (`extrapolate`); a neighbour's stamp is put
+    on follower i's clock by the difference of the two `VehicleClock` leads (real vehicles boot at different
+    times). A stale sample (a neighbour's the silence check counts; with mocap also a body unseen as long)
+    is used as it is, never extrapolated; the silence hold and every other safety check are unchanged.
+  - A tick is skipped only when a sample stamped at the next tick's time is already in when it would be
+    served (the ground station fell a whole period behind its vehicle): the newest tick due is served
+    instead, so a tick is never sent late twice.
+The outcome counts, per follower, the ticks served, skipped, and served before their own sample (`ticks`).
 """
 
 from __future__ import annotations
@@ -50,7 +75,8 @@ from etasmc_sitl.fleet.interrupts import Interrupts, Stopper, StopRequested
 from etasmc_sitl.fleet.law import FollowerLaw
 from etasmc_sitl.fleet.leader import VirtualLeader
 from etasmc_sitl.fleet.mocap import MocapSource
-from etasmc_sitl.fleet.links import link_budgets
+from etasmc_sitl.fleet.links import (GROUND_ODOMETRY_BUDGET_HZ, TELEMETRY_PER_LAW_TICK, ground_station_ok, link_budgets,
+                                     telemetry_rate_hz)
 from etasmc_sitl.fleet.mission import Mission
 from etasmc_sitl.laws import registry
 from etasmc_sitl import geodesy, rotations
@@ -99,11 +125,106 @@ class FlightOutcome:
     # ...} or {"sysid", "path": None, "reason"}
     logs: dict[int, dict] = field(default_factory=dict)
     tlog: dict = field(default_factory=dict)                     # the ground tlog: {"path", "packets"}
+    telemetry_rate_hz: float = math.nan   # ODOMETRY's rate asked of every vehicle (Hz of vehicle time)
+    # follower -> the law's ticks: {"served" (the records' ticks, plus the one a geofence or divergence stop
+    # ended the flight in), "skipped", "extrapolated" (served before their own sample arrived)}
+    ticks: dict[int, dict] = field(default_factory=dict)
 
 
 def _yaw_deg(q_wxyz: tuple[float, float, float, float]) -> float:
     yaw = math.degrees(rotations.yaw_from_quat(q_wxyz))
     return yaw if math.isfinite(yaw) else 0.0
+
+
+@dataclass
+class TickSchedule:
+    """The law's ticks on one clock (a vehicle's ODOMETRY stamps, or the mocap clock), seconds: tick k is for
+    t_k = t0_s + k * period_s (no accumulated sum), and which one to serve (module docstring). Pure: it is
+    told the newest sample's stamp and arrival and reads no clock. `sample_period_s` is the clock's samples'
+    (the telemetry's); from it the tolerance on a stamp, how long a tick waits for its own sample past
+    t_k, how old a sample may be to stand in for a missing one, and the extrapolation horizon."""
+
+    t0_s: float
+    period_s: float
+    sample_period_s: float
+    k: int = 0                      # the next tick to serve
+    last_k: int | None = None       # the last one served
+    served: int = 0
+    skipped: int = 0
+    extrapolated: int = 0           # served before their own sample arrived
+
+    @property
+    def tolerance_s(self) -> float:
+        """A sample stamped this little before t_k is t_k's."""
+        return 0.25 * self.sample_period_s
+
+    @property
+    def grace_s(self) -> float:
+        """How far past t_k (estimated) the tick waits for its own sample."""
+        return 0.5 * self.sample_period_s
+
+    @property
+    def horizon_s(self) -> float:
+        """The furthest a sample is moved in time (either way)."""
+        return 2.0 * self.sample_period_s
+
+    @property
+    def stand_in_s(self) -> float:
+        """How far before t_k the newest sample may be to serve tick k without its own: one sample missing."""
+        return self.sample_period_s + self.tolerance_s
+
+    def target_s(self, k: int | None = None) -> float:
+        return self.t0_s + (self.k if k is None else k) * self.period_s
+
+    def due(self, newest_s: float) -> bool:
+        """Tick k's own sample (or a newer one) is in."""
+        return newest_s >= self.target_s() - self.tolerance_s
+
+    def wake_wall_s(self, newest_s: float, newest_wall_s: float, rate: float) -> float | None:
+        """When (wall, the arrival's clock) to stop waiting for tick k's own sample and serve it on the newest
+        one: the clock, estimated as the newest stamp plus the wall time since its arrival x `rate` (vehicle s
+        per wall s, as measured: a simulator may run slower than its speed factor), reaches t_k + grace. None
+        when more than one sample is missing (t_k more than `stand_in_s` past the newest): the tick waits for
+        data (and is skipped if the next tick's sample is in by then)."""
+        t = self.target_s()
+        if t - newest_s > self.stand_in_s:
+            return None
+        return newest_wall_s + (t + self.grace_s - newest_s) / rate
+
+    def next_k(self, newest_s: float) -> int:
+        """The tick to serve now, the newest sample stamped `newest_s`: tick k, or, when a sample stamped at
+        the next tick's time is already in, the newest tick due (the ones between are skipped)."""
+        return max(self.k, math.floor((newest_s + self.tolerance_s - self.t0_s) / self.period_s))
+
+    def take(self, newest_s: float, extrapolated: bool = False) -> tuple[int, float, float]:
+        """Serve `next_k(newest_s)` (the ticks skipped counted): (k, t_k, dt_s since the last tick served)."""
+        k = self.next_k(newest_s)
+        self.skipped += k - self.k
+        dt = self.period_s if self.last_k is None else (k - self.last_k) * self.period_s
+        self.last_k, self.k = k, k + 1
+        self.served += 1
+        self.extrapolated += bool(extrapolated)
+        return k, self.target_s(k), dt
+
+    def counts(self) -> dict[str, int]:
+        return {"served": self.served, "skipped": self.skipped, "extrapolated": self.extrapolated}
+
+
+def extrapolate(pos_m: np.ndarray, vel_m_s: np.ndarray, dt_s, horizon_s: float) -> np.ndarray:
+    """Samples' positions (3,) or (M, 3) moved by `dt_s` (one per sample, clipped to +- horizon_s) at their
+    measured velocities (the same shape); a sample whose velocity or dt is not finite (none measured yet)
+    unmoved. Plain floats inside: a tick moves two or three samples, where numpy's per-call cost dominates."""
+    pos = np.asarray(pos_m, float)
+    rows = pos.reshape(-1, 3).tolist()
+    vels = np.asarray(vel_m_s, float).reshape(-1, 3).tolist()
+    dts = np.asarray(dt_s, float).reshape(-1).tolist()
+    for row, (vx, vy, vz), dt in zip(rows, vels, dts, strict=True):
+        dt = min(max(dt, -horizon_s), horizon_s)
+        if math.isfinite(dt) and math.isfinite(vx) and math.isfinite(vy) and math.isfinite(vz):
+            row[0] += vx * dt
+            row[1] += vy * dt
+            row[2] += vz * dt
+    return np.array(rows).reshape(pos.shape)
 
 
 def _first_leaf(eg: BaseExceptionGroup) -> BaseException:
@@ -157,6 +278,11 @@ class Flight:
         self.checks: list[pf.VehicleCheck] = []
         self.logs = True                  # download every vehicle's ULog once it is down (logs.py)
         self.logs_timeout_s = 60.0
+        self.telemetry_rate_hz = telemetry_rate_hz(self.urls, n, mission.law.rate_hz,
+                                                   mission.safety.link_bytes_per_s, speed=speed)
+        self.schedules: dict[int, TickSchedule] = {}
+        for v in self.links:
+            v.latest.clock_track = vh.VehicleClock(speed)
 
     # ------------------------------------------------------------------ frames
     def wall(self, vehicle_s: float, slack_s: float = 5.0) -> float:
@@ -194,8 +320,19 @@ class Flight:
 
     # ------------------------------------------------------------------ sequence
     async def preflight(self) -> None:
+        rate = self.telemetry_rate_hz
+        if rate < TELEMETRY_PER_LAW_TICK * self.m.law.rate_hz:
+            high = TELEMETRY_PER_LAW_TICK * self.m.law.rate_hz
+            if not ground_station_ok(len(self.links), high, self.speed):
+                why = (f"{len(self.links)} vehicles x {high:g} Hz at speed {self.speed:g} would be more than the "
+                       f"ground station's {GROUND_ODOMETRY_BUDGET_HZ:g} samples per wall second")
+            else:
+                budgets = link_budgets(self.urls, len(self.links), high, self.m.safety.link_bytes_per_s)
+                why = "the links cannot carry it: " + "; ".join(b.describe() for b in budgets)
+            log.warning("ODOMETRY at %g Hz, the law's rate, not %g Hz (%s): a late or lost sample costs no tick, it is "
+                        "extrapolated by its velocity for up to %.0f ms", rate, high, why, 2e3 / rate)
         for v in self.links:
-            await vh.set_rates(v)
+            await vh.set_rates(v, rate)
         need_home = self.m.frame.mode == "home_offsets"
 
         bodies = dict(zip((v.sysid for v in self.links), self.bodies))
@@ -229,7 +366,7 @@ class Flight:
 
     async def gate(self) -> list[pf.VehicleCheck]:
         """Every pre-arm check of every vehicle; PreflightRefused (nothing armed) when any fails."""
-        budgets = link_budgets(self.urls, len(self.links), vh.TELEMETRY_RATE_HZ, self.m.safety.link_bytes_per_s) \
+        budgets = link_budgets(self.urls, len(self.links), self.telemetry_rate_hz, self.m.safety.link_bytes_per_s) \
             if self.urls else []
         pos = self.positions()
         own = self.paper_positions()
@@ -474,15 +611,61 @@ class Flight:
         return None
 
     # ------------------------------------------------------------------ the law's clock and positions
-    def _clock_s(self, i: int) -> float:
-        """The clock follower i's law ticks on: the mocap system's, or its vehicle's (ODOMETRY)."""
-        return self.mocap.time_s if self.mocap is not None else self.links[i].latest.pos_time_s
-
-    async def _wait_clock(self, i: int, t_s: float, timeout_s: float) -> None:
+    def _sample_period_s(self) -> float:
+        """The period of the samples follower i's law ticks on: ODOMETRY's, or with motion capture the
+        mocap frames', taken as half the law's period (a mocap system streams at 100 Hz or more)."""
         if self.mocap is not None:
-            await self.mocap.wait_time(t_s, timeout_s)
-        else:
-            await vh.wait_vehicle_time(self.links[i], t_s, timeout_s)
+            return 0.5 / self.m.law.rate_hz
+        return 1.0 / self.telemetry_rate_hz
+
+    def _newest(self, i: int) -> tuple[float | None, float]:
+        """The newest sample of the clock follower i's law ticks on: (stamp, arrival time.monotonic())."""
+        if self.mocap is not None:
+            t = self.mocap.time_s
+            return (t if math.isfinite(t) else None), self.mocap.wall_s
+        lt = self.links[i].latest
+        return lt.pos_time_s, lt.wall_s
+
+    def _clock_rate(self, i: int) -> float:
+        """How fast follower i's clock runs (its s per wall s): the mocap clock at the speed factor by its
+        making; a vehicle's as measured over its last samples, at most the speed factor (a simulator that
+        cannot keep up runs slower; a burst after a stall must not make the estimate run ahead)."""
+        if self.mocap is not None:
+            return self.speed
+        rate = self.links[i].latest.clock_track.rate
+        return min(rate, self.speed) if math.isfinite(rate) and rate > 0 else self.speed
+
+    async def _wait_tick(self, i: int, sched: TickSchedule, timeout_s: float) -> bool:
+        """Until follower i's next tick is to be served: its own sample is in (False), or it did not come in
+        time and the newest one is extrapolated (True). LinkError after `timeout_s` of wall time without either
+        (the vehicle, or the mocap system, fell silent)."""
+        event = self.mocap.new_frame if self.mocap is not None else self.links[i].latest.clock
+        deadline = time.monotonic() + timeout_s
+        while True:
+            newest_s, newest_wall = self._newest(i)
+            if newest_s is not None and sched.due(newest_s):
+                return False
+            now = time.monotonic()
+            wake = sched.wake_wall_s(newest_s, newest_wall, self._clock_rate(i)) if newest_s is not None else None
+            if wake is not None and now >= wake:
+                return True
+            if now >= deadline:
+                raise LinkError(self._silence(i, timeout_s, sched.target_s()))
+            try:
+                async with asyncio.timeout(min(deadline, deadline if wake is None else wake) - now):
+                    event.clear()
+                    await event.wait()
+            except TimeoutError:
+                pass
+
+    def _silence(self, i: int, timeout_s: float, t_s: float) -> str:
+        if self.mocap is not None:
+            m = self.mocap
+            return (f"motion capture: no frame for {timeout_s:.3g} s (wall) while waiting for mocap time {t_s:.3f} s "
+                    f"(last {m.time_s:.3f})" + (f": {m.error}" if m.error else ""))
+        v = self.links[i]
+        return (f"vehicle {v.sysid}: no telemetry for {timeout_s:.3g} s (wall) while waiting for vehicle time "
+                f"{t_s:.3f} s (last {v.latest.time_s})")
 
     def _position_wall_s(self, j: int) -> float:
         """When follower j's position last arrived (time.monotonic())."""
@@ -494,23 +677,52 @@ class Flight:
         """Every follower's latest position for the law, paper frame, (N, 3)."""
         return self.mocap.positions(self.bodies) if self.mocap is not None else self.paper_positions()
 
+    def _sample_age_s(self, i: int, j: int, t_s: float) -> float:
+        """How old follower j's newest position is at time t_s of follower i's clock (negative: newer)."""
+        if self.mocap is not None:
+            return t_s - self.mocap.bodies[self.bodies[j]].time_s
+        lj = self.links[j].latest
+        if lj.pos_time_s is None:
+            return math.nan
+        if j == i:
+            return t_s - lj.pos_time_s
+        # j's stamp on i's clock: the two clocks differ by the difference of their leads
+        return t_s - (lj.pos_time_s - lj.clock_track.lead_s + self.links[i].latest.clock_track.lead_s)
+
+    def tick_positions(self, i: int, t_s: float, horizon_s: float, stale: dict[int, float]) -> np.ndarray:
+        """Every follower's position for follower i's tick at t_s of its clock, paper frame, (N, 3): its own and
+        its neighbours' newest samples moved to t_s by their measured velocities (at most `horizon_s`);
+        a stale one's as it is (a neighbour in `stale`; with motion capture also its own body unseen as long:
+        the mocap clock runs on without it). The others' (the law does not read them) as they are."""
+        own_stale = self.mocap is not None and \
+            (time.monotonic() - self._position_wall_s(i)) * self.speed > self._stale_limit_s()
+        moved = [j for j in (i, *self.neighbours[i]) if j not in stale and not (j == i and own_stale)]
+        if self.mocap is not None:
+            pos = self.mocap.positions(self.bodies)
+            for j in moved:
+                pos[j] = extrapolate(pos[j], ned_to_paper(self.links[j].latest.vel_ned_m_s),
+                                     self._sample_age_s(i, j, t_s), horizon_s)
+            return pos
+        ned = np.array([v.latest.pos_ned_m for v in self.links]) + self.offsets_ned     # as paper_positions
+        for j in moved:                       # in the vehicles' NED (offsets are translations): one conversion
+            ned[j] = extrapolate(ned[j], self.links[j].latest.vel_ned_m_s, self._sample_age_s(i, j, t_s), horizon_s)
+        return ned_to_paper(ned)
+
     async def law_task(self, i: int, law: FollowerLaw) -> None:
         v = self.links[i]
         period = 1.0 / self.m.law.rate_hz
-        t0 = self._clock_s(i)
-        self.t0_vehicle[i] = t0
-        k = 0
-        last_t = t0
         sm = self.m.safety
+        t0, _ = self._newest(i)
+        sched = self.schedules[i] = TickSchedule(t0, period, self._sample_period_s())
+        self.t0_vehicle[i] = t0
+        silent_s = self.wall(sm.vehicle_timeout_s, slack_s=0.5)
         over_error_since = saturated_since = math.nan
         while True:
-            # the next tick, and strictly newer positions than the last ones (no tick twice on one sample)
-            t_target = max(t0 + k * period, last_t + 0.5 * period) if k else t0
-            await self._wait_clock(i, t_target, self.wall(sm.vehicle_timeout_s, slack_s=0.5))
-            now_v = self._clock_s(i)
+            late = await self._wait_tick(i, sched, silent_s)
+            newest_s = self._newest(i)[0]
             tick_wall = time.monotonic()
             data_age_wall = tick_wall - self._position_wall_s(i)
-            t_m = now_v - t0
+            t_m = sched.next_k(newest_s) * period            # mission time: k periods
             if self.mocap is not None and not self.mocap.bodies[self.bodies[i]].seen_within(
                     sm.vehicle_timeout_s / self.speed, tick_wall):
                 raise LinkError(f"motion capture: body {self.bodies[i]} (follower {i + 1}) unseen for more than "
@@ -528,7 +740,7 @@ class Flight:
                 raise SafetyStop(f"vehicle {v.sysid} (follower {i + 1}) left OFFBOARD for {v.latest.flight_mode} "
                                  f"without our command at mission time {t_m:.2f} s: taken over ({cause}); "
                                  "takeover_policy = 'hold': the others hold and land")
-            # own telemetry freshness is checked by the clock wait; neighbours by their last position
+            # own telemetry freshness is checked by the tick's wait; neighbours by their last position
             stale = self._stale_neighbours(i)
             if stale and max(stale.values()) > sm.neighbour_timeout_s:
                 log.warning("follower %d: neighbours %s silent for more than %.2f s: holding", i + 1,
@@ -540,16 +752,15 @@ class Flight:
                     await vh.command(v.action.hold, SAFETY_TIMEOUT_S, f"vehicle {v.sysid}: hold")
                 self.held.add(i)
                 return
+            k, now_v, dt = sched.take(newest_s, extrapolated=late)
             x0, u0 = self.leader.state(t_m)
-            pos = self.positions()
+            pos = self.tick_positions(i, now_v, sched.horizon_s, stale)
             breach = self._geofence_breach(pos[i])
             if breach:
                 raise SafetyStop(f"geofence: follower {i + 1} (sysid {v.sysid}) at ({pos[i][0]:.1f}, {pos[i][1]:.1f}, "
                                  f"{pos[i][2]:.1f}) is {breach} at mission time {t_m:.2f} s")
             xt = pos - x0 + self.delta
-            dt = max(now_v - last_t, 1e-6) if k else period
             tick = law.tick(xt, dt, u0, sm.max_speed_m_s)
-            last_t = now_v
             err = float(np.linalg.norm(xt[i]))
             over_error_since = (over_error_since if math.isfinite(over_error_since) else t_m) \
                 if err > sm.max_error_m else math.nan
@@ -576,12 +787,16 @@ class Flight:
             vel = ned_to_paper(v.latest.vel_ned_m_s)
             self.rec.tick(_row(self.algorithm, i + 1, v.sysid, t_m, now_v, pos[i], vel, x0, u0, xt[i], tick, cmd,
                                stale, latency_wall, self.m.positions.source))
-            k = max(k + 1, int(math.floor((now_v - t0) / period)) + 1)   # skip ticks missed under load
+
+    def _stale_limit_s(self) -> float:
+        """A position older than this (vehicle s) is stale: two sample periods plus 0.2 s of wall time for the
+        link's jitter."""
+        return 2.0 * self._sample_period_s() + 0.2 * self.speed
 
     def _stale_neighbours(self, i: int) -> dict[int, float]:
-        """Neighbours of i whose last position is older than two telemetry periods, with the age (vehicle s)."""
+        """Neighbours of i whose last position is stale (`_stale_limit_s`), with the age (vehicle s)."""
         now = time.monotonic()
-        limit = 2.0 / vh.TELEMETRY_RATE_HZ + 0.2 * self.speed
+        limit = self._stale_limit_s()
         out = {}
         for j in self.neighbours[i]:
             age = (now - self._position_wall_s(j)) * self.speed
@@ -728,6 +943,8 @@ class Flight:
                 self._frozen = False
             outcome.wall_s = time.monotonic() - t_wall
             outcome.events = {i + 1: n for i, n in self.events.items()}
+            outcome.telemetry_rate_hz = self.telemetry_rate_hz
+            outcome.ticks = {i + 1: s.counts() for i, s in sorted(self.schedules.items())}
             outcome.setpoint_messages = self.setpoint_messages()
             outcome.taken_over = sorted(i + 1 for i in self.taken_over)
             outcome.landed = {i + 1: not v.latest.armed and not v.latest.in_air for i, v in enumerate(self.links)}

@@ -4,7 +4,10 @@ One `Mavsdk` instance serves every vehicle (one `add_any_connection` per URL); s
 MAVLink system id. Per vehicle, telemetry pumps keep a latest-value holder (`Latest`) that the law
 ticks read without awaiting. Position, velocity and the vehicle clock come from one message, ODOMETRY
 (time since boot, position in local NED, velocity in body FRD as PX4 sends it, attitude quaternion):
-one callback per sample, and no pairing of a position with a clock from another message.
+one callback per sample, and no pairing of a position with a clock from another message. Its rate is
+the flight's (`links.telemetry_rate_hz`: twice the law's when the links carry it). Each sample also feeds
+the vehicle's `VehicleClock`: how one vehicle's clock (its time since boot) maps onto another's, and how fast
+it runs against the wall clock.
 Every wait has a deadline and its error names what was awaited.
 """
 
@@ -14,6 +17,7 @@ import asyncio
 import logging
 import math
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -24,8 +28,56 @@ from etasmc_sitl.errors import LinkError
 
 log = logging.getLogger(__name__)
 
-TELEMETRY_RATE_HZ = 50.0      # ODOMETRY, Hz of vehicle time
 NO_HEALTH_REPORT = "no health report yet"
+CLOCK_WINDOW = 32             # samples: VehicleClock's window
+
+
+class VehicleClock:
+    """A vehicle's clock (its ODOMETRY stamps) against this machine's monotonic wall clock, from the last
+    `window` samples' stamps and arrivals:
+
+    `lead_s`: how far the vehicle's clock is ahead of wall time x speed (speed: the simulator's factor, 1 for
+    real vehicles), the largest `stamp - arrival x speed` of the window, i.e. its least delayed sample. It
+    holds the link's smallest delay as a constant, so it is no clock sync; but two vehicles' leads differ by
+    the difference of their clocks (their boot times), which is what puts one vehicle's stamp on another's
+    clock (`lead_j - lead_i`), the arrivals' jitter filtered out by the maximum.
+
+    `rate`: vehicle seconds per wall second over the window (the speed factor when the simulator keeps up; less
+    when it cannot, and then a vehicle's next sample comes later than the speed factor says).
+
+    A window of samples, not for ever: a simulator that runs slower than its speed factor drifts against the
+    wall clock, the same for every vehicle it runs."""
+
+    def __init__(self, speed: float = 1.0, window: int = CLOCK_WINDOW) -> None:
+        self.speed = float(speed)
+        self.window = int(window)
+        self.samples = 0
+        self._max: deque[tuple[int, float]] = deque()     # (sample index, lead), leads decreasing
+        self._recent: deque[tuple[float, float]] = deque(maxlen=self.window)   # (stamp, arrival)
+
+    def add(self, stamp_s: float, arrival_wall_s: float) -> None:
+        lead = stamp_s - arrival_wall_s * self.speed
+        q = self._max
+        while q and q[-1][1] <= lead:
+            q.pop()
+        q.append((self.samples, lead))
+        self.samples += 1
+        if q[0][0] <= self.samples - 1 - self.window:
+            q.popleft()
+        self._recent.append((stamp_s, arrival_wall_s))
+
+    @property
+    def lead_s(self) -> float:
+        """NaN before the first sample."""
+        return self._max[0][1] if self._max else math.nan
+
+    @property
+    def rate(self) -> float:
+        """NaN before two samples a wall instant apart."""
+        if len(self._recent) < 2:
+            return math.nan
+        (s0, w0), (s1, w1) = self._recent[0], self._recent[-1]
+        return (s1 - s0) / (w1 - w0) if w1 > w0 else math.nan
 
 
 @dataclass
@@ -35,9 +87,10 @@ class Latest:
     pos_ned_m: np.ndarray | None = None
     vel_body_frd_m_s: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     q_wxyz: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
-    time_s: float | None = None              # vehicle clock (ATTITUDE time since boot)
-    pos_time_s: float | None = None          # vehicle clock when the position above arrived
+    time_s: float | None = None              # vehicle clock (ODOMETRY time since boot)
+    pos_time_s: float | None = None          # vehicle clock of the position above (its ODOMETRY stamp)
     wall_s: float = 0.0                      # time.monotonic() of the last position update
+    clock_track: VehicleClock = field(default_factory=VehicleClock)   # its clock against the ground station's
     armed: bool = False
     in_air: bool = False
     flight_mode: str = "UNKNOWN"
@@ -152,12 +205,13 @@ async def count_systems(mavsdks: list[Any]) -> list[int]:
     return sorted({await s.get_system_id() for mavsdk in mavsdks for s in await mavsdk.get_systems()})
 
 
-async def set_rates(v: VehicleLink) -> None:
+async def set_rates(v: VehicleLink, rate_hz: float) -> None:
+    """ODOMETRY at `rate_hz` (Hz of vehicle time)."""
     for name in ("set_rate_odometry",):
         try:
-            await getattr(v.telemetry, name)(TELEMETRY_RATE_HZ)
+            await getattr(v.telemetry, name)(rate_hz)
         except Exception as exc:  # a vehicle that refuses a rate still streams its defaults
-            log.warning("vehicle %d: %s(%g) refused: %s", v.sysid, name, TELEMETRY_RATE_HZ, exc)
+            log.warning("vehicle %d: %s(%g) refused: %s", v.sysid, name, rate_hz, exc)
 
 
 async def pump(v: VehicleLink, which: str) -> None:
@@ -182,6 +236,7 @@ async def _pump(v: VehicleLink, which: str) -> None:
             lt.q_wxyz = (q.w, q.x, q.y, q.z)
             lt.pos_time_s = lt.time_s
             lt.wall_s = time.monotonic()
+            lt.clock_track.add(lt.time_s, lt.wall_s)
             lt.clock.set()   # the law ticks on fresh positions
     elif which == "armed":
         async for armed in t.subscribe_armed():

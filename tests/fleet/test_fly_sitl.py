@@ -9,6 +9,7 @@ a ground station on a 2-core machine loaded by other jobs keeps; at speed 5 (0.2
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -61,7 +62,7 @@ def test_record_is_complete(fan):
         assert g["t_s"].iloc[0] == pytest.approx(0.0, abs=1e-9)
         assert g["t_s"].iloc[-1] >= duration - 0.1, f"{alg} follower {f}: record ends at {g['t_s'].iloc[-1]}"
         # ticks at the mission's rate on the vehicle clock; on a loaded machine the ground station skips
-        # ticks it could not serve in time (it never ticks twice on one sample)
+        # ticks it could not serve in time (test_the_law_ticks_on_time)
         assert len(g) >= 0.6 * duration * mission.law.rate_hz
         assert np.all(np.diff(g["vehicle_time_s"]) > 0)
     summary = pd.read_csv(out / "summary.csv")
@@ -81,6 +82,33 @@ def test_record_is_complete(fan):
         # MAVSDK's 20 Hz repetition is the ZOH: messages are counted apart from events, and outnumber them
         # whenever the law holds a command for longer than 50 ms of wall time
         assert r.setpoint_messages > 0
+
+
+@pytest.mark.timeout(240)
+def test_the_law_ticks_on_time(fan):
+    """Issue 11, item 6: each follower's law ticks at t0 + k / rate_hz of its vehicle's clock, vehicle_time_s
+    the time a tick is for and t_s = k / rate_hz; every interval is a whole number of periods, the median
+    one; a tick is skipped only when the ground station fell a whole period behind its vehicle, and the
+    outcome counts the same ticks as the records. ODOMETRY runs at twice the law's rate (UDP: not limited).
+    The skip bound is for a loaded 2-core machine; benchmarks/ticks.py measures the distribution."""
+    mission, out, result = fan
+    period = 1.0 / mission.law.rate_hz
+    expected = math.floor(mission.sequence.law_duration_s * mission.law.rate_hz + 1e-9) + 1
+    by_alg = {o.algorithm: o for o in result.outcomes}
+    for (alg, f), g in read_records(out).groupby(["algorithm", "follower"]):
+        o = by_alg[alg]
+        assert o.telemetry_rate_hz == 2 * mission.law.rate_hz
+        n = (g["vehicle_time_s"].to_numpy() - g["vehicle_time_s"].iloc[0]) / period
+        k = np.round(n)
+        np.testing.assert_allclose(n, k, atol=1e-6, err_msg=f"{alg} follower {f}: a tick off the schedule")
+        np.testing.assert_allclose(g["t_s"], k * period, atol=1e-9)
+        steps = np.diff(k)
+        assert steps.min() >= 1 and np.median(steps) == 1, f"{alg} follower {f}: {np.unique(steps)}"
+        skipped = int((steps - 1).sum())
+        assert o.ticks[f]["served"] == len(g) and o.ticks[f]["skipped"] == skipped, (o.ticks[f], len(g), skipped)
+        assert o.ticks[f]["extrapolated"] <= len(g)
+        # most intervals exactly one period even on a loaded machine (a quiet one skips none or a few)
+        assert np.mean(steps == 1) >= 0.8, f"{alg} follower {f}: {skipped} of {expected} ticks skipped"
 
 
 @pytest.mark.timeout(240)
