@@ -509,19 +509,27 @@ def fan_summary(flights: pd.DataFrame, algorithms: list[str]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _degraded_median(f: pd.DataFrame, metric: str) -> float:
-    """The median over flights with an incomplete flight counted as infinitely degraded."""
-    v = np.where(f["completed"].to_numpy(bool), f[metric].to_numpy(float), math.inf)
-    v = np.where(np.isnan(v), math.inf, v)
+INCOMPLETE = ("above", "excluded")     # how fan_onsets counts a flight that did not complete
+
+
+def _degraded_median(f: pd.DataFrame, metric: str, incomplete: str = "above") -> float:
+    """The median over flights, an incomplete flight counted as above any limit ("above") or left out
+    ("excluded"); NaN when no flight is left."""
+    ok = f["completed"].to_numpy(bool)
+    v = f[metric].to_numpy(float)
+    v = np.where(ok & ~np.isnan(v), v, math.inf) if incomplete == "above" else v[ok & ~np.isnan(v)]
     return float(np.median(v)) if v.size else math.nan
 
 
 def fan_onsets(flights: pd.DataFrame, algorithms: list[str], *, relative: float = FAN_RELATIVE_LIMIT,
-               absolute_m: float = FAN_ABSOLUTE_LIMIT_M) -> pd.DataFrame:
+               absolute_m: float = FAN_ABSOLUTE_LIMIT_M, incomplete: str = "above") -> pd.DataFrame:
     """Per (algorithm, outlet diameter): its calm-air medians (every calm flight) and the lowest outlet speed
     at which the median over repeats (an incomplete flight counted as above any limit) of its fan-zone error
     exceeds `relative` x calm and `absolute_m`, and of its events `relative` x calm; NaN: not up to the largest
-    speed flown (`max_speed_m_s`)."""
+    speed flown (`max_speed_m_s`). `incomplete`: "above" (the stated rule) or "excluded" (the check of how much
+    the incomplete flights decide)."""
+    if incomplete not in INCOMPLETE:
+        raise ValueError(f"incomplete = {incomplete!r}: accepted: {', '.join(INCOMPLETE)}")
     rows = []
     diameters = sorted(flights["fan_outlet_diameter_m"].dropna().unique())
     for alg in algorithms:
@@ -541,7 +549,8 @@ def fan_onsets(flights: pd.DataFrame, algorithms: list[str], *, relative: float 
                    "max_speed_m_s": max(speeds) if speeds else math.nan}
             for name, (metric, limit) in limits.items():
                 row[f"speed_{name}_m_s"] = next(
-                    (s for s in speeds if _degraded_median(fd[fd["fan_outlet_speed_m_s"] == s], metric) > limit),
+                    (s for s in speeds
+                     if _degraded_median(fd[fd["fan_outlet_speed_m_s"] == s], metric, incomplete) > limit),
                     math.nan)
             rows.append(row)
     return pd.DataFrame(rows)
@@ -651,6 +660,8 @@ def fan_report(rows: pd.DataFrame, algorithms: list[str], out: Path, *, plots: b
     table = fan_summary(flights, algorithms)
     onsets = fan_onsets(flights, algorithms)
     answer, verdict = fan_verdict(onsets)
+    check, check_lines = fan_verdict(fan_onsets(flights, algorithms, incomplete="excluded"))
+    n_incomplete = int((~flights["completed"]).sum())
     flights.to_csv(out / "fan_flights.csv", index=False, float_format="%.5g")
     table.to_csv(out / "fan_summary.csv", index=False, float_format="%.5g")
     onsets.to_csv(out / "fan_onsets.csv", index=False, float_format="%.5g")
@@ -690,6 +701,9 @@ def fan_report(rows: pd.DataFrame, algorithms: list[str], out: Path, *, plots: b
               "not up to the fastest outlet flown). The limits were stated in the study file before the run."), "",
              _md_table(ons), "",
              "### Does Alg 37 become unacceptably high first?", "", say, "", *verdict, ""]
+    if n_incomplete:
+        lines += [f"{n_incomplete} flight(s) did not complete (below). With them left out instead of counted as "
+                  f"above every limit, the answer is **{check}**:", "", *check_lines, ""]
     if plots:
         lines += ["![fan study](fan_study.png)", ""]
     return lines

@@ -204,6 +204,14 @@ def test_fan_medians_onsets_and_verdict_by_hand():
     one = o.reset_index()
     one = one[one["fan_outlet_diameter_m"] == 0.5]
     assert sr.fan_verdict(one)[0] == "yes"
+    # the incomplete flights left out instead: proposed, 1 m, 6 m/s is its one completed repeat (0.202 m), and at
+    # 9 m/s 0.3 m is not above 2 x 0.15: it never degrades
+    left_out = sr.fan_onsets(flights, ["proposed", "alg37"], incomplete="excluded")
+    row = left_out[(left_out["algorithm"] == "proposed") & (left_out["fan_outlet_diameter_m"] == 1.0)]
+    assert row[["speed_error_over_relative_m_s", "speed_error_over_absolute_m_s"]].isna().all(axis=None)
+    assert sr.fan_verdict(left_out)[0] == "mixed"            # 0.5 m: Alg 37 first; 1 m: neither
+    with pytest.raises(ValueError, match="incomplete = 'ignored': accepted: above, excluded"):
+        sr.fan_onsets(flights, ["proposed"], incomplete="ignored")
 
 
 def test_the_fan_report_of_a_run_folder(tmp_path):
@@ -212,7 +220,7 @@ def test_the_fan_report_of_a_run_folder(tmp_path):
     run_sweep(study, raw, out, in_process=True, progress=False, chunk_fn=FakeFly().task())
     text = sr.write_report(out).read_text()
     assert "## Fan strength" in text and "### Does Alg 37 become unacceptably high first?" in text
-    assert "![fan study](fan_study.png)" in text
+    assert "![fan study](fan_study.png)" in text and "did not complete (below)" not in text
     for name in ("fan_flights.csv", "fan_summary.csv", "fan_onsets.csv", "fan_study.png", "summary.csv"):
         assert (out / "report" / name).is_file(), name
     t = pd.read_csv(out / "report" / "fan_summary.csv")
