@@ -19,12 +19,14 @@ machine is shared, and the figures depend on it.
 
 --telemetry-per-tick N sets ODOMETRY to at most N x the law's rate (links.TELEMETRY_PER_LAW_TICK, default 2:
 the flight's own choice, which at speed 5 is the law's rate, the ground station's budget) to compare 1 and 2.
---velocity-loop PROFILE flies the simulator's vehicles on that velocity-loop profile instead of the mission's
-(the proposed law's design oscillates at speed 3-5 on the stock PX4 loop the paper's missions name; docs/plant.md).
+--velocity-loops A,B flies the simulator's vehicles on each of those velocity-loop profiles instead of the
+mission's ("" = the mission's; the proposed law's design oscillates at speed 3-5 on the stock PX4 loop the paper's
+missions name, docs/plant.md).
 
 Run: .venv/bin/python benchmarks/ticks.py [--speeds 1,5] [--repeat 2] [--repeat-fast 3]
                                            [--algorithms proposed,alg37] [--telemetry-per-tick 2]
-                                           [--velocity-loop stiff] [--out benchmarks/results] [--name ticks]
+                                           [--velocity-loops stiff,px4_default] [--out benchmarks/results]
+                                           [--name ticks]
 """
 
 from __future__ import annotations
@@ -80,7 +82,7 @@ def fly_once(speed: float, algorithms: list[str], seed: int, tmp: Path, velocity
     if velocity_loop:
         sim = dataclasses.replace(sim, velocity_loop=velocity_loop)
     mission = dataclasses.replace(mission, sim=sim)
-    out = tmp / f"s{speed:g}-{seed}"
+    out = tmp / f"{velocity_loop or 'mission'}-s{speed:g}-{seed}"
     load_before = os.getloadavg()[0]
     t0 = time.perf_counter()
     result = fly_all(mission, algorithms, out, speed=speed, progress=False, logs=False, tlog=False)
@@ -117,10 +119,10 @@ MEDIAN_KEYS = ("median", "p1", "p99", "max", "within_10pct", "skipped", "ticks_p
 def table(flights: list[dict]) -> list[dict]:
     out = []
     df = pd.DataFrame(flights)
-    for (speed, alg), g in df.groupby(["speed", "algorithm"], sort=True):
-        row = {"speed": float(speed), "algorithm": alg, "flights": len(g), "completed": int(g["completed"].sum()),
-               "expected_ticks": int(g["expected_ticks"].iloc[0]),
-               "telemetry_rate_hz": float(g["telemetry_rate_hz"].iloc[0]), "velocity_loop": str(g["velocity_loop"].iloc[0])}
+    for (loop, speed, alg), g in df.groupby(["velocity_loop", "speed", "algorithm"], sort=True):
+        row = {"velocity_loop": loop, "speed": float(speed), "algorithm": alg, "flights": len(g),
+               "completed": int(g["completed"].sum()), "expected_ticks": int(g["expected_ticks"].iloc[0]),
+               "telemetry_rate_hz": float(g["telemetry_rate_hz"].iloc[0])}
         row |= {k: float(statistics.median(g[k])) for k in MEDIAN_KEYS}
         row["within_10pct_min"] = float(g["within_10pct"].min())
         out.append(row)
@@ -134,7 +136,7 @@ def main() -> int:
     ap.add_argument("--repeat-fast", type=int, default=3, help="flights at every other speed")
     ap.add_argument("--algorithms", default="proposed,alg37")
     ap.add_argument("--telemetry-per-tick", type=int, default=links.__dict__.get("TELEMETRY_PER_LAW_TICK", 1))
-    ap.add_argument("--velocity-loop", default="", help="the simulator's velocity-loop profile (default: the mission's)")
+    ap.add_argument("--velocity-loops", default="", help="velocity-loop profiles, comma separated ('': the mission's)")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
     ap.add_argument("--name", default="ticks", help="the result file's name: OUT/NAME.json")
     args = ap.parse_args()
@@ -143,12 +145,13 @@ def main() -> int:
     algorithms = args.algorithms.split(",")
     flights = []
     with tempfile.TemporaryDirectory() as d:
-        for speed in speeds:
+        for loop, speed in ((loop, speed) for loop in args.velocity_loops.split(",") for speed in speeds):
             for k in range(args.repeat if speed == 1 else args.repeat_fast):
-                rows = fly_once(speed, algorithms, 2000 + k, Path(d), args.velocity_loop)
+                rows = fly_once(speed, algorithms, 2000 + k, Path(d), loop)
                 flights += rows
                 for r in rows:
-                    print(f"speed {speed:g} seed {r['seed']} {r['algorithm']:>8}: interval/period median "
+                    print(f"{r['velocity_loop'] or 'mission'} loop, speed {speed:g} seed {r['seed']} "
+                          f"{r['algorithm']:>8}: interval/period median "
                           f"{r['median']:.3f} p1 {r['p1']:.3f} p99 {r['p99']:.3f}, within 10 % "
                           f"{100 * r['within_10pct']:.1f} %, {r['skipped']} skipped, "
                           f"{r['ticks_per_follower']:.0f}/{r['expected_ticks']} ticks per follower; "
@@ -161,7 +164,7 @@ def main() -> int:
     print(pd.DataFrame(rows).to_string(index=False, float_format=lambda v: f"{v:.3f}"))
     result = {"machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
               "mission": str(MISSION.relative_to(ROOT)), "within": WITHIN,
-              "telemetry_per_tick": args.telemetry_per_tick, "velocity_loop": args.velocity_loop or "the mission's",
+              "telemetry_per_tick": args.telemetry_per_tick,
               "table": rows, "flights": flights}
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / f"{args.name}.json"

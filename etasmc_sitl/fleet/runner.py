@@ -47,7 +47,8 @@ when the law starts; the law's dt is the time between the ticks served, records 
     is used as it is, never extrapolated; the silence hold and every other safety check are unchanged.
   - A tick is skipped only when a sample stamped at the next tick's time is already in when it would be
     served (the ground station fell a whole period behind its vehicle): the newest tick due is served
-    instead, so a tick is never sent late twice.
+    instead, so a tick is never sent late twice. In the law phase the GIL switch interval is 1 ms, not
+    Python's 5 ms (`law_phase`): a period is 4 ms of wall time at speed 5.
 The outcome counts, per follower, the ticks served, skipped, and served before their own sample (`ticks`).
 """
 
@@ -98,6 +99,7 @@ OFFBOARD_RETRY = frozenset({"TIMEOUT", "BUSY", "COMMAND_DENIED", "UNKNOWN"})
 OFFBOARD_ATTEMPTS = 8
 HEALTH_WAIT_S = 5.0              # wall: for every vehicle to report armable before the gate judges it
 MANUAL_MODES = frozenset({"MANUAL", "ALTCTL", "POSCTL", "ACRO", "STABILIZED", "RATTITUDE"})
+LAW_SWITCH_INTERVAL_S = 0.001    # the GIL switch interval in the law phase (Python's default: 5 ms)
 
 
 class SafetyStop(EtasmcError):
@@ -575,6 +577,18 @@ class Flight:
         self._frozen = True
 
     async def law_phase(self, laws: list[FollowerLaw]) -> None:
+        """The law tasks, with the interpreter's GIL switch interval at LAW_SWITCH_INTERVAL_S: the threads beside
+        the event loop (MAVSDK's callbacks, the recorder's parquet writer) otherwise hold the GIL for up to 5 ms
+        at a time, more than a law period at speed 5 (4 ms of wall time); measured at speed 5 on a loaded 2-core
+        machine, 1 ms halved the ticks skipped (186 -> 86 of 1000 per follower, three flights each)."""
+        switch = sys.getswitchinterval()
+        sys.setswitchinterval(min(switch, LAW_SWITCH_INTERVAL_S))
+        try:
+            await self._law_tasks(laws)
+        finally:
+            sys.setswitchinterval(switch)
+
+    async def _law_tasks(self, laws: list[FollowerLaw]) -> None:
         try:
             # every vehicle heard from since offboard began, or its neighbours would take it for silent
             fresh_after = time.monotonic()
