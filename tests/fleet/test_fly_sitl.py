@@ -5,10 +5,17 @@ One flight per mission per module (about 15 s of wall time each); the tests read
 not 5: PX4's offboard loss timeout COM_OF_LOSS_T (1 s of vehicle time) is then 0.33 s of wall time, which
 a ground station on a 2-core machine loaded by other jobs keeps; at speed 5 (0.2 s) it sometimes did not
 (the simulator's stop records showed a 0.2 s wall gap in the setpoints of all three vehicles at once).
+
+The missions fly the stock PX4 velocity loop (`[sim] velocity_loop = "px4_default"`); faster than real time the
+ground station's wall-clock latency grows in vehicle time, and on the stock loop the proposed law's design has no
+margin for it (README "The velocity loop"). These tests are about the flight path, so they fly the `stiff`
+profile at speed 3, as `fly --velocity-loop stiff` does; the profile itself is tested in
+tests/sim/test_sim_velocity_loop.py and tests/fleet/test_mission_velocity_loop.py.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -27,6 +34,7 @@ SPEED = 3.0
 
 def _fly(tmp_path_factory, name: str):
     mission = load_mission(MISSIONS / f"{name}.toml")
+    mission = dataclasses.replace(mission, sim=dataclasses.replace(mission.sim, velocity_loop="stiff"))
     out = tmp_path_factory.mktemp(name) / "run"
     result = fly_all(mission, ["proposed", "alg37"], out, speed=SPEED, progress=False)
     return mission, out, result
