@@ -46,7 +46,7 @@ def _commands_work(python: str, env: dict, elsewhere: Path) -> None:
     t1 = _run([python, "-m", "etasmc_sitl.cli", "table1", "--no-plots", "--out", str(elsewhere / "t1")], elsewhere, env)
     assert "proposed" in t1.stdout and (elsewhere / "t1" / "table1.csv").is_file()
     _run([python, "-m", "etasmc_sitl.cli", "fly", "missions/paper_experiment.toml", "--algorithm", "proposed",
-          "--speed", "5", "--velocity-loop", "stiff", "--no-progress", "--no-compare", "--out", str(elsewhere / "fly")],
+          "--speed", "2", "--velocity-loop", "stiff", "--no-progress", "--no-compare", "--out", str(elsewhere / "fly")],
          elsewhere, env)
     (o,) = json.loads((elsewhere / "fly" / "outcome.json").read_text())
     assert o["completed"], o["reason"]
