@@ -83,9 +83,11 @@ _ALL: list[Column] = [
     Column("mode", NO_UNIT, "", "the vehicle's PX4 flight mode"),
     Column("t_s", "s", "", "mission time: 0 at the law's start (numerical study: simulation time)"),
     Column("vehicle_time_s", "s", "",
-           "the clock the law ticked on: the vehicle's time since boot, or the motion-capture system's "
-           "(position_source); in the truth CSV the simulator's vehicle time since boot"),
-    *_vec("pos", "m", PAPER, "the follower's position x_i"),
+           "the time the law's tick is for, t0 + k / rate_hz, on the clock it ticks on: the vehicle's time since "
+           "boot, or the motion-capture system's (position_source); in the truth CSV the simulator's vehicle "
+           "time since boot"),
+    *_vec("pos", "m", PAPER, "the follower's position x_i (in flight records: at the tick's time, the newest "
+                             "sample moved by its measured velocity)"),
     *_vec("vel", "m/s", PAPER, "the follower's velocity as measured"),
     *_vec("leader_pos", "m", PAPER, "the virtual leader's position x0"),
     *_vec("leader_vel", "m/s", PAPER, "the virtual leader's velocity u0"),
@@ -114,7 +116,7 @@ _ALL: list[Column] = [
            "records"),
     Column("threshold_m_s", "m/s", "", "the trigger threshold: tau (proposed), rho_b (alg37), eps (alg27)"),
     Column("saturated", NO_UNIT, "", "true when the law asked for more than [safety] max_speed_m_s"),
-    Column("stale_neighbours", NO_UNIT, "", "how many neighbours' positions were older than two telemetry periods"),
+    Column("stale_neighbours", NO_UNIT, "", "how many neighbours' positions were older than two telemetry periods plus 0.2 s of wall time"),
     Column("ground_latency_wall_s", "s", "",
            "wall time from the position's arrival to the setpoint handed to MAVSDK"),
     *_vec("pos", "m", NED, "the vehicle's true position in the simulator's world NED frame"),
