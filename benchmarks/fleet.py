@@ -13,6 +13,7 @@ Run: .venv/bin/python benchmarks/fleet.py [--speeds 1,5,10,15] [--repeat 3] [--o
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -33,8 +34,10 @@ ROOT = Path(__file__).resolve().parents[1]
 MISSION = ROOT / "missions" / "paper_experiment.toml"
 
 
-def fly_once(speed: float) -> tuple[float, pd.DataFrame, bool]:
+def fly_once(speed: float, velocity_loop: str | None = None) -> tuple[float, pd.DataFrame, bool]:
     mission = load_mission(MISSION)
+    if velocity_loop:
+        mission = dataclasses.replace(mission, sim=dataclasses.replace(mission.sim, velocity_loop=velocity_loop))
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
         result = fly_all(mission, list(mission.algorithms), Path(d) / "run", speed=speed, progress=False)
@@ -81,6 +84,9 @@ def main() -> int:
     ap.add_argument("--speeds", default="1,5,10,15")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
+    ap.add_argument("--velocity-loop", default=None,
+                    help="override the mission's [sim] velocity_loop (the README's table: stiff; the mission's own: "
+                         "px4_default, to be flown at speed 1)")
     args = ap.parse_args()
     speeds = [float(s) for s in args.speeds.split(",")]
     costs = tick_cost(max(args.repeat, 3))
@@ -91,7 +97,7 @@ def main() -> int:
     for speed in speeds:
         walls, devs, oks = [], [], []
         for _ in range(args.repeat):
-            wall, summary, ok = fly_once(speed)
+            wall, summary, ok = fly_once(speed, args.velocity_loop)
             walls.append(wall)
             oks.append(ok)
             if reference is None:
