@@ -142,3 +142,21 @@ def test_without_the_fan_both_hold_the_formation(calm):
     summary = pd.read_csv(out / "summary.csv")
     for r in summary.itertuples():
         assert r.mean_consensus_error_m < 0.3, f"{r.algorithm} follower {r.follower}: {r.mean_consensus_error_m}"
+
+
+@pytest.mark.timeout(120)
+def test_the_observer_is_compared_with_the_wind_the_simulator_applied(fan):
+    """Issue 11, item 1: from the fan flight's run folder (truth, the simulator's airframe masses, the mission's
+    loop_tau_s), each follower's recorded dh against the wind-induced disturbance; the jet blows along -y, so a
+    follower that flew through it has a y disturbance and none on x."""
+    from analysis.compare import observer_diagnostics
+    from etasmc_sitl.runlog.flight import read_mission
+
+    mission, out, _ = fan
+    tracking, d_wind, why = observer_diagnostics(out, read_records(out), read_mission(out))
+    assert why == "" and list(tracking["follower"]) == [1, 2, 3], why
+    assert set(tracking.columns) <= set(dictionary.columns(dictionary.OBSERVER_TRACKING))
+    assert (d_wind["drag_fit_r2"] > 0.5).all()                 # the drag law explains the aerodynamic force
+    assert tracking["rms_d_y_m_s"].max() > 0.02                # someone crossed the jet
+    assert (tracking["rms_d_x_m_s"] == 0).all()
+    assert tracking[["mean_abs_d_minus_dh_m_s", "rms_d_minus_dh_y_m_s"]].notna().all().all()
