@@ -21,7 +21,9 @@ whole period older; the ticks keep their times either way); when a link cannot c
 refuses with the numbers. The ground station's budget: MAVSDK's Python binding turns each ODOMETRY into
 Python objects in its callback thread, about 0.1 ms of CPU each on a 2-core machine (measured: three idle
 vehicles at speed 5, the ground station's CPU at 50 and at 100 Hz); three vehicles at 100 Hz and speed 5
-are 1500 a second, and MAVSDK then dropped callbacks ("a subscriber is not keeping up") on a loaded machine.
+are 1500 a second, and MAVSDK then dropped callbacks ("a subscriber is not keeping up") on a loaded machine;
+at speed 3 (900 a second) it did too, once, in a CI run, and the law's ticks starved (a median step of two
+periods). The budget is 600: SITL at speed 2 or less gets 100 Hz, faster runs the law's rate.
 
 The links: at twice a 50 Hz law one vehicle needs 24.7 kB/s. A cheap Wi-Fi bridge on the autopilot's TELEM
 port (ESP8266 at 921,600 baud: 92 kB/s, `[safety] link_bytes_per_s = 92160`) carries that for a vehicle of
@@ -47,7 +49,7 @@ UPLINK_MESSAGES = {"SET_POSITION_TARGET_LOCAL_NED": (53, 20.0)}     # MAVSDK's o
 USABLE_FRACTION = 0.5
 SERIAL_BITS_PER_BYTE = 10     # 8N1: start + 8 data + stop
 TELEMETRY_PER_LAW_TICK = 2    # ODOMETRY samples per law period, when the links carry them
-GROUND_ODOMETRY_BUDGET_HZ = 1000.0   # ODOMETRY samples per wall second, all vehicles, the ground station takes
+GROUND_ODOMETRY_BUDGET_HZ = 600.0    # ODOMETRY samples per wall second, all vehicles, the ground station takes
 
 
 @dataclass(frozen=True)

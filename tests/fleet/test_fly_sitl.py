@@ -1,15 +1,18 @@
 """End to end: `fly` on the paper's experiment through real MAVSDK against the real simulator (JSBSim
-QAV250s behind the PX4 shim, started by `fly` itself), both algorithms, at speed factor 3.
+QAV250s behind the PX4 shim, started by `fly` itself), both algorithms, at speed factor 2.
 
-One flight per mission per module (about 15 s of wall time each); the tests read its run folder. Speed 3,
-not 5: PX4's offboard loss timeout COM_OF_LOSS_T (1 s of vehicle time) is then 0.33 s of wall time, which
+One flight per mission per module (about 20 s of wall time each); the tests read its run folder. Speed 2,
+not 5: PX4's offboard loss timeout COM_OF_LOSS_T (1 s of vehicle time) is then 0.5 s of wall time, which
 a ground station on a 2-core machine loaded by other jobs keeps; at speed 5 (0.2 s) it sometimes did not
-(the simulator's stop records showed a 0.2 s wall gap in the setpoints of all three vehicles at once).
+(the simulator's stop records showed a 0.2 s wall gap in the setpoints of all three vehicles at once). Not
+3: ODOMETRY at twice the law's rate is then 900 samples per wall second, more than the ground station's
+budget (fleet/links.py: MAVSDK dropped callbacks once in CI and the ticks starved), and at the law's rate a
+third of the ticks are skipped.
 
 The missions fly the stock PX4 velocity loop (`[sim] velocity_loop = "px4_default"`); faster than real time the
 ground station's wall-clock latency grows in vehicle time, and on the stock loop the proposed law's design has no
 margin for it (README "The velocity loop"). These tests are about the flight path, so they fly the `stiff`
-profile at speed 3, as `fly --velocity-loop stiff` does; the profile itself is tested in
+profile at speed 2, as `fly --velocity-loop stiff` does; the profile itself is tested in
 tests/sim/test_sim_velocity_loop.py and tests/fleet/test_mission_velocity_loop.py.
 """
 
@@ -24,12 +27,13 @@ import pandas as pd
 import pytest
 
 from etasmc_sitl.fleet.mission import load_mission
+from etasmc_sitl.fleet.links import telemetry_rate_hz
 from etasmc_sitl.fleet.sitl import fly_all
 from etasmc_sitl.runlog import dictionary
 from etasmc_sitl.runlog.flight import SUMMARY_COLUMNS, read_records
 
 MISSIONS = Path(__file__).resolve().parents[2] / "missions"
-SPEED = 3.0
+SPEED = 2.0
 
 
 def _fly(tmp_path_factory, name: str):
@@ -97,7 +101,7 @@ def test_the_law_ticks_on_time(fan):
     """Issue 11, item 6: each follower's law ticks at t0 + k / rate_hz of its vehicle's clock, vehicle_time_s
     the time a tick is for and t_s = k / rate_hz; every interval is a whole number of periods, the median
     one; a tick is skipped only when the ground station fell a whole period behind its vehicle, and the
-    outcome counts the same ticks as the records. ODOMETRY runs at twice the law's rate (UDP: not limited).
+    outcome counts the same ticks as the records. ODOMETRY runs at the rate links.telemetry_rate_hz gives.
     The skip bound is for a loaded 2-core machine; benchmarks/ticks.py measures the distribution."""
     mission, out, result = fan
     period = 1.0 / mission.law.rate_hz
@@ -105,7 +109,9 @@ def test_the_law_ticks_on_time(fan):
     by_alg = {o.algorithm: o for o in result.outcomes}
     for (alg, f), g in read_records(out).groupby(["algorithm", "follower"]):
         o = by_alg[alg]
-        assert o.telemetry_rate_hz == 2 * mission.law.rate_hz
+        # twice the law's rate where the ground station's budget allows (not at speed 3: links.py)
+        assert o.telemetry_rate_hz == telemetry_rate_hz(["udpin://0.0.0.0:14540"] * mission.n_followers,
+                                                        mission.n_followers, mission.law.rate_hz, speed=SPEED)
         n = (g["vehicle_time_s"].to_numpy() - g["vehicle_time_s"].iloc[0]) / period
         k = np.round(n)
         np.testing.assert_allclose(n, k, atol=1e-6, err_msg=f"{alg} follower {f}: a tick off the schedule")

@@ -176,10 +176,12 @@ def test_telemetry_rate_twice_the_law_when_every_link_carries_it():
     # a 57600 baud radio carries neither: the law's rate, which the gate then refuses
     assert telemetry_rate_hz(["serial:///dev/null:57600"], 1, 50.0) == 50.0
     assert not link_budgets(["serial:///dev/null:57600"], 1, 50.0)[0].ok
-    # a simulator faster than real time: three vehicles at 100 Hz x speed 3 are 900 samples per wall second,
-    # within the ground station's budget; at speed 5, 1500 are not: the law's rate
-    assert GROUND_ODOMETRY_BUDGET_HZ == 1000.0
-    assert telemetry_rate_hz(udp, 3, 50.0, speed=3.0) == 100.0
+    # a simulator faster than real time: three vehicles at 100 Hz x speed 2 are 600 samples per wall second,
+    # within the ground station's budget; at speed 3, 900 are not (MAVSDK dropped callbacks once in CI): the
+    # law's rate
+    assert GROUND_ODOMETRY_BUDGET_HZ == 600.0
+    assert telemetry_rate_hz(udp, 3, 50.0, speed=2.0) == 100.0
+    assert telemetry_rate_hz(udp, 3, 50.0, speed=3.0) == 50.0
     assert telemetry_rate_hz(udp, 3, 50.0, speed=5.0) == 50.0
 
 
