@@ -20,11 +20,12 @@ from etasmc_sitl.runlog.flight import (SUMMARY_COLUMNS, flight_summary, read_mis
 BASELINE = "alg37"
 
 
-def observer_diagnostics(run_dir: Path, records: pd.DataFrame, mission: dict) -> tuple[pd.DataFrame, pd.DataFrame,
-                                                                                       str]:
+def observer_diagnostics(run_dir: Path, records: pd.DataFrame, mission: dict,
+                         truth: pd.DataFrame | None = None) -> tuple[pd.DataFrame, pd.DataFrame, str]:
     """(observer_tracking rows, d_wind per truth row, a note) of the proposed law's flight in a SITL run
     folder: the recorded dh against the wind-induced disturbance the simulator applied (runlog.observer).
-    Empty frames and the reason when the run cannot say (a real flight, no mass, no loop_tau_s)."""
+    Empty frames and the reason when the run cannot say (a real flight, no mass, no loop_tau_s). `truth`: the
+    proposed flight's truth CSV if the caller has read it already."""
     import json
 
     from etasmc_sitl.runlog.observer import observer_tracking, wind_disturbance
@@ -43,7 +44,7 @@ def observer_diagnostics(run_dir: Path, records: pd.DataFrame, mission: dict) ->
     mass = {int(v["sysid"]): v.get("mass_kg") for v in stopped.get("per_vehicle", []) if v.get("mass_kg")}
     if not mass:
         return empty, empty, "the simulator's record has no airframe mass (a kinematic model, or an older run)"
-    d_wind = wind_disturbance(read_truth(truth_file), mass, tau)
+    d_wind = wind_disturbance(read_truth(truth_file) if truth is None else truth, mass, tau)
     return observer_tracking(records, d_wind, algorithm="proposed"), d_wind, ""
 
 
@@ -231,9 +232,11 @@ def write_report(run_dirs: list[Path], out: Path, *, figures: bool = True, fmt: 
             sub = df[df["run"] == Path(d).name][SUMMARY_COLUMNS + ["error_vs_alg37"]]
             lines += [_markdown(sub), ""]
             d_wind = pd.DataFrame()
+            truth = {alg: read_truth(f) for alg in records["algorithm"].unique()
+                     if (f := truth_path(Path(d), alg)).is_file()} if not records.empty else {}
             if not records.empty:
                 lines += ["Disturbance as flown (|v - u|, m/s):", "", _markdown(measured_disturbance(records)), ""]
-                tracking, d_wind, why = observer_diagnostics(Path(d), records, m)
+                tracking, d_wind, why = observer_diagnostics(Path(d), records, m, truth.get("proposed"))
                 p = m.get("proposed") or {}
                 if not tracking.empty:
                     tracking.insert(0, "run", Path(d).name)
@@ -248,8 +251,6 @@ def write_report(run_dirs: list[Path], out: Path, *, figures: bool = True, fmt: 
             if figures and not records.empty:
                 from analysis import flight_figures
 
-                truth = {alg: read_truth(f) for alg in records["algorithm"].unique()
-                         if (f := truth_path(Path(d), alg)).is_file()}
                 for fig in flight_figures.write_all(records, out, prefix=Path(d).name, mission=m, truth=truth,
                                                     run_dir=Path(d), fmt=fmt,
                                                     d_wind=d_wind if not d_wind.empty else None):

@@ -18,6 +18,7 @@ from etasmc_sitl.laws import registry
 from etasmc_sitl.laws.registry import ALGORITHMS
 from etasmc_sitl.numerics.engine import simulate
 from etasmc_sitl.numerics.scenario import Scenario
+from etasmc_sitl.numerics.sensitivity import max_abs_disturbance
 from etasmc_sitl.runlog.records import RunRecord
 from etasmc_sitl.runlog.stats import TABLE1_COLUMNS, TRANSIENT_S, follower_stats
 
@@ -126,8 +127,7 @@ def alg37_designs(scenario: Scenario, stated: RunRecord, engine: str) -> list[di
     """Alg 37 at two design points, by its rule (K1 = k1_factor D, rho_b = rho_b_fraction (K1 - D)): D as
     the scenario states it (Table 1's run, `stated`) and D = the true max |d(t)| over the run, the least D
     its assumption allows. A row per (design, follower)."""
-    t = np.arange(scenario.time.n_samples) * scenario.time.dt_s
-    max_d = float(np.max(np.linalg.norm(scenario.disturbance.at(t), axis=-1)))
+    max_d = max_abs_disturbance(scenario)
     true_d = dataclasses.replace(scenario, alg37=dataclasses.replace(scenario.alg37, disturbance_bound=max_d))
     rows = []
     for design, sc, rec in ((ALG37_DESIGNS[0], scenario, stated),

@@ -93,12 +93,9 @@ def observer_tracking(records: pd.DataFrame, d_wind: pd.DataFrame, *, algorithm:
         if not np.isfinite(dh).all() or g.empty:
             continue
         sysid = int(g["sysid"].iloc[0])
-        w = d_wind[d_wind["sysid"] == sysid]
-        if w.empty:
+        d = d_wind_at_ticks(g, d_wind)
+        if not np.isfinite(d).all():          # no wind record of this vehicle
             continue
-        t = g["vehicle_time_s"].to_numpy(float)
-        tw = w["vehicle_time_s"].to_numpy(float)
-        d = np.stack([np.interp(t, tw, w[c].to_numpy(float)) for c in D_WIND], axis=1)
         res = d - dh
         row = {"algorithm": alg, "follower": int(f), "sysid": sysid,
                "mean_abs_d_m_s": float(np.linalg.norm(d, axis=1).mean()),

@@ -15,8 +15,7 @@ TRANSIENT_S = 2.0
 LATE_S = 5.0
 
 
-def follower_stats(event: np.ndarray, err_m: np.ndarray, t_s: np.ndarray, *, transient_s: float = TRANSIENT_S,
-                   late_s: float = LATE_S) -> dict:
+def follower_stats(event: np.ndarray, err_m: np.ndarray, t_s: np.ndarray, *, transient_s: float = TRANSIENT_S) -> dict:
     """Statistics of one follower. err_m is |xt_i(t)| per sample; its plain mean over the samples is the
     paper's "mean consensus error" (the samples are uniform in the numerical study)."""
     idx = np.flatnonzero(event)
@@ -30,8 +29,8 @@ def follower_stats(event: np.ndarray, err_m: np.ndarray, t_s: np.ndarray, *, tra
         "mean_consensus_error_m": float(np.mean(err_m)),
         "max_consensus_error_m": float(np.max(err_m)),
         "min_inter_event_after_transient_s": float(after.min()) if after.size else np.nan,
-        "mean_consensus_error_after_5s_m" if late_s == LATE_S else f"mean_consensus_error_after_{late_s:g}s_m":
-            float(np.mean(err_m[t_s >= late_s - 1e-9])) if np.any(t_s >= late_s - 1e-9) else np.nan,
+        "mean_consensus_error_after_5s_m":      # from LATE_S on
+            float(np.mean(err_m[t_s >= LATE_S - 1e-9])) if np.any(t_s >= LATE_S - 1e-9) else np.nan,
     }
 
 

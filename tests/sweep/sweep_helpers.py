@@ -38,15 +38,18 @@ distance_m = {{min = 0.3, max = 1.5}}
 # two short windless flights of both algorithms (about 9 s of wall time each at speed 3). Two flights side by
 # side on 2 cores: at speed 5, PX4's offboard loss timeout (1 s) is 0.2 s of wall time, and on a machine that
 # other jobs load too, a starved ground station misses it (the vehicles fail over to Hold); speed 3 gives 0.33 s
-TWO = f"""
+def _short_nowind(name: str, top: str, vary: str) -> str:
+    """A SITL study of the short windless mission (2 s form-up, 1 s hover) at speed 3, with `top` keys after
+    the common ones and a [vary] table."""
+    return f"""
 mode = "sitl"
-name = "two"
+name = "{name}"
 mission = "{MISSIONS / 'paper_experiment_nowind.toml'}"
 algorithms = ["proposed", "alg37"]
 design = "grid"
 seed = 3
 speed = 3.0
-
+{top}
 [set.sequence]
 form_up_s = 2.0
 hover_s = 1.0
@@ -58,36 +61,16 @@ hover_s = 1.0
 neighbour_timeout_s = 3.0
 
 [vary]
-alg37_D = [0.3, 0.6]
-spawn_distance_m = {{min = 0.4, max = 0.8}}
+{vary}spawn_distance_m = {{min = 0.4, max = 0.8}}
 """
 
+
+TWO = _short_nowind("two", "", "alg37_D = [0.3, 0.6]\n")
 
 # the fan scaled per scenario (sweep.fanjet): calm air and a 3 m/s jet from a 1 m outlet, each algorithm flown on
 # its own; the same short windless mission as TWO
-FAN_TWO = f"""
-mode = "sitl"
-name = "fan-two"
-mission = "{MISSIONS / 'paper_experiment_nowind.toml'}"
-algorithms = ["proposed", "alg37"]
-design = "grid"
-seed = 3
-speed = 3.0
-independent_flights = true
-fan_table = "{FAN}"
-
-[set.sequence]
-form_up_s = 2.0
-hover_s = 1.0
-
-[set.safety]
-neighbour_timeout_s = 3.0
-
-[vary]
-fan_outlet_speed_m_s = [0.0, 3.0]
-fan_outlet_diameter_m = 1.0
-spawn_distance_m = {{min = 0.4, max = 0.8}}
-"""
+FAN_TWO = _short_nowind("fan-two", f'independent_flights = true\nfan_table = "{FAN}"\n',
+                        "fan_outlet_speed_m_s = [0.0, 3.0]\nfan_outlet_diameter_m = 1.0\n")
 
 
 def write_study(tmp_path: Path, text: str = TINY, name: str = "study.toml") -> Path:
