@@ -291,6 +291,15 @@ class Flight:
         """A vehicle-time deadline as wall seconds (plus slack for start-up and the link)."""
         return vehicle_s / self.speed + slack_s
 
+    async def wait_vehicle_s(self, predicate, vehicle_s: float, what: str) -> None:
+        """`predicate()` within `vehicle_s` of the vehicles' own time (vh.wait_until_vehicle_time): the
+        take-off and landing deadlines, which a simulator slower than its speed factor must not cut short.
+        Silence for `[safety] vehicle_timeout_s` (as wall time at the speed factor, plus slack) or four times
+        the deadline's wall estimate ends the wait anyway."""
+        await vh.wait_until_vehicle_time(predicate, self.links, vehicle_s, what,
+                                         silence_wall_s=self.wall(self.m.safety.vehicle_timeout_s, slack_s=1.0),
+                                         max_wall_s=4.0 * self.wall(vehicle_s))
+
     def paper_positions(self) -> np.ndarray:
         """Every vehicle's latest position in the common paper frame, (N, 3)."""
         return ned_to_paper(np.array([v.latest.pos_ned_m for v in self.links]) + self.offsets_ned)
@@ -401,10 +410,10 @@ class Flight:
             await vh.command(v.action.takeoff, 10.0, f"vehicle {v.sysid}: takeoff")
 
         await _all([one(v) for v in self.links])
-        await vh.wait_until(lambda: all(v.latest.in_air and ground[i] - v.latest.pos_ned_m[2] >= 0.9 * alt
-                                        for i, v in enumerate(self.links)),
-                            self.wall(self.m.safety.takeoff_timeout_s),
-                            f"every vehicle in the air at {0.9 * alt:.2f} m or more above its ground: "
+        await self.wait_vehicle_s(lambda: all(v.latest.in_air and ground[i] - v.latest.pos_ned_m[2] >= 0.9 * alt
+                                              for i, v in enumerate(self.links)),
+                                  self.m.safety.takeoff_timeout_s,
+                                  f"every vehicle in the air at {0.9 * alt:.2f} m or more above its ground: "
                             + ", ".join(f"{v.sysid}: {ground[i] - v.latest.pos_ned_m[2]:.2f} m, "
                                         f"in_air={v.latest.in_air}" for i, v in enumerate(self.links)))
 
@@ -422,9 +431,9 @@ class Flight:
             await vh.command(v.action.arm, 10.0, f"vehicle {v.sysid}: arm")
             await vh.wait_until(lambda: v.latest.armed, self.wall(3.0), f"vehicle {v.sysid} to report armed")
             v.sender.send(0.0, 0.0, -seq.climb_m_s, self.yaw_deg[i])
-            await vh.wait_until(lambda: ground[i] - v.latest.pos_ned_m[2] >= 0.95 * alt,
-                                self.wall(self.m.safety.takeoff_timeout_s),
-                                f"vehicle {v.sysid} at {0.95 * alt:.2f} m above its ground (climbing in OFFBOARD)")
+            await self.wait_vehicle_s(lambda: ground[i] - v.latest.pos_ned_m[2] >= 0.95 * alt,
+                                      self.m.safety.takeoff_timeout_s,
+                                      f"vehicle {v.sysid} at {0.95 * alt:.2f} m above its ground (climbing in OFFBOARD)")
             v.sender.send(0.0, 0.0, 0.0, self.yaw_deg[i])
 
         await _all([one(i, v) for i, v in enumerate(self.links)])
@@ -436,10 +445,10 @@ class Flight:
         mine = [i for i in range(len(self.links)) if i not in self.taken_over]
         for i in mine:
             self.links[i].sender.send(0.0, 0.0, seq.descent_m_s, self.yaw_deg[i])
-        await vh.wait_until(lambda: all(not self.links[i].latest.armed and not self.links[i].latest.in_air
-                                        for i in mine),
-                            self.wall(self.m.safety.land_timeout_s),
-                            f"every vehicle landed and disarmed (descending at {seq.descent_m_s:g} m/s in OFFBOARD)")
+        await self.wait_vehicle_s(lambda: all(not self.links[i].latest.armed and not self.links[i].latest.in_air
+                                              for i in mine),
+                                  self.m.safety.land_timeout_s,
+                                  f"every vehicle landed and disarmed (descending at {seq.descent_m_s:g} m/s in OFFBOARD)")
 
     async def start_offboard(self) -> None:
         async def stream(i: int, v: vh.VehicleLink) -> None:
@@ -524,11 +533,10 @@ class Flight:
         def waiting() -> list[int]:
             return [i for i in mine if not down(i) and not silent(i)]
 
-        land_wall = self.wall(self.m.safety.land_timeout_s)
         note = ""
-        wait = vh.wait_until(lambda: not waiting(), land_wall,
-                             f"every vehicle landed and disarmed within [safety] land_timeout_s = "
-                             f"{self.m.safety.land_timeout_s:g} s")
+        wait = self.wait_vehicle_s(lambda: not waiting(), self.m.safety.land_timeout_s,
+                                   f"every vehicle landed and disarmed within [safety] land_timeout_s = "
+                                   f"{self.m.safety.land_timeout_s:g} s")
         try:
             if self.stopper is not None:
                 second = asyncio.ensure_future(self.stopper.second.wait())

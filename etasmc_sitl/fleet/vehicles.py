@@ -328,6 +328,39 @@ async def wait_until(predicate, timeout_s: float, what: str, poll_s: float = 0.0
         raise LinkError(f"timed out after {timeout_s:.3g} s (wall) waiting for {what}") from None
 
 
+async def wait_until_vehicle_time(predicate, links: list[VehicleLink], vehicle_s: float, what: str, *,
+                                  silence_wall_s: float, max_wall_s: float, poll_s: float = 0.02) -> None:
+    """Poll `predicate()` until true under a deadline of `vehicle_s` of vehicle time, as PX4 measures its own
+    timeouts: the time the fastest of `links`' clocks (their ODOMETRY stamps) moved on since the call. A
+    simulator that runs slower than its speed factor (a loaded machine) gets the vehicle time it was promised,
+    not a wall-time guess of it. LinkError naming `what` at the deadline, when no link's clock moved for
+    `silence_wall_s` of wall time (a dead link or simulator), or after `max_wall_s` whatever the clocks say."""
+    start = [v.latest.time_s for v in links]
+    t_wall0 = moved_wall = time.monotonic()
+    newest = list(start)
+
+    def elapsed() -> float:
+        return max((v.latest.time_s - s for v, s in zip(links, start)
+                    if s is not None and v.latest.time_s is not None), default=0.0)
+
+    while not predicate():
+        now = time.monotonic()
+        clocks = [v.latest.time_s for v in links]
+        if clocks != newest:
+            newest, moved_wall = clocks, now
+        waited = elapsed()
+        if waited >= vehicle_s:
+            raise LinkError(f"timed out after {vehicle_s:.3g} s of vehicle time ({now - t_wall0:.3g} s wall) "
+                            f"waiting for {what}")
+        if now - moved_wall > silence_wall_s:
+            raise LinkError(f"no telemetry for {silence_wall_s:.3g} s (wall), {waited:.3g} of {vehicle_s:.3g} s "
+                            f"of vehicle time into waiting for {what}")
+        if now - t_wall0 > max_wall_s:
+            raise LinkError(f"timed out after {max_wall_s:.3g} s (wall; {waited:.3g} of {vehicle_s:.3g} s of "
+                            f"vehicle time) waiting for {what}")
+        await asyncio.sleep(poll_s)
+
+
 async def wait_vehicle_time(v: VehicleLink, t_s: float, timeout_s: float) -> None:
     """Until a position stamped at vehicle time >= t_s has arrived (or LinkError after timeout_s wall s)."""
     lt = v.latest

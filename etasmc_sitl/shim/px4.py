@@ -131,9 +131,10 @@ class Px4Shim:
         self.ignored_types = BoundedCounts(MAX_IGNORED_TYPES)
         self.bad_input = BadInputLog(f"sysid {self.sysid}", _log)
         # every command handled (COMMAND_LONG, COMMAND_INT, SET_MODE as DO_SET_MODE), newest last:
-        # {"time_s": vehicle time since boot, "command", "src_system", "src_component", "result"}
+        # {"time_s": vehicle time since boot, "wall_s": the arrival's wall clock (the simulator's), "command",
+        # "src_system", "src_component", "result"}
         self.command_log: collections.deque[dict[str, Any]] = collections.deque(maxlen=COMMAND_LOG_LEN)
-        # accepted offboard setpoints by (src_system, src_component): {"count", "last_time_s"}; at most
+        # accepted offboard setpoints by (src_system, src_component): {"count", "last_time_s", "last_wall_s"}; at most
         # MAX_SETPOINT_SOURCES sources, the one heard from longest ago dropped first
         self.setpoint_sources: dict[tuple[int, int], dict[str, Any]] = {}
         self.battery = SimulatedBattery()
@@ -394,7 +395,8 @@ class Px4Shim:
                 self.queue(heartbeat(event.mode, event.state), heartbeat=True)
 
     def log_command(self, command: int, src_sys: int, src_comp: int, result: int) -> None:
-        self.command_log.append({"time_s": self.vehicle.time_s - self._t0_s, "command": int(command),
+        self.command_log.append({"time_s": self.vehicle.time_s - self._t0_s, "wall_s": self.wall_s,
+                                 "command": int(command),
                                  "src_system": int(src_sys), "src_component": int(src_comp), "result": int(result)})
 
     def note_setpoint_source(self, src_sys: int, src_comp: int) -> None:
@@ -402,6 +404,7 @@ class Px4Shim:
         entry = self.setpoint_sources.pop(key, None) or {"count": 0, "last_time_s": 0.0}
         entry["count"] += 1
         entry["last_time_s"] = self.vehicle.time_s - self._t0_s
+        entry["last_wall_s"] = self.wall_s
         self.setpoint_sources[key] = entry       # re-inserted: the dict's order is least recently heard first
         while len(self.setpoint_sources) > MAX_SETPOINT_SOURCES:
             del self.setpoint_sources[next(iter(self.setpoint_sources))]

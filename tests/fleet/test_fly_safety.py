@@ -177,21 +177,23 @@ def _takeover(tmp_path, policy: str):
     return fly, code, out
 
 
-def _pilot_time_s(rec: dict) -> float:
-    """Vehicle time at which vehicle 2 accepted the pilot's mode change."""
+def _pilot_command(rec: dict) -> dict:
+    """Vehicle 2's command log entry of the pilot's mode change (its vehicle and wall time)."""
     v2 = rec["per_vehicle"][1]
-    return min(c["time_s"] for c in v2["command_log"] if c["src_system"] == PILOT_SYSID)
+    return min((c for c in v2["command_log"] if c["src_system"] == PILOT_SYSID), key=lambda c: c["time_s"])
 
 
 def _assert_no_command_after_the_pilot(rec: dict) -> None:
     v2 = rec["per_vehicle"][1]
-    t = _pilot_time_s(rec)
-    late = [c for c in v2["command_log"] if c["src_system"] == GCS_SYSID and c["time_s"] >= t]
+    pilot = _pilot_command(rec)
+    late = [c for c in v2["command_log"] if c["src_system"] == GCS_SYSID and c["time_s"] >= pilot["time_s"]]
     assert not late, f"the ground station commanded vehicle 2 after its pilot took over: {late}"
-    # MAVSDK stops repeating setpoints at the first heartbeat without OFFBOARD (1 Hz)
+    # MAVSDK stops repeating setpoints at the first heartbeat without OFFBOARD, which the shim sends at the
+    # mode change (and at 1 Hz of wall time after it): within three heartbeat periods of wall time, so that a
+    # loaded machine that delays MAVSDK's threads by a second still passes (typically it is tens of ms)
     for s in v2["setpoint_sources"]:
         if s["src_system"] == GCS_SYSID:
-            assert s["last_time_s"] < t + 3.0, (s, t)
+            assert s["last_wall_s"] < pilot["wall_s"] + 3.0, (s, pilot)
 
 
 @pytest.mark.timeout(240)

@@ -214,3 +214,57 @@ def test_schedule_properties_under_any_jitter(delays, lost, speed):
         else:
             assert t["newest_s"] >= t["t_s"] - sched.tolerance_s
         assert t["newest_s"] < t["t_s"] + PERIOD - sched.tolerance_s      # the next tick's sample not yet in
+
+
+# ------------------------------------------------------------------ vehicle-time deadlines
+def _links(n: int):
+    from etasmc_sitl.fleet.vehicles import VehicleLink
+    links = [VehicleLink(sysid=i + 1, system=None, action=None, telemetry=None, offboard=None) for i in range(n)]
+    for v in links:
+        v.latest.time_s = 100.0
+    return links
+
+
+async def _advance(links, step_s: float, until) -> None:
+    """The vehicles' clocks moved by `step_s` per event-loop turn (a simulator at any speed), until `until()`."""
+    import asyncio
+    while not until():
+        for v in links:
+            v.latest.time_s += step_s
+        await asyncio.sleep(0)
+
+
+@pytest.mark.asyncio
+async def test_a_take_off_deadline_is_vehicle_time_not_a_wall_guess():
+    """A simulator much slower than its speed factor still gets the vehicle time it was promised: the
+    predicate that turns true after 3 s of vehicle time is awaited although that takes many wall polls."""
+    import asyncio
+
+    from etasmc_sitl.fleet.vehicles import wait_until_vehicle_time
+    links = _links(2)
+    done = lambda: links[0].latest.time_s >= 103.0      # noqa: E731
+    clock = asyncio.ensure_future(_advance(links, 0.001, done))
+    await wait_until_vehicle_time(done, links, 5.0, "the climb", silence_wall_s=60.0, max_wall_s=60.0,
+                                  poll_s=0.0)
+    await clock
+
+
+@pytest.mark.asyncio
+async def test_a_vehicle_time_deadline_names_what_and_how_long():
+    import asyncio
+
+    from etasmc_sitl.errors import LinkError
+    from etasmc_sitl.fleet.vehicles import wait_until_vehicle_time
+    links = _links(2)
+    links[1].latest.time_s = None              # one vehicle never heard from: the other's clock counts
+    stop = asyncio.Event()
+    clock = asyncio.ensure_future(_advance(links[:1], 0.01, stop.is_set))
+    with pytest.raises(LinkError, match=r"timed out after 2 s of vehicle time .* waiting for the climb"):
+        await wait_until_vehicle_time(lambda: False, links, 2.0, "the climb", silence_wall_s=60.0,
+                                      max_wall_s=60.0, poll_s=0.0)
+    stop.set()
+    await clock
+    # no clock moves at all: silence ends the wait, and says so
+    with pytest.raises(LinkError, match=r"no telemetry for 0.05 s \(wall\), 0 of 2 s of vehicle time into waiting"):
+        await wait_until_vehicle_time(lambda: False, links, 2.0, "the climb", silence_wall_s=0.05,
+                                      max_wall_s=60.0, poll_s=0.005)

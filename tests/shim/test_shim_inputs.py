@@ -405,12 +405,14 @@ def test_command_log_and_setpoint_sources_are_json_ready():
         (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, D)]
     assert all((e["src_system"], e["src_component"]) == (245, 190) for e in log)
     assert log[0]["time_s"] == pytest.approx(0.5) and isinstance(log[0]["time_s"], float)
-    assert b.shim.setpoint_sources == {(245, 190): {"count": 1, "last_time_s": pytest.approx(0.5)}}
+    assert log[0]["wall_s"] == b.wall_s        # the arrival's wall clock, as the simulator handed it over
+    assert b.shim.setpoint_sources == {(245, 190): {"count": 1, "last_time_s": pytest.approx(0.5),
+                                                    "last_wall_s": b.wall_s}}
     json.dumps(log)
     json.dumps(list(b.shim.setpoint_sources.values()))
     record = json.loads(json.dumps(b.shim.input_record()))
     assert record["setpoint_sources"] == [{"src_system": 245, "src_component": 190, "count": 1,
-                                           "last_time_s": pytest.approx(0.5)}]
+                                           "last_time_s": pytest.approx(0.5), "last_wall_s": b.wall_s}]
     assert record["bad_input"] == {"command_param": 1}
     for _ in range(300):
         b.command(mavlink.MAV_CMD_GET_HOME_POSITION)
