@@ -47,19 +47,26 @@ from etasmc_sitl.fleet.mission import Mission, load_mission  # noqa: E402
 from etasmc_sitl.frames import ned_to_paper, paper_to_ned  # noqa: E402
 from etasmc_sitl.plant import make_vehicle  # noqa: E402
 from etasmc_sitl.plant.interface import Guidance, Setpoint  # noqa: E402
+from etasmc_sitl.plant.wind import load_wind  # noqa: E402
 
 PAPER_OBSERVER_GAINS = (0.1, 0.1, 0.3, 0.3)   # c1..c4 of the paper's flight experiment
 
 
-def fly_direct(mission: Mission, algorithm: str, *, settle_s: float = 8.0, delay_ticks: int = 0) -> dict:
+def fly_direct(mission: Mission, algorithm: str, *, settle_s: float = 8.0, delay_ticks: int = 0,
+               wind: bool = False, trace: dict | None = None) -> dict:
     """The mission's law phase on JSBSim vehicles driven directly at the law's rate (no MAVLink); each
     command reaches its vehicle `delay_ticks` law periods after the sample it was computed from (the
-    link's latency the design must tolerate)."""
+    link's latency the design must tolerate). `wind`: through the mission's wind table (default calm).
+    `trace`: a dict that receives "records" (per tick and follower: the record columns the observer's
+    diagnostics read) and "truth" (per tick and vehicle: the simulator's truth columns) as DataFrames."""
     dt = 1.0 / mission.law.rate_hz
     spawn = mission.sim.spawn or [[2.0 * i, 0.0] for i in range(mission.n_followers)]
+    field = load_wind(mission.sim.wind) if wind and mission.sim.wind else None
     vehicles = [make_vehicle(mission.sim.aircraft, spawn_ned_m=tuple(map(float, paper_to_ned([x, y, 0.0]))),
-                             velocity_loop=mission.sim.velocity_loop)
+                             velocity_loop=mission.sim.velocity_loop, wind=field)
                 for x, y in spawn]
+    rec_rows: list[list] = []
+    truth_rows: list[list] = []
     try:
         for v in vehicles:
             v.arm()
@@ -80,8 +87,15 @@ def fly_direct(mission: Mission, algorithm: str, *, settle_s: float = 8.0, delay
             x0, u0 = leader.state(t)
             pos = np.stack([ned_to_paper(np.asarray(v.state().pos_ned_m)) for v in vehicles])
             xt = pos - x0 + delta
+            if trace is not None:
+                for i, v in enumerate(vehicles):
+                    st = v.state()
+                    truth_rows.append([i + 1, st.time_s, *st.vel_ned_m_s, *st.wind_ned_m_s, *st.wind_force_ned_n])
             for i, law in enumerate(laws):
                 tick = law.tick(xt, dt, u0, mission.safety.max_speed_m_s)
+                if trace is not None:
+                    rec_rows.append([algorithm, i + 1, i + 1, t, vehicles[i].time_s, *xt[i], *pos[i, :2],
+                                     *tick.dh, bool(tick.event)])
                 if tick.event:
                     events += 1
                     pending.append((k + delay_ticks, i, tick.cmd))
@@ -94,6 +108,14 @@ def fly_direct(mission: Mission, algorithm: str, *, settle_s: float = 8.0, delay
                 v.advance(dt)
             t += dt
         e = np.asarray(errors)
+        if trace is not None:
+            trace["records"] = pd.DataFrame(rec_rows, columns=[
+                "algorithm", "follower", "sysid", "t_s", "vehicle_time_s", "xt_x_m", "xt_y_m", "xt_z_m",
+                "pos_x_m", "pos_y_m", "dh_x_m_s", "dh_y_m_s", "dh_z_m_s", "event"])
+            trace["truth"] = pd.DataFrame(truth_rows, columns=[
+                "sysid", "vehicle_time_s", "vel_north_m_s", "vel_east_m_s", "vel_down_m_s", "wind_north_m_s",
+                "wind_east_m_s", "wind_down_m_s", "wind_force_north_n", "wind_force_east_n", "wind_force_down_n"])
+            trace["mass_kg"] = {i + 1: float(v.mass_kg) for i, v in enumerate(vehicles)}
         return {"mean_consensus_error_m": float(e.mean()), "max_consensus_error_m": float(e.max()),
                 "worst_follower_mean_error_m": float(e.mean(axis=0).max()), "events": events}
     finally:

@@ -228,25 +228,37 @@ def advance(params: ProposedParams, memory: ProposedMemory, xt: np.ndarray, q: n
     alpha = np.asarray(params.alpha)
     ut = out.applied if input_applied is None else input_applied
     h = dt_s / substeps
-    K, xh, dh, G = memory.K, memory.xh, memory.dh, memory.G
-    observe = params.observer != "off"
+    K = memory.K
+    for _ in range(substeps):
+        dK = Sn[..., None] * xpow - alpha * K
+        K = K + dK * h
+    xh, dh, G, vm = observe(params, memory.xh, memory.dh, memory.G, memory.vm, xt, ut, dt_s,
+                            substeps=substeps, leader_velocity=leader_velocity)
+    return ProposedMemory(integral=memory.integral + q_eta * dt_s, K=K, xh=xh, dh=dh, G=G, held=out.held,
+                          started=np.ones_like(memory.started), vm=vm)
+
+
+def observe(params: ProposedParams, xh: np.ndarray, dh: np.ndarray, G: np.ndarray, vm: np.ndarray,
+            xt: np.ndarray, ut: np.ndarray, dt_s: float, *, substeps: int = 1,
+            leader_velocity: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The observer (4)-(5) over one sample of length dt_s in `substeps` Euler steps, xt and the applied
+    relative control ut held: (xh, dh, G, vm) at t + dt_s (unchanged with observer = "off"). `advance` uses
+    it, and so does a replay of the observer on a recorded flight (missions/design_observer.py)."""
+    if params.observer == "off":
+        return xh, dh, G, vm
+    h = dt_s / substeps
     loop = params.observer in LOOP_OBSERVERS
-    vm = memory.vm
     if loop:
         u0 = np.zeros_like(ut) if leader_velocity is None else np.broadcast_to(leader_velocity, ut.shape)
         cmd = ut + u0
         lag = 1.0 - np.exp(-h / params.loop_tau_s)    # the first-order model's exact step over h
     for _ in range(substeps):
-        dK = Sn[..., None] * xpow - alpha * K
-        K = K + dK * h
-        if observe:
-            drive = (vm - u0) if loop else ut
-            dxh, ddh, dG = observer_derivatives(params, xh, dh, G, xt, drive)
-            xh, dh, G = xh + dxh * h, dh + ddh * h, G + dG * h
-            if loop:
-                vm = vm + (cmd - vm) * lag
-    return ProposedMemory(integral=memory.integral + q_eta * dt_s, K=K, xh=xh, dh=dh, G=G, held=out.held,
-                          started=np.ones_like(memory.started), vm=vm)
+        drive = (vm - u0) if loop else ut
+        dxh, ddh, dG = observer_derivatives(params, xh, dh, G, xt, drive)
+        xh, dh, G = xh + dxh * h, dh + ddh * h, G + dG * h
+        if loop:
+            vm = vm + (cmd - vm) * lag
+    return xh, dh, G, vm
 
 
 def internals(memory: ProposedMemory) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

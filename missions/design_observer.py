@@ -1,0 +1,146 @@
+"""Design step for the flight observer (issue 11, item 2): a disturbance observer that follows the fan's
+wind-induced disturbance on PX4's closed velocity loop, by a rule stated here before any result.
+
+The observer (4)-(5) on the loop model (`observer = "loop"`: the model driven by the command through a
+first-order model of the closed velocity loop, time constant T = `loop_tau_s`) has, with its
+super-twisting terms left out, the linear estimation-error dynamics
+
+    E' = -k2 E + (dh - d),   (dh - d)' = -k4 E - d',   k2 = c2 G, k4 = c4 G^2,
+
+a second-order loop with natural frequency wn = sqrt(c4) G and damping ratio zeta = c2 / (2 sqrt(c4)). At
+the paper's experiment gains (c1 = c2 = 0.1, c3 = c4 = 0.3) zeta = 0.09: the estimate rings (measured: it
+swings at about 3 s in the fan flight, corr 0.60); and G, which only grows with |E| (dG/dt = |E| - alpha_g
+G), stays near its start 0.1 while the loop model explains the motion, so wn is far below the fan's
+crossing time.
+
+THE RULE (fixed before its results; `rule()` computes it, the table below is its outcome):
+  1. keep the paper's structure and its experiment gains c1, c3, c4, alpha_g, G(0);
+  2. c2 as damped as the paper's own condition (6) allows with a margin: the left side of (6) at 90 % of
+     its right side, c2 = sqrt(0.9 * 4 c3 c4 / (9 c1^2 + 8 c3)) (zeta = 0.33 at the paper's c1, c3, c4:
+     condition (6) itself caps zeta near 1 / (2 sqrt(2)));
+  3. a floor on the G the gains use (`observer = "loop_floor"`, `G_floor`) so that wn is at least the
+     identified loop's bandwidth 1 / T: G_floor = 1 / (T sqrt(c4)). Slower, the observer cannot follow what
+     the loop lets through; faster, it would estimate what the law cannot act on before the loop does.
+
+The script flies the paper's mission on the plant directly (JSBSim QAV250s through the mission's wind table,
+the fleet's law code, each command 60 ms late: missions/tune_proposed.py's `fly_direct`, no MAVLink) for each
+variant, fan on and off, and reports the formation's error, events and the observer's tracking against the
+wind-induced disturbance the plant applied (runlog.observer: per follower and axis, correlation and RMS
+residual beside the signal's RMS). Variants: "mission" (the mission's [proposed] as it is), "paper" (the
+printed observer at the paper's experiment gains), "loop", "loop_floor" (G_floor 2, the option's default)
+and "rule" (the rule above), all at the mission's beta, tau, Lambda, K(0).
+
+Run: .venv/bin/python missions/design_observer.py [--mission missions/paper_experiment.toml]
+         [--out analysis/examples/observer_design] [--delay-ticks 3] [--variants mission,paper,loop,loop_floor,rule]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import sys
+from pathlib import Path
+
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "missions"))
+
+from tune_proposed import PAPER_OBSERVER_GAINS, fly_direct  # noqa: E402
+
+from etasmc_sitl.fleet.mission import load_mission  # noqa: E402
+from etasmc_sitl.laws.proposed import ProposedParams, check_observer_gains  # noqa: E402
+from etasmc_sitl.runlog.flight import in_zone  # noqa: E402
+from etasmc_sitl.runlog.observer import observer_tracking, wind_disturbance  # noqa: E402
+
+MARGIN = 0.9          # rule, step 2: the left side of (6) at this fraction of its right side
+VARIANTS = ("mission", "paper", "loop", "loop_floor", "rule")
+
+
+def rule(c1: float, c3: float, c4: float, loop_tau_s: float, margin: float = MARGIN) -> dict[str, float]:
+    """The rule's c2 (step 2) and G_floor (step 3), with the damping ratio and the natural frequency at the
+    floor they give."""
+    if not (0 < margin < 1 and loop_tau_s > 0):
+        raise ValueError(f"margin {margin!r} must be in (0, 1) and loop_tau_s {loop_tau_s!r} > 0")
+    c2 = math.sqrt(margin * 4.0 * c3 * c4 / (9.0 * c1**2 + 8.0 * c3))
+    check_observer_gains(c1, c2, c3, c4)
+    g_floor = 1.0 / (loop_tau_s * math.sqrt(c4))
+    return {"c2": c2, "G_floor": g_floor, "zeta": c2 / (2.0 * math.sqrt(c4)), "wn_at_floor_rad_s": math.sqrt(c4) * g_floor}
+
+
+def variant(p: ProposedParams, name: str) -> ProposedParams:
+    """The mission's proposed-law parameters with the observer of variant `name`."""
+    c1, c2, c3, c4 = PAPER_OBSERVER_GAINS
+    paper = dict(c1=c1, c2=c2, c3=c3, c4=c4, alpha_g=0.1, G_init=0.1)
+    if name == "mission":
+        return p
+    if name == "paper":
+        return dataclasses.replace(p, observer="paper", **paper)
+    if name == "loop":
+        return dataclasses.replace(p, observer="loop", **paper)
+    if name == "loop_floor":
+        return dataclasses.replace(p, observer="loop_floor", **paper, G_floor=2.0)
+    if name == "rule":
+        r = rule(c1, c3, c4, p.loop_tau_s)
+        return dataclasses.replace(p, observer="loop_floor", **{**paper, "c2": r["c2"]}, G_floor=r["G_floor"])
+    raise SystemExit(f"unknown variant {name!r}; expected one of {', '.join(VARIANTS)}")
+
+
+def evaluate(mission, name: str, delay_ticks: int, wind: bool) -> tuple[dict, pd.DataFrame]:
+    """One direct flight: its summary row and, with wind, the observer's tracking per follower."""
+    q = variant(mission.proposed, name)
+    trace: dict = {}
+    r = fly_direct(dataclasses.replace(mission, proposed=q), "proposed", delay_ticks=delay_ticks, wind=wind,
+                   trace=trace)
+    rec = trace["records"]
+    err = (rec[["xt_x_m", "xt_y_m", "xt_z_m"]] ** 2).sum(axis=1) ** 0.5
+    zone = in_zone(rec["pos_x_m"].to_numpy(), rec["pos_y_m"].to_numpy(), mission.fan_zone or None)
+    row = {"variant": name, "fan": wind, "observer": q.observer, "c1": q.c1, "c2": q.c2, "c3": q.c3, "c4": q.c4,
+           "G_floor": q.gain_floor, "loop_tau_s": q.loop_tau_s, "beta": q.beta, "delay_ticks": delay_ticks,
+           **r, "fan_zone_mean_error_m": float(err[zone].mean()) if zone.any() else math.nan}
+    tracking = pd.DataFrame()
+    if wind and q.observer != "off":
+        d_wind = wind_disturbance(trace["truth"], trace["mass_kg"], mission.proposed.loop_tau_s)
+        tracking = observer_tracking(rec, d_wind).assign(variant=name)
+    return row, tracking
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--mission", type=Path, default=ROOT / "missions" / "paper_experiment.toml")
+    ap.add_argument("--out", type=Path, default=ROOT / "analysis" / "examples" / "observer_design")
+    ap.add_argument("--delay-ticks", type=int, default=3, help="command latency in law periods (3 = 60 ms at 50 Hz)")
+    ap.add_argument("--variants", default=",".join(VARIANTS))
+    args = ap.parse_args()
+    mission = load_mission(args.mission)
+    if not mission.proposed.loop_tau_s > 0:
+        raise SystemExit(f"{args.mission}: [proposed] loop_tau_s is not set (the velocity loop's time constant)")
+    c1, _, c3, c4 = PAPER_OBSERVER_GAINS
+    r = rule(c1, c3, c4, mission.proposed.loop_tau_s)
+    print(f"rule: c2 = {r['c2']:.4f} (zeta {r['zeta']:.3f}), G_floor = {r['G_floor']:.3f} "
+          f"(wn {r['wn_at_floor_rad_s']:.3f} rad/s = 1 / T, T = {mission.proposed.loop_tau_s:g} s)", flush=True)
+    rows, tracks = [], []
+    for name in [v.strip() for v in args.variants.split(",") if v.strip()]:
+        for wind in (True, False):
+            row, tr = evaluate(mission, name, args.delay_ticks, wind)
+            rows.append(row)
+            tracks.append(tr)
+            extra = ""
+            if not tr.empty:
+                extra = "  corr_y " + " ".join(f"{c:+.2f}" for c in tr["corr_d_dh_y"]) + "  rms(d-dh)_y/rms(d)_y " + \
+                    " ".join(f"{a:.3f}/{b:.3f}" for a, b in zip(tr["rms_d_minus_dh_y_m_s"], tr["rms_d_y_m_s"]))
+            print(f"{name:10s} fan {'on ' if wind else 'off'}: mean |xt| {row['mean_consensus_error_m']:.3f} m  "
+                  f"fan zone {row['fan_zone_mean_error_m']:.3f} m  max {row['max_consensus_error_m']:.2f} m  "
+                  f"events {row['events']}{extra}", flush=True)
+    args.out.mkdir(parents=True, exist_ok=True)
+    pd.DataFrame(rows).to_csv(args.out / "observer_design.csv", index=False)
+    pd.concat([t for t in tracks if not t.empty], ignore_index=True).to_csv(args.out / "observer_design_tracking.csv",
+                                                                              index=False)
+    print(f"written {args.out / 'observer_design.csv'} and observer_design_tracking.csv")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
