@@ -24,27 +24,23 @@ def observer_diagnostics(run_dir: Path, records: pd.DataFrame, mission: dict,
                          truth: pd.DataFrame | None = None) -> tuple[pd.DataFrame, pd.DataFrame, str]:
     """(observer_tracking rows, d_wind per truth row, a note) of the proposed law's flight in a SITL run
     folder: the recorded dh against the wind-induced disturbance the simulator applied (runlog.observer).
-    Empty frames and the reason when the run cannot say (a real flight, no mass, no loop_tau_s). `truth`: the
-    proposed flight's truth CSV if the caller has read it already."""
+    Empty frames and the reason when the run cannot say (a real flight, a calm or kinematic simulator).
+    `truth`: the proposed flight's truth CSV if the caller has read it already."""
     import json
 
     from etasmc_sitl.runlog.observer import observer_tracking, wind_disturbance
 
     empty = pd.DataFrame()
-    tau = float((mission.get("proposed") or {}).get("loop_tau_s") or 0.0)
     if "proposed" not in set(records.get("algorithm", [])):
         return empty, empty, "no proposed-law flight"
     truth_file, sim_file = truth_path(Path(run_dir), "proposed"), Path(run_dir) / "sim-proposed.json"
     if not truth_file.is_file() or not sim_file.is_file():
         return empty, empty, "no simulator truth (a real flight, or the simulator's record is missing)"
-    if not tau > 0:
-        return empty, empty, ("the mission sets no [proposed] loop_tau_s (the velocity loop's time constant the "
-                              "diagnostics model the disturbance with; benchmarks/velocity_loop.py)")
-    stopped = json.loads(sim_file.read_text())
-    mass = {int(v["sysid"]): v.get("mass_kg") for v in stopped.get("per_vehicle", []) if v.get("mass_kg")}
-    if not mass:
-        return empty, empty, "the simulator's record has no airframe mass (a kinematic model, or an older run)"
-    d_wind = wind_disturbance(read_truth(truth_file) if truth is None else truth, mass, tau)
+    response = json.loads(sim_file.read_text()).get("wind_response")
+    if not response:
+        return empty, empty, ("the simulator's record has no wind response (no wind table, a kinematic model, "
+                              "or an older run)")
+    d_wind = wind_disturbance(read_truth(truth_file) if truth is None else truth, response)
     return observer_tracking(records, d_wind, algorithm="proposed"), d_wind, ""
 
 
@@ -242,9 +238,10 @@ def write_report(run_dirs: list[Path], out: Path, *, figures: bool = True, fmt: 
                     tracking.insert(0, "run", Path(d).name)
                     tracked.append(tracking)
                     lines += [f"The proposed law's observer (`{p.get('observer', 'paper')}`) against the wind-induced "
-                              "disturbance the simulator applied, in the observer's first-order loop model (T = "
-                              f"{p.get('loop_tau_s')} s; runlog.observer): correlation and RMS residual per "
-                              "paper-frame axis over the law phase; `observer_tracking.csv`:", "",
+                              "disturbance the simulator applied (the ground velocity the wind put on each vehicle "
+                              "through its velocity loop, from the identified wind-step response; runlog.observer): "
+                              "correlation and RMS residual per paper-frame axis over the law phase; "
+                              "`observer_tracking.csv`:", "",
                               _markdown(tracking.drop(columns=["run"])), ""]
                 elif why:
                     lines += [f"Observer diagnostics: none ({why}).", ""]

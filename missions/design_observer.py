@@ -26,9 +26,10 @@ The script flies the paper's mission on the plant directly (JSBSim QAV250s throu
 the fleet's law code, each command 60 ms late: missions/tune_proposed.py's `fly_direct`, no MAVLink) for each
 variant, fan on and off, and reports the formation's error, events and the observer's tracking against the
 wind-induced disturbance the plant applied (runlog.observer: per follower and axis, correlation and RMS
-residual beside the signal's RMS). Variants: "mission" (the mission's [proposed] as it is), "paper" (the
-printed observer at the paper's experiment gains), "loop", "loop_floor" (G_floor 2, the option's default)
-and "rule" (the rule above), all at the mission's beta, tau, Lambda, K(0).
+residual beside the signal's RMS; the disturbance is the ground velocity the wind put on each vehicle
+through its loop, from the loop's identified wind-step response). Variants: "mission" (the mission's
+[proposed] as it is), "paper" (the printed observer at the paper's experiment gains), "loop", "loop_floor"
+(G_floor 2, the option's default) and "rule" (the rule above), all at the mission's beta, tau, Lambda, K(0).
 
 Run: .venv/bin/python missions/design_observer.py [--mission missions/paper_experiment.toml]
          [--out analysis/examples/observer_design] [--delay-ticks 3] [--variants mission,paper,loop,loop_floor,rule]
@@ -52,6 +53,7 @@ from tune_proposed import PAPER_OBSERVER_GAINS, fly_direct  # noqa: E402
 
 from etasmc_sitl.fleet.mission import load_mission  # noqa: E402
 from etasmc_sitl.laws.proposed import ProposedParams, check_observer_gains  # noqa: E402
+from etasmc_sitl.plant.identify import wind_response  # noqa: E402
 from etasmc_sitl.runlog.flight import in_zone  # noqa: E402
 from etasmc_sitl.runlog.observer import observer_tracking, wind_disturbance  # noqa: E402
 
@@ -102,7 +104,8 @@ def evaluate(mission, name: str, delay_ticks: int, wind: bool) -> tuple[dict, pd
            **r, "fan_zone_mean_error_m": float(err[zone].mean()) if zone.any() else math.nan}
     tracking = pd.DataFrame()
     if wind and q.observer != "off":
-        d_wind = wind_disturbance(trace["truth"], trace["mass_kg"], mission.proposed.loop_tau_s)
+        response = wind_response(mission.sim.aircraft, mission.sim.velocity_loop).as_dict()
+        d_wind = wind_disturbance(trace["truth"], response)
         tracking = observer_tracking(rec, d_wind).assign(variant=name)
     return row, tracking
 

@@ -61,7 +61,7 @@ def fly_direct(mission: Mission, algorithm: str, *, settle_s: float = 8.0, delay
     diagnostics read) and "truth" (per tick and vehicle: the simulator's truth columns) as DataFrames."""
     dt = 1.0 / mission.law.rate_hz
     spawn = mission.sim.spawn or [[2.0 * i, 0.0] for i in range(mission.n_followers)]
-    field = load_wind(mission.sim.wind) if wind and mission.sim.wind else None
+    field = load_wind(mission.resolve(mission.sim.wind)) if wind and mission.sim.wind else None
     vehicles = [make_vehicle(mission.sim.aircraft, spawn_ned_m=tuple(map(float, paper_to_ned([x, y, 0.0]))),
                              velocity_loop=mission.sim.velocity_loop, wind=field)
                 for x, y in spawn]
@@ -95,7 +95,7 @@ def fly_direct(mission: Mission, algorithm: str, *, settle_s: float = 8.0, delay
                 tick = law.tick(xt, dt, u0, mission.safety.max_speed_m_s)
                 if trace is not None:
                     rec_rows.append([algorithm, i + 1, i + 1, t, vehicles[i].time_s, *xt[i], *pos[i, :2],
-                                     *tick.dh, bool(tick.event)])
+                                     *tick.dh, bool(tick.event), *tick.cmd, *u0])
                 if tick.event:
                     events += 1
                     pending.append((k + delay_ticks, i, tick.cmd))
@@ -111,11 +111,11 @@ def fly_direct(mission: Mission, algorithm: str, *, settle_s: float = 8.0, delay
         if trace is not None:
             trace["records"] = pd.DataFrame(rec_rows, columns=[
                 "algorithm", "follower", "sysid", "t_s", "vehicle_time_s", "xt_x_m", "xt_y_m", "xt_z_m",
-                "pos_x_m", "pos_y_m", "dh_x_m_s", "dh_y_m_s", "dh_z_m_s", "event"])
+                "pos_x_m", "pos_y_m", "dh_x_m_s", "dh_y_m_s", "dh_z_m_s", "event", "cmd_x_m_s", "cmd_y_m_s",
+                "cmd_z_m_s", "leader_vel_x_m_s", "leader_vel_y_m_s", "leader_vel_z_m_s"])
             trace["truth"] = pd.DataFrame(truth_rows, columns=[
                 "sysid", "vehicle_time_s", "vel_north_m_s", "vel_east_m_s", "vel_down_m_s", "wind_north_m_s",
                 "wind_east_m_s", "wind_down_m_s", "wind_force_north_n", "wind_force_east_n", "wind_force_down_n"])
-            trace["mass_kg"] = {i + 1: float(v.mass_kg) for i, v in enumerate(vehicles)}
         return {"mean_consensus_error_m": float(e.mean()), "max_consensus_error_m": float(e.max()),
                 "worst_follower_mean_error_m": float(e.mean(axis=0).max()), "events": events}
     finally:

@@ -24,6 +24,7 @@ is part of the answer. `two_point_fit` is the classical cross-check (Smith's met
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -260,3 +261,85 @@ def identify(response: StepResponse, *, window_s: float | None = None, gain: flo
     y = response.normalised
     return LoopIdentification(fit_first_order_dead_time(response.t_s, y, window_s=window_s, gain=gain),
                               two_point_fit(response.t_s, y), step_figures(response.t_s, y))
+
+
+# ----------------------------------------------------------------- the loop's answer to the wind
+WIND_RESPONSE_S = 30.0        # long enough for PX4's velocity integrator to take a steady wind's push back
+WIND_SAMPLE_S = 0.05          # the simulator's truth rows come at 20 Hz
+
+
+@dataclass(frozen=True, slots=True)
+class WindResponse:
+    """How a vehicle's closed velocity loop answers the wind: its ground velocity along a horizontal axis per
+    m/s of a wind step along it, sampled every `sample_s` from the step (t = 0), the setpoint held at zero.
+    The loop is linear enough in the wind (the rotor drag is linear in the airspeed) that superposition of
+    steps gives the velocity the wind put on the vehicle under any wind history (runlog.observer):
+    the wind-induced disturbance the flight observer should estimate, with PX4's velocity integrator
+    in it (which takes a steady wind's push back over some seconds)."""
+
+    aircraft: str
+    velocity_loop: str                # the profile the vehicle started from
+    params: tuple[tuple[str, float], ...]   # PX4 parameters set over it (the simulator's --param, --velocity-loop)
+    sample_s: float
+    north: tuple[float, ...]          # velocity north per m/s of wind north
+    east: tuple[float, ...]           # velocity east per m/s of wind east
+
+    def as_dict(self) -> dict:
+        return {"aircraft": self.aircraft, "velocity_loop": self.velocity_loop, "params": dict(self.params),
+                "sample_s": self.sample_s, "north": [round(x, 7) for x in self.north],
+                "east": [round(x, 7) for x in self.east]}
+
+
+def fly_wind_step_response(aircraft: str = "qav250", *, velocity_loop: str, axis: str = "north",
+                           wind_m_s: float = 1.0, duration_s: float = WIND_RESPONSE_S,
+                           sample_s: float = WIND_SAMPLE_S, hover_alt_m: float = 1.0, settle_s: float = 5.0,
+                           hold_s: float = 1.0, **kwargs) -> StepResponse:
+    """Take off to `hover_alt_m`, hold zero velocity in OFFBOARD, then a uniform wind step of `wind_m_s`
+    along `axis` ("north" or "east") with the setpoint still zero, for `duration_s`, sampled every
+    `sample_s` from the step (t = 0): the vehicle's velocity along the axis (`step_m_s` is the wind's)."""
+    from etasmc_sitl.plant import make_vehicle
+    from etasmc_sitl.plant.wind import GustInterpolation, GustTable, WindField
+
+    if axis not in ("north", "east"):
+        raise ConfigError(f"axis = {axis!r}: accepted values are 'north', 'east' (the wind response is horizontal)")
+    if not (math.isfinite(wind_m_s) and wind_m_s > 0):
+        raise ConfigError(f"wind_m_s = {wind_m_s!r}: expected a number > 0")
+    i = AXES[axis]
+    t_step = settle_s + hold_s
+    gust = [0.0, 0.0, 0.0]
+    gust[i] = wind_m_s
+    field = WindField(gusts=GustTable((0.0, t_step), ((0.0, 0.0, 0.0), tuple(gust)), GustInterpolation.STEP),
+                      description=f"a {wind_m_s:g} m/s step {axis} at {t_step:g} s")
+    v = make_vehicle(aircraft, velocity_loop=velocity_loop, wind=field, **kwargs)
+    try:
+        v.arm()
+        v.set_guidance(Guidance.TAKEOFF, takeoff_alt_m=hover_alt_m)
+        v.advance(settle_s)
+        v.set_guidance(Guidance.OFFBOARD)
+        v.set_setpoint(Setpoint(vel_ned_m_s=(0.0, 0.0, 0.0)))
+        v.advance(t_step - v.time_s)
+        t0 = v.time_s
+        ts, vs = [], []
+        for _ in range(round(duration_s / sample_s) + 1):
+            ts.append(v.time_s - t0)
+            vs.append(v.state().vel_ned_m_s[i])
+            v.advance(sample_s)
+    finally:
+        v.close()
+    return StepResponse(np.asarray(ts), np.asarray(vs), float(wind_m_s), axis, velocity_loop, aircraft)
+
+
+_WIND_RESPONSES: dict[tuple, WindResponse] = {}
+
+
+def wind_response(aircraft: str, velocity_loop: str, params: Mapping[str, float] | None = None) -> WindResponse:
+    """The `WindResponse` of the airframe on the profile with `params` (PX4 names the plant knows) over it:
+    1 m/s steps north and east, flown once per process and key (deterministic; about a second of wall time)."""
+    over = tuple(sorted((str(k), float(v)) for k, v in (params or {}).items()))
+    key = (aircraft, velocity_loop, over)
+    if key not in _WIND_RESPONSES:
+        kw = {"params": dict(over)} if over else {}
+        n, e = (fly_wind_step_response(aircraft, velocity_loop=velocity_loop, axis=a, **kw) for a in ("north", "east"))
+        _WIND_RESPONSES[key] = WindResponse(aircraft, velocity_loop, over, WIND_SAMPLE_S,
+                                            tuple(n.normalised.tolist()), tuple(e.normalised.tolist()))
+    return _WIND_RESPONSES[key]

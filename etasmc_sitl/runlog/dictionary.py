@@ -230,7 +230,8 @@ _ALL: list[Column] = [
     Column("design", NO_UNIT, "", "Alg 37's design point: 'stated D' (Table 1) or 'D = max |d|' (the true max)"),
     # a flight's observer against the wind-induced disturbance (observer_tracking-ALG.csv, runlog.observer)
     *_vec("d_wind", "m/s", PAPER,
-          "the wind-induced disturbance in the flight observer's model: d' = F/m - d/T (runlog.observer)"),
+          "the wind-induced disturbance: the ground velocity the wind put on the vehicle through its velocity loop "
+          "(the wind at it superposed through the identified wind-step response; runlog.observer)"),
     *_vec("rms_d_minus_dh", "m/s", PAPER, "the RMS of d_wind - dh over the law's ticks"),
     *_vec("rms_d", "m/s", PAPER, "the RMS of d_wind over the law's ticks (the residual's scale)"),
 ]
@@ -307,7 +308,8 @@ FILES: dict[str, RunFile] = {f.name: f for f in (
              "mean_consensus_error_after_5s_m")),
     RunFile(OBSERVER_TRACKING, "`etasmc-sitl fly` in SITL (runlog.observer), `etasmc-sitl compare`",
             "per (algorithm, follower) with an observer: the recorded dh against the wind-induced disturbance the "
-            "simulator applied, in the observer's first-order loop model (runlog.observer)",
+            "simulator applied: the ground velocity the wind put on the vehicle through its velocity loop, from "
+            "the loop's identified wind-step response (runlog.observer)",
             ("run", "algorithm", "follower", "sysid", "mean_abs_d_m_s", "mean_abs_d_minus_dh_m_s",
              "corr_d_dh_x", "corr_d_dh_y", "corr_d_dh_z", "rms_d_minus_dh_x_m_s", "rms_d_minus_dh_y_m_s",
              "rms_d_minus_dh_z_m_s", "rms_d_x_m_s", "rms_d_y_m_s", "rms_d_z_m_s")),

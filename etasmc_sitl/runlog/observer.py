@@ -1,24 +1,18 @@
 """How well a flight's disturbance observer followed the disturbance the simulator applied.
 
 The observer of the proposed law estimates d in xt' = (what drives its model) + d. In flight that is not the
-wind itself: the wind's force F acts on the airframe, PX4's velocity loop fights it, and what reaches the
-position is a filtered velocity. The comparison is made in the observer's own model: with the vehicle's
-closed velocity loop modelled as a first-order lag of time constant T (`[proposed] loop_tau_s`, identified
-from the plant's step response by `benchmarks/velocity_loop.py`), v = vm + d with vm' = (u - vm)/T and
-v' = (u - v)/T + F/m, so the wind-induced disturbance obeys
-
-    d_wind' = F/m - d_wind / T,
-
-driven by the wind's part of the aerodynamic force over the airframe's mass (sim-ALG.json). The truth
-(truth-ALG.csv) has the whole aerodynamic force, which a vehicle moving through still air feels too, and
-which the identified loop already contains; the wind's part is taken from the drag law: the force is fitted,
-per vehicle and flight, as F = c (w - v) on the horizontal axes (w the wind at the vehicle, v its velocity;
-the rotor drag of the plant is linear in the airspeed), and the wind's part is c w (c and the fit's R^2 are
-returned, and a poor fit says so). `wind_disturbance` integrates d_wind exactly between truth samples;
-`observer_tracking`
-compares it, per follower and paper-frame axis, with the dh the law recorded at each tick (correlation,
-RMS residual; |d - dh| against |d|). The model leaves out PX4's velocity integrator (it rejects a steady
-force over a few seconds), so part of the residual is the model's, and the table says how large it is.
+wind itself: the wind pushes the airframe, PX4's velocity loop fights it (its integrator takes a steady
+wind's push back over some seconds), and what reaches the position is the velocity the loop let through.
+That velocity is the wind-induced disturbance: `wind_disturbance` computes it from the wind at each vehicle
+(truth-ALG.csv) and the vehicles' identified answer to a wind step (`wind_response` in the simulator's stop
+record sim-ALG.json: plant.identify.WindResponse, the ground velocity per m/s of a wind step north and east,
+flown on the side for the PX4 parameters the vehicles started with), by superposing the wind's steps
+through it (the loop is linear enough in the wind: the rotor drag is linear in the airspeed).
+It is the same whatever the observer's own model is (the paper's single integrator, or the loop model of
+`observer = "loop"`): with the command's effect modelled exactly, the rest of the vehicle's velocity is this
+signal. `observer_tracking` compares it, per follower and paper-frame axis, with the dh the law recorded at
+each tick (correlation, RMS residual; |d - dh| against |d|). What the observer's model gets wrong about the
+command's effect (a first-order model of a loop that is not first order) is part of the residual.
 A flight without truth (a real vehicle) has no such table.
 """
 
@@ -30,55 +24,67 @@ from collections.abc import Mapping
 import numpy as np
 import pandas as pd
 
+from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.frames import ned_to_paper
 from etasmc_sitl.runlog import dictionary
 
-FORCE = ["wind_force_north_n", "wind_force_east_n", "wind_force_down_n"]
 WIND = ["wind_north_m_s", "wind_east_m_s", "wind_down_m_s"]
-VEL = ["vel_north_m_s", "vel_east_m_s", "vel_down_m_s"]
 DH = ["dh_x_m_s", "dh_y_m_s", "dh_z_m_s"]
 D_WIND = ["d_wind_x_m_s", "d_wind_y_m_s", "d_wind_z_m_s"]
 OBSERVER_TRACKING = dictionary.OBSERVER_TRACKING
 
 
-def drag_fit(g: pd.DataFrame) -> tuple[float, float]:
-    """(c, R^2) of F = c (w - v) over the horizontal axes of one vehicle's truth rows (N s/m)."""
-    rel = (g[WIND].to_numpy(float) - g[VEL].to_numpy(float))[:, :2].ravel()
-    force = g[FORCE].to_numpy(float)[:, :2].ravel()
-    denom = float(rel @ rel)
-    if denom <= 0:
-        return math.nan, math.nan
-    c = float(rel @ force) / denom
-    ss = float(np.sum((force - force.mean()) ** 2))
-    r2 = 1.0 - float(np.sum((force - c * rel) ** 2)) / ss if ss > 0 else math.nan
-    return c, r2
+def _kernels(response: Mapping) -> tuple[float, np.ndarray, np.ndarray]:
+    """(sample_s, north, east) of a stop record's `wind_response`, checked."""
+    try:
+        dt = float(response["sample_s"])
+        north, east = (np.asarray(response[a], float) for a in ("north", "east"))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ConfigError(f"wind_response {str(response)[:80]}: {exc!r}; expected sample_s and the north and east "
+                          "step responses (the simulator's stop record)") from None
+    if not (dt > 0 and north.ndim == 1 and north.shape == east.shape and north.size >= 2
+            and np.isfinite(north).all() and np.isfinite(east).all()):
+        raise ConfigError(f"wind_response: sample_s {dt!r} must be > 0 and north/east finite, of one length >= 2 "
+                          f"(got {north.shape}, {east.shape})")
+    return dt, north, east
 
 
-def wind_disturbance(truth: pd.DataFrame, mass_kg: Mapping[int, float], loop_tau_s: float) -> pd.DataFrame:
-    """Per truth row (sysid, vehicle_time_s): d_wind (paper frame, m/s), the wind's acceleration c w / m
-    through the first-order loop model of time constant `loop_tau_s` (zero-order hold between samples,
-    exact), with each vehicle's fitted drag coefficient `drag_n_s_m` and the fit's `drag_fit_r2`."""
-    if not loop_tau_s > 0:
-        raise ValueError(f"loop_tau_s = {loop_tau_s!r}: the velocity loop's time constant must be > 0 s")
+def wind_induced_velocity(t_s, wind_ne_m_s, response: Mapping) -> np.ndarray:
+    """The ground velocity (north, east), (M, 2), the wind at the vehicle, `wind_ne_m_s` (M, 2) at increasing
+    times `t_s` (M,), put on a vehicle whose loop answers as `response` (a stop record's `wind_response`):
+    the wind resampled every `sample_s`, its steps (the first sample's a step from calm) superposed through
+    the step responses, past their end taken as settled at their last value, read back at `t_s`."""
+    dt, north, east = _kernels(response)
+    t = np.asarray(t_s, float)
+    w = np.asarray(wind_ne_m_s, float)
+    if t.ndim != 1 or w.shape != (t.size, 2) or t.size == 0:
+        raise ConfigError(f"wind_induced_velocity: times {t.shape} and wind {w.shape}: expected (M,) and (M, 2)")
+    if np.any(np.diff(t) <= 0):
+        raise ConfigError("wind_induced_velocity: times must increase")
+    grid = t[0] + dt * np.arange(int(math.floor((t[-1] - t[0]) / dt + 1e-9)) + 1)
+    out = np.zeros((t.size, 2))
+    for c, k in enumerate((north, east)):
+        steps = np.diff(np.interp(grid, t, w[:, c]), prepend=0.0)
+        v = np.convolve(steps, k)[:grid.size]
+        if grid.size > k.size:
+            v[k.size:] += k[-1] * np.cumsum(steps)[: grid.size - k.size]
+        out[:, c] = np.interp(t, grid, v)
+    return out
+
+
+def wind_disturbance(truth: pd.DataFrame, response: Mapping) -> pd.DataFrame:
+    """Per truth row (sysid, vehicle_time_s): d_wind (paper frame, m/s), the ground velocity the wind put
+    on the vehicle (`wind_induced_velocity`; horizontal: z is 0, the jet is horizontal)."""
     parts = []
     for sysid, g in truth.groupby("sysid", sort=True):
-        m = mass_kg.get(int(sysid))
-        if m is None or not m > 0:
-            continue
-        g = g.sort_values("vehicle_time_s")
+        g = g.sort_values("vehicle_time_s").drop_duplicates("vehicle_time_s")
         t = g["vehicle_time_s"].to_numpy(float)
-        c, r2 = drag_fit(g)
-        if not math.isfinite(c):
+        if t.size == 0:
             continue
-        acc = ned_to_paper(c * g[WIND].to_numpy(float)) / float(m)
-        acc[:, 2] = 0.0          # the fit is horizontal; the jet is horizontal too
-        d = np.zeros_like(acc)
-        for k in range(1, t.size):
-            decay = math.exp(-(t[k] - t[k - 1]) / loop_tau_s)
-            d[k] = d[k - 1] * decay + loop_tau_s * (1.0 - decay) * acc[k - 1]
+        ne = wind_induced_velocity(t, g[WIND[:2]].to_numpy(float), response)
+        d = ned_to_paper(np.column_stack([ne, np.zeros(t.size)]))
         part = pd.DataFrame({"sysid": int(sysid), "vehicle_time_s": t})
         part[D_WIND] = d
-        part["drag_n_s_m"], part["drag_fit_r2"] = c, r2
         parts.append(part)
     return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=["sysid", "vehicle_time_s", *D_WIND])
 

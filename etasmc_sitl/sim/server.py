@@ -39,8 +39,11 @@ from typing import Any
 
 from etasmc_sitl.errors import ConfigError, EtasmcError, LinkError
 from etasmc_sitl.plant import make_vehicle
+from etasmc_sitl.plant.identify import wind_response
 from etasmc_sitl.plant.interface import Vehicle
 from etasmc_sitl.plant.kinematic import KinematicVehicle
+from etasmc_sitl.plant.params import DEFAULT_VELOCITY_LOOP
+from etasmc_sitl.plant.params import PARAMS as PLANT_PARAMS
 from etasmc_sitl.plant.wind import WindField, load_wind
 from etasmc_sitl.runlog import dictionary
 from etasmc_sitl.shim import GeoReference, Px4Shim
@@ -129,6 +132,7 @@ class Simulator:
         self._impaired = options.loss > 0 or options.latency_ms > 0 or options.jitter_ms > 0
         self._truth_fh: Any = None
         self._truth_next_s = 0.0
+        self._wind_response_record: dict | None = None
         self.mocap: MocapServer | None = None
         self._ticks_done = 0             # ticks run since open(): vehicle time since boot = ticks * tick_s
         self._tmp_log_root: Path | None = None   # the logs' directory when --log-dir is not given (removed)
@@ -152,6 +156,7 @@ class Simulator:
         reference: GeoReference = spawn.reference
         self._selector = selectors.DefaultSelector()
         self._open_truth()
+        self._wind_response()            # flown before any vehicle clock starts (None without truth or wind)
         now = self.clock()
         epoch_s = time.time()        # one UNIX epoch for every vehicle clock (SYSTEM_TIME)
         if o.log_dir is None:
@@ -292,7 +297,21 @@ class Simulator:
             "ignored_types": _merge(sv.shim.ignored_types for sv in self.vehicles),
             "per_vehicle": [self._vehicle_record(sv) for sv in self.vehicles],
             "mocap": self.mocap.stopped_record() if self.mocap is not None else None,
+            "wind_response": self._wind_response(),
         }
+
+    def _wind_response(self) -> dict | None:
+        """With a truth file, a wind table and a physical airframe: how the vehicles' loop answers a wind
+        step (plant.identify.WindResponse, flown on the side for the PX4 parameters they started with,
+        before the simulator reports ready: about a second), from which the flight observer's diagnostics
+        compute the wind-induced disturbance (runlog.observer). Cached: the stop record reads it."""
+        o = self.options
+        if o.truth is None or o.wind is None or o.aircraft == "kinematic":
+            return None
+        if self._wind_response_record is None:
+            plant_params = {k: v for k, v in o.params if k in PLANT_PARAMS}
+            self._wind_response_record = wind_response(o.aircraft, DEFAULT_VELOCITY_LOOP, plant_params).as_dict()
+        return self._wind_response_record
 
     def _body_truths(self) -> list[BodyTruth]:
         """Every vehicle's true pose for the mocap cameras (world NED, FRD attitude)."""
@@ -315,8 +334,8 @@ class Simulator:
                 "nav_state": shim.commander.nav_state, "external_vision": shim.vision_mode,
                 "vision_samples": shim.counters.vision_samples,
                 "local_position_valid": shim.vision.local_position_valid(),
-                # the airframe's mass: with the truth's wind force it gives the wind's acceleration (the
-                # flight observer's diagnostics, runlog.flight.wind_disturbance); null for a model without one
+                # the airframe's mass (null for a model without one): with the truth's drag force, the
+                # acceleration the wind put on it
                 "mass_kg": _float_or_none(getattr(shim.vehicle, "mass_kg", None)),
                 **shim.input_record()}
 

@@ -29,8 +29,10 @@ import pytest
 from etasmc_sitl.fleet.mission import load_mission
 from etasmc_sitl.fleet.links import telemetry_rate_hz
 from etasmc_sitl.fleet.sitl import fly_all
+from etasmc_sitl.plant import VELOCITY_LOOPS
 from etasmc_sitl.runlog import dictionary
 from etasmc_sitl.runlog.flight import SUMMARY_COLUMNS, read_records
+from fly_helpers import stop_record
 
 MISSIONS = Path(__file__).resolve().parents[2] / "missions"
 SPEED = 2.0
@@ -152,9 +154,9 @@ def test_without_the_fan_both_hold_the_formation(calm):
 
 @pytest.mark.timeout(120)
 def test_the_observer_is_compared_with_the_wind_the_simulator_applied(fan):
-    """Issue 11, item 1: from the fan flight's run folder (truth, the simulator's airframe masses, the mission's
-    loop_tau_s), each follower's recorded dh against the wind-induced disturbance; the jet blows along -y, so a
-    follower that flew through it has a y disturbance and none on x."""
+    """Issue 11, item 1: from the fan flight's run folder (truth, and the wind-step response the simulator
+    flew for its vehicles' parameters), each follower's recorded dh against the wind-induced disturbance;
+    the jet blows along -y, so a follower that flew through it has a y disturbance and none on x."""
     from analysis.compare import observer_diagnostics
     from etasmc_sitl.runlog.flight import read_mission
 
@@ -162,7 +164,9 @@ def test_the_observer_is_compared_with_the_wind_the_simulator_applied(fan):
     tracking, d_wind, why = observer_diagnostics(out, read_records(out), read_mission(out))
     assert why == "" and list(tracking["follower"]) == [1, 2, 3], why
     assert set(tracking.columns) <= set(dictionary.columns(dictionary.OBSERVER_TRACKING))
-    assert (d_wind["drag_fit_r2"] > 0.5).all()                 # the drag law explains the aerodynamic force
+    response = stop_record(out, "proposed")["wind_response"]
+    assert response["aircraft"] == mission.sim.aircraft and max(response["north"]) > 0.05
+    assert response["params"]["MPC_XY_VEL_P_ACC"] == VELOCITY_LOOPS[mission.sim.velocity_loop]["MPC_XY_VEL_P_ACC"]
     assert tracking["rms_d_y_m_s"].max() > 0.02                # someone crossed the jet
     assert (tracking["rms_d_x_m_s"] == 0).all()
     assert tracking[["mean_abs_d_minus_dh_m_s", "rms_d_minus_dh_y_m_s"]].notna().all().all()

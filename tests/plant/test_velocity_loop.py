@@ -144,3 +144,28 @@ def test_px4_default_is_a_slower_loop_than_stiff(identified):
 def test_the_stiff_step_is_the_plant_acceptance_figure(identified):
     # docs/plant.md: 0 -> 2 m/s north reaches 90 % in 0.66 s on the stiff loop; 1 m/s is the same loop
     assert identified["stiff"].figures.rise_90_s < 1.0
+
+
+# ------------------------------------------------------------------ the loop's answer to the wind
+def test_a_wind_step_pushes_the_vehicle_and_the_velocity_integrator_takes_it_back():
+    """The JSBSim QAV250 hovering on a zero-velocity setpoint in a 1 m/s wind step: it starts at rest, is
+    pushed downwind (the rotor drag), and PX4's velocity integrator takes the push back; the stock loop
+    lets more through, for longer, than the stiff one; north and east alike (a symmetric airframe)."""
+    from etasmc_sitl.plant.identify import fly_wind_step_response, wind_response
+
+    stock = wind_response("qav250", "px4_default")
+    stiff = wind_response("qav250", "stiff")
+    for r in (stock, stiff):
+        k = np.asarray(r.north)
+        assert r.sample_s == 0.05 and k.size == 601
+        assert abs(k[0]) < 1e-3 and k.max() > 0.05                   # at rest at the step, then pushed downwind
+        assert abs(k[-1]) < 0.1 * k.max()                             # 30 s later: taken back
+        np.testing.assert_allclose(r.east, r.north, atol=0.02 * k.max())
+    assert max(stock.north) > max(stiff.north)
+    assert sum(stock.north) > sum(stiff.north)                        # the stock loop lets the wind push further
+    assert wind_response("qav250", "px4_default") is stock            # flown once per key
+    # twice the wind, twice the push: the superposition the diagnostics rely on
+    r2 = fly_wind_step_response("qav250", velocity_loop="px4_default", wind_m_s=2.0, duration_s=5.0)
+    np.testing.assert_allclose(r2.normalised, stock.north[: r2.t_s.size], atol=0.02 * max(stock.north))
+    with pytest.raises(ConfigError, match="'north', 'east'"):
+        fly_wind_step_response("qav250", velocity_loop="px4_default", axis="up")

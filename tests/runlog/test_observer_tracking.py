@@ -1,5 +1,5 @@
-"""runlog.observer: the wind-induced disturbance from a truth table (drag fit, first-order model) and the
-observer's tracking of it."""
+"""runlog.observer: the wind-induced disturbance from a truth table (the wind superposed through the
+vehicles' wind-step response) and the observer's tracking of it."""
 
 import math
 
@@ -7,51 +7,59 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.runlog import dictionary
-from etasmc_sitl.runlog.observer import D_WIND, drag_fit, observer_tracking, wind_disturbance
+from etasmc_sitl.runlog.observer import D_WIND, observer_tracking, wind_disturbance, wind_induced_velocity
 
-MASS = 0.8
-C = 0.25          # N s/m, the drag law F = C (w - v)
-TAU = 0.5
+DT = 0.05
+K_T = np.arange(0, 10.0 + DT / 2, DT)
+# a made-up step response with a PI loop's shape: pushed, then taken back
+RESPONSE = {"sample_s": DT, "north": (0.2 * K_T * np.exp(-K_T)).tolist(), "east": (0.1 * K_T * np.exp(-K_T)).tolist()}
 
 
-def _truth(T=2000, dt=0.01) -> pd.DataFrame:
-    t = np.arange(T) * dt
-    wind_e = np.where(t > 5.0, 3.0, 0.0)                 # a gust toward east from t = 5 s
-    vel_n = 0.5 * np.sin(0.7 * t)                         # the vehicle moves north and back
-    rows = {"vehicle_time_s": t, "sysid": 1, "vel_north_m_s": vel_n, "vel_east_m_s": np.zeros(T),
-            "vel_down_m_s": np.zeros(T), "wind_north_m_s": np.zeros(T), "wind_east_m_s": wind_e,
+def _truth(T=1000, dt=0.02) -> pd.DataFrame:
+    t = np.arange(T) * dt + 3.0
+    wind_e = np.where(t >= 8.0, 3.0, 0.0)                # a gust toward east from t = 8 s
+    rows = {"vehicle_time_s": t, "sysid": 1, "wind_north_m_s": np.zeros(T), "wind_east_m_s": wind_e,
             "wind_down_m_s": np.zeros(T)}
-    df = pd.DataFrame(rows)
-    df["wind_force_north_n"] = C * (0.0 - vel_n)
-    df["wind_force_east_n"] = C * wind_e
-    df["wind_force_down_n"] = 0.0
-    return df
+    return pd.DataFrame(rows)
 
 
-def test_the_drag_law_is_fitted_from_the_truth():
-    c, r2 = drag_fit(_truth())
-    assert c == pytest.approx(C, rel=1e-9) and r2 == pytest.approx(1.0)
+def test_a_wind_step_gives_the_step_response_scaled_and_two_steps_add():
+    t = np.arange(0, 30.0, DT)
+    w = np.zeros((t.size, 2))
+    w[t >= 2.0 - 1e-9, 0] = 2.0
+    v = wind_induced_velocity(t, w, RESPONSE)
+    k = np.interp(t - 2.0, K_T, RESPONSE["north"], left=0.0)      # past its end: its last value
+    np.testing.assert_allclose(v[:, 0], 2.0 * k, atol=1e-9)
+    assert np.allclose(v[:, 1], 0.0)
+    w2 = w.copy()
+    w2[t >= 12.0 - 1e-9, 0] -= 2.0                                  # and the wind drops again at 12 s
+    v2 = wind_induced_velocity(t, w2, RESPONSE)
+    k2 = np.interp(t - 12.0, K_T, RESPONSE["north"], left=0.0)
+    np.testing.assert_allclose(v2[:, 0], 2.0 * (k - k2), atol=1e-9)
+    # a wind blowing from the first sample on counts as a step from calm there
+    v3 = wind_induced_velocity(t, np.full((t.size, 2), 1.0), RESPONSE)
+    np.testing.assert_allclose(v3[:, 1], np.interp(t, K_T, RESPONSE["east"]), atol=1e-9)
 
 
-def test_d_wind_is_the_gust_through_the_first_order_model():
-    truth = _truth()
-    w = wind_disturbance(truth, {1: MASS}, TAU)
+def test_d_wind_is_in_the_paper_frame_and_bad_input_is_refused():
+    w = wind_disturbance(_truth(), RESPONSE)
     t = w["vehicle_time_s"].to_numpy()
-    # a step of acceleration a = C w / m on paper x (east) from 5 s: d = a T (1 - exp(-(t - 5)/T)), one
-    # truth sample late (zero-order hold)
-    a = C * 3.0 / MASS
-    want = np.where(t > 5.0 + 0.01, a * TAU * (1 - np.exp(-(t - 5.0 - 0.01) / TAU)), 0.0)
-    np.testing.assert_allclose(w["d_wind_x_m_s"], want, atol=1e-9)
-    assert np.allclose(w["d_wind_y_m_s"], 0.0)            # the north motion is still-air drag, not wind
-    with pytest.raises(ValueError, match="loop_tau_s"):
-        wind_disturbance(truth, {1: MASS}, 0.0)
-    assert wind_disturbance(truth, {}, TAU).empty          # no mass: nothing to say
+    want = 3.0 * np.interp(t - 8.0, K_T, RESPONSE["east"], left=0.0)
+    np.testing.assert_allclose(w["d_wind_x_m_s"], want, atol=1e-6)        # east is the paper's x
+    assert np.allclose(w["d_wind_y_m_s"], 0.0) and np.allclose(w["d_wind_z_m_s"], 0.0)
+    with pytest.raises(ConfigError, match="sample_s"):
+        wind_disturbance(_truth(), {"north": [0, 1]})
+    with pytest.raises(ConfigError, match="one length >= 2"):
+        wind_disturbance(_truth(), {**RESPONSE, "east": [0.0]})
+    with pytest.raises(ConfigError, match="times must increase"):
+        wind_induced_velocity([0.0, 0.0, 1.0], np.zeros((3, 2)), RESPONSE)
 
 
 def test_tracking_of_a_perfect_and_of_a_silent_observer():
     truth = _truth()
-    w = wind_disturbance(truth, {1: MASS}, TAU)
+    w = wind_disturbance(truth, RESPONSE)
     ticks = w.iloc[::2].reset_index(drop=True)
     rec = pd.DataFrame({"algorithm": "proposed", "follower": 1, "sysid": 1,
                         "vehicle_time_s": ticks["vehicle_time_s"]})
