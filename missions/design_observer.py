@@ -22,6 +22,17 @@ THE RULE (fixed before its results; `rule()` computes it, the table below is its
      identified loop's bandwidth 1 / T: G_floor = 1 / (T sqrt(c4)). Slower, the observer cannot follow what
      the loop lets through; faster, it would estimate what the law cannot act on before the loop does.
 
+RULE 1's OUTCOME AND RULE 2 (stated after rule 1's table, from its diagnosis): in the direct fan flights at
+60 ms, rule 1 flew the lowest formation error of the variants but its estimate did not follow the wind
+(correlation 0.24-0.69 on the jet's axis) and the follower in the jet oscillated, growing. Replaying the
+recorded commands through loop models against the vehicles' true velocity showed why: the single lag T + L,
+driven by the command as the law sends it, misses the vehicle's velocity by 0.09-0.10 m/s RMS on the axis
+without wind, more than the whole wind-induced disturbance (0.03-0.10 m/s RMS): the observer estimates the
+model's error. The identified step's own T with its dead time L plus the link's latency (60 ms, what the
+design must tolerate) as a lag before it misses by 0.025 m/s. Rule 2 is rule 1 with that model:
+`loop_tau_s` = T and `loop_delay_s` = L + 0.06 s of the identified step (benchmarks/results/velocity_loop.json);
+c2 and G_floor as rule 1's.
+
 The script flies the paper's mission on the plant directly (JSBSim QAV250s through the mission's wind table,
 the fleet's law code, each command 60 ms late: missions/tune_proposed.py's `fly_direct`, no MAVLink) for each
 variant, fan on and off, and reports the formation's error, events and the observer's tracking against the
@@ -29,7 +40,8 @@ wind-induced disturbance the plant applied (runlog.observer: per follower and ax
 residual beside the signal's RMS; the disturbance is the ground velocity the wind put on each vehicle
 through its loop, from the loop's identified wind-step response). Variants: "mission" (the mission's
 [proposed] as it is), "paper" (the printed observer at the paper's experiment gains), "loop", "loop_floor"
-(G_floor 2, the option's default) and "rule" (the rule above), all at the mission's beta, tau, Lambda, K(0).
+(G_floor 2, the option's default), "rule" and "rule2" (the rules above), all at the mission's beta, tau,
+Lambda, K(0).
 
 Run: .venv/bin/python missions/design_observer.py [--mission missions/paper_experiment.toml]
          [--out analysis/examples/observer_design] [--delay-ticks 3] [--variants mission,paper,loop,loop_floor,rule]
@@ -49,7 +61,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "missions"))
 
-from tune_proposed import PAPER_OBSERVER_GAINS, fly_direct  # noqa: E402
+from tune_proposed import PAPER_OBSERVER_GAINS, fly_direct, identified_loop  # noqa: E402
 
 from etasmc_sitl.fleet.mission import load_mission  # noqa: E402
 from etasmc_sitl.laws.proposed import ProposedParams, check_observer_gains  # noqa: E402
@@ -58,7 +70,8 @@ from etasmc_sitl.runlog.flight import in_zone  # noqa: E402
 from etasmc_sitl.runlog.observer import observer_tracking, wind_disturbance  # noqa: E402
 
 MARGIN = 0.9          # rule, step 2: the left side of (6) at this fraction of its right side
-VARIANTS = ("mission", "paper", "loop", "loop_floor", "rule")
+LINK_LATENCY_S = 0.06   # rule 2: the command latency the design tolerates (tune_proposed's 3 law periods)
+VARIANTS = ("mission", "paper", "loop", "loop_floor", "rule", "rule2")
 
 
 def rule(c1: float, c3: float, c4: float, loop_tau_s: float, margin: float = MARGIN) -> dict[str, float]:
@@ -72,8 +85,9 @@ def rule(c1: float, c3: float, c4: float, loop_tau_s: float, margin: float = MAR
     return {"c2": c2, "G_floor": g_floor, "zeta": c2 / (2.0 * math.sqrt(c4)), "wn_at_floor_rad_s": math.sqrt(c4) * g_floor}
 
 
-def variant(p: ProposedParams, name: str) -> ProposedParams:
-    """The mission's proposed-law parameters with the observer of variant `name`."""
+def variant(p: ProposedParams, name: str, velocity_loop: str = "px4_default") -> ProposedParams:
+    """The mission's proposed-law parameters with the observer of variant `name` (rule 2 reads the
+    identified step of the vehicles' `velocity_loop` profile)."""
     c1, c2, c3, c4 = PAPER_OBSERVER_GAINS
     paper = dict(c1=c1, c2=c2, c3=c3, c4=c4, alpha_g=0.1, G_init=0.1)
     if name == "mission":
@@ -87,12 +101,17 @@ def variant(p: ProposedParams, name: str) -> ProposedParams:
     if name == "rule":
         r = rule(c1, c3, c4, p.loop_tau_s)
         return dataclasses.replace(p, observer="loop_floor", **{**paper, "c2": r["c2"]}, G_floor=r["G_floor"])
+    if name == "rule2":
+        r = rule(c1, c3, c4, p.loop_tau_s)
+        T, L = identified_loop(velocity_loop)
+        return dataclasses.replace(p, observer="loop_floor", **{**paper, "c2": r["c2"]}, G_floor=r["G_floor"],
+                                   loop_tau_s=T, loop_delay_s=L + LINK_LATENCY_S)
     raise SystemExit(f"unknown variant {name!r}; expected one of {', '.join(VARIANTS)}")
 
 
 def evaluate(mission, name: str, delay_ticks: int, wind: bool) -> tuple[dict, pd.DataFrame]:
     """One direct flight: its summary row and, with wind, the observer's tracking per follower."""
-    q = variant(mission.proposed, name)
+    q = variant(mission.proposed, name, mission.sim.velocity_loop)
     trace: dict = {}
     r = fly_direct(dataclasses.replace(mission, proposed=q), "proposed", delay_ticks=delay_ticks, wind=wind,
                    trace=trace)
@@ -100,7 +119,8 @@ def evaluate(mission, name: str, delay_ticks: int, wind: bool) -> tuple[dict, pd
     err = (rec[["xt_x_m", "xt_y_m", "xt_z_m"]] ** 2).sum(axis=1) ** 0.5
     zone = in_zone(rec["pos_x_m"].to_numpy(), rec["pos_y_m"].to_numpy(), mission.fan_zone or None)
     row = {"variant": name, "fan": wind, "observer": q.observer, "c1": q.c1, "c2": q.c2, "c3": q.c3, "c4": q.c4,
-           "G_floor": q.gain_floor, "loop_tau_s": q.loop_tau_s, "beta": q.beta, "delay_ticks": delay_ticks,
+           "G_floor": q.gain_floor, "loop_tau_s": q.loop_tau_s, "loop_delay_s": q.loop_delay_s, "beta": q.beta,
+           "delay_ticks": delay_ticks,
            **r, "fan_zone_mean_error_m": float(err[zone].mean()) if zone.any() else math.nan}
     tracking = pd.DataFrame()
     if wind and q.observer != "off":

@@ -171,14 +171,21 @@ def main() -> int:
     return 0
 
 
-def identified_loop_tau(profile: str) -> float:
-    """T + L (s) of the profile's horizontal velocity step, from benchmarks/results/velocity_loop.json (the
-    first-order model with the delay folded into the lag)."""
+def identified_loop(profile: str) -> tuple[float, float]:
+    """(T, L) in s of the profile's horizontal velocity step, K e^{-Ls} / (T s + 1), from
+    benchmarks/results/velocity_loop.json."""
     path = ROOT / "benchmarks" / "results" / "velocity_loop.json"
     if not path.is_file():
         raise SystemExit(f"{path} is missing: run benchmarks/velocity_loop.py, or give --loop-tau")
     fit = json.loads(path.read_text())["profiles"][profile]["axes"]["north"]["fit"]
-    return round(float(fit["time_constant_s"]) + float(fit["delay_s"]), 3)
+    return float(fit["time_constant_s"]), float(fit["delay_s"])
+
+
+def identified_loop_tau(profile: str) -> float:
+    """T + L (s) of the profile's horizontal velocity step (the first-order model with the delay folded
+    into the lag)."""
+    T, L = identified_loop(profile)
+    return round(T + L, 3)
 
 
 if __name__ == "__main__":

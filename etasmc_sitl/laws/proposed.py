@@ -15,7 +15,10 @@ Symbols (paper equation numbers; ALGORITHM.md items 1-7):
        With `observer = "loop"` (a flight variant, not the paper's) the model (4) is driven by the vehicle's
        velocity as a first-order model of its closed velocity loop predicts it, vm' = (u - vm)/T with
        u = ut + u0 the velocity command and T = `loop_tau_s` (identified from the plant's step response),
-       relative to the leader: dxh/dt = ... + dh + (vm - u0). On a vehicle whose velocity follows the
+       relative to the leader: dxh/dt = ... + dh + (vm - u0). With `loop_delay_s` = L > 0 the loop's dead
+       time (the identified step's L plus the link's latency) is a first-order lag before it: vc' = (u - vc)/L,
+       vm' = (vc - vm)/T (its first-order Pade-like stand-in; T is then the step's own T, not T + L).
+       On a vehicle whose velocity follows the
        command with a lag, the paper's model reads that lag as a disturbance and feeds it back; this one
        estimates only what the loop model does not explain (the wind, and the model's error).
 - ideal control (13): ut = q^eta - rho sw(S) - Lambda S - dh, sw = sign or tanh(beta S) (item 7)
@@ -70,6 +73,7 @@ class ProposedParams:
     observer: str = "paper"                # OBSERVERS: the observer as printed, none, or with a floor on G
     G_floor: float = 2.0                   # with observer = "floor": the gains use max(G, G_floor)
     loop_tau_s: float = 0.0                # with observer = "loop": the velocity loop's time constant T (> 0)
+    loop_delay_s: float = 0.0              # with observer = "loop": its dead time L as a lag before T (0: none)
 
     def __post_init__(self) -> None:
         positive("tau", self.tau)
@@ -85,6 +89,8 @@ class ProposedParams:
         choice("observer", self.observer, OBSERVERS)
         if not (np.isfinite(self.loop_tau_s) and self.loop_tau_s >= 0):
             raise ConfigError(f"loop_tau_s = {self.loop_tau_s!r}: expected a time constant >= 0 s")
+        if not (np.isfinite(self.loop_delay_s) and self.loop_delay_s >= 0):
+            raise ConfigError(f"loop_delay_s = {self.loop_delay_s!r}: expected a dead time >= 0 s")
         if self.observer in LOOP_OBSERVERS and not self.loop_tau_s > 0:
             raise ConfigError(f"observer = {self.observer!r} needs loop_tau_s > 0: the time constant (s) of the "
                               "vehicle's closed velocity loop, e.g. T + L from benchmarks/velocity_loop.py")
@@ -139,6 +145,7 @@ class ProposedMemory(NamedTuple):
     held: np.ndarray      # (..., N, n)
     started: np.ndarray   # (..., N) bool: an event has happened (the first sample always fires)
     vm: np.ndarray        # (..., N, n) observer "loop": the modelled vehicle velocity (absolute)
+    vc: np.ndarray        # (..., N, n) observer "loop" with loop_delay_s: the command through the dead-time lag
 
 
 class StepOut(NamedTuple):
@@ -166,6 +173,7 @@ def init_memory(params: ProposedParams, xt0: np.ndarray) -> ProposedMemory:
         held=np.zeros_like(xt0),
         started=np.zeros(lead, dtype=bool),
         vm=np.zeros_like(xt0),   # observer "loop": the vehicle hovers when the law starts
+        vc=np.zeros_like(xt0),
     )
 
 
@@ -232,33 +240,37 @@ def advance(params: ProposedParams, memory: ProposedMemory, xt: np.ndarray, q: n
     for _ in range(substeps):
         dK = Sn[..., None] * xpow - alpha * K
         K = K + dK * h
-    xh, dh, G, vm = observe(params, memory.xh, memory.dh, memory.G, memory.vm, xt, ut, dt_s,
-                            substeps=substeps, leader_velocity=leader_velocity)
+    xh, dh, G, vm, vc = observe(params, memory.xh, memory.dh, memory.G, memory.vm, memory.vc, xt, ut, dt_s,
+                                substeps=substeps, leader_velocity=leader_velocity)
     return ProposedMemory(integral=memory.integral + q_eta * dt_s, K=K, xh=xh, dh=dh, G=G, held=out.held,
-                          started=np.ones_like(memory.started), vm=vm)
+                          started=np.ones_like(memory.started), vm=vm, vc=vc)
 
 
 def observe(params: ProposedParams, xh: np.ndarray, dh: np.ndarray, G: np.ndarray, vm: np.ndarray,
-            xt: np.ndarray, ut: np.ndarray, dt_s: float, *, substeps: int = 1,
-            leader_velocity: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+            vc: np.ndarray, xt: np.ndarray, ut: np.ndarray, dt_s: float, *, substeps: int = 1,
+            leader_velocity: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
     """The observer (4)-(5) over one sample of length dt_s in `substeps` Euler steps, xt and the applied
-    relative control ut held: (xh, dh, G, vm) at t + dt_s (unchanged with observer = "off"). `advance` uses
-    it, and so does a replay of the observer on a recorded flight (missions/design_observer.py)."""
+    relative control ut held: (xh, dh, G, vm, vc) at t + dt_s (unchanged with observer = "off")."""
     if params.observer == "off":
-        return xh, dh, G, vm
+        return xh, dh, G, vm, vc
     h = dt_s / substeps
     loop = params.observer in LOOP_OBSERVERS
+    delayed = loop and params.loop_delay_s > 0
     if loop:
         u0 = np.zeros_like(ut) if leader_velocity is None else np.broadcast_to(leader_velocity, ut.shape)
         cmd = ut + u0
         lag = 1.0 - np.exp(-h / params.loop_tau_s)    # the first-order model's exact step over h
+        lag_delay = 1.0 - np.exp(-h / params.loop_delay_s) if delayed else 1.0
     for _ in range(substeps):
         drive = (vm - u0) if loop else ut
         dxh, ddh, dG = observer_derivatives(params, xh, dh, G, xt, drive)
         xh, dh, G = xh + dxh * h, dh + ddh * h, G + dG * h
-        if loop:
+        if delayed:
+            vm = vm + (vc - vm) * lag
+            vc = vc + (cmd - vc) * lag_delay
+        elif loop:
             vm = vm + (cmd - vm) * lag
-    return xh, dh, G, vm
+    return xh, dh, G, vm, vc
 
 
 def internals(memory: ProposedMemory) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -82,7 +82,8 @@ def law_inputs(draw):
     pos = arrays(float, (n,), elements=st.floats(0.01, 5.0))
     started = draw(arrays(bool, (n,)))
     mem_p = ProposedMemory(integral=draw(vec), K=draw(arrays(float, (n, 3), elements=st.floats(0.01, 5.0))),
-                           xh=draw(vec), dh=draw(vec), G=draw(pos), held=draw(vec), started=started, vm=draw(vec))
+                           xh=draw(vec), dh=draw(vec), G=draw(pos), held=draw(vec), started=started, vm=draw(vec),
+                           vc=draw(vec))
     mem_37 = SmcMemory(draw(vec), draw(vec), started)
     mem_27 = HoldMemory(draw(vec), started)
     return g, perm, xt, mem_p, mem_37, mem_27

@@ -31,6 +31,7 @@ def hand_memory(**overrides) -> ProposedMemory:
         held=np.zeros((1, 3)),
         started=np.array([False]),
         vm=np.zeros((1, 3)),
+        vc=np.zeros((1, 3)),
     )
     return m._replace(**overrides)
 
