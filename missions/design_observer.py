@@ -29,9 +29,11 @@ recorded commands through loop models against the vehicles' true velocity showed
 driven by the command as the law sends it, misses the vehicle's velocity by 0.09-0.10 m/s RMS on the axis
 without wind, more than the whole wind-induced disturbance (0.03-0.10 m/s RMS): the observer estimates the
 model's error. The identified step's own T with its dead time L plus the link's latency (60 ms, what the
-design must tolerate) as a lag before it misses by 0.025 m/s. Rule 2 is rule 1 with that model:
-`loop_tau_s` = T and `loop_delay_s` = L + 0.06 s of the identified step (benchmarks/results/velocity_loop.json);
-c2 and G_floor as rule 1's.
+design must tolerate) as a lag before it misses by 0.025 m/s. Rule 2 is rule 1 with that model, per axis
+(PX4's vertical loop is faster: T 0.21 s, L 0.02 s on the stock loop, against 0.57 s and 0.10 s across; the
+first SITL flight with the horizontal model on z too showed dh_z swinging by 0.13 m/s RMS): `loop_tau_s` = T
+and `loop_delay_s` = L + 0.06 s of each axis's identified step (benchmarks/results/velocity_loop.json); c2 and
+G_floor as rule 1's.
 
 The script flies the paper's mission on the plant directly (JSBSim QAV250s through the mission's wind table,
 the fleet's law code, each command 60 ms late: missions/tune_proposed.py's `fly_direct`, no MAVLink) for each
@@ -39,12 +41,12 @@ variant, fan on and off, and reports the formation's error, events and the obser
 wind-induced disturbance the plant applied (runlog.observer: per follower and axis, correlation and RMS
 residual beside the signal's RMS; the disturbance is the ground velocity the wind put on each vehicle
 through its loop, from the loop's identified wind-step response). Variants: "mission" (the mission's
-[proposed] as it is), "paper" (the printed observer at the paper's experiment gains), "loop", "loop_floor"
-(G_floor 2, the option's default), "rule" and "rule2" (the rules above), all at the mission's beta, tau,
-Lambda, K(0).
+[proposed] as it is: rule 2 since it was adopted), "slow" (the missions' earlier observer, the paper's at 0.03 x
+its gains), "paper" (the printed observer at the paper's experiment gains), "loop", "loop_floor" (G_floor 2,
+the option's default), "rule" and "rule2" (the rules above), all at the mission's beta, tau, Lambda, K(0).
 
 Run: .venv/bin/python missions/design_observer.py [--mission missions/paper_experiment.toml]
-         [--out analysis/examples/observer_design] [--delay-ticks 3] [--variants mission,paper,loop,loop_floor,rule]
+         [--out analysis/examples/observer_design] [--delay-ticks 3] [--variants mission,slow,paper,...]
 """
 
 from __future__ import annotations
@@ -61,7 +63,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "missions"))
 
-from tune_proposed import PAPER_OBSERVER_GAINS, fly_direct, identified_loop  # noqa: E402
+from tune_proposed import PAPER_OBSERVER_GAINS, fly_direct, identified_loop, identified_loop_tau  # noqa: E402
 
 from etasmc_sitl.fleet.mission import load_mission  # noqa: E402
 from etasmc_sitl.laws.proposed import ProposedParams, check_observer_gains  # noqa: E402
@@ -71,7 +73,8 @@ from etasmc_sitl.runlog.observer import observer_tracking, wind_disturbance  # n
 
 MARGIN = 0.9          # rule, step 2: the left side of (6) at this fraction of its right side
 LINK_LATENCY_S = 0.06   # rule 2: the command latency the design tolerates (tune_proposed's 3 law periods)
-VARIANTS = ("mission", "paper", "loop", "loop_floor", "rule", "rule2")
+VARIANTS = ("mission", "slow", "paper", "loop", "loop_floor", "rule", "rule2")
+SLOW = dict(c1=0.003, c2=0.003, c3=0.009, c4=0.009)   # the missions' earlier observer: 0.03 x the paper's gains
 
 
 def rule(c1: float, c3: float, c4: float, loop_tau_s: float, margin: float = MARGIN) -> dict[str, float]:
@@ -90,22 +93,27 @@ def variant(p: ProposedParams, name: str, velocity_loop: str = "px4_default") ->
     identified step of the vehicles' `velocity_loop` profile)."""
     c1, c2, c3, c4 = PAPER_OBSERVER_GAINS
     paper = dict(c1=c1, c2=c2, c3=c3, c4=c4, alpha_g=0.1, G_init=0.1)
+    T_loop = identified_loop_tau(velocity_loop)      # the single lag T + L of rule 1 and the "loop" variants
     if name == "mission":
         return p
+    if name == "slow":
+        return dataclasses.replace(p, observer="paper", **{**paper, **SLOW}, loop_delay_s=0.0)
     if name == "paper":
-        return dataclasses.replace(p, observer="paper", **paper)
+        return dataclasses.replace(p, observer="paper", **paper, loop_delay_s=0.0)
     if name == "loop":
-        return dataclasses.replace(p, observer="loop", **paper)
+        return dataclasses.replace(p, observer="loop", **paper, loop_tau_s=T_loop, loop_delay_s=0.0)
     if name == "loop_floor":
-        return dataclasses.replace(p, observer="loop_floor", **paper, G_floor=2.0)
+        return dataclasses.replace(p, observer="loop_floor", **paper, G_floor=2.0, loop_tau_s=T_loop,
+                                   loop_delay_s=0.0)
+    r = rule(c1, c3, c4, T_loop)
     if name == "rule":
-        r = rule(c1, c3, c4, p.loop_tau_s)
-        return dataclasses.replace(p, observer="loop_floor", **{**paper, "c2": r["c2"]}, G_floor=r["G_floor"])
-    if name == "rule2":
-        r = rule(c1, c3, c4, p.loop_tau_s)
-        T, L = identified_loop(velocity_loop)
         return dataclasses.replace(p, observer="loop_floor", **{**paper, "c2": r["c2"]}, G_floor=r["G_floor"],
-                                   loop_tau_s=T, loop_delay_s=L + LINK_LATENCY_S)
+                                   loop_tau_s=T_loop, loop_delay_s=0.0)
+    if name == "rule2":
+        steps = [identified_loop(velocity_loop, a) for a in ("east", "north", "up")]    # paper x, y, z
+        return dataclasses.replace(p, observer="loop_floor", **{**paper, "c2": r["c2"]}, G_floor=r["G_floor"],
+                                   loop_tau_s=[round(T, 3) for T, _ in steps],
+                                   loop_delay_s=[round(L + LINK_LATENCY_S, 3) for _, L in steps])
     raise SystemExit(f"unknown variant {name!r}; expected one of {', '.join(VARIANTS)}")
 
 
@@ -138,12 +146,12 @@ def main() -> int:
     ap.add_argument("--variants", default=",".join(VARIANTS))
     args = ap.parse_args()
     mission = load_mission(args.mission)
-    if not mission.proposed.loop_tau_s > 0:
-        raise SystemExit(f"{args.mission}: [proposed] loop_tau_s is not set (the velocity loop's time constant)")
     c1, _, c3, c4 = PAPER_OBSERVER_GAINS
-    r = rule(c1, c3, c4, mission.proposed.loop_tau_s)
+    T_loop = identified_loop_tau(mission.sim.velocity_loop)
+    r = rule(c1, c3, c4, T_loop)
     print(f"rule: c2 = {r['c2']:.4f} (zeta {r['zeta']:.3f}), G_floor = {r['G_floor']:.3f} "
-          f"(wn {r['wn_at_floor_rad_s']:.3f} rad/s = 1 / T, T = {mission.proposed.loop_tau_s:g} s)", flush=True)
+          f"(wn {r['wn_at_floor_rad_s']:.3f} rad/s = 1 / T, T = T + L = {T_loop:g} s of the "
+          f"{mission.sim.velocity_loop} loop)", flush=True)
     rows, tracks = [], []
     for name in [v.strip() for v in args.variants.split(",") if v.strip()]:
         for wind in (True, False):

@@ -171,13 +171,13 @@ def main() -> int:
     return 0
 
 
-def identified_loop(profile: str) -> tuple[float, float]:
-    """(T, L) in s of the profile's horizontal velocity step, K e^{-Ls} / (T s + 1), from
-    benchmarks/results/velocity_loop.json."""
+def identified_loop(profile: str, axis: str = "north") -> tuple[float, float]:
+    """(T, L) in s of the profile's velocity step along `axis` ("north", "east", "up"), K e^{-Ls} / (T s + 1),
+    from benchmarks/results/velocity_loop.json."""
     path = ROOT / "benchmarks" / "results" / "velocity_loop.json"
     if not path.is_file():
         raise SystemExit(f"{path} is missing: run benchmarks/velocity_loop.py, or give --loop-tau")
-    fit = json.loads(path.read_text())["profiles"][profile]["axes"]["north"]["fit"]
+    fit = json.loads(path.read_text())["profiles"][profile]["axes"][axis]["fit"]
     return float(fit["time_constant_s"]), float(fit["delay_s"])
 
 

@@ -72,8 +72,10 @@ class ProposedParams:
     observer_eps: float = 1e-9
     observer: str = "paper"                # OBSERVERS: the observer as printed, none, or with a floor on G
     G_floor: float = 2.0                   # with observer = "floor": the gains use max(G, G_floor)
-    loop_tau_s: float = 0.0                # with observer = "loop": the velocity loop's time constant T (> 0)
-    loop_delay_s: float = 0.0              # with observer = "loop": its dead time L as a lag before T (0: none)
+    # with observer = "loop": the velocity loop's time constant T (> 0) and its dead time L as a lag before T
+    # (0: none), each one number for every axis or (x, y, z): a PX4 vehicle's vertical loop is faster
+    loop_tau_s: list[float] | float = 0.0
+    loop_delay_s: list[float] | float = 0.0
 
     def __post_init__(self) -> None:
         positive("tau", self.tau)
@@ -87,11 +89,13 @@ class ProposedParams:
             positive(name, getattr(self, name))
         choice("switching", self.switching, SWITCHING)
         choice("observer", self.observer, OBSERVERS)
-        if not (np.isfinite(self.loop_tau_s) and self.loop_tau_s >= 0):
-            raise ConfigError(f"loop_tau_s = {self.loop_tau_s!r}: expected a time constant >= 0 s")
-        if not (np.isfinite(self.loop_delay_s) and self.loop_delay_s >= 0):
-            raise ConfigError(f"loop_delay_s = {self.loop_delay_s!r}: expected a dead time >= 0 s")
-        if self.observer in LOOP_OBSERVERS and not self.loop_tau_s > 0:
+        for name, what in (("loop_tau_s", "a time constant"), ("loop_delay_s", "a dead time")):
+            value = getattr(self, name)
+            v = np.asarray(value, float) if np.ndim(value) <= 1 else np.full(0, np.nan)
+            if v.shape not in ((), (3,)) or not (np.isfinite(v).all() and (v >= 0).all()):
+                raise ConfigError(f"{name} = {value!r}: expected {what} >= 0 s, one number or three (x, y, z)")
+            object.__setattr__(self, f"_{name}", np.broadcast_to(v, (3,)).copy())
+        if self.observer in LOOP_OBSERVERS and not (self._loop_tau_s > 0).all():
             raise ConfigError(f"observer = {self.observer!r} needs loop_tau_s > 0: the time constant (s) of the "
                               "vehicle's closed velocity loop, e.g. T + L from benchmarks/velocity_loop.py")
         check_observer_gains(self.c1, self.c2, self.c3, self.c4)
@@ -255,21 +259,19 @@ def observe(params: ProposedParams, xh: np.ndarray, dh: np.ndarray, G: np.ndarra
         return xh, dh, G, vm, vc
     h = dt_s / substeps
     loop = params.observer in LOOP_OBSERVERS
-    delayed = loop and params.loop_delay_s > 0
     if loop:
         u0 = np.zeros_like(ut) if leader_velocity is None else np.broadcast_to(leader_velocity, ut.shape)
         cmd = ut + u0
-        lag = 1.0 - np.exp(-h / params.loop_tau_s)    # the first-order model's exact step over h
-        lag_delay = 1.0 - np.exp(-h / params.loop_delay_s) if delayed else 1.0
+        lag = 1.0 - np.exp(-h / params._loop_tau_s)    # each lag's exact step over h, per axis
+        L = params._loop_delay_s
+        lag_delay = np.where(L > 0, 1.0 - np.exp(-h / np.where(L > 0, L, 1.0)), 1.0)   # L = 0: vc = u
     for _ in range(substeps):
         drive = (vm - u0) if loop else ut
         dxh, ddh, dG = observer_derivatives(params, xh, dh, G, xt, drive)
         xh, dh, G = xh + dxh * h, dh + ddh * h, G + dG * h
-        if delayed:
-            vm = vm + (vc - vm) * lag
+        if loop:
             vc = vc + (cmd - vc) * lag_delay
-        elif loop:
-            vm = vm + (cmd - vm) * lag
+            vm = vm + (vc - vm) * lag
     return xh, dh, G, vm, vc
 
 

@@ -52,10 +52,10 @@ class Law:
         return self.internals is not _no_internals
 
     def step(self, params: Any, memory: Any, xt: np.ndarray, q: np.ndarray, dt_s: float, *,
-             substeps: int = 1) -> tuple[StepOut, Any]:
-        """One sample: (output at t, memory at t + dt_s)."""
+             substeps: int = 1, leader_velocity: np.ndarray | None = None) -> tuple[StepOut, Any]:
+        """One sample: (output at t, memory at t + dt_s); `leader_velocity` for a loop observer."""
         out = self.decide(params, memory, xt, q)
-        return out, self.advance(params, memory, xt, q, out, dt_s, substeps=substeps)
+        return out, self.advance(params, memory, xt, q, out, dt_s, substeps=substeps, leader_velocity=leader_velocity)
 
     def check_params(self, params: Any) -> Any:
         if not isinstance(params, self.params_type):

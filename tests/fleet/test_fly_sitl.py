@@ -124,7 +124,8 @@ def test_the_law_ticks_on_time(fan):
         skipped = int((steps - 1).sum())
         assert o.ticks[f]["served"] == len(g) and o.ticks[f]["skipped"] == skipped, (o.ticks[f], len(g), skipped)
         assert o.ticks[f]["extrapolated"] <= len(g)
-        assert len(g) + skipped == expected, f"{alg} follower {f}: {len(g)} served + {skipped} skipped"
+        # the law phase ran to its end: its last tick within two periods of it (the end need not fall on a tick)
+        assert k[-1] >= expected - 3, f"{alg} follower {f}: the last tick is {k[-1]:g} of {expected}"
 
 
 @pytest.mark.timeout(240)

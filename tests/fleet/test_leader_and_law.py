@@ -67,7 +67,8 @@ def test_fleet_law_is_the_numerical_law(algorithm):
     for xt in xt_seq:
         tick = fleet_law.tick(xt, dt, u0)
         q = -(H[1] @ xt)
-        out, mem = law.step(params, mem, xt[1:2], q[None], dt, substeps=round(dt / SUBSTEP_S))
+        out, mem = law.step(params, mem, xt[1:2], q[None], dt, substeps=round(dt / SUBSTEP_S),
+                            leader_velocity=u0[None])
         np.testing.assert_allclose(tick.q, q)
         np.testing.assert_allclose(tick.ideal, out.ideal[0])
         np.testing.assert_allclose(tick.applied, out.applied[0])

@@ -93,11 +93,13 @@ def test_the_loop_models_dead_time_keeps_it_out_of_the_estimate():
     rms_delay = np.sqrt(np.mean(np.sum(err_delay[late] ** 2, axis=1)))
     rms_none = np.sqrt(np.mean(np.sum(err_none[late] ** 2, axis=1)))
     assert rms_delay < 0.5 * rms_none, (rms_delay, rms_none)
-    # no dead time modelled: the memory's vc is not used and stays at rest
-    params = ProposedParams(observer="loop", loop_tau_s=T_LOOP)
+    # no dead time modelled on an axis: the command goes straight to its lag
+    params = ProposedParams(observer="loop", loop_tau_s=[T_LOOP, T_LOOP, 0.2], loop_delay_s=[0.1, 0.1, 0.0])
     mem = proposed.init_memory(params, np.zeros((1, 3)))
     out = proposed.decide(params, mem, np.zeros((1, 3)), np.zeros((1, 3)))
     mem = proposed.advance(params, mem, np.zeros((1, 3)), np.zeros((1, 3)), out, DT, input_applied=np.ones((1, 3)))
-    assert (mem.vc == 0).all() and (mem.vm > 0).all()
-    with pytest.raises(ConfigError, match="loop_delay_s = -0.1"):
-        ProposedParams(loop_delay_s=-0.1)
+    np.testing.assert_allclose(mem.vc[0], [1 - np.exp(-DT / 0.1)] * 2 + [1.0])
+    np.testing.assert_allclose(mem.vm[0, 2], 1 - np.exp(-DT / 0.2))       # the faster vertical loop
+    for bad in (-0.1, [0.1, 0.1], [0.1, np.nan, 0.1]):
+        with pytest.raises(ConfigError, match="loop_delay_s = .*: expected a dead time >= 0 s, one number or three"):
+            ProposedParams(loop_delay_s=bad)
