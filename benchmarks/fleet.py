@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import platform
 import statistics
@@ -38,27 +39,35 @@ def fly_once(speed: float, velocity_loop: str | None = None) -> tuple[float, pd.
     mission = load_mission(MISSION)
     if velocity_loop:
         mission = dataclasses.replace(mission, sim=dataclasses.replace(mission.sim, velocity_loop=velocity_loop))
+    # each algorithm on its own fly_all: a flight that a safety stop ends does not leave the other unflown
+    # (fly_all stops at the first failed flight)
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
-        result = fly_all(mission, list(mission.algorithms), Path(d) / "run", speed=speed, progress=False)
+        results = [fly_all(mission, [alg], Path(d) / f"run-{alg}", speed=speed, progress=False)
+                   for alg in mission.algorithms]
         wall = time.perf_counter() - t0
-        ok = all(o.completed for o in result.outcomes)
-        return wall, result.summary, ok
+        ok = all(o.completed for r in results for o in r.outcomes)
+        return wall, pd.concat([r.summary for r in results], ignore_index=True), ok
 
 
 def verdict(summary: pd.DataFrame) -> dict:
-    """Is the proposed law's mean consensus error below Alg 37's for every follower?"""
+    """Is the proposed law's mean consensus error below Alg 37's for every follower? (False when either law
+    has no summary: its flight did not get that far.)"""
     s = summary.set_index(["algorithm", "follower"])["mean_consensus_error_m"]
+    algs = set(summary["algorithm"])
+    if not {"proposed", "alg37"} <= algs:
+        return {"proposed_better_for_every_follower": False, "missing": sorted({"proposed", "alg37"} - algs)}
     p, b = s["proposed"], s["alg37"]
     return {"proposed_better_for_every_follower": bool((p < b).all()),
             "proposed_mean_error_m": [round(float(x), 4) for x in p], "alg37_mean_error_m": [round(float(x), 4) for x in b]}
 
 
 def deviation(summary: pd.DataFrame, reference: pd.DataFrame) -> dict:
-    a = summary.set_index(["algorithm", "follower"])
+    """The largest relative difference from the reference flight (inf where a row of it is missing)."""
+    a = summary.set_index(["algorithm", "follower"]).reindex(reference.set_index(["algorithm", "follower"]).index)
     b = reference.set_index(["algorithm", "follower"])
-    err = (a["mean_consensus_error_m"] / b["mean_consensus_error_m"] - 1).abs().max()
-    ev = (a["events"] / b["events"] - 1).abs().max()
+    err = (a["mean_consensus_error_m"] / b["mean_consensus_error_m"] - 1).abs().fillna(math.inf).max()
+    ev = (a["events"] / b["events"] - 1).abs().fillna(math.inf).max()
     return {"max_rel_diff_mean_error": float(err), "max_rel_diff_events": float(ev)}
 
 
