@@ -60,7 +60,8 @@ def test_unknown_top_level_key_names_key_and_accepted(data):
 def test_unknown_key_in_a_section_names_section_key_and_accepted(data):
     data["proposed"]["tua"] = 0.35
     _refused(data, r"^scenario \[proposed\]: unknown key 'tua'; accepted: G_floor, G_init, K_init, Lambda, alpha, "
-                   r"alpha_g, beta, c1, c2, c3, c4, eta, loop_tau_s, mu, observer, observer_eps, switching, tau$")
+                   r"alpha_g, beta, c1, c2, c3, c4, eta, loop_delay_s, loop_tau_s, mu, observer, observer_eps, switching, "
+                   r"tau$")
 
 
 def test_several_unknown_keys_are_all_named(data):

@@ -17,7 +17,7 @@ Symbols (paper equation numbers; ALGORITHM.md items 1-7):
        u = ut + u0 the velocity command and T = `loop_tau_s` (identified from the plant's step response),
        relative to the leader: dxh/dt = ... + dh + (vm - u0). With `loop_delay_s` = L > 0 the loop's dead
        time (the identified step's L plus the link's latency) is a first-order lag before it: vc' = (u - vc)/L,
-       vm' = (vc - vm)/T (its first-order Pade-like stand-in; T is then the step's own T, not T + L).
+       vm' = (vc - vm)/T (a lag standing in for the dead time; T is then the step's own T, not T + L).
        On a vehicle whose velocity follows the
        command with a lag, the paper's model reads that lag as a disturbance and feeds it back; this one
        estimates only what the loop model does not explain (the wind, and the model's error).
