@@ -355,7 +355,7 @@ def write_report(run_dir: str | Path, out: str | Path | None = None, *, plots: b
     manifest = read_manifest(run_dir)
     rows = read_rows(run_dir)
     if manifest["mode"] == "sitl":
-        return write_sitl_report(rows, manifest, out, plots=plots)
+        return write_sitl_report(rows, manifest, out, plots=plots, run_dir=run_dir)
     algorithms = [a for a in manifest["algorithms"] if a in set(rows["algorithm"])]
     ps = per_scenario(rows)
     dist = distribution(ps, algorithms)
@@ -414,9 +414,11 @@ def sitl_summary(rows: pd.DataFrame, axes: list[str] | None = None) -> pd.DataFr
     return out
 
 
-def write_sitl_report(rows: pd.DataFrame, manifest: dict, out: Path, *, plots: bool = True) -> Path:
+def write_sitl_report(rows: pd.DataFrame, manifest: dict, out: Path, *, plots: bool = True,
+                      run_dir: Path | None = None) -> Path:
     """summary.csv and report.md of a SITL sweep's rows (per cell of the varied parameters); for a fan study
-    also its medians, onsets, verdict and figure (`fan_report`)."""
+    also its medians, onsets, verdict and figure (`fan_report`; with `run_dir`, each flight's share of skipped
+    ticks from its outcome.json)."""
     table = sitl_summary(rows)
     out.mkdir(parents=True, exist_ok=True)
     table.to_csv(out / "summary.csv", index=False, float_format="%.5g")
@@ -432,7 +434,7 @@ def write_sitl_report(rows: pd.DataFrame, manifest: dict, out: Path, *, plots: b
         lines.append("| " + " | ".join(f"{v:.4g}" if isinstance(v, float) else str(v) for v in r) + " |")
     if is_fan_study(manifest):
         lines += [""] + fan_report(rows, [a for a in manifest.get("algorithms", []) if a in set(rows["algorithm"])],
-                                   out, plots=plots)
+                                   out, plots=plots, run_dir=run_dir)
     if len(failed):
         lines += ["", "## Failed flights", ""]
         lines += [f"- scenario {r.scenario} ({r.flight_dir}), {r.algorithm}, follower {r.follower}: {r.reason}"
@@ -471,10 +473,25 @@ def fan_outlet(wind: str) -> tuple[float, float]:
     return (float(m["speed"]), float(m["diameter"])) if m else (math.nan, math.nan)
 
 
-def fan_flights(rows: pd.DataFrame) -> pd.DataFrame:
+def skipped_tick_share(flight_dir: Path) -> float:
+    """The share of the law's ticks the ground station skipped in one flight (outcome.json's `ticks`, summed
+    over followers and the flights in the folder); NaN without them."""
+    try:
+        outcomes = json.loads((Path(flight_dir) / "outcome.json").read_text())
+    except (OSError, ValueError):
+        return math.nan
+    served = skipped = 0
+    for o in outcomes if isinstance(outcomes, list) else [outcomes]:
+        for t in (o.get("ticks") or {}).values():
+            served, skipped = served + int(t.get("served", 0)), skipped + int(t.get("skipped", 0))
+    return skipped / (served + skipped) if served + skipped else math.nan
+
+
+def fan_flights(rows: pd.DataFrame, run_dir: Path | None = None) -> pd.DataFrame:
     """One row per flight (scenario, algorithm): its outlet, repeat, whether every follower completed and why
     not, and its statistics (mean over followers; the max error: the worst follower's). A flight cut short keeps
-    the statistics of what it flew."""
+    the statistics of what it flew. With the sweep's `run_dir`: its `skipped_tick_share` (a loaded ground
+    station's, which the proposed law is sensitive to)."""
     g = rows.groupby(["scenario", "algorithm"], sort=True)
     out = g[["wind", "repeat", "flight_dir"]].first()
     out["completed"] = g["completed"].all()
@@ -487,6 +504,8 @@ def fan_flights(rows: pd.DataFrame) -> pd.DataFrame:
     outlet = np.array([fan_outlet(w) for w in out["wind"]], float).reshape(-1, 2)
     out.insert(0, "fan_outlet_speed_m_s", outlet[:, 0])
     out.insert(1, "fan_outlet_diameter_m", outlet[:, 1])
+    if run_dir is not None:
+        out["skipped_tick_share"] = [skipped_tick_share(Path(run_dir) / d) for d in out["flight_dir"]]
     return out.reset_index()
 
 
@@ -654,9 +673,10 @@ def fan_figure(flights: pd.DataFrame, onsets: pd.DataFrame, algorithms: list[str
     return path
 
 
-def fan_report(rows: pd.DataFrame, algorithms: list[str], out: Path, *, plots: bool = True) -> list[str]:
+def fan_report(rows: pd.DataFrame, algorithms: list[str], out: Path, *, plots: bool = True,
+               run_dir: Path | None = None) -> list[str]:
     """A fan study's tables (fan_flights.csv, fan_summary.csv, fan_onsets.csv), figure and report section."""
-    flights = fan_flights(rows)
+    flights = fan_flights(rows, run_dir)
     table = fan_summary(flights, algorithms)
     onsets = fan_onsets(flights, algorithms)
     answer, verdict = fan_verdict(onsets)
@@ -704,6 +724,11 @@ def fan_report(rows: pd.DataFrame, algorithms: list[str], out: Path, *, plots: b
     if n_incomplete:
         lines += [f"{n_incomplete} flight(s) did not complete (below). With them left out instead of counted as "
                   f"above every limit, the answer is **{check}**:", "", *check_lines, ""]
+    if "skipped_tick_share" in flights and flights["skipped_tick_share"].notna().any():
+        share = flights.groupby("algorithm")["skipped_tick_share"]
+        lines += ["Ticks the loaded ground station skipped (outcome.json, `skipped_tick_share` in fan_flights.csv): "
+                  + "; ".join(f"{LABELS.get(a, a)} median {100 * share.median()[a]:.1f} %, max "
+                              f"{100 * share.max()[a]:.1f} %" for a in algorithms if a in share.groups) + ".", ""]
     if plots:
         lines += ["![fan study](fan_study.png)", ""]
     return lines

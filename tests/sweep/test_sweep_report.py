@@ -4,6 +4,7 @@ a fan study's medians, onsets and verdict by hand, and its report of a run folde
 folders through runlog only."""
 
 import json
+import math
 
 import numpy as np
 import pandas as pd
@@ -237,3 +238,15 @@ def test_the_report_imports_neither_the_sweep_nor_the_fleet():
             "'etasmc_sitl.numerics', 'mavsdk', 'distributed'))))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+def test_a_flights_skipped_tick_share_comes_from_its_outcome(tmp_path):
+    d = tmp_path / "flights" / "s00000" / "proposed"
+    d.mkdir(parents=True)
+    (d / "outcome.json").write_text(json.dumps([{"ticks": {"1": {"served": 90, "skipped": 10},
+                                                           "2": {"served": 100, "skipped": 0}}}]))
+    assert sr.skipped_tick_share(d) == pytest.approx(10 / 200)
+    assert math.isnan(sr.skipped_tick_share(tmp_path / "nowhere"))
+    rows = made_up_fan_rows()
+    flights = sr.fan_flights(rows, tmp_path)
+    assert "skipped_tick_share" in flights and "skipped_tick_share" not in sr.fan_flights(rows)
