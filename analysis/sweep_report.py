@@ -726,7 +726,7 @@ def fan_report(rows: pd.DataFrame, algorithms: list[str], out: Path, *, plots: b
                   f"above every limit, the answer is **{check}**:", "", *check_lines, ""]
     if "skipped_tick_share" in flights and flights["skipped_tick_share"].notna().any():
         share = flights.groupby("algorithm")["skipped_tick_share"]
-        lines += ["Ticks the loaded ground station skipped (outcome.json, `skipped_tick_share` in fan_flights.csv): "
+        lines += ["Ticks the ground station skipped (outcome.json, `skipped_tick_share` in fan_flights.csv): "
                   + "; ".join(f"{LABELS.get(a, a)} median {100 * share.median()[a]:.1f} %, max "
                               f"{100 * share.max()[a]:.1f} %" for a in algorithms if a in share.groups) + ".", ""]
     if plots:
