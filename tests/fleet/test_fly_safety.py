@@ -189,11 +189,14 @@ def _assert_no_command_after_the_pilot(rec: dict) -> None:
     late = [c for c in v2["command_log"] if c["src_system"] == GCS_SYSID and c["time_s"] >= pilot["time_s"]]
     assert not late, f"the ground station commanded vehicle 2 after its pilot took over: {late}"
     # MAVSDK stops repeating setpoints at the first heartbeat without OFFBOARD, which the shim sends at the
-    # mode change (and at 1 Hz of wall time after it): within three heartbeat periods of wall time, so that a
-    # loaded machine that delays MAVSDK's threads by a second still passes (typically it is tens of ms)
+    # mode change (and at 1 Hz of wall time after it). But a setpoint the law sent in the milliseconds between
+    # MAVSDK hearing that heartbeat and the ground station's telemetry reporting the mode restarts MAVSDK's
+    # repetition, which then ignores heartbeats for its 3 s start-up grace (docs/flight.md): seen once on a
+    # quiet machine, 3.3 s. PX4 (and the shim) ignore offboard setpoints outside OFFBOARD. The bound: that
+    # grace plus two heartbeat periods of wall time.
     for s in v2["setpoint_sources"]:
         if s["src_system"] == GCS_SYSID:
-            assert s["last_wall_s"] < pilot["wall_s"] + 3.0, (s, pilot)
+            assert s["last_wall_s"] < pilot["wall_s"] + 5.0, (s, pilot)
 
 
 @pytest.mark.timeout(240)
