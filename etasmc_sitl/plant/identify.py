@@ -207,6 +207,15 @@ def two_point_fit(t_s, y) -> FirstOrderFit:
     return FirstOrderFit(T, L, 1.0, float(np.sqrt(np.mean((y - model) ** 2))), float(t[-1]))
 
 
+def _hover_in_offboard(v, hover_alt_m: float, settle_s: float) -> None:
+    """Arm, take off to `hover_alt_m`, settle for `settle_s`, then OFFBOARD on a zero-velocity setpoint."""
+    v.arm()
+    v.set_guidance(Guidance.TAKEOFF, takeoff_alt_m=hover_alt_m)
+    v.advance(settle_s)
+    v.set_guidance(Guidance.OFFBOARD)
+    v.set_setpoint(Setpoint(vel_ned_m_s=(0.0, 0.0, 0.0)))
+
+
 def fly_step_response(aircraft: str = "qav250", *, velocity_loop: str, axis: str = "north", speed_m_s: float = 1.0,
                       duration_s: float = 6.0, sample_s: float = 0.01, hover_alt_m: float = 1.0,
                       settle_s: float = 5.0, hold_s: float = 1.0, **kwargs) -> StepResponse:
@@ -223,11 +232,7 @@ def fly_step_response(aircraft: str = "qav250", *, velocity_loop: str, axis: str
     sign = -1.0 if i == 2 else 1.0        # "up" is -down
     v = make_vehicle(aircraft, velocity_loop=velocity_loop, **kwargs)
     try:
-        v.arm()
-        v.set_guidance(Guidance.TAKEOFF, takeoff_alt_m=hover_alt_m)
-        v.advance(settle_s)
-        v.set_guidance(Guidance.OFFBOARD)
-        v.set_setpoint(Setpoint(vel_ned_m_s=(0.0, 0.0, 0.0)))
+        _hover_in_offboard(v, hover_alt_m, settle_s)
         v.advance(hold_s)
         cmd = [0.0, 0.0, 0.0]
         cmd[i] = sign * speed_m_s
@@ -312,11 +317,7 @@ def fly_wind_step_response(aircraft: str = "qav250", *, velocity_loop: str, axis
                       description=f"a {wind_m_s:g} m/s step {axis} at {t_step:g} s")
     v = make_vehicle(aircraft, velocity_loop=velocity_loop, wind=field, **kwargs)
     try:
-        v.arm()
-        v.set_guidance(Guidance.TAKEOFF, takeoff_alt_m=hover_alt_m)
-        v.advance(settle_s)
-        v.set_guidance(Guidance.OFFBOARD)
-        v.set_setpoint(Setpoint(vel_ned_m_s=(0.0, 0.0, 0.0)))
+        _hover_in_offboard(v, hover_alt_m, settle_s)
         v.advance(t_step - v.time_s)
         t0 = v.time_s
         ts, vs = [], []
