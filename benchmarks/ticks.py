@@ -13,7 +13,9 @@ medians over the flights (each flight's figures pooled over its followers):
     ticks_per_follower  the ticks recorded per follower, and the expected count (law duration x rate + 1)
 
 and the flight's summary (mean consensus error, events per follower), the ticks served before their own
-sample (`extrapolated`, from outcome.json) and the simulator's real-time factor against the speed asked
+sample (`extrapolated`, from outcome.json), the ticks served after a later tick's sample was in (`caught_up`:
+the ground station late, each tick on its own time's sample from the history), the ticks' ground latency (wall
+ms from the own sample's arrival to the command, median and p99: what catching up costs) and the simulator's real-time factor against the speed asked
 (its stop record). The machine's load average (1 min) is recorded before and after each flight: the
 machine is shared, and the figures depend on it.
 
@@ -76,6 +78,15 @@ def interval_stats(records: pd.DataFrame, rate_hz: float, duration_s: float) -> 
             "expected_ticks": int(math.floor(duration_s * rate_hz + 1e-9)) + 1}
 
 
+def latency_stats(records: pd.DataFrame) -> dict:
+    """A flight's ticks' ground latency (wall ms from the own sample's arrival to the tick's command: a tick
+    caught up shows how late it was), pooled over the followers."""
+    lat = records["ground_latency_wall_s"].to_numpy(float) * 1e3 if len(records) else np.zeros(0)
+    lat = lat[np.isfinite(lat)]
+    return {"latency_ms_median": float(np.median(lat)) if lat.size else math.nan,
+            "latency_ms_p99": float(np.percentile(lat, 99)) if lat.size else math.nan}
+
+
 def fly_once(speed: float, algorithms: list[str], seed: int, tmp: Path, velocity_loop: str = "") -> list[dict]:
     mission = load_mission(MISSION)
     sim = dataclasses.replace(mission.sim, seed=seed)
@@ -104,6 +115,9 @@ def fly_once(speed: float, algorithms: list[str], seed: int, tmp: Path, velocity
                      "sim_lag_resets": stop.get("lag_resets", -1),
                      "extrapolated_per_follower": (statistics.mean(t["extrapolated"] for t in ticks.values())
                                                    if ticks else math.nan),
+                     "caught_up_per_follower": (statistics.mean(t.get("caught_up", 0) for t in ticks.values())
+                                                if ticks else math.nan),
+                     **latency_stats(rec),
                      "load_1min_before": load_before, "load_1min_after": load_after,
                      **interval_stats(rec, mission.law.rate_hz, mission.sequence.law_duration_s),
                      "mean_consensus_error_m": float(s["mean_consensus_error_m"].mean()) if s is not None else math.nan,
@@ -112,7 +126,7 @@ def fly_once(speed: float, algorithms: list[str], seed: int, tmp: Path, velocity
 
 
 MEDIAN_KEYS = ("median", "p1", "p99", "max", "within_10pct", "skipped", "ticks_per_follower",
-               "extrapolated_per_follower", "mean_consensus_error_m", "events_per_follower", "sim_real_time_factor",
+               "extrapolated_per_follower", "caught_up_per_follower", "latency_ms_median", "latency_ms_p99", "mean_consensus_error_m", "events_per_follower", "sim_real_time_factor",
                "load_1min_before", "load_1min_after")
 
 
@@ -154,7 +168,9 @@ def main() -> int:
                           f"{r['algorithm']:>8}: interval/period median "
                           f"{r['median']:.3f} p1 {r['p1']:.3f} p99 {r['p99']:.3f}, within 10 % "
                           f"{100 * r['within_10pct']:.1f} %, {r['skipped']} skipped, "
-                          f"{r['ticks_per_follower']:.0f}/{r['expected_ticks']} ticks per follower; "
+                          f"{r['ticks_per_follower']:.0f}/{r['expected_ticks']} ticks per follower "
+                          f"({r['caught_up_per_follower']:.0f} caught up; latency median "
+                          f"{r['latency_ms_median']:.1f} ms, p99 {r['latency_ms_p99']:.1f} ms wall); "
                           f"error {r['mean_consensus_error_m']:.3f} m, {r['events_per_follower']:.0f} events; "
                           f"ODOMETRY {r['telemetry_rate_hz']:g} Hz, simulator at {r['sim_real_time_factor']:.2f}x; "
                           f"load {r['load_1min_before']:.2f} -> {r['load_1min_after']:.2f}"

@@ -45,11 +45,20 @@ when the law starts; the law's dt is the time between the ticks served, records 
     on follower i's clock by the difference of the two `VehicleClock` leads (real vehicles boot at different
     times). A stale sample (a neighbour's the silence check counts; with mocap also a body unseen as long)
     is used as it is, never extrapolated; the silence hold and every other safety check are unchanged.
-  - A tick is skipped only when a sample stamped at the next tick's time is already in when it would be
-    served (the ground station fell a whole period behind its vehicle): the newest tick due is served
-    instead, so a tick is never sent late twice. In the law phase the GIL switch interval is 1 ms, not
-    Python's 5 ms (`law_phase`): a period is 4 ms of wall time at speed 5.
-The outcome counts, per follower, the ticks served, skipped, and served before their own sample (`ticks`).
+  - A ground station that fell behind (a sample of a later tick's time is already in when a tick is served:
+    the machine stalled it, or MAVSDK handed over a burst) serves every tick in order, each on the samples of
+    its own time from the vehicles' ODOMETRY history (`Latest.sample_at`), as long as it is at most
+    CATCH_UP_PERIODS law periods behind its newest sample (with motion capture, whose bodies keep only their
+    newest pose: within the extrapolation horizon, that pose moved back by the velocity). The law's
+    integrators, adaptive gains and trigger so see the period they were designed for. The catch-up ticks run
+    without yielding to the event loop and the sender keeps only the newest setpoint: one setpoint goes out,
+    the newest tick's, never a late one after it. Further behind, the newest tick due is served and the ones
+    between are skipped. In the law phase the GIL switch interval is 1 ms, not Python's 5 ms (`law_phase`): a
+    period is 4 ms of wall time at speed 5. A tick's `ground_latency_wall_s` runs from its own sample's
+    arrival in the event loop (the pump's time): a tick caught up behind other work shows how late it was; a
+    stall of the whole loop, which delays the pump as well, does not.
+The outcome counts, per follower, the ticks served, skipped, served before their own sample and caught up
+(`ticks`).
 """
 
 from __future__ import annotations
@@ -100,6 +109,7 @@ OFFBOARD_ATTEMPTS = 8
 HEALTH_WAIT_S = 5.0              # wall: for every vehicle to report armable before the gate judges it
 MANUAL_MODES = frozenset({"MANUAL", "ALTCTL", "POSCTL", "ACRO", "STABILIZED", "RATTITUDE"})
 LAW_SWITCH_INTERVAL_S = 0.001    # the GIL switch interval in the law phase (Python's default: 5 ms)
+CATCH_UP_PERIODS = 8             # a ground station this many law periods behind its samples serves each tick
 
 
 class SafetyStop(EtasmcError):
@@ -129,7 +139,8 @@ class FlightOutcome:
     tlog: dict = field(default_factory=dict)                     # the ground tlog: {"path", "packets"}
     telemetry_rate_hz: float = math.nan   # ODOMETRY's rate asked of every vehicle (Hz of vehicle time)
     # follower -> the law's ticks: {"served" (the records' ticks, plus the one a geofence or divergence stop
-    # ended the flight in), "skipped", "extrapolated" (served before their own sample arrived)}
+    # ended the flight in), "skipped", "extrapolated" (served before their own sample arrived), "caught_up"
+    # (served after a later tick's sample was in: the ground station late)}
     ticks: dict[int, dict] = field(default_factory=dict)
 
 
@@ -149,11 +160,13 @@ class TickSchedule:
     t0_s: float
     period_s: float
     sample_period_s: float
+    catch_up_s: float = math.nan    # how far behind the newest sample a tick is still served (NaN: horizon_s)
     k: int = 0                      # the next tick to serve
     last_k: int | None = None       # the last one served
     served: int = 0
     skipped: int = 0
     extrapolated: int = 0           # served before their own sample arrived
+    caught_up: int = 0              # served after a sample of a later tick's time was in (the ground station late)
 
     @property
     def tolerance_s(self) -> float:
@@ -169,6 +182,11 @@ class TickSchedule:
     def horizon_s(self) -> float:
         """The furthest a sample is moved in time (either way)."""
         return 2.0 * self.sample_period_s
+
+    @property
+    def behind_s(self) -> float:
+        """How far behind the newest sample a tick may be and still be served (`catch_up_s`, else the horizon)."""
+        return self.catch_up_s if math.isfinite(self.catch_up_s) else self.horizon_s
 
     @property
     def stand_in_s(self) -> float:
@@ -193,15 +211,24 @@ class TickSchedule:
             return None
         return newest_wall_s + (t + self.grace_s - newest_s) / rate
 
+    def newest_due(self, newest_s: float) -> int:
+        """The newest tick whose sample (stamped `newest_s` or earlier) is in."""
+        return math.floor((newest_s + self.tolerance_s - self.t0_s) / self.period_s)
+
     def next_k(self, newest_s: float) -> int:
-        """The tick to serve now, the newest sample stamped `newest_s`: tick k, or, when a sample stamped at
-        the next tick's time is already in, the newest tick due (the ones between are skipped)."""
-        return max(self.k, math.floor((newest_s + self.tolerance_s - self.t0_s) / self.period_s))
+        """The tick to serve now, the newest sample stamped `newest_s`: tick k, also when samples of later ticks
+        are already in (the ground station fell behind) as long as t_k is at most `behind_s` before the newest
+        sample; further behind, the newest tick due (the ones between are skipped)."""
+        if newest_s - self.target_s() <= self.behind_s + self.tolerance_s:
+            return self.k
+        return max(self.k, self.newest_due(newest_s))
 
     def take(self, newest_s: float, extrapolated: bool = False) -> tuple[int, float, float]:
-        """Serve `next_k(newest_s)` (the ticks skipped counted): (k, t_k, dt_s since the last tick served)."""
+        """Serve `next_k(newest_s)` (the ticks skipped, and a tick served late, counted): (k, t_k, dt_s since
+        the last tick served)."""
         k = self.next_k(newest_s)
         self.skipped += k - self.k
+        self.caught_up += self.newest_due(newest_s) > k
         dt = self.period_s if self.last_k is None else (k - self.last_k) * self.period_s
         self.last_k, self.k = k, k + 1
         self.served += 1
@@ -209,7 +236,8 @@ class TickSchedule:
         return k, self.target_s(k), dt
 
     def counts(self) -> dict[str, int]:
-        return {"served": self.served, "skipped": self.skipped, "extrapolated": self.extrapolated}
+        return {"served": self.served, "skipped": self.skipped, "extrapolated": self.extrapolated,
+                "caught_up": self.caught_up}
 
 
 def extrapolate(pos_m: np.ndarray, vel_m_s: np.ndarray, dt_s, horizon_s: float) -> np.ndarray:
@@ -699,17 +727,9 @@ class Flight:
         """Every follower's latest position for the law, paper frame, (N, 3)."""
         return self.mocap.positions(self.bodies) if self.mocap is not None else self.paper_positions()
 
-    def _sample_age_s(self, i: int, j: int, t_s: float) -> float:
-        """How old follower j's newest position is at time t_s of follower i's clock (negative: newer)."""
-        if self.mocap is not None:
-            return t_s - self.mocap.bodies[self.bodies[j]].time_s
-        lj = self.links[j].latest
-        if lj.pos_time_s is None:
-            return math.nan
-        if j == i:
-            return t_s - lj.pos_time_s
-        # j's stamp on i's clock: the two clocks differ by the difference of their leads
-        return t_s - (lj.pos_time_s - lj.clock_track.lead_s + self.links[i].latest.clock_track.lead_s)
+    def _body_age_s(self, j: int, t_s: float) -> float:
+        """How old follower j's newest mocap position is at mocap time t_s (negative: newer)."""
+        return t_s - self.mocap.bodies[self.bodies[j]].time_s
 
     def tick_positions(self, i: int, t_s: float, horizon_s: float, stale: dict[int, float]) -> np.ndarray:
         """Every follower's position for follower i's tick at t_s of its clock, paper frame, (N, 3): its own and
@@ -723,19 +743,33 @@ class Flight:
             pos = self.mocap.positions(self.bodies)
             for j in moved:
                 pos[j] = extrapolate(pos[j], ned_to_paper(self.links[j].latest.vel_ned_m_s),
-                                     self._sample_age_s(i, j, t_s), horizon_s)
+                                     self._body_age_s(j, t_s), horizon_s)
             return pos
         ned = np.array([v.latest.pos_ned_m for v in self.links]) + self.offsets_ned     # as paper_positions
         for j in moved:                       # in the vehicles' NED (offsets are translations): one conversion
-            ned[j] = extrapolate(ned[j], self.links[j].latest.vel_ned_m_s, self._sample_age_s(i, j, t_s), horizon_s)
+            sample, t_j = self._sample_for(i, j, t_s)
+            if sample is not None:
+                ned[j] = extrapolate(sample.pos_ned_m + self.offsets_ned[j], sample.vel_ned_m_s, t_j - sample.time_s,
+                                     horizon_s)
         return ned_to_paper(ned)
+
+    def _sample_for(self, i: int, j: int, t_s: float) -> tuple[vh.Sample | None, float]:
+        """Follower j's ODOMETRY sample for follower i's tick at t_s of i's clock: the newest stamped at or before
+        that time (a tick served late reads its own time's sample, not the newest), and that time on j's clock
+        (the two clocks differ by the difference of their leads)."""
+        lj = self.links[j].latest
+        t_j = t_s if j == i else t_s + lj.clock_track.lead_s - self.links[i].latest.clock_track.lead_s
+        return lj.sample_at(t_j, 0.25 * self._sample_period_s()), t_j
 
     async def law_task(self, i: int, law: FollowerLaw) -> None:
         v = self.links[i]
         period = 1.0 / self.m.law.rate_hz
         sm = self.m.safety
         t0, _ = self._newest(i)
-        sched = self.schedules[i] = TickSchedule(t0, period, self._sample_period_s())
+        # behind its samples, a tick reads its own time's sample from the ODOMETRY history; the mocap bodies keep
+        # only their newest pose, moved back by the velocity within the extrapolation horizon
+        catch_up_s = math.nan if self.mocap is not None else CATCH_UP_PERIODS * period
+        sched = self.schedules[i] = TickSchedule(t0, period, self._sample_period_s(), catch_up_s)
         self.t0_vehicle[i] = t0
         silent_s = self.wall(sm.vehicle_timeout_s, slack_s=0.5)
         over_error_since = saturated_since = math.nan
@@ -743,7 +777,6 @@ class Flight:
             late = await self._wait_tick(i, sched, silent_s)
             newest_s = self._newest(i)[0]
             tick_wall = time.monotonic()
-            data_age_wall = tick_wall - self._position_wall_s(i)
             t_m = sched.next_k(newest_s) * period            # mission time: k periods
             if self.mocap is not None and not self.mocap.bodies[self.bodies[i]].seen_within(
                     sm.vehicle_timeout_s / self.speed, tick_wall):
@@ -777,6 +810,8 @@ class Flight:
             k, now_v, dt = sched.take(newest_s, extrapolated=late)
             x0, u0 = self.leader.state(t_m)
             pos = self.tick_positions(i, now_v, sched.horizon_s, stale)
+            own = None if self.mocap is not None else self._sample_for(i, i, now_v)[0]
+            data_age_wall = tick_wall - (self._position_wall_s(i) if own is None else own.wall_s)
             breach = self._geofence_breach(pos[i])
             if breach:
                 raise SafetyStop(f"geofence: follower {i + 1} (sysid {v.sysid}) at ({pos[i][0]:.1f}, {pos[i][1]:.1f}, "
@@ -806,7 +841,7 @@ class Flight:
                                 "cmd_z_m_s": cmd[2], "cmd_north_m_s": cmd_ned[0], "cmd_east_m_s": cmd_ned[1],
                                 "cmd_down_m_s": cmd_ned[2]})
             latency_wall = time.monotonic() - tick_wall + data_age_wall
-            vel = ned_to_paper(v.latest.vel_ned_m_s)
+            vel = ned_to_paper(v.latest.vel_ned_m_s if own is None else own.vel_ned_m_s)
             self.rec.tick(_row(self.algorithm, i + 1, v.sysid, t_m, now_v, pos[i], vel, x0, u0, xt[i], tick, cmd,
                                stale, latency_wall, self.m.positions.source))
 

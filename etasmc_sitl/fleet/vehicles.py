@@ -7,7 +7,8 @@ ticks read without awaiting. Position, velocity and the vehicle clock come from 
 one callback per sample, and no pairing of a position with a clock from another message. Its rate is
 the flight's (`links.telemetry_rate_hz`: twice the law's when the links carry it). Each sample also feeds
 the vehicle's `VehicleClock`: how one vehicle's clock (its time since boot) maps onto another's, and how fast
-it runs against the wall clock.
+it runs against the wall clock, and goes into a short history (`Latest.history`, `sample_at`): a tick the ground
+station serves late reads the sample of its own time, not the newest.
 Every wait has a deadline and its error names what was awaited.
 """
 
@@ -30,6 +31,23 @@ log = logging.getLogger(__name__)
 
 NO_HEALTH_REPORT = "no health report yet"
 CLOCK_WINDOW = 32             # samples: VehicleClock's window
+HISTORY_SAMPLES = 32          # ODOMETRY samples kept per vehicle (Latest.history): 320 ms at 100 Hz, 640 at 50
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One ODOMETRY sample as the pump took it: its stamp (vehicle clock), position (local NED), velocity (body
+    FRD, with the attitude that rotates it) and arrival (time.monotonic())."""
+
+    time_s: float
+    pos_ned_m: np.ndarray
+    vel_body_frd_m_s: tuple[float, float, float]
+    q_wxyz: tuple[float, float, float, float]
+    wall_s: float
+
+    @property
+    def vel_ned_m_s(self) -> np.ndarray:
+        return body_to_ned(self.q_wxyz, self.vel_body_frd_m_s)
 
 
 class VehicleClock:
@@ -102,11 +120,21 @@ class Latest:
     battery_v: float = math.nan
     status_texts: list[str] = field(default_factory=list)   # the vehicle's last STATUSTEXTs (bounded)
     clock: asyncio.Event = field(default_factory=asyncio.Event)   # set on every position update
+    history: deque[Sample] = field(default_factory=lambda: deque(maxlen=HISTORY_SAMPLES))   # the newest last
 
     @property
     def vel_ned_m_s(self) -> np.ndarray:
         """Velocity in this vehicle's local NED (rotated from body FRD on demand: the pump stays cheap)."""
         return body_to_ned(self.q_wxyz, self.vel_body_frd_m_s)
+
+    def sample_at(self, t_s: float, tolerance_s: float = 0.0) -> Sample | None:
+        """The newest sample of `history` stamped at or before t_s (+ tolerance_s: stamps are whole microseconds),
+        else the oldest kept (t_s before the history); None before the first sample."""
+        h = self.history
+        for n in range(len(h) - 1, -1, -1):
+            if h[n].time_s <= t_s + tolerance_s:
+                return h[n]
+        return h[0] if h else None
 
 
 @dataclass
@@ -237,6 +265,7 @@ async def _pump(v: VehicleLink, which: str) -> None:
             lt.pos_time_s = lt.time_s
             lt.wall_s = time.monotonic()
             lt.clock_track.add(lt.time_s, lt.wall_s)
+            lt.history.append(Sample(lt.time_s, lt.pos_ned_m, lt.vel_body_frd_m_s, lt.q_wxyz, lt.wall_s))
             lt.clock.set()   # the law ticks on fresh positions
     elif which == "armed":
         async for armed in t.subscribe_armed():

@@ -99,6 +99,19 @@ class ProposedParams:
             raise ConfigError(f"observer = {self.observer!r} needs loop_tau_s > 0: the time constant (s) of the "
                               "vehicle's closed velocity loop, e.g. T + L from benchmarks/velocity_loop.py")
         check_observer_gains(self.c1, self.c2, self.c3, self.c4)
+        object.__setattr__(self, "_loop_steps", {})
+
+    def loop_steps(self, h_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """The "loop" observer's two lags' exact steps over h_s, per axis, (1 - exp(-h/T), 1 - exp(-h/L), 1 where
+        L = 0: vc = u): computed once per step length (a fleet tick would otherwise pay two exp and two where)."""
+        steps = self._loop_steps.get(h_s)
+        if steps is None:
+            L = self._loop_delay_s
+            steps = (1.0 - np.exp(-h_s / self._loop_tau_s),
+                     np.where(L > 0, 1.0 - np.exp(-h_s / np.where(L > 0, L, 1.0)), 1.0))
+            if len(self._loop_steps) < 64:
+                self._loop_steps[h_s] = steps
+        return steps
 
     @property
     def eta_value(self) -> float:
@@ -260,11 +273,9 @@ def observe(params: ProposedParams, xh: np.ndarray, dh: np.ndarray, G: np.ndarra
     h = dt_s / substeps
     loop = params.observer in LOOP_OBSERVERS
     if loop:
-        u0 = np.zeros_like(ut) if leader_velocity is None else np.broadcast_to(leader_velocity, ut.shape)
+        u0 = 0.0 if leader_velocity is None else leader_velocity     # broadcast against ut by the arithmetic
         cmd = ut + u0
-        lag = 1.0 - np.exp(-h / params._loop_tau_s)    # each lag's exact step over h, per axis
-        L = params._loop_delay_s
-        lag_delay = np.where(L > 0, 1.0 - np.exp(-h / np.where(L > 0, L, 1.0)), 1.0)   # L = 0: vc = u
+        lag, lag_delay = params.loop_steps(h)
     for _ in range(substeps):
         drive = (vm - u0) if loop else ut
         dxh, ddh, dG = observer_derivatives(params, xh, dh, G, xt, drive)

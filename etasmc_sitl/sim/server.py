@@ -12,7 +12,11 @@ Time: one loop, single-threaded. Every `tick_s` of vehicle time each shim steps 
 runs its commander and telemetry; ticks are paced to `tick_s / speed` of wall time. When the
 machine cannot keep up the loop falls behind by at most `MAX_LAG_S` of wall time and at most
 `MAX_LAG_VEHICLE_S` of vehicle time, then gives up catching up (the run is slower than asked;
-`lag_resets` counts it). The vehicle-time bound matters at high speed factors: a simulator starved
+`lag_resets` counts it). It catches up at most `CATCHUP_SPEEDUP` times faster than asked, one tick a pass,
+never in a burst: a stall of a few ms (a shared machine's CPU steal, measured: 7.5 % of ticks at speed 5 took
+over 2 ms of wall time for 1.2 ms of CPU) used to come out as several ticks back to back, i.e. two or three
+ODOMETRY samples at once, and a ground station cannot tick on a sample that another one overtook before it
+arrived (a skipped tick; with this bound, samples come at least half a sample period apart). The vehicle-time bound matters at high speed factors: a simulator starved
 for 0.2 s at speed 5 would otherwise run a whole second of vehicle time on the setpoints it read
 before the stall, and PX4's offboard failsafe (COM_OF_LOSS_T, 1 s) would fire for a stall of its own. Outgoing messages of one tick to one peer
 share a datagram (PX4 does the same), at most `MAX_DATAGRAM_BYTES` long.
@@ -55,7 +59,8 @@ from etasmc_sitl.runlog.tlog import TlogWriter
 _log = logging.getLogger(__name__)
 
 MAX_DATAGRAM_BYTES = 1400
-MAX_CATCHUP_TICKS = 8
+MAX_CATCHUP_TICKS = 8            # ticks a pass of the loop at speed 'max'
+CATCHUP_SPEEDUP = 2.0            # behind schedule, ticks at most this much faster than the speed asked
 MAX_LAG_S = 0.2
 MAX_LAG_VEHICLE_S = 0.25         # a quarter of PX4's default COM_OF_LOSS_T
 PEER_TIMEOUT_S = 30.0
@@ -351,6 +356,9 @@ class Simulator:
         self.stats = SimStats()
         t_start = clock()
         next_tick = t_start
+        last_tick_wall = -math.inf
+        min_gap_s = tick_wall_s / CATCHUP_SPEEDUP
+        max_per_pass = MAX_CATCHUP_TICKS if tick_wall_s == 0.0 else 1     # speed 'max': as fast as it goes
         ready: list[Any] = []
         stats = self.stats
         done = False
@@ -364,8 +372,11 @@ class Simulator:
             if self._impaired:
                 self._deliver_due(now)
             n = 0
-            while now >= next_tick and n < MAX_CATCHUP_TICKS:
+            # behind its schedule the loop catches up at most CATCHUP_SPEEDUP x the speed asked (one tick a
+            # pass, min_gap_s apart), never in a burst: a vehicle's clock must not jump ahead of its links
+            while now >= next_tick and now >= last_tick_wall + min_gap_s and n < max_per_pass:
                 self._tick(now)
+                last_tick_wall = now
                 stats.ticks += 1
                 stats.vehicle_time_s += o.tick_s
                 next_tick += tick_wall_s
@@ -376,7 +387,7 @@ class Simulator:
             if tick_wall_s > 0.0 and now - next_tick > max_lag_s:
                 stats.lag_resets += 1
                 next_tick = now
-            wake = next_tick
+            wake = max(next_tick, last_tick_wall + min_gap_s)
             if self.mocap is not None and tick_wall_s > 0.0:
                 # mocap frames leave at exposure + latency, between ticks: vehicle time runs on from the
                 # last tick (at wall next_tick - tick_wall_s) at the speed factor

@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from etasmc_sitl.fleet.links import GROUND_ODOMETRY_BUDGET_HZ, link_budgets, telemetry_rate_hz
-from etasmc_sitl.fleet.runner import TickSchedule, extrapolate
+from etasmc_sitl.fleet.runner import CATCH_UP_PERIODS, TickSchedule, extrapolate
 from etasmc_sitl.fleet.vehicles import VehicleClock
 
 PERIOD = 0.02          # the paper mission's 50 Hz law
@@ -66,7 +66,7 @@ def test_on_time_samples_tick_every_period_without_a_skip():
     assert [t["k"] for t in ticks] == list(range(1001))
     np.testing.assert_allclose([t["t_s"] for t in ticks], s[0] + PERIOD * np.arange(1001), atol=1e-12)
     np.testing.assert_allclose([t["dt_s"] for t in ticks], PERIOD)
-    assert sched.counts() == {"served": 1001, "skipped": 0, "extrapolated": 0}
+    assert sched.counts() == {"served": 1001, "skipped": 0, "extrapolated": 0, "caught_up": 0}
 
 
 def test_truncated_stamps_are_their_ticks_samples():
@@ -111,7 +111,40 @@ def test_a_stall_longer_than_the_horizon_skips_and_serves_only_the_newest_tick()
     assert by_k[5]["late"] and by_k[5]["t_s"] - by_k[5]["newest_s"] == pytest.approx(0.01, abs=2e-6)
     assert not by_k[7]["late"] and by_k[7]["skipped"] == 1 and by_k[7]["dt_s"] == pytest.approx(2 * PERIOD)
     assert by_k[7]["newest_s"] - by_k[7]["t_s"] == pytest.approx(0.01, abs=2e-6)     # moved back 10 ms
-    assert sched.counts() == {"served": 14, "skipped": 1, "extrapolated": 1}
+    assert sched.counts() == {"served": 14, "skipped": 1, "extrapolated": 1, "caught_up": 0}
+
+
+def test_a_ground_station_behind_its_samples_serves_every_tick_in_order():
+    """The ground station stalls for 50 ms (4 ms of wall time is a law period at speed 5): the vehicle's
+    samples pile up and are handed over together. Within CATCH_UP_PERIODS of the newest sample every tick is
+    served in order, each for its own time (the law task reads that time's sample from the history), counted
+    as caught up; dt stays one period. A stall longer than that skips to the newest tick due."""
+    c = CATCH_UP_PERIODS
+    n_samples = 2 * (30 + 2 * c + 8)
+    s = stamps(n_samples, t0=0.0)
+    second, second_end = 40, 40 + 2 * (c + 4) + 1           # samples 40.. handed over at once: c + 4 periods
+    arrivals = [(t, 10.0 + n * SAMPLE + 0.001) for n, t in enumerate(s) if n < 10]
+    arrivals += [(s[n], 10.0 + 0.151) for n in range(10, 16)]        # 0.10-0.15 s handed over at once
+    arrivals += [(s[n], 10.0 + n * SAMPLE + 0.001) for n in range(16, second)]
+    arrivals += [(s[n], 10.0 + (second_end - 1) * SAMPLE + 0.001) for n in range(second, second_end)]
+    arrivals += [(s[n], 10.0 + n * SAMPLE + 0.001) for n in range(second_end, n_samples)]
+    sched = TickSchedule(s[0], PERIOD, SAMPLE, catch_up_s=c * PERIOD)
+    ticks = serve(sched, arrivals)
+    ks = [t["k"] for t in ticks]
+    by_k = {t["k"]: t for t in ticks}
+    # the first stall: none skipped, dt one period; tick 5 on the sample before its own, tick 6 caught up
+    assert ks[:20] == list(range(20))
+    assert all(t["dt_s"] == pytest.approx(PERIOD) for t in ticks[1:20])
+    assert by_k[5]["late"]
+    assert [k for k in range(6, 8) if by_k[k]["newest_s"] > by_k[k]["t_s"] + PERIOD / 2] == [6]
+    # the second: tick 20 (its sample, 0.40 s, is in the burst) is served on the one before; tick 21 waits, and
+    # when the burst is in it is more than c periods behind the newest sample: the newest tick due
+    newest = s[second_end - 1]
+    due = math.floor((newest + sched.tolerance_s) / PERIOD)
+    assert by_k[20]["late"] and 21 not in by_k
+    assert by_k[due]["skipped"] == due - 21 and by_k[due]["dt_s"] == pytest.approx((due - 20) * PERIOD)
+    assert ks[ks.index(due):] == list(range(due, (n_samples - 1) // 2 + 1))
+    assert sched.skipped == due - 21 and sched.caught_up == 1 and sched.extrapolated == 2
 
 
 def test_a_tick_stands_in_for_one_missing_sample_only():
@@ -187,12 +220,14 @@ def test_telemetry_rate_twice_the_law_when_every_link_carries_it():
 
 @settings(max_examples=60, deadline=None)
 @given(delays=st.lists(st.floats(0.0, 0.05), min_size=200, max_size=200),
-       lost=st.sets(st.integers(1, 199), max_size=40), speed=st.sampled_from([1.0, 5.0]))
-def test_schedule_properties_under_any_jitter(delays, lost, speed):
+       lost=st.sets(st.integers(1, 199), max_size=40), speed=st.sampled_from([1.0, 5.0]),
+       catch_up_periods=st.sampled_from([math.nan, 1.0, CATCH_UP_PERIODS]))
+def test_schedule_properties_under_any_jitter(delays, lost, speed, catch_up_periods):
     """Whatever the delays (0-50 ms of wall time, so samples overtake each other's arrival slots and bunch) and
     lost samples: the ticks served are on the grid, increasing; dt is the time between them; served +
     skipped is every tick up to the last; a tick from data had its sample, an extrapolated one a sample
-    within the horizon; and no tick is served once a sample of the next tick's time is in."""
+    within the horizon; a tick served while a later tick's sample is in (caught up) is at most `behind_s` before
+    the newest sample, and counted."""
     s = stamps(200, t0=2.0)
     arrivals = sorted(((t, 10.0 + n * SAMPLE / speed + delays[n]) for n, t in enumerate(s) if n not in lost),
                       key=lambda a: a[1])
@@ -200,7 +235,7 @@ def test_schedule_properties_under_any_jitter(delays, lost, speed):
     for stamp, wall in arrivals:                      # the law sees the newest stamp: older ones change nothing
         newest = max(newest, stamp)
         kept.append((newest, wall))
-    sched = TickSchedule(kept[0][0], PERIOD, SAMPLE)
+    sched = TickSchedule(kept[0][0], PERIOD, SAMPLE, catch_up_s=catch_up_periods * PERIOD)
     ticks = serve(sched, kept, speed)
     ks = [t["k"] for t in ticks]
     assert ks == sorted(set(ks)) and ks[0] == 0
@@ -213,7 +248,9 @@ def test_schedule_properties_under_any_jitter(delays, lost, speed):
             assert 0 < t["t_s"] - t["newest_s"] <= sched.stand_in_s + 1e-9
         else:
             assert t["newest_s"] >= t["t_s"] - sched.tolerance_s
-        assert t["newest_s"] < t["t_s"] + PERIOD - sched.tolerance_s      # the next tick's sample not yet in
+        assert t["newest_s"] - t["t_s"] <= sched.behind_s + sched.tolerance_s + 1e-9
+    caught = [t for t in ticks if t["newest_s"] >= t["t_s"] + PERIOD - sched.tolerance_s]
+    assert sched.caught_up == len(caught)
 
 
 # ------------------------------------------------------------------ vehicle-time deadlines
@@ -268,3 +305,23 @@ async def test_a_vehicle_time_deadline_names_what_and_how_long():
     with pytest.raises(LinkError, match=r"no telemetry for 0.05 s \(wall\), 0 of 2 s of vehicle time into waiting"):
         await wait_until_vehicle_time(lambda: False, links, 2.0, "the climb", silence_wall_s=0.05,
                                       max_wall_s=60.0, poll_s=0.005)
+
+
+def test_a_late_tick_reads_its_own_time_sample_from_the_history():
+    """Latest.sample_at: the newest sample stamped at or before the tick's time (a stamp truncated 1 us early
+    included), the oldest kept for a time before the history, none before the first sample; the history
+    keeps HISTORY_SAMPLES."""
+    from etasmc_sitl.fleet.vehicles import HISTORY_SAMPLES, Latest, Sample
+
+    lt = Latest()
+    assert lt.sample_at(1.0) is None
+    for n in range(HISTORY_SAMPLES + 4):
+        t = round(1.0 + n * SAMPLE, 6) - (1e-6 if n % 3 == 0 else 0.0)
+        lt.history.append(Sample(t, np.array([n, 0.0, 0.0]), (1.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), 50.0 + n * SAMPLE))
+    assert len(lt.history) == HISTORY_SAMPLES
+    assert lt.sample_at(1.10, tolerance_s=0.25 * SAMPLE).pos_ned_m[0] == 10
+    assert lt.sample_at(1.105, tolerance_s=0.25 * SAMPLE).pos_ned_m[0] == 10      # between two: the earlier
+    assert lt.sample_at(1.12, tolerance_s=0.25 * SAMPLE).pos_ned_m[0] == 12       # stamped 1 us before: its own
+    assert lt.sample_at(0.5).pos_ned_m[0] == 4                                    # before the history: the oldest
+    assert lt.sample_at(9.0).pos_ned_m[0] == HISTORY_SAMPLES + 3                  # after: the newest
+    np.testing.assert_allclose(lt.history[-1].vel_ned_m_s, [1.0, 0.0, 0.0])

@@ -119,6 +119,43 @@ def test_jsbsim_aircraft_and_wind_reach_the_plant(aircraft, wind):
             assert any(abs(w) > 1.0 for w in sim.vehicles[0].shim.vehicle.state().wind_ned_m_s)
 
 
+def test_a_short_stall_is_caught_up_smoothly_not_in_a_burst():
+    """A stall of 30 ms of wall time at speed 5 (15 ticks of 10 ms: less than the 50 ms the loop may lag): the
+    loop catches up, at most CATCHUP_SPEEDUP x the speed asked, one tick a pass and never two ticks closer
+    than tick_s / speed / CATCHUP_SPEEDUP of wall time (a vehicle's clock must not jump: a burst of samples
+    is ticks the ground station cannot serve), and is back on its schedule without a reset."""
+    wall = [0.0]
+    ticks_at = []
+    stalled = []
+    o = _options(1, speed=5.0, duration_s=1.0)
+    with Simulator(o, clock=lambda: wall[0]) as sim:
+        tick = sim._tick
+
+        def recording_tick(now: float) -> None:
+            ticks_at.append(now)
+            tick(now)
+
+        sim._tick = recording_tick
+
+        def should_stop() -> bool:       # asked once per pass of the loop: the fake clock moves here
+            if len(ticks_at) == 20 and not stalled:
+                stalled.append(wall[0])
+                wall[0] += 0.03
+            else:
+                wall[0] += 0.0001
+            return False
+
+        sim._selector.select = lambda timeout: []
+        stats = sim.run(should_stop)
+    tick_wall = o.tick_s / o.speed
+    gaps = [b - a for a, b in zip(ticks_at, ticks_at[1:])]
+    assert stats.lag_resets == 0 and stats.vehicle_time_s == pytest.approx(1.0)
+    assert max(gaps) >= 0.03                                         # the stall
+    assert min(gaps) >= tick_wall / 2.0 - 1e-4                       # never a burst
+    # caught up: the last ticks on the schedule set before the stall
+    assert ticks_at[-1] == pytest.approx((len(ticks_at) - 1) * tick_wall, abs=2 * tick_wall)
+
+
 def test_a_stalled_simulator_does_not_run_ahead_of_its_inputs():
     """The machine stalls the simulator for 1 s of wall time at speed 5. Afterwards it runs at most
     MAX_LAG_VEHICLE_S of vehicle time before it gives up catching up (then it runs slower than asked),
