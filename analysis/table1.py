@@ -2,7 +2,8 @@
 
 `table1_from_run(run_dir)` reads the folder's `timeseries.parquet` and rebuilds the Table 1 frame with the
 study's own statistics function (`etasmc_sitl.runlog.stats.follower_stats`); the proposed law's Theorem 2
-bound, which needs the law's internals, is read from the folder's `zeno.csv`. For a numerical-study run the
+bound, which needs the law's internals, is read from the folder's `zeno.csv`; `broadcasts` counts the
+`broadcast` flags (NaN for a folder written before they were recorded). For a numerical-study run the
 result equals the folder's `table1.csv` up to the float32 storage of xt (relative 1e-6 on the mean error).
 """
 
@@ -12,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow.parquet as pq
 
 from etasmc_sitl.errors import EtasmcError
 from etasmc_sitl.runlog.records import read_timeseries
@@ -28,7 +30,9 @@ def table1_from_run(run_dir: str | Path, *, transient_s: float = TRANSIENT_S) ->
     path = run / "timeseries.parquet"
     if not path.is_file():
         raise EtasmcError(f"{run}: no timeseries.parquet (expected a run folder written by `etasmc-sitl table1`)")
-    return table1_from_timeseries(read_timeseries(path, NEEDED_COLUMNS), zeno_bounds(run), transient_s=transient_s)
+    has_broadcast = "broadcast" in pq.read_schema(path).names      # a folder written before [communication]: NaN
+    ts = read_timeseries(path, NEEDED_COLUMNS + (["broadcast"] if has_broadcast else []))
+    return table1_from_timeseries(ts, zeno_bounds(run), transient_s=transient_s)
 
 
 def table1_from_timeseries(ts: pd.DataFrame, bounds: dict[int, float] | None = None, *,
@@ -47,7 +51,8 @@ def table1_from_timeseries(ts: pd.DataFrame, bounds: dict[int, float] | None = N
         s = follower_stats(f["event"].to_numpy(bool), np.linalg.norm(xt, axis=-1), f["t_s"].to_numpy(float),
                            transient_s=transient_s)
         rows.append({"algorithm": str(alg), "follower": int(follower), **s,
-                     "inter_event_bound_s": bounds.get(int(follower), np.nan) if alg == "proposed" else np.nan})
+                     "inter_event_bound_s": bounds.get(int(follower), np.nan) if alg == "proposed" else np.nan,
+                     "broadcasts": int(f["broadcast"].sum()) if "broadcast" in f else np.nan})
     if not rows:
         return pd.DataFrame(columns=TABLE1_COLUMNS)
     rows.sort(key=lambda r: (order[r["algorithm"]], r["follower"]))

@@ -17,7 +17,7 @@ from etasmc_sitl.numerics.scenario import load_scenario
 
 MISSION = Path(__file__).resolve().parents[1] / "missions" / "numerical_study.toml"
 COLUMNS = ["algorithm", "follower", "events", "max_inter_event_s", "min_inter_event_s", "mean_consensus_error_m",
-           "inter_event_bound_s"]
+           "inter_event_bound_s", "broadcasts"]
 DURATION_S = 2.0
 
 

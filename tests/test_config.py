@@ -53,8 +53,8 @@ def test_round_trip_through_toml(tmp_path):
 
 def test_unknown_top_level_key_names_key_and_accepted(data):
     data["folowers"] = {}
-    _refused(data, r"^scenario: unknown key 'folowers'; accepted: alg27, alg37, description, disturbance, "
-                   r"followers, graph, leader, name, proposed, time$")
+    _refused(data, r"^scenario: unknown key 'folowers'; accepted: alg27, alg37, communication, description, "
+                   r"disturbance, followers, graph, leader, name, proposed, time$")
 
 
 def test_unknown_key_in_a_section_names_section_key_and_accepted(data):

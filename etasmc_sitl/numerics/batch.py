@@ -3,7 +3,8 @@
 `pack_batch(scenarios, algorithm)` turns B scenarios (same follower count, sampling and duration; anything
 else may differ: graph, gains, switching, offsets, initial states, disturbance) into the arrays of
 `kernels.run_batch_stats`; `run_batch(scenarios, algorithm)` runs them (numba `prange` over scenarios) and
-returns the per-follower statistics as a frame. It computes what `engine.simulate` + `runlog.stats` compute
+returns the per-follower statistics as a frame (with `broadcasts`, the messages to the neighbours of
+`[communication]`). It computes what `engine.simulate` + `runlog.stats` compute
 for one recorded run, without recording the samples (tests/analysis/test_batch.py cross-checks the two).
 """
 
@@ -23,7 +24,10 @@ from etasmc_sitl.runlog.stats import LATE_S, TRANSIENT_S
 
 # the kernel's statistics by their index in `kernels.run_batch_stats`' last axis
 STATS_COLUMNS = {"events": 0, "min_inter_event_s": 1, "max_inter_event_s": 2, "min_inter_event_after_transient_s": 3,
-                 "sum_consensus_error_m": 4, "max_consensus_error_m": 5, "sum_consensus_error_after_5s_m": 7}
+                 "sum_consensus_error_m": 4, "max_consensus_error_m": 5, "broadcasts": 6,
+                 "sum_consensus_error_after_5s_m": 7, "min_inter_broadcast_s": 8, "max_inter_broadcast_s": 9}
+
+BROADCAST_STATS = ("broadcasts", "min_inter_broadcast_s", "max_inter_broadcast_s")   # [communication]'s messages
 
 
 @dataclass(frozen=True)
@@ -37,6 +41,8 @@ class Batch:
     weights: np.ndarray     # (B, nnz_max), zero-padded
     xt0: np.ndarray         # (B, N, 3)
     dist: np.ndarray        # (B, 3) amplitude, w1, w2 of (37)
+    comm: np.ndarray        # (B, 4) [communication]: event mode, c0, c1, alpha
+    heard: np.ndarray       # (B, N) 1.0 for a follower some follower hears
     n_samples: int
     dt_s: float
 
@@ -77,13 +83,16 @@ def pack_batch(scenarios: Sequence[Scenario], algorithm: str) -> Batch:
         indptr=indptr, indices=indices, weights=weights,
         xt0=np.stack([s.initial_relative_state() for s in scenarios]).astype(float),
         dist=np.stack([kernels.dist_params(s) for s in scenarios]),
+        comm=np.stack([kernels.comm_params(s) for s in scenarios]),
+        heard=np.stack([kernels.heard_flags(s) for s in scenarios]),
         n_samples=T, dt_s=dt)
 
 
 def run_packed(batch: Batch, transient_s: float = TRANSIENT_S) -> np.ndarray:
     """The kernel's raw statistics (B, N, kernels.N_STATS)."""
     return kernels.run_batch_stats(batch.algorithm, batch.params, batch.indptr, batch.indices, batch.weights,
-                                   batch.xt0, batch.dist, batch.n_samples, batch.dt_s, transient_s)
+                                   batch.xt0, batch.dist, batch.n_samples, batch.dt_s, transient_s,
+                                   comm=batch.comm, heard=batch.heard)
 
 
 def run_batch(scenarios: Sequence[Scenario], algorithm: str, transient_s: float = TRANSIENT_S) -> pd.DataFrame:
@@ -101,8 +110,11 @@ def stats_frame(stats: np.ndarray, n_samples: int, dt_s: float) -> pd.DataFrame:
     df = pd.DataFrame({"scenario": np.repeat(np.arange(B), N), "follower": np.tile(np.arange(1, N + 1), B),
                        **cols})
     df["events"] = df["events"].round().astype(np.int64)
+    df["broadcasts"] = df["broadcasts"].round().astype(np.int64)
     for c in ("min_inter_event_s", "max_inter_event_s", "min_inter_event_after_transient_s"):
         df[c] = df[c].where(np.isfinite(df[c]) & (df["events"] >= 2), np.nan)
+    for c in ("min_inter_broadcast_s", "max_inter_broadcast_s"):
+        df[c] = df[c].where(np.isfinite(df[c]) & (df["broadcasts"] >= 2), np.nan)
     df["mean_consensus_error_m"] = df["sum_consensus_error_m"] / n_samples
     late = n_samples - kernels.late_samples(LATE_S, dt_s)
     df["mean_consensus_error_after_5s_m"] = df["sum_consensus_error_after_5s_m"] / late if late > 0 else np.nan

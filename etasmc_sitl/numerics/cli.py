@@ -107,7 +107,25 @@ def _table1_once(scenario, algorithms: tuple[str, ...], args: argparse.Namespace
     print("mean consensus error after 5 s: " + ", ".join(f"{a} {sum(v) / len(v):.4f} m" for a, v in late.items()))
     if result.alg37_design_rows:
         print(_alg37_designs_line(result))
+    print(_broadcast_line(result))
     print(f"run folder: {out}")
+
+
+def _broadcast_line(result) -> str:
+    """Messages to the neighbours per algorithm (broadcast.csv has them per follower)."""
+    comm = result.scenario.communication
+    how = "continuous (every sample)" if not comm.event else (
+        f"event, |xt_i - xb_i| > {comm.c0_m:g} + {comm.c1_m:g} exp(-{comm.alpha_1_s:g} t) m")
+    parts = []
+    for alg in dict.fromkeys(r["algorithm"] for r in result.broadcast_rows):
+        rows = [r for r in result.broadcast_rows if r["algorithm"] == alg and r["heard"]]
+        text = f"{alg} {sum(r['broadcasts'] for r in rows)}"
+        gaps = [r["min_inter_broadcast_s"] for r in rows if r["min_inter_broadcast_s"] == r["min_inter_broadcast_s"]]
+        bounds = [r["zeno_bound_s"] for r in rows if r["zeno_bound_s"] == r["zeno_bound_s"]]
+        if comm.event and gaps:
+            text += f" (smallest gap {min(gaps):.4g} s" + (f", Zeno bound {min(bounds):.4g} s)" if bounds else ")")
+        parts.append(text)
+    return f"broadcasts to neighbours, {how}: " + ", ".join(parts)
 
 
 def _alg37_designs_line(result) -> str:
@@ -141,7 +159,7 @@ def write_study_run(result, out: Path, *, plots: bool = True, fmt: str = "png") 
     def files() -> None:
         write_timeseries(out / study_files.TIMESERIES, list(result.records.values()), delta)
         study_files.write_tables(out, result.table1_rows, result.zeno_rows, result.observer_rows,
-                                 result.alg37_design_rows)
+                                 result.alg37_design_rows, result.broadcast_rows)
 
     if not plots:
         files()

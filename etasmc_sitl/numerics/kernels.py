@@ -17,7 +17,7 @@ import numba
 import numpy as np
 
 from etasmc_sitl.errors import ConfigError
-from etasmc_sitl.laws import registry
+from etasmc_sitl.laws import broadcast, registry
 from etasmc_sitl.numerics.scenario import Scenario
 from etasmc_sitl.runlog.records import RunRecord
 from etasmc_sitl.runlog.stats import LATE_S, TRANSIENT_S
@@ -25,7 +25,8 @@ from etasmc_sitl.runlog.stats import LATE_S, TRANSIENT_S
 CODES = {name: code for code, name in enumerate(registry.ALGORITHMS)}
 PROPOSED, ALG37, ALG27 = CODES["proposed"], CODES["alg37"], CODES["alg27"]
 N_PARAMS = 24
-N_STATS = 8  # events, min_gap, max_gap, min_gap_after_transient, sum|xt|, max|xt|, unused, sum|xt| from late_s
+N_STATS = 10  # events, min_gap, max_gap, min_gap_after_transient, sum|xt|, max|xt|, broadcasts, sum|xt| from
+#               late_s, min and max inter-broadcast gap
 _NJIT = dict(cache=True, fastmath=False, nogil=True)
 
 # The parameter vector P each law's kernel reads: the names of its entries, in order, as each parameter
@@ -69,6 +70,17 @@ def dist_params(scenario: Scenario) -> np.ndarray:
     return np.array([d.amplitude, d.w1_rad_s, d.w2_rad_s])
 
 
+def comm_params(scenario: Scenario) -> np.ndarray:
+    """[communication] as the kernel reads it: event mode (1/0), c0_m, c1_m, alpha_1_s."""
+    c = scenario.communication
+    return np.array([1.0 if c.event else 0.0, c.c0_m, c.c1_m, c.alpha_1_s])
+
+
+def heard_flags(scenario: Scenario) -> np.ndarray:
+    """(N,) 1.0 for a follower some follower hears (laws.broadcast.listened), else 0.0."""
+    return broadcast.listened(scenario.graph.graph.adjacency).astype(float)
+
+
 @numba.njit(**_NJIT)
 def _fracpow(x, eta):
     if x > 0.0:
@@ -90,13 +102,17 @@ def _sw(s, tanh_mode, beta):
 
 
 @numba.njit(**_NJIT)
-def _scenario_loop(alg, P, indptr, indices, weights, xt0, dist, T, dt, transient_samples, late_samples,
-                   stats, rec, rec_flags, rec_scalars):
-    """One scenario. rec (T, N, 3, 10) and rec_flags (T, N) / rec_scalars (T, N, 4) are zero-size
-    when not recording. rec channels: xt, S, K, dh, q, ideal, applied; scalars: rho, G, e_norm, thr."""
+def _scenario_loop(alg, P, indptr, indices, weights, xt0, dist, comm, heard, T, dt, transient_samples,
+                   late_samples, stats, rec, rec_flags, rec_scalars, rec_broadcast):
+    """One scenario. rec (T, N, 3, 10), rec_flags and rec_broadcast (T, N) and rec_scalars (T, N, 4) are
+    zero-size when not recording. rec channels: xt, S, K, dh, q, ideal, applied; scalars: rho, G, e_norm, thr.
+    comm: event mode, c0, c1, alpha of the broadcast trigger; heard (N,): someone hears follower i."""
     N = xt0.shape[0]
     record = rec.shape[0] > 0
     xt = xt0.copy()
+    xb = xt0.copy()
+    last_b = np.full(N, -1, dtype=np.int64)
+    event_comm = comm[0] > 0.5
     integ = np.zeros((N, 3))
     K = np.zeros((N, 3))
     xh = xt0.copy()
@@ -122,16 +138,41 @@ def _scenario_loop(alg, P, indptr, indices, weights, xt0, dist, T, dt, transient
         stats[i, 5] = 0.0
         stats[i, 6] = 0.0
         stats[i, 7] = 0.0
+        stats[i, 8] = np.inf
+        stats[i, 9] = 0.0
     amp, w1, w2 = dist[0], dist[1], dist[2]
     for k in range(T):
         t = k * dt
         sa, ca, sb, cb = math.sin(w1 * t), math.cos(w1 * t), math.sin(w2 * t), math.cos(w2 * t)
         d0, d1, d2 = amp * (ca + sb), amp * (sa + cb), amp * (sa + sb)
+        # broadcasts first (laws.broadcast.due), then every law reads its own state and the neighbours' last
+        thr_b = comm[1] + comm[2] * math.exp(-comm[3] * t)
+        for i in range(N):
+            fired = True
+            if event_comm:
+                eb = math.sqrt((xt[i, 0] - xb[i, 0]) ** 2 + (xt[i, 1] - xb[i, 1]) ** 2 + (xt[i, 2] - xb[i, 2]) ** 2)
+                fired = eb > thr_b or last_b[i] < 0
+                if fired:
+                    for c in range(3):
+                        xb[i, c] = xt[i, c]
+            if fired and heard[i] > 0.5:
+                if last_b[i] >= 0:
+                    gap_b = (k - last_b[i]) * dt
+                    if gap_b < stats[i, 8]:
+                        stats[i, 8] = gap_b
+                    if gap_b > stats[i, 9]:
+                        stats[i, 9] = gap_b
+                stats[i, 6] += 1.0
+                if record:
+                    rec_broadcast[k, i] = True
+            if fired:
+                last_b[i] = k
         for i in range(N):
             for c in range(3):
                 acc = 0.0
                 for p in range(indptr[i], indptr[i + 1]):
-                    acc += weights[p] * xt[indices[p], c]
+                    j = indices[p]
+                    acc += weights[p] * (xb[j, c] if event_comm and j != i else xt[j, c])
                 q[i, c] = -acc
         for i in range(N):
             xn = math.sqrt(xt[i, 0] ** 2 + xt[i, 1] ** 2 + xt[i, 2] ** 2)
@@ -241,32 +282,37 @@ def _scenario_loop(alg, P, indptr, indices, weights, xt0, dist, T, dt, transient
 
 
 @numba.njit(parallel=True, cache=True, nogil=True)
-def _batch(alg, P, indptr, indices, weights, xt0, dist, T, dt, transient_samples, late_samples, stats):
+def _batch(alg, P, indptr, indices, weights, xt0, dist, comm, heard, T, dt, transient_samples, late_samples, stats):
     B = xt0.shape[0]
     empty4 = np.zeros((0, 1, 3, 10))
     emptyf = np.zeros((0, 1), dtype=np.bool_)
     emptys = np.zeros((0, 1, 4))
     for b in numba.prange(B):
-        _scenario_loop(alg, P[b], indptr[b], indices[b], weights[b], xt0[b], dist[b], T, dt,
-                       transient_samples, late_samples, stats[b], empty4, emptyf, emptys)
+        _scenario_loop(alg, P[b], indptr[b], indices[b], weights[b], xt0[b], dist[b], comm[b], heard[b], T, dt,
+                       transient_samples, late_samples, stats[b], empty4, emptyf, emptys, emptyf)
 
 
 def run_batch_stats(algorithm: str, params: np.ndarray, indptr: np.ndarray, indices: np.ndarray,
                     weights: np.ndarray, xt0: np.ndarray, dist: np.ndarray, n_samples: int, dt_s: float,
-                    transient_s: float = TRANSIENT_S, late_s: float = LATE_S) -> np.ndarray:
+                    transient_s: float = TRANSIENT_S, late_s: float = LATE_S, comm: np.ndarray | None = None,
+                    heard: np.ndarray | None = None) -> np.ndarray:
     """Statistics (B, N, N_STATS) for a batch of B scenarios of one algorithm.
 
     params (B, N_PARAMS); indptr (B, N+1), indices/weights (B, nnz_max) (pad with zeros); xt0 (B, N, 3);
-    dist (B, 3) = amplitude, w1, w2. Columns: events, min gap s, max gap s, min gap after transient s,
-    sum |xt| (divide by n_samples for the mean), max |xt|, (unused), sum |xt| over the samples at or after
-    late_s (divide by their count).
+    dist (B, 3) = amplitude, w1, w2; comm (B, 4) = event mode, c0, c1, alpha (None: continuous); heard (B, N)
+    (None: every follower heard). Columns: events, min gap s, max gap s, min gap after transient s, sum |xt|
+    (divide by n_samples for the mean), max |xt|, broadcasts, sum |xt| over the samples at or after late_s
+    (divide by their count), min and max inter-broadcast gap s.
     """
     B, N = xt0.shape[0], xt0.shape[1]
+    comm = np.zeros((B, 4)) if comm is None else comm
+    heard = np.ones((B, N)) if heard is None else heard
     stats = np.zeros((B, N, N_STATS))
     _batch(CODES[algorithm], np.ascontiguousarray(params, float), np.ascontiguousarray(indptr, np.int64),
            np.ascontiguousarray(indices, np.int64), np.ascontiguousarray(weights, float),
-           np.ascontiguousarray(xt0, float), np.ascontiguousarray(dist, float), int(n_samples), float(dt_s),
-           int(round(transient_s / dt_s)), late_samples(late_s, dt_s), stats)
+           np.ascontiguousarray(xt0, float), np.ascontiguousarray(dist, float), np.ascontiguousarray(comm, float),
+           np.ascontiguousarray(heard, float), int(n_samples), float(dt_s), int(round(transient_s / dt_s)),
+           late_samples(late_s, dt_s), stats)
     return stats
 
 
@@ -288,15 +334,16 @@ def simulate_recorded(scenario: Scenario, algorithm: str) -> RunRecord:
     if not law.has_surface:
         rec[..., 1] = np.nan    # no sliding surface
     flags = np.zeros((T, N), dtype=np.bool_)
+    sent = np.zeros((T, N), dtype=np.bool_)
     scal = np.zeros((T, N, 4))
     stats = np.zeros((N, N_STATS))
     P = pack_params(scenario, algorithm)
     _scenario_loop(CODES[algorithm], P, indptr, indices, weights, scenario.initial_relative_state(),
-                   dist_params(scenario), T, dt, int(round(TRANSIENT_S / dt)), late_samples(LATE_S, dt), stats, rec,
-                   flags, scal)
+                   dist_params(scenario), comm_params(scenario), heard_flags(scenario), T, dt,
+                   int(round(TRANSIENT_S / dt)), late_samples(LATE_S, dt), stats, rec, flags, scal, sent)
     t = np.arange(T) * dt
     x0, u0 = scenario.leader.position_velocity(t)
     G = scal[..., 1] if algorithm == "proposed" else np.full((T, N), np.nan)
     return RunRecord(algorithm, dt, t, x0, u0, scenario.disturbance.at(t), rec[..., 0], rec[..., 1], scal[..., 0],
                      rec[..., 2], rec[..., 3], G, rec[..., 4], rec[..., 5], rec[..., 6], flags, scal[..., 2],
-                     scal[..., 3])
+                     scal[..., 3], broadcast=sent)

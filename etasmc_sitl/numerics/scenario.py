@@ -18,7 +18,8 @@ from etasmc_sitl.config import build, read_toml, to_toml
 from etasmc_sitl.validate import array, choice, positive
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.laws.baselines import Alg27Params, Alg37Params
-from etasmc_sitl.laws import registry
+from etasmc_sitl.laws import broadcast, registry
+from etasmc_sitl.laws.broadcast import COMMUNICATION_MODES
 from etasmc_sitl.laws.graph import Graph
 from etasmc_sitl.laws.proposed import LOOP_OBSERVERS, OBSERVERS, ProposedParams
 
@@ -136,6 +137,36 @@ class DisturbanceSpec:
         return 2 * self.amplitude * math.sqrt(3)
 
 
+@dataclass(frozen=True)
+class CommunicationSpec:
+    """How the followers hear each other (`laws.broadcast`, docs/broadcast.md). "continuous": every follower's
+    state at every sample, as in the paper. "event": follower i broadcasts its relative state xt_i only when
+    |xt_i - xb_i| > c0_m + c1_m exp(-alpha_1_s t) (Seyboth, Dimarogonas and Johansson 2013), and at t = 0; its
+    neighbours hold the last one."""
+
+    mode: str = "continuous"
+    c0_m: float = 0.02
+    c1_m: float = 0.0
+    alpha_1_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        choice("mode", self.mode, COMMUNICATION_MODES)
+        for name in ("c0_m", "c1_m", "alpha_1_s"):
+            positive(name, getattr(self, name), allow_zero=True)
+        if self.mode == "event" and not self.c0_m + self.c1_m > 0:
+            raise ConfigError("[communication] mode = 'event' with c0_m = c1_m = 0 broadcasts at every sample in "
+                              "which a state moved at all; give a threshold: c0_m > 0 (m; it also excludes Zeno "
+                              "behaviour) or c1_m > 0")
+
+    @property
+    def event(self) -> bool:
+        return self.mode == "event"
+
+    def threshold_m(self, t_s):
+        """The broadcast threshold at t_s (m)."""
+        return broadcast.threshold(self.c0_m, self.c1_m, self.alpha_1_s, t_s)
+
+
 # the observer variants of the numerical study (the law's OBSERVERS but "loop", which models a vehicle)
 NUMERICAL_OBSERVERS = tuple(o for o in OBSERVERS if o not in LOOP_OBSERVERS)
 
@@ -152,6 +183,7 @@ class Scenario:
     proposed: ProposedParams = field(default_factory=ProposedParams)
     alg37: Alg37Params = field(default_factory=Alg37Params)
     alg27: Alg27Params = field(default_factory=Alg27Params)
+    communication: CommunicationSpec = field(default_factory=CommunicationSpec)
 
     def __post_init__(self) -> None:
         n = self.graph.graph.n_followers

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from etasmc_sitl.numerics.batch import run_batch
+from etasmc_sitl.numerics.batch import BROADCAST_STATS, run_batch
 from etasmc_sitl.numerics.engine import simulate
 from etasmc_sitl.numerics.scenario import Scenario
 from etasmc_sitl.runlog.stats import pareto_front
@@ -245,7 +245,7 @@ def sign_runs(scenario: Scenario) -> pd.DataFrame:
         stats = run_batch(scs, alg)
         for k, (sw, beta) in enumerate(variants):
             part = stats[stats["scenario"] == k].drop(columns=["scenario", "sum_consensus_error_m",
-                                                            "sum_consensus_error_after_5s_m"])
+                                                            "sum_consensus_error_after_5s_m", *BROADCAST_STATS])
             part.insert(0, "beta", beta)
             part.insert(0, "switching", sw)
             part.insert(0, "algorithm", alg)

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from etasmc_sitl.laws import broadcast
 from etasmc_sitl.laws.bounds import theorem1_omega, theorem2_gamma
 from etasmc_sitl.laws.power import fracpow
 from etasmc_sitl.laws.proposed import switch
@@ -20,7 +21,7 @@ from etasmc_sitl.numerics.engine import simulate
 from etasmc_sitl.numerics.scenario import Scenario
 from etasmc_sitl.numerics.sensitivity import max_abs_disturbance
 from etasmc_sitl.runlog.records import RunRecord
-from etasmc_sitl.runlog.stats import TABLE1_COLUMNS, TRANSIENT_S, follower_stats
+from etasmc_sitl.runlog.stats import TABLE1_COLUMNS, TRANSIENT_S, broadcast_stats, follower_stats
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -39,6 +40,7 @@ class StudyResult:
     theorem1_omega: float
     observer_rows: list[dict] = dataclasses.field(default_factory=list)   # per follower: |d - dh|
     alg37_design_rows: list[dict] = dataclasses.field(default_factory=list)   # per (design, follower)
+    broadcast_rows: list[dict] = dataclasses.field(default_factory=list)  # per (algorithm, follower)
 
     def summary(self) -> dict:
         """summary.json's values."""
@@ -120,6 +122,24 @@ def observer_check(scenario: Scenario, rec: RunRecord) -> list[dict]:
     return rows
 
 
+def broadcast_check(scenario: Scenario, rec: RunRecord) -> list[dict]:
+    """The followers' messages to their neighbours, a row per follower: how many, the gaps between them, and in
+    event mode the broadcast trigger's Zeno bound c0 / max |dxt_i/dt| (laws.broadcast: the broadcast error
+    starts at 0 and grows no faster than xt_i moves, dxt_i/dt = applied + d), NaN without one (continuous
+    mode, c0 = 0, or a follower no one hears)."""
+    comm = scenario.communication
+    heard = broadcast.listened(scenario.graph.graph.adjacency)
+    speed = np.linalg.norm(rec.applied + rec.disturbance[:, None, :], axis=-1)      # (T, N)
+    rows = []
+    for i in range(rec.n_followers):
+        st = broadcast_stats(rec.broadcast[:, i], rec.t_s)
+        bound = comm.c0_m / float(speed[:, i].max()) if comm.event and comm.c0_m > 0 and heard[i] else np.nan
+        rows.append({"algorithm": rec.algorithm, "follower": i + 1, "communication": comm.mode,
+                     "heard": bool(heard[i]), **st, "zeno_bound_s": bound,
+                     "broadcast_rate_1_s": st["broadcasts"] / float(rec.t_s[-1] - rec.t_s[0] + rec.dt_s)})
+    return rows
+
+
 ALG37_DESIGNS = ("stated D", "D = max |d|")
 
 
@@ -153,13 +173,16 @@ def run_study(scenario: Scenario, *, engine: str = "numba", algorithms: tuple[st
         K_star = np.nanmax(records["proposed"].K, axis=(0, 1))
         omega = theorem1_omega(np.asarray(scenario.proposed.alpha), K_star, scenario.proposed.lambda_diag)
     bound = {z["follower"]: z["inter_event_bound_s"] for z in zeno}
-    rows = []
+    rows, broadcasts = [], []
     for alg, rec in records.items():
         err = np.linalg.norm(rec.xt, axis=-1)
+        sent = broadcast_check(scenario, rec)
+        broadcasts += sent
         for i in range(rec.n_followers):
             s = follower_stats(rec.event[:, i], err[:, i], rec.t_s, transient_s=TRANSIENT_S)
             rows.append({"algorithm": alg, "follower": i + 1, **s,
-                         "inter_event_bound_s": bound.get(i + 1, np.nan) if alg == "proposed" else np.nan})
+                         "inter_event_bound_s": bound.get(i + 1, np.nan) if alg == "proposed" else np.nan,
+                         "broadcasts": sent[i]["broadcasts"]})
     observer = observer_check(scenario, records["proposed"]) if "proposed" in records else []
     designs = alg37_designs(scenario, records["alg37"], engine) if "alg37" in records else []
-    return StudyResult(scenario, records, rows, zeno, omega, observer, designs)
+    return StudyResult(scenario, records, rows, zeno, omega, observer, designs, broadcasts)

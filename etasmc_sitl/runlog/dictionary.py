@@ -111,6 +111,8 @@ _ALL: list[Column] = [
     *_vec("cmd", "m/s", NED, "the velocity command as sent to PX4 (MAVSDK's VelocityNedYaw)"),
     *_vec("d", "m/s", PAPER, "the disturbance d(t) applied in the numerical study, the same for every follower"),
     Column("event", NO_UNIT, "", "true when the trigger fired at this sample (a new command was sent)"),
+    Column("broadcast", NO_UNIT, "",
+           "true when the follower sent its state to the followers that hear it at this sample ([communication])"),
     Column("e_norm_m_s", "m/s", "",
            "the trigger's measurement error |held - ideal| before the event decision (14)-(16); NaN in ULog "
            "records"),
@@ -141,6 +143,18 @@ _ALL: list[Column] = [
            "min_inter_event_after_transient_s in integration steps (-1 when there is no such gap)"),
     Column("events_before_transient", NO_UNIT, "", "events during the start-up transient (2 s)"),
     Column("gaps_below_their_bound", NO_UNIT, "", "inter-event times shorter than Theorem 2's bound at their event"),
+    # the followers' messages to their neighbours (table1.csv, broadcast.csv; [communication], laws.broadcast)
+    Column("broadcasts", NO_UNIT, "",
+           "messages with the follower's state sent to the followers that hear it (continuous: one a sample; "
+           "event: when its broadcast trigger fired); 0 for a follower no one hears"),
+    Column("communication", NO_UNIT, "", "[communication] mode: continuous or event", parameter=True),
+    Column("heard", NO_UNIT, "", "true when some follower hears this one (its broadcasts are counted)"),
+    Column("min_inter_broadcast_s", "s", "", "the shortest time between two consecutive broadcasts"),
+    Column("max_inter_broadcast_s", "s", "", "the longest time between two consecutive broadcasts"),
+    Column("zeno_bound_s", "s", "",
+           "the broadcast trigger's lower bound on the inter-broadcast time, c0 / max |dxt_i/dt| (event mode with "
+           "c0 > 0; NaN otherwise)"),
+    Column("broadcast_rate_1_s", "1/s", "", "broadcasts per second of the run"),
     # the pre-arm gate (preflight-ALG.csv)
     Column("distance_to_slot_m", "m", "", "horizontal distance from the vehicle to its slot at the leader's start"),
     Column("battery_percent", "%", "", "the battery's remaining charge as the vehicle reports it"),
@@ -251,6 +265,7 @@ _STATS = ("events", "max_inter_event_s", "min_inter_event_s", "mean_consensus_er
 RECORDS, ULOG_RECORDS, EVENTS, SUMMARY = "records.parquet", "records.parquet (ulog)", "events.csv", "summary.csv"
 TIMESERIES, TABLE1, ZENO, TRUTH = "timeseries.parquet", "table1.csv", "zeno.csv", "truth-ALG.csv"
 PREFLIGHT, OBSERVER, ALG37_DESIGNS = "preflight-ALG.csv", "observer.csv", "alg37_designs.csv"
+BROADCAST = "broadcast.csv"
 OBSERVER_TRACKING = "observer_tracking.csv"
 SWEEP_ROWS, SWEEP_SITL_ROWS = "rows/part-CHUNK.parquet (numerical)", "rows/part-CHUNK.parquet (sitl)"
 SWEEP_PARAMS = ("scenario", "seed", "n_followers", "edges", "leader_links", "extra_edges", "initial_distance_m",
@@ -290,10 +305,10 @@ FILES: dict[str, RunFile] = {f.name: f for f in (
             ("algorithm", "follower", "t_s", "pos_x_m", "pos_y_m", "pos_z_m", "xt_x_m", "xt_y_m", "xt_z_m",
              "S_x_m", "S_y_m", "S_z_m", "rho_m_s", "K0_m_s", "K1_1_s", "K2_1_m_s", "dh_x_m_s", "dh_y_m_s", "dh_z_m_s",
              "G", "q_x_m_s", "q_y_m_s", "q_z_m_s", "ideal_x_m_s", "ideal_y_m_s", "ideal_z_m_s",
-             "applied_x_m_s", "applied_y_m_s", "applied_z_m_s", "event", "e_norm_m_s", "threshold_m_s",
+             "applied_x_m_s", "applied_y_m_s", "applied_z_m_s", "event", "e_norm_m_s", "threshold_m_s", "broadcast",
              "leader_pos_x_m", "leader_pos_y_m", "leader_pos_z_m", "d_x_m_s", "d_y_m_s", "d_z_m_s")),
     RunFile(TABLE1, "`etasmc-sitl table1` (runlog.study.write_tables)", "Table 1, one row per (algorithm, follower)",
-            ("algorithm", "follower", *_STATS, "inter_event_bound_s")),
+            ("algorithm", "follower", *_STATS, "inter_event_bound_s", "broadcasts")),
     RunFile(ZENO, "`etasmc-sitl table1` (runlog.study.write_tables)",
             "Theorem 2's bound per follower of the proposed law against the measured inter-event times",
             ("follower", "inter_event_bound_s", "min_inter_event_s", "min_inter_event_after_transient_s",
@@ -306,6 +321,11 @@ FILES: dict[str, RunFile] = {f.name: f for f in (
             "Alg 37 at two design points by its rule: the stated D (Table 1's run) and D = the true max |d|",
             ("design", "follower", "alg37_D", "alg37_K1", "alg37_rho_b", "events", "mean_consensus_error_m",
              "mean_consensus_error_after_5s_m")),
+    RunFile(BROADCAST, "`etasmc-sitl table1` (runlog.study.write_tables)",
+            "the followers' messages to their neighbours ([communication], laws.broadcast), per (algorithm, "
+            "follower), with the broadcast trigger's Zeno bound",
+            ("algorithm", "follower", "communication", "heard", "broadcasts", "min_inter_broadcast_s",
+             "max_inter_broadcast_s", "zeno_bound_s", "broadcast_rate_1_s")),
     RunFile(OBSERVER_TRACKING, "`etasmc-sitl fly` in SITL (runlog.observer), `etasmc-sitl compare`",
             "per (algorithm, follower) with an observer: the recorded dh against the wind-induced disturbance the "
             "simulator applied: the ground velocity the wind put on the vehicle through its velocity loop, from "

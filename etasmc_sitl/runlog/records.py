@@ -47,6 +47,7 @@ class RunRecord:
     event: np.ndarray          # (T, N) bool
     e_norm: np.ndarray         # (T, N) |held - ideal| before the event decision
     threshold: np.ndarray      # (T, N) trigger threshold
+    broadcast: np.ndarray      # (T, N) bool: the follower sent its state to its neighbours ([communication])
 
     @property
     def n_followers(self) -> int:
@@ -77,6 +78,7 @@ def record_table(rec: RunRecord, delta: np.ndarray) -> pa.Table:
     cols["event"] = rec.event.reshape(-1)
     cols["e_norm_m_s"] = rec.e_norm.reshape(-1).astype(np.float32)
     cols["threshold_m_s"] = rec.threshold.reshape(-1).astype(np.float32)
+    cols["broadcast"] = rec.broadcast.reshape(-1)
     cols |= _vec("leader_pos", np.repeat(rec.leader_pos, N, axis=0).reshape(T, N, 3), "m")
     cols |= _vec("d", np.repeat(rec.disturbance, N, axis=0).reshape(T, N, 3), "m_s")
     algorithm = pa.DictionaryArray.from_arrays(pa.array(np.zeros(T * N, dtype=np.int8)), pa.array([rec.algorithm]))

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 TABLE1_COLUMNS = ["algorithm", "follower", "events", "max_inter_event_s", "min_inter_event_s",
-                  "mean_consensus_error_m", "inter_event_bound_s"]
+                  "mean_consensus_error_m", "inter_event_bound_s", "broadcasts"]
 # the start-up transient of the numerical study (the followers start 0.5-1.2 m off their slots): the
 # smallest inter-event gap "after the transient" counts gaps that end after it, and figures shade it
 TRANSIENT_S = 2.0
@@ -32,6 +32,16 @@ def follower_stats(event: np.ndarray, err_m: np.ndarray, t_s: np.ndarray, *, tra
         "mean_consensus_error_after_5s_m":      # from LATE_S on
             float(np.mean(err_m[t_s >= LATE_S - 1e-9])) if np.any(t_s >= LATE_S - 1e-9) else np.nan,
     }
+
+
+def broadcast_stats(sent: np.ndarray, t_s: np.ndarray) -> dict:
+    """One follower's messages to its neighbours (`RunRecord.broadcast`): how many, and the shortest and longest
+    time between two (NaN with fewer than two)."""
+    idx = np.flatnonzero(sent)
+    gaps = np.diff(t_s[idx])
+    return {"broadcasts": int(idx.size),
+            "min_inter_broadcast_s": float(gaps.min()) if gaps.size else np.nan,
+            "max_inter_broadcast_s": float(gaps.max()) if gaps.size else np.nan}
 
 
 def pareto_front(events: np.ndarray, error: np.ndarray) -> np.ndarray:

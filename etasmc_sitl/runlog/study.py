@@ -6,6 +6,7 @@
     zeno.csv             Theorem 2's bound per follower of the proposed law against the measured gaps
     observer.csv         the proposed law's observer: |d - dh| and corr(d, dh) per follower after the transient
     alg37_designs.csv    Alg 37 at the stated D and at D = the true max |d|, per follower
+    broadcast.csv        the followers' messages to their neighbours ([communication]), per (algorithm, follower)
     timeseries.parquet   every sample (`records.write_timeseries`)
 
 The writers take plain rows and text, so the study that fills them and the reports that read them never
@@ -22,7 +23,7 @@ from etasmc_sitl.runlog import dictionary
 from etasmc_sitl.runlog.stats import TABLE1_COLUMNS
 
 CONFIG, SUMMARY, TABLE1, ZENO, TIMESERIES = "config.toml", "summary.json", "table1.csv", "zeno.csv", "timeseries.parquet"
-OBSERVER, ALG37_DESIGNS = dictionary.OBSERVER, dictionary.ALG37_DESIGNS
+OBSERVER, ALG37_DESIGNS, BROADCAST = dictionary.OBSERVER, dictionary.ALG37_DESIGNS, dictionary.BROADCAST
 
 
 def write_config_and_summary(out: Path, config_toml: str, summary: dict[str, Any]) -> None:
@@ -32,9 +33,9 @@ def write_config_and_summary(out: Path, config_toml: str, summary: dict[str, Any
 
 
 def write_tables(out: Path, table1_rows: list[dict], zeno_rows: list[dict], observer_rows: list[dict] = (),
-                 alg37_design_rows: list[dict] = ()) -> None:
-    """table1.csv (exactly TABLE1_COLUMNS), zeno.csv, observer.csv (when the proposed law ran) and
-    alg37_designs.csv (when Alg 37 ran), their columns checked against the data dictionary."""
+                 alg37_design_rows: list[dict] = (), broadcast_rows: list[dict] = ()) -> None:
+    """table1.csv (exactly TABLE1_COLUMNS), zeno.csv, observer.csv (when the proposed law ran),
+    alg37_designs.csv (when Alg 37 ran) and broadcast.csv, their columns checked against the data dictionary."""
     import pandas as pd
 
     out.mkdir(parents=True, exist_ok=True)
@@ -50,6 +51,10 @@ def write_tables(out: Path, table1_rows: list[dict], zeno_rows: list[dict], obse
     if alg37_design_rows:
         designs = pd.DataFrame(list(alg37_design_rows)).reindex(columns=dictionary.columns(ALG37_DESIGNS))
         designs.to_csv(out / ALG37_DESIGNS, index=False, float_format="%.6g")
+    if broadcast_rows:
+        sent = pd.DataFrame(list(broadcast_rows)).reindex(columns=dictionary.columns(BROADCAST))
+        dictionary.check(BROADCAST, sent.columns)
+        sent.to_csv(out / BROADCAST, index=False, float_format="%.6g")
 
 
 def read_table1(out: Path):

@@ -16,7 +16,7 @@ from etasmc_sitl.numerics.scenario import load_scenario
 from etasmc_sitl.runlog.stats import follower_stats
 
 MISSION = Path(__file__).resolve().parents[2] / "missions" / "numerical_study.toml"
-SIGNALS = [f.name for f in dataclasses.fields(RunRecord) if f.name not in ("algorithm", "dt_s", "event")]
+SIGNALS = [f.name for f in dataclasses.fields(RunRecord) if f.name not in ("algorithm", "dt_s", "event", "broadcast")]
 
 
 def _short(scenario, duration_s):
@@ -36,6 +36,7 @@ def short(study):
 def _assert_records_agree(a: RunRecord, b: RunRecord):
     assert a.algorithm == b.algorithm and a.dt_s == b.dt_s
     np.testing.assert_array_equal(a.event, b.event, err_msg="event flags differ")
+    np.testing.assert_array_equal(a.broadcast, b.broadcast, err_msg="broadcast flags differ")
     for name in SIGNALS:
         x, y = getattr(a, name), getattr(b, name)
         assert x.shape == y.shape, name

@@ -87,7 +87,7 @@ def _record(T=4, N=2) -> RunRecord:
     z3, z2 = np.zeros((T, N, 3)), np.zeros((T, N))
     t = np.arange(T) * 0.1
     return RunRecord("proposed", 0.1, t, np.zeros((T, 3)), np.zeros((T, 3)), np.ones((T, 3)), z3 + 0.5, z3, z2,
-                     z3, z3, z2, z3, z3, z3, np.ones((T, N), bool), z2, z2 + 0.35)
+                     z3, z3, z2, z3, z3, z3, np.ones((T, N), bool), z2, z2 + 0.35, np.ones((T, N), bool))
 
 
 def test_parquet_files_carry_units_and_descriptions(tmp_path):
