@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from analysis.markdown import markdown_table
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.runlog.flight import (SUMMARY_COLUMNS, flight_summary, read_mission, read_records, read_summary,
                                       read_truth, truth_path)
@@ -226,12 +227,12 @@ def write_report(run_dirs: list[Path], out: Path, *, figures: bool = True, fmt: 
                 lines += [f"Alg 37 designed for D = {D} m/s: K1 = {alg37.get('k1_factor', 0) * D:.3g}, "
                           f"rho_b = {alg37.get('rho_b_fraction', 0) * (alg37.get('k1_factor', 0) - 1) * D:.3g}.", ""]
             sub = df[df["run"] == Path(d).name][SUMMARY_COLUMNS + ["error_vs_alg37"]]
-            lines += [_markdown(sub), ""]
+            lines += [markdown_table(sub), ""]
             d_wind = pd.DataFrame()
             truth = {alg: read_truth(f) for alg in records["algorithm"].unique()
                      if (f := truth_path(Path(d), alg)).is_file()} if not records.empty else {}
             if not records.empty:
-                lines += ["Disturbance as flown (|v - u|, m/s):", "", _markdown(measured_disturbance(records)), ""]
+                lines += ["Disturbance as flown (|v - u|, m/s):", "", markdown_table(measured_disturbance(records)), ""]
                 tracking, d_wind, why = observer_diagnostics(Path(d), records, m, truth.get("proposed"))
                 p = m.get("proposed") or {}
                 if not tracking.empty:
@@ -242,7 +243,7 @@ def write_report(run_dirs: list[Path], out: Path, *, figures: bool = True, fmt: 
                               "through its velocity loop, from the identified wind-step response; runlog.observer): "
                               "correlation and RMS residual per paper-frame axis over the law phase; "
                               "`observer_tracking.csv`:", "",
-                              _markdown(tracking.drop(columns=["run"])), ""]
+                              markdown_table(tracking.drop(columns=["run"])), ""]
                 elif why:
                     lines += [f"Observer diagnostics: none ({why}).", ""]
             if figures and not records.empty:
@@ -256,9 +257,9 @@ def write_report(run_dirs: list[Path], out: Path, *, figures: bool = True, fmt: 
         from etasmc_sitl.runlog.observer import write_observer_tracking
 
         write_observer_tracking(pd.concat(tracked, ignore_index=True), out / "observer_tracking.csv")
-    lines += ["## By mission", "", "Means over the runs of each mission.", "", _markdown(bm), ""]
+    lines += ["## By mission", "", "Means over the runs of each mission.", "", markdown_table(bm), ""]
     if not diff.empty:
-        lines += [f"## Missions compared (each against {missions[0]})", "", _markdown(diff), ""]
+        lines += [f"## Missions compared (each against {missions[0]})", "", markdown_table(diff), ""]
     if figures:
         from analysis import flight_figures
         from analysis.figures import save_figure, styled
@@ -269,16 +270,10 @@ def write_report(run_dirs: list[Path], out: Path, *, figures: bool = True, fmt: 
         lines += figure_lines(flight_figures.Figure_(
             name, "", "Events against mean consensus error (a) over the law phase and (b) inside the fan zone, "
             "one point per UAV of every run; marker: algorithm, colour: mission."))
-    lines += ["## Verdicts", "", _markdown(v) if not v.empty else "(no run with both algorithms)", "",
+    lines += ["## Verdicts", "", markdown_table(v) if not v.empty else "(no run with both algorithms)", "",
               "## Verdict", ""] + verdict_text(df) + [""]
     path = out / "report.md"
     path.write_text("\n".join(lines))
     return path
 
 
-def _markdown(df: pd.DataFrame) -> str:
-    cols = list(df.columns)
-    fmt = lambda x: f"{x:.4g}" if isinstance(x, float) else str(x)  # noqa: E731
-    rows = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    rows += ["| " + " | ".join(fmt(x) for x in r) + " |" for r in df.itertuples(index=False)]
-    return "\n".join(rows)

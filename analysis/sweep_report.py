@@ -44,6 +44,7 @@ import numpy as np
 import pandas as pd
 
 from etasmc_sitl.errors import EtasmcError
+from analysis.markdown import markdown_table
 from etasmc_sitl.runlog.sweep import STAT_COLUMNS, read_manifest, read_rows
 
 log = logging.getLogger(__name__)
@@ -253,20 +254,6 @@ def _pct(x: float) -> str:
     return f"{100 * x:.0f} %" if np.isfinite(x) else "n/a"
 
 
-def _md_table(df: pd.DataFrame) -> str:
-    cols = list(df.columns)
-    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
-    for r in df.itertuples(index=False):
-        lines.append("| " + " | ".join(_fmt(v) for v in r) + " |")
-    return "\n".join(lines)
-
-
-def _fmt(v) -> str:
-    if isinstance(v, (float, np.floating)):
-        if not np.isfinite(v):
-            return ""
-        return f"{v:.4g}" if abs(v) < 1000 else f"{v:.0f}"
-    return str(v)
 
 
 def answer_on_D(effects: pd.DataFrame) -> list[str]:
@@ -322,10 +309,10 @@ def report(ps: pd.DataFrame, dist: pd.DataFrame, h2h: pd.DataFrame, effects: pd.
         d_lines = answer_on_D(effects)
         if d_lines:
             lines += ["How wrong may Alg 37's D be? " + d_lines[0], ""] + d_lines[2:] + [""]
-    lines += ["## Distributions (per scenario)", "", _md_table(dist.assign(
+    lines += ["## Distributions (per scenario)", "", markdown_table(dist.assign(
         algorithm=dist["algorithm"].map(lambda a: LABELS.get(a, a)), metric=dist["metric"].map(METRICS))), "",
               "![distributions](distributions.png)", "",
-              "## Head to head: share of scenarios", "", _md_table(h2h.assign(
+              "## Head to head: share of scenarios", "", markdown_table(h2h.assign(
                   winner=h2h["winner"].map(lambda a: LABELS.get(a, a)),
                   loser=h2h["loser"].map(lambda a: LABELS.get(a, a)))), ""]
     lines += ["## Effect of each varied parameter", "",
@@ -342,7 +329,7 @@ def report(ps: pd.DataFrame, dist: pd.DataFrame, h2h: pd.DataFrame, effects: pd.
                         ("share_paper_ordering", "paper ordering")):
             if c in e:
                 cols[c] = name
-        lines += [f"### {PARAM_LABELS.get(p, p)}", "", _md_table(e[list(cols)].rename(columns=cols)), ""]
+        lines += [f"### {PARAM_LABELS.get(p, p)}", "", markdown_table(e[list(cols)].rename(columns=cols)), ""]
     lines += ["## The study", "", "```toml", study_text.strip(), "```", ""]
     return "\n".join(lines)
 
@@ -713,13 +700,13 @@ def fan_report(rows: pd.DataFrame, algorithms: list[str], out: Path, *, plots: b
              ("Per flight: the mean over followers of each statistic (the max error: the worst follower's); per "
               "(outlet speed, outlet diameter, algorithm): the median over the completed repeats. At outlet speed 0 "
               "(calm air) the outlet size means nothing: every calm flight is one reference. fan_flights.csv holds "
-              "every flight."), "", _md_table(shown), "",
+              "every flight."), "", markdown_table(shown), "",
              "### Where each law degrades", "",
              (f"The lowest outlet speed at which the median over repeats of a law's fan-zone error exceeds "
               f"{FAN_RELATIVE_LIMIT:g} x its calm-air value, or {FAN_ABSOLUTE_LIMIT_M:g} m, and its events "
               f"{FAN_RELATIVE_LIMIT:g} x calm (a flight that did not complete counts as above every limit; empty: "
               "not up to the fastest outlet flown). The limits were stated in the study file before the run."), "",
-             _md_table(ons), "",
+             markdown_table(ons), "",
              "### Does Alg 37 become unacceptably high first?", "", say, "", *verdict, ""]
     if n_incomplete:
         lines += [f"{n_incomplete} flight(s) did not complete (below). With them left out instead of counted as "
