@@ -3,7 +3,8 @@ writes benchmarks/results/ticks.json.
 
 Flies `missions/paper_experiment.toml` (simulator started by `fly_all`, no ULog download, no ground tlog) at
 each speed factor, --repeat flights at speed 1 and --repeat-fast at the others, both algorithms (or
---algorithms), and reads each flight's records.parquet: per follower the tick intervals in vehicle time
+--algorithms), each algorithm in a flight of its own (`fly` stops a mission at a flight that did not complete,
+which would leave the next algorithm unflown), and reads each flight's records.parquet: per follower the tick intervals in vehicle time
 (`vehicle_time_s`, the time each tick is for) over the law's period. Per speed and algorithm it reports, as
 medians over the flights (each flight's figures pooled over its followers):
 
@@ -93,10 +94,16 @@ def fly_once(speed: float, algorithms: list[str], seed: int, tmp: Path, velocity
     if velocity_loop:
         sim = dataclasses.replace(sim, velocity_loop=velocity_loop)
     mission = dataclasses.replace(mission, sim=sim)
-    out = tmp / f"{velocity_loop or 'mission'}-s{speed:g}-{seed}"
+    rows = []
+    for alg in algorithms:              # each on its own: `fly` stops a mission at a flight that did not complete
+        rows += _fly_alone(mission, alg, speed, seed, tmp / f"{velocity_loop or 'mission'}-s{speed:g}-{seed}-{alg}")
+    return rows
+
+
+def _fly_alone(mission, algorithm: str, speed: float, seed: int, out: Path) -> list[dict]:
     load_before = os.getloadavg()[0]
     t0 = time.perf_counter()
-    result = fly_all(mission, algorithms, out, speed=speed, progress=False, logs=False, tlog=False)
+    result = fly_all(mission, [algorithm], out, speed=speed, progress=False, logs=False, tlog=False)
     wall = time.perf_counter() - t0
     load_after = os.getloadavg()[0]
     records = read_records(out)

@@ -356,7 +356,7 @@ class Simulator:
         self.stats = SimStats()
         t_start = clock()
         next_tick = t_start
-        last_tick_wall = -math.inf
+        ticked_at = -math.inf       # wall time of the last tick run (the mocap block below has its own)
         min_gap_s = tick_wall_s / CATCHUP_SPEEDUP
         max_per_pass = MAX_CATCHUP_TICKS if tick_wall_s == 0.0 else 1     # speed 'max': as fast as it goes
         ready: list[Any] = []
@@ -374,9 +374,9 @@ class Simulator:
             n = 0
             # behind its schedule the loop catches up at most CATCHUP_SPEEDUP x the speed asked (one tick a
             # pass, min_gap_s apart), never in a burst: a vehicle's clock must not jump ahead of its links
-            while now >= next_tick and now >= last_tick_wall + min_gap_s and n < max_per_pass:
+            while now >= next_tick and now >= ticked_at + min_gap_s and n < max_per_pass:
                 self._tick(now)
-                last_tick_wall = now
+                ticked_at = now
                 stats.ticks += 1
                 stats.vehicle_time_s += o.tick_s
                 next_tick += tick_wall_s
@@ -387,7 +387,7 @@ class Simulator:
             if tick_wall_s > 0.0 and now - next_tick > max_lag_s:
                 stats.lag_resets += 1
                 next_tick = now
-            wake = max(next_tick, last_tick_wall + min_gap_s)
+            wake = max(next_tick, ticked_at + min_gap_s)
             if self.mocap is not None and tick_wall_s > 0.0:
                 # mocap frames leave at exposure + latency, between ticks: vehicle time runs on from the
                 # last tick (at wall next_tick - tick_wall_s) at the speed factor

@@ -119,15 +119,21 @@ def test_jsbsim_aircraft_and_wind_reach_the_plant(aircraft, wind):
             assert any(abs(w) > 1.0 for w in sim.vehicles[0].shim.vehicle.state().wind_ned_m_s)
 
 
-def test_a_short_stall_is_caught_up_smoothly_not_in_a_burst():
+@pytest.mark.parametrize("mocap", [False, True])
+def test_a_short_stall_is_caught_up_smoothly_not_in_a_burst(mocap):
     """A stall of 30 ms of wall time at speed 5 (15 ticks of 10 ms: less than the 50 ms the loop may lag): the
     loop catches up, at most CATCHUP_SPEEDUP x the speed asked, one tick a pass and never two ticks closer
     than tick_s / speed / CATCHUP_SPEEDUP of wall time (a vehicle's clock must not jump: a burst of samples
-    is ticks the ground station cannot serve), and is back on its schedule without a reset."""
+    is ticks the ground station cannot serve), and is back on its schedule without a reset; with a mocap
+    server too (its frames are scheduled between ticks by a clock of their own)."""
+    from etasmc_sitl.sim.config import MocapOptions
+    from etasmc_sitl.fleet.simproc import free_udp_pair
+
     wall = [0.0]
     ticks_at = []
     stalled = []
-    o = _options(1, speed=5.0, duration_s=1.0)
+    extra = {"mocap": MocapOptions(port=free_udp_pair())} if mocap else {}
+    o = _options(1, speed=5.0, duration_s=1.0, **extra)
     with Simulator(o, clock=lambda: wall[0]) as sim:
         tick = sim._tick
 
