@@ -102,6 +102,15 @@ def _sw(s, tanh_mode, beta):
 
 
 @numba.njit(**_NJIT)
+def _keep_gap(stats, i, gap, shortest, longest):
+    """Follower i's shortest gap so far in stats[i, shortest], its longest in stats[i, longest]."""
+    if gap < stats[i, shortest]:
+        stats[i, shortest] = gap
+    if gap > stats[i, longest]:
+        stats[i, longest] = gap
+
+
+@numba.njit(**_NJIT)
 def _scenario_loop(alg, P, indptr, indices, weights, xt0, dist, comm, heard, T, dt, transient_samples,
                    late_samples, stats, rec, rec_flags, rec_scalars, rec_broadcast):
     """One scenario. rec (T, N, 3, 10), rec_flags and rec_broadcast (T, N) and rec_scalars (T, N, 4) are
@@ -157,11 +166,7 @@ def _scenario_loop(alg, P, indptr, indices, weights, xt0, dist, comm, heard, T, 
                         xb[i, c] = xt[i, c]
             if fired and heard[i] > 0.5:
                 if last_b[i] >= 0:
-                    gap_b = (k - last_b[i]) * dt
-                    if gap_b < stats[i, 8]:
-                        stats[i, 8] = gap_b
-                    if gap_b > stats[i, 9]:
-                        stats[i, 9] = gap_b
+                    _keep_gap(stats, i, (k - last_b[i]) * dt, 8, 9)
                 stats[i, 6] += 1.0
                 if record:
                     rec_broadcast[k, i] = True
@@ -229,10 +234,7 @@ def _scenario_loop(alg, P, indptr, indices, weights, xt0, dist, comm, heard, T, 
                     held[i, c] = ideal[c]
                 if last[i] >= 0:
                     gap = (k - last[i]) * dt
-                    if gap < stats[i, 1]:
-                        stats[i, 1] = gap
-                    if gap > stats[i, 2]:
-                        stats[i, 2] = gap
+                    _keep_gap(stats, i, gap, 1, 2)
                     if k > transient_samples and gap < stats[i, 3]:   # gaps ending after t = 2 s, as follower_stats
                         stats[i, 3] = gap
                 last[i] = k
