@@ -133,8 +133,9 @@ def _fly_alone(mission, algorithm: str, speed: float, seed: int, out: Path) -> l
 
 
 MEDIAN_KEYS = ("median", "p1", "p99", "max", "within_10pct", "skipped", "ticks_per_follower",
-               "extrapolated_per_follower", "caught_up_per_follower", "latency_ms_median", "latency_ms_p99", "mean_consensus_error_m", "events_per_follower", "sim_real_time_factor",
-               "load_1min_before", "load_1min_after")
+               "extrapolated_per_follower", "caught_up_per_follower", "latency_ms_median", "latency_ms_p99",
+               "mean_consensus_error_m", "events_per_follower", "sim_real_time_factor", "load_1min_before",
+               "load_1min_after")
 
 
 def table(flights: list[dict]) -> list[dict]:

@@ -16,10 +16,11 @@ machine cannot keep up the loop falls behind by at most `MAX_LAG_S` of wall time
 never in a burst: a stall of a few ms (a shared machine's CPU steal, measured: 7.5 % of ticks at speed 5 took
 over 2 ms of wall time for 1.2 ms of CPU) used to come out as several ticks back to back, i.e. two or three
 ODOMETRY samples at once, and a ground station cannot tick on a sample that another one overtook before it
-arrived (a skipped tick; with this bound, samples come at least half a sample period apart). The vehicle-time bound matters at high speed factors: a simulator starved
-for 0.2 s at speed 5 would otherwise run a whole second of vehicle time on the setpoints it read
-before the stall, and PX4's offboard failsafe (COM_OF_LOSS_T, 1 s) would fire for a stall of its own. Outgoing messages of one tick to one peer
-share a datagram (PX4 does the same), at most `MAX_DATAGRAM_BYTES` long.
+arrived (a skipped tick; with this bound, samples come at least half a sample period apart). The
+vehicle-time bound matters at high speed factors: a simulator starved for 0.2 s at speed 5 would otherwise
+run a whole second of vehicle time on the setpoints it read before the stall, and PX4's offboard failsafe
+(COM_OF_LOSS_T, 1 s) would fire for a stall of its own. Outgoing messages of one tick to one peer share a
+datagram (PX4 does the same), at most `MAX_DATAGRAM_BYTES` long.
 
 Motion capture (`options.mocap`, `etasmc_sitl.sim.mocap`): a NatNet server whose command socket shares the
 loop's selector and whose cameras expose on the tick's vehicle time (ticks x tick_s, the vehicles' time
