@@ -12,21 +12,27 @@ T_LOOP = 0.4     # s, the plant's velocity loop
 DT = 0.01
 
 
-def _fly(observer: str, seconds: float = 60.0) -> tuple[np.ndarray, np.ndarray]:
-    """One follower: v' = (u - v)/T (the closed velocity loop), x' = v + d (d constant); the command u is a
-    sinusoid (as a law's command moves), the leader still. Returns (t, dh) of the observer."""
-    params = ProposedParams(observer=observer, loop_tau_s=T_LOOP if observer == "loop" else 0.0, G_floor=2.0)
+def _fly(observer: str, *, dead_s: float = 0.0, loop_delay_s: float = 0.0,
+         seconds: float = 60.0) -> tuple[np.ndarray, np.ndarray]:
+    """One follower: v' = (u - v)/T (the closed velocity loop, after a true dead time `dead_s`), x' = v + d (d
+    constant); the command u is a sinusoid (as a law's command moves), the leader still. The observer's model
+    has the loop's T ("loop") and `loop_delay_s` (a lag standing in for the dead time). Returns (t, dh - d)."""
+    loop = observer == "loop"
+    params = ProposedParams(observer=observer, loop_tau_s=T_LOOP if loop else 0.0,
+                            loop_delay_s=loop_delay_s if loop else 0.0, G_floor=2.0)
     d = np.array([[0.3, -0.2, 0.1]])
     x, v = np.zeros((1, 3)), np.zeros((1, 3))
     mem = proposed.init_memory(params, x)
     q = np.zeros((1, 3))
+    sent = [np.zeros((1, 3))] * round(dead_s / DT)      # the commands on their way through the dead time
     ts, dhs = [], []
     for k in range(int(seconds / DT)):
         t = k * DT
         u = np.array([[0.8 * np.sin(1.3 * t), 0.5 * np.cos(0.7 * t), 0.2 * np.sin(2.1 * t)]])
         out = proposed.decide(params, mem, x, q)
         mem = proposed.advance(params, mem, x, q, out, DT, input_applied=u, leader_velocity=np.zeros(3))
-        v = v + (u - v) * (1 - np.exp(-DT / T_LOOP))
+        sent.append(u)
+        v = v + (sent.pop(0) - v) * (1 - np.exp(-DT / T_LOOP))
         x = x + (v + d) * DT
         ts.append(t)
         dhs.append(mem.dh[0].copy())
@@ -62,33 +68,9 @@ def test_the_numerical_study_refuses_the_loop_observer():
         dataclasses.replace(sc, proposed=dataclasses.replace(sc.proposed, observer="loop", loop_tau_s=0.4))
 
 
-def _fly_dead_time(loop_delay_s: float, dead_s: float = 0.15, seconds: float = 60.0) -> tuple[np.ndarray, np.ndarray]:
-    """As `_fly`, the plant's loop with a true dead time `dead_s` before its lag; the observer's model
-    with `loop_delay_s` (a lag standing in for the dead time) or none."""
-    params = ProposedParams(observer="loop", loop_tau_s=T_LOOP, loop_delay_s=loop_delay_s, G_floor=2.0)
-    d = np.array([[0.3, -0.2, 0.1]])
-    x, v = np.zeros((1, 3)), np.zeros((1, 3))
-    mem = proposed.init_memory(params, x)
-    q = np.zeros((1, 3))
-    n_dead = round(dead_s / DT)
-    sent = [np.zeros((1, 3))] * n_dead
-    ts, dhs = [], []
-    for k in range(int(seconds / DT)):
-        t = k * DT
-        u = np.array([[0.8 * np.sin(1.3 * t), 0.5 * np.cos(0.7 * t), 0.2 * np.sin(2.1 * t)]])
-        out = proposed.decide(params, mem, x, q)
-        mem = proposed.advance(params, mem, x, q, out, DT, input_applied=u, leader_velocity=np.zeros(3))
-        sent.append(u)
-        v = v + (sent.pop(0) - v) * (1 - np.exp(-DT / T_LOOP))
-        x = x + (v + d) * DT
-        ts.append(t)
-        dhs.append(mem.dh[0].copy())
-    return np.array(ts), np.array(dhs) - d[0]
-
-
 def test_the_loop_models_dead_time_keeps_it_out_of_the_estimate():
-    t, err_delay = _fly_dead_time(0.15)
-    _, err_none = _fly_dead_time(0.0)
+    t, err_delay = _fly("loop", dead_s=0.15, loop_delay_s=0.15)
+    _, err_none = _fly("loop", dead_s=0.15)
     late = t > 40.0
     rms_delay = np.sqrt(np.mean(np.sum(err_delay[late] ** 2, axis=1)))
     rms_none = np.sqrt(np.mean(np.sum(err_none[late] ** 2, axis=1)))
