@@ -32,6 +32,7 @@ class Tick:
     e_norm: float
     cmd: np.ndarray       # (3,) the velocity to send, u_i = ut_i + u0 (paper frame), saturated
     saturated: bool = False   # the law asked for more than max_speed_m_s (cmd is scaled down to it)
+    input_rel: np.ndarray | None = None   # (3,) the relative control the observer was driven by over this sample
 
 
 class FollowerLaw:
@@ -46,8 +47,12 @@ class FollowerLaw:
         self._memory = None
         self._nan3 = np.full(3, np.nan)
 
-    def tick(self, xt_all: np.ndarray, dt_s: float, u0: np.ndarray, max_speed_m_s: float = math.inf) -> Tick:
-        """One law tick: xt of every follower (N, 3), the sample interval, the leader's velocity u0."""
+    def tick(self, xt_all: np.ndarray, dt_s: float, u0: np.ndarray, max_speed_m_s: float = math.inf,
+             flying_rel: np.ndarray | None = None) -> Tick:
+        """One law tick: xt of every follower (N, 3), the sample interval, the leader's velocity u0.
+        `flying_rel`: the relative control the vehicle actually flies on over this sample when it is not this
+        tick's command (a tick the ground station serves late, catching up: its command reaches the vehicle only
+        after the catch-up, if at all); the observer is driven by what drives the plant. None: this tick's."""
         law, params = self.law, self.params
         xt_i = xt_all[self.index][None]
         if self._memory is None:
@@ -62,12 +67,13 @@ class FollowerLaw:
             cmd = cmd * (max_speed_m_s / speed)
         # an observer is driven by what the vehicle was actually told (after saturation), sub-stepped
         substeps = max(1, math.ceil(dt_s / SUBSTEP_S - 1e-9))
+        input_rel = cmd - u0 if flying_rel is None else np.asarray(flying_rel, float)
         self._memory = law.advance(params, memory, xt_i, q, out, dt_s, substeps=substeps,
-                                   input_applied=(cmd - u0)[None], leader_velocity=np.asarray(u0, float)[None])
+                                   input_applied=input_rel[None], leader_velocity=np.asarray(u0, float)[None])
         if law.adaptive:
             K, dh, _ = law.internals(memory)
             K, dh = K[0], dh[0]
         else:
             K = dh = self._nan3
         return Tick(q[0], out.S[0], float(out.rho[0]), K, dh, out.ideal[0], out.applied[0], bool(out.event[0]),
-                    float(out.e_norm[0]), cmd, saturated)
+                    float(out.e_norm[0]), cmd, saturated, input_rel)

@@ -52,7 +52,8 @@ when the law starts; the law's dt is the time between the ticks served, records 
     newest pose: within the extrapolation horizon, that pose moved back by the velocity). The law's
     integrators, adaptive gains and trigger so see the period they were designed for. The catch-up ticks run
     without yielding to the event loop and the sender keeps only the newest setpoint: one setpoint goes out,
-    the newest tick's, never a late one after it. Further behind, the newest tick due is served and the ones
+    the newest tick's, never a late one after it; so a caught-up tick's observer is driven by the command the
+    vehicle flies on meanwhile (the last on-time tick's), not by its own, which the vehicle never got. Further behind, the newest tick due is served and the ones
     between are skipped. In the law phase the GIL switch interval is 1 ms, not Python's 5 ms (`law_phase`): a
     period is 4 ms of wall time at speed 5. A tick's `ground_latency_wall_s` runs from its own sample's
     arrival in the event loop (the pump's time): a tick caught up behind other work shows how late it was; a
@@ -773,6 +774,7 @@ class Flight:
         self.t0_vehicle[i] = t0
         silent_s = self.wall(sm.vehicle_timeout_s, slack_s=0.5)
         over_error_since = saturated_since = math.nan
+        flying_rel = None          # the relative control of the last tick served on time (law.tick's input_rel)
         while True:
             late = await self._wait_tick(i, sched, silent_s)
             newest_s = self._newest(i)[0]
@@ -808,6 +810,9 @@ class Flight:
                 self.held.add(i)
                 return
             k, now_v, dt = sched.take(newest_s, extrapolated=late)
+            # a tick served late with later ticks already due: its command reaches the vehicle only after the
+            # catch-up, so its observer is driven by what the vehicle flies on meanwhile (the last on-time tick's)
+            catching_up = sched.newest_due(newest_s) > k
             x0, u0 = self.leader.state(t_m)
             pos = self.tick_positions(i, now_v, sched.horizon_s, stale)
             own = None if self.mocap is not None else self._sample_for(i, i, now_v)[0]
@@ -817,7 +822,9 @@ class Flight:
                 raise SafetyStop(f"geofence: follower {i + 1} (sysid {v.sysid}) at ({pos[i][0]:.1f}, {pos[i][1]:.1f}, "
                                  f"{pos[i][2]:.1f}) is {breach} at mission time {t_m:.2f} s")
             xt = pos - x0 + self.delta
-            tick = law.tick(xt, dt, u0, sm.max_speed_m_s)
+            tick = law.tick(xt, dt, u0, sm.max_speed_m_s, flying_rel=flying_rel if catching_up else None)
+            if not catching_up:
+                flying_rel = tick.input_rel
             err = float(np.linalg.norm(xt[i]))
             over_error_since = (over_error_since if math.isfinite(over_error_since) else t_m) \
                 if err > sm.max_error_m else math.nan

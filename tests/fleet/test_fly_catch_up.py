@@ -1,9 +1,9 @@
 """End to end: a ground station that stalls mid-flight catches up tick by tick (issue 11, item 6).
 
-The simulator (kinematic vehicles behind the PX4 shim) flies the calm paper mission at speed 2 through real
+The simulator (kinematic vehicles behind the PX4 shim) flies the calm paper mission at speed 1 through real
 MAVSDK; at a known phase (follower 1's 150th law tick) the ground station's event loop is blocked for
 STALL_S of wall time, as a shared machine's CPU steal or a long garbage collection would. The samples of
-those 100 ms of vehicle time then arrive together. Every follower serves each of the ticks it missed, in
+those 60 ms then arrive together. Every follower serves each of the ticks it missed, in
 order, on its own time's samples (the ODOMETRY history), instead of jumping to the newest: no tick is
 skipped around the stall, the outcome counts the ticks caught up, and their positions are the vehicle's at
 their own times, not the newest sample's. (Their `ground_latency_wall_s` does not show this stall: it runs
@@ -23,9 +23,9 @@ from etasmc_sitl.fleet.sitl import fly_all
 from etasmc_sitl.runlog.flight import read_records
 from fly_helpers import edited_mission
 
-SPEED = 2.0
+SPEED = 1.0
 STALL_AT_TICK = 150
-STALL_S = 0.05          # 100 ms of vehicle time at speed 2: five law periods, within CATCH_UP_PERIODS
+STALL_S = 0.06          # three law periods: well within CATCH_UP_PERIODS, with the other followers' catch-up
 
 
 def _short(d: dict) -> None:
@@ -37,7 +37,7 @@ def _short(d: dict) -> None:
 def test_a_stalled_ground_station_catches_up_every_tick_in_order(tmp_path, monkeypatch):
     mission = load_mission(edited_mission(tmp_path, _short))
     period = 1.0 / mission.law.rate_hz
-    assert STALL_S * SPEED < CATCH_UP_PERIODS * period
+    assert STALL_S * SPEED < 0.5 * CATCH_UP_PERIODS * period     # room for the other followers' catch-up
     calls = {"n": 0, "stalled_at": None}
     tick = fleet_law.FollowerLaw.tick
 

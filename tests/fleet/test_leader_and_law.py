@@ -90,3 +90,25 @@ def test_saturated_command_drives_the_observer():
     assert np.linalg.norm(b.cmd) == pytest.approx(0.5)
     assert np.linalg.norm(a.cmd) > 1.0
     assert not np.allclose(a.dh, b.dh)
+
+
+def test_a_caught_up_tick_drives_the_observer_with_what_the_vehicle_flies():
+    """A tick served late (the ground station catching up) is told the command the vehicle flies on meanwhile
+    (`flying_rel`): its observer is driven by that, and the same tick told nothing uses its own command. The
+    law's own output (the trigger, the held command) does not depend on it."""
+    m = load_mission(MISSION)
+    xt = np.array([[2.0, -2.0, 0.0], [1.5, 0.5, 0.0], [-2.0, 1.0, 0.0]])
+    own = FollowerLaw(registry.law("proposed"), m.proposed, m.graph.graph, 0)
+    late = FollowerLaw(registry.law("proposed"), m.proposed, m.graph.graph, 0)
+    flying = np.array([0.1, 0.0, 0.0])
+    for _ in range(20):
+        a = own.tick(xt, 0.02, np.zeros(3))
+        b = late.tick(xt, 0.02, np.zeros(3), flying_rel=flying)
+    np.testing.assert_allclose(a.input_rel, a.cmd)           # u0 = 0: its own command
+    np.testing.assert_allclose(b.input_rel, flying)
+    assert not np.allclose(a.dh, b.dh)
+    first_own = FollowerLaw(registry.law("proposed"), m.proposed, m.graph.graph, 0).tick(xt, 0.02, np.zeros(3))
+    first_late = FollowerLaw(registry.law("proposed"), m.proposed, m.graph.graph, 0).tick(
+        xt, 0.02, np.zeros(3), flying_rel=flying)
+    np.testing.assert_allclose(first_own.cmd, first_late.cmd)
+    assert first_own.event == first_late.event
