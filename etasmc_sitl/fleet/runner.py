@@ -809,10 +809,11 @@ class Flight:
                     await vh.command(v.action.hold, SAFETY_TIMEOUT_S, f"vehicle {v.sysid}: hold")
                 self.held.add(i)
                 return
+            caught_before = sched.caught_up
             k, now_v, dt = sched.take(newest_s, extrapolated=late)
-            # a tick served late with later ticks already due: its command reaches the vehicle only after the
-            # catch-up, so its observer is driven by what the vehicle flies on meanwhile (the last on-time tick's)
-            catching_up = sched.newest_due(newest_s) > k
+            # a tick served late with later ticks already due (the schedule counted it): its command reaches the
+            # vehicle only after the catch-up, so its observer is driven by what the vehicle flies on meanwhile
+            catching_up = sched.caught_up > caught_before
             x0, u0 = self.leader.state(t_m)
             pos = self.tick_positions(i, now_v, sched.horizon_s, stale)
             own = None if self.mocap is not None else self._sample_for(i, i, now_v)[0]
