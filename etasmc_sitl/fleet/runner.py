@@ -109,6 +109,7 @@ OFFBOARD_RETRY = frozenset({"TIMEOUT", "BUSY", "COMMAND_DENIED", "UNKNOWN"})
 OFFBOARD_ATTEMPTS = 8
 HEALTH_WAIT_S = 5.0              # wall: for every vehicle to report armable before the gate judges it
 MANUAL_MODES = frozenset({"MANUAL", "ALTCTL", "POSCTL", "ACRO", "STABILIZED", "RATTITUDE"})
+LANDING_MODES = frozenset({"LAND"})   # MAVSDK's name for PX4's Land and its Descend failsafe
 LAW_SWITCH_INTERVAL_S = 0.001    # the GIL switch interval in the law phase (Python's default: 5 ms)
 CATCH_UP_PERIODS = 8             # a ground station this many law periods behind its samples serves each tick
 
@@ -508,7 +509,8 @@ class Flight:
     # ------------------------------------------------------------------ landing
     async def land_everyone(self) -> tuple[bool, str]:
         """Stop offboard and land every vehicle we still command (all but the taken-over ones); wait until
-        each reports landed and disarmed. Returns (all of them down, what was skipped)."""
+        each reports landed and disarmed, and for any taken-over vehicle PX4 is landing on its own. Returns
+        (all of ours down, what was skipped)."""
         self.phase_before_landing, self.phase = self.phase, "landing"
         mine = [i for i in range(len(self.links)) if i not in self.taken_over]
 
@@ -558,9 +560,12 @@ class Flight:
         # each vehicle under its own deadlines, all at once: one dead link does not delay the others
         await asyncio.gather(*(one(i) for i in mine), return_exceptions=True)
         mine = [i for i in mine if i not in self.taken_over]
+        # a taken-over vehicle that PX4 lands on its own (a failsafe's Land or Descend) gets no command, but the
+        # flight waits for it too, under the same deadline, so that its record ends with it on the ground
+        landing = [i for i in sorted(self.taken_over) if self.links[i].latest.flight_mode in LANDING_MODES]
 
         def waiting() -> list[int]:
-            return [i for i in mine if not down(i) and not silent(i)]
+            return [i for i in mine + landing if not down(i) and not silent(i)]
 
         note = ""
         wait = self.wait_vehicle_s(lambda: not waiting(), self.m.safety.land_timeout_s,
