@@ -53,7 +53,7 @@ from etasmc_sitl.plant.wind import WindField, load_wind
 from etasmc_sitl.runlog import dictionary
 from etasmc_sitl.shim import GeoReference, Px4Shim
 from etasmc_sitl.sim.config import SimOptions, SpawnFile, SpawnPoint
-from etasmc_sitl.sim.link import DelayLine, Impairment
+from etasmc_sitl.impairment import DelayLine, Impairment
 from etasmc_sitl.sim.mocap import BodyTruth, MocapServer
 from etasmc_sitl.runlog.tlog import TlogWriter
 

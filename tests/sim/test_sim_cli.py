@@ -14,7 +14,7 @@ from sim_harness import REPO, _read_line, free_port_block, running_sim
 from etasmc_sitl.cli import main
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.sim.config import SimOptions, load_spawn
-from etasmc_sitl.sim.link import DelayLine, Impairment
+from etasmc_sitl.impairment import DelayLine, Impairment
 
 
 @pytest.mark.parametrize("argv, message", [

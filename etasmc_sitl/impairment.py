@@ -1,4 +1,5 @@
-"""Link impairment: datagram loss, latency and jitter, seeded, one instance per direction per vehicle.
+"""Link impairment: datagram loss, latency and jitter, seeded, one instance per direction per link (the
+simulator's MAVLink links and the decentralized followers' middleware, `mesh`).
 
 Imitates a Wi-Fi link: each datagram is dropped with probability `loss`, otherwise delivered after
 `latency_s + U(-jitter_s, +jitter_s)` (never negative) of wall-clock time, and never before the
