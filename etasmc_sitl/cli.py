@@ -20,6 +20,7 @@ SUBCOMMANDS = {
     "sensitivity": ("etasmc_sitl.numerics.cli", "register_sensitivity"),
     "sim": ("etasmc_sitl.sim.cli", "register"),
     "fly": ("etasmc_sitl.fleet.cli", "register"),
+    "follower": ("etasmc_sitl.fleet.cli", "register_follower"),
     "ulog": ("etasmc_sitl.runlog.cli", "register"),
     "compare": ("analysis.cli", "register"),
     "sweep": ("etasmc_sitl.sweep.cli", "register"),

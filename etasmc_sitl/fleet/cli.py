@@ -84,11 +84,41 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="wall seconds allowed for each vehicle's ULog download (default 60); a slower one is "
                         "abandoned and its reason written to outcome.json")
     p.add_argument("--no-tlog", action="store_true", help="do not write the ground station's ground-ALG.tlog")
+    p.add_argument("--decentralized", action="store_true",
+                   help="one process per follower (its on-board computer), each with its own vehicle link, the "
+                        "states exchanged over Zenoh as [communication] says; the ground station starts, monitors, "
+                        "records and lands (docs/decentralized.md)")
+    p.add_argument("--communication", choices=("continuous", "event"), default=None,
+                   help="with --decentralized: override the mission's [communication] mode")
     p.add_argument("--no-compare", action="store_true", help="skip the comparison report (written by default "
                    "when two or more algorithms flew)")
     p.add_argument("--format", choices=("png", "svg", "pdf"), default="png", dest="fmt",
                    help="file format of the comparison's figures (150 dpi)")
     p.set_defaults(func=run)
+
+
+def register_follower(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("follower", help="fly one follower of a decentralized flight (its on-board computer)",
+                       description="One follower of a decentralized flight on its own on-board computer (fleet/onboard.py).")
+    p.add_argument("mission", type=Path, help="mission TOML")
+    p.add_argument("--follower", type=int, required=True, help="which follower (1..N)")
+    p.add_argument("--algorithm", required=True, help="proposed | alg37 | alg27")
+    p.add_argument("--connect", required=True, metavar="URL", help="this follower's vehicle (a MAVSDK URL)")
+    p.add_argument("--sysid", type=int, default=None, help="its system id (default: the follower's number)")
+    p.add_argument("--run", required=True, help="the flight's name on the middleware (the ground station's)")
+    p.add_argument("--listen", required=True, metavar="ENDPOINT", help="this computer's Zenoh endpoint (tcp/IP:PORT)")
+    p.add_argument("--peer", nargs="+", required=True, metavar="ENDPOINT", help="the ground station's endpoint")
+    p.add_argument("--out", type=Path, required=True, help="the run folder (shared with the ground station)")
+    p.add_argument("--speed", type=float, default=1.0, help="the simulator's speed factor (SITL)")
+    p.add_argument("--no-logs", action="store_true", help="do not download the vehicle's ULog after the flight")
+    p.add_argument("--no-tlog", action="store_true", help="do not write onboard-ALG-fN.tlog")
+    p.set_defaults(func=run_follower)
+
+
+def run_follower(args: argparse.Namespace) -> int:
+    from etasmc_sitl.fleet import onboard
+
+    return onboard.run(args)
 
 
 def algorithms_of(arg: str, mission) -> list[str]:
@@ -113,6 +143,19 @@ def run(args: argparse.Namespace) -> int:
     if args.velocity_loop:
         # SimSpec checks the name (ConfigError naming the profiles)
         mission = dataclasses.replace(mission, sim=dataclasses.replace(mission.sim, velocity_loop=args.velocity_loop))
+    if args.communication:
+        if not args.decentralized:
+            raise ConfigError("--communication is for --decentralized flights (the centralized ground station reads "
+                              "every position from the vehicles' telemetry)")
+        mission = dataclasses.replace(mission, communication=dataclasses.replace(mission.communication,
+                                                                                 mode=args.communication))
+    if args.decentralized:
+        from etasmc_sitl.fleet.onboard import check_decentralized
+
+        check_decentralized(mission)
+        if args.dry_run:
+            raise ConfigError("--dry-run is not available with --decentralized yet: each follower checks its own "
+                              "vehicle when it starts")
     algorithms = algorithms_of(args.algorithm, mission)
     if args.sysids is not None and len(args.sysids) != mission.n_followers:
         raise ConfigError(f"--sysids gives {len(args.sysids)} system ids, the mission has {mission.n_followers} "
@@ -126,7 +169,8 @@ def run(args: argparse.Namespace) -> int:
     out = args.out or default_out_dir(f"fly-{mission.name}")
     result = fly_all(mission, algorithms, out, speed=args.speed, connect=args.connect, sysids=args.sysids,
                      dry_run=args.dry_run, base_port=args.base_port, progress=not args.no_progress,
-                     logs=not args.no_logs, logs_timeout_s=args.logs_timeout, tlog=not args.no_tlog)
+                     logs=not args.no_logs, logs_timeout_s=args.logs_timeout, tlog=not args.no_tlog,
+                     decentralized=args.decentralized)
     if result.summary is not None and not args.dry_run:
         print(result.summary.to_string(index=False, float_format=lambda v: f"{v:.4f}"))
     for o in result.outcomes:

@@ -87,9 +87,9 @@ async def download_latest(v: vh.VehicleLink, path: Path, timeout_s: float) -> di
     return {"sysid": v.sysid, "path": None, "reason": reason}
 
 
-async def download_all(links: list[vh.VehicleLink], out: Path, algorithm: str, timeout_s: float,
+async def download_all(links: dict[int, vh.VehicleLink], out: Path, algorithm: str, timeout_s: float,
                        landed: dict[int, bool]) -> dict[int, dict[str, Any]]:
-    """follower -> what `download_latest` returned, for every follower (links[i] is follower i + 1);
+    """follower -> what `download_latest` returned, for every follower (links[i] is follower i + 1's vehicle);
     a follower not reported landed and disarmed is not asked (its reason says so)."""
     async def one(i: int, v: vh.VehicleLink) -> dict[str, Any]:
         if not landed.get(i + 1, False):
@@ -101,5 +101,6 @@ async def download_all(links: list[vh.VehicleLink], out: Path, algorithm: str, t
             result["path"] = rel          # relative to the run folder
         return result
 
-    results = await asyncio.gather(*(one(i, v) for i, v in enumerate(links)))
-    return {i + 1: r for i, r in enumerate(results)}
+    followers = sorted(links)
+    results = await asyncio.gather(*(one(i, links[i]) for i in followers))
+    return {i + 1: r for i, r in zip(followers, results)}

@@ -23,7 +23,7 @@ from etasmc_sitl.frames import MocapFrame
 from etasmc_sitl.laws import registry
 from etasmc_sitl.laws.baselines import Alg27Params, Alg37Params
 from etasmc_sitl.laws.proposed import ProposedParams
-from etasmc_sitl.numerics.scenario import GraphSpec
+from etasmc_sitl.numerics.scenario import CommunicationSpec, GraphSpec
 
 FRAME_MODES = ("home_offsets", "shared_local")
 SEQUENCE_MODES = ("auto", "offboard")
@@ -371,6 +371,29 @@ class SafetySpec:
 
 
 @dataclass(frozen=True)
+class MeshSpec:
+    """The middleware between decentralized followers (`fly --decentralized`, docs/decentralized.md): the
+    impairment of every link into a follower's on-board computer (each message lost with probability `loss`,
+    else delayed `latency_ms` +- `jitter_ms` of wall time, never reordered; the command link's options), and
+    how often each follower says it is alive (`status_hz`, of vehicle time as the telemetry's rate; its
+    neighbours' silence check reads it, so a follower quiet in event mode is not taken for a lost one)."""
+
+    loss: float = 0.0
+    latency_ms: float = 0.0
+    jitter_ms: float = 0.0
+    seed: int = 0
+    status_hz: float = 10.0
+
+    def __post_init__(self) -> None:
+        if not 0 <= float(self.loss) < 1:
+            raise ConfigError(f"[mesh] loss = {self.loss!r}: expected a probability in [0, 1)")
+        _bounded("latency_ms", self.latency_ms, 10_000.0, allow_zero=True)
+        _bounded("jitter_ms", self.jitter_ms, 10_000.0, allow_zero=True)
+        integer("seed", self.seed, 0, 2**31 - 1)
+        in_range("status_hz", self.status_hz, 1.0, 100.0, lo_open=False, hi_open=False)
+
+
+@dataclass(frozen=True)
 class Mission:
     graph: GraphSpec
     formation: FormationSpec
@@ -383,6 +406,10 @@ class Mission:
     frame: FrameSpec = field(default_factory=FrameSpec)
     safety: SafetySpec = field(default_factory=SafetySpec)
     positions: PositionsSpec = field(default_factory=PositionsSpec)
+    # decentralized flights only (the centralized ground station sees every position): how the followers hear
+    # each other, and the middleware they do it over
+    communication: CommunicationSpec = field(default_factory=CommunicationSpec)
+    mesh: MeshSpec = field(default_factory=MeshSpec)
     fan_zone: list[list[float]] = field(default_factory=list)   # [[xmin, xmax], [ymin, ymax]] paper frame
     proposed: ProposedParams = field(default_factory=ProposedParams)
     alg37: Alg37Params = field(default_factory=Alg37Params)

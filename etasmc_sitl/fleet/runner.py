@@ -144,6 +144,12 @@ class FlightOutcome:
     # ended the flight in), "skipped", "extrapolated" (served before their own sample arrived), "caught_up"
     # (served after a later tick's sample was in: the ground station late)}
     ticks: dict[int, dict] = field(default_factory=dict)
+    # a decentralized flight (onboard.py, decentral.py): follower -> states sent to its neighbours in the law
+    # phase; -> its middleware counters (messages and payload bytes sent, received, dropped per kind; latency);
+    # -> its process ({"pid", "returncode", "signal", "log"})
+    broadcasts: dict[int, int] = field(default_factory=dict)
+    mesh: dict[int, dict] = field(default_factory=dict)
+    processes: dict[int, dict] = field(default_factory=dict)
 
 
 def _yaw_deg(q_wxyz: tuple[float, float, float, float]) -> float:
@@ -276,28 +282,54 @@ async def _all(coros: list[Awaitable]) -> None:
         raise _first_leaf(eg) from None
 
 
-class Flight:
-    """One algorithm flown once on connected vehicles; `links[i]` is follower i + 1's vehicle."""
+class Fleet:
+    """The vehicles a flight commands, by follower index (0-based): every follower's (the centralized ground
+    station) or one (a decentralized follower's on-board computer, `decentral.py`). `fleet[i]` is follower
+    i + 1's vehicle; iterating gives the vehicles in follower order, `items()` (follower, vehicle)."""
 
-    def __init__(self, mission: Mission, algorithm: str, links: list[vh.VehicleLink], recorder: FlightRecorder,
+    def __init__(self, links: list[vh.VehicleLink] | dict[int, vh.VehicleLink]) -> None:
+        self._by = dict(sorted(links.items())) if isinstance(links, dict) else dict(enumerate(links))
+
+    def __getitem__(self, i: int) -> vh.VehicleLink:
+        return self._by[i]
+
+    def __iter__(self):
+        return iter(self._by.values())
+
+    def __len__(self) -> int:
+        return len(self._by)
+
+    def items(self):
+        return self._by.items()
+
+    @property
+    def followers(self) -> list[int]:
+        return list(self._by)
+
+
+class Flight:
+    """One algorithm flown once on connected vehicles; `links[i]` is follower i + 1's vehicle (`Fleet`)."""
+
+    def __init__(self, mission: Mission, algorithm: str, links: list[vh.VehicleLink] | dict[int, vh.VehicleLink],
+                 recorder: FlightRecorder,
                  *, speed: float = 1.0, progress: bool = True, stopper: Stopper | None = None,
                  urls: list[str] | None = None, mocap: MocapSource | None = None) -> None:
         self.m = mission
         self.algorithm = algorithm
-        self.links = list(links)
+        self.links = Fleet(links)
         self.rec = recorder
         self.speed = speed
         self.progress = progress
         self.stopper = stopper
         self.urls = list(urls or [])
         self.mocap = mocap
-        self.bodies = [mission.positions.mocap.body(i, v.sysid) for i, v in enumerate(self.links)]
+        self.bodies = [mission.positions.mocap.body(i, v.sysid) for i, v in self.links.items()]
         self.leader = VirtualLeader(mission.sequence)
         self.delta = np.asarray(mission.formation.delta, float)
-        n = len(self.links)
+        n = mission.n_followers
         self.offsets_ned = np.zeros((n, 3))
-        self.events = {i: 0 for i in range(n)}
-        self.offboard_wall: dict[int, list[float]] = {i: [] for i in range(n)}  # [start, stop]
+        self.events = {i: 0 for i in self.links.followers}
+        self.offboard_wall: dict[int, list[float]] = {i: [] for i in self.links.followers}  # [start, stop]
         self.held: set[int] = set()
         self.taken_over: dict[int, str] = {}        # follower index -> the mode it was found in
         self.t0_vehicle: list[float] = [0.0] * n
@@ -310,7 +342,7 @@ class Flight:
         self.checks: list[pf.VehicleCheck] = []
         self.logs = True                  # download every vehicle's ULog once it is down (logs.py)
         self.logs_timeout_s = 60.0
-        self.telemetry_rate_hz = telemetry_rate_hz(self.urls, n, mission.law.rate_hz,
+        self.telemetry_rate_hz = telemetry_rate_hz(self.urls, len(self.links), mission.law.rate_hz,
                                                    mission.safety.link_bytes_per_s, speed=speed)
         self.schedules: dict[int, TickSchedule] = {}
         for v in self.links:
@@ -330,30 +362,40 @@ class Flight:
                                          silence_wall_s=self.wall(self.m.safety.vehicle_timeout_s, slack_s=1.0),
                                          max_wall_s=4.0 * self.wall(vehicle_s))
 
+    def _ned_positions(self) -> np.ndarray:
+        """Every follower's latest position in the paper frame's NED, (N, 3); NaN for a follower not in the fleet."""
+        ned = np.full((self.m.n_followers, 3), np.nan)
+        for i, v in self.links.items():
+            ned[i] = v.latest.pos_ned_m
+        return ned + self.offsets_ned
+
     def paper_positions(self) -> np.ndarray:
-        """Every vehicle's latest position in the common paper frame, (N, 3)."""
-        return ned_to_paper(np.array([v.latest.pos_ned_m for v in self.links]) + self.offsets_ned)
+        """Every vehicle's latest position in the common paper frame, (N, 3) (NaN for one not in the fleet)."""
+        return ned_to_paper(self._ned_positions())
 
     def compute_offsets(self) -> None:
         """Each vehicle's local frame -> the paper frame (as NED offsets), from its home (FrameSpec)."""
         f = self.m.frame
         if f.mode == "shared_local":
             return
-        homes = []
-        for v in self.links:
+        homes = {}
+        for i, v in self.links.items():
             home = v.latest.home_lat_lon_alt
             if home is None:
                 raise LinkError(f"vehicle {v.sysid}: no home position, cannot place its local frame "
                                 f"(frame.mode = 'home_offsets'); use 'shared_local' for motion capture")
-            homes.append(home)
+            homes[i] = home
         if f.reference is not None:
             ref, base = f.reference, np.zeros(3)
         else:                      # follower k's home is its slot at the leader's start, on the ground
             k = f.reference_follower - 1
+            if k not in homes:
+                raise ConfigError(f"frame.reference_follower = {k + 1}: that follower's vehicle is not flown here; "
+                                  "give [frame] reference (lat, lon, alt) instead")
             ref = homes[k]
             slot = np.asarray(self.m.sequence.leader_start, float) - self.delta[k]
             base = paper_to_ned(np.array((slot[0], slot[1], 0.0)))
-        for i, v in enumerate(self.links):
+        for i, v in self.links.items():
             # the vehicle's home in the paper frame's NED, by PX4's own projection and Earth radius (the same
             # as the vehicle's: both ends of the link put the frames together the same way)
             home_ned = np.asarray(geodesy.ned_offset_m(homes[i], ref))
@@ -413,13 +455,13 @@ class Flight:
         own = self.paper_positions()
         forwarding = self.mocap is not None and self.m.positions.mocap.forward != "none"
         checks = []
-        for i, v in enumerate(self.links):
+        for p, (i, v) in enumerate(self.links.items()):
             params, problems = await pf.read_params(v, mocap=forwarding)
             if self.mocap is not None:
                 problems += pf.body_problems(self.bodies[i], pos[i], own[i])
             if forwarding:
                 problems += pf.shared_link_problems(v, self.links)
-            link = budgets[min(i * len(budgets) // len(self.links), len(budgets) - 1)] if budgets else None
+            link = budgets[min(p * len(budgets) // len(self.links), len(budgets) - 1)] if budgets else None
             checks.append(pf.check_vehicle(self.m, i, v, pos[i], params, problems, link))
         self.checks = checks
         pf.write_csv(checks, self.rec.out / f"preflight-{self.algorithm}.csv")
@@ -431,7 +473,7 @@ class Flight:
 
     async def take_off(self) -> None:
         alt = self.m.sequence.takeoff_alt_m
-        ground = [float(v.latest.pos_ned_m[2]) for v in self.links]     # before anything arms
+        ground = {i: float(v.latest.pos_ned_m[2]) for i, v in self.links.items()}     # before anything arms
         self.armed_any = True                                            # from here on, land on the way out
 
         async def one(v: vh.VehicleLink) -> None:
@@ -441,11 +483,11 @@ class Flight:
 
         await _all([one(v) for v in self.links])
         await self.wait_vehicle_s(lambda: all(v.latest.in_air and ground[i] - v.latest.pos_ned_m[2] >= 0.9 * alt
-                                              for i, v in enumerate(self.links)),
+                                              for i, v in self.links.items()),
                                   self.m.safety.takeoff_timeout_s,
                                   f"every vehicle in the air at {0.9 * alt:.2f} m or more above its ground: "
                             + ", ".join(f"{v.sysid}: {ground[i] - v.latest.pos_ned_m[2]:.2f} m, "
-                                        f"in_air={v.latest.in_air}" for i, v in enumerate(self.links)))
+                                        f"in_air={v.latest.in_air}" for i, v in self.links.items()))
 
     async def take_off_offboard(self) -> None:
         """Indoor take-off without PX4's Takeoff mode, the vehicles already in OFFBOARD on the ground
@@ -453,7 +495,7 @@ class Flight:
         the vehicle's own ground, then hold (zero velocity). Needs only a local position (the mocap's)."""
         seq = self.m.sequence
         alt = seq.takeoff_alt_m
-        ground = [float(v.latest.pos_ned_m[2]) for v in self.links]     # before anything arms
+        ground = {i: float(v.latest.pos_ned_m[2]) for i, v in self.links.items()}     # before anything arms
         self.phase = "takeoff"
         self.armed_any = True
 
@@ -466,13 +508,13 @@ class Flight:
                                       f"vehicle {v.sysid} at {0.95 * alt:.2f} m above its ground (climbing in OFFBOARD)")
             v.sender.send(0.0, 0.0, 0.0, self.yaw_deg[i])
 
-        await _all([one(i, v) for i, v in enumerate(self.links)])
+        await _all([one(i, v) for i, v in self.links.items()])
 
     async def land_offboard(self) -> None:
         """Indoor landing without PX4's Land mode: descend in OFFBOARD at `descent_m_s` until PX4's land detector
         reports the vehicle landed and PX4 disarms it (COM_DISARM_LAND)."""
         seq = self.m.sequence
-        mine = [i for i in range(len(self.links)) if i not in self.taken_over]
+        mine = [i for i in self.links.followers if i not in self.taken_over]
         for i in mine:
             self.links[i].sender.send(0.0, 0.0, seq.descent_m_s, self.yaw_deg[i])
         await self.wait_vehicle_s(lambda: all(not self.links[i].latest.armed and not self.links[i].latest.in_air
@@ -504,7 +546,7 @@ class Flight:
                     streaming.cancel()
             self.offboard_wall[i] = [time.monotonic(), math.nan]
 
-        await _all([one(i, v) for i, v in enumerate(self.links)])
+        await _all([one(i, v) for i, v in self.links.items()])
 
     # ------------------------------------------------------------------ landing
     async def land_everyone(self) -> tuple[bool, str]:
@@ -512,7 +554,7 @@ class Flight:
         each reports landed and disarmed, and for any taken-over vehicle PX4 is landing on its own. Returns
         (all of ours down, what was skipped)."""
         self.phase_before_landing, self.phase = self.phase, "landing"
-        mine = [i for i in range(len(self.links)) if i not in self.taken_over]
+        mine = [i for i in self.links.followers if i not in self.taken_over]
 
         log.warning("%s flight ends in phase %s: landing every vehicle still under our command (system ids %s)",
                     self.algorithm, self.phase_before_landing, [self.links[i].sysid for i in mine])
@@ -618,7 +660,7 @@ class Flight:
         gc.freeze()
         self._frozen = True
 
-    async def law_phase(self, laws: list[FollowerLaw]) -> None:
+    async def law_phase(self, laws: dict[int, FollowerLaw]) -> None:
         """The law tasks, with the interpreter's GIL switch interval at LAW_SWITCH_INTERVAL_S: the threads beside
         the event loop (MAVSDK's callbacks, the recorder's parquet writer) otherwise hold the GIL for up to 5 ms
         at a time, more than a law period at speed 5 (4 ms of wall time); measured at speed 5 on a loaded 2-core
@@ -630,7 +672,7 @@ class Flight:
         finally:
             sys.setswitchinterval(switch)
 
-    async def _law_tasks(self, laws: list[FollowerLaw]) -> None:
+    async def _law_tasks(self, laws: dict[int, FollowerLaw]) -> None:
         try:
             # every vehicle heard from since offboard began, or its neighbours would take it for silent
             fresh_after = time.monotonic()
@@ -640,7 +682,7 @@ class Flight:
                 progress = tg.create_task(self.progress_task(), name="progress")
                 try:
                     async with asyncio.TaskGroup() as laws_tg:
-                        for i, law in enumerate(laws):
+                        for i, law in laws.items():
                             laws_tg.create_task(self.law_task(i, law), name=f"law-{i + 1}")
                 finally:
                     progress.cancel()
@@ -751,7 +793,7 @@ class Flight:
                 pos[j] = extrapolate(pos[j], ned_to_paper(self.links[j].latest.vel_ned_m_s),
                                      self._body_age_s(j, t_s), horizon_s)
             return pos
-        ned = np.array([v.latest.pos_ned_m for v in self.links]) + self.offsets_ned     # as paper_positions
+        ned = self._ned_positions()
         for j in moved:                       # in the vehicles' NED (offsets are translations): one conversion
             sample, t_j = self._sample_for(i, j, t_s)
             if sample is not None:
@@ -819,15 +861,14 @@ class Flight:
             # a tick served late with later ticks already due (the schedule counted it): its command reaches the
             # vehicle only after the catch-up, so its observer is driven by what the vehicle flies on meanwhile
             catching_up = sched.caught_up > caught_before
-            x0, u0 = self.leader.state(t_m)
-            pos = self.tick_positions(i, now_v, sched.horizon_s, stale)
+            x0, u0 = self.leader_state(t_m)
+            pos, xt = self.relative_states(i, now_v, sched.horizon_s, stale, x0)
             own = None if self.mocap is not None else self._sample_for(i, i, now_v)[0]
             data_age_wall = tick_wall - (self._position_wall_s(i) if own is None else own.wall_s)
             breach = self._geofence_breach(pos[i])
             if breach:
                 raise SafetyStop(f"geofence: follower {i + 1} (sysid {v.sysid}) at ({pos[i][0]:.1f}, {pos[i][1]:.1f}, "
                                  f"{pos[i][2]:.1f}) is {breach} at mission time {t_m:.2f} s")
-            xt = pos - x0 + self.delta
             tick = law.tick(xt, dt, u0, sm.max_speed_m_s, flying_rel=flying_rel if catching_up else None)
             if not catching_up:
                 flying_rel = tick.input_rel
@@ -855,8 +896,27 @@ class Flight:
                                 "cmd_down_m_s": cmd_ned[2]})
             latency_wall = time.monotonic() - tick_wall + data_age_wall
             vel = ned_to_paper(v.latest.vel_ned_m_s if own is None else own.vel_ned_m_s)
-            self.rec.tick(_row(self.algorithm, i + 1, v.sysid, t_m, now_v, pos[i], vel, x0, u0, xt[i], tick, cmd,
-                               stale, latency_wall, self.m.positions.source))
+            row = _row(self.algorithm, i + 1, v.sysid, t_m, now_v, pos[i], vel, x0, u0, xt[i], tick, cmd, stale,
+                       latency_wall, self.m.positions.source)
+            row.update(self.after_tick(i, t_m, xt[i]))
+            self.rec.tick(row)
+
+    # the law's inputs and what follows a tick: read from every vehicle here, from the middleware by a
+    # decentralized follower (decentral.py)
+    def leader_state(self, t_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """The virtual leader's position and velocity at mission time t_m."""
+        return self.leader.state(t_m)
+
+    def relative_states(self, i: int, t_s: float, horizon_s: float, stale: dict[int, float],
+                        x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Follower i's tick at t_s of its clock: every follower's position (`tick_positions`) and relative state
+        xt = x - x0 + delta, paper frame, (N, 3) each."""
+        pos = self.tick_positions(i, t_s, horizon_s, stale)
+        return pos, pos - x0 + self.delta
+
+    def after_tick(self, i: int, t_m: float, xt_i: np.ndarray) -> dict:
+        """Called after each of follower i's ticks; the record's extra columns."""
+        return {}
 
     def _stale_limit_s(self) -> float:
         """A position older than this (vehicle s) is stale: two sample periods plus 0.2 s of wall time for the
@@ -891,10 +951,11 @@ class Flight:
         try:
             while True:
                 await asyncio.sleep(0.5)
-                v = self.links[0]
+                first = self.links.followers[0]
+                v = self.links[first]
                 if v.latest.time_s is None:
                     continue
-                t_m = min(total, max(0.0, v.latest.time_s - self.t0_vehicle[0]))
+                t_m = min(total, max(0.0, v.latest.time_s - self.t0_vehicle[first]))
                 status = f"{self.leader.phase(t_m)} events {sum(self.events.values())}"
                 if bar is not None:
                     bar.n = round(t_m, 1)
@@ -909,7 +970,7 @@ class Flight:
                 bar.close()
 
     # ------------------------------------------------------------------ the whole flight
-    async def _sequence(self, laws: list[FollowerLaw], dry_run: bool) -> str:
+    async def _sequence(self, laws: dict[int, FollowerLaw], dry_run: bool) -> str:
         self.phase = "preflight"
         await self.preflight()
         indoor = self.m.sequence.takeoff == "offboard"
@@ -944,12 +1005,12 @@ class Flight:
     async def fly(self, *, dry_run: bool = False, run: FlightRun | None = None) -> FlightOutcome:
         """The whole sequence; lands every vehicle it armed before returning, whatever ended it."""
         outcome = FlightOutcome(self.algorithm, False, "not started",
-                                sysids={i + 1: v.sysid for i, v in enumerate(self.links)})
+                                sysids={i + 1: v.sysid for i, v in self.links.items()})
         if run is not None:
             run.outcome = outcome
         t_wall = time.monotonic()
         law = registry.law(self.algorithm)
-        laws = [FollowerLaw(law, self.m.params(self.algorithm), self.m.graph.graph, i) for i in range(len(self.links))]
+        laws = {i: FollowerLaw(law, self.m.params(self.algorithm), self.m.graph.graph, i) for i in self.links.followers}
         stopper = self.stopper
         try:
             async with asyncio.TaskGroup() as tg:
@@ -960,7 +1021,7 @@ class Flight:
                 if self.mocap is not None and mc.forward != "none":
                     pumps += [tg.create_task(mocap.forward(self.mocap, self.bodies[i], v.mocap, mc.forward,
                                                            mc.forward_rate_hz, mc.lost_timeout_s / self.speed),
-                                             name=f"mocap-{v.sysid}") for i, v in enumerate(self.links)]
+                                             name=f"mocap-{v.sysid}") for i, v in self.links.items()]
                 cancelled = False
                 try:
                     seq = self._sequence(laws, dry_run)
@@ -1017,9 +1078,9 @@ class Flight:
             outcome.ticks = {i + 1: s.counts() for i, s in sorted(self.schedules.items())}
             outcome.setpoint_messages = self.setpoint_messages()
             outcome.taken_over = sorted(i + 1 for i in self.taken_over)
-            outcome.landed = {i + 1: not v.latest.armed and not v.latest.in_air for i, v in enumerate(self.links)}
+            outcome.landed = {i + 1: not v.latest.armed and not v.latest.in_air for i, v in self.links.items()}
             outcome.final = {i + 1: {"sysid": v.sysid, "armed": v.latest.armed, "in_air": v.latest.in_air,
-                                     "mode": v.latest.flight_mode} for i, v in enumerate(self.links)}
+                                     "mode": v.latest.flight_mode} for i, v in self.links.items()}
             self.rec.flush()
         return outcome
 
@@ -1027,7 +1088,7 @@ class Flight:
         """Setpoint messages sent: one per set_velocity_ned call plus MAVSDK's 20 Hz (wall) repetition
         while offboard was active. An estimate from the client side; the simulator counts what arrived."""
         out = {}
-        for i, v in enumerate(self.links):
+        for i, v in self.links.items():
             span = self.offboard_wall.get(i) or []
             dur = (span[1] if len(span) == 2 and not math.isnan(span[1]) else time.monotonic()) - span[0] if span else 0
             out[i + 1] = int(v.setpoint_calls + MAVSDK_SETPOINT_RATE_HZ * max(dur, 0.0))
@@ -1060,14 +1121,14 @@ async def _download_logs(flight: Flight, outcome: FlightOutcome, stopper: Stoppe
                          timeout_s: float) -> dict[int, dict]:
     """Every vehicle's ULog after the landing, or the reason why not; never raises (bar cancellation)."""
     def none(reason: str) -> dict[int, dict]:
-        return {i + 1: {"sysid": v.sysid, "path": None, "reason": reason} for i, v in enumerate(flight.links)}
+        return {i + 1: {"sysid": v.sysid, "path": None, "reason": reason} for i, v in flight.links.items()}
 
     if not wanted:
         return none("not downloaded: --no-logs")
     if stopper is not None and stopper.first.is_set():
         return none(f"not downloaded: interrupted by {stopper.signame}")
-    landed = {i + 1: not v.latest.armed and not v.latest.in_air for i, v in enumerate(flight.links)}
-    coro = ulogs.download_all(flight.links, flight.rec.out, flight.algorithm, timeout_s, landed)
+    landed = {i + 1: not v.latest.armed and not v.latest.in_air for i, v in flight.links.items()}
+    coro = ulogs.download_all(dict(flight.links.items()), flight.rec.out, flight.algorithm, timeout_s, landed)
     try:
         return await (stopper.run(coro, "log download") if stopper is not None else coro)
     except StopRequested as exc:
@@ -1087,7 +1148,8 @@ async def fly_mission(mission: Mission, algorithm: str, urls: list[str], recorde
                       speed: float = 1.0, sysids: list[int] | None = None, dry_run: bool = False,
                       progress: bool = True, interrupts: Interrupts | None = None, stopper: Stopper | None = None,
                       run: FlightRun | None = None, logs: bool = True, logs_timeout_s: float = 60.0,
-                      tlog: bool = True) -> FlightOutcome:
+                      tlog: bool = True, followers: list[int] | None = None, flight_type: type[Flight] | None = None,
+                      flight_options: dict | None = None) -> FlightOutcome:
     """Connect to the vehicles at `urls`, fly `algorithm` once (follower i = the i-th of `sysids`),
     record into `recorder`. Always returns an outcome for the project's own errors; `run.outcome` is the
     same outcome, up to date, if the flight is cancelled from outside. Stop requests come from `stopper`
@@ -1096,16 +1158,21 @@ async def fly_mission(mission: Mission, algorithm: str, urls: list[str], recorde
 
     With `tlog`, everything MAVSDK receives is written to `ground-ALG.tlog` in the run folder (`capture.py`).
     With `logs`, once the flight has ended and the vehicles are down, each vehicle's latest ULog is downloaded
-    to `logs/ALG-sysidN.ulg` (`logs.py`, each under `logs_timeout_s`); `outcome.logs` says what became of each."""
+    to `logs/ALG-sysidN.ulg` (`logs.py`, each under `logs_timeout_s`); `outcome.logs` says what became of each.
+
+    `followers` (0-based, default all) are the followers these vehicles fly, `urls` and `sysids` theirs in that
+    order: one for a decentralized follower's on-board computer, which flies a `flight_type` (onboard.py,
+    given `flight_options`)."""
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 
-    n = mission.n_followers
-    sysids = list(sysids or range(1, n + 1))
+    followers = list(range(mission.n_followers) if followers is None else followers)
+    n = len(followers)
+    sysids = list(sysids or (f + 1 for f in followers))
     if len(sysids) != n:
         raise ConfigError(f"{len(sysids)} system ids given for {n} followers")
     own_stopper = stopper is None
     stopper = stopper or Stopper(interrupts)
-    base = FlightOutcome(algorithm, False, "", sysids={i + 1: s for i, s in enumerate(sysids)}, phase="connect")
+    base = FlightOutcome(algorithm, False, "", sysids={f + 1: s for f, s in zip(followers, sysids)}, phase="connect")
     run = run or FlightRun(base)
     run.outcome = base
     try:
@@ -1114,7 +1181,9 @@ async def fly_mission(mission: Mission, algorithm: str, urls: list[str], recorde
         async with contextlib.AsyncExitStack() as links:
             capture = None
             if tlog:     # closed last (entered first): after the MAVSDK instances stop forwarding
-                capture = links.enter_context(TlogCapture(recorder.out / f"ground-{algorithm}.tlog"))
+                name = f"ground-{algorithm}" if n == mission.n_followers else \
+                    f"onboard-{algorithm}-" + "-".join(f"f{f + 1}" for f in followers)
+                capture = links.enter_context(TlogCapture(recorder.out / f"{name}.tlog"))
                 # run.outcome is the outcome returned, whichever way this ends
                 links.callback(lambda: setattr(run.outcome, "tlog", {"path": capture.path.name,
                                                                      "packets": capture.writer.packets}))
@@ -1133,7 +1202,7 @@ async def fly_mission(mission: Mission, algorithm: str, urls: list[str], recorde
                 return base
             if extra:
                 base.refused = True
-                base.reason = (f"the mission has {n} followers (system ids {sysids}) but vehicles {extra} also "
+                base.reason = (f"{n} followers are flown here (system ids {sysids}) but vehicles {extra} also "
                                "answer: refusing to fly with a follower count that does not match the vehicles")
                 return base
             async with contextlib.AsyncExitStack() as stack:
@@ -1147,8 +1216,9 @@ async def fly_mission(mission: Mission, algorithm: str, urls: list[str], recorde
                     except LinkError as exc:           # the mocap system did not answer: nothing armed
                         base.reason, base.phase = str(exc), "motion capture"
                         return base
-                flight = Flight(mission, algorithm, [found[s] for s in sysids], recorder, speed=speed,
-                                progress=progress, stopper=stopper, urls=urls, mocap=mocap_source)
+                flight = (flight_type or Flight)(mission, algorithm, {f: found[s] for f, s in zip(followers, sysids)},
+                                                 recorder, speed=speed, progress=progress, stopper=stopper, urls=urls,
+                                                 mocap=mocap_source, **(flight_options or {}))
                 flight.logs, flight.logs_timeout_s = logs, logs_timeout_s
                 return await flight.fly(dry_run=dry_run, run=run)
     finally:

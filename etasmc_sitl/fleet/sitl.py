@@ -114,10 +114,12 @@ def check_sitl(mission: Mission, sysids: list[int] | None) -> None:
 def fly_all(mission: Mission, algorithms: list[str], out: Path, *, speed: float = 1.0,
             connect: list[str] | None = None, sysids: list[int] | None = None, dry_run: bool = False,
             base_port: int | None = None, progress: bool = True, interrupts: Interrupts | None = None,
-            logs: bool = True, logs_timeout_s: float = 60.0, tlog: bool = True) -> FlyResult:
+            logs: bool = True, logs_timeout_s: float = 60.0, tlog: bool = True,
+            decentralized: bool = False) -> FlyResult:
     """Fly each algorithm in turn (stopping at the first that does not complete). Signals are caught for
     the whole call (main thread only), unless the caller passes its own `interrupts`. `logs`: download every
-    vehicle's ULog after each flight (`logs/ALG-sysidN.ulg`); `tlog`: write `ground-ALG.tlog`."""
+    vehicle's ULog after each flight (`logs/ALG-sysidN.ulg`); `tlog`: write `ground-ALG.tlog`. `decentralized`:
+    one process per follower on the middleware (decentral.py), the ground station starting and watching them."""
     if not connect:
         check_sitl(mission, sysids)
     elif mission.positions.source == "mocap" and not mission.positions.mocap.hostname:
@@ -136,7 +138,8 @@ def fly_all(mission: Mission, algorithms: list[str], out: Path, *, speed: float 
                         break
                     outcome = _fly_one(mission, alg, out, recorder, speed=speed, connect=connect, sysids=sysids,
                                        dry_run=dry_run, base_port=base_port, progress=progress, interrupts=intr,
-                                       logs=dict(logs=logs, logs_timeout_s=logs_timeout_s, tlog=tlog))
+                                       logs=dict(logs=logs, logs_timeout_s=logs_timeout_s, tlog=tlog),
+                                       decentralized=decentralized)
                     result.outcomes.append(outcome)
                     messages |= {(alg, f): n for f, n in outcome.setpoint_messages.items()}
                     _write_outcomes(out, result.outcomes)
@@ -157,17 +160,17 @@ def fly_all(mission: Mission, algorithms: list[str], out: Path, *, speed: float 
 def _write_outcomes(out: Path, outcomes: list[FlightOutcome]) -> None:
     """outcome.json, replaced whole (a reader never sees half a file); NaN written as null."""
     tmp = out / ".outcome.json.tmp"
-    tmp.write_text(json.dumps([_finite(asdict(o)) for o in outcomes], indent=2))
+    tmp.write_text(json.dumps([finite(asdict(o)) for o in outcomes], indent=2))
     tmp.replace(out / "outcome.json")
 
 
-def _finite(obj):
+def finite(obj):
     if isinstance(obj, float) and not math.isfinite(obj):
         return None
     if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
+        return {k: finite(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
+        return [finite(v) for v in obj]
     return obj
 
 
@@ -181,7 +184,20 @@ def _truth_followers(out: Path, alg: str, order: list[int]) -> None:
 
 
 def _fly_one(mission: Mission, alg: str, out: Path, recorder: FlightRecorder, *, speed, connect, sysids, dry_run,
-             base_port, progress, interrupts: Interrupts, logs: dict) -> FlightOutcome:
+             base_port, progress, interrupts: Interrupts, logs: dict, decentralized: bool = False) -> FlightOutcome:
+    if connect and decentralized:
+        from etasmc_sitl.fleet.decentral import fly_decentralized
+
+        async def decentral() -> FlightOutcome:
+            stopper = Stopper(interrupts)
+            try:
+                run = FlightRun(FlightOutcome(alg, False, "not started"))
+                return await fly_decentralized(mission, alg, list(connect), out, speed=1.0, stopper=stopper, run=run,
+                                               logs=logs, sysids=sysids, connected=True)
+            finally:
+                stopper.close()
+
+        return asyncio.run(decentral())
     if connect:
         try:
             return asyncio.run(fly_mission(mission, alg, list(connect), recorder, speed=1.0, sysids=sysids,
@@ -189,11 +205,12 @@ def _fly_one(mission: Mission, alg: str, out: Path, recorder: FlightRecorder, *,
         except EtasmcError as exc:
             return FlightOutcome(alg, False, str(exc), refused=isinstance(exc, ConfigError))
     return asyncio.run(_fly_sitl(mission, alg, out, recorder, speed=speed, sysids=sysids, dry_run=dry_run,
-                                 base_port=base_port, progress=progress, interrupts=interrupts, logs=logs))
+                                 base_port=base_port, progress=progress, interrupts=interrupts, logs=logs,
+                                 decentralized=decentralized))
 
 
 async def _fly_sitl(mission: Mission, alg: str, out: Path, recorder: FlightRecorder, *, speed, sysids, dry_run,
-                    base_port, progress, interrupts: Interrupts, logs: dict) -> FlightOutcome:
+                    base_port, progress, interrupts: Interrupts, logs: dict, decentralized: bool = False) -> FlightOutcome:
     """One SITL flight: the simulator is a child process and `watch()` of it a task of the flight's TaskGroup,
     so its death ends the flight at once (with the outcome so far and the reason)."""
     stopper = Stopper(interrupts)
@@ -212,8 +229,14 @@ async def _fly_sitl(mission: Mission, alg: str, out: Path, recorder: FlightRecor
             try:
                 async with asyncio.TaskGroup() as tg:
                     watch = tg.create_task(sim.watch(), name="simulator")
-                    await fly_mission(mission, alg, sim.urls, recorder, speed=speed, sysids=sysids, dry_run=dry_run,
-                                      progress=progress, stopper=stopper, run=run, **logs)
+                    if decentralized:
+                        from etasmc_sitl.fleet.decentral import fly_decentralized
+
+                        await fly_decentralized(mission, alg, sim.urls, out, speed=speed, stopper=stopper, run=run,
+                                                logs=logs, sysids=sysids)
+                    else:
+                        await fly_mission(mission, alg, sim.urls, recorder, speed=speed, sysids=sysids,
+                                          dry_run=dry_run, progress=progress, stopper=stopper, run=run, **logs)
                     watch.cancel()
             except* SimulatorExited as eg:
                 run.outcome.completed = False

@@ -283,7 +283,7 @@ FILES: dict[str, RunFile] = {f.name: f for f in (
     RunFile(RECORDS, "`etasmc-sitl fly` (runlog.flight.FlightRecorder)",
             "one row per law tick of each follower (a parquet dataset: one part file per flush)",
             _RECORDS_COMMON + _LAW + _CMD + ("rho_m_s", "event", "e_norm_m_s", "saturated", "stale_neighbours",
-                                             "ground_latency_wall_s")),
+                                             "ground_latency_wall_s", "broadcast")),
     RunFile(ULOG_RECORDS, "`etasmc-sitl ulog` (runlog.ulog): records.parquet of a run folder made from PX4 ULogs",
             "one row per vehicle_local_position sample while in OFFBOARD; the law's internals are absent",
             _RECORDS_COMMON + _CMD + ("event", "e_norm_m_s")),
@@ -293,7 +293,8 @@ FILES: dict[str, RunFile] = {f.name: f for f in (
     RunFile(SUMMARY, "`etasmc-sitl fly` and `etasmc-sitl ulog` (runlog.flight.flight_summary)",
             "Table 1's statistics of a flight, per algorithm and follower",
             ("algorithm", "follower", "sysid", "position_source", "events", "setpoint_messages", "max_inter_event_s",
-             "min_inter_event_s", "mean_consensus_error_m", "max_consensus_error_m", "fan_zone_mean_error_m")),
+             "min_inter_event_s", "mean_consensus_error_m", "max_consensus_error_m", "fan_zone_mean_error_m",
+             "broadcasts")),
     RunFile(TRUTH, "`etasmc-sitl sim --truth` (sim.server); `fly` adds `follower` once the simulator has stopped",
             "the simulator's ground truth, one line per vehicle every 1/truth_rate_hz of vehicle time, in the "
             "simulator's world NED frame (its origin is the simulator's reference, not the mission's paper origin)",

@@ -35,10 +35,13 @@ class FlightRecorder:
     encoding a part takes tens of milliseconds, which the control loop must not wait for: a simulator at
     speed 10 would turn it into a hole of several tenths of a second); events go to a line-flushed CSV."""
 
-    def __init__(self, out: Path, *, flush_every: int = 200) -> None:
+    def __init__(self, out: Path, *, flush_every: int = 200, name: str = "") -> None:
+        """`name`: this recorder's share of a run folder that several processes write (a decentralized
+        flight's followers): its parts are part-NAME-*.parquet, its events events-NAME.csv."""
         self.out = out
         self.parts_dir = out / "records.parquet"
-        if self.parts_dir.exists() and any(self.parts_dir.iterdir()):
+        self._stem = f"part-{name}-" if name else "part-"
+        if self.parts_dir.exists() and any(self.parts_dir.glob(f"{self._stem}*")):
             raise ConfigError(f"{out} already holds flight records; a run folder is written once: "
                               "give a new --out (or remove the old folder)")
         self.parts_dir.mkdir(parents=True, exist_ok=True)
@@ -46,7 +49,7 @@ class FlightRecorder:
         self._checked: set[str] = set()        # the last row's keys found in the dictionary
         self._part = 0
         self._flush_every = flush_every
-        self._events_fh = (out / "events.csv").open("w", newline="")
+        self._events_fh = (out / (f"events-{name}.csv" if name else "events.csv")).open("w", newline="")
         self._events = csv.writer(self._events_fh)
         self._events.writerow(EVENT_COLUMNS)
         self._event_keys = set(EVENT_COLUMNS)
@@ -87,9 +90,9 @@ class FlightRecorder:
                 number, rows = item
                 try:
                     table = dictionary.with_metadata(dictionary.RECORDS, pa.Table.from_pylist(rows))
-                    tmp = self.parts_dir / f".part-{number:05d}.tmp"
+                    tmp = self.parts_dir / f".{self._stem}{number:05d}.tmp"
                     pq.write_table(table, tmp, compression="snappy", use_dictionary=["algorithm"])
-                    tmp.rename(self.parts_dir / f"part-{number:05d}.parquet")   # visible only when whole
+                    tmp.rename(self.parts_dir / f"{self._stem}{number:05d}.parquet")   # visible only when whole
                 except BaseException as exc:  # noqa: BLE001 - kept, re-raised by flush()/close()
                     self._error = self._error or exc
             finally:
@@ -170,7 +173,10 @@ def flight_summary(records: pd.DataFrame, setpoint_messages: dict[tuple[str, int
                      "max_inter_event_s": s["max_inter_event_s"], "min_inter_event_s": s["min_inter_event_s"],
                      "mean_consensus_error_m": s["mean_consensus_error_m"],
                      "max_consensus_error_m": s["max_consensus_error_m"],
-                     "fan_zone_mean_error_m": float(err[zone].mean()) if zone.any() else math.nan})
+                     "fan_zone_mean_error_m": float(err[zone].mean()) if zone.any() else math.nan,
+                     # states sent to the neighbours (a decentralized flight); NaN when the law read them for free
+                     "broadcasts": int(g["broadcast"].sum()) if "broadcast" in g and g["broadcast"].notna().all()
+                     else math.nan})
     return pd.DataFrame(rows, columns=SUMMARY_COLUMNS)
 
 
@@ -187,8 +193,15 @@ def read_summary(run_dir: Path) -> pd.DataFrame:
 
 
 def read_events(run_dir: Path) -> pd.DataFrame:
-    """events.csv, old column names (cmd_vx...) mapped to the new ones."""
-    return _renamed(pd.read_csv(Path(run_dir) / dictionary.EVENTS))
+    """events.csv (and a decentralized flight's events-*.csv, one per follower), old column names (cmd_vx...)
+    mapped to the new ones, sorted by algorithm, follower and time."""
+    run_dir = Path(run_dir)
+    paths = [run_dir / dictionary.EVENTS, *sorted(run_dir.glob("events-*.csv"))]
+    frames = [_renamed(pd.read_csv(p)) for p in paths if p.is_file()]
+    if not frames:
+        raise FileNotFoundError(f"{run_dir}: no events.csv")
+    df = pd.concat(frames, ignore_index=True)
+    return df.sort_values(["algorithm", "follower", "t_s"], kind="stable").reset_index(drop=True)
 
 
 def truth_path(run_dir: Path, algorithm: str) -> Path:

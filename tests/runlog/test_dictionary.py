@@ -146,7 +146,8 @@ def _flight(alg: str, scale: float, n: int = 300, dt: float = 0.05) -> pd.DataFr
         frame = {"algorithm": alg, "follower": f, "sysid": f, "t_s": t, "vehicle_time_s": t + 12.0,
                  "position_source": "px4", "event": np.arange(n) % (4 + f) == 0, "rho_m_s": 0.5 + 0 * t,
                  "K0_m_s": 1 + 0.01 * t, "K1_1_s": 0.1 + 0 * t, "K2_1_m_s": 0.1 + 0 * t, "e_norm_m_s": 0.04 + 0 * t,
-                 "saturated": False, "stale_neighbours": 0, "ground_latency_wall_s": 0.001}
+                 "saturated": False, "stale_neighbours": 0, "ground_latency_wall_s": 0.001,
+                 "broadcast": f != 2}
         for k, c in enumerate("xyz"):
             for stem, unit, v in (("pos", "m", xt[:, k] + f), ("xt", "m", xt[:, k]), ("S", "m", xt[:, k]),
                                   ("leader_pos", "m", 0 * t), ("vel", "m_s", 0.1 + 0 * t),

@@ -1,0 +1,362 @@
+"""`fly --decentralized`: one process per follower, as each UAV's on-board computer; the ground station only
+starts, monitors, records and lands (issue 14; docs/decentralized.md).
+
+The ground station:
+  - starts one `etasmc-sitl follower` process per follower (onboard.py), each given its own vehicle's URL
+    and the middleware's endpoints (Zenoh peers on loopback here; each listens on its own port and reaches
+    the others through the ground station's gossip, so the followers' states go straight to their neighbours);
+  - publishes the virtual leader's state at the law's rate: at mission time 0 until "go", then on the
+    followers' mission clock (the newest mission time their statuses report, moved on by the wall time since
+    at the speed factor);
+  - when every follower reports "ready" (hovering in OFFBOARD), sends "go" (repeated until each is in its law
+    phase or later); on a signal, or a follower that ends before it is ready, sends "land" (repeated until
+    every process has ended);
+  - watches each process and each status: a follower process that dies is reported; its vehicle is PX4's from
+    then on (without setpoints its offboard-loss failsafe, COM_OF_LOSS_T then COM_OBL_RC_ACT, takes it:
+    Hold by default). The ground station then opens its own MAVSDK link to that vehicle (the one the dead
+    process held: a real ground station's telemetry radio) and lands it, unless a pilot flies it (a manual
+    mode). The others fly on, and their own rule (a neighbour silent for `[safety] neighbour_timeout_s`: hold,
+    land) decides;
+  - records: decentral-ALG.jsonl (every status change, process event and command, line-flushed), each
+    follower's log (follower-ALG-fN.log); the followers write their own records, events and outcome into
+    the same run folder, and the flight's outcome is assembled from theirs.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import math
+import secrets
+import signal
+import socket
+import sys
+import time
+from pathlib import Path
+
+from etasmc_sitl.errors import EtasmcError, LinkError
+from etasmc_sitl.fleet import vehicles as vh
+from etasmc_sitl.fleet.interrupts import Stopper, StopRequested
+from etasmc_sitl.fleet.leader import VirtualLeader
+from etasmc_sitl.fleet.mission import Mission
+from etasmc_sitl.fleet.onboard import check_decentralized, outcome_path
+from etasmc_sitl.fleet.runner import MANUAL_MODES, SAFETY_TIMEOUT_S, FlightOutcome, FlightRun
+from etasmc_sitl.mesh import messages as msg
+from etasmc_sitl.mesh.bus import Mesh
+
+log = logging.getLogger(__name__)
+
+COMMAND_PERIOD_S = 0.1        # wall: "go" and "land" are repeated this often until every follower has them
+AFTER_LAW = ("landing", "done")
+TERMINATE_WAIT_S = 10.0       # wall: a follower process asked to stop (SIGTERM) gets this long, then SIGKILL
+
+
+def free_tcp_ports(n: int) -> list[int]:
+    socks = []
+    try:
+        for _ in range(n):
+            s = socket.socket()
+            s.bind(("127.0.0.1", 0))
+            socks.append(s)
+        return [s.getsockname()[1] for s in socks]
+    finally:
+        for s in socks:
+            s.close()
+
+
+class Ground:
+    """The ground station of one decentralized flight of `algorithm` on the vehicles at `urls`."""
+
+    def __init__(self, mission: Mission, algorithm: str, urls: list[str], out: Path, *, speed: float,
+                 stopper: Stopper, logs: dict, sysids: list[int] | None = None, connected: bool = False) -> None:
+        """`urls`: the vehicles' links, `sysids` their system ids, follower i flying the vehicle of the i-th
+        system id (default 1..N); in SITL (`connected` False) the simulator's instance j has system id j + 1
+        and the j-th URL; with --connect the i-th URL is follower i's."""
+        check_decentralized(mission)
+        self.m = mission
+        self.algorithm = algorithm
+        self.out = Path(out)
+        self.speed = speed
+        self.stopper = stopper
+        self.logs = logs
+        self.n = mission.n_followers
+        self.sysids = list(sysids or range(1, self.n + 1))
+        self.vehicle_url = {f: urls[f - 1] if connected else urls[s - 1]
+                            for f, s in zip(range(1, self.n + 1), self.sysids)}
+        self.run_id = f"{algorithm}-{secrets.token_hex(4)}"
+        ports = free_tcp_ports(self.n + 1)
+        self.endpoint = f"tcp/127.0.0.1:{ports[0]}"
+        self.endpoints = {f: f"tcp/127.0.0.1:{p}" for f, p in zip(range(1, self.n + 1), ports[1:])}
+        self.leader = VirtualLeader(mission.sequence)
+        self.status: dict[int, dict] = {}
+        self.status_wall: dict[int, float] = {}
+        self.procs: dict[int, asyncio.subprocess.Process] = {}
+        self.ended: dict[int, dict] = {}
+        self.go_wall = math.nan
+        self.rescues: dict[int, asyncio.Task] = {}
+        self.phase = "start-up"
+        self._journal = (self.out / f"decentral-{algorithm}.jsonl").open("a")
+
+    # ------------------------------------------------------------------ records
+    def note(self, kind: str, **data) -> None:
+        self._journal.write(json.dumps({"wall_s": time.time(), "kind": kind, **data}) + "\n")
+        self._journal.flush()
+
+    def _on_status(self, suffix: str, payload: bytes, arrival: float) -> None:
+        s = msg.unpack_json(payload)
+        f = int(suffix)
+        old = self.status.get(f, {})
+        self.status[f], self.status_wall[f] = s, arrival
+        if (old.get("phase"), old.get("mode"), old.get("armed")) != (s.get("phase"), s.get("mode"), s.get("armed")):
+            self.note("status", **s)
+
+    # ------------------------------------------------------------------ the processes
+    async def start(self) -> None:
+        mission_path = self.out / "mission.toml"
+        for f in range(1, self.n + 1):
+            args = [sys.executable, "-m", "etasmc_sitl.cli", "follower", str(mission_path), "--follower", str(f),
+                    "--algorithm", self.algorithm, "--connect", self.vehicle_url[f],
+                    "--sysid", str(self.sysids[f - 1]), "--run", self.run_id,
+                    "--listen", self.endpoints[f], "--peer", self.endpoint, "--out", str(self.out),
+                    "--speed", repr(self.speed)]
+            if not self.logs.get("logs", True):
+                args.append("--no-logs")
+            if not self.logs.get("tlog", True):
+                args.append("--no-tlog")
+            logfile = (self.out / f"follower-{self.algorithm}-f{f}.log").open("w")
+            # a session of its own: a terminal's Ctrl-C reaches the ground station, which tells the followers
+            self.procs[f] = await asyncio.create_subprocess_exec(*args, stdin=asyncio.subprocess.DEVNULL,
+                                                                 stdout=logfile, stderr=logfile,
+                                                                 start_new_session=True)
+            logfile.close()
+            self.note("process", follower=f, pid=self.procs[f].pid, args=args[3:])
+
+    def alive(self) -> list[int]:
+        return [f for f, p in self.procs.items() if p.returncode is None]
+
+    def _reap(self) -> None:
+        for f, p in self.procs.items():
+            if p.returncode is not None and f not in self.ended:
+                sig = -p.returncode if p.returncode < 0 else None
+                phase = self.status.get(f, {}).get("phase", "start-up")
+                self.ended[f] = {"pid": p.pid, "returncode": p.returncode,
+                                 "signal": signal.Signals(sig).name if sig else None, "phase": phase,
+                                 "log": f"follower-{self.algorithm}-f{f}.log"}
+                self.note("exit", follower=f, **self.ended[f])
+                if phase != "done":
+                    log.warning("follower %d's process ended (%s) in phase %s: its vehicle is PX4's (without "
+                                "setpoints, its offboard-loss failsafe); the ground station lands it", f,
+                                signal.Signals(sig).name if sig else f"exit code {p.returncode}", phase)
+                    self.rescues[f] = asyncio.ensure_future(self.land_orphan(f))
+
+    async def land_orphan(self, f: int) -> None:
+        """Land follower f's vehicle over a link of the ground station's own, its process gone; what happened goes
+        into `ended[f]["ground_landing"]`."""
+        from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+
+        sysid = self.sysids[f - 1]
+        result = self.ended[f]["ground_landing"] = {"sent": False, "landed": False, "mode": None, "error": ""}
+        sm = self.m.safety
+        try:
+            cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+            async with Mavsdk(cfg) as m:
+                v = (await vh.connect([m], [self.vehicle_url[f]], [sysid], sm.connect_timeout_s))[sysid]
+                pumps = [asyncio.ensure_future(vh.pump(v, w)) for w in vh.PUMPS]
+                try:
+                    await vh.wait_until(lambda: v.latest.flight_mode != "UNKNOWN" and v.latest.time_s is not None,
+                                        SAFETY_TIMEOUT_S, f"vehicle {sysid}'s mode and position")
+                    result["mode"] = v.latest.flight_mode
+                    if v.latest.flight_mode in MANUAL_MODES:
+                        result["error"] = f"a pilot flies it ({v.latest.flight_mode}): not landed by the ground station"
+                    elif v.latest.armed or v.latest.in_air:
+                        await vh.command(v.action.land, SAFETY_TIMEOUT_S, f"vehicle {sysid}: land")
+                        result["sent"] = True
+                        await vh.wait_until(lambda: not v.latest.armed and not v.latest.in_air,
+                                            sm.land_timeout_s / self.speed + 5.0,
+                                            f"vehicle {sysid} landed and disarmed")
+                    result["landed"] = not v.latest.armed and not v.latest.in_air
+                    result["mode"] = v.latest.flight_mode
+                finally:
+                    for p in pumps:
+                        p.cancel()
+        except EtasmcError as exc:
+            result["error"] = str(exc)
+            log.error("follower %d's vehicle (sysid %d) could not be landed by the ground station: %s", f, sysid, exc)
+        self.note("ground_landing", follower=f, **result)
+
+    async def terminate(self) -> None:
+        """Every follower process still running: SIGTERM (it lands its vehicle), then SIGKILL."""
+        for p in self.procs.values():
+            if p.returncode is None:
+                with contextlib.suppress(ProcessLookupError):
+                    p.terminate()
+        with contextlib.suppress(TimeoutError):
+            async with asyncio.timeout(TERMINATE_WAIT_S):
+                await asyncio.gather(*(p.wait() for p in self.procs.values()))
+        for p in self.procs.values():
+            if p.returncode is None:
+                with contextlib.suppress(ProcessLookupError):
+                    p.kill()
+                await p.wait()
+        self._reap()
+
+    # ------------------------------------------------------------------ the leader, the commands
+    def mission_time(self) -> float:
+        """The followers' mission clock: 0 until "go"; then the newest mission time a follower in its law phase
+        reported, moved on by the wall time since its status at the speed factor (the wall time since "go" until
+        the first)."""
+        now = time.monotonic()
+        if math.isnan(self.go_wall):
+            return 0.0
+        fresh = 2.0 / (self.m.mesh.status_hz * self.speed)
+        times = [s["t_s"] + (now - self.status_wall[f]) * self.speed for f, s in self.status.items()
+                 if s.get("phase") == "law" and s.get("t_s") is not None and now - self.status_wall[f] < fresh]
+        return max(times) if times else (now - self.go_wall) * self.speed
+
+    async def publish_leader(self, mesh: Mesh) -> None:
+        period = 1.0 / (self.m.law.rate_hz * self.speed)
+        seq = 0
+        next_wall = time.monotonic()
+        while True:
+            t = min(self.mission_time(), self.leader.duration_s)
+            x0, u0 = self.leader.state(t)
+            mesh.publish("leader", msg.Leader(seq, msg.now_ns(), t, tuple(map(float, x0)),
+                                              tuple(map(float, u0))).pack())
+            seq += 1
+            next_wall = max(next_wall + period, time.monotonic())
+            await asyncio.sleep(next_wall - time.monotonic())
+
+    async def command(self, mesh: Mesh, command: str, until, reason: str = "") -> None:
+        """Send `command` every COMMAND_PERIOD_S until `until()` (or every process has ended)."""
+        self.note("command", command=command, reason=reason)
+        while True:
+            self._reap()
+            if until() or not self.alive():
+                return
+            mesh.publish("command", msg.pack_json({"command": command, "reason": reason}))
+            await asyncio.sleep(COMMAND_PERIOD_S)
+
+    async def _wait(self, predicate, timeout_wall_s: float, what: str) -> None:
+        deadline = time.monotonic() + timeout_wall_s
+        while not predicate():
+            self._reap()
+            if time.monotonic() > deadline:
+                raise LinkError(f"timed out after {timeout_wall_s:.3g} s (wall) waiting for {what}")
+            await asyncio.sleep(0.05)
+
+    def phase_of(self, f: int) -> str:
+        return self.status.get(f, {}).get("phase", "start-up") if f not in self.ended else "ended"
+
+    async def sequence(self, mesh: Mesh) -> None:
+        sm = self.m.safety
+        self.phase = "ready"
+        ready_s = sm.connect_timeout_s + sm.takeoff_timeout_s / self.speed + 30.0
+        await self._wait(lambda: all(self.phase_of(f) == "ready" for f in self.procs) or
+                         any(self.phase_of(f) in ("ended", *AFTER_LAW) for f in self.procs), ready_s,
+                         "every follower ready (in OFFBOARD, hovering): " + ", ".join(
+                             f"{f}: {self.phase_of(f)}" for f in self.procs))
+        early = [f for f in self.procs if self.phase_of(f) != "ready"]
+        if early:
+            raise LinkError(f"followers {early} ended before every follower was ready ("
+                            + ", ".join(f"{f}: {self.status.get(f, {}).get('phase', 'start-up')}" for f in early)
+                            + "): the others land")
+        self.go_wall = time.monotonic()
+        self.phase = "law"
+        log.warning("%s: every follower ready: go", self.algorithm)
+        await self.command(mesh, "go", lambda: all(self.phase_of(f) in ("law", "ended", *AFTER_LAW)
+                                                   for f in self.procs))
+        await self._wait(lambda: not self.alive(), math.inf, "every follower process to end")
+        await self.rescued()
+
+    async def rescued(self) -> None:
+        """Every orphaned vehicle's landing (`land_orphan`) finished."""
+        self._reap()
+        if self.rescues:
+            await asyncio.gather(*self.rescues.values(), return_exceptions=True)
+
+    async def fly(self, run: FlightRun) -> FlightOutcome:
+        t_wall = time.monotonic()
+        outcome = run.outcome = FlightOutcome(self.algorithm, False, "not started", phase="start-up",
+                                              sysids=dict(zip(range(1, self.n + 1), self.sysids)))
+        reason = ""
+        try:
+            async with Mesh(self.run_id, self.endpoint) as mesh:
+                mesh.subscribe("status", self._on_status)
+                leader = asyncio.ensure_future(self.publish_leader(mesh))
+                try:
+                    await self.start()
+                    try:
+                        await self.stopper.run(self.sequence(mesh), lambda: self.phase)
+                    except (StopRequested, LinkError) as exc:
+                        reason = str(exc)
+                        if isinstance(exc, StopRequested):
+                            outcome.interrupted = exc.signame
+                        log.warning("%s: %s: every follower lands", self.algorithm, reason)
+                        self.phase = "landing"
+                        # every follower lands its own vehicle; a second signal stops waiting (SIGTERM to each)
+                        landing = asyncio.ensure_future(self.command(mesh, "land", lambda: False, reason))
+                        second = asyncio.ensure_future(self.stopper.second.wait())
+                        try:
+                            await asyncio.wait({landing, second}, return_when=asyncio.FIRST_COMPLETED)
+                        finally:
+                            for t in (landing, second):
+                                t.cancel()
+                        if second.done() and not second.cancelled():
+                            log.warning("%s: second interrupt: not waiting for the followers to land", self.algorithm)
+                finally:
+                    leader.cancel()
+                    await self.terminate()
+                    await self.rescued()
+        finally:
+            self._journal.close()
+        self._assemble(outcome, reason)
+        outcome.wall_s = time.monotonic() - t_wall
+        return outcome
+
+    def _assemble(self, outcome: FlightOutcome, reason: str) -> None:
+        """The flight's outcome from each follower's (followers/ALG-fN.json) and its process's end."""
+        reasons, completed, phases = [], True, []
+        for f in range(1, self.n + 1):
+            path = outcome_path(self.out, self.algorithm, f)
+            ended = self.ended.get(f, {})
+            outcome.processes[f] = ended
+            try:
+                o = json.loads(path.read_text())
+            except (OSError, ValueError):
+                o = None
+            if o is None:
+                completed = False
+                how = ended.get("signal") or f"exit code {ended.get('returncode')}"
+                gl = ended.get("ground_landing") or {}
+                outcome.landed[f] = bool(gl.get("landed"))
+                outcome.final[f] = {"sysid": self.sysids[f - 1], "mode": gl.get("mode"),
+                                    "landed_by_ground_station": bool(gl.get("sent"))}
+                then = "landed by the ground station" if gl.get("landed") else \
+                    f"not landed by the ground station ({gl.get('error') or 'not tried'})"
+                reasons.append(f"follower {f}: its process ended ({how}) in phase {ended.get('phase', '?')} without "
+                               f"an outcome; its vehicle was left to PX4's failsafe, then {then}")
+                continue
+            completed &= bool(o["completed"])
+            phases.append(o["phase"])
+            if not o["completed"]:
+                reasons.append(f"follower {f}: {o['reason']}")
+            for name in ("events", "setpoint_messages", "landed", "final", "ticks", "logs", "broadcasts", "mesh"):
+                getattr(outcome, name).update({int(k): v for k, v in (o.get(name) or {}).items()})
+            outcome.taken_over += [int(k) for k in o.get("taken_over", [])]
+            outcome.sysids.update({int(k): v for k, v in o.get("sysids", {}).items()})
+            outcome.telemetry_rate_hz = o.get("telemetry_rate_hz") or outcome.telemetry_rate_hz
+            outcome.refused |= bool(o.get("refused"))
+        outcome.completed = completed and not reason
+        outcome.reason = "; ".join(([reason] if reason else []) + reasons) or "completed"
+        outcome.phase = phases[0] if phases and len(set(phases)) == 1 else self.phase
+        outcome.taken_over.sort()
+
+
+async def fly_decentralized(mission: Mission, algorithm: str, urls: list[str], out: Path, *, speed: float,
+                            stopper: Stopper, run: FlightRun, logs: dict, sysids: list[int] | None = None,
+                            connected: bool = False) -> FlightOutcome:
+    """One decentralized flight of `algorithm` on the vehicles at `urls` (`Ground`)."""
+    return await Ground(mission, algorithm, urls, out, speed=speed, stopper=stopper, logs=logs, sysids=sysids,
+                        connected=connected).fly(run)

@@ -1,0 +1,1 @@
+"""The middleware between decentralized followers (Zenoh): messages, sessions, impairment, counters."""

@@ -1,0 +1,171 @@
+"""`fly --decentralized` end to end: one `etasmc-sitl follower` process per follower, each with its own MAVSDK
+link to its own vehicle, the states over Zenoh on loopback, the ground station starting, watching and landing.
+Real processes, real MAVSDK, real Zenoh, the simulator as a child process."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+from pathlib import Path
+
+import pytest
+from fly_helpers import FlyProcess, alive, edited_mission, outcomes, stop_record, wait_for
+
+from etasmc_sitl.errors import ConfigError
+from etasmc_sitl.fleet.mission import load_mission
+from etasmc_sitl.fleet.onboard import check_decentralized
+from etasmc_sitl.fleet.sitl import fly_all
+from etasmc_sitl.runlog.flight import read_events, read_records
+
+
+def _quick(d: dict) -> None:
+    """The paper's graph on the kinematic stand-in, no wind, a short sequence."""
+    d["sim"]["aircraft"] = "kinematic"
+    d["sim"]["wind"] = ""
+    d["sequence"].update(form_up_s=2.0, hover_s=1.0)
+
+
+def journal(out: Path, algorithm: str = "proposed") -> list[dict]:
+    path = out / f"decentral-{algorithm}.jsonl"
+    if not path.is_file():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.endswith("}")]
+
+
+@pytest.mark.timeout(300)
+def test_event_broadcast_over_an_impaired_mesh_flies_and_every_message_is_accounted_for(tmp_path):
+    """Event-triggered broadcast, 10 % of the middleware's messages lost and 5 +- 2 ms of latency on every link
+    into a follower: the flight completes and lands; follower 2, whom no one hears (the paper's graph), sends
+    no state; the others send fewer than one a tick; each follower's received plus dropped states are exactly
+    what its neighbours sent; the followers reach each other directly (each has the other two and the ground
+    station as peers); the records and the summary say the same."""
+    def edit(d: dict) -> None:
+        _quick(d)
+        d["communication"] = {"mode": "event", "c0_m": 0.02}
+        d["mesh"] = {"loss": 0.1, "latency_ms": 5.0, "jitter_ms": 2.0, "seed": 3}
+
+    mission = load_mission(edited_mission(tmp_path, edit))
+    out = tmp_path / "run"
+    result = fly_all(mission, ["proposed"], out, speed=4.0, progress=False, logs=False, decentralized=True)
+    (o,) = outcomes(out)
+    assert o["completed"], o["reason"]
+    assert all(o["landed"].values()) and sorted(o["landed"]) == ["1", "2", "3"]
+    assert {f: p["returncode"] for f, p in o["processes"].items()} == {"1": 0, "2": 0, "3": 0}
+
+    records = read_records(out)
+    ticks = records.groupby("follower").size()
+    sent = records.groupby("follower")["broadcast"].sum()
+    assert sent[2] == 0 and o["broadcasts"]["2"] == 0
+    for f in (1, 3):
+        assert 0 < sent[f] < ticks[f] and o["broadcasts"][str(f)] == sent[f]
+    summary = result.summary.set_index("follower")
+    assert summary["broadcasts"].to_dict() == {1: sent[1], 2: 0, 3: sent[3]}
+
+    mesh = o["mesh"]
+    states_sent = {f: mesh[f]["sent"].get("state", {"messages": 0})["messages"] for f in mesh}
+    hears = {"1": ["3"], "2": ["1", "3"], "3": []}          # the paper's graph
+    for f, heard in hears.items():
+        got = mesh[f]["received"].get("state", {"messages": 0})["messages"] + mesh[f]["dropped"].get("state", 0)
+        # every state reaches every other peer (a follower that does not hear it drops it unread)
+        assert got == sum(states_sent[g] for g in mesh if g != f), (f, got, states_sent)
+        assert mesh[f]["peers"] == 3, mesh[f]
+    dropped = sum(m["dropped"].get("state", 0) for m in mesh.values())
+    assert dropped > 0
+    assert mesh["2"]["state_latency_ms"]["median"] >= 3.0           # 5 ms +- 2 ms, never less
+
+    events = read_events(out)
+    assert events.groupby("follower").size().to_dict() == {f: o["events"][str(f)] for f in (1, 2, 3)}
+
+
+@pytest.mark.timeout(420)
+def test_a_follower_process_killed_mid_flight_fails_over_its_neighbour_holds_and_the_rest_land(tmp_path):
+    """Follower 1's process is killed (SIGKILL) in its law phase. Its vehicle, without setpoints, is taken by PX4's
+    offboard-loss failsafe (the simulator records it), then the ground station lands it over a link of its own.
+    Follower 2, who hears 1, flies on on 1's last state for [safety] neighbour_timeout_s, then holds and lands;
+    follower 3, who hears only the leader, flies on until the ground station's land command (Ctrl-C)."""
+    def edit(d: dict) -> None:
+        _quick(d)
+        d["sequence"]["form_up_s"] = 600.0          # the flight cannot end by itself while the test acts
+        d["communication"] = {"mode": "event", "c0_m": 0.02}
+        # a neighbour is stale after two status periods plus 0.2 s of wall time (1 s at speed 4): fly on for 1 s more
+        d["safety"] = {"neighbour_timeout_s": 2.0}
+
+    path = edited_mission(tmp_path, edit)
+    out = tmp_path / "run"
+    p = FlyProcess([str(path), "--decentralized", "--algorithm", "proposed", "--speed", "4", "--no-progress",
+                    "--no-logs", "--out", str(out)])
+    try:
+        def status(f: int, phase: str):
+            return next((e for e in journal(out) if e["kind"] == "status" and e["follower"] == f
+                         and e["phase"] == phase), None)
+
+        p.wait_until(lambda: status(1, "law") and status(2, "law"), 180, "followers 1 and 2 in their law phase")
+        # and follower 2 has ticked on follower 1's broadcasts: its records are on disk
+        p.wait_until(lambda: any((out / "records.parquet").glob("part-proposed-f2-*.parquet")), 120,
+                     "follower 2's first records")
+        pid = next(e["pid"] for e in journal(out) if e["kind"] == "process" and e["follower"] == 1)
+        os.kill(pid, signal.SIGKILL)
+        p.wait_until(lambda: any(e["kind"] == "exit" and e["follower"] == 2 for e in journal(out)), 120,
+                     "follower 2's process to end (held, landed)")
+        p.wait_until(lambda: any(e["kind"] == "ground_landing" for e in journal(out)), 120,
+                     "the ground station's landing of follower 1's vehicle")
+        assert alive(p.proc.pid)
+        assert status(3, "law") and not any(e["kind"] == "exit" and e["follower"] == 3 for e in journal(out))
+        p.proc.send_signal(signal.SIGINT)
+        code = p.finish(180)
+    finally:
+        p.kill()
+    assert code == 130, p.err[-3000:]
+
+    (o,) = outcomes(out)
+    assert not o["completed"]
+    assert o["processes"]["1"]["signal"] == "SIGKILL" and o["processes"]["1"]["phase"] == "law"
+    assert o["processes"]["1"]["ground_landing"]["sent"] and o["processes"]["1"]["ground_landing"]["landed"], o
+    assert "follower 1: its process ended (SIGKILL)" in o["reason"], o["reason"]
+    assert "held" in o["reason"] and "follower 2" in o["reason"], o["reason"]
+    assert all(o["landed"].values()), o["landed"]
+
+    f2 = json.loads((out / "followers" / "proposed-f2.json").read_text())
+    f3 = json.loads((out / "followers" / "proposed-f3.json").read_text())
+    assert "held" in f2["reason"] and f2["landed"]["2"], f2["reason"]
+    assert f3["interrupted"] == "the ground station's land command" and f3["landed"]["3"], f3
+
+    stop = stop_record(out)
+    v1 = next(v for v in stop["per_vehicle"] if v["sysid"] == 1)
+    assert v1["offboard_losses"], v1                        # PX4's failsafe took it before the ground station
+    assert not v1["armed"] and v1["landed"], v1
+
+    # follower 2 flew on follower 1's last state for the timeout, then stopped ticking (it held)
+    rec = read_records(out)
+    r2 = rec[rec["follower"] == 2]
+    stale = r2[r2["stale_neighbours"] > 0]
+    assert len(stale) > 0
+    # ... for no longer than the timeout (less the stale limit, 1 s here)
+    assert 0 < stale["t_s"].max() - stale["t_s"].min() <= 1.0 + 0.1
+    assert rec[rec["follower"] == 3]["t_s"].max() > r2["t_s"].max()    # follower 3 flew on after 2 held
+
+
+def test_a_decentralized_flight_refuses_what_it_cannot_do(tmp_path):
+    mocap = load_mission(edited_mission(tmp_path, _quick, base="paper_experiment_mocap"))
+    with pytest.raises(ConfigError, match="positions"):
+        check_decentralized(mocap)
+
+    def by_follower(d: dict) -> None:
+        d["frame"] = {"mode": "home_offsets", "reference_follower": 1}
+
+    with pytest.raises(ConfigError, match="reference"):
+        check_decentralized(load_mission(edited_mission(tmp_path, by_follower, name="r.toml")))
+
+    def bad(d: dict) -> None:
+        d["mesh"] = {"loss": 1.5}
+
+    with pytest.raises(ConfigError, match=r"\[mesh\] loss"):
+        load_mission(edited_mission(tmp_path, bad, name="b.toml"))
+
+
+def test_fly_says_communication_is_for_decentralized_flights(tmp_path):
+    p = FlyProcess([str(edited_mission(tmp_path, _quick)), "--communication", "event", "--out", str(tmp_path / "r")])
+    assert p.finish(60) == 2
+    assert "--communication is for --decentralized" in p.err
+    assert not (tmp_path / "r").exists() or not any((tmp_path / "r").iterdir())
