@@ -105,7 +105,7 @@ class Ground:
         self._journal.flush()
 
     def _on_status(self, suffix: str, payload: bytes, arrival: float) -> None:
-        s = msg.unpack_json(payload)
+        s = msg.Status.unpack(payload).as_dict()
         f = int(suffix)
         old = self.status.get(f, {})
         self.status[f], self.status_wall[f] = s, arrival

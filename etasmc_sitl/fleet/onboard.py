@@ -31,7 +31,6 @@ import contextlib
 import json
 import logging
 import math
-import os
 import sys
 import time
 from dataclasses import asdict
@@ -96,6 +95,7 @@ class OnboardFlight(Flight):
         self.own_xb: np.ndarray | None = None         # what this follower broadcast last in the law phase
         self.broadcasts = 0                           # states sent in the law phase (the records' `broadcast`)
         self.seq = 0
+        self.status_seq = 0
         self.t_m = math.nan                           # mission time of the last tick
 
     # ------------------------------------------------------------------ the middleware
@@ -131,16 +131,16 @@ class OnboardFlight(Flight):
         self.mesh.publish("state", msg.State(self.me + 1, self.seq, msg.now_ns(), float(t_m),
                                              tuple(float(v) for v in xt_i)).pack(), str(self.me + 1))
 
-    def status(self) -> dict:
+    def status(self) -> bytes:
         lt = self.links[self.me].latest
-        return {"follower": self.me + 1, "sysid": self.links[self.me].sysid, "pid": os.getpid(),
-                "phase": self.phase, "t_s": None if math.isnan(self.t_m) else self.t_m, "mode": lt.flight_mode,
-                "armed": lt.armed, "in_air": lt.in_air, "events": self.events[self.me], "broadcasts": self.broadcasts}
+        self.status_seq += 1
+        return msg.Status(self.me + 1, self.status_seq, msg.now_ns(), self.t_m, self.phase, lt.flight_mode,
+                          bool(lt.armed), bool(lt.in_air), self.events[self.me], self.broadcasts).pack()
 
     async def _status_task(self) -> None:
         period = 1.0 / (self.m.mesh.status_hz * self.speed)
         while True:
-            self.mesh.publish("status", msg.pack_json(self.status()), str(self.me + 1))
+            self.mesh.publish("status", self.status(), str(self.me + 1))
             await asyncio.sleep(period)
 
     # ------------------------------------------------------------------ the law's inputs
@@ -238,7 +238,7 @@ class OnboardFlight(Flight):
             with contextlib.suppress(asyncio.CancelledError):
                 await status
             self.phase = "done"
-            self.mesh.publish("status", msg.pack_json(self.status()), str(self.me + 1))
+            self.mesh.publish("status", self.status(), str(self.me + 1))
         f = self.me + 1
         outcome.broadcasts = {f: self.broadcasts}
         outcome.mesh = {f: self.mesh.counts() | {"peers": self.mesh.peers()}}

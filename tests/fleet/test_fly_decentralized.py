@@ -10,7 +10,7 @@ import signal
 from pathlib import Path
 
 import pytest
-from fly_helpers import FlyProcess, alive, edited_mission, outcomes, stop_record, wait_for
+from fly_helpers import FlyProcess, alive, edited_mission, outcomes, stop_record
 
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.fleet.mission import load_mission

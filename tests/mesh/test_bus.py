@@ -35,6 +35,12 @@ def test_the_messages_pack_to_their_stated_sizes_and_back():
     lead = msg.Leader(9, 5, 3.5, (1.0, 2.0, 0.5), (2.0, 0.0, 0.0))
     assert len(lead.pack()) == msg.LEADER.size == 68
     assert msg.Leader.unpack(lead.pack()) == lead
+    st = msg.Status(3, 4, 5, 2.5, "law", "OFFBOARD", True, True, 17, 9)
+    assert len(st.pack()) == msg.STATUS.size == 33
+    assert msg.Status.unpack(st.pack()) == st
+    odd = msg.Status.unpack(msg.Status(3, 4, 5, float("nan"), "new phase", "NEW_MODE", False, True, 0, 0).pack())
+    assert (odd.phase, odd.mode, odd.armed, odd.in_air, odd.as_dict()["t_s"]) == ("UNKNOWN", "UNKNOWN", False, True,
+                                                                                  None)
     assert msg.unpack_json(msg.pack_json({"command": "go"})) == {"command": "go"}
     with pytest.raises(ValueError):
         msg.unpack_json(b"[1, 2]")
