@@ -33,7 +33,6 @@ import logging
 import math
 import sys
 import time
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -251,7 +250,6 @@ class OnboardFlight(Flight):
 def run(args: argparse.Namespace) -> int:
     from etasmc_sitl.fleet.links import parse_url
     from etasmc_sitl.fleet.mission import load_mission
-    from etasmc_sitl.fleet.sitl import finite
     from etasmc_sitl.laws import registry
     from etasmc_sitl.runlog.flight import FlightRecorder
 
@@ -269,7 +267,7 @@ def run(args: argparse.Namespace) -> int:
     path = outcome_path(out, args.algorithm, f)
     path.parent.mkdir(exist_ok=True)
     tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(finite(asdict(outcome)), indent=2))
+    tmp.write_text(json.dumps(outcome.as_json(), indent=2))
     tmp.replace(path)
     print(f"follower {f} ({args.algorithm}): {outcome.reason} (ended in {outcome.phase})", file=sys.stderr)
     if intr.requested:

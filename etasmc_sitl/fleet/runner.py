@@ -72,6 +72,7 @@ import math
 import sys
 import time
 from collections.abc import Awaitable
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -150,6 +151,20 @@ class FlightOutcome:
     broadcasts: dict[int, int] = field(default_factory=dict)
     mesh: dict[int, dict] = field(default_factory=dict)
     processes: dict[int, dict] = field(default_factory=dict)
+
+    def as_json(self) -> dict:
+        """Plain data for outcome.json: NaN written as null."""
+        return _finite(dataclasses.asdict(self))
+
+
+def _finite(obj):
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    return obj
 
 
 def _yaw_deg(q_wxyz: tuple[float, float, float, float]) -> float:
@@ -284,7 +299,7 @@ async def _all(coros: list[Awaitable]) -> None:
 
 class Fleet:
     """The vehicles a flight commands, by follower index (0-based): every follower's (the centralized ground
-    station) or one (a decentralized follower's on-board computer, `decentral.py`). `fleet[i]` is follower
+    station) or one (a decentralized follower's on-board computer, `onboard.py`). `fleet[i]` is follower
     i + 1's vehicle; iterating gives the vehicles in follower order, `items()` (follower, vehicle)."""
 
     def __init__(self, links: list[vh.VehicleLink] | dict[int, vh.VehicleLink]) -> None:
@@ -902,7 +917,7 @@ class Flight:
             self.rec.tick(row)
 
     # the law's inputs and what follows a tick: read from every vehicle here, from the middleware by a
-    # decentralized follower (decentral.py)
+    # decentralized follower (onboard.py)
     def leader_state(self, t_m: float) -> tuple[np.ndarray, np.ndarray]:
         """The virtual leader's position and velocity at mission time t_m."""
         return self.leader.state(t_m)

@@ -14,8 +14,7 @@ import contextlib
 import dataclasses
 import json
 import logging
-import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pandas as pd
@@ -160,18 +159,8 @@ def fly_all(mission: Mission, algorithms: list[str], out: Path, *, speed: float 
 def _write_outcomes(out: Path, outcomes: list[FlightOutcome]) -> None:
     """outcome.json, replaced whole (a reader never sees half a file); NaN written as null."""
     tmp = out / ".outcome.json.tmp"
-    tmp.write_text(json.dumps([finite(asdict(o)) for o in outcomes], indent=2))
+    tmp.write_text(json.dumps([o.as_json() for o in outcomes], indent=2))
     tmp.replace(out / "outcome.json")
-
-
-def finite(obj):
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, dict):
-        return {k: finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [finite(v) for v in obj]
-    return obj
 
 
 def _truth_followers(out: Path, alg: str, order: list[int]) -> None:

@@ -4,13 +4,14 @@ Real processes, real MAVSDK, real Zenoh, the simulator as a child process."""
 
 from __future__ import annotations
 
+import asyncio
 import json
 import os
 import signal
 from pathlib import Path
 
 import pytest
-from fly_helpers import FlyProcess, alive, edited_mission, outcomes, stop_record
+from fly_helpers import FlyProcess, alive, edited_mission, outcomes, stop_record, wait_for
 
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.fleet.mission import load_mission
@@ -78,6 +79,25 @@ def test_event_broadcast_over_an_impaired_mesh_flies_and_every_message_is_accoun
     assert events.groupby("follower").size().to_dict() == {f: o["events"][str(f)] for f in (1, 2, 3)}
 
 
+@pytest.mark.timeout(300)
+def test_alg37_with_continuous_communication_sends_its_state_every_tick(tmp_path):
+    """The baseline flown decentralized, continuous: every tick of a follower someone hears is a broadcast, and
+    its neighbours received every one (no impairment, loopback)."""
+    mission = load_mission(edited_mission(tmp_path, _quick))        # [communication] defaults to continuous
+    out = tmp_path / "run"
+    fly_all(mission, ["alg37"], out, speed=4.0, progress=False, logs=False, tlog=False, decentralized=True)
+    (o,) = outcomes(out)
+    assert o["completed"], o["reason"]
+    records = read_records(out)
+    for f, heard in ((1, True), (2, False), (3, True)):
+        r = records[records["follower"] == f]
+        assert len(r) > 100 and bool(r["broadcast"].all()) is heard and bool(r["broadcast"].any()) is heard
+    sent = {f: o["mesh"][f]["sent"]["state"]["messages"] for f in ("1", "3")}
+    assert o["mesh"]["2"]["received"]["state"]["messages"] == sent["1"] + sent["3"]
+    assert o["mesh"]["1"]["received"]["state"]["messages"] == sent["3"]
+    assert o["mesh"]["1"]["dropped"] == {} and o["mesh"]["2"]["dropped"] == {}
+
+
 @pytest.mark.timeout(420)
 def test_a_follower_process_killed_mid_flight_fails_over_its_neighbour_holds_and_the_rest_land(tmp_path):
     """Follower 1's process is killed (SIGKILL) in its law phase. Its vehicle, without setpoints, is taken by PX4's
@@ -141,9 +161,54 @@ def test_a_follower_process_killed_mid_flight_fails_over_its_neighbour_holds_and
     r2 = rec[rec["follower"] == 2]
     stale = r2[r2["stale_neighbours"] > 0]
     assert len(stale) > 0
-    # ... for no longer than the timeout (less the stale limit, 1 s here)
-    assert 0 < stale["t_s"].max() - stale["t_s"].min() <= 1.0 + 0.1
+    # ... for the timeout less the stale limit (1 s here), within the wall time's jitter; never longer than the timeout
+    assert 0.5 < stale["t_s"].max() - stale["t_s"].min() < 2.0
     assert rec[rec["follower"] == 3]["t_s"].max() > r2["t_s"].max()    # follower 3 flew on after 2 held
+
+
+@pytest.mark.asyncio
+@pytest.mark.timeout(300)
+async def test_the_ground_station_killed_leaves_every_follower_to_hold_and_land_on_its_own(tmp_path):
+    """The ground station (fly --decentralized --connect, the simulator started here) is killed (SIGKILL) once
+    every follower flies its law: the followers run on (their own sessions), lose the leader for [safety]
+    neighbour_timeout_s, hold and land their vehicles, and write their outcomes; every vehicle ends on the ground,
+    disarmed."""
+    from etasmc_sitl.fleet.simproc import Simulator
+    from etasmc_sitl.fleet.sitl import sim_args
+
+    def edit(d: dict) -> None:
+        _quick(d)
+        d["sequence"]["form_up_s"] = 600.0
+
+    path = edited_mission(tmp_path, edit)
+    out = tmp_path / "run"
+    pids: list[int] = []
+    args = sim_args(load_mission(path), tmp_path, 1.0, "proposed")        # as fly starts it (spawn points)
+    async with Simulator(args, 3, tmp_path / "sim.log") as sim:
+        p = FlyProcess([str(path), "--decentralized", "--connect", *sim.urls, "--algorithm", "proposed",
+                        "--no-progress", "--no-logs", "--out", str(out)])
+        try:
+            def all_in_law() -> bool:
+                law = {e["follower"] for e in journal(out) if e["kind"] == "status" and e["phase"] == "law"}
+                return law == {1, 2, 3}
+
+            await asyncio.to_thread(p.wait_until, all_in_law, 180, "every follower in its law phase")
+            pids = [e["pid"] for e in journal(out) if e["kind"] == "process"]
+            p.kill()                                           # SIGKILL: no land command, no goodbye
+            await asyncio.to_thread(wait_for, lambda: all((out / "followers" / f"proposed-f{f}.json").is_file()
+                                                          for f in (1, 2, 3)), 120, "every follower's outcome")
+            await asyncio.to_thread(wait_for, lambda: not any(alive(q) for q in pids), 30, "the followers to exit")
+        finally:
+            p.kill()
+            for q in pids:
+                if alive(q):
+                    os.kill(q, signal.SIGKILL)
+    for f in (1, 2, 3):
+        o = json.loads((out / "followers" / f"proposed-f{f}.json").read_text())
+        assert not o["completed"] and "the virtual leader (the ground station) silent" in o["reason"], o["reason"]
+        assert o["landed"][str(f)], o
+    for v in sim.stopped["per_vehicle"]:
+        assert not v["armed"] and v["landed"], v
 
 
 def test_a_decentralized_flight_refuses_what_it_cannot_do(tmp_path):
