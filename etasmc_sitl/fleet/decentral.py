@@ -13,9 +13,9 @@ The ground station:
     every process has ended);
   - watches each process and each status: a follower process that dies is reported; its vehicle is PX4's from
     then on (without setpoints its offboard-loss failsafe, COM_OF_LOSS_T then COM_OBL_RC_ACT, takes it:
-    Hold by default). The ground station then opens its own MAVSDK link to that vehicle (the one the dead
-    process held: a real ground station's telemetry radio) and lands it, unless a pilot flies it (a manual
-    mode). The others fly on, and their own rule (a neighbour silent for `[safety] neighbour_timeout_s`: hold,
+    Hold by default). The ground station opens its own MAVSDK link to that vehicle (the one the dead process
+    held: a real ground station's telemetry radio), waits for PX4's failsafe to take it out of OFFBOARD, then
+    lands it, unless a pilot flies it (a manual mode). The others fly on, and their own rule (a neighbour silent for `[safety] neighbour_timeout_s`: hold,
     land) decides;
   - records: decentral-ALG.jsonl (every status change, process event and command, line-flushed), each
     follower's log (follower-ALG-fN.log); the followers write their own records, events and outcome into
@@ -29,10 +29,12 @@ import contextlib
 import json
 import logging
 import math
+import os
 import secrets
 import signal
 import socket
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -114,6 +116,12 @@ class Ground:
 
     # ------------------------------------------------------------------ the processes
     async def start(self) -> None:
+        processes, cores = self.n + 2, os.cpu_count() or 1
+        if self.speed > 1 and processes > cores:
+            log.warning("%d processes (the simulator, this ground station, %d followers) on %d cores at speed %g: a "
+                        "follower stalled for COM_OF_LOSS_T / %g of wall time loses OFFBOARD, one silent for "
+                        "neighbour_timeout_s / %g is taken for lost; fly decentralized at speed 1 on a small machine",
+                        processes, self.n, cores, self.speed, self.speed, self.speed)
         mission_path = self.out / "mission.toml"
         for f in range(1, self.n + 1):
             args = [sys.executable, "-m", "etasmc_sitl.cli", "follower", str(mission_path), "--follower", str(f),
@@ -157,7 +165,8 @@ class Ground:
         from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 
         sysid = self.sysids[f - 1]
-        result = self.ended[f]["ground_landing"] = {"sent": False, "landed": False, "mode": None, "error": ""}
+        result = self.ended[f]["ground_landing"] = {"sent": False, "landed": False, "mode": None, "failsafe_mode": None,
+                                                    "error": ""}
         sm = self.m.safety
         try:
             cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
@@ -167,7 +176,13 @@ class Ground:
                 try:
                     await vh.wait_until(lambda: v.latest.flight_mode != "UNKNOWN" and v.latest.time_s is not None,
                                         SAFETY_TIMEOUT_S, f"vehicle {sysid}'s mode and position")
-                    result["mode"] = v.latest.flight_mode
+                    # PX4 first: its offboard-loss failsafe (COM_OF_LOSS_T, at most [safety] max_offboard_loss_s)
+                    # takes the vehicle out of OFFBOARD; a Land sent before would pre-empt it
+                    with contextlib.suppress(LinkError):
+                        await vh.wait_until(lambda: v.latest.flight_mode != "OFFBOARD",
+                                            sm.max_offboard_loss_s / self.speed + 2.0,
+                                            f"vehicle {sysid} out of OFFBOARD (PX4's offboard-loss failsafe)")
+                    result["mode"] = result["failsafe_mode"] = v.latest.flight_mode
                     if v.latest.flight_mode in MANUAL_MODES:
                         result["error"] = f"a pilot flies it ({v.latest.flight_mode}): not landed by the ground station"
                     elif v.latest.armed or v.latest.in_air:
@@ -211,22 +226,26 @@ class Ground:
         if math.isnan(self.go_wall):
             return 0.0
         fresh = 2.0 / (self.m.mesh.status_hz * self.speed)
-        times = [s["t_s"] + (now - self.status_wall[f]) * self.speed for f, s in self.status.items()
-                 if s.get("phase") == "law" and s.get("t_s") is not None and now - self.status_wall[f] < fresh]
+        walls = dict(self.status_wall)           # copies: the leader's thread reads what the event loop writes
+        times = [s["t_s"] + (now - walls[f]) * self.speed for f, s in list(self.status.items())
+                 if s.get("phase") == "law" and s.get("t_s") is not None and f in walls and now - walls[f] < fresh]
         return max(times) if times else (now - self.go_wall) * self.speed
 
-    async def publish_leader(self, mesh: Mesh) -> None:
+    def publish_leader(self, mesh: Mesh, stop: threading.Event) -> None:
+        """The leader's state at the law's rate, on a thread of its own: the event loop may stall (opening a MAVSDK
+        instance to land an orphaned vehicle blocks it for 50 ms on a quiet machine, more on a loaded one), and
+        every follower holds once the leader is silent for neighbour_timeout_s."""
         period = 1.0 / (self.m.law.rate_hz * self.speed)
         seq = 0
         next_wall = time.monotonic()
-        while True:
+        while not stop.is_set():
             t = min(self.mission_time(), self.leader.duration_s)
             x0, u0 = self.leader.state(t)
             mesh.publish("leader", msg.Leader(seq, msg.now_ns(), t, tuple(map(float, x0)),
                                               tuple(map(float, u0))).pack())
             seq += 1
             next_wall = max(next_wall + period, time.monotonic())
-            await asyncio.sleep(next_wall - time.monotonic())
+            stop.wait(max(0.0, next_wall - time.monotonic()))
 
     async def command(self, mesh: Mesh, command: str, until, reason: str = "") -> None:
         """Send `command` every COMMAND_PERIOD_S until `until()` (or every process has ended)."""
@@ -284,7 +303,10 @@ class Ground:
         try:
             async with Mesh(self.run_id, self.endpoint) as mesh:
                 mesh.subscribe("status", self._on_status)
-                leader = asyncio.ensure_future(self.publish_leader(mesh))
+                stop_leader = threading.Event()
+                leader = threading.Thread(target=self.publish_leader, args=(mesh, stop_leader), name="leader",
+                                          daemon=True)
+                leader.start()
                 try:
                     await self.start()
                     try:
@@ -306,7 +328,8 @@ class Ground:
                         if second.done() and not second.cancelled():
                             log.warning("%s: second interrupt: not waiting for the followers to land", self.algorithm)
                 finally:
-                    leader.cancel()
+                    stop_leader.set()
+                    await asyncio.to_thread(leader.join)
                     await self.terminate()
                     await self.rescued()
         finally:

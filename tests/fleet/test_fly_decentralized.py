@@ -1,6 +1,10 @@
 """`fly --decentralized` end to end: one `etasmc-sitl follower` process per follower, each with its own MAVSDK
 link to its own vehicle, the states over Zenoh on loopback, the ground station starting, watching and landing.
-Real processes, real MAVSDK, real Zenoh, the simulator as a child process."""
+Real processes, real MAVSDK, real Zenoh, the simulator as a child process.
+
+At speed 1: a flight here is five processes (the simulator, the ground station, three followers) on a machine that
+may have two cores and other jobs; at speed 4 a follower stalled for 250 ms of wall time misses PX4's COM_OF_LOSS_T
+(1 s of vehicle time) and its neighbours' 1 s timeout, and so it went on a loaded CI run."""
 
 from __future__ import annotations
 
@@ -48,7 +52,7 @@ def test_event_broadcast_over_an_impaired_mesh_flies_and_every_message_is_accoun
 
     mission = load_mission(edited_mission(tmp_path, edit))
     out = tmp_path / "run"
-    result = fly_all(mission, ["proposed"], out, speed=4.0, progress=False, logs=False, decentralized=True)
+    result = fly_all(mission, ["proposed"], out, speed=1.0, progress=False, logs=False, decentralized=True)
     (o,) = outcomes(out)
     assert o["completed"], o["reason"]
     assert all(o["landed"].values()) and sorted(o["landed"]) == ["1", "2", "3"]
@@ -85,7 +89,7 @@ def test_alg37_with_continuous_communication_sends_its_state_every_tick(tmp_path
     its neighbours received every one (no impairment, loopback)."""
     mission = load_mission(edited_mission(tmp_path, _quick))        # [communication] defaults to continuous
     out = tmp_path / "run"
-    fly_all(mission, ["alg37"], out, speed=4.0, progress=False, logs=False, tlog=False, decentralized=True)
+    fly_all(mission, ["alg37"], out, speed=1.0, progress=False, logs=False, tlog=False, decentralized=True)
     (o,) = outcomes(out)
     assert o["completed"], o["reason"]
     records = read_records(out)
@@ -108,12 +112,12 @@ def test_a_follower_process_killed_mid_flight_fails_over_its_neighbour_holds_and
         _quick(d)
         d["sequence"]["form_up_s"] = 600.0          # the flight cannot end by itself while the test acts
         d["communication"] = {"mode": "event", "c0_m": 0.02}
-        # a neighbour is stale after two status periods plus 0.2 s of wall time (1 s at speed 4): fly on for 1 s more
+        # a neighbour is stale after two status periods plus 0.2 s of wall time (0.4 s at speed 1): on for 1.6 s more
         d["safety"] = {"neighbour_timeout_s": 2.0}
 
     path = edited_mission(tmp_path, edit)
     out = tmp_path / "run"
-    p = FlyProcess([str(path), "--decentralized", "--algorithm", "proposed", "--speed", "4", "--no-progress",
+    p = FlyProcess([str(path), "--decentralized", "--algorithm", "proposed", "--speed", "1", "--no-progress",
                     "--no-logs", "--out", str(out)])
     try:
         def status(f: int, phase: str):
@@ -141,7 +145,8 @@ def test_a_follower_process_killed_mid_flight_fails_over_its_neighbour_holds_and
     (o,) = outcomes(out)
     assert not o["completed"]
     assert o["processes"]["1"]["signal"] == "SIGKILL" and o["processes"]["1"]["phase"] == "law"
-    assert o["processes"]["1"]["ground_landing"]["sent"] and o["processes"]["1"]["ground_landing"]["landed"], o
+    landing = o["processes"]["1"]["ground_landing"]
+    assert landing["failsafe_mode"] == "HOLD" and landing["sent"] and landing["landed"], landing
     assert "follower 1: its process ended (SIGKILL)" in o["reason"], o["reason"]
     assert "held" in o["reason"] and "follower 2" in o["reason"], o["reason"]
     assert all(o["landed"].values()), o["landed"]
@@ -161,7 +166,7 @@ def test_a_follower_process_killed_mid_flight_fails_over_its_neighbour_holds_and
     r2 = rec[rec["follower"] == 2]
     stale = r2[r2["stale_neighbours"] > 0]
     assert len(stale) > 0
-    # ... for the timeout less the stale limit (1 s here), within the wall time's jitter; never longer than the timeout
+    # ... for the timeout less the stale limit (1.6 s here), within the wall time's jitter; never longer than it
     assert 0.5 < stale["t_s"].max() - stale["t_s"].min() < 2.0
     assert rec[rec["follower"] == 3]["t_s"].max() > r2["t_s"].max()    # follower 3 flew on after 2 held
 
