@@ -30,6 +30,10 @@ class Impairment:
     def __post_init__(self) -> None:
         self._rng = random.Random(self.seed)
 
+    @property
+    def active(self) -> bool:
+        return self.loss > 0 or self.latency_s > 0 or self.jitter_s > 0
+
     def release_time(self, now_s: float) -> float | None:
         """When a datagram handed over at `now_s` arrives, or None when it is lost."""
         if self.loss > 0.0 and self._rng.random() < self.loss:

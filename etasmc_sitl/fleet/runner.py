@@ -317,6 +317,9 @@ class Fleet:
     def items(self):
         return self._by.items()
 
+    def __contains__(self, i: int) -> bool:
+        return i in self._by
+
     @property
     def followers(self) -> list[int]:
         return list(self._by)
@@ -798,10 +801,12 @@ class Flight:
         """Every follower's position for follower i's tick at t_s of its clock, paper frame, (N, 3): its own and
         its neighbours' newest samples moved to t_s by their measured velocities (at most `horizon_s`);
         a stale one's as it is (a neighbour in `stale`; with motion capture also its own body unseen as long:
-        the mocap clock runs on without it). The others' (the law does not read them) as they are."""
+        the mocap clock runs on without it). The others' (the law does not read them) as they are; NaN for a
+        follower whose vehicle this flight has not (a decentralized follower's neighbours)."""
         own_stale = self.mocap is not None and \
             (time.monotonic() - self._position_wall_s(i)) * self.speed > self._stale_limit_s()
-        moved = [j for j in (i, *self.neighbours[i]) if j not in stale and not (j == i and own_stale)]
+        moved = [j for j in (i, *self.neighbours[i])
+                 if j in self.links and j not in stale and not (j == i and own_stale)]
         if self.mocap is not None:
             pos = self.mocap.positions(self.bodies)
             for j in moved:

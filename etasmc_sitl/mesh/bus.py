@@ -12,6 +12,7 @@ received, dropped by the impairment; and for states, the latency from the sender
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import json
 import logging
 import math
@@ -29,20 +30,6 @@ from etasmc_sitl.mesh import messages as msg
 log = logging.getLogger(__name__)
 
 Handler = Callable[[str, bytes, float], None]     # (the key's last part, payload, arrival time.monotonic())
-
-
-@dataclass(frozen=True)
-class LinkImpairment:
-    """What every link into this process does to the middleware's messages (wall time)."""
-
-    loss: float = 0.0
-    latency_s: float = 0.0
-    jitter_s: float = 0.0
-    seed: int = 0
-
-    @property
-    def active(self) -> bool:
-        return self.loss > 0 or self.latency_s > 0 or self.jitter_s > 0
 
 
 @dataclass
@@ -73,11 +60,13 @@ class Mesh:
     """`async with Mesh(run, listen, connect) as mesh`: publish and subscribe on one flight's keys."""
 
     def __init__(self, run: str, listen: str, connect: list[str] | None = None, *,
-                 impairment: LinkImpairment | None = None) -> None:
+                 impairment: Impairment | None = None) -> None:
+        """`impairment`: what every link into this process does to the messages; each sending peer gets its own
+        copy of it (its own draws, seeded from this one's seed and the peer's name)."""
         self.keys = msg.keys(run)
         self.listen = listen
         self.connect = list(connect or [])
-        self.impairment = impairment or LinkImpairment()
+        self.impairment = impairment or Impairment()
         self.sent: dict[str, Counter] = defaultdict(Counter)
         self.received: dict[str, Counter] = defaultdict(Counter)
         self.dropped: dict[str, int] = defaultdict(int)
@@ -153,8 +142,7 @@ class Mesh:
         imp = self._links.get(sender)
         if imp is None:
             i = self.impairment
-            imp = self._links[sender] = Impairment(i.loss, i.latency_s, i.jitter_s,
-                                                   seed=i.seed * 7919 + zlib.crc32(sender.encode()))
+            imp = self._links[sender] = dataclasses.replace(i, seed=i.seed * 7919 + zlib.crc32(sender.encode()))
         return imp
 
     def _arrive(self, kind: str, suffix: str, payload: bytes, handler: Handler) -> None:
@@ -202,9 +190,17 @@ class Mesh:
             log.warning("middleware: malformed %s message from %r dropped: %s", kind, suffix, exc)
 
     # ------------------------------------------------------------------ what it did
+    @property
+    def zid(self) -> str:
+        """This session's Zenoh id."""
+        return str(self._session.zid())
+
+    def peer_ids(self) -> set[str]:
+        """The Zenoh ids of the peers this session is connected to directly."""
+        return {str(z) for z in self._session.info.peers_zid()} if self._session is not None else set()
+
     def peers(self) -> int:
-        """How many other peers this session is connected to."""
-        return len(list(self._session.info.peers_zid())) if self._session is not None else 0
+        return len(self.peer_ids())
 
     def counts(self) -> dict:
         """Messages and payload bytes per kind sent, received and dropped; state latency median and p95 (ms)."""

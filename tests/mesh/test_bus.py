@@ -8,7 +8,8 @@ import socket
 import pytest
 
 from etasmc_sitl.mesh import messages as msg
-from etasmc_sitl.mesh.bus import LinkImpairment, Mesh
+from etasmc_sitl.impairment import Impairment
+from etasmc_sitl.mesh.bus import Mesh
 
 
 def _endpoints(n: int) -> list[str]:
@@ -56,7 +57,9 @@ async def test_peers_that_only_know_the_ground_station_reach_each_other_and_neve
         fa.subscribe("state", lambda suffix, p, t: got_a.append((suffix, msg.State.unpack(p))))
         fb.subscribe("state", lambda suffix, p, t: got_b.append((suffix, msg.State.unpack(p))))
         stranger.subscribe("state", lambda suffix, p, t: got_stranger.append(p))
-        await _until(lambda: fa.peers() == 3 and fb.peers() == 3)     # gossip: every peer reached every other
+        # gossip: the two followers, told only of the ground station, are connected to each other directly
+        await _until(lambda: fb.zid in fa.peer_ids() and fa.zid in fb.peer_ids())
+        assert ground.zid in fa.peer_ids() and ground.zid in fb.peer_ids()
         # the route is up once one message went through (a subscriber's declaration may arrive before it)
         probes = 0
         while not got_b:
@@ -81,7 +84,7 @@ async def test_peers_that_only_know_the_ground_station_reach_each_other_and_neve
 @pytest.mark.timeout(60)
 async def test_the_impairment_drops_and_delays_every_message_into_a_peer_and_says_how_many():
     gs, a = _endpoints(2)
-    imp = LinkImpairment(loss=0.3, latency_s=0.02, jitter_s=0.005, seed=1)
+    imp = Impairment(loss=0.3, latency_s=0.02, jitter_s=0.005, seed=1)
     async with Mesh("t2", gs) as ground, Mesh("t2", a, [gs], impairment=imp) as f:
         got: list[tuple[msg.Leader, float]] = []
         f.subscribe("leader", lambda _s, p, t: got.append((msg.Leader.unpack(p), t)))
