@@ -8,8 +8,9 @@ The ground station:
   - publishes the virtual leader's state at the law's rate: at mission time 0 until "go", then on the
     followers' mission clock (the newest mission time their statuses report, moved on by the wall time since
     at the speed factor);
-  - when every follower reports "ready" (hovering in OFFBOARD), sends "go" (repeated until each is in its law
-    phase or later); on a signal, or a follower that ends before it is ready, sends "land" (repeated until
+  - when every follower has passed its own pre-arm checks ("armable"), sends "arm" (as centralized, nothing
+    arms unless every vehicle passed); when every follower reports "ready" (hovering in OFFBOARD), sends "go"
+    (each repeated until every follower is past that phase); on a signal, or a follower that ends before it is ready, sends "land" (repeated until
     every process has ended);
   - watches each process and each status: a follower process that dies is reported; its vehicle is PX4's from
     then on (without setpoints its offboard-loss failsafe, COM_OF_LOSS_T then COM_OBL_RC_ACT, takes it:
@@ -257,19 +258,26 @@ class Ground:
             mesh.publish("command", msg.pack_json({"command": command, "reason": reason}))
             await asyncio.sleep(COMMAND_PERIOD_S)
 
-    async def _wait(self, predicate, timeout_wall_s: float, what: str) -> None:
-        deadline = time.monotonic() + timeout_wall_s
-        while not predicate():
-            self._reap()
-            if time.monotonic() > deadline:
-                raise LinkError(f"timed out after {timeout_wall_s:.3g} s (wall) waiting for {what}")
-            await asyncio.sleep(0.05)
+    async def _wait(self, predicate, timeout_wall_s: float | None, what: str) -> None:
+        """`vh.wait_until` (None: no deadline), the processes reaped at every poll: a follower's end is noticed,
+        and its vehicle landed, while the ground station waits for something else."""
+        await vh.wait_until(lambda: (self._reap(), predicate())[1], timeout_wall_s, what, poll_s=0.05)
 
     def phase_of(self, f: int) -> str:
         return self.status.get(f, {}).get("phase", "start-up") if f not in self.ended else "ended"
 
     async def sequence(self, mesh: Mesh) -> None:
         sm = self.m.safety
+        self.phase = "gate"
+        await self._wait(lambda: all(self.phase_of(f) == "armable" for f in self.procs) or
+                         any(self.phase_of(f) in ("ended", *AFTER_LAW) for f in self.procs), sm.connect_timeout_s + 60.0,
+                         "every follower through its pre-arm checks: " + ", ".join(
+                             f"{f}: {self.phase_of(f)}" for f in self.procs))
+        refused = [f for f in self.procs if self.phase_of(f) != "armable"]
+        if refused:
+            raise LinkError(f"followers {refused} ended before every follower passed its pre-arm checks: nothing "
+                            "armed")
+        await self.command(mesh, "arm", lambda: all(self.phase_of(f) not in ("armable",) for f in self.procs))
         self.phase = "ready"
         ready_s = sm.connect_timeout_s + sm.takeoff_timeout_s / self.speed + 30.0
         await self._wait(lambda: all(self.phase_of(f) == "ready" for f in self.procs) or
@@ -286,7 +294,7 @@ class Ground:
         log.warning("%s: every follower ready: go", self.algorithm)
         await self.command(mesh, "go", lambda: all(self.phase_of(f) in ("law", "ended", *AFTER_LAW)
                                                    for f in self.procs))
-        await self._wait(lambda: not self.alive(), math.inf, "every follower process to end")
+        await self._wait(lambda: not self.alive(), None, "every follower process to end")
         await self.rescued()
 
     async def rescued(self) -> None:

@@ -41,11 +41,11 @@ from etasmc_sitl.errors import ConfigError, LinkError
 from etasmc_sitl.fleet import vehicles as vh
 from etasmc_sitl.fleet.interrupts import Interrupts, Stopper
 from etasmc_sitl.fleet.mission import Mission
-from etasmc_sitl.fleet.runner import Flight, FlightOutcome, FlightRun, SafetyStop, extrapolate, fly_mission
-from etasmc_sitl.frames import ned_to_paper
+from etasmc_sitl.fleet.runner import Flight, FlightOutcome, FlightRun, SafetyStop, fly_mission
 from etasmc_sitl.laws import broadcast
 from etasmc_sitl.mesh import messages as msg
-from etasmc_sitl.mesh.bus import LinkImpairment, Mesh
+from etasmc_sitl.impairment import Impairment
+from etasmc_sitl.mesh.bus import Mesh
 
 log = logging.getLogger(__name__)
 
@@ -90,6 +90,7 @@ class OnboardFlight(Flight):
         self.leader_msg: msg.Leader | None = None
         self.leader_wall = math.nan
         self.go = asyncio.Event()
+        self.arm = asyncio.Event()
         self.land_asked = ""
         self.own_xb: np.ndarray | None = None         # what this follower broadcast last in the law phase
         self.broadcasts = 0                           # states sent in the law phase (the records' `broadcast`)
@@ -117,7 +118,9 @@ class OnboardFlight(Flight):
 
     def _on_command(self, _suffix: str, payload: bytes, _arrival: float) -> None:
         c = msg.unpack_json(payload)
-        if c.get("command") == "go":
+        if c.get("command") == "arm":
+            self.arm.set()
+        elif c.get("command") == "go":
             self.go.set()
         elif c.get("command") == "land" and not self.land_asked:
             self.land_asked = str(c.get("reason", ""))
@@ -158,31 +161,23 @@ class OnboardFlight(Flight):
 
     def relative_states(self, i: int, t_s: float, horizon_s: float, stale: dict[int, float],
                         x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Its own position moved to t_s (as `Flight.tick_positions`), its neighbours' last broadcasts as they are;
+        """Its own position moved to t_s (`Flight.tick_positions`), its neighbours' last broadcasts as they are;
         the law reads no other row (zero)."""
-        ned = self._ned_positions()
-        sample, t_i = self._sample_for(i, i, t_s)
-        if sample is not None:
-            ned[i] = extrapolate(sample.pos_ned_m + self.offsets_ned[i], sample.vel_ned_m_s, t_i - sample.time_s,
-                                 horizon_s)
-        pos = ned_to_paper(ned)
+        pos = self.tick_positions(i, t_s, horizon_s, stale)
         xt = np.zeros_like(pos)
         xt[i] = pos[i] - x0 + self.delta[i]
         for j in self.neighbours[i]:
             xt[j] = self.xb[j]
         return pos, xt
 
-    def _stale_neighbours(self, i: int) -> dict[int, float]:
-        """Neighbours not heard from (a state or a status) for two status periods plus 0.2 s of wall time (as
-        `Flight._stale_limit_s` for telemetry), with the age (vehicle s)."""
-        now = time.monotonic()
-        limit = 2.0 / self.m.mesh.status_hz + 0.2 * self.speed
-        out = {}
-        for j in self.neighbours[i]:
-            age = (now - self.alive_wall.get(j, -math.inf)) * self.speed
-            if age > limit:
-                out[j] = age
-        return out
+    # `Flight._stale_neighbours` on the middleware: a neighbour's last message (a state or a status) is its
+    # position's arrival, and the status rate its sample rate
+    def _position_wall_s(self, j: int) -> float:
+        return super()._position_wall_s(j) if j == self.me else self.alive_wall.get(j, -math.inf)
+
+    def _stale_limit_s(self) -> float:
+        """Two status periods plus 0.2 s of wall time."""
+        return 2.0 / self.m.mesh.status_hz + 0.2 * self.speed
 
     def after_tick(self, i: int, t_m: float, xt_i: np.ndarray) -> dict:
         """Broadcast xt_i when the rule says so (continuous: every tick; event: laws.broadcast.due), to the
@@ -208,6 +203,17 @@ class OnboardFlight(Flight):
                 x0 = np.array(self.leader_msg.x0)
                 self._send_state(0.0, self.paper_positions()[self.me] - x0 + self.delta[self.me])
             await asyncio.sleep(period)
+
+    async def gate(self):
+        """Its own vehicle's pre-arm checks, then "armable" until the ground station's "arm": as centralized,
+        nothing arms unless every vehicle passed (a follower refused ends, and the ground station lands the others,
+        which have not armed)."""
+        checks = await super().gate()
+        self.phase = "armable"
+        sm = self.m.safety
+        await vh.wait_until(lambda: self.arm.is_set(), sm.connect_timeout_s + self.wall(sm.takeoff_timeout_s),
+                            "the ground station's arm (every follower passed its pre-arm checks)")
+        return checks
 
     async def law_phase(self, laws) -> None:
         self.phase = "ready"
@@ -277,7 +283,7 @@ def run(args: argparse.Namespace) -> int:
 
 async def _fly(mission: Mission, args: argparse.Namespace, rec, intr: Interrupts) -> FlightOutcome:
     m = mission.mesh
-    impairment = LinkImpairment(m.loss, m.latency_ms / 1e3, m.jitter_ms / 1e3, m.seed + args.follower)
+    impairment = Impairment(m.loss, m.latency_ms / 1e3, m.jitter_ms / 1e3, m.seed + args.follower)
     stopper = Stopper(intr)
     try:
         async with Mesh(args.run, args.listen, args.peer, impairment=impairment) as mesh:

@@ -9,7 +9,8 @@ Binary where it is sent at the law's rate, JSON where it is rare:
   status/F   follower F's process: phase, mission time, flight mode, armed, in air, counters (binary, 33
              bytes); at `[mesh] status_hz`. Its neighbours take it as F's liveness (in event mode a quiet
              neighbour is not a lost one); the ground station watches the flight with it.
-  command    the ground station's: "go" (every follower ready: start the law), "land" (end the flight).
+  command    the ground station's: "arm" (every follower passed its pre-arm checks), "go" (every follower
+             ready: start the law), "land" (end the flight).
 Every message carries the sender's CLOCK_MONOTONIC in ns (`sent_ns`): on one machine (SITL) the receiver
 measures the middleware's latency with it; across machines it is not comparable and not used.
 """
@@ -25,8 +26,8 @@ ROOT = "etasmc"
 STATE = struct.Struct("<HIqd3d")          # follower, seq, sent_ns, t_s, xt (46 bytes)
 LEADER = struct.Struct("<Iqd3d3d")        # seq, sent_ns, t_s, x0, u0 (68 bytes)
 STATUS = struct.Struct("<HIqdBBBII")      # follower, seq, sent_ns, t_s, phase, mode, flags, events, broadcasts (33)
-COMMANDS = ("go", "land")
-PHASES = ("preflight", "offboard", "gate", "takeoff", "ready", "law", "landing", "done")
+COMMANDS = ("arm", "go", "land")
+PHASES = ("preflight", "offboard", "gate", "armable", "takeoff", "ready", "law", "landing", "done")
 # MAVSDK's FlightMode names, in its order
 MODES = ("UNKNOWN", "READY", "TAKEOFF", "HOLD", "MISSION", "RETURN_TO_LAUNCH", "LAND", "OFFBOARD", "FOLLOW_ME",
          "MANUAL", "ALTCTL", "POSCTL", "ACRO", "STABILIZED", "RATTITUDE")

@@ -216,6 +216,26 @@ async def test_the_ground_station_killed_leaves_every_follower_to_hold_and_land_
         assert not v["armed"] and v["landed"], v
 
 
+@pytest.mark.timeout(180)
+def test_a_vehicle_far_from_its_slot_is_refused_by_its_own_follower_and_nothing_arms(tmp_path):
+    """Follower 2's vehicle stands 5 m from its slot: its follower's pre-arm gate refuses it, the ground station
+    sees a follower end before every follower is ready and lands the others (none armed yet): exit 2, the reason
+    names the vehicle and the distance, and no vehicle received an arm command."""
+    def edit(d: dict) -> None:
+        _quick(d)
+        d["sim"]["spawn"][1] = [d["sim"]["spawn"][1][0] + 5.0, d["sim"]["spawn"][1][1]]
+
+    out = tmp_path / "run"
+    p = FlyProcess([str(edited_mission(tmp_path, edit)), "--decentralized", "--algorithm", "proposed",
+                    "--no-progress", "--no-logs", "--out", str(out)])
+    assert p.finish(150) == 2, p.err[-3000:]
+    (o,) = outcomes(out)
+    assert o["refused"] and not o["completed"]
+    assert "follower 2 (sysid 2)" in o["reason"] and "from its slot" in o["reason"], o["reason"]
+    for v in stop_record(out)["per_vehicle"]:
+        assert not v["armed"] and all(c["command"] != 400 for c in v["command_log"]), v      # MAV_CMD_COMPONENT_ARM_DISARM
+
+
 def test_a_decentralized_flight_refuses_what_it_cannot_do(tmp_path):
     mocap = load_mission(edited_mission(tmp_path, _quick, base="paper_experiment_mocap"))
     with pytest.raises(ConfigError, match="positions"):
