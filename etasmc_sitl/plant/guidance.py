@@ -10,7 +10,12 @@ velocity response), so they accept and refuse the same commands and follow them 
   MIS_TAKEOFF_ALT when none is given (as PX4's NAV_TAKEOFF with a NaN altitude); a height that is
   not a positive finite number is a ConfigError. HOLD holds the position where it was entered, LAND
   descends at MPC_LAND_SPEED where it was entered, OFFBOARD follows the setpoint (holding where it was
-  entered until one arrives). GROUND is for a vehicle on the ground only (PlantError in the air).
+  entered until one arrives), AUTO the same for the shim's navigator and manual modes (PX4's auto and
+  manual flight tasks feed the same position controller). GROUND is for a vehicle on the ground only
+  (PlantError in the air).
+* An attitude or body-rate setpoint (`Setpoint.is_attitude`) is `attitude_target()`'s: the vehicle's
+  attitude loop takes it directly (position and velocity loops bypassed), as PX4's offboard attitude
+  and rate modes and its Altitude and Stabilized modes do.
 * A disarmed vehicle is refused any guidance but IDLE (PlantError). PX4's controllers never fly a
   disarmed vehicle: modes chosen while disarmed are the commander's (the shim applies its mode's
   guidance when the vehicle arms), so a plant told to fly while disarmed has a caller bug to report,
@@ -18,7 +23,8 @@ velocity response), so they accept and refuse the same commands and follow them 
 * Take-off is complete within `TAKEOFF_DONE_M` of its height: then HOLD at that height. Touching
   down in LAND gives GROUND (the vehicle's land detector says when).
 * An offboard setpoint with a NaN/inf or malformed field is refused by holding the current
-  position (and heading), with one warning per run of bad setpoints; the next good one resumes.
+  position (and heading), with one warning per run of bad setpoints; the next good one resumes. A
+  position component may be NaN where the velocity gives that axis (PX4: that axis is velocity-controlled).
 """
 
 from __future__ import annotations
@@ -47,18 +53,39 @@ def checked_guidance(guidance: object) -> Guidance:
     return guidance
 
 
+def _is_number(v: object) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
 def _finite_setpoint(setpoint: Setpoint) -> bool:
+    """Every field given is finite, but a position axis that is NaN where the velocity gives that axis; an
+    attitude is a quaternion of non-zero norm, rates three numbers, a thrust in [0, 1]."""
     fields: list = []
     try:
-        for v in (setpoint.pos_ned_m, setpoint.vel_ned_m_s):
-            if v is not None:
-                fields.extend(v if len(v) == 3 else (math.nan,))
+        pos, vel = setpoint.pos_ned_m, setpoint.vel_ned_m_s
+        if vel is not None:
+            fields.extend(vel if len(vel) == 3 else (math.nan,))
+        if pos is not None:
+            if len(pos) != 3:
+                return False
+            for i, p in enumerate(pos):
+                velocity_axis = vel is not None and len(vel) == 3 and _is_number(vel[i]) and math.isfinite(vel[i])
+                if not (velocity_axis and _is_number(p) and math.isnan(p)):
+                    fields.append(p)
         for v in (setpoint.yaw_rad, setpoint.yaw_rate_rad_s):
             if v is not None:
                 fields.append(v)
+        q, rates, thrust = setpoint.attitude_wxyz, setpoint.body_rates_frd_rad_s, setpoint.thrust_fraction
+        if q is not None:
+            if len(q) != 4 or not all(_is_number(c) and math.isfinite(c) for c in q) or sum(c * c for c in q) < 0.25:
+                return False
+        if rates is not None:
+            fields.extend(rates if len(rates) == 3 else (math.nan,))
+        if thrust is not None and not (_is_number(thrust) and 0.0 <= thrust <= 1.0):
+            return False
     except (TypeError, AttributeError):
         return False
-    return all(isinstance(v, (int, float)) and math.isfinite(v) for v in fields)
+    return all(_is_number(v) and math.isfinite(v) for v in fields)
 
 
 class FlightTask:
@@ -108,7 +135,7 @@ class FlightTask:
             self._xy = (n, e)
             self._takeoff_down = self._ground_down_m - float(alt)
             self._down = self._takeoff_down
-        elif guidance is Guidance.HOLD or guidance is Guidance.OFFBOARD:
+        elif guidance is Guidance.HOLD or guidance is Guidance.OFFBOARD or guidance is Guidance.AUTO:
             self._xy = (n, e)
             self._down = d
         elif guidance is Guidance.LAND:
@@ -140,7 +167,7 @@ class FlightTask:
         g = self.guidance
         if g is Guidance.LAND:
             return self._xy, None, (0.0, 0.0, self._params["MPC_LAND_SPEED"])
-        if g is Guidance.OFFBOARD and self._setpoint is not None and not self._nan_hold:
+        if (g is Guidance.OFFBOARD or g is Guidance.AUTO) and self._setpoint is not None and not self._nan_hold:
             sp = self._setpoint
             ff = sp.vel_ned_m_s if sp.vel_ned_m_s is not None else _ZERO
             if sp.yaw_rad is not None:
@@ -150,10 +177,21 @@ class FlightTask:
                 self.yaw_rate_ff_rad_s = sp.yaw_rate_rad_s
                 self.yaw_sp_rad = wrap_pi(self.yaw_sp_rad + sp.yaw_rate_rad_s * dt_s)
             if sp.pos_ned_m is not None:
-                return (sp.pos_ned_m[0], sp.pos_ned_m[1]), sp.pos_ned_m[2], ff
+                n, e, d = sp.pos_ned_m
+                return (n, e), (None if d != d else d), ff      # NaN axes: velocity-controlled
             if sp.vel_ned_m_s is not None:
                 return None, None, ff
+            if sp.is_attitude:
+                return None, None, _ZERO
         return self._xy, self._down, _ZERO
+
+    def attitude_target(self) -> Setpoint | None:
+        """The current attitude or body-rate setpoint (OFFBOARD or AUTO), None when the position loops fly."""
+        g = self.guidance
+        sp = self._setpoint
+        if (g is Guidance.OFFBOARD or g is Guidance.AUTO) and sp is not None and not self._nan_hold and sp.is_attitude:
+            return sp
+        return None
 
     def climb_limit_m_s(self) -> float:
         """The fastest climb allowed now: MPC_TKO_SPEED in take-off, else MPC_Z_VEL_MAX_UP."""

@@ -44,8 +44,9 @@ def velocity_setpoint(xy_target: tuple[float, float] | None, down_target: float 
     feed-forward alone), plus the feed-forward, the horizontal speed limited to MPC_XY_VEL_MAX and
     the vertical to [-climb_max_m_s, MPC_Z_VEL_MAX_DN]."""
     if xy_target is not None:
-        sn = p["MPC_XY_P"] * (xy_target[0] - pos[0]) + ff[0]
-        se = p["MPC_XY_P"] * (xy_target[1] - pos[1]) + ff[1]
+        tn, te = xy_target                       # a NaN axis: the feed-forward (velocity) alone
+        sn = p["MPC_XY_P"] * (tn - pos[0]) + ff[0] if tn == tn else ff[0]
+        se = p["MPC_XY_P"] * (te - pos[1]) + ff[1] if te == te else ff[1]
     else:
         sn, se = ff[0], ff[1]
     vmax = p["MPC_XY_VEL_MAX"]
@@ -130,6 +131,24 @@ def velocity_control(sp: Vec3, vel: Vec3, mem: VelocityMemory, g: VelocityGains,
         i1 += ki * ee * dt
     i2 = max(-GRAVITY_M_S2, min(GRAVITY_M_S2, i2 + g.ki_z * ed * dt))
     return thrust, bodyz_to_attitude((bx, by, bz), yaw_sp_rad), ((i0, i1, i2), (d0, d1, d2), (vn, ve, vd))
+
+
+def vertical_thrust(sd: float, vel_d: float, mem: VelocityMemory, g: VelocityGains, *, landed: bool,
+                    cos_tilt: float) -> tuple[float, VelocityMemory]:
+    """The vertical half of `velocity_control` for an attitude given from outside (PX4's Altitude mode):
+    collective thrust (N) so that the vertical velocity follows `sd` at a tilt whose cosine is `cos_tilt`,
+    and the new memory (vertical integrator, D filter; the horizontal integrators are reset)."""
+    (_i0, _i1, i2), (d0, d1, d2), (p0, p1, p2) = mem
+    dt = g.dt_s
+    d2 += g.vdot_alpha * ((vel_d - p2) / dt - d2)
+    ed = sd - vel_d
+    ad = g.kp_z * ed + i2 - g.kd_z * d2
+    c = max(cos_tilt, 0.2)
+    thrust = min(g.thrust_max_n, max(g.thrust_min_n, g.mass_kg * (GRAVITY_M_S2 - ad) / c))
+    if (thrust <= g.thrust_min_n and ed > 0.0) or (thrust >= g.thrust_max_n and ed < 0.0) or landed:
+        ed = 0.0
+    i2 = max(-GRAVITY_M_S2, min(GRAVITY_M_S2, i2 + g.ki_z * ed * dt))
+    return thrust, ((0.0, 0.0, i2), (d0, d1, d2), (p0, p1, vel_d))
 
 
 # ----------------------------------------------------------------- attitude

@@ -26,6 +26,8 @@ class Guidance(enum.Enum):
     HOLD = "hold"              # position hold at the point where HOLD was entered (PX4 AUTO.LOITER)
     LAND = "land"              # descending at the land speed; on touchdown -> GROUND (landed)
     OFFBOARD = "offboard"      # following the last `Setpoint`
+    AUTO = "auto"              # following the navigator's `Setpoint`s (PX4's auto flight tasks: mission, go-to,
+                               # orbit, Return) and the stick-derived ones of the manual modes
 
 
 @dataclass(frozen=True, slots=True)
@@ -33,13 +35,30 @@ class Setpoint:
     """An offboard setpoint in local NED. Fields left as None are not controlled by this setpoint.
 
     velocity only -> velocity control; position only -> position control; both -> position control
-    with the velocity as feed-forward (PX4's behaviour for combined type masks).
+    with the velocity as feed-forward (PX4's behaviour for combined type masks). A position component
+    may be NaN where the velocity gives that axis: that axis is then velocity-controlled, as PX4's
+    position controller does with a NaN position setpoint axis (`PositionControl::_positionControl`).
+
+    An attitude (`attitude_wxyz`, body FRD -> NED) bypasses the position and velocity loops and goes to
+    the attitude loop, as PX4's vehicle_attitude_setpoint; `body_rates_frd_rad_s` (with no attitude)
+    bypasses the attitude loop too, as vehicle_rates_setpoint. Either takes `thrust_fraction`, the
+    collective thrust 0..1 of the rotors' maximum (None: 0, as PX4 with the thrust ignored); an attitude
+    without a thrust is Altitude mode's: the vertical velocity loop sets the thrust from the down
+    component of `pos_ned_m` (or of `vel_ned_m_s`), and `yaw_rate_rad_s` is the yaw-rate feed-forward.
     """
 
     pos_ned_m: tuple[float, float, float] | None = None
     vel_ned_m_s: tuple[float, float, float] | None = None
     yaw_rad: float | None = None
     yaw_rate_rad_s: float | None = None
+    attitude_wxyz: tuple[float, float, float, float] | None = None
+    body_rates_frd_rad_s: tuple[float, float, float] | None = None
+    thrust_fraction: float | None = None
+
+    @property
+    def is_attitude(self) -> bool:
+        """An attitude or body-rate setpoint (the attitude loop's entry), not a position/velocity one."""
+        return self.attitude_wxyz is not None or self.body_rates_frd_rad_s is not None
 
 
 @dataclass(frozen=True, slots=True)
@@ -60,6 +79,8 @@ class VehicleState:
     wind_ned_m_s: tuple[float, float, float]    # air-mass velocity applied at the vehicle this step
     wind_force_ned_n: tuple[float, float, float]  # aerodynamic (rotor/body drag) force on the vehicle
     thrust_fraction: float                      # collective thrust now, 0..1 of what the rotors can give
+    attitude_sp_wxyz: tuple[float, float, float, float] | None = None   # the attitude loop's setpoint (None: none)
+    thrust_sp_fraction: float = float("nan")    # the collective thrust asked for, 0..1 (NaN: none)
 
 
 @runtime_checkable
@@ -89,8 +110,9 @@ class Vehicle(Protocol):
         `takeoff_alt_m` above the ground it stands on, or MIS_TAKEOFF_ALT when None."""
 
     def set_setpoint(self, setpoint: Setpoint) -> None:
-        """Replace the offboard setpoint (used while guidance is OFFBOARD). NaN fields are rejected by
-        holding position and logging a warning, never by raising inside the simulation loop."""
+        """Replace the offboard setpoint (used while guidance is OFFBOARD or AUTO). NaN fields (but a position
+        axis the velocity gives) are rejected by holding position and logging a warning, never by raising
+        inside the simulation loop."""
 
     @property
     def params(self) -> Mapping[str, float]:

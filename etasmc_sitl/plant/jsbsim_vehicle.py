@@ -27,13 +27,13 @@ from etasmc_sitl.plant.airframes import YAW_SIGNS, Airframe
 from etasmc_sitl.plant.control import ThrustCurve, mix, mixer_matrix
 from etasmc_sitl.plant.guidance import FlightTask, checked_guidance
 from etasmc_sitl.plant.inner_loop import (ZERO_MEMORY, attitude_control, attitude_gains, rate_control, rate_gains,
-                                          velocity_control, velocity_gains, velocity_setpoint)
+                                          velocity_control, velocity_gains, velocity_setpoint, vertical_thrust)
 from etasmc_sitl.plant.interface import Guidance, Setpoint, VehicleState
 from etasmc_sitl.plant.jsbsim_io import JsbsimFdm
 from etasmc_sitl.plant.land_detector import MIN_THRUST_MARGIN, LandDetector
 from etasmc_sitl.plant.params import DEFAULT_VELOCITY_LOOP, check_param, resolve_params
 from etasmc_sitl.plant.wind import CALM, WindField
-from etasmc_sitl.rotations import body_to_ned, quat_from_euler, wrap_pi
+from etasmc_sitl.rotations import body_to_ned, body_z_in_ned, quat_from_euler, wrap_pi
 
 _log = logging.getLogger(__name__)
 
@@ -76,6 +76,9 @@ class JsbsimVehicle:
         self._mixer = mixer_matrix(frame.motor_xy_frd_m, YAW_SIGNS, frame.torque_ratio_m)
         self._t_max = frame.max_thrust_n
         self._idle_cmd = frame.idle_cmd
+        if "MPC_THR_HOVER" not in (params or {}):     # the model's own hover thrust, as a tuned airframe file sets it
+            hover = self.mass_kg * 9.80665 / (4.0 * self._t_max)
+            self._p["MPC_THR_HOVER"] = min(max(round(hover, 3), 0.1), 0.8)
 
         self._steps = 0
         self._carry_s = 0.0
@@ -203,6 +206,8 @@ class JsbsimVehicle:
             wind_ned_m_s=io.total_wind_ned_m_s(),
             wind_force_ned_n=body_to_ned(q, io.aero_force_frd_n()),
             thrust_fraction=io.thrust_total_n() / (4.0 * self._t_max),     # of the four rotors' maximum
+            attitude_sp_wxyz=self._q_sp if self._armed and self._task.guidance is not Guidance.GROUND else None,
+            thrust_sp_fraction=self._thrust_sp / (4.0 * self._t_max) if self._armed else math.nan,
         )
 
     def thrust_total_n(self) -> float:
@@ -243,6 +248,7 @@ class JsbsimVehicle:
         self._rate_sp = (0.0, 0.0, 0.0)
         self._q_sp = (1.0, 0.0, 0.0, 0.0)
         self._thrust_sp = 0.0
+        self._rates_in: tuple[float, float, float] | None = None
 
     def _read_translation(self) -> None:
         io = self._require_open()
@@ -266,9 +272,15 @@ class JsbsimVehicle:
         pos, vel = self._pos, self._vel
         land = self._land
         xy_t, down_t, ff = task.targets(self._dt_vel)
-        sp = velocity_setpoint(xy_t, down_t, ff, pos, self._p, task.climb_limit_m_s())
-        thrust, self._q_sp, self._vel_mem = velocity_control(sp, vel, self._vel_mem, self._vel_gains,
-                                                             landed=land.landed, yaw_sp_rad=task.yaw_sp_rad)
+        att = task.attitude_target()
+        if att is not None:
+            # PX4's offboard attitude / rate modes and its Altitude mode: the attitude loop's setpoint from outside
+            thrust = self._attitude_entry(att, down_t, ff, pos, vel, land.landed)
+        else:
+            sp = velocity_setpoint(xy_t, down_t, ff, pos, self._p, task.climb_limit_m_s())
+            thrust, self._q_sp, self._vel_mem = velocity_control(sp, vel, self._vel_mem, self._vel_gains,
+                                                                 landed=land.landed, yaw_sp_rad=task.yaw_sp_rad)
+            self._rates_in = None
         self._thrust_sp = thrust
 
         # takeoff done / landed / airborne
@@ -285,9 +297,35 @@ class JsbsimVehicle:
                     self._reset_loops()
                 _log.info("landed at t=%.3f s (%s)", self.time_s, g.name)
 
+    def _attitude_entry(self, att: Setpoint, down_t: float | None, ff: tuple[float, float, float],
+                        pos: tuple[float, float, float], vel: tuple[float, float, float], landed: bool) -> float:
+        """An attitude or rate setpoint: the attitude loop's target (or the rate loop's), and the collective
+        thrust (N): the setpoint's, or (an attitude without thrust) the vertical velocity loop's."""
+        t_all = 4.0 * self._t_max
+        q = att.attitude_wxyz
+        if q is not None:
+            n = math.sqrt(sum(c * c for c in q))
+            self._q_sp = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+            self._rates_in = None
+        else:
+            self._rates_in = att.body_rates_frd_rad_s
+            self._q_sp = quat_from_euler(*self._io.euler_rad())
+        if att.thrust_fraction is not None or q is None:
+            return (att.thrust_fraction or 0.0) * t_all
+        sp = velocity_setpoint(None, down_t, ff, pos, self._p, self._task.climb_limit_m_s())
+        cos_tilt = body_z_in_ned(self._q_sp)[2]
+        thrust, self._vel_mem = vertical_thrust(sp[2], vel[2], self._vel_mem, self._vel_gains, landed=landed,
+                                                cos_tilt=cos_tilt)
+        return thrust
+
     def _attitude_step(self) -> None:
         g = self._task.guidance
         if g is Guidance.IDLE or g is Guidance.GROUND:
+            return
+        rates = self._rates_in
+        if rates is not None:           # PX4's offboard rate mode: the rate loop's setpoint, within MC_*RATE_MAX
+            m0, m1, m2 = self._att_gains.rate_max_rad_s
+            self._rate_sp = (max(-m0, min(m0, rates[0])), max(-m1, min(m1, rates[1])), max(-m2, min(m2, rates[2])))
             return
         q = quat_from_euler(*self._io.euler_rad())
         self._rate_sp = attitude_control(q, self._q_sp, self._task.yaw_rate_ff_rad_s, self._att_gains)

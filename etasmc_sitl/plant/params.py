@@ -177,6 +177,9 @@ _SPECS = (
     _p("MPC_TKO_SPEED", 1.5, 0.3, 5.0, "m/s", "takeoff climb rate (PX4 default 1.5)"),
     _p("MPC_LAND_SPEED", 0.7, 0.2, 2.0, "m/s", "landing descent rate (PX4 default 0.7)"),
     _p("MPC_YAWRAUTO_MAX", 45.0, 0.0, 360.0, "deg/s", "yaw rate limit in auto and offboard (PX4 default 45)"),
+    # the hover thrust PX4's manual modes centre the throttle stick on (mc_pos_control, PX4 default 0.5); a
+    # JSBSim vehicle's default is its model's own (its loops know it exactly; this is for the MAVLink side)
+    _p("MPC_THR_HOVER", 0.5, 0.1, 0.8, "fraction", "hover thrust, of the maximum (the model's for JSBSim)"),
     # navigator (mission_params.c); the plant's guidance takes off to it when no height is given
     _p("MIS_TAKEOFF_ALT", 2.5, 0.0, 80.0, "m", "take-off height above home when none is given (PX4: 2.5, 0..80)"),
     # attitude loop (mc_att_control)
