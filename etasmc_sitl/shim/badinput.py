@@ -31,6 +31,8 @@ class BadInput(enum.Enum):
     UNKNOWN_PARAM = "parameter request or set for an unknown name"
     VISION = "external vision sample refused: a field not finite, or an unsupported frame / estimator type"
     EV_NOT_FUSED = "external vision sample not fused (as PX4 would not fuse it)"
+    MISSION = "mission protocol message refused (PX4's mission manager would refuse it)"
+    FTP = "MAVLink FTP request refused"
     HANDLER_ERROR = "internal error while handling a message (a bug: please report)"
 
 

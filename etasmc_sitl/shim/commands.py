@@ -22,9 +22,11 @@ from pymavlink.dialects.v20 import common as mavlink
 from etasmc_sitl.errors import EtasmcError
 from etasmc_sitl.shim.badinput import BadInput
 from etasmc_sitl.shim.commander import Outcome, Reply, Sensor
-from etasmc_sitl.shim.messages import MAVLINK_MSG_ID_PROTOCOL_VERSION
-from etasmc_sitl.shim.modes import FlightMode
 from etasmc_sitl.shim.context import ShimContext
+from etasmc_sitl.shim.encoders import available_modes, available_modes_message
+from etasmc_sitl.shim.messages import MAVLINK_MSG_ID_AVAILABLE_MODES, MAVLINK_MSG_ID_PROTOCOL_VERSION
+from etasmc_sitl.shim.missions import set_current as set_mission_current
+from etasmc_sitl.shim.modes import FlightMode
 from etasmc_sitl.shim.streams import MAX_MESSAGE_ID, ON_REQUEST_ONLY
 
 FORCE_MAGIC = 21196.0            # COMPONENT_ARM_DISARM param2: skip checks / disarm in air
@@ -48,6 +50,8 @@ class CommandReply:
     result: int                          # MAV_RESULT
     text: str | None = None              # STATUSTEXT after the ACK (CRITICAL unless accepted)
     then_send: tuple[int, ...] = ()      # message ids to send after the ACK
+    then_queue: tuple[Any, ...] = ()     # messages (built by the handler) to send after the ACK
+    texts: tuple[str, ...] = ()          # INFO STATUSTEXTs after the ACK (calibration's progress lines)
 
 
 ACCEPTED = CommandReply(A)
@@ -146,10 +150,137 @@ def set_message_interval(shim: ShimContext, p: Params) -> CommandReply:
 
 
 def request_message(shim: ShimContext, p: Params) -> CommandReply:
+    """param1 message id; AVAILABLE_MODES takes param2, the mode's index (1..n, 0: all of them)."""
     msg_id = whole(p, 0, 0, MAX_MESSAGE_ID, "message id")
+    if msg_id == MAVLINK_MSG_ID_AVAILABLE_MODES:
+        modes = available_modes()
+        index = whole(p, 1, 0, len(modes), "mode index")
+        chosen = range(1, len(modes) + 1) if index == 0 else (index,)
+        return CommandReply(A, then_queue=tuple(available_modes_message(i, len(modes), *modes[i - 1]) for i in chosen))
     if msg_id in shim.streams.default_rates_hz or msg_id in ON_REQUEST_ONLY:
         return CommandReply(A, then_send=(msg_id,))
     return CommandReply(D)
+
+
+# ------------------------------------------------------------------ navigation (the navigator's)
+def _finite_or_nan(p: Params, i: int, what: str) -> float:
+    x = p[i]
+    if math.isinf(x):
+        raise BadParam(f"param{i + 1} ({what}) = {x!r}, accepted a finite number or NaN")
+    return x
+
+
+def _target(shim: ShimContext, p: Params) -> tuple[float, float, float]:
+    """params 5-7 (lat, lon, altitude AMSL) as a plant-frame point; a NaN (or out-of-range) coordinate keeps
+    the vehicle's own. PX4 reads param7 as AMSL whatever COMMAND_INT's frame (mavlink_receiver.cpp copies z
+    into param7 and the navigator takes it as AMSL: MAVSDK's do_orbit sends an AMSL altitude in
+    MAV_FRAME_GLOBAL_RELATIVE_ALT)."""
+    lat, lon, alt = _finite_or_nan(p, 4, "latitude"), _finite_or_nan(p, 5, "longitude"), _finite_or_nan(p, 6, "altitude")
+    here = shim.commander.state.pos_ned_m
+    use_xy = math.isfinite(lat) and math.isfinite(lon) and abs(lat) <= 90.0 and abs(lon) <= 180.0
+    ref = shim.to_plant(lat if use_xy else 0.0, lon if use_xy else 0.0, alt if math.isfinite(alt) else 0.0)
+    return (ref[0] if use_xy else here[0], ref[1] if use_xy else here[1], ref[2] if math.isfinite(alt) else here[2])
+
+
+def reposition(shim: ShimContext, p: Params) -> CommandReply:
+    """MAV_CMD_DO_REPOSITION as PX4 (commander.cpp: only MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, else
+    UNSUPPORTED; then Hold, where the navigator flies there): param1 ground speed (m/s, <= 0 or NaN:
+    MPC_XY_CRUISE), param4 yaw (rad, NaN: toward the target), params 5-7 the point."""
+    if not shim.has_global_position():
+        return CommandReply(T, "Reposition command rejected: no global position")
+    flags = p[1]
+    if not (math.isfinite(flags) and flags == math.floor(flags) and int(flags) == mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE):
+        return CommandReply(U)
+    speed = _finite_or_nan(p, 0, "ground speed")
+    yaw = _finite_or_nan(p, 3, "yaw")
+    target = _target(shim, p)
+    return _reply(shim.commander.reposition(target, speed if speed > 0.0 else None,
+                                            yaw if math.isfinite(yaw) else None))
+
+
+def orbit(shim: ShimContext, p: Params) -> CommandReply:
+    """MAV_CMD_DO_ORBIT as PX4's FlightTaskOrbit: param1 radius (m; NaN: the distance to the centre now;
+    at most MC_ORBIT_RAD_MAX), param2 speed (m/s, negative: counter-clockwise; NaN: 1 m/s), params 5-7 the
+    centre (NaN: here). The heading points at the centre (param3's other behaviours are not modelled)."""
+    if not shim.has_global_position():
+        return CommandReply(T, "Orbit rejected: no global position")
+    radius, speed = _finite_or_nan(p, 0, "radius"), _finite_or_nan(p, 1, "velocity")
+    center = _target(shim, p)
+    here = shim.commander.state.pos_ned_m
+    if math.isnan(radius):
+        radius = math.hypot(here[0] - center[0], here[1] - center[1])
+    rmax = shim.params.get("MC_ORBIT_RAD_MAX")
+    if not 1.0 <= abs(radius) <= rmax:
+        raise BadParam(f"param1 (radius) = {radius!r} m, accepted 1..{rmax:g} m (MC_ORBIT_RAD_MAX)")
+    speed = 1.0 if math.isnan(speed) else speed
+    return _reply(shim.commander.orbit(center, abs(radius), speed))
+
+
+def set_home(shim: ShimContext, p: Params) -> CommandReply:
+    """MAV_CMD_DO_SET_HOME: param1 1 = here, else params 5-7."""
+    if not shim.has_global_position():
+        return CommandReply(D, "Home not set: no global position")
+    here = p[0] == 1.0
+    if not here and not (math.isfinite(p[4]) and math.isfinite(p[5]) and math.isfinite(p[6])):
+        raise BadParam(f"params 5-7 (home) = {p[4:]!r}, accepted a position (or param1 1: here)")
+    shim.set_home_plant(shim.commander.state.pos_ned_m if here else _target(shim, p))
+    return CommandReply(A, then_send=(mavlink.MAVLINK_MSG_ID_HOME_POSITION,))
+
+
+def mission_start(shim: ShimContext, p: Params) -> CommandReply:
+    """MAV_CMD_MISSION_START: param1 the first item (< 0 or NaN: from the current one), then Mission."""
+    first = p[0]
+    if math.isfinite(first) and first >= 0:
+        seq = whole(p, 0, 0, 65535, "first item")
+        if not set_mission_current(shim, seq):
+            return CommandReply(D, f"Mission start denied: no item {seq}")
+    return _reply(shim.commander.request_mode(FlightMode.AUTO_MISSION))
+
+
+def do_set_mission_current(shim: ShimContext, p: Params) -> CommandReply:
+    """MAV_CMD_DO_SET_MISSION_CURRENT: param1 the item (-1: no change)."""
+    if p[0] == -1.0:
+        return ACCEPTED
+    seq = whole(p, 0, 0, 65535, "mission item")
+    return ACCEPTED if set_mission_current(shim, seq) else CommandReply(D, "WPM: WP CURR CMD: Not in list")
+
+
+def return_to_launch(shim: ShimContext, p: Params) -> CommandReply:
+    return _reply(shim.commander.request_mode(FlightMode.AUTO_RTL))
+
+
+def pause_continue(shim: ShimContext, p: Params) -> CommandReply:
+    """MAV_CMD_DO_PAUSE_CONTINUE: param1 0 hold, 1 continue the mission."""
+    go = whole(p, 0, 0, 1, "continue")
+    return _reply(shim.commander.request_mode(FlightMode.AUTO_MISSION if go else FlightMode.AUTO_LOITER))
+
+
+def change_speed(shim: ShimContext, p: Params) -> CommandReply:
+    """MAV_CMD_DO_CHANGE_SPEED: param2 the speed (m/s; -2: back to MPC_XY_CRUISE; -1: no change)."""
+    v = p[1]
+    if not math.isfinite(v):
+        raise BadParam(f"param2 (speed) = {v!r}, accepted m/s, -1 (no change) or -2 (default)")
+    if v > 0.0 or v == -2.0:
+        shim.navigator.set_speed(v if v > 0.0 else None)
+    return ACCEPTED
+
+
+CALIBRATIONS = ((0, "gyro"), (1, "mag"), (2, "baro"), (4, "accel"))
+
+
+def preflight_calibration(shim: ShimContext, p: Params) -> CommandReply:
+    """MAV_CMD_PREFLIGHT_CALIBRATION as PX4's calibration routines report it (src/modules/commander/
+    calibration_routines.cpp: "[cal] calibration started: 2 <sensor>", progress, "[cal] calibration done:
+    <sensor>"); the simulated sensors need no data, so each completes at once. Denied while armed."""
+    if shim.commander.state.armed:
+        return CommandReply(T, "Calibration denied: system armed")
+    wanted = [name for i, name in CALIBRATIONS if math.isfinite(p[i]) and p[i] >= 1.0]
+    if math.isfinite(p[4]) and p[4] == 2.0:
+        wanted = [n for n in wanted if n != "accel"] + ["level"]
+    texts: list[str] = []
+    for name in wanted:
+        texts += [f"[cal] calibration started: 2 {name}", "[cal] progress <100>", f"[cal] calibration done: {name}"]
+    return CommandReply(A, texts=tuple(texts))
 
 
 def _answer_with(msg_id: int) -> Callable[[ShimContext, Params], CommandReply]:
@@ -184,6 +315,15 @@ def inject_failure(shim: ShimContext, p: Params) -> CommandReply:
 
 
 COMMAND_HANDLERS: dict[int, Callable[[ShimContext, Params], CommandReply]] = {
+    mavlink.MAV_CMD_DO_REPOSITION: reposition,
+    mavlink.MAV_CMD_DO_ORBIT: orbit,
+    mavlink.MAV_CMD_DO_SET_HOME: set_home,
+    mavlink.MAV_CMD_MISSION_START: mission_start,
+    mavlink.MAV_CMD_DO_SET_MISSION_CURRENT: do_set_mission_current,
+    mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: return_to_launch,
+    mavlink.MAV_CMD_DO_PAUSE_CONTINUE: pause_continue,
+    mavlink.MAV_CMD_DO_CHANGE_SPEED: change_speed,
+    mavlink.MAV_CMD_PREFLIGHT_CALIBRATION: preflight_calibration,
     mavlink.MAV_CMD_COMPONENT_ARM_DISARM: arm_disarm,
     mavlink.MAV_CMD_NAV_TAKEOFF: takeoff,
     mavlink.MAV_CMD_NAV_LAND: land,
@@ -220,8 +360,12 @@ def run_command(shim: ShimContext, command: int, p: Params, src_sys: int, src_co
     if reply.text:
         sev = mavlink.MAV_SEVERITY_INFO if reply.result == A else mavlink.MAV_SEVERITY_CRITICAL
         shim.statustext(sev, reply.text)
+    for text in reply.texts:
+        shim.statustext(mavlink.MAV_SEVERITY_INFO, text)
     for msg_id in reply.then_send:    # REQUEST_MESSAGE answers follow the ACK
         shim.send_message(msg_id)
+    for msg in reply.then_queue:
+        shim.queue(msg)
 
 
 def on_command_long(shim: ShimContext, msg: Any) -> None:
@@ -230,10 +374,23 @@ def on_command_long(shim: ShimContext, msg: Any) -> None:
                                         msg.param7), msg.get_srcSystem(), msg.get_srcComponent())
 
 
+INT32_MAX = 2**31 - 1
+NAN_AS_INT = 0x7FF80000
+
+
 def on_command_int(shim: ShimContext, msg: Any) -> None:
+    """COMMAND_INT as PX4 reads it (mavlink_receiver.cpp): x, y in 1e-7 degrees; both INT32_MAX = not
+    given (NaN); both 0x7ff80000 (a NaN sent as an int by mistake) refused; z as it is (the frame is not read)."""
     if shim.addressed_to_me(msg.target_system, msg.target_component):
-        run_command(shim, msg.command, (msg.param1, msg.param2, msg.param3, msg.param4, msg.x * 1e-7, msg.y * 1e-7,
-                                        msg.z), msg.get_srcSystem(), msg.get_srcComponent())
+        x, y = msg.x, msg.y
+        if x == INT32_MAX and y == INT32_MAX:
+            lat = lon = math.nan
+        elif x == NAN_AS_INT and y == NAN_AS_INT:
+            lat = lon = math.inf          # refused by every command that reads a position (BadParam: DENIED)
+        else:
+            lat, lon = x * 1e-7, y * 1e-7
+        run_command(shim, msg.command, (msg.param1, msg.param2, msg.param3, msg.param4, lat, lon, msg.z),
+                    msg.get_srcSystem(), msg.get_srcComponent())
 
 
 def on_set_mode(shim: ShimContext, msg: Any) -> None:

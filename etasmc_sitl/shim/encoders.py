@@ -12,6 +12,7 @@ is sent is `etasmc_sitl.shim.streams.StreamScheduler`'s business.
 from __future__ import annotations
 
 import math
+import shutil
 from collections.abc import Callable
 from typing import Any
 
@@ -21,8 +22,11 @@ from etasmc_sitl.plant.interface import VehicleState
 from etasmc_sitl.rotations import ned_to_body
 from etasmc_sitl.shim.commander import Sensor
 from etasmc_sitl.shim.context import ShimContext
+from etasmc_sitl.shim import messages as msgs
+from etasmc_sitl.shim.ftp import GENERAL_METADATA_CRC, GENERAL_METADATA_URI
 from etasmc_sitl.shim.messages import MAVLINK_MSG_ID_PROTOCOL_VERSION, protocol_version_message
 from etasmc_sitl.shim.modes import FlightMode
+from etasmc_sitl.shim.plan import MissionType
 
 PX4_VERSION = (1, 15, 0)         # reported in AUTOPILOT_VERSION (firmware type: release)
 _PRESENT = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
@@ -36,7 +40,12 @@ SENSOR_STATUS_BIT = {
     Sensor.BARO: mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE,
     Sensor.GPS: mavlink.MAV_SYS_STATUS_SENSOR_GPS,
 }
-_CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+# what PX4 advertises (mavlink_main.cpp, Mavlink::get_capabilities) of what this vehicle implements:
+# missions of both item forms and the fence and rally plans, MAVLink FTP, attitude and local setpoints
+_CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+                 | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                 | mavlink.MAV_PROTOCOL_CAPABILITY_FTP | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
                  | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
                  | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
 
@@ -178,7 +187,7 @@ def _home_position(shim: ShimContext, st: VehicleState) -> Any:
 def _gps_global_origin(shim: ShimContext, st: VehicleState) -> Any:
     if not shim.has_global_position():     # no EKF origin without GNSS (or SET_GPS_GLOBAL_ORIGIN)
         return None
-    lat, lon, alt = shim.home_global()
+    lat, lon, alt = shim.origin_global()
     return _M.gps_global_origin_encode(int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000.0)),
                                        _usec(shim, st))
 
@@ -214,7 +223,154 @@ def _autopilot_version(shim: ShimContext, st: VehicleState) -> Any:
                                        0x5349544C00 + shim.sysid)
 
 
+def _attitude_target(shim: ShimContext, st: VehicleState) -> Any:
+    # the attitude loop's setpoint and the collective thrust asked for (PX4's vehicle_attitude_setpoint);
+    # the body-rate setpoint is not reported (type_mask: rates ignored)
+    q = st.attitude_sp_wxyz
+    if q is None:
+        return None
+    thrust = st.thrust_sp_fraction if math.isfinite(st.thrust_sp_fraction) else 0.0
+    return _M.attitude_target_encode(_boot_ms(shim, st), 7, shim.local_frame().quat_to_local(q), 0.0, 0.0, 0.0,
+                                     min(max(thrust, 0.0), 1.0))
+
+
+_NAN3 = (math.nan,) * 3
+
+
+def _position_target_local_ned(shim: ShimContext, st: VehicleState) -> Any:
+    # what the position controller is given, local NED; NaN (and its type_mask bit) where not controlled
+    sp = shim.commander.position_target()
+    if sp is None or not shim.local_position_valid():
+        return None
+    frame = shim.local_frame()
+    pos = frame.to_local(tuple(0.0 if math.isnan(c) else c for c in sp.pos_ned_m)) if sp.pos_ned_m else _NAN3
+    if sp.pos_ned_m is not None:
+        pos = tuple(math.nan if math.isnan(c) else v for c, v in zip(sp.pos_ned_m, pos))
+    vel = frame.vec_to_local(sp.vel_ned_m_s) if sp.vel_ned_m_s is not None else _NAN3
+    yaw = frame.yaw_to_local(sp.yaw_rad) if sp.yaw_rad is not None else math.nan
+    yaw_rate = sp.yaw_rate_rad_s if sp.yaw_rate_rad_s is not None else math.nan
+    mask = (0b111 << 6)                                       # no acceleration setpoints
+    mask |= sum(1 << i for i in range(3) if math.isnan(pos[i]))
+    mask |= sum(1 << (3 + i) for i in range(3) if math.isnan(vel[i]))
+    mask |= (1 << 10 if math.isnan(yaw) else 0) | (1 << 11 if math.isnan(yaw_rate) else 0)
+    return _M.position_target_local_ned_encode(_boot_ms(shim, st), mavlink.MAV_FRAME_LOCAL_NED, mask, *pos, *vel,
+                                               math.nan, math.nan, math.nan, yaw, yaw_rate)
+
+
+def _estimator_status(shim: ShimContext, st: VehicleState) -> Any:
+    # EKF2's solution flags for what this vehicle's estimate provides (the truth with GNSS; vision mode: no
+    # absolute horizontal position); the test ratios are those of a healthy filter
+    e = mavlink
+    flags = e.ESTIMATOR_ATTITUDE | e.ESTIMATOR_VELOCITY_HORIZ | e.ESTIMATOR_VELOCITY_VERT | e.ESTIMATOR_POS_VERT_ABS
+    if shim.local_position_valid():
+        flags |= e.ESTIMATOR_POS_HORIZ_REL | e.ESTIMATOR_PRED_POS_HORIZ_REL
+    if shim.has_global_position() and Sensor.GPS not in shim.commander.failed:
+        flags |= e.ESTIMATOR_POS_HORIZ_ABS | e.ESTIMATOR_PRED_POS_HORIZ_ABS
+    return _M.estimator_status_encode(_usec(shim, st), flags, 0.1, 0.1, 0.1, 0.1, 0.0, 0.0, 0.5, 0.5)
+
+
+def _vibration(shim: ShimContext, st: VehicleState) -> Any:
+    # no vibration model: a perfectly balanced airframe (m/s^2), no clipping
+    return _M.vibration_encode(_usec(shim, st), 0.0, 0.0, 0.0, 0, 0, 0)
+
+
+PWM_DISARMED, PWM_MIN, PWM_MAX = 900, 1000, 2000     # PX4's PWM_MAIN_DISn, _MINn, _MAXn defaults
+
+
+def _servo_output_raw(shim: ShimContext, st: VehicleState) -> Any:
+    # the four motors: the collective thrust as PWM (the plant reports no per-motor command)
+    u = shim.throttle_fraction(st)
+    pwm = int(round(PWM_MIN + u * (PWM_MAX - PWM_MIN))) if st.armed else PWM_DISARMED
+    return _M.servo_output_raw_encode(_usec(shim, st) & 0xFFFFFFFF, 0, *([pwm] * 4), *([0] * 12))
+
+
+def _rc_channels(shim: ShimContext, st: VehicleState) -> Any:
+    # no RC receiver: no channels (UINT16_MAX: unused), RSSI 0 (PX4's with no RC input)
+    return _M.rc_channels_encode(_boot_ms(shim, st), 0, *([0xFFFF] * 18), 0)
+
+
+# MAV_STANDARD_MODE of PX4's modes (src/modules/commander/ModeUtil/standard_modes.hpp)
+STANDARD_MODE = {FlightMode.POSCTL: 1, FlightMode.ORBIT: 2, FlightMode.ALTCTL: 4, FlightMode.AUTO_RTL: 5,
+                 FlightMode.AUTO_MISSION: 6, FlightMode.AUTO_LAND: 7, FlightMode.AUTO_TAKEOFF: 8}
+# the modes this vehicle can be switched to (name, mode, properties), AVAILABLE_MODES in PX4's order and words
+AVAILABLE = ((FlightMode.MANUAL, "Manual"), (FlightMode.STABILIZED, "Stabilized"), (FlightMode.ALTCTL, "Altitude"),
+             (FlightMode.POSCTL, "Position"), (FlightMode.AUTO_MISSION, "Mission"), (FlightMode.AUTO_LOITER, "Hold"),
+             (FlightMode.AUTO_RTL, "Return"), (FlightMode.AUTO_TAKEOFF, "Takeoff"), (FlightMode.AUTO_LAND, "Land"),
+             (FlightMode.OFFBOARD, "Offboard"), (FlightMode.ORBIT, "Orbit"))
+
+
+def available_modes() -> list[tuple[FlightMode, str, int]]:
+    """(mode, name, MAV_MODE_PROPERTY) of each mode AVAILABLE_MODES lists (Orbit: by its command only)."""
+    return [(m, name, 2 if m is FlightMode.ORBIT else 0) for m, name in AVAILABLE]
+
+
+def available_modes_message(index: int, count: int, mode: FlightMode, name: str, properties: int) -> Any:
+    return msgs.available_modes_message(count, index, STANDARD_MODE.get(mode, 0), mode.custom_mode, properties,
+                                        name.encode())
+
+
+def _current_mode(shim: ShimContext, st: VehicleState) -> Any:
+    mode = shim.mode
+    return msgs.current_mode_message(STANDARD_MODE.get(mode, 0), mode.custom_mode, mode.custom_mode)
+
+
+def _mission_current(shim: ShimContext, st: VehicleState) -> Any:
+    # the current item, the mission's size and state, and whether it flies now (1) or is suspended (2)
+    nav = shim.navigator
+    total = shim.plans.count(MissionType.MISSION)
+    in_mission = shim.mode is FlightMode.AUTO_MISSION
+    seq = min(nav.current_seq, max(total - 1, 0))
+    return _M.mission_current_encode(seq, total, int(nav.mission_state(in_mission)), 1 if in_mission else 2)
+
+
+def _utc_us(shim: ShimContext, vehicle_s: float | None) -> int:
+    return 0 if vehicle_s is None else shim.epoch_us + int((vehicle_s - shim.boot_s) * 1e6)
+
+
+def _flight_information(shim: ShimContext, st: VehicleState) -> Any:
+    c = shim.commander
+    armed_s = c.armed_at_s if st.armed else None
+    return _M.flight_information_encode(_boot_ms(shim, st), _utc_us(shim, armed_s), _utc_us(shim, c.takeoff_at_s),
+                                        c.flight_count, 0)
+
+
+def _storage_information(shim: ShimContext, st: VehicleState) -> Any:
+    # the log directory's file system (MiB), as PX4 reports its SD card
+    log = shim.flight_log
+    if log is None:
+        return _M.storage_information_encode(_boot_ms(shim, st), 1, 1, mavlink.STORAGE_STATUS_NOT_SUPPORTED,
+                                             0, 0, 0, math.nan, math.nan, mavlink.STORAGE_TYPE_SD, b"", 0)
+    try:
+        usage = shutil.disk_usage(log.directory if log.directory.exists() else log.directory.parent)
+        total, free = usage.total / 2 ** 20, usage.free / 2 ** 20
+    except OSError:
+        total = free = 0.0
+    return _M.storage_information_encode(_boot_ms(shim, st), 1, 1, mavlink.STORAGE_STATUS_READY, total,
+                                         total - free, free, math.nan, math.nan, mavlink.STORAGE_TYPE_SD,
+                                         b"microSD", mavlink.STORAGE_USAGE_FLAG_SET | mavlink.STORAGE_USAGE_FLAG_LOGS)
+
+
+def _component_metadata(shim: ShimContext, st: VehicleState) -> Any:
+    return msgs.MAVLink_component_metadata_message(_boot_ms(shim, st), GENERAL_METADATA_CRC, GENERAL_METADATA_URI)
+
+
+def _component_information(shim: ShimContext, st: VehicleState) -> Any:
+    return msgs.MAVLink_component_information_message(_boot_ms(shim, st), GENERAL_METADATA_CRC, GENERAL_METADATA_URI)
+
+
 ENCODERS: dict[int, Callable[[ShimContext, VehicleState], Any | None]] = {
+    mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET: _attitude_target,
+    mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: _position_target_local_ned,
+    mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS: _estimator_status,
+    mavlink.MAVLINK_MSG_ID_VIBRATION: _vibration,
+    mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: _servo_output_raw,
+    mavlink.MAVLINK_MSG_ID_RC_CHANNELS: _rc_channels,
+    msgs.MAVLINK_MSG_ID_CURRENT_MODE: _current_mode,
+    mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: _mission_current,
+    mavlink.MAVLINK_MSG_ID_FLIGHT_INFORMATION: _flight_information,
+    mavlink.MAVLINK_MSG_ID_STORAGE_INFORMATION: _storage_information,
+    msgs.MAVLINK_MSG_ID_COMPONENT_METADATA: _component_metadata,
+    msgs.MAVLINK_MSG_ID_COMPONENT_INFORMATION: _component_information,
     mavlink.MAVLINK_MSG_ID_HEARTBEAT: _heartbeat,
     mavlink.MAVLINK_MSG_ID_SYS_STATUS: _sys_status,
     mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: _battery_status,

@@ -87,7 +87,7 @@ NAV_STATE: dict[FlightMode, int] = {
     FlightMode.MANUAL: 0, FlightMode.ALTCTL: 1, FlightMode.POSCTL: 2, FlightMode.AUTO_MISSION: 3,
     FlightMode.AUTO_LOITER: 4, FlightMode.AUTO_READY: 4, FlightMode.AUTO_RTL: 5, FlightMode.ACRO: 10,
     FlightMode.OFFBOARD: 14, FlightMode.STABILIZED: 15, FlightMode.AUTO_TAKEOFF: 17, FlightMode.AUTO_LAND: 18,
-    FlightMode.AUTO_FOLLOW_TARGET: 19, FlightMode.AUTO_PRECLAND: 20,
+    FlightMode.AUTO_FOLLOW_TARGET: 19, FlightMode.AUTO_PRECLAND: 20, FlightMode.ORBIT: 21,
 }
 NAV_STATE_DESCEND = 12
 ARMING_STATE_DISARMED, ARMING_STATE_ARMED = 1, 2
@@ -120,7 +120,7 @@ def sample_local_position(shim: ShimContext, st: VehicleState, t_us: int) -> dic
         "dist_bottom": shim.commander.height_m(st), "dist_bottom_valid": True, "dead_reckoning": False,
     }
     if shim.has_global_position():
-        lat, lon, alt = shim.home_global()
+        lat, lon, alt = shim.origin_global()
         out |= {"xy_global": True, "z_global": True, "ref_lat": lat, "ref_lon": lon, "ref_alt": alt}
     return out
 

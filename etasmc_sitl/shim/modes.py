@@ -15,6 +15,7 @@ class FlightMode(enum.Enum):
     MANUAL = (1, 0)
     ALTCTL = (2, 0)
     POSCTL = (3, 0)
+    ORBIT = (3, 1)            # PX4_CUSTOM_SUB_MODE_POSCTL_ORBIT: MAV_CMD_DO_ORBIT flies it
     AUTO_READY = (4, 1)
     AUTO_TAKEOFF = (4, 2)
     AUTO_LOITER = (4, 3)      # "Hold"
@@ -47,7 +48,7 @@ class FlightMode(enum.Enum):
     @classmethod
     def from_main_sub(cls, main: int, sub: int) -> "FlightMode | None":
         """The mode for a DO_SET_MODE (main, sub) pair; None when PX4 has no such mode."""
-        if main != 4:
+        if main != 4 and (main, sub) != FlightMode.ORBIT.value:
             sub = 0
         return _BY_MAIN_SUB.get((main, sub))
 
@@ -66,18 +67,40 @@ class LandedState(enum.Enum):
 
 
 class OffboardLossAction(enum.Enum):
-    """What COM_OBL_RC_ACT's value does here. PX4's values 0-2 (Position, Altitude, Manual) need an RC,
-    which a simulated vehicle has none of, so they fall back to Hold, as PX4 does without RC; 3 (Return)
-    is not modelled and lands in place; 6 (Terminate) and 7 (Disarm) disarm."""
+    """What COM_OBL_RC_ACT's value does (commander_params.c): 0 Position, 1 Altitude, 2 Manual (these need
+    stick input, MANUAL_CONTROL; without it PX4 falls back to Hold), 3 Return, 4 Land, 5 Hold, 6 Terminate
+    and 7 Disarm (both disarm here: no flight termination)."""
 
+    POSITION = "position"
+    ALTITUDE = "altitude"
+    MANUAL = "manual"
+    RETURN = "return"
     HOLD = "hold"
     LAND = "land"
     DISARM = "disarm"
 
     @classmethod
     def from_param(cls, value: int) -> "OffboardLossAction":
-        if value in (3, 4):
-            return cls.LAND
-        if value in (6, 7):
-            return cls.DISARM
-        return cls.HOLD
+        return {0: cls.POSITION, 1: cls.ALTITUDE, 2: cls.MANUAL, 3: cls.RETURN, 4: cls.LAND,
+                6: cls.DISARM, 7: cls.DISARM}.get(value, cls.HOLD)
+
+
+class FailsafeAction(enum.Enum):
+    """What a failsafe does (PX4's failsafe framework actions): NAV_RCL_ACT's and GF_ACTION's values map here."""
+
+    NONE = "none"
+    WARN = "warn"
+    HOLD = "hold"
+    RETURN = "return"
+    LAND = "land"
+    DISARM = "disarm"
+
+    @classmethod
+    def from_nav_rcl_act(cls, value: int) -> "FailsafeAction":
+        """NAV_RCL_ACT: 0 disabled, 1 Hold, 2 Return, 3 Land, 5 terminate, 6 disarm (fromNavDllOrRclActParam)."""
+        return {0: cls.NONE, 1: cls.HOLD, 2: cls.RETURN, 3: cls.LAND, 5: cls.DISARM, 6: cls.DISARM}.get(value, cls.HOLD)
+
+    @classmethod
+    def from_gf_action(cls, value: int) -> "FailsafeAction":
+        """GF_ACTION: 0 none, 1 warning, 2 Hold, 3 Return, 4 terminate, 5 Land (fromGfActParam)."""
+        return {0: cls.NONE, 1: cls.WARN, 2: cls.HOLD, 3: cls.RETURN, 4: cls.DISARM, 5: cls.LAND}.get(value, cls.WARN)

@@ -2,7 +2,9 @@
 
 `setpoint_from` is pure (the message, the vehicle's state and its local origin in, a plant-frame
 `Setpoint` or None out): any position/velocity combination by type_mask (position + velocity =
-position with the velocity as feed-forward), yaw or yaw rate, frames LOCAL_NED, LOCAL_OFFSET_NED,
+position with the velocity as feed-forward; an axis whose position is ignored but whose velocity is
+given is velocity-controlled, as PX4's position controller does with the NaN its receiver puts there;
+an axis with neither holds the current position), yaw or yaw rate, frames LOCAL_NED, LOCAL_OFFSET_NED,
 BODY_NED, BODY_OFFSET_NED (body frames rotate by the heading only, as PX4). A setpoint whose used
 fields are not all finite is refused before decoding: it is not applied and does not refresh
 COM_OF_LOSS_T (PX4 reads NaN in some position fields as 'not controlled'; a setpoint that controls
@@ -80,6 +82,15 @@ def setpoint_from(msg: Any, st: VehicleState, frame: LocalFrame | tuple[float, f
         else:
             cur_local = frame.to_local(cur)
             pos = frame.to_plant(tuple(cur_local[i] if mask & (1 << i) else xyz[i] for i in range(3)))
+        if use_vel:
+            # PX4 (mavlink_receiver.cpp: an ignored axis is NaN; PositionControl velocity-controls an axis whose
+            # position is NaN): an axis with no position but a velocity follows the velocity. Horizontal axes
+            # rotate into each other in a rotated frame: then both are velocity-controlled.
+            free = [bool(mask & (1 << i)) and not mask & (1 << (3 + i)) for i in range(3)]
+            rotated = body or frame.yaw_rad != 0.0
+            if rotated and (free[0] or free[1]):
+                free[0] = free[1] = not mask & (1 << 3) or not mask & (1 << 4)
+            pos = tuple(math.nan if free[i] else pos[i] for i in range(3))
     if use_vel:
         v = to_plant((msg.vx, msg.vy, msg.vz), 3)
         vel = tuple(0.0 if mask & (1 << (3 + i)) else v[i] for i in range(3))
@@ -101,6 +112,66 @@ def on_set_position_target_local_ned(shim: ShimContext, msg: Any) -> None:
         shim.refuse(BadInput.SETPOINT, f"type_mask {msg.type_mask:#06x}, not finite: {', '.join(bad)}")
         return
     sp = setpoint_from(msg, shim.commander.state, shim.local_frame())
+    if sp is None:
+        shim.counters.rx_ignored += 1
+        return
+    shim.counters.setpoints += 1
+    shim.note_setpoint_source(msg.get_srcSystem(), msg.get_srcComponent())
+    shim.commander.offboard_setpoint(sp, wall_s=shim.wall_s)
+
+
+# ================================================================== SET_ATTITUDE_TARGET
+# type_mask bits (ATTITUDE_TARGET_TYPEMASK)
+ATT_IGN_ROLL_RATE, ATT_IGN_PITCH_RATE, ATT_IGN_YAW_RATE = 1, 2, 4
+ATT_THRUST_BODY_SET, ATT_IGN_THROTTLE, ATT_IGN_ATTITUDE = 32, 64, 128
+
+
+def attitude_setpoint_from(msg: Any, frame: LocalFrame) -> Setpoint | None:
+    """SET_ATTITUDE_TARGET -> a plant Setpoint, as PX4's mavlink receiver reads it
+    (mavlink_receiver.cpp, handle_message_set_attitude_target): the attitude unless ATTITUDE_IGNORE (its
+    body yaw rate, unless ignored, the yaw feed-forward); else the body rates when roll and pitch rates are
+    given (an ignored yaw rate is 0); the thrust 0..1 unless THROTTLE_IGNORE (then none: 0, as PX4's
+    zeroed setpoint). None when it controls nothing. `frame` maps plant to local (the attitude is body
+    FRD -> local NED). Raises ValueError for a non-finite used field or a zero quaternion, and for
+    THRUST_BODY_SET, whose thrust_body field this pymavlink does not carry."""
+    mask = msg.type_mask
+    if mask & ATT_THRUST_BODY_SET:
+        raise ValueError("THRUST_BODY_SET (thrust_body) is not supported by this MAVLink dialect")
+    thrust = None if mask & ATT_IGN_THROTTLE else msg.thrust
+    if thrust is not None:
+        if not math.isfinite(thrust):
+            raise ValueError(f"thrust {thrust!r}")
+        thrust = min(max(thrust, 0.0), 1.0)      # the mixer saturates there
+    if not mask & ATT_IGN_ATTITUDE:
+        q = tuple(float(c) for c in msg.q)
+        if not all(math.isfinite(c) for c in q) or sum(c * c for c in q) < 0.25:
+            raise ValueError(f"quaternion {q!r}")
+        n = math.sqrt(sum(c * c for c in q))
+        q = tuple(c / n for c in q)
+        q_plant = LocalFrame(-frame.yaw_rad).quat_to_local(q) if frame.yaw_rad else q
+        yaw_rate = None if mask & ATT_IGN_YAW_RATE else msg.body_yaw_rate
+        if yaw_rate is not None and not math.isfinite(yaw_rate):
+            raise ValueError(f"body_yaw_rate {yaw_rate!r}")
+        return Setpoint(attitude_wxyz=q_plant, yaw_rate_rad_s=yaw_rate, thrust_fraction=thrust or 0.0)
+    if not mask & ATT_IGN_ROLL_RATE and not mask & ATT_IGN_PITCH_RATE:
+        rates = (msg.body_roll_rate, msg.body_pitch_rate, 0.0 if mask & ATT_IGN_YAW_RATE else msg.body_yaw_rate)
+        if not all(math.isfinite(r) for r in rates):
+            raise ValueError(f"body rates {rates!r}")
+        return Setpoint(body_rates_frd_rad_s=tuple(float(r) for r in rates), thrust_fraction=thrust or 0.0)
+    return None
+
+
+def on_set_attitude_target(shim: ShimContext, msg: Any) -> None:
+    """An offboard attitude or rate setpoint: refused when malformed, ignored when it controls nothing,
+    else counted, its sender noted, and handed to the commander (it keeps Offboard alive as PX4's
+    offboard_control_mode attitude / body_rate does)."""
+    if not shim.addressed_to_me(msg.target_system, msg.target_component):
+        return
+    try:
+        sp = attitude_setpoint_from(msg, shim.local_frame())
+    except ValueError as exc:
+        shim.refuse(BadInput.SETPOINT, f"SET_ATTITUDE_TARGET type_mask {msg.type_mask:#04x}: {exc}")
+        return
     if sp is None:
         shim.counters.rx_ignored += 1
         return

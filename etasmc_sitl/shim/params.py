@@ -48,6 +48,58 @@ SHIM_PARAMS: tuple[ParamSpec, ...] = (
               "maximum inertial dead-reckoning time, then the horizontal position is invalid"),
 )
 
+# What QGroundControl reads at connection to set up its vehicle pages (airframe, sensors, power, radio, safety),
+# PX4's names, types, defaults and ranges: src/modules/commander/commander_params.c, src/lib/systemlib/
+# system_params.c, src/modules/mavlink/mavlink_params.yaml, src/lib/battery/module.yaml, src/modules/sensors/
+# sensor_params*.c, and PX4 SITL's own values (ROMFS/px4fmu_common/init.d-posix/rcS: the simulated sensors'
+# device ids, BAT1_N_CELLS 4). The calibration ids say "calibrated" to QGroundControl, as on PX4 SITL.
+SERVICE_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("SYS_AUTOSTART", I, 4052, 0, 9_999_999, "", "airframe: 4052 Holybro QAV250 (the paper's UAV)"),
+    ParamSpec("SYS_AUTOCONFIG", I, 0, 0, 2, "", "reset parameters to the airframe's at boot (0 keep)"),
+    ParamSpec("SYS_HITL", I, 0, -1, 1, "", "hardware in the loop: 0 disabled (SITL)"),
+    ParamSpec("MAV_TYPE", I, mavlink.MAV_TYPE_QUADROTOR, 0, 22, "", "MAVLink airframe type: 2 quadrotor"),
+    ParamSpec("CAL_ACC0_ID", I, 1310988, -2_147_483_648, 2_147_483_647, "", "accelerometer 0 device id (SITL)"),
+    ParamSpec("CAL_GYRO0_ID", I, 1310988, -2_147_483_648, 2_147_483_647, "", "gyroscope 0 device id (SITL)"),
+    ParamSpec("CAL_MAG0_ID", I, 197388, -2_147_483_648, 2_147_483_647, "", "magnetometer 0 device id (SITL)"),
+    ParamSpec("SENS_BOARD_ROT", I, 0, -1, 40, "", "board rotation (0 none)"),
+    # the battery (shim.battery): BAT1_N_CELLS, BAT1_V_CHARGED and BAT1_V_EMPTY set the simulated pack
+    ParamSpec("BAT1_N_CELLS", I, 4, 1, 10, "", "battery cells in series (PX4 SITL: 4)"),
+    ParamSpec("BAT1_V_CHARGED", R, 4.05, 3.0, 5.0, "V", "full cell voltage"),
+    ParamSpec("BAT1_V_EMPTY", R, 3.6, 2.5, 4.5, "V", "empty cell voltage"),
+    ParamSpec("BAT1_CAPACITY", R, -1.0, -1.0, 100_000.0, "mAh", "capacity (-1 unknown: no current sensor)"),
+    ParamSpec("BAT1_SOURCE", I, 0, -1, 2, "", "battery measurement source: 0 power module"),
+    # stick input (shim.manual_control) and its loss failsafe
+    ParamSpec("COM_RC_IN_MODE", I, 3, 0, 4, "", "stick input: 0 RC only, 1 joystick only, 2 RC and joystick with "
+              "fallback, 3 RC or joystick keep first, 4 disabled"),
+    ParamSpec("COM_RC_LOSS_T", R, 0.5, 0.0, 35.0, "s", "manual control loss time-out (vehicle time)"),
+    ParamSpec("NAV_RCL_ACT", I, 2, 0, 6, "", "manual control loss action: 0 none, 1 Hold, 2 Return, 3 Land, "
+              "5 terminate (disarm here), 6 disarm"),
+    ParamSpec("COM_RCL_EXCEPT", I, 0, 0, 31, "", "modes without manual control loss failsafe: bit 0 Mission, "
+              "1 Hold, 2 Offboard"),
+    ParamSpec("MPC_VEL_MANUAL", R, 10.0, 3.0, 20.0, "m/s", "Position mode: horizontal speed at full stick"),
+    ParamSpec("MPC_MAN_TILT_MAX", R, 35.0, 0.0, 90.0, "deg", "Altitude/Manual mode: tilt at full stick"),
+    ParamSpec("MPC_MAN_Y_MAX", R, 150.0, 0.0, 400.0, "deg/s", "yaw rate at full yaw stick"),
+    ParamSpec("MPC_HOLD_DZ", R, 0.1, 0.0, 1.0, "", "stick dead zone in Position and Altitude mode"),
+    ParamSpec("MPC_MANTHR_MIN", R, 0.08, 0.0, 1.0, "fraction", "Manual mode's thrust at zero throttle"),
+    # the navigator (shim.navigator): missions, go-to, orbit, Return (src/modules/navigator/*_params.*,
+    # src/modules/mc_pos_control/multicopter_autonomous_params.c)
+    ParamSpec("NAV_ACC_RAD", R, 10.0, 0.05, 200.0, "m", "waypoint acceptance radius when an item gives none"),
+    ParamSpec("MPC_XY_CRUISE", R, 5.0, 3.0, 20.0, "m/s", "horizontal speed in auto modes"),
+    ParamSpec("MPC_Z_V_AUTO_UP", R, 3.0, 0.5, 8.0, "m/s", "climb rate in auto modes"),
+    ParamSpec("MPC_Z_V_AUTO_DN", R, 1.5, 0.5, 4.0, "m/s", "descent rate in auto modes"),
+    ParamSpec("MPC_ACC_HOR", R, 3.0, 2.0, 15.0, "m/s^2", "horizontal acceleration in auto modes"),
+    ParamSpec("MC_ORBIT_RAD_MAX", R, 1000.0, 1.0, 10_000.0, "m", "largest orbit radius accepted"),
+    ParamSpec("RTL_RETURN_ALT", R, 60.0, 0.0, 150.0, "m", "Return: climb to this height above home first"),
+    ParamSpec("RTL_DESCEND_ALT", R, 30.0, 2.0, 100.0, "m", "Return: descend to this height at the destination"),
+    ParamSpec("RTL_LAND_DELAY", R, 0.0, -1.0, 300.0, "s", "Return: hover this long before landing (-1: forever)"),
+    # the geofence (shim.geofence): src/modules/navigator/geofence_params.c
+    ParamSpec("GF_ACTION", I, 2, 0, 5, "", "geofence breach action: 0 none, 1 warning, 2 Hold, 3 Return, "
+              "4 terminate (disarm here), 5 Land"),
+    ParamSpec("GF_MAX_HOR_DIST", R, 0.0, 0.0, 10_000.0, "m", "largest horizontal distance from home (0 off)"),
+    ParamSpec("GF_MAX_VER_DIST", R, 0.0, 0.0, 1000.0, "m", "largest height above home (0 off)"),
+)
+SHIM_PARAMS = SHIM_PARAMS + SERVICE_PARAMS
+
 
 def float_bytes_from_int(value: int) -> float:
     """INT32 -> the float whose four bytes are the int's (PX4 bytewise encoding)."""

@@ -8,7 +8,11 @@ stream, as PX4 itself is split:
     commands      etasmc_sitl.shim.commands    COMMAND_HANDLERS, one COMMAND_ACK per command
     offboard      etasmc_sitl.shim.offboard    SET_POSITION_TARGET_LOCAL_NED -> Setpoint
     parameters    etasmc_sitl.shim.param_server  the PARAM protocol over one ParamSpec table (shim.params)
-    missions, ftp                              empty plan, NAKs
+    navigator     etasmc_sitl.shim.navigator   Mission, Return, go-to, orbit (no MAVLink)
+    plans         etasmc_sitl.shim.plan        the mission, geofence and rally plans; shim.missions their protocol
+    geofence      etasmc_sitl.shim.geofence    the fence's geometry (GF_ACTION is the commander's)
+    sticks        etasmc_sitl.shim.manual_control  MANUAL_CONTROL, the manual modes' setpoints
+    ftp           etasmc_sitl.shim.ftp         MAVLink FTP: the logs, @PARAM/param.pck, component metadata
     logger        etasmc_sitl.shim.flight_log  a ULog per flight (arming to disarming), PX4's topics
     log protocol  etasmc_sitl.shim.log_handler LOG_REQUEST_LIST / _DATA / _END, LOG_ERASE over those files
     streams       etasmc_sitl.shim.encoders    ENCODERS, one per stream; shim.streams their schedule
@@ -50,6 +54,7 @@ global home), and the commander refuses what PX4 refuses without them (`commande
 from __future__ import annotations
 
 import collections
+import dataclasses
 import logging
 import math
 import os
@@ -69,7 +74,13 @@ from etasmc_sitl.shim.geo import GeoReference
 from etasmc_sitl.shim.modes import FlightMode, LandedState
 from etasmc_sitl.shim.encoders import ENCODERS, heartbeat
 from etasmc_sitl.shim.flight_log import FlightLogger
+from etasmc_sitl.shim.ftp import FtpServer
+from etasmc_sitl.shim.geofence import Geofence
 from etasmc_sitl.shim.log_handler import LogServer
+from etasmc_sitl.shim.manual_control import ManualInput
+from etasmc_sitl.shim.missions import MissionManager
+from etasmc_sitl.shim.navigator import Navigator
+from etasmc_sitl.shim.plan import MissionType, Plans
 from etasmc_sitl.shim.param_server import ParamServer
 from etasmc_sitl.shim.params import ParamTable
 from etasmc_sitl.shim.receiver import MESSAGE_HANDLERS, MavlinkReceiver
@@ -85,6 +96,7 @@ MAX_SETPOINT_SOURCES = 16                # (sysid, compid) pairs in `setpoint_so
 COMMAND_LOG_LEN = 256
 _SEVERITY = {Severity.CRITICAL: mavlink.MAV_SEVERITY_CRITICAL, Severity.WARNING: mavlink.MAV_SEVERITY_WARNING,
              Severity.INFO: mavlink.MAV_SEVERITY_INFO}
+_BATTERY_PARAMS = ("BAT1_N_CELLS", "BAT1_V_CHARGED", "BAT1_V_EMPTY")
 
 
 @dataclass(slots=True)
@@ -149,6 +161,12 @@ class Px4Shim:
         # PX4's logger (a ULog per flight into `log_dir`; None: no logging) and the log protocol over it
         self.flight_log: FlightLogger | None = None
         self.log_server = LogServer()
+        self.ftp = FtpServer()
+        self.plans = Plans()
+        self.mission_manager = MissionManager()
+        self._fence: Geofence | None = None
+        self._fence_version = -1
+        self._home_plant_ned_m: tuple[float, float, float] | None = None     # moved by DO_SET_HOME
 
         # initial parameter values (a PX4 airframe file), applied before the first message; an unknown
         # name or a value out of range is a ConfigError naming it and what is accepted
@@ -164,8 +182,10 @@ class Px4Shim:
         self._world_offset = tuple(float(v) for v in world_offset_ned_m)
         self._t0_s = st0.time_s
         self.epoch_us = int(epoch_s * 1e6)
+        self.navigator = Navigator(self.plans, self, self.params.get)
         self.commander = Commander(vehicle, st0, param=self.params.get, battery=self.battery,
-                                   home_down_m=st0.pos_ned_m[2], boot_s=st0.time_s, nav=self.vision)
+                                   home_down_m=st0.pos_ned_m[2], boot_s=st0.time_s, nav=self.vision,
+                                   navigator=self.navigator, manual=ManualInput(), geofence=self._geofence_breach)
         self.streams = StreamScheduler({**DEFAULT_STREAM_RATES_HZ, **(stream_rates_hz or {})})
         self.flight_log = FlightLogger(log_dir) if log_dir is not None else None
 
@@ -227,7 +247,14 @@ class Px4Shim:
         Never clamps: a value out of range, not finite or not whole for an INT32 raises ConfigError
         (with the name, the value and the accepted range), one the vehicle refuses raises the vehicle's
         EtasmcError; either way the parameter keeps its old value."""
+        pack = None
+        if name in _BATTERY_PARAMS:        # the simulated pack follows (checked before anything is stored)
+            v = self.params.check(name, value)
+            cells, full, empty = (v if n == name else self.params.get(n) for n in _BATTERY_PARAMS)
+            pack = dataclasses.replace(self.battery.pack, cells=int(cells), charged_cell_v=full, empty_cell_v=empty)
         stored = self._param_server.set(name, value)
+        if pack is not None:
+            self.battery.pack = pack
         if self.flight_log is not None:
             self.flight_log.param_changed(name, stored, self.params.spec(name).type is ParamType.INT32)
         return stored
@@ -320,12 +347,15 @@ class Px4Shim:
         if self.flight_log is not None:
             self.flight_log.update(self, st)
         self.log_server.pump(self)
+        self.mission_manager.pump(self)
+        self.ftp.pump(self)
 
     def close(self) -> None:
-        """End the flight log being written (a vehicle stopped while armed) and the log transfer."""
+        """End the flight log being written (a vehicle stopped while armed), the log transfer and FTP."""
         if self.flight_log is not None:
             self.flight_log.close()
         self.log_server.end()
+        self.ftp.close()
 
     def drain(self) -> list[tuple[bytes, bool]]:
         """Everything queued for sending since the last drain: (bytes, is_heartbeat). Nothing while the
@@ -419,8 +449,62 @@ class Px4Shim:
         return self.reference.to_global(world)
 
     def home_global(self) -> tuple[float, float, float]:
-        """(lat, lon, alt AMSL) of home: where the vehicle booted."""
+        """(lat, lon, alt AMSL) of home: where the vehicle booted, or where DO_SET_HOME put it."""
+        if self._home_plant_ned_m is None:
+            return self.reference.to_global(self.local_origin_world_ned_m)
+        return self.reference.to_global(tuple(p + w for p, w in zip(self._home_plant_ned_m, self._world_offset)))
+
+    def origin_global(self) -> tuple[float, float, float]:
+        """(lat, lon, alt AMSL) of the local frame's origin (PX4's EKF origin, GPS_GLOBAL_ORIGIN)."""
         return self.reference.to_global(self.local_origin_world_ned_m)
+
+    @property
+    def boot_s(self) -> float:
+        """The vehicle time of boot (what time_since_boot_s counts from)."""
+        return self._t0_s
+
+    # ----------------------------------------------------------------- the navigator's GeoFrame
+    def to_plant(self, lat_deg: float, lon_deg: float, alt_amsl_m: float) -> tuple[float, float, float]:
+        """A global point in the plant frame (PX4's projection about the world reference)."""
+        world = self.reference.to_ned(lat_deg, lon_deg, alt_amsl_m)
+        return tuple(w - o for w, o in zip(world, self._world_offset))
+
+    def home_plant_ned_m(self) -> tuple[float, float, float]:
+        if self._home_plant_ned_m is not None:
+            return self._home_plant_ned_m
+        return self._boot_origin_plant_ned_m
+
+    def home_alt_amsl_m(self) -> float:
+        return self.home_global()[2]
+
+    def set_home(self, plant_ned_m: tuple[float, float, float]) -> None:
+        self.set_home_plant(plant_ned_m)
+
+    def set_home_plant(self, plant_ned_m: tuple[float, float, float]) -> None:
+        """Move home (DO_SET_HOME, a mission's DO_SET_HOME): HOME_POSITION, heights, Return follow."""
+        self._home_plant_ned_m = tuple(float(v) for v in plant_ned_m)
+        self.commander.set_home(self._home_plant_ned_m[2])
+
+    # ----------------------------------------------------------------- the geofence
+    def geofence(self) -> Geofence | None:
+        """The uploaded fence's geometry (rebuilt when the fence plan changes); None without one."""
+        if self._fence_version != self.plans.version:
+            self._fence_version = self.plans.version
+            items = self.plans.items[MissionType.FENCE]
+            ref = self.reference
+            self._fence = Geofence(items, lambda lat, lon: ref.to_ned(lat, lon, ref.alt_amsl_m)[:2]) if items else None
+        return self._fence
+
+    def _geofence_breach(self, st: VehicleState) -> list[str]:
+        """Why the vehicle in `st` breaches the geofence (GF_MAX_HOR_DIST, GF_MAX_VER_DIST too); empty: inside."""
+        fence = self.geofence()
+        hor, ver = self.params.get("GF_MAX_HOR_DIST"), self.params.get("GF_MAX_VER_DIST")
+        if (fence is None and hor <= 0.0 and ver <= 0.0) or not self.has_global_position():
+            return []
+        world = tuple(p + w for p, w in zip(st.pos_ned_m, self._world_offset))
+        home = tuple(p + w for p, w in zip(self.home_plant_ned_m(), self._world_offset))
+        return (fence or Geofence((), lambda lat, lon: (0.0, 0.0))).breach_reasons(
+            (world[0], world[1]), (home[0], home[1]), self.commander.height_m(st), hor, ver)
 
     def throttle_fraction(self, st: VehicleState) -> float:
         """Collective thrust 0..1 as the plant reports it; 0 when disarmed or not a number."""

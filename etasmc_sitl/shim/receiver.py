@@ -4,7 +4,7 @@ Every datagram is parsed on its own (a frame never spans datagrams), so a trunca
 swallow the next good one; undecodable bytes (bad start, length, CRC, an id outside the dialect) are
 counted and reported as bad input. `MESSAGE_HANDLERS` maps each message id this vehicle answers to
 its handler, which lives with its collaborator (commands, offboard setpoints, the parameter server,
-the mission protocol, FTP, the log protocol) or here (PING, TIMESYNC); anything else is counted in `ignored_types`.
+the mission protocol, FTP, the log protocol, offboard attitude setpoints, stick input) or here (PING, TIMESYNC); anything else is counted in `ignored_types`.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from etasmc_sitl.shim import commands, ftp, missions, offboard, param_server
+from etasmc_sitl.shim import commands, ftp, manual_control, missions, offboard, param_server
 from etasmc_sitl.shim.log_handler import LOG_HANDLERS
 from etasmc_sitl.shim.badinput import BadInput
 from etasmc_sitl.shim.context import ShimContext
@@ -84,13 +84,8 @@ MESSAGE_HANDLERS: dict[int, Callable[[ShimContext, Any], None]] = {
     mavlink.MAVLINK_MSG_ID_TIMESYNC: on_timesync,
     mavlink.MAVLINK_MSG_ID_PING: on_ping,
     mavlink.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL: ftp.on_file_transfer_protocol,
-    mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: missions.on_mission_request_list,
-    mavlink.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: missions.on_mission_clear_all,
-    mavlink.MAVLINK_MSG_ID_MISSION_COUNT: missions.on_mission_count,
-    mavlink.MAVLINK_MSG_ID_MISSION_REQUEST: missions.on_mission_request,
-    mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_INT: missions.on_mission_request,
-    mavlink.MAVLINK_MSG_ID_MISSION_ITEM: missions.on_mission_item,
-    mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT: missions.on_mission_item,
-    mavlink.MAVLINK_MSG_ID_MISSION_ACK: missions.on_mission_ack,
+    **missions.MISSION_HANDLERS,
+    mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: offboard.on_set_attitude_target,
+    mavlink.MAVLINK_MSG_ID_MANUAL_CONTROL: manual_control.on_manual_control,
     **LOG_HANDLERS,
 }

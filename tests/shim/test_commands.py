@@ -16,7 +16,11 @@ def test_the_table_holds_the_commands_px4_answers_here():
         mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_CMD_NAV_LAND,
         mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_CMD_REQUEST_MESSAGE,
         mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION,
-        mavlink.MAV_CMD_GET_HOME_POSITION, mavlink.MAV_CMD_INJECT_FAILURE}
+        mavlink.MAV_CMD_GET_HOME_POSITION, mavlink.MAV_CMD_INJECT_FAILURE,
+        # the navigator's (issue 24): missions, Return, speed, and the sensors' calibration
+        mavlink.MAV_CMD_MISSION_START, mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH,
+        mavlink.MAV_CMD_DO_PAUSE_CONTINUE, mavlink.MAV_CMD_DO_CHANGE_SPEED, mavlink.MAV_CMD_PREFLIGHT_CALIBRATION,
+        mavlink.MAV_CMD_DO_REPOSITION, mavlink.MAV_CMD_DO_ORBIT, mavlink.MAV_CMD_DO_SET_HOME}
 
 
 def test_every_outcome_has_its_mav_result():

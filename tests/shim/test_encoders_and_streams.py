@@ -21,14 +21,27 @@ def _count(s: StreamScheduler, msg_id: int, seconds: float, t0: float = 0.0) -> 
     return sum(msg_id in s.due(t0 + i * 0.01) for i in range(round(seconds / 0.01)))
 
 
+# the setpoints' streams: PX4 sends them while its controllers have one (armed, flying)
+ONLY_WHILE_FLYING = {mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET, mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED}
+
+
 def test_every_stream_and_every_requestable_message_has_an_encoder():
     assert set(DEFAULT_STREAM_RATES_HZ) | set(ON_REQUEST_ONLY) <= set(ENCODERS)
     shim = Px4Shim(KinematicVehicle(), sysid=7)
     st = shim.commander.state
     for msg_id, encode in ENCODERS.items():
         msg = encode(shim, st)
+        if msg is None:
+            assert msg_id in ONLY_WHILE_FLYING
+            continue
         assert msg.get_msgId() == msg_id
         msg.pack(mavlink.MAVLink(None))                     # packs: every field has a value of its type
+    shim.commander.arm()
+    shim.commander.takeoff(1.0)
+    for msg_id in ONLY_WHILE_FLYING:
+        msg = ENCODERS[msg_id](shim, shim.commander.state)
+        assert msg.get_msgId() == msg_id
+        msg.pack(mavlink.MAVLink(None))
 
 
 def test_rates_in_vehicle_time_off_default_and_capped():

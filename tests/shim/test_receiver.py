@@ -33,4 +33,5 @@ def test_the_table_holds_every_message_this_vehicle_answers():
                      "PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET", "TIMESYNC", "PING",
                      "FILE_TRANSFER_PROTOCOL", "MISSION_REQUEST_LIST", "MISSION_CLEAR_ALL", "MISSION_COUNT",
                      "MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ITEM", "MISSION_ITEM_INT", "MISSION_ACK",
-                     "LOG_REQUEST_LIST", "LOG_REQUEST_DATA", "LOG_REQUEST_END", "LOG_ERASE"}
+                     "LOG_REQUEST_LIST", "LOG_REQUEST_DATA", "LOG_REQUEST_END", "LOG_ERASE",
+                     "MISSION_SET_CURRENT", "SET_ATTITUDE_TARGET", "MANUAL_CONTROL"}

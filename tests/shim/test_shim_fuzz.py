@@ -257,14 +257,16 @@ def test_hostile_integers_in_set_mode_timesync_ping_ftp_and_missions():
                     payload = [seq & 0xFF, seq >> 8, 255, int(opcode), size, 255, 255, 255, 255, 255, 255, 255]
                     out = b.send(g.file_transfer_protocol_encode(255, 1, 1, payload + [0xFF] * 239))
                     assert len(out) == (0 if opcode in (FtpOpcode.ACK, FtpOpcode.NAK) else 1)
+        # PX4's mission manager answers each at most once (a MISSION_REQUEST outside a download: not at all;
+        # a refusal's STATUSTEXT is rate-limited)
         for mission_type in (0, 1, 2, 3, 254, 255):
             for count in (0, 1, 65535):
-                assert len(b.send(g.mission_count_encode(1, 1, count, mission_type))) == 1
-            assert len(b.send(g.mission_request_list_encode(1, 1, mission_type))) == 1
-            assert len(b.send(g.mission_clear_all_encode(1, 1, mission_type))) == 1
+                assert len(b.send(g.mission_count_encode(1, 1, count, mission_type))) <= 1
+            assert len(b.send(g.mission_request_list_encode(1, 1, mission_type))) <= 1
+            assert len(b.send(g.mission_clear_all_encode(1, 1, mission_type))) <= 1
             for seq in (0, 65535):
-                assert len(b.send(g.mission_request_int_encode(1, 1, seq, mission_type))) == 1
-                assert len(b.send(g.mission_request_encode(1, 1, seq, mission_type))) == 1
+                assert len(b.send(g.mission_request_int_encode(1, 1, seq, mission_type))) <= 1
+                assert len(b.send(g.mission_request_encode(1, 1, seq, mission_type))) <= 1
                 for value in HOSTILE:
                     b.send(g.mission_item_int_encode(1, 1, seq, 255, 65535, 255, 255, value, value, value, value,
                                                      lo >> 32, hi >> 32, value, mission_type))

@@ -1,5 +1,5 @@
-"""What ground stations ask at connection, answered as PX4 answers it: MAVLink FTP refused at once,
-missions empty, PROTOCOL_VERSION, long STATUSTEXT chunked; the VFR_HUD and BATTERY_STATUS streams and
+"""What ground stations ask at connection, answered as PX4 answers it: MAVLink FTP answered at once,
+the mission protocol outside a transfer, PROTOCOL_VERSION, long STATUSTEXT chunked; the VFR_HUD and BATTERY_STATUS streams and
 PX4 SITL's simulated battery."""
 
 from __future__ import annotations
@@ -32,16 +32,16 @@ def ftp_request(b: Bench, opcode: int, *, seq: int = 41, session: int = 7, targe
 
 
 # ------------------------------------------------------------------ 5. MAVLink FTP
+# (the full service, with a log directory, is tests/shim/test_ftp.py; here: what a vehicle without logs answers)
 @pytest.mark.parametrize("opcode, error", [
-    (FtpOpcode.OPEN_FILE_RO, FtpError.FILE_NOT_FOUND), (FtpOpcode.LIST_DIRECTORY, FtpError.FILE_NOT_FOUND),
-    (FtpOpcode.READ_FILE, FtpError.UNKNOWN_COMMAND), (FtpOpcode.BURST_READ_FILE, FtpError.UNKNOWN_COMMAND),
-    (FtpOpcode.TERMINATE_SESSION, FtpError.UNKNOWN_COMMAND), (FtpOpcode.CREATE_FILE, FtpError.UNKNOWN_COMMAND),
-    (FtpOpcode.CALC_FILE_CRC32, FtpError.UNKNOWN_COMMAND), (0, FtpError.UNKNOWN_COMMAND),
+    (FtpOpcode.LIST_DIRECTORY, FtpError.FILE_NOT_FOUND), (FtpOpcode.READ_FILE, FtpError.INVALID_SESSION),
+    (FtpOpcode.BURST_READ_FILE, FtpError.INVALID_SESSION), (FtpOpcode.TERMINATE_SESSION, FtpError.INVALID_SESSION),
+    (FtpOpcode.WRITE_FILE, FtpError.INVALID_SESSION), (FtpOpcode.CREATE_FILE, FtpError.FILE_NOT_FOUND),
     (16, FtpError.UNKNOWN_COMMAND), (200, FtpError.UNKNOWN_COMMAND),
 ])
-def test_every_ftp_request_gets_a_nak_at_once(opcode, error):
+def test_ftp_requests_px4_refuses_get_a_nak_at_once(opcode, error):
     b = Bench()
-    (reply,) = b.send(ftp_request(b, opcode, seq=65535, network=3))
+    (reply,) = b.send(ftp_request(b, opcode, seq=65535, network=3, data=b"/nothing/here"))
     assert reply.get_type() == "FILE_TRANSFER_PROTOCOL"
     assert (reply.target_network, reply.target_system, reply.target_component) == (3, 245, 190)
     seq, session, op, size, req_opcode, data = parse_reply(reply.payload)
@@ -56,7 +56,9 @@ def test_ftp_replies_and_other_targets_are_not_answered():
     assert b.send(ftp_request(b, FtpOpcode.NAK, target=(2, 1))) == []
     assert b.send(ftp_request(b, FtpOpcode.ACK, target=(0, 0))) == []
     (reply,) = b.send(ftp_request(b, FtpOpcode.OPEN_FILE_RO, target=(0, 0)))       # broadcast: answered
-    assert parse_reply(reply.payload)[2] == FtpOpcode.NAK
+    seq, session, op, size, _req, data = parse_reply(reply.payload)
+    assert (op, size, session) == (FtpOpcode.ACK, 4, 7)     # @PARAM/param.pck opened, its size, the session asked
+    assert int.from_bytes(data, "little") > 6
 
 
 @settings(max_examples=100, deadline=None)
@@ -70,7 +72,9 @@ def test_any_ftp_payload_gets_one_well_formed_answer_or_none(payload, network):
     else:
         (reply,) = out
         seq = int.from_bytes(bytes((payload + [0, 0])[:2]), "little")
-        assert parse_reply(reply.payload)[:5] == ((seq + 1) % 65536, (payload + [0] * 3)[2], FtpOpcode.NAK, 1, opcode)
+        r_seq, r_session, r_op, _size, r_req, _data = parse_reply(reply.payload)
+        assert (r_seq, r_req) == ((seq + 1) % 65536, opcode) and r_op in (FtpOpcode.ACK, FtpOpcode.NAK)
+        assert r_session == (payload + [0] * 3)[2]
 
 
 # ------------------------------------------------------------------ 6. STATUSTEXT chunks
@@ -113,7 +117,8 @@ def test_any_printable_text_reassembles(text):
 # ------------------------------------------------------------------ 9. missions, protocol version
 @pytest.mark.parametrize("mission_type", [mavlink.MAV_MISSION_TYPE_MISSION, mavlink.MAV_MISSION_TYPE_FENCE,
                                           mavlink.MAV_MISSION_TYPE_RALLY])
-def test_mission_download_is_an_empty_plan_of_the_same_type(mission_type):
+def test_mission_download_of_an_empty_plan_and_what_px4_does_outside_a_transfer(mission_type):
+    """(Uploads and downloads with items: tests/shim/test_missions.py.)"""
     b = Bench()
     (count,) = b.send(b.gcs.mission_request_list_encode(1, 1, mission_type))
     assert count.get_type() == "MISSION_COUNT"
@@ -121,15 +126,12 @@ def test_mission_download_is_an_empty_plan_of_the_same_type(mission_type):
     assert b.send(b.gcs.mission_ack_encode(1, 1, mavlink.MAV_MISSION_ACCEPTED, mission_type)) == []
     (ack,) = b.send(b.gcs.mission_clear_all_encode(1, 190, mission_type))
     assert (ack.get_type(), ack.type, ack.mission_type, ack.target_system) == ("MISSION_ACK", 0, mission_type, 245)
-    (ack,) = b.send(b.gcs.mission_count_encode(1, 1, 3, mission_type))
-    assert (ack.get_type(), ack.type, ack.mission_type) == ("MISSION_ACK", mavlink.MAV_MISSION_UNSUPPORTED,
-                                                             mission_type)
-    (ack,) = b.send(b.gcs.mission_count_encode(1, 1, 0, mission_type))
+    (ack,) = b.send(b.gcs.mission_count_encode(1, 1, 0, mission_type))          # an empty upload: cleared
     assert ack.type == mavlink.MAV_MISSION_ACCEPTED
-    (ack,) = b.send(b.gcs.mission_request_int_encode(1, 1, 0, mission_type))
-    assert ack.type == mavlink.MAV_MISSION_INVALID_SEQUENCE
-    (ack,) = b.send(b.gcs.mission_item_int_encode(1, 1, 0, 0, 16, 0, 1, NAN, NAN, NAN, NAN, 0, 0, NAN, mission_type))
-    assert ack.type == mavlink.MAV_MISSION_UNSUPPORTED
+    assert b.send(b.gcs.mission_request_int_encode(1, 1, 0, mission_type)) == []   # no transfer: PX4 ignores it
+    out = b.send(b.gcs.mission_item_int_encode(1, 1, 0, 0, 16, 0, 1, NAN, NAN, NAN, NAN, 0, 0, NAN, mission_type))
+    assert [m.type for m in out if m.get_type() == "MISSION_ACK"] == [mavlink.MAV_MISSION_ERROR]
+    assert "IGN MISSION_ITEM: No transfer" in reassemble_statustexts(out)
 
 
 def test_mission_messages_for_others_or_of_unknown_types():
