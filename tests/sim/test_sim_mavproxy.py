@@ -6,8 +6,8 @@ its console needs only pymavlink and pyserial. Its `mode` command mishandles PX4
 version, so modes are set the way PX4's own docs show for MAVProxy: `long DO_SET_MODE 1 <main> <sub>`.
 
 Its `ftp` module is loaded too: MAVProxy then first asks for the parameters over MAVLink FTP
-(`@PARAM/param.pck`); the vehicle NAKs it (FileNotFound) and MAVProxy falls back to the PARAM protocol at
-once, instead of after its FTP time-out (about 12 s when FTP requests went unanswered).
+(`@PARAM/param.pck`), which the vehicle serves as PX4 does (issue 24: until then it NAKed it and MAVProxy
+fell back to the PARAM protocol), so MAVProxy gets them all in one file, without an FTP time-out.
 """
 
 from __future__ import annotations
@@ -58,8 +58,8 @@ def test_mavproxy_reads_heartbeat_and_params_sets_mode_and_arms(tmp_path):
             expect("Detected vehicle 1:1")                 # the heartbeat
             expect("Received ")                             # the parameter list
             received = next(line for line in seen if "Received " in line)
-            assert "parameters" in received and "(ftp)" not in received, received   # the PARAM protocol
-            assert not any("FTP: request timed out" in line for line in seen), "".join(seen)   # FTP was NAKed
+            assert "parameters" in received and "(ftp)" in received, received       # @PARAM/param.pck
+            assert not any("FTP: request timed out" in line for line in seen), "".join(seen)   # FTP answered
             send("param show MIS_TAKEOFF_ALT")
             expect("MIS_TAKEOFF_ALT")
             send("long DO_SET_MODE 1 4 6")                  # PX4 AUTO.LAND
