@@ -43,11 +43,11 @@ from etasmc_sitl.errors import EtasmcError
 from etasmc_sitl.plant.interface import Guidance, Setpoint, Vehicle, VehicleState
 from etasmc_sitl.shim.manual_control import MANUAL_MODES, ManualFlight, ManualInput, RcInMode
 from etasmc_sitl.shim.modes import FailsafeAction, FlightMode, LandedState, OffboardLossAction
+from etasmc_sitl.shim.navigator import NavOutput, Navigator
 from etasmc_sitl.shim.plan import MissionType
 
 if TYPE_CHECKING:
     from etasmc_sitl.shim.battery import SimulatedBattery
-    from etasmc_sitl.shim.navigator import NavOutput, Navigator
 
 _log = logging.getLogger(__name__)
 
@@ -589,7 +589,6 @@ class Commander:
             if st.guidance is not Guidance.GROUND:
                 self._act(self._vehicle.set_guidance, Guidance.GROUND)
             return
-        from etasmc_sitl.shim.navigator import NavOutput
         self._apply(NavOutput(Guidance.AUTO, mf.setpoint(self.mode, sticks, st)))
 
     def _check_manual_control(self) -> None:

@@ -405,22 +405,7 @@ class FtpServer:
         elif parts == ["etc", "extras"]:
             entries = [f"Fcomponent_general.json\t{len(GENERAL_METADATA)}"]
         else:
-            d = self._real(shim, parts)
-            if not d.is_dir():
-                raise Refused(FtpError.FILE_NOT_FOUND)
-            entries = []
-            try:
-                for child in sorted(d.iterdir()):
-                    if child.is_symlink():
-                        entries.append("S")
-                    elif child.is_dir():
-                        entries.append("D" + child.name)
-                    elif child.is_file():
-                        entries.append(f"F{child.name}\t{child.stat().st_size}")
-                    else:
-                        entries.append("S")
-            except OSError as exc:
-                raise Refused(FtpError.FAIL_ERRNO, exc.errno or errno.EIO) from None
+            entries = self._list_real(self._real(shim, parts), empty_if_missing=parts == ["log"])
         if req.offset >= len(entries):
             if req.offset == 0:
                 return b""
@@ -432,6 +417,28 @@ class FtpServer:
                 break
             out += raw
         return bytes(out)
+
+    @staticmethod
+    def _list_real(d: Path, *, empty_if_missing: bool) -> list[str]:
+        """A real directory's entries, PX4's way (files with their size, links and others skipped)."""
+        if empty_if_missing and not d.exists():
+            return []                         # no flight logged yet: PX4's log directory, empty
+        if not d.is_dir():
+            raise Refused(FtpError.FILE_NOT_FOUND)
+        entries = []
+        try:
+            for child in sorted(d.iterdir()):
+                if child.is_symlink():
+                    entries.append("S")
+                elif child.is_dir():
+                    entries.append("D" + child.name)
+                elif child.is_file():
+                    entries.append(f"F{child.name}\t{child.stat().st_size}")
+                else:
+                    entries.append("S")
+        except OSError as exc:
+            raise Refused(FtpError.FAIL_ERRNO, exc.errno or errno.EIO) from None
+        return entries
 
     def _open(self, shim: ShimContext, req: Request) -> int:
         if self._session is not None:

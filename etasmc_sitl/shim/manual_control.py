@@ -34,6 +34,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from etasmc_sitl.plant.interface import Setpoint, VehicleState
+from etasmc_sitl.plant.params import PARAMS as PLANT_PARAMS
 from etasmc_sitl.rotations import heading_to_ned, quat_from_euler, wrap_pi
 from etasmc_sitl.shim.modes import FlightMode
 
@@ -83,10 +84,16 @@ def _dead(v: float, dz: float) -> float:
 
 class ManualFlight:
     """The setpoints a manual mode flies for the sticks, with the locks it holds (position, altitude, heading).
-    `param(name)` reads MPC_* parameters."""
+    `param(name)` reads MPC_* parameters; one the vehicle does not have (the kinematic stand-in has no thrust
+    limits) is PX4's default (`etasmc_sitl.plant.params.PARAMS`)."""
 
     def __init__(self, param: Callable[[str], float]) -> None:
-        self._param = param
+        def read(name: str) -> float:
+            try:
+                return param(name)
+            except KeyError:
+                return PLANT_PARAMS[name].default
+        self._param = read
         self._hold_xy: tuple[float, float] | None = None
         self._hold_down: float | None = None
         self._yaw: float | None = None

@@ -55,6 +55,7 @@ _log = logging.getLogger(__name__)
 
 Vec3 = tuple[float, float, float]
 YAW_TRAVEL_MIN_M = 2.0          # turn toward the target only when farther than this (horizontally)
+LAND_APPROACH_M = 0.3           # a land item descends once this close to its position
 MAX_CARROT_LEAD_S = 1.5         # the moving setpoint stays within this many seconds of travel of the vehicle
 _PASSED = frozenset({mavlink.MAV_CMD_DO_SET_SERVO, mavlink.MAV_CMD_DO_LAND_START, mavlink.MAV_CMD_DO_TRIGGER_CONTROL,
                      mavlink.MAV_CMD_DO_DIGICAM_CONTROL, mavlink.MAV_CMD_DO_MOUNT_CONFIGURE,
@@ -412,8 +413,8 @@ class Navigator:
     def _mission(self, st: VehicleState, dt: float) -> NavOutput | None:
         items = self.plans.items[MissionType.MISSION]
         if not items or self.mission_complete:
-            if self._run is not None and self._run.landing:
-                return None
+            if st.landed:
+                return None                      # a mission that ended on the ground stays there
             return self._hold_here(st, dt)
         for _ in range(len(items) + 1):          # DO items are done at once, then the next item in this tick
             seq = self.plans.current_seq
@@ -510,7 +511,8 @@ class Navigator:
                 self._advance(it.seq)
                 return None
             p = st.pos_ned_m
-            if math.hypot(p[0] - run.target[0], p[1] - run.target[1]) <= self._acceptance(0.0):
+            # PX4 flies to the land position at its altitude, then descends there (not NAV_ACC_RAD away)
+            if math.hypot(p[0] - run.target[0], p[1] - run.target[1]) <= LAND_APPROACH_M:
                 run.landing = True
                 return NavOutput(Guidance.LAND)
             return self._travel(st, dt, run.target, None)

@@ -37,10 +37,10 @@ class RecordingVehicle(KinematicVehicle):
 class Bench:
     def __init__(self, *, sysid: int = 1, spawn_ned_m=(0.0, 0.0, 0.0), yaw_rad: float = 0.0,
                  world_offset_ned_m=(0.0, 0.0, 0.0), reference: GeoReference = GeoReference(),
-                 params: dict[str, float] | None = None) -> None:
+                 params: dict[str, float] | None = None, log_dir=None) -> None:
         self.vehicle = RecordingVehicle(spawn_ned_m=spawn_ned_m, yaw_rad=yaw_rad)
         self.shim = Px4Shim(self.vehicle, sysid=sysid, reference=reference, world_offset_ned_m=world_offset_ned_m,
-                            params=params)
+                            params=params, log_dir=log_dir)
         self.gcs = mavlink.MAVLink(None, srcSystem=245, srcComponent=190)
         self._rx = mavlink.MAVLink(None, srcSystem=245, srcComponent=190)
         self._rx.robust_parsing = True
