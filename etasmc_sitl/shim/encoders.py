@@ -50,6 +50,7 @@ _CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | mavlink.MAV_PRO
                  | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
 
 
+_STICK_MODES = (FlightMode.MANUAL, FlightMode.STABILIZED, FlightMode.ALTCTL, FlightMode.POSCTL)
 _M = mavlink.MAVLink(None)      # message construction only (its *_encode methods hold no state); the shim packs
 def _i16(x: float) -> int:
     return int(max(-32767, min(32767, round(x))))
@@ -71,6 +72,8 @@ def heartbeat(mode: FlightMode, st: VehicleState) -> Any:
     if mode.is_auto or mode is FlightMode.OFFBOARD:
         base |= (mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
                  | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED)
+    elif mode in _STICK_MODES:           # PX4: flag_control_manual_enabled, and the attitude controlled
+        base |= mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
     status = mavlink.MAV_STATE_ACTIVE if st.armed else mavlink.MAV_STATE_STANDBY
     return _M.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base, mode.custom_mode, status)
 
