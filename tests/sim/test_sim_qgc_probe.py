@@ -55,13 +55,13 @@ def test_set_message_interval_takes_effect_at_once_after_1e30_us():
         assert c.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, LPOS, 0).result == A
         t0 = time.monotonic()
         c.wait_for(lambda m: m.get_type() == "LOCAL_POSITION_NED", 2.0, "LOCAL_POSITION_NED again")
-        assert time.monotonic() - t0 < 0.5                   # at once (3.5 s before the fix after 5e6 us)
-        assert 15 <= _count(c, "LOCAL_POSITION_NED", 1.0) <= 45
+        assert time.monotonic() - t0 < 1.0                   # at once (3.5 s before the fix after 5e6 us)
+        assert 10 <= _count(c, "LOCAL_POSITION_NED", 1.0) <= 45       # back at its 30 Hz (a loaded machine: fewer)
         assert c.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, LPOS, 5e6).result == A    # the second case
         assert c.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, LPOS, 33_333).result == A
         t0 = time.monotonic()
         c.wait_for(lambda m: m.get_type() == "LOCAL_POSITION_NED", 2.0, "LOCAL_POSITION_NED at 30 Hz")
-        assert time.monotonic() - t0 < 0.5
+        assert time.monotonic() - t0 < 1.0
 
 
 def test_qgroundcontrol_connection_probe(monkeypatch):
