@@ -244,7 +244,9 @@ class Navigator:
         return self._last_setpoint if self.task is not Task.IDLE else None
 
     def drain_events(self) -> NavEvents:
-        out, self.events = self.events, NavEvents()
+        out = self.events
+        if out.reached or out.current_changed:      # a fresh holder only when something happened
+            self.events = NavEvents()
         return out
 
     # ================================================================== requests

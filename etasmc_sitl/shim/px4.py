@@ -497,9 +497,11 @@ class Px4Shim:
 
     def _geofence_breach(self, st: VehicleState) -> list[str]:
         """Why the vehicle in `st` breaches the geofence (GF_MAX_HOR_DIST, GF_MAX_VER_DIST too); empty: inside."""
-        fence = self.geofence()
         hor, ver = self.params.get("GF_MAX_HOR_DIST"), self.params.get("GF_MAX_VER_DIST")
-        if (fence is None and hor <= 0.0 and ver <= 0.0) or not self.has_global_position():
+        if hor <= 0.0 and ver <= 0.0 and not self.plans.items[MissionType.FENCE]:
+            return []                          # no fence at all (most flights): nothing to check
+        fence = self.geofence()
+        if not self.has_global_position():
             return []
         world = tuple(p + w for p, w in zip(st.pos_ned_m, self._world_offset))
         home = tuple(p + w for p, w in zip(self.home_plant_ned_m(), self._world_offset))

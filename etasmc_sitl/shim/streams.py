@@ -86,6 +86,7 @@ class StreamScheduler:
     def __init__(self, rates_hz: dict[int, float]) -> None:
         self.default_rates_hz = dict(rates_hz)
         self.streams: dict[int, Stream] = {}
+        self._next_any_s = -math.inf          # no stream is due before this (vehicle time)
         for msg_id, hz in rates_hz.items():
             if not (isinstance(msg_id, int) and 0 <= msg_id <= MAX_MESSAGE_ID and math.isfinite(hz) and hz >= 0.0):
                 raise ConfigError(f"stream rate {msg_id!r}: {hz!r} Hz; accepted a message id in 0..{MAX_MESSAGE_ID} "
@@ -102,6 +103,7 @@ class StreamScheduler:
         old = self.streams.get(msg_id)
         last = old.last_s if old else -math.inf
         self.streams[msg_id] = Stream(interval, last + interval if math.isfinite(last) else 0.0, last)
+        self._next_any_s = -math.inf          # recomputed by the next `due`
 
     def heartbeat_due(self, now_s: float, wall_s: float) -> bool:
         """True (and the heartbeat counted as sent) at 1 Hz of vehicle time or after 1 s of wall time."""
@@ -113,11 +115,19 @@ class StreamScheduler:
 
     def due(self, now_s: float) -> list[int]:
         """The streams due at `now_s`, in their order; each is then scheduled one interval on."""
+        if now_s < self._next_any_s:          # most ticks: nothing is due
+            return []
         out = []
+        soonest = math.inf
         for msg_id, stream in self.streams.items():
-            if stream.interval_s > 0.0 and now_s >= stream.next_s:
+            if stream.interval_s <= 0.0:
+                continue
+            if now_s >= stream.next_s:
                 out.append(msg_id)
                 stream.last_s = now_s
                 nxt = stream.next_s + stream.interval_s
                 stream.next_s = nxt if nxt > now_s else now_s + stream.interval_s
+            if stream.next_s < soonest:
+                soonest = stream.next_s
+        self._next_any_s = soonest
         return out
