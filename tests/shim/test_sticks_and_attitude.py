@@ -99,7 +99,7 @@ def test_stick_loss_failsafe_after_com_rc_loss_t(rcl_act, mode):
     run(b, s, 0.2)
     assert b.set_mode(FlightMode.POSCTL) == A
     last = b.vehicle.state().time_s
-    out = b.run_until(lambda m: b.shim.mode is not FlightMode.POSCTL, 2.0, "the failsafe")
+    b.run_until(lambda m: b.shim.mode is not FlightMode.POSCTL, 2.0, "the failsafe")
     assert 0.5 - 0.011 <= b.vehicle.state().time_s - last <= 0.5 + 0.03     # COM_RC_LOSS_T after the last one
     assert b.shim.mode is mode
     assert any("Manual control lost" in t for t in reassemble_statustexts(b.inbox))
