@@ -5,9 +5,9 @@ As PX4's navigator (src/modules/navigator/geofence.cpp, `checkPointAgainstPolygo
 circle, or outside every inclusion one while there is at least one (inclusion areas are a union);
 polygons and circles are horizontal only. GF_MAX_HOR_DIST (horizontal distance from home) and
 GF_MAX_VER_DIST (height above home), 0 = off, breach it too. What happens on a breach is GF_ACTION,
-PX4's commander's business (`etasmc_sitl.shim.commander`, `GeofenceAction`); this module only says
-whether a point is inside. GF_PREDICT (PX4 breaches early by the braking distance) is not modelled:
-the breach is when the vehicle's position crosses the fence.
+PX4's commander's business (`etasmc_sitl.shim.commander_failsafes`, `GeofenceAction`); this module
+only says whether a point is inside. GF_PREDICT (PX4 breaches early by the braking distance) is not
+modelled: the breach is when the vehicle's position crosses the fence.
 
 Positions are metres north and east of a common point (the projection is the caller's: PX4's
 azimuthal equidistant one, `etasmc_sitl.geodesy`).

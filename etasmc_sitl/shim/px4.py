@@ -3,19 +3,23 @@
 `Px4Shim` assembles PX4's collaborators around a `Vehicle` (plant + inner loops) and a MAVLink byte
 stream, as PX4 itself is split:
 
-    commander     etasmc_sitl.shim.commander   modes, arming and its checks, failsafes (no MAVLink)
+    commander     etasmc_sitl.shim.commander   modes, arming and its checks, failsafes (no MAVLink; its parts
+                                               commander_checks, _failsafes, _setpoints, _replies)
     receiver      etasmc_sitl.shim.receiver    datagrams -> messages -> MESSAGE_HANDLERS
     commands      etasmc_sitl.shim.commands    COMMAND_HANDLERS, one COMMAND_ACK per command
     offboard      etasmc_sitl.shim.offboard    SET_POSITION_TARGET_LOCAL_NED -> Setpoint
     parameters    etasmc_sitl.shim.param_server  the PARAM protocol over one ParamSpec table (shim.params)
-    navigator     etasmc_sitl.shim.navigator   Mission, Return, go-to, orbit (no MAVLink)
+    navigator     etasmc_sitl.shim.navigator   Mission, Return, go-to, orbit (no MAVLink; its parts
+                                               navigator_travel, _mission, _rtl)
     plans         etasmc_sitl.shim.plan        the mission, geofence and rally plans; shim.missions their protocol
     geofence      etasmc_sitl.shim.geofence    the fence's geometry (GF_ACTION is the commander's)
     sticks        etasmc_sitl.shim.manual_control  MANUAL_CONTROL, the manual modes' setpoints
-    ftp           etasmc_sitl.shim.ftp         MAVLink FTP: the logs, @PARAM/param.pck, component metadata
+    ftp           etasmc_sitl.shim.ftp         MAVLink FTP's session and opcodes; ftp_payload its wire format,
+                                               ftp_files the logs, @PARAM/param.pck, component metadata
     logger        etasmc_sitl.shim.flight_log  a ULog per flight (arming to disarming), PX4's topics
     log protocol  etasmc_sitl.shim.log_handler LOG_REQUEST_LIST / _DATA / _END, LOG_ERASE over those files
     streams       etasmc_sitl.shim.encoders    ENCODERS, one per stream; shim.streams their schedule
+    frames        etasmc_sitl.shim.px4_frames  plant, local, world and global positions, home (a part of Px4Shim)
 
 Each collaborator's MAVLink code sees the shim through `etasmc_sitl.shim.context.ShimContext` only.
 
@@ -37,10 +41,10 @@ is echoed with the old value, an offboard setpoint with a non-finite used field 
 not count as a live stream. Each kind of bad input is logged once, then at most once per 10 s of wall
 time (`badinput.BadInputLog`); every table that input can grow is bounded.
 
-Frames: the plant works in its own NED frame; the vehicle's local frame (LOCAL_POSITION_NED,
-offboard setpoints) has its origin where the vehicle was created, as PX4's EKF origin is where it
-booted; `world_offset_ned_m` takes plant coordinates to the world frame whose origin is
-`reference` (lat, lon, alt), used for GLOBAL_POSITION_INT and HOME_POSITION (PX4's projection,
+Frames (`etasmc_sitl.shim.px4_frames`): the plant works in its own NED frame; the vehicle's local frame
+(LOCAL_POSITION_NED, offboard setpoints) has its origin where the vehicle was created, as PX4's EKF
+origin is where it booted; `world_offset_ned_m` takes plant coordinates to the world frame whose origin
+is `reference` (lat, lon, alt), used for GLOBAL_POSITION_INT and HOME_POSITION (PX4's projection,
 `etasmc_sitl.geodesy`).
 
 Without GNSS (EKF2_GPS_CTRL bit 0 clear; `params=` sets it before the first message, like a PX4
@@ -48,7 +52,7 @@ airframe file) the vehicle is in external-vision mode (`etasmc_sitl.shim.vision`
 the frame of the poses it receives (VISION_POSITION_ESTIMATE / ODOMETRY, the mocap room's), its local
 position EKF2's estimate from them, invalid before the first and EKF2_NOAID_TOUT after the last; it
 sends no GLOBAL_POSITION_INT, GPS_RAW_INT, HOME_POSITION or GPS_GLOBAL_ORIGIN (no global position, no
-global home), and the commander refuses what PX4 refuses without them (`commander.MODE_NEEDS`).
+global home), and the commander refuses what PX4 refuses without them (`commander_checks.MODE_NEEDS`).
 """
 
 from __future__ import annotations
@@ -83,10 +87,11 @@ from etasmc_sitl.shim.navigator import Navigator
 from etasmc_sitl.shim.plan import MissionType, Plans
 from etasmc_sitl.shim.param_server import ParamServer
 from etasmc_sitl.shim.params import ParamTable
+from etasmc_sitl.shim.px4_frames import Frames
 from etasmc_sitl.shim.receiver import MESSAGE_HANDLERS, MavlinkReceiver
 from etasmc_sitl.shim.statustext import next_chunk_id, statustext_chunks
 from etasmc_sitl.shim.streams import DEFAULT_STREAM_RATES_HZ, StreamScheduler
-from etasmc_sitl.shim.vision import VISION_HANDLERS, LocalFrame, VisionAiding
+from etasmc_sitl.shim.vision import VISION_HANDLERS, VisionAiding
 
 _log = logging.getLogger(__name__)
 
@@ -118,7 +123,7 @@ class ShimCounters:
     handler_errors: int = 0    # internal errors while handling a message (a bug; logged, rate-limited)
 
 
-class Px4Shim:
+class Px4Shim(Frames):
     """One vehicle's PX4: the commander, the MAVLink receiver, the parameter server and the streams."""
 
     def __init__(
@@ -217,30 +222,6 @@ class Px4Shim:
         """External-vision mode: GNSS position not fused (EKF2_GPS_CTRL bit 0 clear)."""
         return self.vision.active
 
-    def local_frame(self) -> LocalFrame:
-        """The map plant NED -> local NED now: the boot point with GNSS; the latest vision sample's fit
-        in vision mode (the boot point before the first)."""
-        frame = self.vision.frame if self.vision.active else None
-        return frame or LocalFrame.at_origin(self._boot_origin_plant_ned_m)
-
-    @property
-    def local_origin_plant_ned_m(self) -> tuple[float, float, float]:
-        """Where the local (0, 0, 0) is in plant coordinates (the mocap room's origin in vision mode)."""
-        return self.local_frame().to_plant((0.0, 0.0, 0.0))
-
-    def local_position_valid(self) -> bool:
-        """The commander's view of the local position (always with GNSS)."""
-        return self.vision.local_position_valid()
-
-    def has_global_position(self) -> bool:
-        """A global position and home exist (not in vision mode)."""
-        return not self.vision.active
-
-    @property
-    def local_origin_world_ned_m(self) -> tuple[float, float, float]:
-        """Where this vehicle's local (0, 0, 0) sits in the world frame."""
-        return tuple(o + w for o, w in zip(self.local_origin_plant_ned_m, self._world_offset))
-
     def set_param(self, name: str, value: float) -> float:
         """Set a parameter (the vehicle's own ones are written through); returns the stored value.
 
@@ -285,11 +266,6 @@ class Px4Shim:
 
     def landed_state(self, st: VehicleState | None = None) -> LandedState:
         return self.commander.landed_state(st)
-
-    def local_position_ned_m(self, st: VehicleState | None = None) -> tuple[float, float, float]:
-        """The local position PX4 reports: the truth with GNSS, EKF2's vision estimate in vision mode."""
-        st = st or self.commander.state
-        return self.local_frame().to_local(st.pos_ned_m)
 
     def time_since_boot_s(self, st: VehicleState | None = None) -> float:
         """The vehicle clock as MAVLink reports it (time_boot_ms, ODOMETRY's time_usec)."""
@@ -443,47 +419,10 @@ class Px4Shim:
         """PX4's mavlink_signal failure: send nothing (or again) from the next drain on."""
         self._silence_next = failed
 
-    def global_position(self, st: VehicleState) -> tuple[float, float, float]:
-        """(lat, lon, alt AMSL) of the vehicle in `st`."""
-        world = tuple(p + w for p, w in zip(st.pos_ned_m, self._world_offset))
-        return self.reference.to_global(world)
-
-    def home_global(self) -> tuple[float, float, float]:
-        """(lat, lon, alt AMSL) of home: where the vehicle booted, or where DO_SET_HOME put it."""
-        if self._home_plant_ned_m is None:
-            return self.reference.to_global(self.local_origin_world_ned_m)
-        return self.reference.to_global(tuple(p + w for p, w in zip(self._home_plant_ned_m, self._world_offset)))
-
-    def origin_global(self) -> tuple[float, float, float]:
-        """(lat, lon, alt AMSL) of the local frame's origin (PX4's EKF origin, GPS_GLOBAL_ORIGIN)."""
-        return self.reference.to_global(self.local_origin_world_ned_m)
-
     @property
     def boot_s(self) -> float:
         """The vehicle time of boot (what time_since_boot_s counts from)."""
         return self._t0_s
-
-    # ----------------------------------------------------------------- the navigator's GeoFrame
-    def to_plant(self, lat_deg: float, lon_deg: float, alt_amsl_m: float) -> tuple[float, float, float]:
-        """A global point in the plant frame (PX4's projection about the world reference)."""
-        world = self.reference.to_ned(lat_deg, lon_deg, alt_amsl_m)
-        return tuple(w - o for w, o in zip(world, self._world_offset))
-
-    def home_plant_ned_m(self) -> tuple[float, float, float]:
-        if self._home_plant_ned_m is not None:
-            return self._home_plant_ned_m
-        return self._boot_origin_plant_ned_m
-
-    def home_alt_amsl_m(self) -> float:
-        return self.home_global()[2]
-
-    def set_home(self, plant_ned_m: tuple[float, float, float]) -> None:
-        self.set_home_plant(plant_ned_m)
-
-    def set_home_plant(self, plant_ned_m: tuple[float, float, float]) -> None:
-        """Move home (DO_SET_HOME, a mission's DO_SET_HOME): HOME_POSITION, heights, Return follow."""
-        self._home_plant_ned_m = tuple(float(v) for v in plant_ned_m)
-        self.commander.set_home(self._home_plant_ned_m[2])
 
     # ----------------------------------------------------------------- the geofence
     def geofence(self) -> Geofence | None:
