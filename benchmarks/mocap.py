@@ -36,7 +36,8 @@ import numpy as np
 import pandas as pd
 
 from etasmc_sitl.fleet.mission import load_mission
-from etasmc_sitl.fleet.simproc import free_udp_pair, running_sim
+from etasmc_sitl.fleet.simproc import running_sim
+from etasmc_sitl.ports import free_pair as free_udp_pair
 from etasmc_sitl.fleet.sitl import fly_all
 from etasmc_sitl.runlog.flight import read_records
 

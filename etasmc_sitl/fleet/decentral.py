@@ -33,40 +33,32 @@ import math
 import os
 import secrets
 import signal
-import socket
 import sys
 import threading
 import time
 from pathlib import Path
 
 from etasmc_sitl.errors import EtasmcError, LinkError
-from etasmc_sitl.fleet import vehicles as vh
 from etasmc_sitl.fleet.interrupts import Stopper, StopRequested
+from etasmc_sitl.fleet.landing import SAFETY_TIMEOUT_S, LandingPlan, land_one, wait_down
 from etasmc_sitl.fleet.leader import VirtualLeader
+from etasmc_sitl.fleet.link import vehicles as vh
 from etasmc_sitl.fleet.mission import Mission
+from etasmc_sitl.fleet.modes import OFFBOARD, UNKNOWN, piloted
 from etasmc_sitl.fleet.onboard import check_decentralized, outcome_path
-from etasmc_sitl.fleet.runner import MANUAL_MODES, SAFETY_TIMEOUT_S, FlightOutcome, FlightRun
+from etasmc_sitl.fleet.outcome import Ending, FlightOutcome, FlightRun, Phase
+from etasmc_sitl.fleet.tasks import first_of
+from etasmc_sitl.fleet.timebase import Pace, wait_until
 from etasmc_sitl.mesh import messages as msg
 from etasmc_sitl.mesh.bus import Mesh
+from etasmc_sitl.ports import free_ports
 
 log = logging.getLogger(__name__)
 
 COMMAND_PERIOD_S = 0.1        # wall: "go" and "land" are repeated this often until every follower has them
-AFTER_LAW = ("landing", "done")
+AFTER_LAW = (Phase.LANDING, Phase.DONE)
+ENDED = "ended"                 # a follower whose process has ended (not a phase of its own)
 TERMINATE_WAIT_S = 10.0       # wall: a follower process asked to stop (SIGTERM) gets this long, then SIGKILL
-
-
-def free_tcp_ports(n: int) -> list[int]:
-    socks = []
-    try:
-        for _ in range(n):
-            s = socket.socket()
-            s.bind(("127.0.0.1", 0))
-            socks.append(s)
-        return [s.getsockname()[1] for s in socks]
-    finally:
-        for s in socks:
-            s.close()
 
 
 class Ground:
@@ -89,7 +81,7 @@ class Ground:
         self.vehicle_url = {f: urls[f - 1] if connected else urls[s - 1]
                             for f, s in zip(range(1, self.n + 1), self.sysids)}
         self.run_id = f"{algorithm}-{secrets.token_hex(4)}"
-        ports = free_tcp_ports(self.n + 1)
+        ports = free_ports(self.n + 1, "tcp")
         self.endpoint = f"tcp/127.0.0.1:{ports[0]}"
         self.endpoints = {f: f"tcp/127.0.0.1:{p}" for f, p in zip(range(1, self.n + 1), ports[1:])}
         self.leader = VirtualLeader(mission.sequence)
@@ -99,7 +91,9 @@ class Ground:
         self.ended: dict[int, dict] = {}
         self.go_wall = math.nan
         self.rescues: dict[int, asyncio.Task] = {}
-        self.phase = "start-up"
+        self._rescuing: asyncio.TaskGroup | None = None     # the orphans' landings: a task group of the flight's
+        self.clock = time.monotonic                          # the event loop's clock once flying (fly)
+        self.phase = Phase.START_UP
         self._journal = (self.out / f"decentral-{algorithm}.jsonl").open("a")
 
     # ------------------------------------------------------------------ records
@@ -149,16 +143,16 @@ class Ground:
         for f, p in self.procs.items():
             if p.returncode is not None and f not in self.ended:
                 sig = -p.returncode if p.returncode < 0 else None
-                phase = self.status.get(f, {}).get("phase", "start-up")
+                phase = self.status.get(f, {}).get("phase", Phase.START_UP)
                 self.ended[f] = {"pid": p.pid, "returncode": p.returncode,
                                  "signal": signal.Signals(sig).name if sig else None, "phase": phase,
                                  "log": f"follower-{self.algorithm}-f{f}.log"}
                 self.note("exit", follower=f, **self.ended[f])
-                if phase != "done":
+                if phase != Phase.DONE:
                     log.warning("follower %d's process ended (%s) in phase %s: its vehicle is PX4's (without "
                                 "setpoints, its offboard-loss failsafe); the ground station lands it", f,
                                 signal.Signals(sig).name if sig else f"exit code {p.returncode}", phase)
-                    self.rescues[f] = asyncio.ensure_future(self.land_orphan(f))
+                    self.rescues[f] = self._rescuing.create_task(self.land_orphan(f), name=f"orphan-{f}")
 
     async def land_orphan(self, f: int) -> None:
         """Land follower f's vehicle over a link of the ground station's own, its process gone; what happened goes
@@ -169,38 +163,45 @@ class Ground:
         result = self.ended[f]["ground_landing"] = {"sent": False, "landed": False, "mode": None, "failsafe_mode": None,
                                                     "error": ""}
         sm = self.m.safety
+        pace = Pace(self.speed)
         try:
             cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
             async with Mavsdk(cfg) as m:
                 v = (await vh.connect([m], [self.vehicle_url[f]], [sysid], sm.connect_timeout_s))[sysid]
-                pumps = [asyncio.ensure_future(vh.pump(v, w)) for w in vh.PUMPS]
-                try:
-                    await vh.wait_until(lambda: v.latest.flight_mode != "UNKNOWN" and v.latest.time_s is not None,
-                                        SAFETY_TIMEOUT_S, f"vehicle {sysid}'s mode and position")
-                    # PX4 first: its offboard-loss failsafe (COM_OF_LOSS_T, at most [safety] max_offboard_loss_s)
-                    # takes the vehicle out of OFFBOARD; a Land sent before would pre-empt it
-                    with contextlib.suppress(LinkError):
-                        await vh.wait_until(lambda: v.latest.flight_mode != "OFFBOARD",
-                                            sm.max_offboard_loss_s / self.speed + 2.0,
-                                            f"vehicle {sysid} out of OFFBOARD (PX4's offboard-loss failsafe)")
-                    result["mode"] = result["failsafe_mode"] = v.latest.flight_mode
-                    if v.latest.flight_mode in MANUAL_MODES:
-                        result["error"] = f"a pilot flies it ({v.latest.flight_mode}): not landed by the ground station"
-                    elif v.latest.armed or v.latest.in_air:
-                        await vh.command(v.action.land, SAFETY_TIMEOUT_S, f"vehicle {sysid}: land")
-                        result["sent"] = True
-                        await vh.wait_until(lambda: not v.latest.armed and not v.latest.in_air,
-                                            sm.land_timeout_s / self.speed + 5.0,
-                                            f"vehicle {sysid} landed and disarmed")
-                    result["landed"] = not v.latest.armed and not v.latest.in_air
-                    result["mode"] = v.latest.flight_mode
-                finally:
-                    for p in pumps:
-                        p.cancel()
+                async with asyncio.TaskGroup() as tg:
+                    pumps = [tg.create_task(c) for c in v.telemetry_tasks()]
+                    try:
+                        await self._land(v, result, pace)
+                    finally:
+                        for p in pumps:
+                            p.cancel()
         except EtasmcError as exc:
             result["error"] = str(exc)
             log.error("follower %d's vehicle (sysid %d) could not be landed by the ground station: %s", f, sysid, exc)
         self.note("ground_landing", follower=f, **result)
+
+    async def _land(self, v, result: dict, pace: Pace) -> None:
+        sm = self.m.safety
+        await wait_until(lambda: v.latest.flight_mode != UNKNOWN and v.latest.time_s is not None,
+                         SAFETY_TIMEOUT_S, f"vehicle {v.sysid}'s mode and position")
+        # PX4 first: its offboard-loss failsafe (COM_OF_LOSS_T, at most [safety] max_offboard_loss_s) takes the
+        # vehicle out of OFFBOARD; a Land sent before would pre-empt it
+        with contextlib.suppress(LinkError):
+            await wait_until(lambda: v.latest.flight_mode != OFFBOARD, sm.max_offboard_loss_s / self.speed + 2.0,
+                             f"vehicle {v.sysid} out of OFFBOARD (PX4's offboard-loss failsafe)")
+        result["mode"] = result["failsafe_mode"] = v.latest.flight_mode
+        if piloted(v.latest.flight_mode):
+            result["error"] = f"a pilot flies it ({v.latest.flight_mode}): not landed by the ground station"
+        elif v.latest.armed or v.latest.in_air:
+            plan = LandingPlan(None, sm.vehicle_timeout_s / self.speed + 1.0)
+            failed = await land_one(v, plan, in_offboard_before=False)
+            result["sent"] = not failed
+            note = await wait_down([v], pace, sm.land_timeout_s, sm.vehicle_timeout_s, plan.silent_after_s, None,
+                                   simulated=False)
+            if note:
+                result["error"] = note
+        result["landed"] = not v.latest.armed and not v.latest.in_air
+        result["mode"] = v.latest.flight_mode
 
     async def terminate(self) -> None:
         """Every follower process still running: SIGTERM (it lands its vehicle), then SIGKILL."""
@@ -210,7 +211,8 @@ class Ground:
                     p.terminate()
         with contextlib.suppress(TimeoutError):
             async with asyncio.timeout(TERMINATE_WAIT_S):
-                await asyncio.gather(*(p.wait() for p in self.procs.values()))
+                for p in self.procs.values():
+                    await p.wait()
         for p in self.procs.values():
             if p.returncode is None:
                 with contextlib.suppress(ProcessLookupError):
@@ -223,13 +225,13 @@ class Ground:
         """The followers' mission clock: 0 until "go"; then the newest mission time a follower in its law phase
         reported, moved on by the wall time since its status at the speed factor (the wall time since "go" until
         the first)."""
-        now = time.monotonic()
+        now = self.clock()
         if math.isnan(self.go_wall):
             return 0.0
         fresh = 2.0 / (self.m.mesh.status_hz * self.speed)
         walls = dict(self.status_wall)           # copies: the leader's thread reads what the event loop writes
         times = [s["t_s"] + (now - walls[f]) * self.speed for f, s in list(self.status.items())
-                 if s.get("phase") == "law" and s.get("t_s") is not None and f in walls and now - walls[f] < fresh]
+                 if s.get("phase") == Phase.LAW and s.get("t_s") is not None and f in walls and now - walls[f] < fresh]
         return max(times) if times else (now - self.go_wall) * self.speed
 
     def publish_leader(self, mesh: Mesh, stop: threading.Event) -> None:
@@ -238,15 +240,15 @@ class Ground:
         every follower holds once the leader is silent for neighbour_timeout_s."""
         period = 1.0 / (self.m.law.rate_hz * self.speed)
         seq = 0
-        next_wall = time.monotonic()
+        next_wall = self.clock()
         while not stop.is_set():
             t = min(self.mission_time(), self.leader.duration_s)
             x0, u0 = self.leader.state(t)
             mesh.publish("leader", msg.Leader(seq, msg.now_ns(), t, tuple(map(float, x0)),
                                               tuple(map(float, u0))).pack())
             seq += 1
-            next_wall = max(next_wall + period, time.monotonic())
-            stop.wait(max(0.0, next_wall - time.monotonic()))
+            next_wall = max(next_wall + period, self.clock())
+            stop.wait(max(0.0, next_wall - self.clock()))
 
     async def command(self, mesh: Mesh, command: str, until, reason: str = "") -> None:
         """Send `command` every COMMAND_PERIOD_S until `until()` (or every process has ended)."""
@@ -259,40 +261,40 @@ class Ground:
             await asyncio.sleep(COMMAND_PERIOD_S)
 
     async def _wait(self, predicate, timeout_wall_s: float | None, what: str) -> None:
-        """`vh.wait_until` (None: no deadline), the processes reaped at every poll: a follower's end is noticed,
+        """`timebase.wait_until` (None: no deadline), the processes reaped at every poll: a follower's end is noticed,
         and its vehicle landed, while the ground station waits for something else."""
-        await vh.wait_until(lambda: (self._reap(), predicate())[1], timeout_wall_s, what, poll_s=0.05)
+        await wait_until(lambda: (self._reap(), predicate())[1], timeout_wall_s, what, poll_s=0.05)
 
     def phase_of(self, f: int) -> str:
-        return self.status.get(f, {}).get("phase", "start-up") if f not in self.ended else "ended"
+        return self.status.get(f, {}).get("phase", Phase.START_UP) if f not in self.ended else ENDED
 
     async def sequence(self, mesh: Mesh) -> None:
         sm = self.m.safety
-        self.phase = "gate"
-        await self._wait(lambda: all(self.phase_of(f) == "armable" for f in self.procs) or
-                         any(self.phase_of(f) in ("ended", *AFTER_LAW) for f in self.procs), sm.connect_timeout_s + 60.0,
+        self.phase = Phase.GATE
+        await self._wait(lambda: all(self.phase_of(f) == Phase.ARMABLE for f in self.procs) or
+                         any(self.phase_of(f) in (ENDED, *AFTER_LAW) for f in self.procs), sm.connect_timeout_s + 60.0,
                          "every follower through its pre-arm checks: " + ", ".join(
                              f"{f}: {self.phase_of(f)}" for f in self.procs))
-        refused = [f for f in self.procs if self.phase_of(f) != "armable"]
+        refused = [f for f in self.procs if self.phase_of(f) != Phase.ARMABLE]
         if refused:
             raise LinkError(f"followers {refused} ended before every follower passed its pre-arm checks: nothing "
                             "armed")
-        await self.command(mesh, "arm", lambda: all(self.phase_of(f) not in ("armable",) for f in self.procs))
-        self.phase = "ready"
+        await self.command(mesh, "arm", lambda: all(self.phase_of(f) != Phase.ARMABLE for f in self.procs))
+        self.phase = Phase.READY
         ready_s = sm.connect_timeout_s + sm.takeoff_timeout_s / self.speed + 30.0
-        await self._wait(lambda: all(self.phase_of(f) == "ready" for f in self.procs) or
-                         any(self.phase_of(f) in ("ended", *AFTER_LAW) for f in self.procs), ready_s,
+        await self._wait(lambda: all(self.phase_of(f) == Phase.READY for f in self.procs) or
+                         any(self.phase_of(f) in (ENDED, *AFTER_LAW) for f in self.procs), ready_s,
                          "every follower ready (in OFFBOARD, hovering): " + ", ".join(
                              f"{f}: {self.phase_of(f)}" for f in self.procs))
-        early = [f for f in self.procs if self.phase_of(f) != "ready"]
+        early = [f for f in self.procs if self.phase_of(f) != Phase.READY]
         if early:
             raise LinkError(f"followers {early} ended before every follower was ready ("
                             + ", ".join(f"{f}: {self.status.get(f, {}).get('phase', 'start-up')}" for f in early)
                             + "): the others land")
-        self.go_wall = time.monotonic()
-        self.phase = "law"
+        self.go_wall = self.clock()
+        self.phase = Phase.LAW
         log.warning("%s: every follower ready: go", self.algorithm)
-        await self.command(mesh, "go", lambda: all(self.phase_of(f) in ("law", "ended", *AFTER_LAW)
+        await self.command(mesh, "go", lambda: all(self.phase_of(f) in (Phase.LAW, ENDED, *AFTER_LAW)
                                                    for f in self.procs))
         await self._wait(lambda: not self.alive(), None, "every follower process to end")
         await self.rescued()
@@ -300,16 +302,19 @@ class Ground:
     async def rescued(self) -> None:
         """Every orphaned vehicle's landing (`land_orphan`) finished."""
         self._reap()
-        if self.rescues:
-            await asyncio.gather(*self.rescues.values(), return_exceptions=True)
+        for task in list(self.rescues.values()):
+            with contextlib.suppress(Exception):
+                await task
 
     async def fly(self, run: FlightRun) -> FlightOutcome:
-        t_wall = time.monotonic()
-        outcome = run.outcome = FlightOutcome(self.algorithm, False, "not started", phase="start-up",
+        self.clock = asyncio.get_running_loop().time
+        t_wall = self.clock()
+        outcome = run.outcome = FlightOutcome(self.algorithm, False, "not started", phase=Phase.START_UP,
                                               sysids=dict(zip(range(1, self.n + 1), self.sysids)))
+        run.changed()
         reason = ""
         try:
-            async with Mesh(self.run_id, self.endpoint) as mesh:
+            async with Mesh(self.run_id, self.endpoint) as mesh, asyncio.TaskGroup() as self._rescuing:
                 mesh.subscribe("status", self._on_status)
                 stop_leader = threading.Event()
                 leader = threading.Thread(target=self.publish_leader, args=(mesh, stop_leader), name="leader",
@@ -324,16 +329,11 @@ class Ground:
                         if isinstance(exc, StopRequested):
                             outcome.interrupted = exc.signame
                         log.warning("%s: %s: every follower lands", self.algorithm, reason)
-                        self.phase = "landing"
+                        self.phase = Phase.LANDING
                         # every follower lands its own vehicle; a second signal stops waiting (SIGTERM to each)
-                        landing = asyncio.ensure_future(self.command(mesh, "land", lambda: False, reason))
-                        second = asyncio.ensure_future(self.stopper.second.wait())
-                        try:
-                            await asyncio.wait({landing, second}, return_when=asyncio.FIRST_COMPLETED)
-                        finally:
-                            for t in (landing, second):
-                                t.cancel()
-                        if second.done() and not second.cancelled():
+                        first, _ = await first_of(self.command(mesh, "land", lambda: False, reason),
+                                                  self.stopper.second.wait())
+                        if first == 1:
                             log.warning("%s: second interrupt: not waiting for the followers to land", self.algorithm)
                 finally:
                     stop_leader.set()
@@ -343,7 +343,8 @@ class Ground:
         finally:
             self._journal.close()
         self._assemble(outcome, reason)
-        outcome.wall_s = time.monotonic() - t_wall
+        outcome.wall_s = self.clock() - t_wall
+        run.changed()
         return outcome
 
     def _assemble(self, outcome: FlightOutcome, reason: str) -> None:
@@ -381,6 +382,8 @@ class Ground:
             outcome.refused |= bool(o.get("refused"))
         outcome.completed = completed and not reason
         outcome.reason = "; ".join(([reason] if reason else []) + reasons) or "completed"
+        outcome.ending = (Ending.COMPLETED if outcome.completed else Ending.REFUSED if outcome.refused else
+                          Ending.INTERRUPTED if outcome.interrupted else Ending.ERROR)
         outcome.phase = phases[0] if phases and len(set(phases)) == 1 else self.phase
         outcome.taken_over.sort()
 

@@ -22,6 +22,7 @@ from collections.abc import Awaitable, Callable
 from typing import TypeVar
 
 from etasmc_sitl.errors import EtasmcError
+from etasmc_sitl.fleet.tasks import first_of
 
 log = logging.getLogger(__name__)
 
@@ -32,8 +33,8 @@ T = TypeVar("T")
 class StopRequested(EtasmcError):
     """A stop was requested (a signal) while a phase of the flight was running."""
 
-    def __init__(self, signame: str, phase: str) -> None:
-        super().__init__(f"interrupted by {signame} during {phase}")
+    def __init__(self, signame: str, phase: str, why: str = "") -> None:
+        super().__init__(f"interrupted by {signame} during {phase}" + (f": {why}" if why else ""))
         self.signame = signame
         self.phase = phase
 
@@ -96,6 +97,7 @@ class Stopper:
         self.first = asyncio.Event()
         self.second = asyncio.Event()
         self.signame = ""
+        self.why = ""                 # what the requester said (a ground station's land command gives its reason)
         self._interrupts = interrupts
         self._loop = asyncio.get_running_loop()
         self._listening = None
@@ -124,8 +126,10 @@ class Stopper:
         else:
             self.second.set()
 
-    def request(self, name: str = "stop request") -> None:
-        """Ask for a stop without a signal (tests, other supervisors)."""
+    def request(self, name: str = "stop request", why: str = "") -> None:
+        """Ask for a stop without a signal (tests, other supervisors); `why` goes into the StopRequested's text."""
+        if not self.first.is_set():
+            self.why = why
         self._note(1 if not self.first.is_set() else 2, name)
 
     async def run(self, aw: Awaitable[T], phase: str | Callable[[], str]) -> T:
@@ -137,19 +141,8 @@ class Stopper:
         if self.first.is_set():
             if asyncio.iscoroutine(aw):
                 aw.close()
-            raise StopRequested(self.signame, name())
-        task = asyncio.ensure_future(aw)
-        stop = asyncio.ensure_future(self.first.wait())
-        interrupted = False
-        try:
-            await asyncio.wait({task, stop}, return_when=asyncio.FIRST_COMPLETED)
-        finally:
-            stop.cancel()
-            if not task.done():
-                interrupted = True
-                task.cancel()
-                with contextlib.suppress(asyncio.CancelledError):
-                    await task
-        if interrupted:
-            raise StopRequested(self.signame, name())
-        return task.result()
+            raise StopRequested(self.signame, name(), self.why)
+        which, value = await first_of(aw, self.first.wait())
+        if which == 1:
+            raise StopRequested(self.signame, name(), self.why)
+        return value

@@ -31,7 +31,8 @@ from typing import Any
 import numpy as np
 
 from etasmc_sitl.errors import EtasmcError, LinkError
-from etasmc_sitl.fleet import vehicles as vh
+from etasmc_sitl.fleet.link.commands import command
+from etasmc_sitl.fleet.link.port import VehiclePort
 from etasmc_sitl.fleet.links import USABLE_FRACTION, LinkBudget
 from etasmc_sitl.fleet.mission import Mission
 from etasmc_sitl.runlog import dictionary
@@ -124,7 +125,7 @@ def body_problems(body: str, body_pos_m, vehicle_pos_m) -> list[str]:
     return []
 
 
-def shared_link_problems(v: vh.VehicleLink, links: list[vh.VehicleLink]) -> list[str]:
+def shared_link_problems(v: VehiclePort, links: list[VehiclePort]) -> list[str]:
     """Forwarded mocap poses need a link of the vehicle's own: VISION_POSITION_ESTIMATE and ODOMETRY have no
     target system, so MAVSDK sends them to every vehicle on the link, and each would take the others'
     bodies for its own position."""
@@ -136,21 +137,20 @@ def shared_link_problems(v: vh.VehicleLink, links: list[vh.VehicleLink]) -> list
             "its own position; give every vehicle its own link (one --connect URL each)"]
 
 
-async def read_params(v: vh.VehicleLink, *, mocap: bool = False) -> tuple[dict[str, float], list[str]]:
+async def read_params(v: VehiclePort, *, mocap: bool = False) -> tuple[dict[str, float], list[str]]:
     """The gate's parameters, read back from the vehicle (a lost answer is asked again); with `mocap`, the
     external-vision ones too."""
     values, problems = {}, []
     for check in PARAM_CHECKS + (MOCAP_PARAM_CHECKS if mocap else ()):
-        getter = v.param.get_param_float if check.kind == "float" else v.param.get_param_int
         try:
-            values[check.name] = float(await vh.command(lambda g=getter, n=check.name: g(n), PARAM_READ_TIMEOUT_S,
-                                                        f"vehicle {v.sysid}: read {check.name}"))
+            values[check.name] = float(await command(lambda c=check: v.get_param(c.name, c.kind), PARAM_READ_TIMEOUT_S,
+                                                     f"vehicle {v.sysid}: read {check.name}"))
         except LinkError as exc:
             problems.append(f"cannot read {check.name}: {exc}")
     return values, problems
 
 
-def check_vehicle(mission: Mission, i: int, v: vh.VehicleLink, position_m: np.ndarray,
+def check_vehicle(mission: Mission, i: int, v: VehiclePort, position_m: np.ndarray,
                   params: dict[str, float], param_problems: list[str], link: LinkBudget | None) -> VehicleCheck:
     """Every check of one vehicle (follower i, 0-based) from what it reported."""
     lt = v.latest

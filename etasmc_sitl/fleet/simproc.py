@@ -14,11 +14,8 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
-import os
-import random
 import selectors
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -28,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from etasmc_sitl.errors import LinkError
+from etasmc_sitl.ports import free_block
 from etasmc_sitl.fleet.interrupts import Stopper, StopRequested
 
 READY_DEADLINE_S = 60.0
@@ -35,42 +33,12 @@ STOP_DEADLINE_S = 10.0
 POLL_S = 0.2
 
 
-def _udp_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        try:
-            s.bind(("0.0.0.0", port))
-            return True
-        except OSError:
-            return False
-
-
-def free_udp_pair() -> int:
-    """A UDP port p with p and p + 1 both free (the simulator's NatNet command and data ports)."""
-    for _ in range(200):
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.bind(("0.0.0.0", 0))
-            port = s.getsockname()[1]
-        if port < 65535 and _udp_free(port) and _udp_free(port + 1):
-            return port
-    raise LinkError("no two consecutive free UDP ports for the simulator's motion-capture server")
-
-
 def free_port_block(n: int, preferred: int | None = None) -> tuple[int, int]:
-    """(base_port, gcs_port) with base..base+n-1, base+40..base+40+n-1 and gcs all free."""
-    def ok(base: int, gcs: int) -> bool:
-        ports = [*range(base, base + n), *range(base + 40, base + 40 + n), gcs]
-        return all(_udp_free(p) for p in ports)
-
-    if preferred is not None:
-        if ok(preferred, preferred + 10):
-            return preferred, preferred + 10
-        raise LinkError(f"UDP ports {preferred}..{preferred + n - 1} (+40, +10) are not all free")
-    rng = random.Random(os.getpid() ^ time.monotonic_ns())
-    for _ in range(200):
-        base = rng.randrange(20000, 59000, 100)
-        if ok(base, base + 90):
-            return base, base + 90
-    raise LinkError("no free block of UDP ports found for the simulator")
+    """(base_port, gcs_port) with base..base+n-1 (where MAVSDK listens), base+40..base+40+n-1 (the vehicles'
+    own ports) and the GCS port all free: base + 10 for a base asked for, base + 90 for one found."""
+    gcs = 10 if preferred is not None else 90
+    base = free_block([*range(n), *range(40, 40 + n), gcs], preferred=preferred)
+    return base, base + gcs
 
 
 @dataclass

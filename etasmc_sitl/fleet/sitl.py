@@ -22,8 +22,10 @@ import pandas as pd
 from etasmc_sitl.errors import ConfigError, EtasmcError, LinkError
 from etasmc_sitl.fleet.interrupts import Interrupts, Stopper, StopRequested
 from etasmc_sitl.fleet.mission import Mission
-from etasmc_sitl.fleet.runner import FlightOutcome, FlightRun, fly_mission
-from etasmc_sitl.fleet.simproc import Simulator, SimulatorExited, free_udp_pair
+from etasmc_sitl.fleet.flight import fly_mission
+from etasmc_sitl.fleet.outcome import Ending, FlightOutcome, FlightRun, Phase, conclude
+from etasmc_sitl.fleet.simproc import Simulator, SimulatorExited
+from etasmc_sitl.ports import free_pair
 from etasmc_sitl.runlog.flight import (FlightRecorder, add_followers_to_truth, flight_summary, read_records,
                                       truth_path, write_summary)
 
@@ -135,7 +137,10 @@ def fly_all(mission: Mission, algorithms: list[str], out: Path, *, speed: float 
                 for alg in algorithms:
                     if intr.requested:
                         break
-                    outcome = _fly_one(mission, alg, out, recorder, speed=speed, connect=connect, sysids=sysids,
+                    flown = list(result.outcomes)
+                    run = FlightRun(FlightOutcome(alg, False, "not started"),
+                                    on_change=lambda o, flown=flown: _write_outcomes(out, [*flown, o]))
+                    outcome = _fly_one(mission, alg, out, recorder, run, speed=speed, connect=connect, sysids=sysids,
                                        dry_run=dry_run, base_port=base_port, progress=progress, interrupts=intr,
                                        logs=dict(logs=logs, logs_timeout_s=logs_timeout_s, tlog=tlog),
                                        decentralized=decentralized)
@@ -172,15 +177,21 @@ def _truth_followers(out: Path, alg: str, order: list[int]) -> None:
         log.warning("truth-%s.csv kept without its follower column: %s", alg, exc)
 
 
-def _fly_one(mission: Mission, alg: str, out: Path, recorder: FlightRecorder, *, speed, connect, sysids, dry_run,
-             base_port, progress, interrupts: Interrupts, logs: dict, decentralized: bool = False) -> FlightOutcome:
+def _failed(alg: str, ending: Ending, detail: str, phase: Phase, **kw) -> FlightOutcome:
+    o = FlightOutcome(alg, False, "", phase=phase, **kw)
+    conclude(o, ending, detail)
+    return o
+
+
+def _fly_one(mission: Mission, alg: str, out: Path, recorder: FlightRecorder, run: FlightRun, *, speed, connect,
+             sysids, dry_run, base_port, progress, interrupts: Interrupts, logs: dict,
+             decentralized: bool = False) -> FlightOutcome:
     if connect and decentralized:
         from etasmc_sitl.fleet.decentral import fly_decentralized
 
         async def decentral() -> FlightOutcome:
             stopper = Stopper(interrupts)
             try:
-                run = FlightRun(FlightOutcome(alg, False, "not started"))
                 return await fly_decentralized(mission, alg, list(connect), out, speed=1.0, stopper=stopper, run=run,
                                                logs=logs, sysids=sysids, connected=True)
             finally:
@@ -190,26 +201,29 @@ def _fly_one(mission: Mission, alg: str, out: Path, recorder: FlightRecorder, *,
     if connect:
         try:
             return asyncio.run(fly_mission(mission, alg, list(connect), recorder, speed=1.0, sysids=sysids,
-                                           dry_run=dry_run, progress=progress, interrupts=interrupts, **logs))
+                                           dry_run=dry_run, progress=progress, interrupts=interrupts, run=run, **logs))
         except EtasmcError as exc:
-            return FlightOutcome(alg, False, str(exc), refused=isinstance(exc, ConfigError))
-    return asyncio.run(_fly_sitl(mission, alg, out, recorder, speed=speed, sysids=sysids, dry_run=dry_run,
+            return _failed(alg, Ending.REFUSED if isinstance(exc, ConfigError) else Ending.ERROR, str(exc),
+                           Phase.CONNECT)
+    return asyncio.run(_fly_sitl(mission, alg, out, recorder, run, speed=speed, sysids=sysids, dry_run=dry_run,
                                  base_port=base_port, progress=progress, interrupts=interrupts, logs=logs,
                                  decentralized=decentralized))
 
 
-async def _fly_sitl(mission: Mission, alg: str, out: Path, recorder: FlightRecorder, *, speed, sysids, dry_run,
-                    base_port, progress, interrupts: Interrupts, logs: dict, decentralized: bool = False) -> FlightOutcome:
+async def _fly_sitl(mission: Mission, alg: str, out: Path, recorder: FlightRecorder, run: FlightRun, *, speed, sysids,
+                    dry_run, base_port, progress, interrupts: Interrupts, logs: dict,
+                    decentralized: bool = False) -> FlightOutcome:
     """One SITL flight: the simulator is a child process and `watch()` of it a task of the flight's TaskGroup,
-    so its death ends the flight at once (with the outcome so far and the reason)."""
+    so its death ends the flight at once (with the outcome so far and the reason); the flight knows its vehicles
+    are gone then, and asks nothing more of them."""
     stopper = Stopper(interrupts)
-    run = FlightRun(FlightOutcome(alg, False, "the simulator did not start", phase="simulator start-up"))
+    run.outcome = _failed(alg, Ending.SIMULATOR_EXITED, "the simulator did not start", Phase.SIMULATOR)
     mocap_port = 0
     if mission.positions.source == "mocap":
         try:
-            mocap_port = free_udp_pair()
+            mocap_port = free_pair()
         except LinkError as exc:
-            return FlightOutcome(alg, False, str(exc), phase="simulator start-up")
+            return _failed(alg, Ending.ERROR, str(exc), Phase.SIMULATOR)
         mission = sitl_mocap(mission, mocap_port)
     sim = Simulator(sim_args(mission, out, speed, alg, sysids, mocap_port), mission.n_followers,
                     out / f"sim-{alg}.log", base_port=base_port, stopper=stopper)
@@ -225,15 +239,17 @@ async def _fly_sitl(mission: Mission, alg: str, out: Path, recorder: FlightRecor
                                                 logs=logs, sysids=sysids)
                     else:
                         await fly_mission(mission, alg, sim.urls, recorder, speed=speed, sysids=sysids,
-                                          dry_run=dry_run, progress=progress, stopper=stopper, run=run, **logs)
+                                          dry_run=dry_run, progress=progress, stopper=stopper, run=run,
+                                          simulated=True, gone=lambda: not sim.alive(), **logs)
                     watch.cancel()
             except* SimulatorExited as eg:
-                run.outcome.completed = False
-                run.outcome.reason = f"{eg.exceptions[0]}: {run.outcome.reason}"
+                o = run.outcome
+                o.completed, o.ending = False, Ending.SIMULATOR_EXITED
+                o.reason = f"{eg.exceptions[0]}: {o.reason}"
     except StopRequested as exc:
-        return FlightOutcome(alg, False, str(exc), interrupted=exc.signame, phase=exc.phase)
+        return _failed(alg, Ending.INTERRUPTED, str(exc), exc.phase, interrupted=exc.signame)
     except EtasmcError as exc:           # the simulator did not start
-        return FlightOutcome(alg, False, str(exc), phase="simulator start-up")
+        return _failed(alg, Ending.SIMULATOR_EXITED, str(exc), Phase.SIMULATOR)
     finally:
         stopper.close()
         _truth_followers(out, alg, sysids or list(range(1, mission.n_followers + 1)))

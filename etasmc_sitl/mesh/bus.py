@@ -17,7 +17,6 @@ import json
 import logging
 import math
 import struct
-import time
 import zlib
 from collections import defaultdict
 from collections.abc import Callable
@@ -29,7 +28,7 @@ from etasmc_sitl.mesh import messages as msg
 
 log = logging.getLogger(__name__)
 
-Handler = Callable[[str, bytes, float], None]     # (the key's last part, payload, arrival time.monotonic())
+Handler = Callable[[str, bytes, float], None]     # (the key's last part, payload, arrival: the loop's clock)
 
 
 @dataclass
@@ -146,7 +145,7 @@ class Mesh:
         return imp
 
     def _arrive(self, kind: str, suffix: str, payload: bytes, handler: Handler) -> None:
-        now = time.monotonic()
+        now = self._loop.time()
         if self.impairment.active:
             release = self._link(kind, suffix).release_time(now)
             if release is None:
@@ -159,7 +158,7 @@ class Mesh:
         self._deliver(kind, suffix, payload, handler)
 
     def _arm(self) -> None:
-        """The timer for the next delayed message (the event loop's clock is time.monotonic)."""
+        """The timer for the next delayed message (on the event loop's clock, as every arrival time here)."""
         due = self._line.next_release_s()
         if due is None:
             return
@@ -171,18 +170,18 @@ class Mesh:
 
     def _drain(self) -> None:
         self._timer = None
-        for item in self._line.pop_due(time.monotonic()):
+        for item in self._line.pop_due(self._loop.time()):
             self._deliver(*item)
         self._arm()
 
     def _deliver(self, kind: str, suffix: str, payload: bytes, handler: Handler) -> None:
         if self._session is None:
             return
-        now = time.monotonic()
+        now = self._loop.time()
         self.received[kind].add(len(payload))
         if kind == "state" and len(payload) == msg.STATE.size:
             sent_ns = msg.STATE.unpack_from(payload)[2]
-            self.latency_s.append(now - sent_ns * 1e-9)
+            self.latency_s.append(msg.now_ns() * 1e-9 - sent_ns * 1e-9)
         try:
             handler(suffix, payload, now)
         except (ValueError, KeyError, TypeError, struct.error) as exc:   # a malformed message: dropped, never fatal

@@ -18,7 +18,7 @@ import pytest
 
 from etasmc_sitl.fleet import law as fleet_law
 from etasmc_sitl.fleet.mission import load_mission
-from etasmc_sitl.fleet.runner import CATCH_UP_PERIODS
+from etasmc_sitl.fleet.clock import CATCH_UP_PERIODS
 from etasmc_sitl.fleet.sitl import fly_all
 from etasmc_sitl.runlog.flight import read_records
 from fly_helpers import edited_mission

@@ -227,7 +227,7 @@ def test_one_vehicle_going_silent_holds_its_listeners_and_lands_the_rest(tmp_pat
 
 def test_outcome_json_is_valid_json_without_nan(tmp_path):
     """outcome.json is standard JSON (NaN written as null) for other tools."""
-    from etasmc_sitl.fleet.runner import FlightOutcome
+    from etasmc_sitl.fleet.outcome import FlightOutcome
     from etasmc_sitl.fleet.sitl import _write_outcomes
 
     _write_outcomes(tmp_path, [FlightOutcome("proposed", False, "x")])

@@ -17,7 +17,7 @@ import pytest
 from fly_helpers import MISSIONS
 
 from etasmc_sitl.errors import ConfigError, LinkError
-from etasmc_sitl.fleet import mocap
+from etasmc_sitl.fleet.link import mocap
 from etasmc_sitl.fleet.mission import MocapSpec, PositionsSpec, SimMocapSpec, load_mission
 from etasmc_sitl.frames import MocapFrame
 

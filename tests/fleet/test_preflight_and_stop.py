@@ -16,7 +16,8 @@ from etasmc_sitl.fleet import preflight as pf
 from etasmc_sitl.fleet.interrupts import Interrupts, Stopper, StopRequested
 from etasmc_sitl.fleet.links import link_budgets
 from etasmc_sitl.fleet.mission import load_mission
-from etasmc_sitl.fleet.vehicles import Latest, VehicleLink
+from etasmc_sitl.fleet.link.telemetry import Latest
+from etasmc_sitl.fleet.link.vehicles import VehicleLink
 
 MISSIONS = Path(__file__).resolve().parents[2] / "missions"
 GOOD_PARAMS = {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 5, "MPC_XY_VEL_MAX": 12.0, "COM_DISARM_LAND": 2.0,

@@ -15,8 +15,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from etasmc_sitl.fleet.links import GROUND_ODOMETRY_BUDGET_HZ, link_budgets, telemetry_rate_hz
-from etasmc_sitl.fleet.runner import CATCH_UP_PERIODS, TickSchedule, extrapolate
-from etasmc_sitl.fleet.vehicles import VehicleClock
+from etasmc_sitl.fleet.clock import CATCH_UP_PERIODS, TickSchedule, extrapolate
+from etasmc_sitl.fleet.clock import VehicleClock
 
 PERIOD = 0.02          # the paper mission's 50 Hz law
 SAMPLE = 0.01          # ODOMETRY at twice the law's rate
@@ -255,7 +255,7 @@ def test_schedule_properties_under_any_jitter(delays, lost, speed, catch_up_peri
 
 # ------------------------------------------------------------------ vehicle-time deadlines
 def _links(n: int):
-    from etasmc_sitl.fleet.vehicles import VehicleLink
+    from etasmc_sitl.fleet.link.vehicles import VehicleLink
     links = [VehicleLink(sysid=i + 1, system=None, action=None, telemetry=None, offboard=None) for i in range(n)]
     for v in links:
         v.latest.time_s = 100.0
@@ -277,7 +277,7 @@ async def test_a_take_off_deadline_is_vehicle_time_not_a_wall_guess():
     predicate that turns true after 3 s of vehicle time is awaited although that takes many wall polls."""
     import asyncio
 
-    from etasmc_sitl.fleet.vehicles import wait_until_vehicle_time
+    from etasmc_sitl.fleet.timebase import wait_until_vehicle_time
     links = _links(2)
     done = lambda: links[0].latest.time_s >= 103.0      # noqa: E731
     clock = asyncio.ensure_future(_advance(links, 0.001, done))
@@ -291,7 +291,7 @@ async def test_a_vehicle_time_deadline_names_what_and_how_long():
     import asyncio
 
     from etasmc_sitl.errors import LinkError
-    from etasmc_sitl.fleet.vehicles import wait_until_vehicle_time
+    from etasmc_sitl.fleet.timebase import wait_until_vehicle_time
     links = _links(2)
     links[1].latest.time_s = None              # one vehicle never heard from: the other's clock counts
     stop = asyncio.Event()
@@ -311,7 +311,7 @@ def test_a_late_tick_reads_its_own_time_sample_from_the_history():
     """Latest.sample_at: the newest sample stamped at or before the tick's time (a stamp truncated 1 us early
     included), the oldest kept for a time before the history, none before the first sample; the history
     keeps HISTORY_SAMPLES."""
-    from etasmc_sitl.fleet.vehicles import HISTORY_SAMPLES, Latest, Sample
+    from etasmc_sitl.fleet.link.telemetry import HISTORY_SAMPLES, Latest, Sample
 
     lt = Latest()
     assert lt.sample_at(1.0) is None

@@ -26,7 +26,7 @@ from sim_harness import free_port_block, running_sim
 from etasmc_sitl.cli import main
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.frames import MocapFrame
-from etasmc_sitl.fleet.simproc import free_udp_pair
+from etasmc_sitl.ports import free_pair as free_udp_pair
 from etasmc_sitl.sim import natnet
 from etasmc_sitl.sim.config import Dropout, MocapOptions, SimOptions, parse_dropout
 from etasmc_sitl.sim.mocap import BodyTruth, MocapCamera, MocapServer

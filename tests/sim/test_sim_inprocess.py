@@ -127,7 +127,7 @@ def test_a_short_stall_is_caught_up_smoothly_not_in_a_burst(mocap):
     is ticks the ground station cannot serve), and is back on its schedule without a reset; with a mocap
     server too (its frames are scheduled between ticks by a clock of their own)."""
     from etasmc_sitl.sim.config import MocapOptions
-    from etasmc_sitl.fleet.simproc import free_udp_pair
+    from etasmc_sitl.ports import free_pair as free_udp_pair
 
     wall = [0.0]
     ticks_at = []

@@ -92,7 +92,7 @@ class FakeFly:
         self.calls, self.fail = [], list(fail)
 
     def __call__(self, mission, algorithms, out, *, speed, base_port, progress):
-        from etasmc_sitl.fleet.runner import FlightOutcome
+        from etasmc_sitl.fleet.outcome import FlightOutcome
         from etasmc_sitl.fleet.sitl import FlyResult
 
         self.calls.append((mission.name, base_port, mission.alg37.disturbance_bound))

@@ -13,7 +13,7 @@ this machine's monotonic clock (times the simulator's speed factor, 1 for real f
 it, and what it misses is the system's own latency before the frame left it (a few ms for Vicon/Motive;
 the simulator's `latency_ms`), which `benchmarks/mocap.py` measures end to end.
 
-`forward()` is one task per vehicle: at `forward_rate_hz` of wall time it sends the body's latest pose through
+`forward()` is one task per vehicle: at `forward_rate_hz` of the ground station's clock it sends the body's latest pose through
 MAVSDK's Mocap plugin (VISION_POSITION_ESTIMATE or ODOMETRY, in the vehicle's local NED with the body in FRD),
 and sends nothing while the body is lost (unseen for `lost_timeout_s`), so PX4 fails over as it would
 without its external vision.
@@ -26,7 +26,6 @@ import logging
 import math
 import sys
 import threading
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -34,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from etasmc_sitl.errors import LinkError
+from etasmc_sitl.fleet.timebase import now as clock_now
 from etasmc_sitl.frames import MocapFrame, flu_paper_to_frd_ned, paper_to_ned
 
 log = logging.getLogger(__name__)
@@ -47,12 +47,12 @@ class BodySample:
     pos_m: np.ndarray | None = None             # paper frame
     q_flu_wxyz: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
     time_s: float = math.nan                    # mocap clock of the frame it was in
-    wall_s: float = -math.inf                   # time.monotonic() of that frame's arrival
+    wall_s: float = -math.inf                   # the ground station's clock at that frame's arrival
     frames: int = 0
     lost: int = 0                               # how many times it went unseen for lost_timeout_s
 
     def seen_within(self, seconds: float, now_wall_s: float | None = None) -> bool:
-        now = time.monotonic() if now_wall_s is None else now_wall_s
+        now = clock_now() if now_wall_s is None else now_wall_s
         return self.pos_m is not None and now - self.wall_s <= seconds
 
 
@@ -72,7 +72,7 @@ class MocapSource:
         self.connect_timeout_s = connect_timeout_s
         self.bodies = {name: BodySample(name) for name in bodies}
         self.time_s = math.nan                   # the newest frame's mocap time
-        self.wall_s = -math.inf                  # time.monotonic() of its arrival
+        self.wall_s = -math.inf                  # the ground station's clock at its arrival
         self.frames = 0
         self._new = asyncio.Event()
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -116,14 +116,13 @@ class MocapSource:
                 self.error = exc
                 log.error("motion capture stopped: %s", exc)
                 return
-            wall = time.monotonic()
             # latest value: a frame that arrives before the loop took the previous one replaces it (at
             # speed 5 the simulator's 100 Hz are 500 frames a wall second, more than the law needs)
             with self._slot_lock:
                 idle = self._slot is None
                 if not idle:
                     self.coalesced += 1
-                self._slot = (bodies, wall)
+                self._slot = bodies
             if idle:
                 try:
                     self._loop.call_soon_threadsafe(self._take)
@@ -134,10 +133,12 @@ class MocapSource:
         with self._slot_lock:
             slot, self._slot = self._slot, None
         if slot is not None:
-            self._publish(*slot)
+            self._publish(slot, clock_now())
 
     def _publish(self, bodies: dict, wall: float) -> None:
-        t = wall * self.speed                     # the mocap clock: arrival (the binding hides the frame stamp)
+        """A frame taken by the event loop at `wall` (its clock): the mocap clock is that arrival x the speed
+        factor (the binding hides the frame's own stamp)."""
+        t = wall * self.speed
         self.time_s, self.wall_s = t, wall
         self.frames += 1
         for name, (p_room, q_room) in bodies.items():
@@ -213,7 +214,7 @@ async def forward(source: MocapSource, body: str, mocap_plugin: Any, kind: str, 
     lost = True
     nan_cov = Covariance([math.nan])
     while True:
-        now = time.monotonic()
+        now = clock_now()
         fresh = sample.seen_within(lost_timeout_s, now)
         if fresh == lost:            # a change: lost -> seen or seen -> lost
             lost = not fresh
@@ -240,4 +241,4 @@ async def forward(source: MocapSource, body: str, mocap_plugin: Any, kind: str, 
                         VisionPositionEstimate(usec, PositionBody(n, e, d), AngleBody(roll, pitch, yaw), nan_cov))
             except Exception as exc:  # noqa: BLE001 - a lost message; the next one follows in `period`
                 log.debug("motion capture: forwarding %s failed: %s", body, exc)
-        await asyncio.sleep(max(0.0, period - (time.monotonic() - now)))
+        await asyncio.sleep(max(0.0, period - (clock_now() - now)))

@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from etasmc_sitl.fleet import vehicles as vh
+from etasmc_sitl.fleet.link import vehicles as vh
 from etasmc_sitl.runlog.ulog import ulog_relpath
 
 log = logging.getLogger(__name__)

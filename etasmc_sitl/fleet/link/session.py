@@ -1,0 +1,80 @@
+"""The links of one flight, opened and closed together: one MAVSDK instance per URL, every wanted vehicle found,
+no stranger on the links, the ground tlog, and the motion-capture client when the positions come from one.
+
+`async with connected(...) as conn:` yields the vehicles (`conn.fleet`, follower index -> VehicleLink) and the
+mocap source; it raises `NotConnected` (with the phase it failed in) when a vehicle does not answer, an extra
+vehicle answers, or the mocap system is silent: nothing has armed then.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from collections.abc import AsyncIterator, Callable
+from dataclasses import dataclass
+
+from etasmc_sitl.errors import EtasmcError, LinkError
+from etasmc_sitl.fleet.inputs import Fleet
+from etasmc_sitl.fleet.interrupts import Stopper
+from etasmc_sitl.fleet.link import vehicles as vh
+from etasmc_sitl.fleet.link.capture import TlogCapture
+from etasmc_sitl.fleet.link.mocap import MocapSource
+from etasmc_sitl.fleet.mission import Mission
+from etasmc_sitl.fleet.outcome import Phase
+
+STRANGER_WAIT_S = 1.2      # every other vehicle on these links gets one heartbeat period (1 s) to show itself
+
+
+class NotConnected(EtasmcError):
+    """The flight's links could not be made ready: `phase` says where, `refused` when the set-up is wrong."""
+
+    def __init__(self, message: str, phase: Phase, refused: bool = False) -> None:
+        super().__init__(message)
+        self.phase, self.refused = phase, refused
+
+
+@dataclass
+class Connection:
+    fleet: Fleet
+    mocap: MocapSource | None
+    capture: TlogCapture | None
+
+
+@contextlib.asynccontextmanager
+async def connected(mission: Mission, urls: list[str], sysids: list[int], followers: list[int], tlog_path,
+                    *, stopper: Stopper, speed: float,
+                    on_tlog: Callable[[dict], None] = lambda _: None) -> AsyncIterator[Connection]:
+    """The links to the vehicles of `sysids` (follower `followers[k]` flies the vehicle of `sysids[k]`), with
+    the ground tlog at `tlog_path` (None: none; `on_tlog({"path", "packets"})` when it closes)."""
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+
+    vh.route_mavsdk_logs()
+    cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+    async with contextlib.AsyncExitStack() as links:
+        capture = None
+        if tlog_path is not None:     # closed last (entered first): after the MAVSDK instances stop forwarding
+            capture = links.enter_context(TlogCapture(tlog_path))
+            links.callback(lambda: on_tlog({"path": capture.path.name, "packets": capture.writer.packets}))
+        mavsdks = [await links.enter_async_context(Mavsdk(cfg)) for _ in urls]   # one per link: vh.connect
+        try:
+            found = await stopper.run(vh.connect(mavsdks, urls, sysids, mission.safety.connect_timeout_s,
+                                                 forward_to=capture.url if capture else None), Phase.CONNECT)
+            await stopper.run(asyncio.sleep(STRANGER_WAIT_S), Phase.CONNECT)
+            extra = sorted(set(await vh.count_systems(mavsdks)) - set(sysids))
+        except LinkError as exc:
+            raise NotConnected(str(exc), Phase.CONNECT) from None
+        if extra:
+            raise NotConnected(f"{len(sysids)} followers are flown here (system ids {sysids}) but vehicles {extra} also "
+                               "answer: refusing to fly with a follower count that does not match the vehicles",
+                               Phase.CONNECT, refused=True)
+        async with contextlib.AsyncExitStack() as stack:
+            source = None
+            if mission.positions.source == "mocap":
+                mc = mission.positions.mocap
+                try:
+                    source = await stack.enter_async_context(MocapSource(
+                        mc.type, mc.client_config(), [mc.body(f, s) for f, s in zip(followers, sysids)], mc.frame,
+                        speed=speed, connect_timeout_s=mc.connect_timeout_s))
+                except LinkError as exc:           # the mocap system did not answer: nothing armed
+                    raise NotConnected(str(exc), Phase.MOCAP) from None
+            yield Connection(Fleet({f: found[s] for f, s in zip(followers, sysids)}), source, capture)

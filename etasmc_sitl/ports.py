@@ -1,0 +1,79 @@
+"""Free ports on this machine, the one helper: a port that binds now, several distinct ones, a block of them.
+
+A port found free can be taken by another process before it is used (nothing here reserves it); the callers
+bind it at once, and a simulator that cannot bind says so.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import socket
+import time
+from collections.abc import Iterable
+
+from etasmc_sitl.errors import LinkError
+
+SEARCH_RANGE = (20000, 59000, 100)     # where `free_block` looks for a base port, in steps
+
+
+def _type(kind: str) -> int:
+    if kind not in ("udp", "tcp"):
+        raise ValueError(f"port kind {kind!r}: accepted udp, tcp")
+    return socket.SOCK_DGRAM if kind == "udp" else socket.SOCK_STREAM
+
+
+def is_free(port: int, kind: str = "udp", host: str = "0.0.0.0") -> bool:
+    """`port` binds now on `host` (0.0.0.0: on every interface, which is what a MAVSDK `udpin://0.0.0.0:P`
+    link needs)."""
+    with socket.socket(socket.AF_INET, _type(kind)) as s:
+        try:
+            s.bind((host, port))
+            return True
+        except OSError:
+            return False
+
+
+def free_ports(n: int, kind: str = "tcp", host: str = "127.0.0.1") -> list[int]:
+    """`n` distinct ports the system hands out as free on `host`, all bound at once while they are chosen."""
+    socks = []
+    try:
+        for _ in range(n):
+            s = socket.socket(socket.AF_INET, _type(kind))
+            s.bind((host, 0))
+            socks.append(s)
+        return [s.getsockname()[1] for s in socks]
+    finally:
+        for s in socks:
+            s.close()
+
+
+def free_block(offsets: Iterable[int], *, preferred: int | None = None, kind: str = "udp",
+               what: str = "the simulator") -> int:
+    """A base port b with b + o free for every o of `offsets`: `preferred` if it is one (LinkError if not), else one
+    found in SEARCH_RANGE."""
+    offs = sorted(set(offsets))
+
+    def ok(base: int) -> bool:
+        return base + offs[-1] <= 65535 and all(is_free(base + o, kind) for o in offs)
+
+    if preferred is not None:
+        if ok(preferred):
+            return preferred
+        raise LinkError(f"{kind.upper()} ports {preferred}+{offs} for {what} are not all free")
+    rng = random.Random(os.getpid() ^ time.monotonic_ns())
+    lo, hi, step = SEARCH_RANGE
+    for _ in range(200):
+        base = rng.randrange(lo, hi, step)
+        if ok(base):
+            return base
+    raise LinkError(f"no free block of {kind.upper()} ports found for {what}")
+
+
+def free_pair(kind: str = "udp", what: str = "the simulator's motion-capture server") -> int:
+    """A port p with p and p + 1 both free (a NatNet server's command and data ports)."""
+    for _ in range(200):
+        (port,) = free_ports(1, kind, host="0.0.0.0")
+        if port < 65535 and is_free(port, kind) and is_free(port + 1, kind):
+            return port
+    raise LinkError(f"no two consecutive free {kind.upper()} ports for {what}")
