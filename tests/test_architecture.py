@@ -165,3 +165,46 @@ def test_layers(package, forbidden):
         if hits:
             bad[m] = sorted(hits)
     assert not bad, bad
+
+
+# ------------------------------------------------------------------ size and structured concurrency (issue 21)
+MAX_LINES = 500
+SOURCE_DIRS = ("etasmc_sitl", "analysis")
+
+
+def test_no_source_file_over_500_lines():
+    long = {str(p.relative_to(ROOT)): n for d in SOURCE_DIRS for p in (ROOT / d).rglob("*.py")
+            if "examples" not in p.parts and (n := len(p.read_text().splitlines())) > MAX_LINES}
+    assert not long, f"split these files (at most {MAX_LINES} lines each): {long}"
+
+
+def _unstructured_tasks(tree: ast.AST) -> list[int]:
+    """Lines that start a task outside a task group: asyncio.ensure_future / create_task / gather, or a loop's
+    create_task (`loop.create_task`, `get_running_loop().create_task`); a TaskGroup's `tg.create_task` is fine."""
+    bad = []
+    for node in ast.walk(tree):
+        if not (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)):
+            continue
+        name, owner = node.func.attr, node.func.value
+        owner_name = owner.id if isinstance(owner, ast.Name) else owner.attr if isinstance(owner, ast.Attribute) else \
+            owner.func.attr if isinstance(owner, ast.Call) and isinstance(owner.func, ast.Attribute) else ""
+        if name in ("ensure_future", "gather") or (name == "create_task" and owner_name in
+                                                   ("asyncio", "loop", "_loop", "get_running_loop", "get_event_loop")):
+            bad.append(node.lineno)
+    return bad
+
+
+def test_fleet_starts_no_task_outside_a_task_group():
+    found = {}
+    for p in (ROOT / "etasmc_sitl" / "fleet").rglob("*.py"):
+        lines = _unstructured_tasks(ast.parse(p.read_text()))
+        if lines:
+            found[str(p.relative_to(ROOT))] = lines
+    assert not found, f"tasks started outside a TaskGroup (etasmc_sitl.fleet.tasks has the helpers): {found}"
+
+
+def test_the_task_check_finds_what_it_forbids():
+    src = ("import asyncio\nasync def f(loop, tg):\n    asyncio.ensure_future(g())\n    asyncio.create_task(g())\n"
+           "    await asyncio.gather(g())\n    loop.create_task(g())\n    asyncio.get_running_loop().create_task(g())\n"
+           "    tg.create_task(g())\n")
+    assert sorted(_unstructured_tasks(ast.parse(src))) == [3, 4, 5, 6, 7]

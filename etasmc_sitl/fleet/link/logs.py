@@ -101,6 +101,6 @@ async def download_all(links: dict[int, vh.VehicleLink], out: Path, algorithm: s
             result["path"] = rel          # relative to the run folder
         return result
 
-    followers = sorted(links)
-    results = await asyncio.gather(*(one(i, links[i]) for i in followers))
-    return {i + 1: r for i, r in zip(followers, results)}
+    async with asyncio.TaskGroup() as tg:
+        tasks = {i: tg.create_task(one(i, links[i]), name=f"ulog-{links[i].sysid}") for i in sorted(links)}
+    return {i + 1: t.result() for i, t in tasks.items()}
