@@ -83,6 +83,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "(default: a temporary directory, removed when the simulator exits)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="initial value of a PX4 parameter on every vehicle, like an airframe file (repeatable)")
+    p.add_argument("--lockstep", nargs="?", type=int, const=1, default=None, metavar="N",
+                   help="lockstep: vehicle time waits for N participants (default 1: one ground station) to act on "
+                        "what they were sent (etasmc_sitl.lockstep: a side channel on loopback, its port in the "
+                        "ready record); with --speed S it also runs no faster than S x real time, 'max' as fast as "
+                        "the machine allows")
+    p.add_argument("--lockstep-port", type=int, default=0, metavar="PORT",
+                   help="the lockstep side channel's UDP port (default 0: a free one)")
+    p.add_argument("--lockstep-silence-s", type=float, default=5.0, metavar="S",
+                   help="a participant silent this long (wall seconds) while waited for makes the simulator leave "
+                        "lockstep and run in real time, so PX4's failsafes act (default 5)")
+    p.add_argument("--stop-record", type=Path, default=None, metavar="FILE",
+                   help="also write the stop record to FILE (a parent that was killed cannot read it from stdout)")
     p.add_argument("--velocity-loop", default=None, metavar="NAME",
                    help=f"the position/velocity loops' gain profile, one of {', '.join(VELOCITY_LOOPS)}: its "
                         "MPC_* values become every vehicle's initial parameters (a --param of one of them wins); "
@@ -168,6 +180,8 @@ def options_from_args(args: argparse.Namespace) -> SimOptions:
         mocap=mocap_options_from_args(args),
         params=initial_params(args.aircraft, args.velocity_loop, _params(args.param)),
         tlog_dir=args.tlog_dir, log_dir=args.log_dir,
+        lockstep=args.lockstep is not None, lockstep_participants=args.lockstep or 1,
+        lockstep_port=args.lockstep_port, lockstep_silence_s=args.lockstep_silence_s,
     )
 
 
@@ -204,6 +218,10 @@ def run(args: argparse.Namespace) -> int:
             record = sim.stopped_record()
             record["signal"] = signal.Signals(stop["signal"]).name if stop["signal"] else None
             record["parent_gone"] = stop["orphaned"]
+            if args.stop_record is not None:
+                tmp = args.stop_record.with_name(args.stop_record.name + ".tmp")
+                tmp.write_text(json.dumps(record, indent=2))
+                tmp.replace(args.stop_record)
             try:
                 _emit(record)
             except BrokenPipeError:             # nobody reads our stdout any more (the parent is gone)

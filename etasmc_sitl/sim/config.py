@@ -243,7 +243,7 @@ class SimOptions:
     spawn: Path | None = None
     speed: float = 1.0                 # vehicle seconds per wall second; math.inf = as fast as possible
     loss: float = 0.0                  # probability a datagram is dropped, each direction
-    latency_ms: float = 0.0            # one-way, each direction (wall clock: it is the network's)
+    latency_ms: float = 0.0            # one-way, each direction (wall clock: the network's; in lockstep vehicle time)
     jitter_ms: float = 0.0             # uniform +-, order preserved
     base_port: int = 14540
     gcs_port: int = 14550
@@ -261,6 +261,12 @@ class SimOptions:
     params: tuple[tuple[str, float], ...] = ()
     tlog_dir: Path | None = None       # DIR/vehicle-{sysid}.tlog: every datagram each vehicle sent and got
     log_dir: Path | None = None        # DIR/vehicle-{sysid}/: its ULogs (None: a temporary directory)
+    # lockstep (etasmc_sitl.lockstep): vehicle time waits for this many participants' grants; the side channel's
+    # port (0: any free one, in the ready record); a participant silent this long (wall s) is left behind
+    lockstep: bool = False
+    lockstep_participants: int = 1
+    lockstep_port: int = 0
+    lockstep_silence_s: float = 5.0
 
     def __post_init__(self) -> None:
         validate.integer("--vehicles", self.vehicles, 1, MAX_VEHICLES)
@@ -291,6 +297,12 @@ class SimOptions:
         if self.gcs_port in api | local:
             raise ConfigError(f"--gcs-port {self.gcs_port} collides with a vehicle port")
         check_params(self.params)
+        if self.lockstep:
+            validate.integer("--lockstep participants", self.lockstep_participants, 1, MAX_VEHICLES + 1)
+            if self.lockstep_port:
+                _port("--lockstep-port", self.lockstep_port)
+            validate.in_range("--lockstep-silence-s", self.lockstep_silence_s, 0.1, 600.0, lo_open=False,
+                              hi_open=False)
         for flag, d in (("--tlog-dir", self.tlog_dir), ("--log-dir", self.log_dir)):
             if d is not None and Path(d).exists() and not Path(d).is_dir():
                 raise ConfigError(f"{flag} {d}: exists and is not a directory; accepted a directory (created "

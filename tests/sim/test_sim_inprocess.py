@@ -11,7 +11,7 @@ from sim_harness import free_port_block
 
 from etasmc_sitl.errors import PlantError
 from etasmc_sitl.plant.kinematic import KinematicVehicle
-from etasmc_sitl.sim import server
+from etasmc_sitl.sim import pacing, world
 from etasmc_sitl.sim.config import SimOptions
 from etasmc_sitl.sim.server import MAX_DATAGRAM_BYTES, Simulator
 
@@ -77,14 +77,14 @@ class _Exploding(KinematicVehicle):
 
 
 def test_a_failing_plant_leaves_the_others_running(monkeypatch):
-    real = server.build_vehicle
+    real = world.build_vehicle
 
     def build(options, index, spawn, wind):
         if index == 1:
             return _Exploding(spawn_ned_m=spawn.ned_m)
         return real(options, index, spawn, wind)
 
-    monkeypatch.setattr(server, "build_vehicle", build)
+    monkeypatch.setattr(world, "build_vehicle", build)
     o = _options(2, speed=math.inf, duration_s=1.0)
     with Simulator(o) as sim:
         sim.run()
@@ -187,4 +187,4 @@ def test_a_stalled_simulator_does_not_run_ahead_of_its_inputs():
         stats = sim.run(should_stop)
     assert stats.vehicle_time_s == pytest.approx(3.0) and stats.lag_resets == 1
     ran_on_stale_inputs_s = seen["reset"] - seen["stall"]
-    assert ran_on_stale_inputs_s <= server.MAX_LAG_VEHICLE_S + o.tick_s, ran_on_stale_inputs_s
+    assert ran_on_stale_inputs_s <= pacing.MAX_LAG_VEHICLE_S + o.tick_s, ran_on_stale_inputs_s

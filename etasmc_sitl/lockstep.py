@@ -1,0 +1,138 @@
+"""The lockstep side channel between the simulator and the programs that fly its vehicles (its participants).
+
+In lockstep the vehicles' time advances only when every participant has acted on what it was sent: PX4 SITL's
+lockstep, with the ground station (or each decentralized follower) as a participant, because the law runs
+there. The MAVLink traffic itself is unchanged (MAVSDK <-> MAVLink <-> the shim, on the usual UDP ports); this
+channel only says when time may move. It is UDP on loopback, one JSON object per datagram:
+
+participant -> simulator
+  {"op": "join", "name": N, "ports": [P, ...]}    I fly the vehicles whose MAVLink I receive on these ports (the
+                                                    simulator's API ports); do not advance until my first grant
+  {"op": "grant", "name": N, "until_s": T}        I have acted on everything you sent me; run on up to vehicle
+                                                    time T (null: as far as you like) unless you send me something
+  {"op": "leave", "name": N}                      I am done: do not wait for me any more
+
+simulator -> participant
+  {"op": "at", "t_s": T, "seq": K, "markers": {sysid: K}, "received": [[sysid, kind, key], ...]}
+      vehicle time is T (the simulator stands still until your next grant). What it sent you since its last
+      "at" ends, on each vehicle's MAVLink link, with a NAMED_VALUE_INT named MARKER_NAME whose value is K: when
+      MAVSDK has handed you that marker, everything before it is in your telemetry (MAVSDK delivers a link's
+      messages in order). `received` lists what the simulator got from you since (see `op_key`), so you know
+      a command or setpoint you handed to MAVSDK has reached its vehicle at T.
+
+Rules the simulator keeps: it stops at the end of any tick in which it sent a participant anything, and at the
+participant's grant; received datagrams are handed to the vehicles at the vehicle time they arrive (plus the
+link's impairment in vehicle time); while it stands still it keeps answering. A participant silent for
+`silence_s` of wall time while the simulator waits for it makes the simulator leave lockstep and run in real
+time from then on (PX4's failsafes then act on a dead ground station as they would on a real vehicle).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+from typing import Any
+
+MARKER_NAME = "LOCKSTEP"           # NAMED_VALUE_INT.name of the end-of-step marker
+DEFAULT_SILENCE_S = 5.0            # wall: a participant silent this long while waited for is left behind
+JOIN_WAIT_S = 60.0                 # wall: how long the simulator waits for its participants to join at first
+MAX_DATAGRAM = 65000
+
+# the messages a participant's operations put on the wire, by MAVLink message id: what `op_key` reports
+COMMAND_INT, COMMAND_LONG = 75, 76
+PARAM_REQUEST_READ, PARAM_SET = 20, 23
+SET_POSITION_TARGET_LOCAL_NED = 84
+SET_ATTITUDE_TARGET = 82
+VISION_POSITION_ESTIMATE = 102
+ODOMETRY = 331
+SET_MODE = 11
+TRACKED = {COMMAND_INT, COMMAND_LONG, PARAM_REQUEST_READ, PARAM_SET, SET_POSITION_TARGET_LOCAL_NED,
+           SET_ATTITUDE_TARGET, VISION_POSITION_ESTIMATE, ODOMETRY, SET_MODE}
+
+
+def encode(msg: dict[str, Any]) -> bytes:
+    return json.dumps(msg, separators=(",", ":"), allow_nan=False).encode()
+
+
+def decode(data: bytes) -> dict[str, Any] | None:
+    """A side-channel message, or None for anything that is not one (it is ignored)."""
+    try:
+        msg = json.loads(data.decode())
+    except (UnicodeDecodeError, ValueError):
+        return None
+    return msg if isinstance(msg, dict) and isinstance(msg.get("op"), str) else None
+
+
+def _f(x: float) -> float:
+    """A float32 wire value as both ends see it (rounded to 1e-4: the key survives float32)."""
+    return round(float(x), 4) if math.isfinite(x) else 0.0
+
+
+KEYED_BY_PARAM1 = {511, 512}       # SET_MESSAGE_INTERVAL, REQUEST_MESSAGE: the message id tells them apart
+
+
+def op_key(kind: str, *values) -> list:
+    """The key of one operation, the same from the participant's call and from the message the simulator got:
+    "command" (command id; with its param1 for SET_MESSAGE_INTERVAL and REQUEST_MESSAGE), "param" (name),
+    "setpoint" (north, east, down velocity m/s, yaw deg), "vision" (north, east, down m)."""
+    if kind == "command":
+        cmd = int(values[0])
+        return [cmd, _f(values[1])] if cmd in KEYED_BY_PARAM1 and len(values) > 1 else [cmd]
+    if kind == "param":
+        return [str(values[0])]
+    return [_f(v) for v in values]
+
+
+def message_op(msg) -> tuple[str, list] | None:
+    """What a participant's message (pymavlink's) reports as: (kind, key), or None for one it does not track."""
+    mid = msg.get_msgId()
+    if mid in (COMMAND_LONG, COMMAND_INT):
+        return "command", op_key("command", msg.command, msg.param1)
+    if mid in (PARAM_SET, PARAM_REQUEST_READ):
+        pid = msg.param_id
+        return "param", op_key("param", pid.decode(errors="replace") if isinstance(pid, bytes) else pid)
+    if mid == SET_POSITION_TARGET_LOCAL_NED:
+        return "setpoint", op_key("setpoint", msg.vx, msg.vy, msg.vz, math.degrees(msg.yaw))
+    if mid == SET_MODE:
+        return "command", op_key("command", 176)
+    if mid == VISION_POSITION_ESTIMATE:
+        return "vision", op_key("vision", msg.x, msg.y, msg.z)
+    if mid == ODOMETRY:
+        return "vision", op_key("vision", msg.x, msg.y, msg.z)
+    return None
+
+
+def frame_ids(data: bytes) -> list[tuple[int, int, int]]:
+    """Every MAVLink 2 frame in a datagram: (offset, length, message id); a datagram that does not parse as
+    MAVLink 2 frames gives what parsed before the first bad byte."""
+    out, i, n = [], 0, len(data)
+    while i + 12 <= n and data[i] == 0xFD:
+        length, incompat = data[i + 1], data[i + 2]
+        size = 12 + length + (13 if incompat & 0x01 else 0)
+        if i + size > n:
+            break
+        mid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
+        out.append((i, size, mid))
+        i += size
+    return out
+
+
+def content_key(data: bytes) -> bytes:
+    """A datagram's content without the MAVLink sequence numbers (which depend on everything sent before): the
+    key of its impairment draw in lockstep, the same in every run that sends the same messages."""
+    frames = frame_ids(data)
+    if not frames:
+        return data
+    return b"".join(data[o + 5:o + 10 + data[o + 1]] for o, _, _ in frames)
+
+
+def seed_of(*parts) -> int:
+    """A 64-bit seed from the parts (a stable hash: the same in every process and run)."""
+    import hashlib
+
+    h = hashlib.blake2b(digest_size=8)
+    for p in parts:
+        h.update(p if isinstance(p, bytes) else repr(p).encode())
+        h.update(b"\x00")
+    return struct.unpack("<Q", h.digest())[0]
