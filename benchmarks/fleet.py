@@ -54,12 +54,14 @@ def verdict(summary: pd.DataFrame) -> dict:
     """Is the proposed law's mean consensus error below Alg 37's for every follower? (False when either law
     has no summary: its flight did not get that far.)"""
     s = summary.set_index(["algorithm", "follower"])["mean_consensus_error_m"]
-    algs = set(summary["algorithm"])
-    if not {"proposed", "alg37"} <= algs:
-        return {"proposed_better_for_every_follower": False, "missing": sorted({"proposed", "alg37"} - algs)}
-    p, b = s["proposed"], s["alg37"]
+    pair = (registry.proposed_law().name, registry.flight_baseline().name)
+    missing = sorted(set(pair) - set(summary["algorithm"]))
+    if missing:
+        return {"proposed_better_for_every_follower": False, "missing": missing}
+    p, b = s[pair[0]], s[pair[1]]
     return {"proposed_better_for_every_follower": bool((p < b).all()),
-            "proposed_mean_error_m": [round(float(x), 4) for x in p], "alg37_mean_error_m": [round(float(x), 4) for x in b]}
+            f"{pair[0]}_mean_error_m": [round(float(x), 4) for x in p],
+            f"{pair[1]}_mean_error_m": [round(float(x), 4) for x in b]}
 
 
 def deviation(summary: pd.DataFrame, reference: pd.DataFrame) -> dict:

@@ -1,8 +1,8 @@
 """Mission files of the flight experiment: TOML -> frozen, self-validating dataclasses.
 
 A mission says which vehicles fly (one per follower), the graph and offsets, the law's rate and the
-three algorithms' parameters, the virtual leader's sequence, the simulator's set-up for SITL runs
-(airframe, wind table, spawn points), and the safety limits. Positions are in the paper frame
+parameters of the registry's algorithms (a table each), the virtual leader's sequence, the simulator's
+set-up for SITL runs (airframe, wind table, spawn points), and the safety limits. Positions are in the paper frame
 (x east, y north, z up, metres); `etasmc_sitl.frames` converts at the MAVLink boundary.
 See missions/paper_experiment.toml.
 """
@@ -21,8 +21,6 @@ from etasmc_sitl.validate import array, choice, in_range, integer, positive
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.frames import MocapFrame
 from etasmc_sitl.laws import registry
-from etasmc_sitl.laws.baselines import Alg27Params, Alg37Params
-from etasmc_sitl.laws.proposed import ProposedParams
 from etasmc_sitl.numerics.scenario import CommunicationSpec, GraphSpec
 
 FRAME_MODES = ("home_offsets", "shared_local")
@@ -394,7 +392,11 @@ class MeshSpec:
 
 
 @dataclass(frozen=True)
+@registry.parameter_sections
 class Mission:
+    """A flight. Each law's parameters are a field named by its section (`[proposed]`, `[alg37]`, `[alg27]`:
+    `registry.parameter_sections`), read with `params(algorithm)`."""
+
     graph: GraphSpec
     formation: FormationSpec
     name: str = "mission"
@@ -411,9 +413,6 @@ class Mission:
     communication: CommunicationSpec = field(default_factory=CommunicationSpec)
     mesh: MeshSpec = field(default_factory=MeshSpec)
     fan_zone: list[list[float]] = field(default_factory=list)   # [[xmin, xmax], [ymin, ymax]] paper frame
-    proposed: ProposedParams = field(default_factory=ProposedParams)
-    alg37: Alg37Params = field(default_factory=Alg37Params)
-    alg27: Alg27Params = field(default_factory=Alg27Params)
     source: str = ""                      # the file it came from (set by the loader)
 
     def __post_init__(self) -> None:
@@ -441,10 +440,6 @@ class Mission:
     @property
     def n_followers(self) -> int:
         return self.graph.graph.n_followers
-
-    def params(self, algorithm: str):
-        """The parameters of `algorithm` (its section of the file)."""
-        return getattr(self, registry.check(algorithm))
 
     def resolve(self, relative: str) -> Path | None:
         if not relative:

@@ -30,13 +30,14 @@ ENGINES = ("numba", "numpy")
 
 
 def simulate(scenario: Scenario, algorithm: str, engine: str = "numba") -> RunRecord:
-    """Run one algorithm on one scenario and record every sample."""
-    registry.check(algorithm)
-    if engine == "numpy":
+    """Run one algorithm on one scenario and record every sample. A law without a compiled kernel
+    (`registry.Law.kernel` None) runs on the numpy engine whichever is asked."""
+    law = registry.law(algorithm)
+    if engine not in ENGINES:
+        raise ConfigError(f"engine {engine!r}: accepted are {', '.join(ENGINES)}")
+    if engine == "numpy" or law.kernel is None:
         return _simulate_numpy(scenario, algorithm)
-    if engine == "numba":
-        return kernels.simulate_recorded(scenario, algorithm)
-    raise ConfigError(f"engine {engine!r}: accepted are {', '.join(ENGINES)}")
+    return kernels.simulate_recorded(scenario, algorithm)
 
 
 def _simulate_numpy(scenario: Scenario, algorithm: str) -> RunRecord:

@@ -18,38 +18,62 @@ import numpy as np
 
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.laws import broadcast, registry
+from etasmc_sitl.laws.registry import KernelCode
 from etasmc_sitl.numerics.scenario import Scenario
 from etasmc_sitl.runlog.records import RunRecord
 from etasmc_sitl.runlog.stats import LATE_S, TRANSIENT_S
 
-CODES = {name: code for code, name in enumerate(registry.ALGORITHMS)}
-PROPOSED, ALG37, ALG27 = CODES["proposed"], CODES["alg37"], CODES["alg27"]
+# The branches of `_scenario_loop`, one per kind of law (`registry.KernelCode`; a law names its own in
+# `Law.kernel`). numba freezes these globals into its cached machine code: they are literals of this file.
+PROPOSED, ALG37, ALG27 = int(KernelCode.ADAPTIVE_SMC), int(KernelCode.FIXED_SMC), int(KernelCode.HELD_POWER)
 N_PARAMS = 24
 N_STATS = 10  # events, min_gap, max_gap, min_gap_after_transient, sum|xt|, max|xt|, broadcasts, sum|xt| from
 #               late_s, min and max inter-broadcast gap
 _NJIT = dict(cache=True, fastmath=False, nogil=True)
 
-# The parameter vector P each law's kernel reads: the names of its entries, in order, as each parameter
-# dataclass's `kernel_values()` gives them (`pack_params` checks the two agree), and one named index per
-# entry for the kernel. A change of layout is a change of this file, which also refreshes numba's cache.
-LAYOUTS = {
-    "proposed": ("tau", "lambda_x", "lambda_y", "lambda_z", "eta", "alpha_0", "alpha_1", "alpha_2", "K0_init",
-                 "K1_init", "K2_init", "c1", "c2", "c3", "c4", "alpha_g", "G_init", "tanh", "beta", "observer_eps",
-                 "observer_on", "G_gain_floor"),
-    "alg37": ("eta", "K1", "K2", "rho_b", "tanh", "beta"),
-    "alg27": ("alpha", "gamma", "threshold_factor", "beta"),
-}
+# The parameter vector P each branch reads: one named index per entry of the layout the registry gives its laws
+# (`Law.kernel.layout`, the names of the parameters' `kernel_values()`, in order: `pack_params` checks the two
+# agree, and `_check_layouts` below that these indices read that layout, at import). A change of layout is a
+# change of this file, which also refreshes numba's cache.
 (PR_TAU, PR_LAMBDA_X, PR_LAMBDA_Y, PR_LAMBDA_Z, PR_ETA, PR_ALPHA_0, PR_ALPHA_1, PR_ALPHA_2, PR_K0_INIT, PR_K1_INIT,
  PR_K2_INIT, PR_C1, PR_C2, PR_C3, PR_C4, PR_ALPHA_G, PR_G_INIT, PR_TANH, PR_BETA, PR_OBSERVER_EPS, PR_OBSERVER_ON,
  PR_G_GAIN_FLOOR) = range(22)
 A37_ETA, A37_K1, A37_K2, A37_RHO_B, A37_TANH, A37_BETA = range(6)
 A27_ALPHA, A27_GAMMA, A27_THRESHOLD_FACTOR, A27_BETA = range(4)
+_INDEX_PREFIX = {PROPOSED: "PR_", ALG37: "A37_", ALG27: "A27_"}
+
+
+def _check_layouts() -> None:
+    """Each law's layout (registry) against the named indices of its branch here: the same names, in order."""
+    for law in registry.LAWS.values():
+        if law.kernel is None:
+            continue
+        prefix = _INDEX_PREFIX.get(int(law.kernel.code))
+        if prefix is None:
+            raise ConfigError(f"{law.name}: kernel code {law.kernel.code!r} has no branch in numerics/kernels.py")
+        named = sorted((v, k[len(prefix):].lower()) for k, v in globals().items()
+                       if k.startswith(prefix) and isinstance(v, int))
+        if [n for _, n in named] != [n.lower() for n in law.kernel.layout] or len(law.kernel.layout) > N_PARAMS:
+            raise ConfigError(f"{law.name}: the registry's kernel layout {law.kernel.layout} is not what "
+                              f"numerics/kernels.py reads ({', '.join(prefix + n.upper() for _, n in named)})")
+
+
+_check_layouts()
+
+
+def kernel_of(algorithm: str) -> registry.Kernel:
+    """The law's compiled kernel, or ConfigError for a law that has none (it runs on the numpy engine)."""
+    law = registry.law(algorithm)
+    if law.kernel is None:
+        raise ConfigError(f"{algorithm}: the law has no compiled kernel (registry: kernel = None); run it on "
+                          "engine 'numpy'")
+    return law.kernel
 
 
 def pack_params(scenario: Scenario, algorithm: str) -> np.ndarray:
     """The algorithm's parameters as the flat float vector the kernel reads, entry by entry by name."""
     values = scenario.params(algorithm).kernel_values(n=3)
-    layout = LAYOUTS[algorithm]
+    layout = kernel_of(algorithm).layout
     if tuple(values) != layout:
         raise ConfigError(f"{algorithm}: the parameters' kernel_values() give {tuple(values)}, the kernel reads "
                           f"{layout}")
@@ -310,7 +334,7 @@ def run_batch_stats(algorithm: str, params: np.ndarray, indptr: np.ndarray, indi
     comm = np.zeros((B, 4)) if comm is None else comm
     heard = np.ones((B, N)) if heard is None else heard
     stats = np.zeros((B, N, N_STATS))
-    _batch(CODES[algorithm], np.ascontiguousarray(params, float), np.ascontiguousarray(indptr, np.int64),
+    _batch(int(kernel_of(algorithm).code), np.ascontiguousarray(params, float), np.ascontiguousarray(indptr, np.int64),
            np.ascontiguousarray(indices, np.int64), np.ascontiguousarray(weights, float),
            np.ascontiguousarray(xt0, float), np.ascontiguousarray(dist, float), np.ascontiguousarray(comm, float),
            np.ascontiguousarray(heard, float), int(n_samples), float(dt_s), int(round(transient_s / dt_s)),
@@ -331,7 +355,7 @@ def simulate_recorded(scenario: Scenario, algorithm: str) -> RunRecord:
     H = scenario.graph.graph.coupling(scenario.params(algorithm).mu)
     indptr, indices, weights = csr_coupling(H)
     rec = np.empty((T, N, 3, 10))
-    if algorithm != "proposed":
+    if not law.adaptive:
         rec[..., 2:4] = np.nan  # no K, no dh
     if not law.has_surface:
         rec[..., 1] = np.nan    # no sliding surface
@@ -340,12 +364,12 @@ def simulate_recorded(scenario: Scenario, algorithm: str) -> RunRecord:
     scal = np.zeros((T, N, 4))
     stats = np.zeros((N, N_STATS))
     P = pack_params(scenario, algorithm)
-    _scenario_loop(CODES[algorithm], P, indptr, indices, weights, scenario.initial_relative_state(),
+    _scenario_loop(int(kernel_of(algorithm).code), P, indptr, indices, weights, scenario.initial_relative_state(),
                    dist_params(scenario), comm_params(scenario), heard_flags(scenario), T, dt,
                    int(round(TRANSIENT_S / dt)), late_samples(LATE_S, dt), stats, rec, flags, scal, sent)
     t = np.arange(T) * dt
     x0, u0 = scenario.leader.position_velocity(t)
-    G = scal[..., 1] if algorithm == "proposed" else np.full((T, N), np.nan)
+    G = scal[..., 1] if law.adaptive else np.full((T, N), np.nan)
     return RunRecord(algorithm, dt, t, x0, u0, scenario.disturbance.at(t), rec[..., 0], rec[..., 1], scal[..., 0],
                      rec[..., 2], rec[..., 3], G, rec[..., 4], rec[..., 5], rec[..., 6], flags, scal[..., 2],
                      scal[..., 3], broadcast=sent)

@@ -2,7 +2,8 @@
 
 A scenario is the paper's "Numerical simulations" set-up: N followers, single integrators
 dxt_i/dt = ut_i + d_i(t) (36), a graph, offsets delta_i, initial positions, the leader's path, the
-disturbance (37), and the parameters of the three algorithms. See missions/numerical_study.toml.
+disturbance (37), and the parameters of every algorithm of the registry, each in its own table
+(`[proposed]`, `[alg37]`, `[alg27]`). See missions/numerical_study.toml.
 """
 
 from __future__ import annotations
@@ -17,11 +18,10 @@ import numpy as np
 from etasmc_sitl.config import build, read_toml, to_toml
 from etasmc_sitl.validate import array, choice, positive
 from etasmc_sitl.errors import ConfigError
-from etasmc_sitl.laws.baselines import Alg27Params, Alg37Params
 from etasmc_sitl.laws import broadcast, registry
 from etasmc_sitl.laws.broadcast import COMMUNICATION_MODES
 from etasmc_sitl.laws.graph import Graph
-from etasmc_sitl.laws.proposed import LOOP_OBSERVERS, OBSERVERS, ProposedParams
+from etasmc_sitl.laws.proposed import LOOP_OBSERVERS, OBSERVERS
 
 
 @dataclass(frozen=True)
@@ -172,7 +172,12 @@ NUMERICAL_OBSERVERS = tuple(o for o in OBSERVERS if o not in LOOP_OBSERVERS)
 
 
 @dataclass(frozen=True)
+@registry.parameter_sections
 class Scenario:
+    """The study's set-up. Each law's parameters are a field named by its section (`[proposed]`, `[alg37]`,
+    `[alg27]`: `registry.parameter_sections`), read with `params(algorithm)`, replaced with
+    `with_params(algorithm, params)`."""
+
     graph: GraphSpec
     followers: FollowersSpec
     name: str = "scenario"
@@ -180,9 +185,6 @@ class Scenario:
     time: TimeSpec = field(default_factory=TimeSpec)
     leader: LeaderSpec = field(default_factory=LeaderSpec)
     disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
-    proposed: ProposedParams = field(default_factory=ProposedParams)
-    alg37: Alg37Params = field(default_factory=Alg37Params)
-    alg27: Alg27Params = field(default_factory=Alg27Params)
     communication: CommunicationSpec = field(default_factory=CommunicationSpec)
 
     def __post_init__(self) -> None:
@@ -191,11 +193,13 @@ class Scenario:
             raise ConfigError(
                 f"followers: {len(self.followers.delta)} followers given (delta, initial_position), "
                 f"but the graph has {n}")
-        if self.proposed.observer not in NUMERICAL_OBSERVERS:
-            raise ConfigError(
-                f"[proposed] observer = {self.proposed.observer!r}: the numerical study's followers are single "
-                "integrators, with no velocity loop to model; accepted here: "
-                f"{', '.join(map(repr, NUMERICAL_OBSERVERS))} ('loop' and 'loop_floor' are for flights)")
+        for law in registry.LAWS.values():
+            observer = getattr(getattr(self, law.section), "observer", None)
+            if observer is not None and observer not in NUMERICAL_OBSERVERS:
+                raise ConfigError(
+                    f"[{law.section}] observer = {observer!r}: the numerical study's followers are single "
+                    "integrators, with no velocity loop to model; accepted here: "
+                    f"{', '.join(map(repr, NUMERICAL_OBSERVERS))} ('loop' and 'loop_floor' are for flights)")
 
     @property
     def n_followers(self) -> int:
@@ -205,10 +209,6 @@ class Scenario:
         """xt(0) = x(0) - x0(0) + delta, (N, 3)."""
         x0, _ = self.leader.position_velocity(np.array(0.0))
         return np.asarray(self.followers.initial_position, float) - x0 + np.asarray(self.followers.delta, float)
-
-    def params(self, algorithm: str):
-        """The parameters of `algorithm` (its section of the file)."""
-        return getattr(self, registry.check(algorithm))
 
     def to_toml(self) -> str:
         return to_toml(self, header=f"scenario {self.name!r} as resolved by etasmc-sitl")

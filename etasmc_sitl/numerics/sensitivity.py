@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from etasmc_sitl.laws import registry
 from etasmc_sitl.numerics.batch import BROADCAST_STATS, run_batch
 from etasmc_sitl.numerics.engine import simulate
 from etasmc_sitl.numerics.scenario import Scenario
@@ -94,9 +95,9 @@ class SensitivityResult:
 
 # -- building scenarios ----------------------------------------------------------------------------------
 
-def vary(scenario: Scenario, section: str, **changes) -> Scenario:
-    """The scenario with fields of one parameter section ("proposed", "alg37", "alg27") replaced."""
-    return dataclasses.replace(scenario, **{section: dataclasses.replace(getattr(scenario, section), **changes)})
+def vary(scenario: Scenario, algorithm: str, **changes) -> Scenario:
+    """The scenario with fields of one algorithm's parameters replaced."""
+    return scenario.with_params(algorithm, dataclasses.replace(scenario.params(algorithm), **changes))
 
 
 def max_abs_disturbance(scenario: Scenario) -> float:
@@ -192,7 +193,7 @@ def pareto_table(beta_tau: pd.DataFrame, alg37_knobs: pd.DataFrame, alg37_D: pd.
     df = pd.concat(parts, ignore_index=True)
     lead = ["law", "algorithm", "source"]
     df = df[lead + [c for c in df.columns if c not in lead]]
-    paper = df["law"].isin(("proposed", "alg37", "alg27"))
+    paper = df["law"].isin(registry.ALGORITHMS)
     df["pareto_optimal"] = False
     df.loc[paper, "pareto_optimal"] = pareto_front(df.loc[paper, "total_events"].to_numpy(float),
                                                    df.loc[paper, "mean_consensus_error_m"].to_numpy())
@@ -204,10 +205,10 @@ def pareto_table(beta_tau: pd.DataFrame, alg37_knobs: pd.DataFrame, alg37_D: pd.
 
 
 def _design(r: pd.Series) -> str:
-    """A run's knobs in words, for the budget table."""
-    if r["algorithm"] == "proposed":
+    """A run's knobs in words, for the budget table, by the part of the study it comes from (`source`)."""
+    if r["source"] == "a":
         return f"beta={r['beta']:g} tau={r['tau']:g}"
-    if r["algorithm"] == "alg37":
+    if r["source"] in ("a'", "b"):
         D = f"D={r['alg37_D']:.3g} " if r["source"] == "b" else ""
         return (f"{D}beta={r['alg37_beta']:g} K1={r['alg37_k1_factor']:g}D "
                 f"rho_b={r['alg37_rho_b_fraction']:g}(K1-D)")
@@ -239,7 +240,7 @@ def sign_runs(scenario: Scenario) -> pd.DataFrame:
     parts = []
     T, dur = scenario.time.n_samples, scenario.time.duration_s
     for alg in ("proposed", "alg37"):
-        p = getattr(scenario, alg)
+        p = scenario.params(alg)
         variants = [("tanh", p.beta), ("sign", np.nan)]
         scs = [vary(scenario, alg, switching=sw, **({} if sw == "sign" else {"beta": b})) for sw, b in variants]
         stats = run_batch(scs, alg)

@@ -63,8 +63,8 @@ class StudyResult:
 
 
 def zeno_check(scenario: Scenario, rec: RunRecord) -> list[dict]:
-    """Theorem 2's bound per event of the proposed law, against the measured gaps: a row per follower."""
-    p = scenario.proposed
+    """Theorem 2's bound per event of the proposed law (`rec`), against the measured gaps: a row per follower."""
+    p = scenario.params(rec.algorithm)
     graph = scenario.graph.graph
     omega_norm = float(np.max(p.mu / (graph.n_neighbours + 1)))
     lpb_norm = float(np.linalg.norm(graph.l_plus_b, 2))
@@ -111,7 +111,7 @@ def observer_check(scenario: Scenario, rec: RunRecord) -> list[dict]:
     for i in range(rec.n_followers):
         dh = rec.dh[after, i]
         err = np.linalg.norm(d - dh, axis=-1)
-        row = {"follower": i + 1, "observer": scenario.proposed.observer,
+        row = {"follower": i + 1, "observer": scenario.params(rec.algorithm).observer,
                "mean_abs_d_m_s": float(d_norm.mean()), "mean_abs_d_minus_dh_m_s": float(err.mean()),
                "rms_abs_d_minus_dh_m_s": float(np.sqrt(np.mean(err ** 2))),
                "max_abs_d_minus_dh_m_s": float(err.max())}
@@ -144,19 +144,21 @@ ALG37_DESIGNS = ("stated D", "D = max |d|")
 
 
 def alg37_designs(scenario: Scenario, stated: RunRecord, engine: str) -> list[dict]:
-    """Alg 37 at two design points, by its rule (K1 = k1_factor D, rho_b = rho_b_fraction (K1 - D)): D as
-    the scenario states it (Table 1's run, `stated`) and D = the true max |d(t)| over the run, the least D
-    its assumption allows. A row per (design, follower)."""
+    """Alg 37 (the law of `stated`, whose design needs a bound D) at two design points, by its rule
+    (K1 = k1_factor D, rho_b = rho_b_fraction (K1 - D)): D as the scenario states it (Table 1's run, `stated`)
+    and D = the true max |d(t)| over the run, the least D its assumption allows. A row per (design, follower)."""
+    alg = stated.algorithm
     max_d = max_abs_disturbance(scenario)
-    true_d = dataclasses.replace(scenario, alg37=dataclasses.replace(scenario.alg37, disturbance_bound=max_d))
+    true_d = scenario.with_params(alg, dataclasses.replace(scenario.params(alg), disturbance_bound=max_d))
     rows = []
     for design, sc, rec in ((ALG37_DESIGNS[0], scenario, stated),
-                            (ALG37_DESIGNS[1], true_d, simulate(true_d, "alg37", engine))):
+                            (ALG37_DESIGNS[1], true_d, simulate(true_d, alg, engine))):
         err = np.linalg.norm(rec.xt, axis=-1)
+        p = sc.params(alg)
         for i in range(rec.n_followers):
             st = follower_stats(rec.event[:, i], err[:, i], rec.t_s, transient_s=TRANSIENT_S)
-            rows.append({"design": design, "follower": i + 1, "alg37_D": sc.alg37.disturbance_bound,
-                         "alg37_K1": sc.alg37.K1, "alg37_rho_b": sc.alg37.rho_b, "events": st["events"],
+            rows.append({"design": design, "follower": i + 1, "alg37_D": p.disturbance_bound,
+                         "alg37_K1": p.K1, "alg37_rho_b": p.rho_b, "events": st["events"],
                          "mean_consensus_error_m": st["mean_consensus_error_m"],
                          "mean_consensus_error_after_5s_m": st["mean_consensus_error_after_5s_m"]})
     return rows
@@ -166,12 +168,14 @@ def run_study(scenario: Scenario, *, engine: str = "numba", algorithms: tuple[st
     for a in algorithms:
         registry.check(a)
     records = {alg: simulate(scenario, alg, engine) for alg in algorithms}
+    proposed = registry.proposed_law().name          # Theorems 1 and 2 and the observer are the proposed law's
     zeno: list[dict] = []
     omega = np.nan
-    if "proposed" in records:
-        zeno = zeno_check(scenario, records["proposed"])
-        K_star = np.nanmax(records["proposed"].K, axis=(0, 1))
-        omega = theorem1_omega(np.asarray(scenario.proposed.alpha), K_star, scenario.proposed.lambda_diag)
+    if proposed in records:
+        zeno = zeno_check(scenario, records[proposed])
+        K_star = np.nanmax(records[proposed].K, axis=(0, 1))
+        p = scenario.params(proposed)
+        omega = theorem1_omega(np.asarray(p.alpha), K_star, p.lambda_diag)
     bound = {z["follower"]: z["inter_event_bound_s"] for z in zeno}
     rows, broadcasts = [], []
     for alg, rec in records.items():
@@ -181,8 +185,9 @@ def run_study(scenario: Scenario, *, engine: str = "numba", algorithms: tuple[st
         for i in range(rec.n_followers):
             s = follower_stats(rec.event[:, i], err[:, i], rec.t_s, transient_s=TRANSIENT_S)
             rows.append({"algorithm": alg, "follower": i + 1, **s,
-                         "inter_event_bound_s": bound.get(i + 1, np.nan) if alg == "proposed" else np.nan,
+                         "inter_event_bound_s": bound.get(i + 1, np.nan) if alg == proposed else np.nan,
                          "broadcasts": sent[i]["broadcasts"]})
-    observer = observer_check(scenario, records["proposed"]) if "proposed" in records else []
-    designs = alg37_designs(scenario, records["alg37"], engine) if "alg37" in records else []
+    observer = observer_check(scenario, records[proposed]) if proposed in records else []
+    designs = [row for alg, rec in records.items() if registry.law(alg).needs_disturbance_bound
+               for row in alg37_designs(scenario, rec, engine)]
     return StudyResult(scenario, records, rows, zeno, omega, observer, designs, broadcasts)

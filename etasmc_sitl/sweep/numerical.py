@@ -18,6 +18,7 @@ from typing import Any, ClassVar
 import pandas as pd
 
 from etasmc_sitl.errors import ConfigError
+from etasmc_sitl.laws import registry
 from etasmc_sitl.numerics.scenario import Scenario, TimeSpec, load_scenario
 from etasmc_sitl.runlog.stats import TRANSIENT_S
 from etasmc_sitl.runlog.sweep import BASE_SCENARIO
@@ -78,7 +79,7 @@ class NumericalStudy:
             raise ConfigError(
                 f"vary.graph.leader_links up to {v.graph.leader_links.largest:g} with the base's {n0} followers: "
                 "an impossible graph; accepted: leader_links <= n_followers")
-        if v.alg37_D_factor is not None and "alg37" in algs:
+        if v.alg37_D_factor is not None and any(registry.law(a).needs_disturbance_bound for a in algs):
             amp = v.amplitude.smallest if v.amplitude is not None else scenario.disturbance.amplitude
             if amp <= 0:
                 raise ConfigError("alg37_D_factor with a disturbance amplitude that can be 0: D = factor * max |d| "

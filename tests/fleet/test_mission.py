@@ -58,6 +58,9 @@ def _edited(tmp_path: Path, edit) -> Path:
     (lambda d: d.update(algorithms=["proposed", "alg99"]), r"algorithms = 'alg99': accepted values are"),
     (lambda d: d["law"].update(rate_hz=0), r"\[law\]: rate_hz = 0: expected a finite number > 0"),
     (lambda d: d["proposed"].update(c4=1e-6), r"break condition \(6\)"),
+    # each law's table is found through the registry: another table, or another key in one, is refused
+    (lambda d: d.update(alg99={"tau": 0.1}), r"unknown key 'alg99'; accepted: alg27, alg37, algorithms, "),
+    (lambda d: d["alg37"].update(rho_b=0.1), r"\[alg37\]: unknown key 'rho_b'; accepted: K2, beta, disturbance_bound"),
     (lambda d: d["alg37"].update(k1_factor=0.9), r"k1_factor = 0.9: must be > 1"),
     (lambda d: d["frame"].update(mode="gps"), r"mode = 'gps': accepted values are 'home_offsets', 'shared_local'"),
     # the reference point is stated, one way or the other, never assumed
