@@ -30,6 +30,7 @@ class Tick:
     applied: np.ndarray   # (3,) held relative control ut_i
     event: bool
     e_norm: float
+    threshold: float      # the trigger's threshold this tick: tau (proposed), rho_b (alg37), alg27's of |q|
     cmd: np.ndarray       # (3,) the velocity to send, u_i = ut_i + u0 (paper frame), saturated
     saturated: bool = False   # the law asked for more than max_speed_m_s (cmd is scaled down to it)
     input_rel: np.ndarray | None = None   # (3,) the relative control the observer was driven by over this sample
@@ -76,4 +77,4 @@ class FollowerLaw:
         else:
             K = dh = self._nan3
         return Tick(q[0], out.S[0], float(out.rho[0]), K, dh, out.ideal[0], out.applied[0], bool(out.event[0]),
-                    float(out.e_norm[0]), cmd, saturated, input_rel)
+                    float(out.e_norm[0]), float(law.threshold(params, q)[0]), cmd, saturated, input_rel)

@@ -1131,6 +1131,7 @@ def _row(alg, f, sysid, t_m, now_v, pos, vel, x0, u0, xt, tick, cmd, stale, late
     r["rho_m_s"] = tick.rho
     r["event"] = tick.event
     r["e_norm_m_s"] = tick.e_norm
+    r["threshold_m_s"] = float(tick.threshold)
     r["saturated"] = tick.saturated
     r["stale_neighbours"] = len(stale)
     r["ground_latency_wall_s"] = float(latency_wall)   # position arrival -> setpoint handed to MAVSDK

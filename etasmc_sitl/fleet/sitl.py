@@ -24,6 +24,7 @@ from etasmc_sitl.fleet.interrupts import Interrupts, Stopper, StopRequested
 from etasmc_sitl.fleet.mission import Mission
 from etasmc_sitl.fleet.runner import FlightOutcome, FlightRun, fly_mission
 from etasmc_sitl.fleet.simproc import Simulator, SimulatorExited, free_udp_pair
+from etasmc_sitl.runlog import windmap
 from etasmc_sitl.runlog.flight import (FlightRecorder, add_followers_to_truth, flight_summary, read_records,
                                       truth_path, write_summary)
 
@@ -68,6 +69,14 @@ def sim_args(mission: Mission, out: Path, speed: float, algorithm: str, sysids: 
     wind = mission.resolve(s.wind)
     if wind is not None:
         args += ["--wind", str(wind)]
+        # the wind over the flight's area at the leader's height, for the reports (runlog.windmap): the slots along
+        # the leader's path, the spawn points and the fan zone
+        sq = mission.sequence
+        area = [(p[0] - d[0], p[1] - d[1]) for p in (sq.leader_start, sq.leader_end) for d in mission.formation.delta]
+        zone = mission.fan_zone
+        area += [tuple(p) for p in s.spawn] + ([(x, y) for x in zone[0] for y in zone[1]] if zone else [])
+        grid = windmap.grid_around(area, (sq.leader_start[2], sq.leader_end[2]))
+        args += ["--wind-map", str(windmap.wind_map_path(out, algorithm)), *grid.flags()]
     if s.spawn:
         args += ["--spawn", str(write_spawn(mission, out / "spawn.toml", sysids))]
     if s.loss or s.latency_ms or s.jitter_ms:

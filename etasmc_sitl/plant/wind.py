@@ -41,7 +41,7 @@ import numpy as np
 from etasmc_sitl import validate
 from etasmc_sitl.config import build, read_toml
 from etasmc_sitl.errors import ConfigError
-from etasmc_sitl.frames import paper_to_ned
+from etasmc_sitl.frames import ned_to_paper, paper_to_ned
 
 _LN2 = math.log(2.0)
 Vec3 = tuple[float, float, float]
@@ -189,6 +189,16 @@ class WindField:
 
 
 CALM = WindField(description="calm")
+
+
+def sample_paper_grid(wind: WindField, points_m: Sequence[Sequence[float]], t_s: float = 0.0) -> np.ndarray:
+    """The air-mass velocity of `wind` at time t_s at each point, both in the paper frame (x east, y north,
+    z up): (N, 3) m/s for N points (N, 3) m. What a wind map holds (runlog.windmap); turbulence, JSBSim's own,
+    is not in it."""
+    pts = np.asarray(points_m, dtype=float).reshape(-1, 3)
+    ned = paper_to_ned(pts)
+    out = np.array([wind.wind_ned_m_s(t_s, p) for p in ned.tolist()], dtype=float).reshape(-1, 3)
+    return ned_to_paper(out)
 
 
 # ----------------------------------------------------------------- the file format

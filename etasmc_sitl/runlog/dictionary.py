@@ -116,15 +116,18 @@ _ALL: list[Column] = [
     Column("e_norm_m_s", "m/s", "",
            "the trigger's measurement error |held - ideal| before the event decision (14)-(16); NaN in ULog "
            "records"),
-    Column("threshold_m_s", "m/s", "", "the trigger threshold: tau (proposed), rho_b (alg37), eps (alg27)"),
+    Column("threshold_m_s", "m/s", "", "the trigger's threshold the event decision compared |e| with: tau "
+           "(proposed), rho_b (alg37), (eps / n^((1-beta)/2))^(1/beta) |q|^(alpha/beta) (alg27)"),
     Column("saturated", NO_UNIT, "", "true when the law asked for more than [safety] max_speed_m_s"),
     Column("stale_neighbours", NO_UNIT, "", "how many neighbours' positions were older than two telemetry periods plus 0.2 s of wall time"),
-    Column("ground_latency_wall_s", "s", "",
-           "wall time from the position's arrival to the setpoint handed to MAVSDK"),
+    Column("ground_latency_wall_s", "s", "", "wall time from the position's arrival to the setpoint handed to MAVSDK"),
     *_vec("pos", "m", NED, "the vehicle's true position in the simulator's world NED frame"),
     *_vec("vel", "m/s", NED, "the vehicle's true velocity"),
     *_vec("wind", "m/s", NED, "the wind at the vehicle"),
     *_vec("wind_force", "N", NED, "the drag force the wind put on the vehicle"),
+    *_vec("point", "m", PAPER, "a point of the wind map's grid"),      # wind-ALG.csv (runlog.windmap)
+    *_vec("wind", "m/s", PAPER, "the wind (air-mass velocity) at the point, at vehicle time 0"),
+    Column("wind_speed_m_s", "m/s", "", "the wind's speed |wind| at the point"),
     # statistics (summary.csv, table1.csv, zeno.csv)
     Column("events", NO_UNIT, "", "how many events the follower's trigger fired"),
     Column("setpoint_messages", NO_UNIT, "",
@@ -190,8 +193,7 @@ _ALL: list[Column] = [
     Column("amplitude", "m/s", "", "the disturbance's amplitude scale", parameter=True),
     Column("w1_rad_s", "rad/s", "", "the disturbance's first angular frequency"),
     Column("w2_rad_s", "rad/s", "", "the disturbance's second angular frequency"),
-    Column("max_abs_d", "m/s", "", "the scenario's max |d| over the run (what Alg 37's D must cover)",
-           parameter=True),
+    Column("max_abs_d", "m/s", "", "the scenario's max |d| over the run (what Alg 37's D must cover)", parameter=True),
     Column("alg37_D", "m/s", "", "Alg 37's stated disturbance bound D", parameter=True),
     Column("alg37_D_factor", NO_UNIT, "", "Alg 37's D as a multiple of max_abs_d", parameter=True),
     Column("alg37_k1_factor", NO_UNIT, "", "Alg 37's K1 as a multiple of D", parameter=True),
@@ -265,7 +267,7 @@ _STATS = ("events", "max_inter_event_s", "min_inter_event_s", "mean_consensus_er
 RECORDS, ULOG_RECORDS, EVENTS, SUMMARY = "records.parquet", "records.parquet (ulog)", "events.csv", "summary.csv"
 TIMESERIES, TABLE1, ZENO, TRUTH = "timeseries.parquet", "table1.csv", "zeno.csv", "truth-ALG.csv"
 PREFLIGHT, OBSERVER, ALG37_DESIGNS = "preflight-ALG.csv", "observer.csv", "alg37_designs.csv"
-BROADCAST = "broadcast.csv"
+BROADCAST, WIND_MAP = "broadcast.csv", "wind-ALG.csv"
 OBSERVER_TRACKING = "observer_tracking.csv"
 SWEEP_ROWS, SWEEP_SITL_ROWS = "rows/part-CHUNK.parquet (numerical)", "rows/part-CHUNK.parquet (sitl)"
 SWEEP_PARAMS = ("scenario", "seed", "n_followers", "edges", "leader_links", "extra_edges", "initial_distance_m",
@@ -282,8 +284,8 @@ SITL_STATS = ("events", "setpoint_messages", "max_inter_event_s", "min_inter_eve
 FILES: dict[str, RunFile] = {f.name: f for f in (
     RunFile(RECORDS, "`etasmc-sitl fly` (runlog.flight.FlightRecorder)",
             "one row per law tick of each follower (a parquet dataset: one part file per flush)",
-            _RECORDS_COMMON + _LAW + _CMD + ("rho_m_s", "event", "e_norm_m_s", "saturated", "stale_neighbours",
-                                             "ground_latency_wall_s", "broadcast")),
+            _RECORDS_COMMON + _LAW + _CMD + ("rho_m_s", "event", "e_norm_m_s", "threshold_m_s", "saturated",
+                                             "stale_neighbours", "ground_latency_wall_s", "broadcast")),
     RunFile(ULOG_RECORDS, "`etasmc-sitl ulog` (runlog.ulog): records.parquet of a run folder made from PX4 ULogs",
             "one row per vehicle_local_position sample while in OFFBOARD; the law's internals are absent",
             _RECORDS_COMMON + _CMD + ("event", "e_norm_m_s")),
@@ -301,6 +303,10 @@ FILES: dict[str, RunFile] = {f.name: f for f in (
             ("vehicle_time_s", "instance", "sysid", "follower", "pos_north_m", "pos_east_m", "pos_down_m",
              "vel_north_m_s", "vel_east_m_s", "vel_down_m_s", "wind_north_m_s", "wind_east_m_s", "wind_down_m_s",
              "wind_force_north_n", "wind_force_east_n", "wind_force_down_n", "mode")),
+    RunFile(WIND_MAP, "`etasmc-sitl sim --wind-map` (runlog.windmap), asked for by `fly` with a wind table",
+            "the simulator's wind on a grid at the flight's height, paper frame (origin: the simulator's reference), "
+            "written once when the simulator opens: x fastest, then y, then z",
+            ("point_x_m", "point_y_m", "point_z_m", "wind_x_m_s", "wind_y_m_s", "wind_z_m_s", "wind_speed_m_s")),
     RunFile(TIMESERIES, "`etasmc-sitl table1` (runlog.records.write_timeseries)",
             "every sample of the numerical study, one row per (algorithm, sample, follower); signals float32",
             ("algorithm", "follower", "t_s", "pos_x_m", "pos_y_m", "pos_z_m", "xt_x_m", "xt_y_m", "xt_z_m",
@@ -459,11 +465,9 @@ def markdown() -> str:
              "not edit by hand (`tests/runlog/test_dictionary.py` fails when the two disagree). Parquet files carry "
              "the same unit, frame and description as field metadata "
              "(`pyarrow.parquet.read_schema(path).field(name).metadata`).", "",
-             "## The naming rule", "", NAMING_RULE, "",
-             "## Renamed columns", "",
+             "## The naming rule", "", NAMING_RULE, "", "## Renamed columns", "",
              "Run folders written before this rule are read with their old names mapped to the new ones "
-             "(`runlog` readers, `dictionary.RENAMED`):", "",
-             "| old | new |", "|---|---|"]
+             "(`runlog` readers, `dictionary.RENAMED`):", "", "| old | new |", "|---|---|"]
     lines += [f"| `{o}` | `{n}` |" for o, n in RENAMED.items()]
     for f in FILES.values():
         lines += ["", f"## {f.name}", "", f"{f.description[0].upper()}{f.description[1:]}. Written by {f.written_by}.",

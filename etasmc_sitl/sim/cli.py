@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 from etasmc_sitl.errors import ConfigError
+from etasmc_sitl.runlog import windmap
 from etasmc_sitl.shim.geo import GeoReference
 from etasmc_sitl.sim.config import (AIRCRAFT, DEFAULT_MOCAP_GROUP, DEFAULT_VELOCITY_LOOP, VELOCITY_LOOPS, MocapOptions,
                                     SimOptions, initial_params, parse_dropout)
@@ -71,6 +72,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of link impairment and plant noise")
     p.add_argument("--truth", type=Path, default=None, metavar="FILE",
                    help="write each vehicle's true state, wind and drag force to this CSV (20 Hz of vehicle time)")
+    p.add_argument("--wind-map", type=Path, default=None, metavar="FILE",
+                   help="write the wind field on a grid to this CSV once, at start-up (runlog.windmap)")
+    p.add_argument("--wind-map-area", default=None, metavar="XMIN,XMAX,YMIN,YMAX",
+                   help="the wind map's area, paper frame, metres, given as --wind-map-area=... when it starts with "
+                        "a minus sign (default: the spawn points and the fan's outlet, widened by "
+                        f"{windmap.MARGIN_M:g} m)")
+    p.add_argument("--wind-map-heights-m", default=None, metavar="Z[,Z...]",
+                   help="the wind map's heights, z up (default: "
+                        f"{','.join(f'{z:g}' for z in windmap.DEFAULT_HEIGHTS_M)})")
     p.add_argument("--duration", type=float, default=None, metavar="T",
                    help="stop after T seconds of vehicle time (default: run until signalled)")
     p.add_argument("--exit-with-parent", action="store_true",
@@ -171,6 +181,27 @@ def options_from_args(args: argparse.Namespace) -> SimOptions:
     )
 
 
+def wind_map_from_args(args: argparse.Namespace, options: SimOptions) -> tuple[Path, windmap.WindMapGrid] | None:
+    """--wind-map FILE and the grid asked for (None without it)."""
+    if args.wind_map is None:
+        if args.wind_map_area is not None or args.wind_map_heights_m is not None:
+            raise ConfigError("--wind-map-area and --wind-map-heights-m need --wind-map FILE")
+        return None
+    heights = (windmap.parse_heights(args.wind_map_heights_m) if args.wind_map_heights_m is not None
+               else windmap.DEFAULT_HEIGHTS_M)
+    if args.wind_map_area is not None:
+        x_m, y_m = windmap.parse_area(args.wind_map_area)
+        return args.wind_map, windmap.WindMapGrid(x_m, y_m, heights)
+    from etasmc_sitl.frames import ned_to_paper
+    from etasmc_sitl.plant.wind import load_wind
+
+    points = [(p.x_m, p.y_m) for p in options.spawn_file().vehicle[:options.vehicles]]
+    fan = load_wind(options.wind).fan if options.wind is not None else None
+    if fan is not None:
+        points.append(tuple(ned_to_paper(fan.origin_ned_m)[:2]))
+    return args.wind_map, windmap.grid_around(points, heights)
+
+
 def run(args: argparse.Namespace) -> int:
     from etasmc_sitl.sim.server import Simulator
 
@@ -178,6 +209,7 @@ def run(args: argparse.Namespace) -> int:
     for path, what in ((options.wind, "--wind"), (options.spawn, "--spawn")):
         if path is not None and not path.is_file():
             raise ConfigError(f"{what} {path}: no such file")
+    wind_map = wind_map_from_args(args, options)
     stop = {"signal": None, "orphaned": False}
     parent = os.getppid()
     next_check = [0.0]
@@ -198,7 +230,7 @@ def run(args: argparse.Namespace) -> int:
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     try:
-        with Simulator(options) as sim:
+        with Simulator(options, wind_map=wind_map) as sim:
             _emit(sim.ready_record())
             sim.run(should_stop)
             record = sim.stopped_record()

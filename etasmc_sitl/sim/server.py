@@ -49,8 +49,9 @@ from etasmc_sitl.plant.interface import Vehicle
 from etasmc_sitl.plant.kinematic import KinematicVehicle
 from etasmc_sitl.plant.params import DEFAULT_VELOCITY_LOOP
 from etasmc_sitl.plant.params import PARAMS as PLANT_PARAMS
-from etasmc_sitl.plant.wind import WindField, load_wind
+from etasmc_sitl.plant.wind import CALM, WindField, load_wind, sample_paper_grid
 from etasmc_sitl.runlog import dictionary
+from etasmc_sitl.runlog.windmap import WindMapGrid, write_wind_map
 from etasmc_sitl.shim import GeoReference, Px4Shim
 from etasmc_sitl.sim.config import SimOptions, SpawnFile, SpawnPoint
 from etasmc_sitl.impairment import DelayLine, Impairment
@@ -127,8 +128,10 @@ class SimStats:
 class Simulator:
     """`with Simulator(options) as sim: sim.run(should_stop)`; sockets open in `__enter__`."""
 
-    def __init__(self, options: SimOptions, *, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(self, options: SimOptions, *, clock: Callable[[], float] = time.monotonic,
+                 wind_map: tuple[Path, WindMapGrid] | None = None) -> None:
         self.options = options
+        self.wind_map = wind_map         # (file, grid): the wind field written there once, at open (runlog.windmap)
         self.clock = clock
         self.vehicles: list[SimVehicle] = []
         self.stats = SimStats()
@@ -159,6 +162,9 @@ class Simulator:
         o = self.options
         spawn: SpawnFile = o.spawn_file()
         wind = load_wind_file(o)
+        if self.wind_map is not None:
+            path, points = self.wind_map[0], self.wind_map[1].points()
+            write_wind_map(path, points, sample_paper_grid(wind or CALM, points).tolist())
         reference: GeoReference = spawn.reference
         self._selector = selectors.DefaultSelector()
         self._open_truth()

@@ -74,6 +74,18 @@ def test_fleet_law_is_the_numerical_law(algorithm):
         np.testing.assert_allclose(tick.applied, out.applied[0])
         np.testing.assert_allclose(tick.cmd, out.applied[0] + u0)
         assert tick.event == bool(out.event[0])
+        # the threshold the trigger compared |e| with, recorded as threshold_m_s: tau, rho_b, or Alg 27's of |q|
+        assert tick.threshold == pytest.approx(float(law.threshold(params, q[None])[0]))
+        assert out.event[0] or tick.e_norm <= tick.threshold * (1 + 1e-12)
+
+
+@pytest.mark.parametrize("algorithm, expected", [("proposed", 0.05), ("alg37", 0.5 * (1.5 - 1.0) * 0.3)])
+def test_a_tick_carries_the_threshold_by_hand(algorithm, expected):
+    """paper_experiment.toml: tau = 0.05; Alg 37's rho_b = rho_b_fraction (K1 - D) = 0.5 (1.5 D - D), D = 0.3."""
+    m = load_mission(MISSION)
+    tick = FollowerLaw(registry.law(algorithm), m.params(algorithm), m.graph.graph, index=0).tick(
+        np.full((3, 3), 0.2), 0.02, np.zeros(3))
+    assert tick.threshold == pytest.approx(expected)
 
 
 def test_saturated_command_drives_the_observer():

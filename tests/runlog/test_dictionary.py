@@ -146,7 +146,7 @@ def _flight(alg: str, scale: float, n: int = 300, dt: float = 0.05) -> pd.DataFr
         frame = {"algorithm": alg, "follower": f, "sysid": f, "t_s": t, "vehicle_time_s": t + 12.0,
                  "position_source": "px4", "event": np.arange(n) % (4 + f) == 0, "rho_m_s": 0.5 + 0 * t,
                  "K0_m_s": 1 + 0.01 * t, "K1_1_s": 0.1 + 0 * t, "K2_1_m_s": 0.1 + 0 * t, "e_norm_m_s": 0.04 + 0 * t,
-                 "saturated": False, "stale_neighbours": 0, "ground_latency_wall_s": 0.001,
+                 "threshold_m_s": 0.05 + 0 * t, "saturated": False, "stale_neighbours": 0, "ground_latency_wall_s": 0.001,
                  "broadcast": f != 2}
         for k, c in enumerate("xyz"):
             for stem, unit, v in (("pos", "m", xt[:, k] + f), ("xt", "m", xt[:, k]), ("S", "m", xt[:, k]),
@@ -168,6 +168,7 @@ def test_compare_reads_a_run_folder_written_with_the_old_names(tmp_path):
     (run / "records.parquet").mkdir(parents=True)
     new = pd.concat([_flight("proposed", 1.0), _flight("alg37", 1.5)], ignore_index=True)
     assert set(new.columns) == set(dd.columns(dd.RECORDS))
+    new = new.drop(columns="threshold_m_s")          # the flights of then did not record the trigger's threshold
     new.rename(columns=OLD).to_parquet(run / "records.parquet" / "part-00000.parquet")
     assert {"x", "vx", "xt_x", "leader_vx", "K0", "K2", "rho", "e_norm"} <= set(OLD.get(c, c) for c in new.columns)
     (run / "mission.toml").write_text('name = "old"\nfan_zone = [[-1.0, 1.0], [-2.5, 3.0]]\n'

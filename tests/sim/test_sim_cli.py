@@ -30,6 +30,10 @@ from etasmc_sitl.impairment import DelayLine, Impairment
     (["--aircraft", "kinematic", "--wind", "aircraft/wind/none.toml"], "needs a physical aircraft"),
     (["--tlog-dir", str(REPO / "pyproject.toml")], "pyproject.toml: exists and is not a directory; accepted a directory"),
     (["--log-dir", str(REPO / "pyproject.toml")], "--log-dir " + str(REPO / "pyproject.toml") + ": exists and is not"),
+    (["--wind-map-area", "0,1,0,1"], "--wind-map-area and --wind-map-heights-m need --wind-map FILE"),
+    (["--wind-map", "w.csv", "--wind-map-area", "1,0,0,1"], "--wind-map-area = '1,0,0,1': expected XMIN,XMAX"),
+    (["--wind-map", "w.csv", "--wind-map-heights-m", "low"], "--wind-map-heights-m = 'low': expected one or more"),
+    (["--wind-map", "/nonexistent/w.csv", "--duration", "0.01"], "wind map /nonexistent/w.csv: cannot be written"),
 ])
 def test_bad_input_is_a_clear_error_with_exit_code_2(argv, message, capsys):
     assert main(["sim", *argv]) == 2
@@ -129,3 +133,56 @@ def test_sigint_stops_a_running_sim_cleanly():
     with running_sim(1) as sim:
         pass
     assert sim.proc.returncode == 0 and sim.stopped is not None and sim.stopped["signal"] == "SIGINT"
+
+
+def test_the_simulator_writes_its_wind_map_at_start_up(tmp_path, capsys):
+    """--wind-map: the plant's wind field on the grid asked for, once, before the ready line; by default over the
+    spawn points and the fan's outlet at the default heights; without --wind, calm air."""
+    import pandas as pd
+
+    from etasmc_sitl.runlog import windmap
+
+    fan = REPO / "aircraft" / "wind" / "fan.toml"
+    base, gcs = free_port_block(1)
+    ports = ["--base-port", str(base), "--gcs-port", str(gcs), "--duration", "0.05", "--speed", "max"]
+    asked = tmp_path / "asked.csv"
+    assert main(["sim", *ports, "--wind", str(fan), "--wind-map", str(asked), "--wind-map-area=-1,1,0,3",
+                 "--wind-map-heights-m", "0.5"]) == 0
+    df = pd.read_csv(asked)
+    assert list(df.columns) == list(windmap.COLUMNS) and len(df) == 21 * 31
+    on_axis = df[(df["point_x_m"].abs() < 1e-9) & ((df["point_y_m"] - 2.0).abs() < 1e-9)]
+    assert on_axis["wind_y_m_s"].tolist() == [-6.0]                  # 1 m in front of the fan (the table)
+    default = tmp_path / "default.csv"
+    assert main(["sim", *ports, "--wind", str(fan), "--wind-map", str(default)]) == 0
+    d = pd.read_csv(default)
+    m = windmap.MARGIN_M           # one vehicle at the origin, the fan's outlet at (0, 3)
+    assert (d["point_x_m"].min(), d["point_x_m"].max()) == pytest.approx((-m, m))
+    assert (d["point_y_m"].min(), d["point_y_m"].max()) == pytest.approx((-m, 3.0 + m))
+    assert sorted(d["point_z_m"].unique()) == list(windmap.DEFAULT_HEIGHTS_M)
+    calm = tmp_path / "calm.csv"
+    assert main(["sim", *ports, "--aircraft", "kinematic", "--wind-map", str(calm)]) == 0
+    assert (pd.read_csv(calm)["wind_speed_m_s"] == 0).all()
+    capsys.readouterr()
+
+
+def test_fly_asks_for_the_wind_map_over_the_flight_when_the_mission_has_wind(tmp_path):
+    """The paper experiment: its slots along the leader's path, spawn points and fan zone, at the leader's
+    height; a calm mission asks for none."""
+    import argparse
+
+    from etasmc_sitl.fleet.mission import load_mission
+    from etasmc_sitl.fleet.sitl import sim_args
+    from etasmc_sitl.runlog import windmap
+    from etasmc_sitl.sim import cli as sim_cli
+
+    ap = argparse.ArgumentParser()
+    sim_cli.register(ap.add_subparsers())
+    m = load_mission(REPO / "missions" / "paper_experiment.toml")
+    args = ap.parse_args(["sim", *sim_args(m, tmp_path, 1.0, "alg37")])
+    path, grid = sim_cli.wind_map_from_args(args, sim_cli.options_from_args(args))
+    assert path == tmp_path / "wind-alg37.csv" and grid.heights_m == (0.5,)
+    mg = windmap.MARGIN_M        # slots x -3.5..1.5 (leader -2.5 -> 1.5, delta_x up to 1), spawn x down to -4,
+    assert grid.x_m == pytest.approx((-4.0 - mg, 1.5 + mg))          # fan zone y up to 3, slots y down to -1.75,
+    assert grid.y_m == pytest.approx((-2.5 - mg, 3.0 + mg))          # spawn y down to -2.3, fan zone y to -2.5
+    calm = load_mission(REPO / "missions" / "paper_experiment_nowind.toml")
+    assert "--wind-map" not in sim_args(calm, tmp_path, 1.0, "alg37")
