@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-FORMATS = ("png", "svg", "pdf")   # analysis.figures.FORMATS (not imported here: matplotlib would load for --help)
+FORMATS = ("png", "svg", "pdf")   # analysis.plotting.FORMATS (not imported here: `--help` imports no numpy)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -20,13 +20,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from analysis.compare import comparison, verdicts, write_report
+    from analysis.compare import BASELINE, comparison, verdicts, write_report
 
     out = args.out or (args.runs[0] / "compare")
     path = write_report(args.runs, out, figures=not args.no_figures, fmt=args.fmt)
     df = comparison(args.runs)
     cols = ["run", "mission", "algorithm", "follower", "events", "setpoint_messages", "mean_consensus_error_m",
-            "max_consensus_error_m", "fan_zone_mean_error_m", "error_vs_alg37"]
+            "max_consensus_error_m", "fan_zone_mean_error_m", f"error_vs_{BASELINE}"]
     print(df[cols].to_string(index=False, float_format=lambda v: f"{v:.4f}"))
     v = verdicts(df)
     if not v.empty:

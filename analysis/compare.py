@@ -1,8 +1,10 @@
 """Compare flight runs (SITL or real): the Table 1 statistics per algorithm and follower, messages
-sent, error in the fan zone, a Markdown report and the paper's experiment figures (Figs. 15-20).
+sent, error in the fan zone, a Markdown report and the paper's experiment figures (Figs. 15-20,
+`analysis.flight_figures`); the proposed law against the baseline the paper flew (the registry's
+`flight_baseline`, Alg 37).
 
-Reads run folders only (records.parquet/, mission.toml, summary.csv, events.csv; truth-ALG.csv and
-sim-ALG.json of SITL runs for the observer's diagnostics).
+Reads run folders only (records.parquet/, mission.toml, summary.csv, events.csv; truth-ALG.csv, sim-ALG.json
+and wind-ALG.csv of SITL runs for the observer's diagnostics and the wind).
 """
 
 from __future__ import annotations
@@ -15,10 +17,12 @@ import pandas as pd
 
 from analysis.markdown import markdown_table
 from etasmc_sitl.errors import ConfigError
+from etasmc_sitl.laws import registry
 from etasmc_sitl.runlog.flight import (SUMMARY_COLUMNS, flight_summary, read_mission, read_records, read_summary,
                                       read_truth, truth_path)
 
-BASELINE = "alg37"
+PROPOSED = registry.proposed_law().name
+BASELINE = registry.flight_baseline().name
 
 
 def observer_diagnostics(run_dir: Path, records: pd.DataFrame, mission: dict,
@@ -32,9 +36,9 @@ def observer_diagnostics(run_dir: Path, records: pd.DataFrame, mission: dict,
     from etasmc_sitl.runlog.observer import observer_tracking, wind_disturbance
 
     empty = pd.DataFrame()
-    if "proposed" not in set(records.get("algorithm", [])):
+    if PROPOSED not in set(records.get("algorithm", [])):
         return empty, empty, "no proposed-law flight"
-    truth_file, sim_file = truth_path(Path(run_dir), "proposed"), Path(run_dir) / "sim-proposed.json"
+    truth_file, sim_file = truth_path(Path(run_dir), PROPOSED), Path(run_dir) / f"sim-{PROPOSED}.json"
     if not truth_file.is_file() or not sim_file.is_file():
         return empty, empty, "no simulator truth (a real flight, or the simulator's record is missing)"
     response = json.loads(sim_file.read_text()).get("wind_response")
@@ -42,7 +46,7 @@ def observer_diagnostics(run_dir: Path, records: pd.DataFrame, mission: dict,
         return empty, empty, ("the simulator's record has no wind response (no wind table, a kinematic model, "
                               "or an older run)")
     d_wind = wind_disturbance(read_truth(truth_file) if truth is None else truth, response)
-    return observer_tracking(records, d_wind, algorithm="proposed"), d_wind, ""
+    return observer_tracking(records, d_wind, algorithm=PROPOSED), d_wind, ""
 
 
 def load_run(run_dir: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict]:
@@ -61,8 +65,8 @@ def load_run(run_dir: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict]:
 
 
 def comparison(run_dirs: list[Path]) -> pd.DataFrame:
-    """One row per (run, algorithm, follower) with SUMMARY_COLUMNS, plus the error ratio to Alg 37 in the
-    same run and whether the proposed law is better there."""
+    """One row per (run, algorithm, follower) with SUMMARY_COLUMNS, plus the error ratio to the baseline
+    (`error_vs_alg37`) in the same run."""
     frames = []
     for d in run_dirs:
         _, summary, mission = load_run(d)
@@ -73,26 +77,27 @@ def comparison(run_dirs: list[Path]) -> pd.DataFrame:
     df = pd.concat(frames, ignore_index=True)
     base = df[df["algorithm"] == BASELINE].set_index(["run", "follower"])["mean_consensus_error_m"]
     key = list(zip(df["run"], df["follower"]))
-    df["error_vs_alg37"] = [row / base.get(k, math.nan) for row, k in zip(df["mean_consensus_error_m"], key)]
+    df[f"error_vs_{BASELINE}"] = [row / base.get(k, math.nan) for row, k in zip(df["mean_consensus_error_m"], key)]
     return df
 
 
 def verdicts(df: pd.DataFrame) -> pd.DataFrame:
-    """Per run: is the proposed law's mean consensus error below Alg 37's for every follower?"""
+    """Per run: is the proposed law's mean consensus error below the baseline's (Alg 37) for every follower?"""
     rows = []
     for run, g in df.groupby("run", sort=False):
-        p = g[g["algorithm"] == "proposed"].set_index("follower")
+        p = g[g["algorithm"] == PROPOSED].set_index("follower")
         b = g[g["algorithm"] == BASELINE].set_index("follower")
         if p.empty or b.empty:
             continue
         common = p.index.intersection(b.index)
         better = (p.loc[common, "mean_consensus_error_m"] < b.loc[common, "mean_consensus_error_m"])
         rows.append({"run": run, "mission": g["mission"].iloc[0], "followers": len(common),
-                     "proposed_better_for": int(better.sum()), "every_follower": bool(better.all()),
-                     "proposed_events": int(p["events"].sum()), "alg37_events": int(b["events"].sum()),
-                     "proposed_messages": p["setpoint_messages"].sum(), "alg37_messages": b["setpoint_messages"].sum(),
-                     "proposed_mean_error_m": float(p["mean_consensus_error_m"].mean()),
-                     "alg37_mean_error_m": float(b["mean_consensus_error_m"].mean())})
+                     f"{PROPOSED}_better_for": int(better.sum()), "every_follower": bool(better.all()),
+                     f"{PROPOSED}_events": int(p["events"].sum()), f"{BASELINE}_events": int(b["events"].sum()),
+                     f"{PROPOSED}_messages": p["setpoint_messages"].sum(),
+                     f"{BASELINE}_messages": b["setpoint_messages"].sum(),
+                     f"{PROPOSED}_mean_error_m": float(p["mean_consensus_error_m"].mean()),
+                     f"{BASELINE}_mean_error_m": float(b["mean_consensus_error_m"].mean())})
     return pd.DataFrame(rows)
 
 
@@ -144,9 +149,10 @@ def verdict_text(df: pd.DataFrame) -> list[str]:
     """The written verdict, from the numbers: per mission, the proposed law against Alg 37 (followers where it
     is lower, mean and fan-zone errors, events) and, with several missions, what the difference of mission does."""
     lines = []
+    base = registry.label(BASELINE)
     m = by_mission(df)
     for mission, g in m.groupby("mission", sort=False):
-        p, b = g[g["algorithm"] == "proposed"].set_index("follower"), g[g["algorithm"] == BASELINE].set_index("follower")
+        p, b = g[g["algorithm"] == PROPOSED].set_index("follower"), g[g["algorithm"] == BASELINE].set_index("follower")
         if p.empty or b.empty:
             continue
         common = p.index.intersection(b.index)
@@ -155,26 +161,23 @@ def verdict_text(df: pd.DataFrame) -> list[str]:
         pz, bz = p["fan_zone_mean_error_m"].mean(), b["fan_zone_mean_error_m"].mean()
         pv, bv = p["events"].sum(), b["events"].sum()
         runs = int(g["runs"].max())
-        zone = (f" In the fan zone the proposed law's mean error is {pz:.3f} m against Alg 37's {bz:.3f} m "
+        zone = (f" In the fan zone the proposed law's mean error is {pz:.3f} m against {base}'s {bz:.3f} m "
                 f"({_pct(pz, bz)}), lower for {int((p.loc[common, 'fan_zone_mean_error_m'] < b.loc[common, 'fan_zone_mean_error_m']).sum())} "
                 f"of {len(common)} followers." if np.isfinite(pz) and np.isfinite(bz) else
                 " No follower entered the fan zone (or the mission has none).")
         lines.append(f"- **{mission}** ({runs} run{'s' if runs > 1 else ''}): the proposed law's mean consensus error "
-                     f"is lower than Alg 37's for {lower} of {len(common)} followers ({pe:.3f} m against {be:.3f} m "
+                     f"is lower than {base}'s for {lower} of {len(common)} followers ({pe:.3f} m against {be:.3f} m "
                      f"on average, {_pct(pe, be)}), with {pv:.0f} events against {bv:.0f} ({_pct(pv, bv)})." + zone)
     d = mission_differences(df)
     if not d.empty:
         for (other, ref, alg), g in d.groupby(["mission", "against", "algorithm"], sort=False):
             z = g["fan_zone_error_change_m"]
-            lines.append(f"- **{other} against {ref}**, {LABEL.get(alg, alg)}: mean error changes by "
+            lines.append(f"- **{other} against {ref}**, {registry.label(alg)}: mean error changes by "
                          f"{g['mean_error_change_m'].mean():+.3f} m on average over the followers, the fan-zone "
                          f"error by {z.mean():+.3f} m, events by {g['events_change'].sum():+.0f}.")
     if not lines:
-        lines.append("- No run has both the proposed law and Alg 37: nothing to compare.")
+        lines.append(f"- No run has both the proposed law and {base}: nothing to compare.")
     return lines
-
-
-LABEL = {"proposed": "proposed law", "alg37": "Alg 37"}
 
 
 def _pct(a: float, b: float) -> str:
@@ -187,7 +190,7 @@ def write_report(run_dirs: list[Path], out: Path, *, figures: bool = True, fmt: 
     """comparison.csv, verdicts.csv, by_mission.csv, mission_differences.csv (with several missions), the
     figures (as `fmt`: png, svg or pdf) and report.md with numbered, captioned figures and a written verdict."""
     if figures:
-        from analysis.figures import check_format
+        from analysis.plotting import check_format
 
         check_format(fmt)
     out = Path(out)
@@ -201,7 +204,7 @@ def write_report(run_dirs: list[Path], out: Path, *, figures: bool = True, fmt: 
     diff = mission_differences(df)
     if not diff.empty:
         diff.to_csv(out / "mission_differences.csv", index=False)
-    lines = ["# Flight comparison: proposed ET-ASMC vs Algorithm 37", ""]
+    lines = [f"# Flight comparison: {registry.title(PROPOSED)} vs {registry.title(BASELINE)}", ""]
     number = 0
 
     def figure_lines(fig) -> list[str]:
@@ -221,20 +224,16 @@ def write_report(run_dirs: list[Path], out: Path, *, figures: bool = True, fmt: 
             wind = (m.get("sim") or {}).get("wind") or ""
             lines += [f"Wind: {Path(wind).name if wind else 'none (calm air)'}; fan zone (x, y box, m): "
                       f"{m.get('fan_zone') or 'none'}.", ""]
-            alg37 = m.get("alg37", {})
-            if alg37:
-                D = alg37.get("disturbance_bound")
-                lines += [f"Alg 37 designed for D = {D} m/s: K1 = {alg37.get('k1_factor', 0) * D:.3g}, "
-                          f"rho_b = {alg37.get('rho_b_fraction', 0) * (alg37.get('k1_factor', 0) - 1) * D:.3g}.", ""]
-            sub = df[df["run"] == Path(d).name][SUMMARY_COLUMNS + ["error_vs_alg37"]]
+            lines += design_lines(records, m)
+            sub = df[df["run"] == Path(d).name][SUMMARY_COLUMNS + [f"error_vs_{BASELINE}"]]
             lines += [markdown_table(sub), ""]
             d_wind = pd.DataFrame()
             truth = {alg: read_truth(f) for alg in records["algorithm"].unique()
                      if (f := truth_path(Path(d), alg)).is_file()} if not records.empty else {}
             if not records.empty:
                 lines += ["Disturbance as flown (|v - u|, m/s):", "", markdown_table(measured_disturbance(records)), ""]
-                tracking, d_wind, why = observer_diagnostics(Path(d), records, m, truth.get("proposed"))
-                p = m.get("proposed") or {}
+                tracking, d_wind, why = observer_diagnostics(Path(d), records, m, truth.get(PROPOSED))
+                p = m.get(registry.law(PROPOSED).section) or {}
                 if not tracking.empty:
                     tracking.insert(0, "run", Path(d).name)
                     tracked.append(tracking)
@@ -261,13 +260,13 @@ def write_report(run_dirs: list[Path], out: Path, *, figures: bool = True, fmt: 
     if not diff.empty:
         lines += [f"## Missions compared (each against {missions[0]})", "", markdown_table(diff), ""]
     if figures:
-        from analysis import flight_figures
-        from analysis.figures import save_figure, styled
+        from analysis.flight_records import Figure_
+        from analysis.plotting import save_figure, styled
 
         name = f"events_vs_error.{fmt}"
         with styled():
-            save_figure(flight_figures.events_vs_error(df), out / name)
-        lines += figure_lines(flight_figures.Figure_(
+            save_figure(events_vs_error(df), out / name)
+        lines += figure_lines(Figure_(
             name, "", "Events against mean consensus error (a) over the law phase and (b) inside the fan zone, "
             "one point per UAV of every run; marker: algorithm, colour: mission."))
     lines += ["## Verdicts", "", markdown_table(v) if not v.empty else "(no run with both algorithms)", "",
@@ -277,3 +276,56 @@ def write_report(run_dirs: list[Path], out: Path, *, figures: bool = True, fmt: 
     return path
 
 
+
+
+def design_lines(records: pd.DataFrame, mission: dict) -> list[str]:
+    """For each law flown whose design needs a bound D (Alg 37): the D its mission section states, and the
+    gains the law used as its records carry them (K1 in `rho_m_s`, rho_b in `threshold_m_s`)."""
+    out = []
+    for alg in registry.in_registry_order(records["algorithm"].unique() if not records.empty else []):
+        law = registry.known(alg)
+        if law is None or not law.needs_disturbance_bound:
+            continue
+        g = records[records["algorithm"] == alg]
+        D = (mission.get(law.section) or {}).get("disturbance_bound")
+        gains = []
+        for name, col in (("K1", "rho_m_s"), ("rho_b", "threshold_m_s")):
+            v = g[col] if col in g else pd.Series(dtype=float)
+            gains.append(f"{name} = {float(v.median()):.3g}" if v.notna().any() else f"{name} not recorded")
+        out += [f"{law.label} designed for D = {D} m/s: {', '.join(gains)} (as flown).", ""]
+    return out
+
+
+def events_vs_error(df: pd.DataFrame):
+    """Across runs: events (x) against mean consensus error (y), one point per (run, algorithm, UAV); marker
+    per algorithm, colour per mission; the right panel the same against the fan-zone mean error."""
+    from matplotlib import colormaps
+
+    from analysis.plotting import new_figure
+
+    missions = list(dict.fromkeys(df["mission"]))
+    cmap = colormaps["Dark2"]
+    has_zone = "fan_zone_mean_error_m" in df and df["fan_zone_mean_error_m"].notna().any()
+    rows = (df.groupby(["mission", "algorithm"]).ngroups + 1) // 2
+    height = 3.2 + 0.16 * rows
+    fig = new_figure(7.5 if has_zone else 4.6, height)
+    axes = np.atleast_1d(fig.subplots(1, 2 if has_zone else 1, sharex=True, sharey=True))
+    fig.subplots_adjust(left=0.1, right=0.98, top=1 - 0.45 / height, bottom=(0.55 + 0.16 * rows) / height,
+                        wspace=0.08)
+    cols = ["mean_consensus_error_m"] + (["fan_zone_mean_error_m"] if has_zone else [])
+    titles = {"mean_consensus_error_m": "(a) whole law phase", "fan_zone_mean_error_m": "(b) inside the fan zone"}
+    for ax, col in zip(axes, cols):
+        for (m, alg), g in df.groupby(["mission", "algorithm"], sort=False):
+            law = registry.known(alg)
+            ax.scatter(g["events"], g[col], marker=law.marker if law is not None else "^", s=22,
+                       color=cmap(missions.index(m) % 8), edgecolor="k", linewidth=0.4,
+                       label=f"{registry.title(alg)}, {m}")
+        ax.set_xlabel("events per UAV")
+        ax.set_title(y=1.0, loc="left", label=titles[col])
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("mean |xt_i| (m)")
+    axes[0].set_ylim(0, None)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=6.5, frameon=False)
+    fig.suptitle("Events against consensus error, every UAV of every run")
+    return fig

@@ -16,13 +16,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from analysis.paper_table1 import PAPER_TABLE1
+from etasmc_sitl.laws import registry
 from etasmc_sitl.runlog.sensitivity import SensitivityRun, read_sensitivity_run
 from etasmc_sitl.runlog.stats import pareto_front
 
 log = logging.getLogger(__name__)
 
 # The paper's Table 1, summed over its 5 followers (events) and averaged (mean error), for the Pareto plot.
-PAPER_POINTS = {"proposed": (592, 0.0505), "alg37": (1667, 0.10642), "alg27": (1674, 0.40460)}
+PAPER_POINTS = {alg: (sum(events), sum(errors) / len(errors)) for alg, (events, _, _, errors) in PAPER_TABLE1.items()}
 
 
 # -- the folder's report ---------------------------------------------------------------------------------
@@ -43,13 +45,15 @@ def _as_printed(result: SensitivityRun) -> pd.DataFrame:
     return bt[bt["observer"] == result.scenario.proposed.observer] if "observer" in bt else bt
 
 
-LAW_STYLE = {"proposed": ("tab:red", "o", "-", "proposed (observer as printed)"),
-             "proposed_floor": ("tab:orange", "D", "--", "proposed, observer floor (a variant)"),
-             "alg37": ("tab:blue", "s", "-", "Alg 37"), "alg27": ("tab:green", "^", "-", "Alg 27")}
+# (colour, marker, line style, label) of each `law` of the Pareto table: the registry's laws (the adaptive one
+# with its observer as printed) and the proposed law's named variant with the tracking observer
+LAW_STYLE = {law.name: (law.colour, law.marker, "-", f"{law.label} (observer as printed)" if law.adaptive
+                        else law.label) for law in registry.LAWS.values()}
+LAW_STYLE["proposed_floor"] = ("tab:orange", "D", "--", "proposed, observer floor (a variant)")
 
 
 def sensitivity_figures(result: SensitivityRun, out: Path) -> list[Path]:
-    from analysis.figures import new_figure, save_png
+    from analysis.plotting import new_figure, save_png
 
     paths = []
     sc = result.scenario
@@ -171,7 +175,7 @@ def _front(g: pd.DataFrame, measure: str) -> np.ndarray:
 
 
 def _sign_window_figure(result: SensitivityRun):
-    from analysis.figures import held_steps, new_figure
+    from analysis.plotting import held_steps, new_figure
 
     sc = result.scenario
     fig = new_figure(10.0, 5.0)
@@ -310,7 +314,7 @@ def report(result: SensitivityRun) -> str:
               f"Every honest run ({len(par)}: (a), (a'), (b) with D >= max |d|, Alg 27 with eps varied, and (a) "
               "again with the tracking observer `floor` as a named variant). The front of the paper's three laws "
               f"(all-samples error) has {len(front)} distinct points: "
-              + ", ".join(f"{counts.get(a, 0)} {a}" for a in ("proposed", "alg37", "alg27"))
+              + ", ".join(f"{counts.get(a, 0)} {a}" for a in registry.ALGORITHMS)
               + ". Along it, by increasing events:", "",
               _md(front_segments(front), "{:.4g}"), "",
               "Each law's best error within an event budget E (the smallest error among its runs with at most E "

@@ -16,6 +16,7 @@ import pandas as pd
 import pyarrow.parquet as pq
 
 from etasmc_sitl.errors import EtasmcError
+from etasmc_sitl.laws import registry
 from etasmc_sitl.runlog.records import read_timeseries
 from etasmc_sitl.runlog.study import read_zeno
 from etasmc_sitl.runlog.stats import TABLE1_COLUMNS, TRANSIENT_S, follower_stats
@@ -43,6 +44,7 @@ def table1_from_timeseries(ts: pd.DataFrame, bounds: dict[int, float] | None = N
     if missing:
         raise EtasmcError(f"time series lacks columns {sorted(missing)}")
     bounds = bounds or {}
+    proposed = registry.proposed_law().name       # Theorem 2's bound is the proposed law's
     order = {alg: k for k, alg in enumerate(pd.unique(ts["algorithm"]))}   # as recorded
     rows = []
     for (alg, follower), f in ts.groupby(["algorithm", "follower"], sort=False, observed=True):
@@ -51,7 +53,7 @@ def table1_from_timeseries(ts: pd.DataFrame, bounds: dict[int, float] | None = N
         s = follower_stats(f["event"].to_numpy(bool), np.linalg.norm(xt, axis=-1), f["t_s"].to_numpy(float),
                            transient_s=transient_s)
         rows.append({"algorithm": str(alg), "follower": int(follower), **s,
-                     "inter_event_bound_s": bounds.get(int(follower), np.nan) if alg == "proposed" else np.nan,
+                     "inter_event_bound_s": bounds.get(int(follower), np.nan) if alg == proposed else np.nan,
                      "broadcasts": int(f["broadcast"].sum()) if "broadcast" in f else np.nan})
     if not rows:
         return pd.DataFrame(columns=TABLE1_COLUMNS)

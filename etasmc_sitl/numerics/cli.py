@@ -142,7 +142,7 @@ def _alg37_designs_line(result) -> str:
 
 
 def write_study_run(result, out: Path, *, plots: bool = True, fmt: str = "png") -> None:
-    """The study's run folder (`runlog.study`) and, with `plots`, its figures (`analysis.figures`).
+    """The study's run folder (`runlog.study`) and, with `plots`, its figures (`analysis.study_figures`).
 
     With figures the work is spread over the two cores: the parquet file and the tables (pandas' import
     included) are written by a forked child process (a thread would fight matplotlib for the GIL) while
@@ -164,11 +164,11 @@ def write_study_run(result, out: Path, *, plots: bool = True, fmt: str = "png") 
     if not plots:
         files()
         return
-    from analysis import figures
+    from analysis.study_figures import study_figures
 
     writer = _fork_call(files)
     try:
-        figures.study_figures(result.records, delta, result.scenario, out, fmt=fmt)
+        study_figures(result.records, delta, result.scenario, out, fmt=fmt)
     finally:
         if not _join(writer):
             log.warning("the process writing timeseries.parquet and the tables failed; writing them here")

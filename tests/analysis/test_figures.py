@@ -1,4 +1,5 @@
-"""analysis.figures: the study's PNGs are written, complete, and the same whether rendered on one process or two."""
+"""analysis.study_figures (with analysis.plotting and analysis.render): the study's PNGs are written, complete,
+and the same whether rendered on one process or two."""
 
 import dataclasses
 import os
@@ -7,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis import figures
+from analysis import plotting, render
+from analysis import study_figures as figures
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.numerics.engine import simulate
 from etasmc_sitl.numerics.scenario import FollowersSpec, GraphSpec, TimeSpec, load_scenario
@@ -55,7 +57,7 @@ def test_a_failing_child_is_redone_in_the_parent(tmp_path, caplog):
     parent = os.getpid()
 
     def make():
-        fig = figures.new_figure(2, 2)
+        fig = plotting.new_figure(2, 2)
         fig.subplots().plot([0, 1], [0, 1])
         return fig
 
@@ -65,22 +67,22 @@ def test_a_failing_child_is_redone_in_the_parent(tmp_path, caplog):
         return make()
 
     # whichever half the child takes, it fails there; the parent must redo it
-    paths = figures.render([("a.png", broken_in_child), ("b.png", broken_in_child)], tmp_path, workers=2)
+    paths = render.render([("a.png", broken_in_child), ("b.png", broken_in_child)], tmp_path, workers=2)
     assert [p.name for p in paths] == ["a.png", "b.png"]
     assert all(p.stat().st_size > 0 for p in paths)
     assert "rendering its 1 figures here" in caplog.text
 
 
 def test_decimated_keeps_every_kth_the_last_and_the_kept():
-    np.testing.assert_array_equal(figures.decimated(25, step=10), [0, 10, 20, 24])
-    np.testing.assert_array_equal(figures.decimated(25, step=10, keep=np.array([-1, 3, 10, 30])), [0, 3, 10, 20, 24])
+    np.testing.assert_array_equal(plotting.decimated(25, step=10), [0, 10, 20, 24])
+    np.testing.assert_array_equal(plotting.decimated(25, step=10, keep=np.array([-1, 3, 10, 30])), [0, 3, 10, 20, 24])
 
 
 def test_held_steps_are_exact_at_events():
     t = np.arange(6) * 0.1
     applied = np.array([[1.0], [1.0], [2.0], [2.0], [2.0], [5.0]])
     event = np.array([False, False, True, False, False, True])
-    ts, vals = figures.held_steps(t, applied, event)
+    ts, vals = plotting.held_steps(t, applied, event)
     np.testing.assert_allclose(ts, [0.0, 0.2, 0.5])
     np.testing.assert_allclose(vals[:, 0], [1.0, 2.0, 5.0])
 
@@ -128,7 +130,7 @@ def test_consensus_errors_share_one_scale_and_overlay_the_means(study):
     assert len(axes[3].lines) == 3       # one mean per algorithm
     # the overlay's proposed line is the mean over followers of |xt|
     rec = records["proposed"]
-    ix = figures.decimated(rec.t_s.size)
+    ix = plotting.decimated(rec.t_s.size)
     np.testing.assert_allclose(axes[3].lines[0].get_ydata(), np.linalg.norm(rec.xt[ix], axis=-1).mean(axis=1))
     assert all(ax.get_ylabel().endswith("(m)") for ax in axes)
 
@@ -156,7 +158,7 @@ def test_topology_draws_one_arrow_per_link():
     """Fig. 13's graph: 3 follower-follower links (a_13, a_21, a_23) and 3 leader links."""
     from matplotlib.patches import FancyArrowPatch
 
-    fig = figures.topology([[0, 0, 1], [1, 0, 1], [0, 0, 0]], [1, 1, 1], title="t")
+    fig = plotting.topology([[0, 0, 1], [1, 0, 1], [0, 0, 0]], [1, 1, 1], title="t")
     arrows = [p for p in fig.axes[0].patches if isinstance(p, FancyArrowPatch)]
     assert len(arrows) == 6
     assert "-1" in fig.texts[0].get_text()      # the Laplacian is printed beside it
@@ -165,4 +167,4 @@ def test_topology_draws_one_arrow_per_link():
 
 def test_topology_refuses_a_graph_of_the_wrong_shape():
     with pytest.raises(ConfigError, match=r"adjacency of shape \(2, 3\).*expected an \(N, N\)"):
-        figures.topology([[0, 1, 0], [1, 0, 0]], [1, 1], title="t")
+        plotting.topology([[0, 1, 0], [1, 0, 0]], [1, 1], title="t")

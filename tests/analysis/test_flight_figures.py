@@ -1,4 +1,5 @@
-"""analysis.flight_figures and analysis.compare on small synthetic flight run folders (fan on and fan off)."""
+"""analysis.flight_figures (with flight_records and flight_views) and analysis.compare on small synthetic flight run
+folders (fan on, with the simulator's wind map, and fan off)."""
 
 from __future__ import annotations
 
@@ -11,13 +12,16 @@ import pandas as pd
 import pytest
 import tomli_w
 
-from analysis import compare, flight_figures as ff
-from analysis.figures import styled
+from analysis import compare, flight_figures as ff, flight_views
+from analysis.plotting import styled
 from etasmc_sitl.errors import ConfigError
+from etasmc_sitl.plant.wind import load_wind, sample_paper_grid
+from etasmc_sitl.runlog import windmap
 
 ROOT = Path(__file__).resolve().parents[2]
 FAN = ROOT / "aircraft" / "wind" / "fan.toml"
 DELTA = np.array([[0.0, 1.75, 0.0], [0.0, -0.75, 0.0], [1.0, 0.5, 0.0]])
+THRESHOLD = {"proposed": 0.05, "alg37": 0.075}      # tau; rho_b = 0.5 (1.5 - 1) 0.3
 
 
 def _records(alg: str, scale: float, n: int = 400, dt: float = 0.05) -> pd.DataFrame:
@@ -35,7 +39,8 @@ def _records(alg: str, scale: float, n: int = 400, dt: float = 0.05) -> pd.DataF
         event = (np.arange(n) % (5 + i)) == 0
         frame = {"algorithm": alg, "follower": i + 1, "sysid": i + 1, "t_s": t, "vehicle_time_s": t + 12.0,
                  "position_source": "px4", "event": event, "e_norm_m_s": np.where(event, 0.0, 0.04) + 0.9 * (t == 0),
-                 "rho_m_s": 0.5 + 0.1 * t, "K0_m_s": 1 + 0.01 * t, "K1_1_s": 0.1 + 0 * t, "K2_1_m_s": 0.1 + 0 * t}
+                 "rho_m_s": 0.5 + 0.1 * t, "K0_m_s": 1 + 0.01 * t, "K1_1_s": 0.1 + 0 * t, "K2_1_m_s": 0.1 + 0 * t,
+                 "threshold_m_s": THRESHOLD[alg] + 0 * t}
         for k, c in enumerate("xyz"):
             frame |= {f"pos_{c}_m": pos[:, k], f"vel_{c}_m_s": vel[:, k], f"leader_pos_{c}_m": lead[:, k],
                       f"leader_vel_{c}_m_s": lead_v[:, k], f"xt_{c}_m": xt[:, k], f"cmd_{c}_m_s": cmd[:, k],
@@ -54,6 +59,11 @@ def _run(tmp: Path, name: str, mission: str, wind: str, scales: dict[str, float]
          "sim": {"wind": wind}, "proposed": {"tau": 0.05},
          "alg37": {"disturbance_bound": 0.3, "k1_factor": 1.5, "rho_b_fraction": 0.5}}
     (d / "mission.toml").write_bytes(tomli_w.dumps(m).encode())
+    if wind:        # what the simulator writes when it opens (sim.server with --wind-map)
+        grid = windmap.WindMapGrid((-4.5, 2.5), (-3.5, 4.0), (0.5,), step_m=0.25)
+        for alg in scales:
+            windmap.write_wind_map(windmap.wind_map_path(d, alg), grid.points(),
+                                   sample_paper_grid(load_wind(wind), grid.points()).tolist())
     return d
 
 
@@ -65,18 +75,27 @@ def runs(tmp_path_factory):
     return on, off
 
 
-def test_fan_jet_matches_the_plant_model():
-    """The drawing's jet is the simulator's: the same speeds as etasmc_sitl.plant.wind on and off the axis."""
-    from etasmc_sitl.frames import paper_to_ned
-    from etasmc_sitl.plant.wind import load_wind
+def test_the_top_down_view_draws_the_wind_map_of_the_run_folder(runs):
+    """The jet drawn is the wind map's (the simulator's own field), marked where it blows hardest; a run folder
+    without a map is drawn without the wind and says so."""
+    from matplotlib.contour import QuadContourSet
 
-    jet = ff.fan_jet(FAN)
-    plant = load_wind(FAN).fan
-    pts = np.array([[0.0, 1.0, 0.5], [0.3, 2.0, 0.5], [-2.5, 1.0, 0.5], [0.0, -5.0, 0.6], [0.0, 3.5, 0.5],
-                    [0.5, 0.0, 0.4]])
-    want = [np.linalg.norm(plant.at(paper_to_ned(p))) for p in pts]
-    np.testing.assert_allclose(jet.speed(pts), want, rtol=1e-9, atol=1e-12)
-    assert jet.speed(np.array([0.0, 1.0, 0.5])) == pytest.approx(4.5)      # the table's comment
+    records, _, mission = compare.load_run(runs[0])
+    by_alg = {a: records[records["algorithm"] == a] for a in ("proposed", "alg37")}
+    maps = {a: windmap.read_wind_map(windmap.wind_map_path(runs[0], a)) for a in by_alg}
+    with styled():
+        fig = flight_views.topdown(by_alg, mission, maps)
+        calm = flight_views.topdown(by_alg, mission, {})
+    panels = fig.axes[:2]
+    assert all(any(isinstance(c, QuadContourSet) for c in ax.collections) for ax in panels)
+    source = next(ln for ln in panels[0].lines if ln.get_marker() == "s")
+    # the fan of aircraft/wind/fan.toml stands at (0, 3) paper and blows along -y at 6 m/s for its first 1.5 m
+    assert abs(source.get_xdata()[0]) < 0.3 and 2.5 < source.get_ydata()[0] <= 3.0
+    assert panels[0].get_ylim()[1] >= 3.0                   # the fan's outlet is in view
+    assert any(t.get_text() == "6.0 m/s" for t in panels[0].texts)
+    assert "wind map" in fig.axes[-1].get_ylabel()          # the colour bar
+    assert "no wind map" in calm.get_suptitle()
+    assert not any(isinstance(c, QuadContourSet) for ax in calm.axes for c in ax.collections)
 
 
 def test_phases_from_the_leader_velocity(runs):
@@ -86,9 +105,20 @@ def test_phases_from_the_leader_velocity(runs):
     assert names[1][1] == pytest.approx(5.05) and names[1][2] == pytest.approx(8.95)
 
 
-def test_thresholds_from_the_mission():
-    m = {"proposed": {"tau": 0.05}, "alg37": {"disturbance_bound": 0.3, "k1_factor": 1.5, "rho_b_fraction": 0.5}}
-    assert ff.thresholds(m) == pytest.approx({"proposed": 0.05, "alg37": 0.075})
+def test_the_threshold_drawn_is_the_one_the_records_carry(runs):
+    """Fig. 18's dashed line is `threshold_m_s` of the records (tau, rho_b), not a mission's parameters."""
+    records = compare.load_run(runs[0])[0]
+    for alg, thr in THRESHOLD.items():
+        with styled():
+            fig = ff.measurement_error(records[records["algorithm"] == alg], alg)
+        for ax in fig.axes:
+            assert any(np.allclose(ln.get_ydata(), thr) for ln in ax.lines)
+            assert ax.get_ylim()[1] == pytest.approx(1.05 * 2 * thr)
+        assert f"= {thr:g} m/s" in fig.axes[0].texts[0].get_text()
+    old = records[records["algorithm"] == "alg37"].drop(columns="threshold_m_s")      # a folder of before
+    with styled():
+        fig = ff.measurement_error(old, "alg37")
+    assert "no threshold in the records" in fig.axes[0].texts[0].get_text()
 
 
 def test_fig19_is_the_norm_of_the_commanded_velocity(runs):
@@ -105,7 +135,7 @@ def test_fig19_is_the_norm_of_the_commanded_velocity(runs):
 
 
 def test_gains_lines_are_labelled_in_the_uav_colours(runs):
-    from analysis.figures import follower_color
+    from analysis.plotting import follower_color
 
     g = compare.load_run(runs[0])[0]
     with styled():
@@ -119,7 +149,7 @@ def test_gains_lines_are_labelled_in_the_uav_colours(runs):
 def test_measurement_error_scale_is_not_set_by_the_first_sample(runs):
     g = compare.load_run(runs[0])[0]
     with styled():
-        fig = ff.measurement_error(g[g["algorithm"] == "proposed"], "proposed", 0.05)
+        fig = ff.measurement_error(g[g["algorithm"] == "proposed"], "proposed")
     for ax in fig.axes:
         assert ax.get_ylim()[1] == pytest.approx(1.05 * 0.1)      # 2 tau, not the 0.9 of the first sample
         assert any(np.allclose(ln.get_ydata(), 0.05) for ln in ax.lines)
@@ -149,6 +179,10 @@ def test_compare_groups_by_mission_and_writes_a_verdict(runs, tmp_path):
     verdict = text[text.index("## Verdict\n"):]
     assert "In the fan zone the proposed law's mean error is" in verdict
     assert "*Figure 1 (paper Fig. 13).*" in text and "(paper Fig. 19)" in text
+    assert "Alg 37 designed for D = 0.3 m/s: K1 = " in text and "rho_b = 0.075 (as flown)" in text
+    fan, calm = text.index("### fan_on"), text.index("### fan_off")
+    top = [line for line in text.splitlines() if line.startswith("*Figure") and "Top-down view" in line]
+    assert len(top) == 2 and ("no wind map" in top[0]) == (fan > calm) and ("no wind map" in top[1]) == (fan < calm)
     assert (tmp_path / "cmp" / "events_vs_error.svg").is_file()
     d = pd.read_csv(tmp_path / "cmp" / "mission_differences.csv")
     assert set(d["mission"]) == {"calm"} and set(d["against"]) == {"fan"}

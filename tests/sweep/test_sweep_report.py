@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 from sweep_helpers import FAN_TWO, FakeFly, write_study
 
-from analysis import sweep_report as sr
+from analysis import fan_study as fs, sweep_numerical as sn, sweep_report as sr, sweep_sitl as ss
 from etasmc_sitl.runlog.sweep import SITL_ROWS, read_manifest
 from etasmc_sitl.sweep.runner import run_sweep
 from etasmc_sitl.sweep.study import load_study
@@ -33,32 +33,32 @@ def made_up_rows():
 
 
 def test_shares_distributions_and_effects_by_hand():
-    ps = sr.per_scenario(made_up_rows())
+    ps = sn.per_scenario(made_up_rows())
     assert len(ps) == 8
     p0 = ps[(ps["scenario"] == 0) & (ps["algorithm"] == "proposed")].iloc[0]
     assert p0["total_events"] == 200 and p0["events_per_follower"] == 100 and p0["mean_consensus_error_m"] == 0.05
-    comp = sr.comparisons(ps, ["proposed", "alg37"])
+    comp = sn.comparisons(ps, ["proposed", "alg37"])
     assert comp["proposed_vs_alg37_events"].tolist() == [True, True, True, False]
     assert comp["proposed_vs_alg37_error"].tolist() == [True, True, False, False]
-    h2h = sr.head_to_head(comp).set_index("metric")["share"]
+    h2h = sn.head_to_head(comp).set_index("metric")["share"]
     assert (h2h["events"], h2h["error"], h2h["both"]) == (0.75, 0.5, 0.5)
-    dist = sr.distribution(ps, ["proposed", "alg37"]).set_index(["algorithm", "metric"])
+    dist = sn.distribution(ps, ["proposed", "alg37"]).set_index(["algorithm", "metric"])
     assert dist.loc[("proposed", "events_per_follower"), "median"] == 105
     assert dist.loc[("alg37", "mean_consensus_error_m"), "median"] == pytest.approx(0.09)
-    params = sr.varied_parameters(ps, {"varied": ["alg37_D_factor"]})
+    params = sn.varied_parameters(ps, {"varied": ["alg37_D_factor"]})
     assert params == ["edges", "alg37_D_factor"]         # tau and N do not vary
-    eff = sr.parameter_effects(ps, comp, params, ["proposed", "alg37"])
+    eff = sn.parameter_effects(ps, comp, params, ["proposed", "alg37"])
     d = eff[eff["parameter"] == "alg37_D_factor"].set_index("level")
     assert d.loc[0.5, "share_proposed_vs_alg37_both"] == 1.0 and d.loc[2.0, "share_proposed_vs_alg37_both"] == 0.0
     assert d.loc[2.0, "alg37_mean_consensus_error_m_median"] == pytest.approx(0.025)
-    text = "\n".join(sr.answer_on_D(eff))
+    text = "\n".join(sn.answer_on_D(eff))
     assert "holds in most scenarios for D in 0.5 x max |d| and fails for D in 2 x max |d|" in text
 
 
 def test_many_distinct_values_are_binned_by_quantile():
     v = pd.Series(np.linspace(0, 1, 100))
-    lev, order = sr.levels(v)
-    assert len(order) == sr.QUANTILE_BINS and lev.nunique() == sr.QUANTILE_BINS
+    lev, order = sn.levels(v)
+    assert len(order) == sn.QUANTILE_BINS and lev.nunique() == sn.QUANTILE_BINS
     assert order[0] == pytest.approx(np.median(v[:20]))
 
 
@@ -102,8 +102,8 @@ def made_up_sitl_rows():
 
 def test_the_sitl_summary_by_hand():
     rows = made_up_sitl_rows()
-    assert sr.sitl_varied_columns(rows) == ["wind"] and sr.completed_flights(rows) == 3
-    t = sr.sitl_summary(rows).set_index(["wind", "algorithm"])
+    assert ss.sitl_varied_columns(rows) == ["wind"] and ss.completed_flights(rows) == 3
+    t = ss.sitl_summary(rows).set_index(["wind", "algorithm"])
     assert t.loc[("calm", "alg37"), "events_per_follower"] == 215 and t.loc[("calm", "proposed"), "flights"] == 1
     assert t.loc[("calm", "alg37"), "mean_consensus_error_m"] == pytest.approx(0.3)         # (0.2 + 0.4) / 2
     assert t.loc[("calm", "alg37"), "max_consensus_error_m"] == pytest.approx(1.2)
@@ -169,16 +169,16 @@ def made_up_fan_rows():
 
 
 def test_fan_labels_carry_the_outlet():
-    assert sr.fan_outlet("fan_12ms_1m") == (12.0, 1.0) and sr.fan_outlet("bigfan_2.5ms_0.75m") == (2.5, 0.75)
-    assert sr.fan_outlet("calm")[0] == 0.0 and np.isnan(sr.fan_outlet("calm")[1])
-    assert np.isnan(sr.fan_outlet("gusts")).all()
-    assert sr.is_fan_study({"varied": ["fan_outlet_speed_m_s"]}) and not sr.is_fan_study({"varied": ["wind"]})
+    assert fs.fan_outlet("fan_12ms_1m") == (12.0, 1.0) and fs.fan_outlet("bigfan_2.5ms_0.75m") == (2.5, 0.75)
+    assert fs.fan_outlet("calm")[0] == 0.0 and np.isnan(fs.fan_outlet("calm")[1])
+    assert np.isnan(fs.fan_outlet("gusts")).all()
+    assert fs.is_fan_study({"varied": ["fan_outlet_speed_m_s"]}) and not fs.is_fan_study({"varied": ["wind"]})
 
 
 def test_fan_medians_onsets_and_verdict_by_hand():
-    flights = sr.fan_flights(made_up_fan_rows())
+    flights = fs.fan_flights(made_up_fan_rows())
     assert len(flights) == 8 * 3 * 2 and flights["completed"].sum() == 48 - 2
-    t = sr.fan_summary(flights, ["proposed", "alg37"])
+    t = fs.fan_summary(flights, ["proposed", "alg37"])
     calm = t[t["fan_outlet_speed_m_s"] == 0].set_index("algorithm")
     assert len(calm) == 2 and calm["fan_outlet_diameter_m"].isna().all() and (calm["flights"] == 6).all()
     assert calm.loc["proposed", "fan_zone_mean_error_m_median"] == pytest.approx(0.15)
@@ -188,15 +188,15 @@ def test_fan_medians_onsets_and_verdict_by_hand():
     row = t[(t["fan_outlet_speed_m_s"] == 9) & (t["fan_outlet_diameter_m"] == 0.5) & (t["algorithm"] == "alg37")]
     assert row["fan_zone_mean_error_m_median"].item() == pytest.approx(0.9)
     assert row["max_consensus_error_m_median"].item() == pytest.approx(3 * 0.9 * 1.1)     # the worst follower
-    o = sr.fan_onsets(flights, ["proposed", "alg37"]).set_index(["algorithm", "fan_outlet_diameter_m"])
+    o = fs.fan_onsets(flights, ["proposed", "alg37"]).set_index(["algorithm", "fan_outlet_diameter_m"])
     got = o[["speed_error_over_relative_m_s", "speed_error_over_absolute_m_s", "speed_events_over_relative_m_s"]]
     expected = {("proposed", 0.5): (6, 9, np.nan), ("alg37", 0.5): (3, 6, 9),
                 ("proposed", 1.0): (6, 6, 6), ("alg37", 1.0): (3, np.nan, np.nan)}
     for key, want in expected.items():
         np.testing.assert_array_equal(got.loc[key].to_numpy(float), np.array(want, float), err_msg=str(key))
     assert o.loc[("alg37", 0.5), "calm_fan_zone_mean_error_m"] == pytest.approx(0.12)
-    answer, lines = sr.fan_verdict(o.reset_index())
-    assert answer == "mixed" and sr._first(np.nan, np.nan) == "neither" and sr._first(6.0, 6.0) == "same"
+    answer, lines = fs.fan_verdict(o.reset_index())
+    assert answer == "mixed" and fs._first(np.nan, np.nan) == "neither" and fs._first(6.0, 6.0) == "same"
     assert "- outlet 0.5 m, fan-zone error above 0.5 m: **Alg 37 first** (Alg 37 at 6 m/s, proposed at 9 m/s)" in lines
     assert ("- outlet 1 m, fan-zone error above 0.5 m: **the proposed law first** (Alg 37 at -, proposed at 6 m/s)"
             in lines)
@@ -204,15 +204,15 @@ def test_fan_medians_onsets_and_verdict_by_hand():
     assert "- outlet 0.5 m, events above 2 x calm: **Alg 37 first** (Alg 37 at 9 m/s, proposed at -)" in lines
     one = o.reset_index()
     one = one[one["fan_outlet_diameter_m"] == 0.5]
-    assert sr.fan_verdict(one)[0] == "yes"
+    assert fs.fan_verdict(one)[0] == "yes"
     # the incomplete flights left out instead: proposed, 1 m, 6 m/s is its one completed repeat (0.202 m), and at
     # 9 m/s 0.3 m is not above 2 x 0.15: it never degrades
-    left_out = sr.fan_onsets(flights, ["proposed", "alg37"], incomplete="excluded")
+    left_out = fs.fan_onsets(flights, ["proposed", "alg37"], incomplete="excluded")
     row = left_out[(left_out["algorithm"] == "proposed") & (left_out["fan_outlet_diameter_m"] == 1.0)]
     assert row[["speed_error_over_relative_m_s", "speed_error_over_absolute_m_s"]].isna().all(axis=None)
-    assert sr.fan_verdict(left_out)[0] == "mixed"            # 0.5 m: Alg 37 first; 1 m: neither
+    assert fs.fan_verdict(left_out)[0] == "mixed"            # 0.5 m: Alg 37 first; 1 m: neither
     with pytest.raises(ValueError, match="incomplete = 'ignored': accepted: above, excluded"):
-        sr.fan_onsets(flights, ["proposed"], incomplete="ignored")
+        fs.fan_onsets(flights, ["proposed"], incomplete="ignored")
 
 
 def test_the_fan_report_of_a_run_folder(tmp_path):
@@ -245,8 +245,8 @@ def test_a_flights_skipped_tick_share_comes_from_its_outcome(tmp_path):
     d.mkdir(parents=True)
     (d / "outcome.json").write_text(json.dumps([{"ticks": {"1": {"served": 90, "skipped": 10},
                                                            "2": {"served": 100, "skipped": 0}}}]))
-    assert sr.skipped_tick_share(d) == pytest.approx(10 / 200)
-    assert math.isnan(sr.skipped_tick_share(tmp_path / "nowhere"))
+    assert fs.skipped_tick_share(d) == pytest.approx(10 / 200)
+    assert math.isnan(fs.skipped_tick_share(tmp_path / "nowhere"))
     rows = made_up_fan_rows()
-    flights = sr.fan_flights(rows, tmp_path)
-    assert "skipped_tick_share" in flights and "skipped_tick_share" not in sr.fan_flights(rows)
+    flights = fs.fan_flights(rows, tmp_path)
+    assert "skipped_tick_share" in flights and "skipped_tick_share" not in fs.fan_flights(rows)

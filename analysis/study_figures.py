@@ -3,8 +3,8 @@
 `study_figures(records, delta, scenario, out)` is called by `etasmc_sitl.numerics.cli.write_study_run` while the
 parquet file is written on the other core, so it is built for speed:
 - no pyplot: every figure is a `matplotlib.figure.Figure` on its own `FigureCanvasAgg` (no global state, safe
-  beside other threads; the house style is an `rc_context` around each figure, see `styled`), light PNG
-  compression;
+  beside other threads; the house style is an `rc_context` around each figure, see `analysis.plotting.styled`),
+  light PNG compression, half of the figures drawn by a forked child (`analysis.render`);
 - continuous signals are drawn from every `DECIMATE`-th sample (20 ms at 1 ms sampling, about two points per
   pixel column); where a signal jumps at events (the measurement error) also from the event samples and the
   samples either side, so the sawtooth of |e| keeps its exact peaks and resets;
@@ -20,19 +20,16 @@ scale, with the three followers' means overlaid (Fig. 9). A figure whose algorit
 from __future__ import annotations
 
 import logging
-import os
-import signal
-import sys
-import time
-import traceback
-import warnings
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from etasmc_sitl.errors import ConfigError
+from analysis.plotting import (MAX_GRAPH_NODES, check_format, decimated, follower_color, held_steps,
+                               new_figure, topology)
+from analysis.render import render
+from etasmc_sitl.laws import registry
 from etasmc_sitl.runlog.stats import TRANSIENT_S
 
 if TYPE_CHECKING:
@@ -43,20 +40,6 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-DECIMATE = 20          # plot every 20th sample of continuous signals (1501 points over 30 s: ~2 per pixel)
-DPI = 150
-FORMATS = ("png", "svg", "pdf")
-_PNG = {"compress_level": 1}   # zlib level 1: ~3x faster than the default 6 for these line plots
-# no dates in vector files: the same run gives the same bytes (and forked = serial rendering)
-_METADATA = {"svg": {"Date": None}, "pdf": {"CreationDate": None, "ModDate": None}}
-_LABELS = {"proposed": "proposed ET-ASMC", "alg37": "Alg 37 (Nair et al.)", "alg27": "Alg 27 (Zhu et al.)"}
-ALG_COLORS = {"proposed": "tab:red", "alg37": "tab:blue", "alg27": "tab:green"}
-PAPER_ORDER = ("proposed", "alg27", "alg37")   # Fig. 9 (a), (b), (c)
-# The house style: sizes for a figure printed about 7.5 inches wide (a journal's full width)
-STYLE = {"font.size": 8.0, "axes.titlesize": 8.5, "axes.labelsize": 8.0, "xtick.labelsize": 7.5,
-         "ytick.labelsize": 7.5, "legend.fontsize": 7.0, "legend.title_fontsize": 7.0, "figure.titlesize": 9.5,
-         "lines.linewidth": 1.0, "axes.linewidth": 0.7, "grid.linewidth": 0.5, "figure.dpi": DPI,
-         "savefig.dpi": DPI}
 # (file stem, paper figure, caption) of every figure of a study run, in the order written
 STUDY_FIGURES = (
     ("fig02_graph", "Fig. 2", "Communication network in the simulation: arrows point from the agent heard to the "
@@ -85,13 +68,6 @@ def _of(n_followers: int, cap: int = MAX_DRAWN) -> str:
     return f" (first {cap} of {n_followers} followers)" if n_followers > cap else ""
 
 
-def check_format(fmt: str) -> str:
-    """The figure format, checked: one of FORMATS."""
-    if fmt not in FORMATS:
-        raise ConfigError(f"figure format {fmt!r} is not one of {', '.join(FORMATS)}")
-    return fmt
-
-
 def study_figures(records: Mapping, delta: np.ndarray, scenario, out: Path, *, fmt: str = "png",
                   workers: int = 2, parent_work: Callable[[], None] | None = None) -> list[Path]:
     """Write the study's figures into `out` as `fmt` (png, svg or pdf); returns the paths written (in the order
@@ -105,7 +81,8 @@ def study_figures(records: Mapping, delta: np.ndarray, scenario, out: Path, *, f
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     delta = np.asarray(delta, dtype=float)
-    prop = records.get("proposed")
+    proposed = registry.proposed_law().name          # Figs. 3-6 and 8 are the proposed law's
+    prop = records.get(proposed)
     make = {}
     graph = scenario.graph
     if len(graph.leader) <= MAX_GRAPH_NODES:
@@ -115,7 +92,7 @@ def study_figures(records: Mapping, delta: np.ndarray, scenario, out: Path, *, f
         make["fig03_trajectories"] = lambda: _trajectories(prop, delta)
         make["fig04_adaptive_gains"] = lambda: _adaptive_gains(prop)
         make["fig05_observer_follower1"] = lambda: _observer(prop, 0)
-        make["fig06_measurement_error"] = lambda: _measurement_error(prop, scenario.proposed.tau)
+        make["fig06_measurement_error"] = lambda: _measurement_error(prop, scenario.params(proposed).tau)
     if records:
         make["fig07_event_raster"] = lambda: _event_raster(records)
     if prop is not None and prop.n_followers >= 3:
@@ -134,271 +111,6 @@ def study_figures(records: Mapping, delta: np.ndarray, scenario, out: Path, *, f
 _COST_S = {"fig02_graph": 0.14, "fig03_trajectories": 0.16, "fig04_adaptive_gains": 0.24,
            "fig05_observer_follower1": 0.2, "fig06_measurement_error": 0.22, "fig07_event_raster": 0.23,
            "fig08_input_follower3": 0.15, "fig09_consensus_errors": 0.3}
-
-
-def split_jobs(costs: list[float]) -> tuple[list[int], list[int]]:
-    """(child's, parent's) job indices: longest first, each to the lighter side, the child taking ties
-    (the parent also runs `parent_work`). Each side keeps the jobs' order."""
-    child, parent, load = [], [], [0.0, 0.0]
-    for k in sorted(range(len(costs)), key=lambda k: -costs[k]):
-        side = 0 if load[0] <= load[1] else 1
-        (child if side == 0 else parent).append(k)
-        load[side] += costs[k]
-    return sorted(child), sorted(parent)
-
-
-def render(jobs: list[tuple[str, Callable[[], Figure]]], out: Path, *, workers: int = 2,
-           timeout_s: float = 120.0, parent_work: Callable[[], None] | None = None,
-           costs: list[float] | None = None) -> list[Path]:
-    """Build and save each (file name, figure factory) job; returns the paths in job order. `parent_work`,
-    if given, runs in this process right after the fork (while the child draws), before this process's
-    own figures.
-
-    matplotlib holds the GIL while it draws, so threads do not help; with workers = 2 (and `os.fork`
-    available) every other job (from the first) is rendered by a forked child, the rest here, which halves the
-    wall time on two cores (~0.85 s of CPU for the study's 7 figures). The child only builds and saves figures
-    (it reads the parent's arrays through copy-on-write memory, nothing is pickled) and leaves by `os._exit`,
-    never running the parent's cleanup. If it fails or overruns `timeout_s`, its figures are rendered here: the
-    result never depends on the fork having worked.
-    """
-    _import_matplotlib()  # once, here, before any fork: the child inherits the imported modules
-
-    out = Path(out)
-    paths = [out / name for name, _ in jobs]
-    mine, theirs = list(range(len(jobs))), []
-    pid = 0
-    if workers >= 2 and len(jobs) >= 2 and hasattr(os, "fork"):
-        # the child takes every other job, or, given `costs` (seconds per job), a balanced half
-        theirs, mine = split_jobs(costs) if costs is not None else (mine[0::2], mine[1::2])
-        pid = _fork()
-        if pid == 0:  # the child
-            code = 1
-            try:
-                for k in theirs:
-                    _build_and_save(jobs[k][1], paths[k])
-                code = 0
-            except BaseException:  # report, then leave without unwinding into the parent's code
-                traceback.print_exc()
-                sys.stderr.flush()
-            finally:
-                os._exit(code)
-    child_ok = True
-    try:
-        if parent_work is not None:
-            parent_work()
-        for k in mine:
-            _build_and_save(jobs[k][1], paths[k])
-    finally:  # never leave the child behind, even when a figure of ours fails
-        if pid:
-            child_ok = _wait_child(pid, timeout_s)
-    if not child_ok:
-        log.warning("figure child process %d failed or timed out; rendering its %d figures here", pid, len(theirs))
-        for k in theirs:
-            _build_and_save(jobs[k][1], paths[k])
-    return paths
-
-
-def _build_and_save(factory: Callable[[], Figure], path: Path) -> None:
-    with styled():
-        save_figure(factory(), path)
-
-
-def styled():
-    """The house style (STYLE) as a context: figures built and saved inside it get its sizes."""
-    from matplotlib import rc_context
-
-    return rc_context(STYLE)
-
-
-def _import_matplotlib() -> None:
-    """Import every module the figures use. `matplotlib.figure` alone is ~0.3 s (it pulls in the axes, the
-    projections and mplot3d); imported before the fork, the child does not pay it again. Importing here also
-    keeps a child from waiting on an import lock that another thread of the parent held at the fork."""
-    import matplotlib.backends.backend_agg  # noqa: F401
-    import matplotlib.colors  # noqa: F401
-    import matplotlib.figure  # noqa: F401
-    import matplotlib.ticker  # noqa: F401
-    import PIL.PngImagePlugin  # noqa: F401  (imported lazily by the first PNG save otherwise)
-
-
-def _fork() -> int:
-    """os.fork() (the modules the child needs are imported by then, see `_import_matplotlib`)."""
-    with warnings.catch_warnings():
-        # Python >= 3.12 warns that forking a multi-threaded process may deadlock the child (a lock held by
-        # another thread stays locked). The child here takes no lock of those threads (they write parquet
-        # with pyarrow; the child only draws with matplotlib and PIL), and a stuck child is killed by
-        # `_wait_child`'s deadline and its figures redone in the parent.
-        warnings.simplefilter("ignore", DeprecationWarning)
-        return os.fork()
-
-
-def _wait_child(pid: int, timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        done, status = os.waitpid(pid, os.WNOHANG)
-        if done:
-            return os.waitstatus_to_exitcode(status) == 0
-        if time.monotonic() > deadline:
-            os.kill(pid, signal.SIGKILL)
-            os.waitpid(pid, 0)
-            return False
-        time.sleep(0.002)
-
-
-# -- helpers -------------------------------------------------------------------------------------------
-
-def new_figure(width_in: float, height_in: float, layout: str | None = None) -> Figure:
-    """A figure on its own Agg canvas (no pyplot, no global state); layout "constrained" keeps labels from
-    overlapping (at some cost per draw)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(width_in, height_in), dpi=DPI, layout=layout)
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def save_figure(fig: Figure, path: Path) -> None:
-    """Save in the format of the path's suffix (png, svg, pdf) at DPI, PNGs with light compression. Axes left on
-    matplotlib's automatic tick locator get at most ~5 ticks: building and drawing tick artists is most of the
-    cost of a line plot."""
-    from matplotlib.ticker import AutoLocator, MaxNLocator
-
-    path = Path(path)
-    fmt = check_format(path.suffix.lstrip(".").lower())
-    for ax in fig.axes:
-        for axis, nbins in ((ax.xaxis, 6), (ax.yaxis, 4)):
-            if type(axis.get_major_locator()) is AutoLocator:
-                axis.set_major_locator(MaxNLocator(nbins=nbins, steps=[1, 2, 2.5, 5, 10]))
-    if fmt == "png" and fig.dpi == DPI:
-        # drawn here and written as RGB: PIL's PNG encoder (its filtering, not zlib) costs ~40 % less without
-        # the alpha channel of matplotlib's RGBA buffer (every figure is opaque anyway)
-        from PIL import Image
-
-        if fig.canvas is None or not hasattr(fig.canvas, "buffer_rgba"):
-            from matplotlib.backends.backend_agg import FigureCanvasAgg
-            FigureCanvasAgg(fig)
-        fig.canvas.draw()
-        rgb = np.asarray(fig.canvas.buffer_rgba())[..., :3]
-        Image.fromarray(np.ascontiguousarray(rgb)).save(path, format="png", dpi=(DPI, DPI), **_PNG)
-    elif fmt == "png":
-        fig.savefig(path, dpi=DPI, pil_kwargs=_PNG)
-    else:
-        fig.savefig(path, dpi=DPI, format=fmt, metadata=_METADATA[fmt])
-
-
-save_png = save_figure   # the name the sensitivity and sweep reports use
-
-
-def decimated(n_samples: int, step: int = DECIMATE, keep: np.ndarray | None = None) -> np.ndarray:
-    """Sorted sample indices: every `step`-th, the last one, and every index in `keep` (clipped)."""
-    idx = np.arange(0, n_samples, step)
-    extra = [np.array([n_samples - 1])]
-    if keep is not None and np.size(keep):
-        k = np.asarray(keep, dtype=np.int64).ravel()
-        extra.append(k[(k >= 0) & (k < n_samples)])
-    return np.union1d(idx, np.concatenate(extra))
-
-
-def held_steps(t_s: np.ndarray, applied: np.ndarray, event: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A held (ZOH) signal as step vertices for `drawstyle="steps-post"`: its value at the first sample and at
-    each event sample, and the last value repeated at the final sample so the last step is drawn to the end.
-    Exact, not decimated (the value only changes at events; the first sample matters for a window of a run)."""
-    idx = np.union1d(np.flatnonzero(event), [0, t_s.size - 1])
-    return t_s[idx], applied[idx]
-
-
-# Titles are set with an explicit y (`set_title(y=1.0, label=...)`): a fixed title position spares matplotlib a
-# search of the tick labels for overlaps at every draw.
-
-
-def _colors(n: int) -> list:
-    from matplotlib import colormaps
-
-    cmap = colormaps["tab10"]
-    return [cmap(i % 10) for i in range(n)]
-
-
-# -- the figures ---------------------------------------------------------------------------------------
-
-MAX_GRAPH_NODES = 20   # followers up to which the communication graph is drawn
-
-
-def follower_color(i: int):
-    """The colour of follower i (1-based) in every figure, numerical and flight: tab10 in order."""
-    from matplotlib import colormaps
-
-    return colormaps["tab10"]((i - 1) % 10)
-
-
-def topology(adjacency, leader, *, title: str, names: list[str] | None = None) -> Figure:
-    """The communication graph (paper Figs. 2 and 13), in layers: the leader 0 on top, each follower one row
-    below the nearest agent it hears (its distance from the leader), in its colour; an arrow j -> i for every
-    a_ij > 0 (follower i hears j) and 0 -> i for every b_i > 0, weights written where they are not 1; beside it
-    the Laplacian L and the leader matrix B."""
-    from matplotlib.patches import Circle, FancyArrowPatch
-
-    a = np.asarray(adjacency, float)
-    b = np.asarray(leader, float)
-    n = b.size
-    if b.ndim != 1 or a.shape != (n, n):
-        raise ConfigError(f"graph: adjacency of shape {a.shape} and leader of shape {b.shape}; expected an (N, N) "
-                          "adjacency and N leader weights")
-    names = names or ["0"] + [str(i) for i in range(1, n + 1)]
-    depth = np.full(n + 1, -1)
-    depth[0] = 0
-    frontier = [0]
-    while frontier:                       # breadth first along the information flow
-        nxt = []
-        for j in frontier:
-            for i in range(n):
-                heard = b[i] > 0 if j == 0 else a[i, j - 1] > 0
-                if heard and depth[i + 1] < 0:
-                    depth[i + 1] = depth[j] + 1
-                    nxt.append(i + 1)
-        frontier = nxt
-    depth[depth < 0] = depth.max() + 1    # followers the leader does not reach: a row of their own
-    xy = np.zeros((n + 1, 2))
-    for d in np.unique(depth):
-        members = np.flatnonzero(depth == d)
-        xy[members, 0] = np.arange(members.size) - 0.5 * (members.size - 1)
-        xy[members, 1] = -float(d)
-    width = max(1.0, float(np.ptp(xy[:, 0])))
-    r = 0.17
-    fig = new_figure(7.0, 1.0 + 0.95 * (depth.max() + 1))
-    ax = fig.subplots()
-    fig.subplots_adjust(left=0.02, right=0.56, top=0.86, bottom=0.03)
-    edges = [(j + 1, i + 1, a[i, j], "tab:blue") for i in range(n) for j in range(n) if a[i, j] > 0 and i != j]
-    edges += [(0, i + 1, b[i], "0.15") for i in range(n) if b[i] > 0]
-    unit = all(abs(w - 1.0) < 1e-12 for _, _, w, _ in edges)
-    for src, dst, w, color in edges:
-        same_row = depth[src] == depth[dst]
-        rad = 0.45 if same_row else (0.0 if src == 0 else 0.12)
-        ax.add_patch(FancyArrowPatch(xy[src], xy[dst], arrowstyle="-|>", mutation_scale=10, lw=1.0, color=color,
-                                     shrinkA=14, shrinkB=14, connectionstyle=f"arc3,rad={rad}"))
-        if not unit:
-            mid = 0.5 * (xy[src] + xy[dst])
-            ax.text(mid[0], mid[1], f"{w:g}", fontsize=7, ha="center", va="center", color=color,
-                    bbox={"fc": "white", "ec": "none", "pad": 0.5})
-    for k in range(n + 1):
-        fc = "black" if k == 0 else follower_color(k)
-        ax.add_patch(Circle(xy[k], r, fc=fc, ec="black", lw=0.8, zorder=3))
-        ax.text(xy[k, 0], xy[k, 1], names[k], color="white", ha="center", va="center", fontsize=8, zorder=4,
-                fontweight="bold")
-    ax.set_xlim(-0.5 * width - 0.6, 0.5 * width + 0.6)
-    ax.set_ylim(-depth.max() - 0.6, 0.45)
-    ax.set_aspect("equal")
-    ax.axis("off")
-    ax.text(0.0, 1.0, "blue: a follower hears a follower (a_ij)\nblack: it hears the leader (b_i)",
-            transform=ax.transAxes, fontsize=7, va="top")
-    lap = np.diag(a.sum(axis=1)) - a
-    if n <= 8:
-        def mat(m):
-            return "\n".join(" ".join(f"{v:4g}" for v in row) for row in m)
-        fig.text(0.6, 0.8, f"L = D - A\n{mat(lap)}\n\nB = diag(b)\n{mat(np.diag(b))}", family="monospace",
-                 fontsize=7.5, va="top")
-    fig.suptitle(title, fontsize=9.5)
-    return fig
 
 
 def _trajectories(rec, delta: np.ndarray) -> Figure:
@@ -438,7 +150,7 @@ def _consensus_errors(records: Mapping) -> Figure:
     """Fig. 9: |xt_i(t)| of each algorithm, one panel per algorithm in the paper's order, all on one
     logarithmic scale (Alg 27's error is ten times the others': a linear scale shared by all would flatten
     them, one scale per panel would make them look alike), and (d) the means over followers overlaid."""
-    algs = [a for a in PAPER_ORDER if a in records] + [a for a in records if a not in PAPER_ORDER]
+    algs = registry.in_paper_order(records)       # Fig. 9 (a), (b), (c): the paper's order
     n = len(algs)
     letters = "abcdefgh"
     fig = new_figure(7.5, 1.45 * (n + 1) + 0.6)
@@ -459,12 +171,12 @@ def _consensus_errors(records: Mapping) -> Figure:
         lo = min(lo, float(np.percentile(err[late] if late.any() else err, 1)))
         hi = max(hi, float(err.max()))
         ax.set_ylabel("|xt_i| (m)")
-        ax.set_title(y=1.0, loc="left", label=f"({letters[k]}) {_LABELS.get(alg, alg)}: mean over followers and "
+        ax.set_title(y=1.0, loc="left", label=f"({letters[k]}) {registry.title(alg)}: mean over followers and "
                      f"samples {mean:.4f} m")
         ax.grid(alpha=0.3, which="major")
     ax = axes[n]
     for alg, (t, m) in means.items():
-        ax.plot(t, m, color=ALG_COLORS.get(alg, "k"), lw=1.0, label=_LABELS.get(alg, alg))
+        ax.plot(t, m, color=registry.colour(alg, "k"), lw=1.0, label=registry.title(alg))
     ax.set_ylabel("mean |xt_i| (m)")
     ax.set_title(y=1.0, loc="left", label=f"({letters[n]}) mean over followers, the {n} laws overlaid")
     ax.grid(alpha=0.3, which="major")
@@ -557,14 +269,14 @@ def _measurement_error(rec, tau: float) -> Figure:
 
 def _event_raster(records: Mapping) -> Figure:
     """Fig. 7: the event instants of every follower and algorithm, over the run and over the start-up."""
-    algs = [a for a in PAPER_ORDER if a in records] + [a for a in records if a not in PAPER_ORDER]
+    algs = registry.in_paper_order(records)       # the paper's order, as in Fig. 9
     rows, labels, colors = [], [], []
     for alg in algs:
         rec = records[alg]
         for i in range(_drawn(rec.n_followers)):
             rows.append(rec.t_s[np.flatnonzero(rec.event[:, i])])
             labels.append(f"{alg} {i + 1} ({rows[-1].size})")
-            colors.append(ALG_COLORS.get(alg, "k"))
+            colors.append(registry.colour(alg, "k"))
     n = len(rows)
     t_end = float(max(records[a].t_s[-1] for a in algs))
     height = 0.17 * n + 1.3
