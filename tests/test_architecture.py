@@ -6,7 +6,12 @@
 - nothing in etasmc_sitl/ imports analysis/ except the command layer (`*/cli.py` and the top-level cli.py);
 - analysis/ reads run folders through runlog: it imports nothing of fleet, sweep, sim, shim or plant;
 - the fleet sees vehicles only through MAVSDK: no plant, shim, jsbsim or pymavlink;
-- the plant knows nothing of MAVLink or the laws; the shim nothing of JSBSim or the laws.
+- the plant knows nothing of MAVLink or the laws; the shim nothing of JSBSim or the laws;
+- the law registry owns each law's identity: no module outside laws/ (in etasmc_sitl/, analysis/, benchmarks/,
+  missions/) compares a string to an algorithm name (`==`, `!=`, `in`, `not in`, `<=` against a constant or a
+  literal tuple, list or set holding one; `.isin(...)` of such a literal; a `match` case on one) or keeps a
+  per-name table of labels or colours (a dict literal keyed on two or more names whose values are strings): it
+  asks the `Law` (`law.adaptive`, `law.role`, `law.label`, `registry.proposed_law()`, ...).
 """
 
 from __future__ import annotations
@@ -15,6 +20,8 @@ import ast
 from pathlib import Path
 
 import pytest
+
+from etasmc_sitl.laws.registry import ALGORITHMS
 
 ROOT = Path(__file__).resolve().parents[1]
 FORBIDDEN_IN_LAWS = {"pandas", "jsbsim", "pymavlink", "mavsdk", "numba", "tomli_w"}
@@ -165,3 +172,102 @@ def test_layers(package, forbidden):
         if hits:
             bad[m] = sorted(hits)
     assert not bad, bad
+
+
+# -- the registry owns each law's identity -------------------------------------------------------------------
+
+NAME_CHECKED = ("etasmc_sitl", "analysis", "benchmarks", "missions")
+
+
+def _names_in(node: ast.AST, names: frozenset[str]) -> set[str]:
+    """The algorithm names a literal holds: a string constant, or a tuple, list or set literal of them."""
+    if isinstance(node, ast.Constant) and isinstance(node.value, str):
+        return {node.value} & names
+    if isinstance(node, (ast.Tuple, ast.List, ast.Set)):
+        return set().union(*(_names_in(e, names) for e in node.elts)) if node.elts else set()
+    return set()
+
+
+def _is_text(node: ast.AST) -> bool:
+    """A string constant, or a tuple of them (a label, a colour, a style)."""
+    if isinstance(node, ast.Constant):
+        return isinstance(node.value, str)
+    return isinstance(node, ast.Tuple) and all(_is_text(e) for e in node.elts)
+
+
+def name_dispatch(source: str, names=ALGORITHMS) -> list[tuple[int, str]]:
+    """(line, what) for every comparison with an algorithm name, and every per-name table of labels or
+    colours, in `source`."""
+    names = frozenset(names)
+    hits = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Compare):
+            found = set().union(*(_names_in(x, names) for x in (node.left, *node.comparators)))
+            if found:
+                hits.append((node.lineno, f"compares with {sorted(found)}"))
+        elif isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "isin":
+            found = set().union(*(_names_in(a, names) for a in node.args))
+            if found:
+                hits.append((node.lineno, f".isin({sorted(found)})"))
+        elif isinstance(node, ast.match_case):
+            found = {n.value.value for n in ast.walk(node.pattern)
+                     if isinstance(n, ast.MatchValue) and isinstance(n.value, ast.Constant)} & names
+            if found:
+                hits.append((node.pattern.lineno, f"case {sorted(found)}"))
+        elif isinstance(node, ast.Dict):
+            keyed = {k.value for k in node.keys if isinstance(k, ast.Constant) and k.value in names}
+            if len(keyed) >= 2 and all(_is_text(v) for v in node.values):
+                hits.append((node.lineno, f"a per-name table (labels, colours, layouts) keyed on {sorted(keyed)}"))
+    return hits
+
+
+def _name_checked_files(root: Path = ROOT) -> list[Path]:
+    out = []
+    for pkg in NAME_CHECKED:
+        for path in sorted((root / pkg).rglob("*.py")):
+            rel = path.relative_to(root).parts
+            if rel[:2] != ("etasmc_sitl", "laws") and "examples" not in rel:
+                out.append(path)
+    return out
+
+
+def names_outside_the_registry(root: Path = ROOT) -> dict[str, list[tuple[int, str]]]:
+    """Every hit of `name_dispatch` outside etasmc_sitl/laws/, by file (relative to `root`)."""
+    found = {}
+    for path in _name_checked_files(root):
+        hits = name_dispatch(path.read_text())
+        if hits:
+            found[str(path.relative_to(root))] = hits
+    return found
+
+
+@pytest.mark.parametrize("source, expected", [
+    ('if alg == "proposed": pass', 1),
+    ('x = "alg37" in algorithms', 1),
+    ('x = a != "alg27"', 1),
+    ('x = alg not in ("proposed", "alg37")', 1),
+    ('x = {"proposed", "alg37"} <= set(algs)', 1),
+    ('x = ("proposed", "alg37", "both") in shares', 1),
+    ('x = df["law"].isin(("proposed", "alg37"))', 1),
+    ('match alg:\n    case "alg37":\n        pass', 1),
+    ('LABELS = {"proposed": "proposed", "alg37": "Alg 37"}', 1),
+    ('STYLE = {"proposed": ("tab:red", "o"), "alg27": ("tab:green", "^")}', 1),
+    # values are fine: a list of algorithms to run, a call with a name, the paper's numbers keyed by name
+    ('algorithms = ["proposed", "alg37"]\nsimulate(sc, "alg37")\nfor a in ("proposed", "alg37"): pass', 0),
+    ('PAPER = {"proposed": ([128], [0.7]), "alg37": ([336], [0.4])}', 0),
+    ('x = alg == law.name or "alg37_D" in row or mode == "proposals"', 0),
+])
+def test_the_name_checker_sees_comparisons_and_tables(source, expected):
+    assert len(name_dispatch(source)) == expected, name_dispatch(source)
+
+
+def test_the_name_checker_reads_every_package():
+    files = {str(p.relative_to(ROOT)) for p in _name_checked_files()}
+    assert {"analysis/compare.py", "benchmarks/fleet.py", "missions/tune_proposed.py",
+            "etasmc_sitl/numerics/kernels.py"} <= files
+    assert not any(f.startswith("etasmc_sitl/laws/") for f in files)
+
+
+def test_no_module_outside_the_laws_dispatches_on_an_algorithm_name():
+    found = names_outside_the_registry()
+    assert not found, "\n".join(f"{f}:{line}: {what}" for f, hits in found.items() for line, what in hits)
