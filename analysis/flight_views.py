@@ -44,8 +44,11 @@ def _wind_source(sl) -> tuple[float, float] | None:
     if strong is None:
         return None
     wx, wy = float(np.mean(sl.wind_x_m_s[strong])), float(np.mean(sl.wind_y_m_s[strong]))
-    along = sl.x_m[strong] * wx + sl.y_m[strong] * wy
-    k = int(np.argmin(along))
+    if np.hypot(wx, wy) < 1e-9:         # no horizontal direction to go upwind along: the fastest point
+        k = int(np.argmax(sl.speed_m_s[strong]))
+        return float(sl.x_m[strong][k]), float(sl.y_m[strong][k])
+    along = np.round((sl.x_m[strong] * wx + sl.y_m[strong] * wy) / np.hypot(wx, wy), 6)
+    k = int(np.lexsort((-sl.speed_m_s[strong], along))[0])        # furthest upwind, then the fastest there
     return float(sl.x_m[strong][k]), float(sl.y_m[strong][k])
 
 
