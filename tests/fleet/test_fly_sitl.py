@@ -72,6 +72,14 @@ def test_record_is_complete(fan):
         assert (out / name).is_file(), name
     rec = read_records(out)
     duration = mission.sequence.law_duration_s
+    # each tick carries the threshold its trigger compared |e| with: tau, and Alg 37's rho_b = 0.5 (K1 - D)
+    thr = rec.groupby("algorithm")["threshold_m_s"]
+    assert thr.min().to_dict() == thr.max().to_dict() == pytest.approx(
+        {"proposed": mission.proposed.tau, "alg37": mission.alg37.rho_b})
+    for alg in ("proposed", "alg37"):        # the simulator's wind map, for the reports' top-down view
+        wind = pd.read_csv(out / f"wind-{alg}.csv")
+        assert list(wind.columns) == list(dictionary.columns(dictionary.WIND_MAP))
+        assert set(wind["point_z_m"]) == {0.5} and wind["wind_speed_m_s"].max() == pytest.approx(6.0)
     for (alg, f), g in rec.groupby(["algorithm", "follower"]):
         assert g["t_s"].iloc[0] == pytest.approx(0.0, abs=1e-9)
         assert g["t_s"].iloc[-1] >= duration - 0.1, f"{alg} follower {f}: record ends at {g['t_s'].iloc[-1]}"
