@@ -224,6 +224,7 @@ def tick_row(alg: str, f: int, sysid: int, t_m: float, now_v: float, pos, vel, x
     r["rho_m_s"] = tick.rho
     r["event"] = tick.event
     r["e_norm_m_s"] = tick.e_norm
+    r["threshold_m_s"] = float(tick.threshold)
     r["saturated"] = tick.saturated
     r["stale_neighbours"] = len(stale)
     r["ground_latency_wall_s"] = float(latency_wall)   # position arrival -> setpoint handed to MAVSDK

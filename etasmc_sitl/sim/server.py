@@ -19,18 +19,20 @@ import selectors
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
 from etasmc_sitl.errors import EtasmcError, LinkError
 from etasmc_sitl.lockstep import JOIN_WAIT_S
-from etasmc_sitl.sim import world as world_mod
+from etasmc_sitl.plant.wind import CALM, sample_paper_grid
+from etasmc_sitl.runlog.windmap import WindMapGrid, write_wind_map
 from etasmc_sitl.sim.config import SimOptions
 from etasmc_sitl.sim.mocap import MocapServer
 from etasmc_sitl.sim.pacing import Lockstep, RealTime
 from etasmc_sitl.sim.transport import MAX_DATAGRAM_BYTES, Transport, marker_datagram
-from etasmc_sitl.sim.world import SimVehicle, TruthWriter, World, merge_counts, vehicle_record
+from etasmc_sitl.sim.world import SimVehicle, TruthWriter, World, load_wind_file, merge_counts, vehicle_record
 
 _log = logging.getLogger(__name__)
 
@@ -55,8 +57,10 @@ class SimStats:
 class Simulator:
     """`with Simulator(options) as sim: sim.run(should_stop)`; sockets open in `__enter__`."""
 
-    def __init__(self, options: SimOptions, *, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(self, options: SimOptions, *, clock: Callable[[], float] = time.monotonic,
+                 wind_map: tuple[Path, WindMapGrid] | None = None) -> None:
         self.options = options
+        self.wind_map = wind_map         # (file, grid): the wind field written there once, at open (runlog.windmap)
         self.clock = clock
         self.world = World(options)
         self.vehicles: list[SimVehicle] = []
@@ -82,6 +86,9 @@ class Simulator:
 
     def open(self) -> None:
         o = self.options
+        if self.wind_map is not None:
+            path, points = self.wind_map[0], self.wind_map[1].points()
+            write_wind_map(path, points, sample_paper_grid(load_wind_file(o) or CALM, points).tolist())
         self._selector = selectors.DefaultSelector()
         self.transport = Transport(o, self._selector)
         if o.truth is not None:
