@@ -13,7 +13,7 @@ participant -> simulator
   {"op": "leave", "name": N}                      I am done: do not wait for me any more
 
 simulator -> participant
-  {"op": "at", "t_s": T, "seq": K, "markers": {sysid: K}, "received": [[sysid, kind, key], ...]}
+  {"op": "at", "t_s": T, "seq": K, "markers": {sysid: K}, "received": [[sysid, kind, key, stage], ...]}
       vehicle time is T (the simulator stands still until your next grant). What it sent you since its last
       "at" ends, on each vehicle's MAVLink link, with a NAMED_VALUE_INT named MARKER_NAME whose value is K: when
       MAVSDK has handed you that marker, everything before it is in your telemetry (MAVSDK delivers a link's
@@ -64,9 +64,9 @@ def decode(data: bytes) -> dict[str, Any] | None:
     return msg if isinstance(msg, dict) and isinstance(msg.get("op"), str) else None
 
 
-def _f(x: float) -> float:
-    """A float32 wire value as both ends see it (rounded to 1e-4: the key survives float32)."""
-    return round(float(x), 4) if math.isfinite(x) else 0.0
+def f32(x: float) -> float:
+    """`x` as a MAVLink float field carries it (float32), so both ends key the same number."""
+    return struct.unpack("<f", struct.pack("<f", float(x)))[0] if math.isfinite(x) else 0.0
 
 
 KEYED_BY_PARAM1 = {511, 512}       # SET_MESSAGE_INTERVAL, REQUEST_MESSAGE: the message id tells them apart
@@ -75,13 +75,14 @@ KEYED_BY_PARAM1 = {511, 512}       # SET_MESSAGE_INTERVAL, REQUEST_MESSAGE: the 
 def op_key(kind: str, *values) -> list:
     """The key of one operation, the same from the participant's call and from the message the simulator got:
     "command" (command id; with its param1 for SET_MESSAGE_INTERVAL and REQUEST_MESSAGE), "param" (name),
-    "setpoint" (north, east, down velocity m/s, yaw deg), "vision" (north, east, down m)."""
+    "setpoint" (north, east, down velocity m/s: not the yaw, which MAVSDK converts to radians in float32 its own
+    way), "vision" (north, east, down m). Floats as float32, as the wire carries them."""
     if kind == "command":
         cmd = int(values[0])
-        return [cmd, _f(values[1])] if cmd in KEYED_BY_PARAM1 and len(values) > 1 else [cmd]
+        return [cmd, f32(values[1])] if cmd in KEYED_BY_PARAM1 and len(values) > 1 else [cmd]
     if kind == "param":
         return [str(values[0])]
-    return [_f(v) for v in values]
+    return [f32(v) for v in values[:3]]
 
 
 def message_op(msg) -> tuple[str, list] | None:
@@ -93,7 +94,7 @@ def message_op(msg) -> tuple[str, list] | None:
         pid = msg.param_id
         return "param", op_key("param", pid.decode(errors="replace") if isinstance(pid, bytes) else pid)
     if mid == SET_POSITION_TARGET_LOCAL_NED:
-        return "setpoint", op_key("setpoint", msg.vx, msg.vy, msg.vz, math.degrees(msg.yaw))
+        return "setpoint", op_key("setpoint", msg.vx, msg.vy, msg.vz)
     if mid == SET_MODE:
         return "command", op_key("command", 176)
     if mid == VISION_POSITION_ESTIMATE:

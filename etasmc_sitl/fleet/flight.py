@@ -43,6 +43,10 @@ from etasmc_sitl.fleet.link.mocap import MocapSource
 from etasmc_sitl.fleet.link.session import NotConnected, connected
 from etasmc_sitl.fleet.landing import LandingPlan, down, land_one, landing_by_px4, wait_down
 from etasmc_sitl.fleet.links import telemetry_rate_hz
+from etasmc_sitl.fleet.link.telemetry import NO_HEALTH_REPORT
+from etasmc_sitl.fleet.links import parse_url
+from etasmc_sitl.fleet.lockstep import LockstepLoop
+from etasmc_sitl.fleet.modes import UNKNOWN
 from etasmc_sitl.fleet.mission import Mission
 from etasmc_sitl.fleet.modes import piloted
 from etasmc_sitl.fleet.interrupts import Interrupts, Stopper, StopRequested
@@ -58,6 +62,8 @@ from etasmc_sitl.fleet.tuning import frozen_garbage, switch_interval
 from etasmc_sitl.laws import registry
 
 log = logging.getLogger(__name__)
+
+JOIN_SETTLE_S = 2.0      # wall, before joining lockstep: MAVSDK hands over the values it holds
 
 
 class Coordinator(Protocol):
@@ -87,13 +93,16 @@ class Flight:
 
     `central` places the frames, gives the gate its positions and, unless `inputs` says otherwise, the ticks
     their states; `simulated`: the vehicles are the simulator's (the messages say so); `gone()`: their link is
-    known to be dead (the simulator ended: nothing is asked of them any more)."""
+    known to be dead (the simulator ended: nothing is asked of them any more); `lockstep`: the simulator's side
+    channel (host, port): the flight joins its lockstep as participant `name` once its telemetry runs (on a
+    fleet.lockstep.LockstepLoop), and leaves it when it ends."""
 
     def __init__(self, mission: Mission, algorithm: str, fleet: Fleet, recorder, *, central: CentralInputs,
                  inputs: LawInputs | None = None, coordinator: Coordinator | None = None, pace: Pace | None = None,
                  progress: bool = True, stopper: Stopper | None = None, urls: list[str] | None = None,
                  mocap_source: MocapSource | None = None, logs: bool = True, logs_timeout_s: float = 60.0,
-                 simulated: bool = False, gone: Callable[[], bool] = lambda: False) -> None:
+                 simulated: bool = False, gone: Callable[[], bool] = lambda: False,
+                 lockstep: tuple[str, int] | None = None, name: str = "ground") -> None:
         self.m, self.algorithm, self.fleet, self.rec = mission, algorithm, fleet, recorder
         self.central = central
         self.inputs = inputs or central
@@ -103,6 +112,7 @@ class Flight:
         self.mocap = mocap_source
         self.logs, self.logs_timeout_s = logs, logs_timeout_s
         self.simulated, self.gone = simulated, gone
+        self.lockstep, self.name = lockstep, name
         self.state = FlightState(fleet.followers)
         self.leader = VirtualLeader(mission.sequence)
         self.telemetry_rate_hz = central.telemetry_rate_hz
@@ -246,7 +256,8 @@ class Flight:
     async def fly(self, *, dry_run: bool = False, run: FlightRun | None = None) -> FlightOutcome:
         """The whole sequence; lands every vehicle it armed before returning, whatever ended it."""
         outcome = FlightOutcome(self.algorithm, False, "not started", phase=self.state.phase,
-                                sysids={i + 1: v.sysid for i, v in self.fleet.items()})
+                                sysids={i + 1: v.sysid for i, v in self.fleet.items()},
+                                clock="lockstep" if self.lockstep is not None else "realtime")
         self.run = run = run or FlightRun(outcome)
         run.outcome = outcome
         run.changed()
@@ -258,11 +269,12 @@ class Flight:
         try:
             with self._frozen:
                 async with asyncio.TaskGroup() as tg:
-                    background = [tg.create_task(c) for v in self.fleet for c in v.telemetry_tasks()]
+                    background = [tg.create_task(c) for v in self.fleet for c in v.telemetry_tasks(self.lockstep is not None)]
                     background += [tg.create_task(v.sender.run(), name=f"setpoints-{v.sysid}") for v in self.fleet]
                     background += self._forwarding(tg)
                     cancelled = False
                     try:
+                        await self._join_lockstep()
                         seq = self._sequence(laws, dry_run)
                         ending, detail = await (stopper.run(seq, lambda: self.state.phase) if stopper else seq)
                     except StopRequested as exc:
@@ -297,9 +309,25 @@ class Flight:
             if stopper is not None and stopper.first.is_set() and not outcome.interrupted:
                 outcome.interrupted = stopper.signame   # a signal during the landing of a finished flight
         finally:
+            loop = asyncio.get_running_loop()
+            if isinstance(loop, LockstepLoop):
+                loop.leave_lockstep()
             self._record(outcome, t_start)
             run.changed()
         return outcome
+
+    async def _join_lockstep(self) -> None:
+        """Join the simulator's lockstep, once MAVSDK has handed over what it already holds of each vehicle (it
+        does so on its own time after a subscription: before the join that is no vehicle time at all)."""
+        if self.lockstep is None:
+            return
+        with contextlib.suppress(LinkError):
+            await wait_until(lambda: all(v.latest.flight_mode != UNKNOWN and v.latest.health_detail != NO_HEALTH_REPORT
+                                         and v.latest.time_s is not None for v in self.fleet), JOIN_SETTLE_S,
+                             "every vehicle's first mode, health and position")
+        loop = asyncio.get_running_loop()
+        loop.start(*self.lockstep, [parse_url(u).port for u in self.urls], self.name)
+        self.run.outcome.clock = "lockstep"
 
     def _forwarding(self, tg: asyncio.TaskGroup) -> list[asyncio.Task]:
         """With motion capture forwarded to PX4: one task per vehicle sending its body's pose."""
@@ -372,8 +400,8 @@ async def fly_mission(mission: Mission, algorithm: str, urls: list[str], recorde
                       sysids: list[int] | None = None, dry_run: bool = False, progress: bool = True,
                       interrupts: Interrupts | None = None, stopper: Stopper | None = None,
                       run: FlightRun | None = None, logs: bool = True, logs_timeout_s: float = 60.0,
-                      tlog: bool = True, simulated: bool = False, gone: Callable[[], bool] = lambda: False
-                      ) -> FlightOutcome:
+                      tlog: bool = True, simulated: bool = False, gone: Callable[[], bool] = lambda: False,
+                      lockstep: tuple[str, int] | None = None) -> FlightOutcome:
     """Connect to the vehicles at `urls`, fly `algorithm` once (follower i = the i-th of `sysids`), record into
     `recorder`: the centralized ground station. Always returns an outcome for the project's own errors;
     `run.outcome` is the same outcome, up to date, if the flight is cancelled from outside. Stop requests come
@@ -382,23 +410,29 @@ async def fly_mission(mission: Mission, algorithm: str, urls: list[str], recorde
 
     With `tlog`, everything MAVSDK receives is written to `ground-ALG.tlog` in the run folder (`link/capture.py`).
     With `logs`, once the flight has ended and the vehicles are down, each vehicle's latest ULog is downloaded
-    to `logs/ALG-sysidN.ulg` (`link/logs.py`, each under `logs_timeout_s`); `outcome.logs` says what became of each."""
+    to `logs/ALG-sysidN.ulg` (`link/logs.py`, each under `logs_timeout_s`); `outcome.logs` says what became of each.
+
+    With `lockstep` (the simulator's side channel: host, port), the flight joins the simulator's lockstep once
+    connected (fleet.lockstep; this coroutine must run on a LockstepLoop): its clock is then the vehicles', so its
+    `speed` is 1 whatever the simulator's."""
     followers = list(range(mission.n_followers))
     sysids = flight_sysids(followers, sysids)
+    if lockstep is not None:
+        speed = 1.0
     own_stopper = stopper is None
     stopper = stopper or Stopper(interrupts)
     base = FlightOutcome(algorithm, False, "", sysids={f + 1: s for f, s in zip(followers, sysids)},
-                         phase=Phase.CONNECT)
+                         phase=Phase.CONNECT, clock="lockstep" if lockstep is not None else "realtime")
     run = run or FlightRun(base)
     run.outcome = base
     try:
         async with connected(mission, urls, sysids, followers,
                              recorder.out / f"ground-{algorithm}.tlog" if tlog else None, stopper=stopper, speed=speed,
-                             on_tlog=lambda t: setattr(run.outcome, "tlog", t)) as conn:
+                             on_tlog=lambda t: setattr(run.outcome, "tlog", t), lockstep=lockstep) as conn:
             central = central_inputs(mission, conn.fleet, urls, speed, conn.mocap)
             flight = Flight(mission, algorithm, conn.fleet, recorder, central=central, progress=progress,
                             stopper=stopper, urls=urls, mocap_source=conn.mocap, logs=logs,
-                            logs_timeout_s=logs_timeout_s, simulated=simulated, gone=gone)
+                            logs_timeout_s=logs_timeout_s, simulated=simulated, gone=gone, lockstep=lockstep)
             return await flight.fly(dry_run=dry_run, run=run)
     except StopRequested as exc:
         base.interrupted = exc.signame

@@ -14,6 +14,7 @@ import contextlib
 import dataclasses
 import json
 import logging
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -23,6 +24,7 @@ from etasmc_sitl.errors import ConfigError, EtasmcError, LinkError
 from etasmc_sitl.fleet.interrupts import Interrupts, Stopper, StopRequested
 from etasmc_sitl.fleet.mission import Mission
 from etasmc_sitl.fleet.flight import fly_mission
+from etasmc_sitl.fleet.lockstep import run as run_loop
 from etasmc_sitl.fleet.outcome import Ending, FlightOutcome, FlightRun, Phase, conclude
 from etasmc_sitl.fleet.simproc import Simulator, SimulatorExited
 from etasmc_sitl.ports import free_pair
@@ -64,10 +66,13 @@ def write_spawn(mission: Mission, path: Path, sysids: list[int] | None = None) -
 
 
 def sim_args(mission: Mission, out: Path, speed: float, algorithm: str, sysids: list[int] | None = None,
-             mocap_port: int = 0) -> list[str]:
+             mocap_port: int = 0, lockstep: bool = False) -> list[str]:
     s = mission.sim
-    args = ["--aircraft", s.aircraft, "--velocity-loop", s.velocity_loop, "--speed", repr(speed),
-            "--truth", str(truth_path(out, algorithm)), "--exit-with-parent"]
+    args = ["--aircraft", s.aircraft, "--velocity-loop", s.velocity_loop, "--speed", "max" if math.isinf(speed) else
+            repr(speed), "--truth", str(truth_path(out, algorithm)), "--exit-with-parent",
+            "--stop-record", str(out / f"sim-{algorithm}.json")]
+    if lockstep:
+        args += ["--lockstep", "1"]
     wind = mission.resolve(s.wind)
     if wind is not None:
         args += ["--wind", str(wind)]
@@ -125,11 +130,18 @@ def fly_all(mission: Mission, algorithms: list[str], out: Path, *, speed: float 
             connect: list[str] | None = None, sysids: list[int] | None = None, dry_run: bool = False,
             base_port: int | None = None, progress: bool = True, interrupts: Interrupts | None = None,
             logs: bool = True, logs_timeout_s: float = 60.0, tlog: bool = True,
-            decentralized: bool = False) -> FlyResult:
+            decentralized: bool = False, lockstep: bool | None = None) -> FlyResult:
     """Fly each algorithm in turn (stopping at the first that does not complete). Signals are caught for
     the whole call (main thread only), unless the caller passes its own `interrupts`. `logs`: download every
     vehicle's ULog after each flight (`logs/ALG-sysidN.ulg`); `tlog`: write `ground-ALG.tlog`. `decentralized`:
-    one process per follower on the middleware (decentral.py), the ground station starting and watching them."""
+    one process per follower on the middleware (decentral.py), the ground station starting and watching them.
+
+    `lockstep` (default: in SITL yes, with --connect never): the simulator's vehicle time waits for the ground
+    station (`clock_of` says which clock a flight gets, and why); `speed` may then be math.inf ('max')."""
+    lockstep = clock_of(mission, connect, decentralized, lockstep) == "lockstep"
+    if math.isinf(speed) and not lockstep:
+        raise ConfigError("--speed max needs lockstep (in real time the ground station could not keep up): drop "
+                          "--realtime, or give a number")
     if not connect:
         check_sitl(mission, sysids)
     elif mission.positions.source == "mocap" and not mission.positions.mocap.hostname:
@@ -152,7 +164,7 @@ def fly_all(mission: Mission, algorithms: list[str], out: Path, *, speed: float 
                     outcome = _fly_one(mission, alg, out, recorder, run, speed=speed, connect=connect, sysids=sysids,
                                        dry_run=dry_run, base_port=base_port, progress=progress, interrupts=intr,
                                        logs=dict(logs=logs, logs_timeout_s=logs_timeout_s, tlog=tlog),
-                                       decentralized=decentralized)
+                                       decentralized=decentralized, lockstep=lockstep)
                     result.outcomes.append(outcome)
                     messages |= {(alg, f): n for f, n in outcome.setpoint_messages.items()}
                     _write_outcomes(out, result.outcomes)
@@ -192,9 +204,27 @@ def _failed(alg: str, ending: Ending, detail: str, phase: Phase, **kw) -> Flight
     return o
 
 
+def clock_of(mission: Mission, connect: list[str] | None, decentralized: bool, asked: bool | None) -> str:
+    """Which clock a flight gets: "realtime" with --connect (real vehicles have no other), for a decentralized
+    flight and with motion capture (their lockstep is not built yet: said in the log), or when asked; else
+    "lockstep"."""
+    if connect:
+        return "realtime"
+    if asked is False:
+        return "realtime"
+    why = ("a decentralized flight" if decentralized else
+           "motion capture" if mission.positions.source == "mocap" else "")
+    if why:
+        if asked:
+            raise ConfigError(f"lockstep is not built for {why} yet: fly it with --realtime")
+        log.info("%s flies in real time (its lockstep is not built yet)", why)
+        return "realtime"
+    return "lockstep"
+
+
 def _fly_one(mission: Mission, alg: str, out: Path, recorder: FlightRecorder, run: FlightRun, *, speed, connect,
              sysids, dry_run, base_port, progress, interrupts: Interrupts, logs: dict,
-             decentralized: bool = False) -> FlightOutcome:
+             decentralized: bool = False, lockstep: bool = False) -> FlightOutcome:
     if connect and decentralized:
         from etasmc_sitl.fleet.decentral import fly_decentralized
 
@@ -214,14 +244,14 @@ def _fly_one(mission: Mission, alg: str, out: Path, recorder: FlightRecorder, ru
         except EtasmcError as exc:
             return _failed(alg, Ending.REFUSED if isinstance(exc, ConfigError) else Ending.ERROR, str(exc),
                            Phase.CONNECT)
-    return asyncio.run(_fly_sitl(mission, alg, out, recorder, run, speed=speed, sysids=sysids, dry_run=dry_run,
-                                 base_port=base_port, progress=progress, interrupts=interrupts, logs=logs,
-                                 decentralized=decentralized))
+    return run_loop(_fly_sitl(mission, alg, out, recorder, run, speed=speed, sysids=sysids, dry_run=dry_run,
+                              base_port=base_port, progress=progress, interrupts=interrupts, logs=logs,
+                              decentralized=decentralized, lockstep=lockstep), lockstep_on=lockstep)
 
 
 async def _fly_sitl(mission: Mission, alg: str, out: Path, recorder: FlightRecorder, run: FlightRun, *, speed, sysids,
                     dry_run, base_port, progress, interrupts: Interrupts, logs: dict,
-                    decentralized: bool = False) -> FlightOutcome:
+                    decentralized: bool = False, lockstep: bool = False) -> FlightOutcome:
     """One SITL flight: the simulator is a child process and `watch()` of it a task of the flight's TaskGroup,
     so its death ends the flight at once (with the outcome so far and the reason); the flight knows its vehicles
     are gone then, and asks nothing more of them."""
@@ -234,7 +264,7 @@ async def _fly_sitl(mission: Mission, alg: str, out: Path, recorder: FlightRecor
         except LinkError as exc:
             return _failed(alg, Ending.ERROR, str(exc), Phase.SIMULATOR)
         mission = sitl_mocap(mission, mocap_port)
-    sim = Simulator(sim_args(mission, out, speed, alg, sysids, mocap_port), mission.n_followers,
+    sim = Simulator(sim_args(mission, out, speed, alg, sysids, mocap_port, lockstep), mission.n_followers,
                     out / f"sim-{alg}.log", base_port=base_port, stopper=stopper)
     try:
         async with sim:
@@ -247,9 +277,10 @@ async def _fly_sitl(mission: Mission, alg: str, out: Path, recorder: FlightRecor
                         await fly_decentralized(mission, alg, sim.urls, out, speed=speed, stopper=stopper, run=run,
                                                 logs=logs, sysids=sysids)
                     else:
+                        side = ("127.0.0.1", sim.ready["lockstep_port"]) if lockstep else None
                         await fly_mission(mission, alg, sim.urls, recorder, speed=speed, sysids=sysids,
                                           dry_run=dry_run, progress=progress, stopper=stopper, run=run,
-                                          simulated=True, gone=lambda: not sim.alive(), **logs)
+                                          simulated=True, gone=lambda: not sim.alive(), lockstep=side, **logs)
                     watch.cancel()
             except* SimulatorExited as eg:
                 o = run.outcome
@@ -263,8 +294,7 @@ async def _fly_sitl(mission: Mission, alg: str, out: Path, recorder: FlightRecor
         stopper.close()
         _truth_followers(out, alg, sysids or list(range(1, mission.n_followers + 1)))
     outcome = run.outcome
-    if sim.stopped:
-        (out / f"sim-{alg}.json").write_text(json.dumps(sim.stopped, indent=2))
+    if sim.stopped:                       # the simulator wrote sim-ALG.json itself (--stop-record)
         # the setpoint messages that reached each vehicle, counted by the vehicle (the client's count
         # is an estimate: MAVSDK repeats setpoints on its own clock)
         measured = {v["sysid"]: v["setpoints"] for v in sim.stopped.get("per_vehicle", [])}

@@ -15,11 +15,13 @@ The waits all have a deadline and an error that says what was awaited:
 from __future__ import annotations
 
 import asyncio
+import math
 import selectors
 from collections.abc import Callable
 from typing import Any
 
 from etasmc_sitl.errors import LinkError
+from etasmc_sitl.fleet.lockstep import participant
 
 POLL_S = 0.02
 
@@ -29,13 +31,23 @@ def now() -> float:
     return asyncio.get_running_loop().time()
 
 
+def poll_delay(poll_s: float) -> float:
+    """How long to sleep for the next poll: `poll_s`, or in lockstep to the next multiple of `poll_s` of the
+    vehicles' own clock, so that a wait sees a change at the same vehicle time whenever it began."""
+    p = participant()
+    if p is None:
+        return poll_s
+    k = math.floor(p.t_s / poll_s + 1e-6)          # the grid point at or just before now (float rounding)
+    return (k + 1) * poll_s - p.t_s
+
+
 async def wait_until(predicate: Callable[[], Any], timeout_s: float | None, what: str, poll_s: float = POLL_S) -> None:
     """Poll `predicate()` (reads latest-value holders) until true, or LinkError naming `what` after `timeout_s`
     of this clock (None: no deadline)."""
     try:
         async with asyncio.timeout(timeout_s):
             while not predicate():
-                await asyncio.sleep(poll_s)
+                await asyncio.sleep(poll_delay(poll_s))
     except TimeoutError:
         raise LinkError(f"timed out after {timeout_s:.3g} s (wall) waiting for {what}") from None
 
@@ -70,7 +82,7 @@ async def wait_until_vehicle_time(predicate: Callable[[], Any], links: list, veh
         if t - t_wall0 > max_wall_s:
             raise LinkError(f"timed out after {max_wall_s:.3g} s (wall; {waited:.3g} of {vehicle_s:.3g} s of "
                             f"vehicle time) waiting for {what}")
-        await asyncio.sleep(poll_s)
+        await asyncio.sleep(poll_delay(poll_s))
 
 
 async def wait_vehicle_time(v: Any, t_s: float, timeout_s: float) -> None:

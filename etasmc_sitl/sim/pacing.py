@@ -123,9 +123,10 @@ class Lockstep:
             name, op = msg["name"], msg["op"]
             if op == "join" and self.active:
                 ports = {int(p) for p in msg.get("ports", []) if isinstance(p, int)}
-                self.participants[name] = Participant(name, addr, ports, grant_s=t_s)
+                p = self.participants[name] = Participant(name, addr, ports, grant_s=t_s, waited_since=now_wall)
                 self.joined_ever += 1
                 _log.info("lockstep: %s joined at vehicle time %.3f s (ports %s)", name, t_s, sorted(ports))
+                self.notify(p, t_s, {}, [])                   # the answer: the vehicles' time now
             elif op == "leave" and name in self.participants:
                 del self.participants[name]
                 _log.info("lockstep: %s left at vehicle time %.3f s", name, t_s)
@@ -143,13 +144,15 @@ class Lockstep:
         """Every expected participant has joined (or lockstep is over)."""
         return not self.active or self.joined_ever >= self.expect
 
-    def may_tick(self, t_next_s: float) -> bool:
-        """Every participant lets time run to the end of the next tick."""
+    def may_tick(self, t_s: float) -> bool:
+        """Every participant lets time run on from `t_s` (now). A grant that ends inside the next tick lets it run:
+        vehicle time moves in ticks, so a participant asking to be woken at T is woken at the first tick ending at
+        or after T."""
         if not self.active:
             return True
         if not self.ready():
             return False
-        return all(p.grant_s >= t_next_s - EPS_S for p in self.participants.values())
+        return all(p.grant_s > t_s + EPS_S for p in self.participants.values())
 
     def owners(self, ports: set[int]) -> list[Participant]:
         return [p for p in self.participants.values() if p.ports & ports]

@@ -215,7 +215,7 @@ class Simulator:
             n = 0
             while True:
                 if in_lockstep:
-                    ok = (ls.may_tick(self.vehicle_time_s + o.tick_s) and n < MAX_TICKS_A_PASS
+                    ok = (ls.may_tick(self.vehicle_time_s) and n < MAX_TICKS_A_PASS
                           and (math.isinf(o.speed) or pace.due(now, n)))
                 else:
                     ok = pace.due(now, n)
@@ -234,7 +234,7 @@ class Simulator:
                 if in_lockstep and self._stop_after_tick(now):
                     break
             if in_lockstep:
-                moving = ls.may_tick(self.vehicle_time_s + o.tick_s)
+                moving = ls.may_tick(self.vehicle_time_s)
                 tr.hold_setpoints = not moving
                 if moving:
                     if standing_since is not None:
@@ -312,7 +312,7 @@ class Simulator:
         """Standing still: a participant whose vehicles answered it, or that sent a tracked operation, is told."""
         ls = self.lockstep
         sent = self.transport.take_sent()
-        got = {sysid for sysid, _, _ in self.transport.received}
+        got = {r[0] for r in self.transport.received}
         for p in list(ls.participants.values()):
             mine = {sv.sysid for sv in self.vehicles if sv.api_addr[1] in p.ports}
             if p.ports & sent or mine & got:
@@ -328,7 +328,7 @@ class Simulator:
                 markers[sv.sysid] = seq
         tr.take_sent()                    # the markers themselves are no news
         mine = {sv.sysid for sv in self.vehicles if sv.api_addr[1] in p.ports}
-        received = [[s, kind, key] for s, kind, key in tr.received if s in mine]
+        received = [list(r) for r in tr.received if r[0] in mine]
         tr.received = [r for r in tr.received if r[0] not in mine]
         ls.stop_for(p, now, t)
         ls.notify(p, t, markers, received)

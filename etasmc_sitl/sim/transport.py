@@ -45,7 +45,7 @@ class Transport:
         self.outbound = DelayLine()
         self.lockstep = False                # lockstep: operations reported, setpoints as declared, keyed draws
         self.sent_to: set[int] = set()       # API ports sent to since the last `take_sent`
-        self.received: list[tuple[int, str, list]] = []   # (sysid, kind, key) from API ports (lockstep reports)
+        self.received: list[tuple] = []     # (sysid, kind, key, 'got' | 'delivered') from API ports (lockstep)
         self.hold_setpoints = False          # lockstep, standing still: a participant's setpoints wait
         self.held: dict[int, bytes] = {}     # sysid -> its newest held setpoint datagram
         self.declared: dict[int, list] = {}  # sysid -> the setpoint key its participant declared last
@@ -96,22 +96,11 @@ class Transport:
         if not self.lockstep:
             return True
         frames = lockstep.frame_ids(data)
-        if not frames or not any(mid in lockstep.TRACKED for _, _, mid in frames):
+        ops = self._ops(data, frames)
+        if not ops:
             return True
-        setpoint = None
-        for off, size, mid in frames:
-            if mid not in lockstep.TRACKED:
-                continue
-            try:
-                msgs = self._parser.parse_buffer(data[off:off + size]) or []
-            except mavlink.MAVError:
-                continue
-            for msg in msgs:
-                op = lockstep.message_op(msg)
-                if op is not None:
-                    self.received.append((sv.sysid, *op))
-                    if op[0] == "setpoint":
-                        setpoint = op[1]
+        self.received += [(sv.sysid, kind, key, "got") for kind, key in ops]
+        setpoint = next((key for kind, key in ops if kind == "setpoint"), None)
         if setpoint is None or len(frames) > 1:
             return True
         if self.hold_setpoints:
@@ -121,6 +110,20 @@ class Transport:
             self.dropped_setpoints += 1
             return False
         return True
+
+    def _ops(self, data: bytes, frames=None) -> list[tuple[str, list]]:
+        """The tracked operations in a datagram (lockstep.message_op)."""
+        frames = lockstep.frame_ids(data) if frames is None else frames
+        out = []
+        for off, size, mid in frames:
+            if mid not in lockstep.TRACKED:
+                continue
+            try:
+                msgs = self._parser.parse_buffer(data[off:off + size]) or []
+            except mavlink.MAVError:
+                continue
+            out += [op for op in map(lockstep.message_op, msgs) if op is not None]
+        return out
 
     def release_held(self, declared: dict[int, list], now: float, link_now: float, vehicles: list[SimVehicle]) -> None:
         """A participant's grant: its declared setpoints are the ones that count; the held one that matches
@@ -142,6 +145,10 @@ class Transport:
         self.held.clear()
 
     def deliver_in(self, sv: SimVehicle, data: bytes, addr: tuple[str, int], now: float) -> None:
+        if self.lockstep and addr == sv.api_addr:
+            # handed to the vehicle now: it answers now (a participant waits for the answer, not for time)
+            self.received += [(sv.sysid, kind, key, "delivered") for kind, key in self._ops(data)
+                              if kind in ("command", "param")]
         before = sv.shim.counters.rx_messages
         if sv.tlog is not None:
             sv.tlog.write_datagram(data, time.time())      # wall clock: as a ground station stamps

@@ -126,7 +126,8 @@ class FakeVehicle:
             raise CommandRefused(f"vehicle {self.sysid}: get {name} failed: NOT_FOUND", "NOT_FOUND")
         return self.params[name]
 
-    async def set_velocity_ned(self, north_m_s: float, east_m_s: float, down_m_s: float, yaw_deg: float) -> None:
+    async def set_velocity_ned(self, north_m_s: float, east_m_s: float, down_m_s: float, yaw_deg: float, *,
+                               op=None) -> None:
         if self.silent:
             return
         self.setpoints.append((self._t, (north_m_s, east_m_s, down_m_s, yaw_deg)))
@@ -137,7 +138,7 @@ class FakeVehicle:
     async def set_odometry_rate(self, rate_hz: float) -> None:
         self.odometry_hz = float(rate_hz)
 
-    def telemetry_tasks(self) -> list:
+    def telemetry_tasks(self, lockstep: bool = False) -> list:
         return [self._fly()]
 
     # ------------------------------------------------------------------ the toy multirotor

@@ -19,6 +19,7 @@ from etasmc_sitl.fleet.interrupts import Stopper
 from etasmc_sitl.fleet.link import vehicles as vh
 from etasmc_sitl.fleet.link.capture import TlogCapture
 from etasmc_sitl.fleet.link.mocap import MocapSource
+from etasmc_sitl.fleet.lockstep import LockstepLoop
 from etasmc_sitl.fleet.mission import Mission
 from etasmc_sitl.fleet.outcome import Phase
 
@@ -42,10 +43,12 @@ class Connection:
 
 @contextlib.asynccontextmanager
 async def connected(mission: Mission, urls: list[str], sysids: list[int], followers: list[int], tlog_path,
-                    *, stopper: Stopper, speed: float,
-                    on_tlog: Callable[[dict], None] = lambda _: None) -> AsyncIterator[Connection]:
+                    *, stopper: Stopper, speed: float, on_tlog: Callable[[dict], None] = lambda _: None,
+                    lockstep: tuple[str, int] | None = None, name: str = "ground") -> AsyncIterator[Connection]:
     """The links to the vehicles of `sysids` (follower `followers[k]` flies the vehicle of `sysids[k]`), with
-    the ground tlog at `tlog_path` (None: none; `on_tlog({"path", "packets"})` when it closes)."""
+    the ground tlog at `tlog_path` (None: none; `on_tlog({"path", "packets"})` when it closes). With `lockstep`
+    (the simulator's side channel, host and port) the event loop must be a fleet.lockstep.LockstepLoop (the
+    flight joins once its telemetry runs: `Flight.fly`)."""
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 
     vh.route_mavsdk_logs()
@@ -67,6 +70,8 @@ async def connected(mission: Mission, urls: list[str], sysids: list[int], follow
             raise NotConnected(f"{len(sysids)} followers are flown here (system ids {sysids}) but vehicles {extra} also "
                                "answer: refusing to fly with a follower count that does not match the vehicles",
                                Phase.CONNECT, refused=True)
+        if lockstep is not None and not isinstance(asyncio.get_running_loop(), LockstepLoop):
+            raise NotConnected("lockstep needs the flight to run on fleet.lockstep.LockstepLoop", Phase.CONNECT)
         async with contextlib.AsyncExitStack() as stack:
             source = None
             if mission.positions.source == "mocap":

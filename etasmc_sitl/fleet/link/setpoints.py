@@ -8,10 +8,14 @@ from typing import Any
 
 from etasmc_sitl.errors import LinkError
 from etasmc_sitl.fleet.link.commands import bounded
+from etasmc_sitl.fleet.lockstep import participant
+from etasmc_sitl.lockstep import op_key
+from etasmc_sitl.fleet.modes import OFFBOARD
 
 log = logging.getLogger(__name__)
 
 SETPOINT_TIMEOUT_S = 2.0
+REPEAT_S = 0.05               # MAVSDK's repetition period (20 Hz), kept on the vehicles' clock in lockstep
 
 
 class SetpointSender:
@@ -20,27 +24,52 @@ class SetpointSender:
     `send()` never waits: it keeps the newest setpoint and wakes the task, which passes it to MAVSDK's public
     `set_velocity_ned` (which MAVSDK then repeats at 20 Hz until the next one). The law's tick so never
     waits for MAVSDK's call, which its asyncio wrapper runs in a thread pool; a setpoint superseded before
-    the task took it is not sent (the newer one is)."""
+    the task took it is not sent (the newer one is). In lockstep `send()` notes the setpoint with the
+    participant at once (fleet.lockstep: the vehicles' clock must not move before it has reached its vehicle,
+    even while the task is still handing an older one to MAVSDK); a superseded one is forgotten."""
 
     def __init__(self, v: Any) -> None:
         """`v`: the vehicle (a `port.VehiclePort`: its `set_velocity_ned` and `setpoint_calls`)."""
         self.v = v
         self._latest: tuple[float, float, float, float] | None = None
         self._new = asyncio.Event()
+        self._pending = None                 # lockstep: the noted operation of the setpoint not yet handed over
         self.failures = 0
 
     def send(self, north_m_s: float, east_m_s: float, down_m_s: float, yaw_deg: float = 0.0) -> None:
         self._latest = (float(north_m_s), float(east_m_s), float(down_m_s), float(yaw_deg))
         self.v.setpoint_calls += 1
+        self._note()
         self._new.set()
 
+    def _note(self) -> None:
+        p = participant()
+        if p is None:
+            return
+        if self._pending is not None:
+            p.forget(self._pending)
+        self._pending = p.expect(self.v.sysid, "setpoint", op_key("setpoint", *self._latest[:3]))
+
     async def run(self) -> None:
+        """Until cancelled: each new setpoint to MAVSDK. In lockstep also the newest one again every REPEAT_S of
+        the vehicles' clock while the vehicle is in OFFBOARD: MAVSDK's own repetition runs on the wall clock, which
+        in lockstep at speed 'max' would leave PX4's offboard-loss timeout (vehicle time) unfed."""
         v = self.v
         while True:
-            await self._new.wait()
+            if participant() is None:
+                await self._new.wait()
+            else:
+                try:
+                    async with asyncio.timeout(REPEAT_S):
+                        await self._new.wait()
+                except TimeoutError:
+                    if self._latest is None or v.latest.flight_mode != OFFBOARD:
+                        continue
+                    self._note()                 # the repetition, noted as a setpoint of its own
             self._new.clear()
+            op, self._pending = self._pending, None
             try:
-                await bounded(v.set_velocity_ned(*self._latest), SETPOINT_TIMEOUT_S,
+                await bounded(v.set_velocity_ned(*self._latest, op=op), SETPOINT_TIMEOUT_S,
                               f"vehicle {v.sysid}: velocity setpoint")
             except LinkError as exc:     # counted; the vehicle's own failsafe handles a dead link
                 self.failures += 1

@@ -25,7 +25,13 @@ import numpy as np
 from etasmc_sitl.errors import LinkError
 from etasmc_sitl.fleet.link.setpoints import SetpointSender
 from etasmc_sitl.fleet.link.telemetry import STATUS_TEXTS_KEPT, Latest
+from etasmc_sitl.fleet.lockstep import expect, participant_of
 from etasmc_sitl.fleet.timebase import now
+from etasmc_sitl.lockstep import MARKER_NAME
+
+# the MAVLink commands MAVSDK sends for the port's calls (what the simulator reports receiving, in lockstep)
+CMD_ARM, CMD_TAKEOFF, CMD_LAND, CMD_SET_MODE = 400, 22, 21, 176
+CMD_SET_MESSAGE_INTERVAL, MSG_ODOMETRY = 511, 331
 
 log = logging.getLogger(__name__)
 
@@ -48,47 +54,64 @@ class VehicleLink:
     def __post_init__(self) -> None:
         self.sender = SetpointSender(self)
 
-    # the VehiclePort (port.py): each call returns a fresh awaitable of MAVSDK's, no deadline (the caller's)
+    # the VehiclePort (port.py): each call returns a fresh awaitable of MAVSDK's, no deadline (the caller's); in
+    # lockstep each is noted first (fleet.lockstep.expect: the vehicles' clock waits until it reached its vehicle)
+    async def _op(self, kind: str, values: tuple, aw, op=None):
+        op = op if op is not None else expect(self.sysid, kind, *values)
+        try:
+            return await aw
+        finally:
+            if op is not None:
+                op.done = True
+
     def arm(self):
-        return self.action.arm()
+        return self._op("command", (CMD_ARM,), self.action.arm())
 
     def takeoff(self):
-        return self.action.takeoff()
+        return self._op("command", (CMD_TAKEOFF,), self.action.takeoff())
 
     def land(self):
-        return self.action.land()
+        return self._op("command", (CMD_LAND,), self.action.land())
 
     def hold(self):
-        return self.action.hold()
+        return self._op("command", (CMD_SET_MODE,), self.action.hold())
 
     def offboard_start(self):
-        return self.offboard.start()
+        return self._op("command", (CMD_SET_MODE,), self.offboard.start())
 
     def offboard_stop(self):
-        return self.offboard.stop()
+        return self._op("command", (CMD_SET_MODE,), self.offboard.stop())
 
     def set_takeoff_altitude(self, alt_m: float):
-        return self.action.set_takeoff_altitude(alt_m)
+        return self._op("param", ("MIS_TAKEOFF_ALT",), self.action.set_takeoff_altitude(alt_m))
 
     def get_param(self, name: str, kind: str):
         """A parameter's value: kind "float" or "int" (MAVSDK's getter)."""
-        return (self.param.get_param_float if kind == "float" else self.param.get_param_int)(name)
+        getter = self.param.get_param_float if kind == "float" else self.param.get_param_int
+        return self._op("param", (name,), getter(name))
 
-    def set_velocity_ned(self, north_m_s: float, east_m_s: float, down_m_s: float, yaw_deg: float):
+    def set_velocity_ned(self, north_m_s: float, east_m_s: float, down_m_s: float, yaw_deg: float, *, op=None):
+        """`op`: the lockstep operation already noted for it (SetpointSender notes it at `send`)."""
         from mavsdk.plugins.offboard import VelocityNedYaw
 
-        return self.offboard.set_velocity_ned(VelocityNedYaw(north_m_s, east_m_s, down_m_s, yaw_deg))
+        return self._op("setpoint", (north_m_s, east_m_s, down_m_s),
+                        self.offboard.set_velocity_ned(VelocityNedYaw(north_m_s, east_m_s, down_m_s, yaw_deg)), op)
 
     async def set_odometry_rate(self, rate_hz: float) -> None:
         """ODOMETRY at `rate_hz` (Hz of vehicle time); a vehicle that refuses still streams its defaults."""
         try:
-            await self.telemetry.set_rate_odometry(rate_hz)
+            await self._op("command", (CMD_SET_MESSAGE_INTERVAL, MSG_ODOMETRY),
+                           self.telemetry.set_rate_odometry(rate_hz))
         except Exception as exc:  # noqa: BLE001 - MAVSDK's error for a refused rate
             log.warning("vehicle %d: set_rate_odometry(%g) refused: %s", self.sysid, rate_hz, exc)
 
-    def telemetry_tasks(self) -> list:
-        """One coroutine per telemetry stream, each filling `latest` until cancelled."""
-        return [pump(self, which) for which in PUMPS]
+    def telemetry_tasks(self, lockstep: bool = False) -> list:
+        """One coroutine per telemetry stream, each filling `latest` until cancelled; for a lockstep flight also the
+        end-of-step markers' (fleet.lockstep)."""
+        tasks = [pump(self, which) for which in PUMPS]
+        if lockstep:
+            tasks.append(markers(self))
+        return tasks
 
 
 _mavsdk_log = logging.getLogger("mavsdk")
@@ -209,3 +232,27 @@ async def _pump(v: VehicleLink, which: str) -> None:
 PUMPS = ("odometry", "armed", "in_air", "mode", "home", "health", "battery", "status_text")
 
 
+async def markers(v: "VehicleLink") -> None:
+    """Lockstep: every end-of-step marker on this vehicle's link, handed to the participant in MAVSDK's own callback
+    thread (not through the event loop: when it arrives there, every message before it on the link has been
+    handed to the event loop already), until cancelled."""
+    import json
+
+    from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
+
+    def on_message(m, _user_data) -> None:       # MAVSDK's callback thread
+        try:
+            fields = json.loads(m.fields_json)
+        except ValueError:
+            return
+        p = participant_of(loop)
+        if str(fields.get("name", "")).rstrip("\x00") == MARKER_NAME and p is not None:
+            p.marker(v.sysid, int(fields.get("value", -1)))
+
+    loop = asyncio.get_running_loop()
+    direct = MavlinkDirectAsync(v.system)          # kept: its end destroys the plugin
+    handle = direct._plugin.subscribe_message("NAMED_VALUE_INT", on_message)
+    try:
+        await asyncio.Event().wait()
+    finally:
+        direct._plugin.unsubscribe_message(handle)
