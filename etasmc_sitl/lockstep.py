@@ -8,20 +8,24 @@ channel only says when time may move. It is UDP on loopback, one JSON object per
 participant -> simulator
   {"op": "join", "name": N, "ports": [P, ...]}    I fly the vehicles whose MAVLink I receive on these ports (the
                                                     simulator's API ports); do not advance until my first grant
-  {"op": "grant", "name": N, "until_s": T}        I have acted on everything you sent me; run on up to vehicle
-                                                    time T (null: as far as you like) unless you send me something
+  {"op": "grant", "name": N, "until_s": T, "data": D, "setpoints": {sysid: key}}
+                                                  I have acted on everything you sent me; run on up to vehicle
+                                                    time T (null: as far as you like); stop earlier when you send
+                                                    me an answer (ANSWERS), or with D true anything at all; the
+                                                    setpoints are the ones I sent last (only these count)
   {"op": "leave", "name": N}                      I am done: do not wait for me any more
 
 simulator -> participant
-  {"op": "at", "t_s": T, "seq": K, "markers": {sysid: K}, "received": [[sysid, kind, key, stage], ...]}
-      vehicle time is T (the simulator stands still until your next grant). What it sent you since its last
+  {"op": "at", "t_s": T, "seq": K, "stop": S, "markers": {sysid: K}, "received": [[sysid, kind, key, stage], ...]}
+      vehicle time is T (the simulator stands still until your next grant): S true when it has run on your last
+      grant (or answers your join), false for an update while it stood still. What it sent you since its last
       "at" ends, on each vehicle's MAVLink link, with a NAMED_VALUE_INT named MARKER_NAME whose value is K: when
       MAVSDK has handed you that marker, everything before it is in your telemetry (MAVSDK delivers a link's
       messages in order). `received` lists what the simulator got from you since (see `op_key`), so you know
       a command or setpoint you handed to MAVSDK has reached its vehicle at T.
 
-Rules the simulator keeps: it stops at the end of any tick in which it sent a participant anything, and at the
-participant's grant; received datagrams are handed to the vehicles at the vehicle time they arrive (plus the
+Rules the simulator keeps: it stops at the participant's grant, and at the end of any tick in which it sent the
+participant an answer (or anything, if the grant asked for data); received datagrams are handed to the vehicles at the vehicle time they arrive (plus the
 link's impairment in vehicle time); while it stands still it keeps answering. A participant silent for
 `silence_s` of wall time while the simulator waits for it makes the simulator leave lockstep and run in real
 time from then on (PX4's failsafes then act on a dead ground station as they would on a real vehicle).
@@ -47,6 +51,18 @@ SET_ATTITUDE_TARGET = 82
 VISION_POSITION_ESTIMATE = 102
 ODOMETRY = 331
 SET_MODE = 11
+# what a vehicle sends in answer to a request (not a stream's periodic message): a participant that granted time
+# without asking for data is still woken by one of these, so a command's answer is never held back to its timeout
+ANSWERS = frozenset({
+    77,                                   # COMMAND_ACK
+    22,                                   # PARAM_VALUE
+    39, 40, 44, 46, 47, 51, 73,           # MISSION_ITEM, _REQUEST, _COUNT, _ITEM_REACHED, _ACK, _REQUEST_INT, _ITEM_INT
+    110,                                  # FILE_TRANSFER_PROTOCOL
+    111,                                  # TIMESYNC
+    118, 120,                             # LOG_ENTRY, LOG_DATA
+    148, 300,                             # AUTOPILOT_VERSION, PROTOCOL_VERSION
+    253,                                  # STATUSTEXT (a refusal's reason)
+})
 TRACKED = {COMMAND_INT, COMMAND_LONG, PARAM_REQUEST_READ, PARAM_SET, SET_POSITION_TARGET_LOCAL_NED,
            SET_ATTITUDE_TARGET, VISION_POSITION_ESTIMATE, ODOMETRY, SET_MODE}
 

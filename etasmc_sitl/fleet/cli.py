@@ -22,7 +22,22 @@ log = logging.getLogger(__name__)
 MAX_SYSID = 254
 
 
+MAX_REALTIME_SPEED = 6.0   # real time: MAVSDK repeats setpoints at 20 Hz of wall time, 3 of them per COM_OF_LOSS_T
+
+
 def _speed(text: str) -> float:
+    if text.strip().lower() == "max":
+        return math.inf
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not (v > 0 and (math.isfinite(v))):
+        raise argparse.ArgumentTypeError(f"expected a number > 0 or 'max', got {text!r}")
+    return v
+
+
+def _seconds(text: str) -> float:
     try:
         v = float(text)
     except ValueError:
@@ -63,7 +78,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("mission", type=Path, help="mission TOML (e.g. missions/paper_experiment.toml)")
     p.add_argument("--algorithm", default="all",
                    help="proposed | alg37 | alg27 | all (= the mission's `algorithms`, default)")
-    p.add_argument("--speed", type=_speed, default=1.0, help="simulator speed factor (SITL only; default 1)")
+    p.add_argument("--speed", type=_speed, default=1.0,
+                   help="simulator speed factor (SITL only; default 1): in lockstep any number or 'max' (as fast as the "
+                        f"machine allows); in real time at most {MAX_REALTIME_SPEED:g}")
+    clock = p.add_mutually_exclusive_group()
+    clock.add_argument("--lockstep", dest="lockstep", action="store_const", const=True, default=None,
+                       help="SITL (the default): vehicle time waits for this ground station, so the flight does not "
+                            "depend on the machine's load (docs/sim.md, 'Lockstep')")
+    clock.add_argument("--realtime", dest="lockstep", action="store_const", const=False,
+                       help="SITL: vehicle time runs by the wall clock x --speed, as on real vehicles (to rehearse "
+                            "real-time conditions: latency, a loaded ground station)")
     p.add_argument("--connect", nargs="+", metavar="URL", default=None,
                    help="fly the vehicles at these MAVSDK URLs (serial:///dev/ttyACM0:57600, udpin://0.0.0.0:14540 "
                         "...) instead of starting the simulator")
@@ -80,7 +104,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress display")
     p.add_argument("--no-logs", action="store_true",
                    help="do not download the vehicles' ULogs after each flight (default: logs/ALG-sysidN.ulg)")
-    p.add_argument("--logs-timeout", type=_speed, default=60.0, metavar="S",
+    p.add_argument("--logs-timeout", type=_seconds, default=60.0, metavar="S",
                    help="wall seconds allowed for each vehicle's ULog download (default 60); a slower one is "
                         "abandoned and its reason written to outcome.json")
     p.add_argument("--no-tlog", action="store_true", help="do not write the ground station's ground-ALG.tlog")
@@ -163,20 +187,26 @@ def run(args: argparse.Namespace) -> int:
     if args.connect:
         for url in args.connect:
             parse_url(url)
-        if args.base_port is not None or args.aircraft or args.velocity_loop:
-            raise ConfigError("--base-port, --aircraft and --velocity-loop are for SITL; with --connect nothing is "
-                              "started (a real vehicle flies its own PX4 parameters)")
+        if args.base_port is not None or args.aircraft or args.velocity_loop or args.lockstep:
+            raise ConfigError("--base-port, --aircraft, --velocity-loop and --lockstep are for SITL; with --connect "
+                              "nothing is started (a real vehicle flies its own PX4 parameters, in real time)")
+        if args.speed != 1.0:
+            raise ConfigError(f"--speed {args.speed:g}: real vehicles fly at speed 1")
+    elif args.lockstep is False and args.speed > MAX_REALTIME_SPEED:
+        raise ConfigError(f"--speed {args.speed:g} with --realtime: at most {MAX_REALTIME_SPEED:g} (MAVSDK repeats "
+                          "offboard setpoints at 20 Hz of wall time; faster, PX4's 1 s COM_OF_LOSS_T of vehicle time "
+                          "sees fewer than three of them); without --realtime (lockstep) any speed, or 'max'")
     out = args.out or default_out_dir(f"fly-{mission.name}")
     result = fly_all(mission, algorithms, out, speed=args.speed, connect=args.connect, sysids=args.sysids,
                      dry_run=args.dry_run, base_port=args.base_port, progress=not args.no_progress,
                      logs=not args.no_logs, logs_timeout_s=args.logs_timeout, tlog=not args.no_tlog,
-                     decentralized=args.decentralized)
+                     decentralized=args.decentralized, lockstep=args.lockstep)
     if result.summary is not None and not args.dry_run:
         print(result.summary.to_string(index=False, float_format=lambda v: f"{v:.4f}"))
     for o in result.outcomes:
         if o.preflight_table and (args.dry_run or o.refused):
             print(f"pre-arm checks ({o.algorithm}):\n{o.preflight_table}")
-        print(f"{o.algorithm}: {o.reason} ({o.wall_s:.1f} s wall, ended in {o.phase or 'start-up'})")
+        print(f"{o.algorithm}: {o.reason} ({o.wall_s:.1f} s wall, {o.clock}, ended in {o.phase or 'start-up'})")
         for f, lg in sorted(o.logs.items()):
             print(f"  follower {f} (sysid {lg['sysid']}) ULog: {lg['path'] or lg['reason']}")
     if (result.summary is not None and result.summary["algorithm"].nunique() > 1 and not args.no_compare

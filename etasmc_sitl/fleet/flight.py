@@ -28,6 +28,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import time
 from collections.abc import Callable
 from typing import Protocol
 
@@ -261,7 +262,7 @@ class Flight:
         self.run = run = run or FlightRun(outcome)
         run.outcome = outcome
         run.changed()
-        t_start = now()
+        t_start = time.monotonic()            # the outcome's wall_s is wall time, whatever the flight's clock
         law = registry.law(self.algorithm)
         laws = {i: FollowerLaw(law, self.m.params(self.algorithm), self.m.graph.graph, i) for i in self.fleet.followers}
         ending, detail, landing_note = Ending.ERROR, "", ""
@@ -340,7 +341,7 @@ class Flight:
 
     def _record(self, outcome: FlightOutcome, t_start: float) -> None:
         state = self.state
-        outcome.wall_s = now() - t_start
+        outcome.wall_s = time.monotonic() - t_start
         outcome.events = {i + 1: n for i, n in state.events.items()}
         outcome.telemetry_rate_hz = self.telemetry_rate_hz
         outcome.ticks = {i + 1: s.counts() for i, s in sorted(state.schedules.items())}
@@ -389,8 +390,11 @@ def flight_sysids(followers: list[int], sysids: list[int] | None) -> list[int]:
 
 
 def central_inputs(mission: Mission, fleet: Fleet, urls: list[str], speed: float,
-                   mocap_source: MocapSource | None) -> CentralInputs:
-    rate = telemetry_rate_hz(urls, len(fleet), mission.law.rate_hz, mission.safety.link_bytes_per_s, speed=speed)
+                   mocap_source: MocapSource | None, *, lockstep: bool = False) -> CentralInputs:
+    """The flight's own inputs. ODOMETRY at `links.telemetry_rate_hz`; in lockstep at the law's rate: every sample
+    comes at the tick's own time there, so none is late and none needs a stand-in half a period older."""
+    rate = mission.law.rate_hz if lockstep else telemetry_rate_hz(urls, len(fleet), mission.law.rate_hz,
+                                                                  mission.safety.link_bytes_per_s, speed=speed)
     for v in fleet:
         v.latest.clock_track = VehicleClock(speed)
     return CentralInputs(mission, fleet, telemetry_rate_hz=rate, speed=speed, mocap=mocap_source)
@@ -429,7 +433,7 @@ async def fly_mission(mission: Mission, algorithm: str, urls: list[str], recorde
         async with connected(mission, urls, sysids, followers,
                              recorder.out / f"ground-{algorithm}.tlog" if tlog else None, stopper=stopper, speed=speed,
                              on_tlog=lambda t: setattr(run.outcome, "tlog", t), lockstep=lockstep) as conn:
-            central = central_inputs(mission, conn.fleet, urls, speed, conn.mocap)
+            central = central_inputs(mission, conn.fleet, urls, speed, conn.mocap, lockstep=lockstep is not None)
             flight = Flight(mission, algorithm, conn.fleet, recorder, central=central, progress=progress,
                             stopper=stopper, urls=urls, mocap_source=conn.mocap, logs=logs,
                             logs_timeout_s=logs_timeout_s, simulated=simulated, gone=gone, lockstep=lockstep)

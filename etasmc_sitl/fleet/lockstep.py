@@ -60,6 +60,8 @@ class Op:
         simulator got it but holds it for the link's latency (the answer needs vehicle time)."""
         if self.kind in ("command", "param"):
             return self.done or (self.confirmed and not self.delivered)
+        if self.kind == "setpoint":
+            return self.done or self.confirmed     # sent: the grant names it, the simulator waits for it
         return self.confirmed
 
 
@@ -79,6 +81,7 @@ class Participant:
         self.seen: dict[int, int] = {}         # sysid -> the newest marker MAVSDK handed over
         self.ops: list[Op] = []
         self.setpoints: dict[int, list] = {}   # sysid -> the last setpoint sent (declared with every grant)
+        self.fresh: set[int] = set()           # sysids sent a setpoint since the last grant
         self.waiting_since: float | None = None
         self.stops = 0
         self.given_up = 0
@@ -104,8 +107,11 @@ class Participant:
         self.left = True
 
     def grant(self, until_s: float | None) -> None:
-        self._send({"op": "grant", "name": self.name, "until_s": until_s,
-                    "setpoints": {str(k): v for k, v in self.setpoints.items()}})
+        """Time up to `until_s` (the loop's next timer): its telemetry meanwhile is not asked for (every wait of the
+        flight has a timer; a law tick's is its sample's time), only answers to what it asked."""
+        self._send({"op": "grant", "name": self.name, "until_s": until_s, "data": False,
+                    "setpoints": {str(k): v for k, v in self.setpoints.items()}, "await": sorted(self.fresh)})
+        self.fresh.clear()
 
     # ------------------------------------------------------------------ what was sent and got
     def expect(self, sysid: int, kind: str, key: list) -> Op:
@@ -114,6 +120,7 @@ class Participant:
             self.ops.append(op)
             if kind == "setpoint":
                 self.setpoints[sysid] = key
+                self.fresh.add(sysid)
         else:
             op.confirmed = True
         return op
@@ -145,11 +152,12 @@ class Participant:
             self.seen.update(missing)
 
     def handle(self, msg: dict) -> bool:
-        """A message from the simulator; True for an "at"."""
+        """A message from the simulator; True for an "at". Only an "at" that stops (`stop`: the simulator ran on the
+        grant, or answers a join) counts as a stop: an update while it stands still does not end a grant's wait."""
         if msg.get("op") != "at":
             return False
         self.t_s = float(msg["t_s"])
-        self.stops += 1
+        self.stops += bool(msg.get("stop", True))
         for k, v in (msg.get("markers") or {}).items():
             self.expected[int(k)] = int(v)
         for sysid, kind, key, stage in msg.get("received") or []:
@@ -285,6 +293,10 @@ class LockstepLoop(asyncio.SelectorEventLoop):
         # timers this close are due: asyncio's default (the monotonic clock's 1 ns) is below the float resolution of
         # the lockstep clock (CLOCK_BASE_S + the vehicles' time), and a due timer would never fire
         self._clock_resolution = DUE_S
+
+    def loop_time(self, vehicle_s: float) -> float:
+        """The loop's clock at the vehicles' time `vehicle_s` (in lockstep)."""
+        return self._base_wall + (vehicle_s - self._t_join)
 
     def time(self) -> float:
         p = self.participant

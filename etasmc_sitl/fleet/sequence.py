@@ -31,6 +31,7 @@ from etasmc_sitl.fleet.link.port import VehiclePort
 from etasmc_sitl.fleet.link.telemetry import NO_HEALTH_REPORT
 from etasmc_sitl.fleet.links import (GROUND_ODOMETRY_BUDGET_HZ, TELEMETRY_PER_LAW_TICK, ground_station_ok,
                                      link_budgets)
+from etasmc_sitl.fleet.lockstep import participant
 from etasmc_sitl.fleet.mission import Mission
 from etasmc_sitl.fleet.modes import OFFBOARD
 from etasmc_sitl.fleet.state import FlightState
@@ -88,7 +89,7 @@ class Sequence:
     async def preflight(self) -> None:
         rate = self.telemetry_rate_hz
         law_rate = self.m.law.rate_hz
-        if rate < TELEMETRY_PER_LAW_TICK * law_rate:
+        if rate < TELEMETRY_PER_LAW_TICK * law_rate and participant() is None:
             high = TELEMETRY_PER_LAW_TICK * law_rate
             if not ground_station_ok(len(self.fleet), high, self.pace.speed):
                 why = (f"{len(self.fleet)} vehicles x {high:g} Hz at speed {self.pace.speed:g} would be more than the "

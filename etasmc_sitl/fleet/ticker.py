@@ -55,6 +55,7 @@ from etasmc_sitl.fleet.inputs import LawInputs
 from etasmc_sitl.fleet.law import FollowerLaw, Tick
 from etasmc_sitl.fleet.link.commands import command
 from etasmc_sitl.fleet.link.port import VehiclePort
+from etasmc_sitl.fleet.lockstep import participant
 from etasmc_sitl.fleet.mission import Mission
 from etasmc_sitl.fleet.safety import SafetyStop, Verdict
 from etasmc_sitl.fleet.state import FlightState
@@ -103,6 +104,9 @@ class FollowerTicker:
         i, inputs = self.i, self.inputs
         event = inputs.new_sample(i)
         deadline = now() + timeout_s
+        # in lockstep the simulator stops at the tick's own time too (it is not woken by telemetry: lockstep.py)
+        loop = asyncio.get_running_loop()
+        at_tick = loop.loop_time(sched.target_s()) if participant() is not None else math.inf
         while True:
             newest_s, newest_wall = inputs.newest(i)
             if newest_s is not None and sched.due(newest_s):
@@ -113,8 +117,11 @@ class FollowerTicker:
                 return True
             if t >= deadline:
                 raise LinkError(inputs.silence(i, timeout_s, sched.target_s()))
+            until = min(deadline, deadline if wake is None else wake)
+            if at_tick > t:
+                until = min(until, at_tick)
             try:
-                async with asyncio.timeout(min(deadline, deadline if wake is None else wake) - t):
+                async with asyncio.timeout(until - t):
                     event.clear()
                     await event.wait()
             except TimeoutError:

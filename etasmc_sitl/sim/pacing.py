@@ -78,6 +78,8 @@ class Participant:
     waited_since: float | None = None    # wall: since when the simulator waits for its grant
     notified: bool = False               # told "at" for the current stand-still
     setpoints: dict[int, list] = field(default_factory=dict)
+    data: bool = True                    # its grant asks to be woken by any message (else by answers only)
+    awaited: list[int] = field(default_factory=list)   # its grant's setpoints sent since the one before
 
 
 class Lockstep:
@@ -137,6 +139,8 @@ class Lockstep:
                 until = msg.get("until_s")
                 p.grant_s = math.inf if until is None else float(until)
                 p.setpoints = {int(k): v for k, v in (msg.get("setpoints") or {}).items()}
+                p.data = bool(msg.get("data", True))
+                p.awaited = [int(s) for s in msg.get("await") or []]
                 p.waited_since, p.notified = None, False
                 grants.append((p, msg))
 
@@ -163,11 +167,13 @@ class Lockstep:
         if p.waited_since is None:
             p.waited_since = now_wall
 
-    def notify(self, p: Participant, t_s: float, markers: dict[int, int], received: list) -> None:
+    def notify(self, p: Participant, t_s: float, markers: dict[int, int], received: list, stop: bool = True) -> None:
+        """Tell `p` the vehicles' time: `stop`, the simulator stands still there after running on its grant (or at
+        its join); not `stop`, an update while it stood still (what it got, and answered, since)."""
         self.seq += 1
-        self.stops += 1
-        msg = {"op": "at", "t_s": t_s, "seq": self.seq, "markers": {str(k): v for k, v in markers.items()},
-               "received": received}
+        self.stops += stop
+        msg = {"op": "at", "t_s": t_s, "seq": self.seq, "stop": stop,
+               "markers": {str(k): v for k, v in markers.items()}, "received": received}
         try:
             self.sock.sendto(lockstep.encode(msg), p.addr)
         except OSError:

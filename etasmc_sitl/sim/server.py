@@ -38,6 +38,7 @@ _log = logging.getLogger(__name__)
 
 KEEPALIVE_WALL_S = 0.5           # standing still (lockstep): a heartbeat this often, so no link times out
 MAX_TICKS_A_PASS = 64            # lockstep at speed max: the sockets are read at least this often
+AWAIT_SETPOINT_WALL_S = 1.0      # lockstep: a setpoint a grant declares comes within this (else a warning)
 
 __all__ = ["Simulator", "SimStats", "MAX_DATAGRAM_BYTES", "SimVehicle"]
 
@@ -71,6 +72,7 @@ class Simulator:
         self._truth: TruthWriter | None = None
         self.mocap: MocapServer | None = None
         self._ticks_done = 0             # ticks run since open(): vehicle time since boot = ticks * tick_s
+        self._unmarked: set[int] = set()  # lockstep: API ports sent something since their last marker
 
     # ------------------------------------------------------------------ lifetime
     def __enter__(self) -> "Simulator":
@@ -202,8 +204,16 @@ class Simulator:
             if ls is not None:
                 for p, _msg in ls.receive(self.vehicle_time_s, now):
                     if ls.active:
-                        tr.release_held(p.setpoints, now, link_now, [sv for sv in self.vehicles
-                                                                     if sv.api_addr[1] in p.ports])
+                        tr.release_held(p.setpoints, p.awaited, now, link_now,
+                                        [sv for sv in self.vehicles if sv.api_addr[1] in p.ports])
+                if tr.awaiting:
+                    tr.awaiting_since = now if tr.awaiting_since is None else tr.awaiting_since
+                    if now - tr.awaiting_since > AWAIT_SETPOINT_WALL_S:
+                        _log.warning("lockstep: setpoints %s declared but not received within %g s (wall): time goes "
+                                     "on without them", tr.awaiting, AWAIT_SETPOINT_WALL_S)
+                        tr.awaiting.clear()
+                else:
+                    tr.awaiting_since = None
                 in_lockstep = ls.active
                 if not in_lockstep:
                     tr.lockstep = tr.hold_setpoints = False
@@ -215,7 +225,7 @@ class Simulator:
             n = 0
             while True:
                 if in_lockstep:
-                    ok = (ls.may_tick(self.vehicle_time_s) and n < MAX_TICKS_A_PASS
+                    ok = (ls.may_tick(self.vehicle_time_s) and not tr.awaiting and n < MAX_TICKS_A_PASS
                           and (math.isinf(o.speed) or pace.due(now, n)))
                 else:
                     ok = pace.due(now, n)
@@ -234,7 +244,7 @@ class Simulator:
                 if in_lockstep and self._stop_after_tick(now):
                     break
             if in_lockstep:
-                moving = ls.may_tick(self.vehicle_time_s)
+                moving = ls.may_tick(self.vehicle_time_s) and not tr.awaiting
                 tr.hold_setpoints = not moving
                 if moving:
                     if standing_since is not None:
@@ -300,25 +310,28 @@ class Simulator:
     def _stop_after_tick(self, now: float) -> bool:
         """After a tick in lockstep: stand still for every participant sent anything or whose grant is reached."""
         ls, t = self.lockstep, self.vehicle_time_s
-        sent = self.transport.take_sent()
+        sent, answered = self.transport.take_sent()
+        self._unmarked |= sent
         stopped = False
         for p in list(ls.participants.values()):
-            if p.ports & sent or p.grant_s <= t + 1e-9:
-                self._notify(p, sent, now)
+            if p.ports & answered or (p.data and p.ports & sent) or p.grant_s <= t + 1e-9:
+                self._notify(p, self._unmarked, now)
                 stopped = True
         return stopped
 
     def _answered(self, now: float) -> None:
         """Standing still: a participant whose vehicles answered it, or that sent a tracked operation, is told."""
         ls = self.lockstep
-        sent = self.transport.take_sent()
+        sent, _ = self.transport.take_sent()
+        self._unmarked |= sent
+        sent = self._unmarked
         got = {r[0] for r in self.transport.received}
         for p in list(ls.participants.values()):
             mine = {sv.sysid for sv in self.vehicles if sv.api_addr[1] in p.ports}
             if p.ports & sent or mine & got:
-                self._notify(p, sent, now)
+                self._notify(p, sent, now, stop=False)
 
-    def _notify(self, p, sent: set[int], now: float) -> None:
+    def _notify(self, p, sent: set[int], now: float, stop: bool = True) -> None:
         ls, t, tr = self.lockstep, self.vehicle_time_s, self.transport
         markers = {}
         seq = ls.seq + 1
@@ -326,12 +339,14 @@ class Simulator:
             if sv.api_addr[1] in p.ports & sent:
                 tr.sendto(sv, marker_datagram(sv.sysid, t, seq), sv.api_addr)
                 markers[sv.sysid] = seq
+        self._unmarked -= p.ports
         tr.take_sent()                    # the markers themselves are no news
         mine = {sv.sysid for sv in self.vehicles if sv.api_addr[1] in p.ports}
         received = [list(r) for r in tr.received if r[0] in mine]
         tr.received = [r for r in tr.received if r[0] not in mine]
-        ls.stop_for(p, now, t)
-        ls.notify(p, t, markers, received)
+        if stop:                          # its grant is used up (an update while standing still leaves it)
+            ls.stop_for(p, now, t)
+        ls.notify(p, t, markers, received, stop)
 
     def _keepalive(self, now: float) -> None:
         """Standing still: a heartbeat on every link (the state has not changed: nobody need wait for it)."""

@@ -45,10 +45,13 @@ class Transport:
         self.outbound = DelayLine()
         self.lockstep = False                # lockstep: operations reported, setpoints as declared, keyed draws
         self.sent_to: set[int] = set()       # API ports sent to since the last `take_sent`
+        self.answered: set[int] = set()      # ... sent an answer to (lockstep.ANSWERS: not a stream's message)
         self.received: list[tuple] = []     # (sysid, kind, key, 'got' | 'delivered') from API ports (lockstep)
         self.hold_setpoints = False          # lockstep, standing still: a participant's setpoints wait
-        self.held: dict[int, bytes] = {}     # sysid -> its newest held setpoint datagram
+        self.held: dict[int, list[bytes]] = {}   # sysid -> its setpoint datagrams held, in order
         self.declared: dict[int, list] = {}  # sysid -> the setpoint key its participant declared last
+        self.awaiting: dict[int, list] = {}  # sysid -> a declared setpoint not arrived yet (time waits for it)
+        self.awaiting_since: float | None = None
         self.dropped_setpoints = 0           # lockstep: MAVSDK's repetitions of a superseded setpoint
         self._parser = mavlink.MAVLink(None)
         self._parser.robust_parsing = True
@@ -103,8 +106,12 @@ class Transport:
         setpoint = next((key for kind, key in ops if kind == "setpoint"), None)
         if setpoint is None or len(frames) > 1:
             return True
+        if self.awaiting.get(sv.sysid) == setpoint:
+            del self.awaiting[sv.sysid]          # the one its grant waits for: to the vehicle now
+            self.declared[sv.sysid] = setpoint
+            return True
         if self.hold_setpoints:
-            self.held[sv.sysid] = data
+            self.held.setdefault(sv.sysid, []).append(data)
             return False
         if sv.sysid in self.declared and setpoint != self.declared[sv.sysid]:
             self.dropped_setpoints += 1
@@ -125,24 +132,32 @@ class Transport:
             out += [op for op in map(lockstep.message_op, msgs) if op is not None]
         return out
 
-    def release_held(self, declared: dict[int, list], now: float, link_now: float, vehicles: list[SimVehicle]) -> None:
-        """A participant's grant: its declared setpoints are the ones that count; the held one that matches
-        reaches its vehicle now, the others are dropped."""
+    def release_held(self, declared: dict[int, list], awaited: list[int], now: float, link_now: float,
+                     vehicles: list[SimVehicle]) -> None:
+        """A participant's grant: its declared setpoints are the ones that count. Of those held, the last that
+        matches reaches its vehicle now, the others are dropped; one of `awaited` (sent since its last grant) not
+        here yet is waited for (`awaiting`: time stands still until it comes)."""
         self.declared.update(declared)
-        by_sysid = {sv.sysid: sv for sv in vehicles}
-        for sysid, data in sorted(self.held.items()):
-            sv = by_sysid[sysid]
-            msgs = self._parser.parse_buffer(data) or []
-            if not any(lockstep.message_op(m) == ("setpoint", self.declared.get(sysid)) for m in msgs):
-                self.dropped_setpoints += 1
+        mine = {sv.sysid: sv for sv in vehicles}
+        for sysid in awaited:
+            if sysid in mine and sysid in self.declared:
+                self.awaiting[sysid] = self.declared[sysid]
+        for sysid in sorted(set(self.held) & set(mine)):
+            datas = self.held.pop(sysid)
+            want = ("setpoint", self.declared.get(sysid))
+            match = [d for d in datas if any(lockstep.message_op(m) == want for m in self._parser.parse_buffer(d) or [])]
+            self.dropped_setpoints += len(datas) - bool(match)
+            if not match:
                 continue
+            if self.awaiting.get(sysid) == want[1]:
+                del self.awaiting[sysid]
+            sv, data = mine[sysid], match[-1]
             if self.impaired:
                 release = self._release(sv.rx_link, "rx", sv, data, link_now)
                 if release is not None:
                     self.inbound.push(release, (sv, data, sv.api_addr))
             else:
                 self.deliver_in(sv, data, sv.api_addr, now)
-        self.held.clear()
 
     def deliver_in(self, sv: SimVehicle, data: bytes, addr: tuple[str, int], now: float) -> None:
         if self.lockstep and addr == sv.api_addr:
@@ -207,10 +222,15 @@ class Transport:
             return
         if addr == sv.api_addr:
             self.sent_to.add(addr[1])
+            if self.lockstep and addr[1] not in self.answered and any(
+                    mid in lockstep.ANSWERS for _, _, mid in lockstep.frame_ids(data)):
+                self.answered.add(addr[1])
 
-    def take_sent(self) -> set[int]:
-        out, self.sent_to = self.sent_to, set()
-        return out
+    def take_sent(self) -> tuple[set[int], set[int]]:
+        """(API ports sent anything, API ports sent an answer) since the last call."""
+        out, ans = self.sent_to, self.answered
+        self.sent_to, self.answered = set(), set()
+        return out, ans
 
     def _release(self, link, direction: str, sv: SimVehicle, data: bytes, link_now: float) -> float | None:
         """The impairment's release time of one datagram; in lockstep its draws keyed by what it is and when."""

@@ -9,13 +9,16 @@ from typing import Any
 from etasmc_sitl.errors import LinkError
 from etasmc_sitl.fleet.link.commands import bounded
 from etasmc_sitl.fleet.lockstep import participant
+from etasmc_sitl.fleet.timebase import poll_delay
 from etasmc_sitl.lockstep import op_key
 from etasmc_sitl.fleet.modes import OFFBOARD
 
 log = logging.getLogger(__name__)
 
 SETPOINT_TIMEOUT_S = 2.0
-REPEAT_S = 0.05               # MAVSDK's repetition period (20 Hz), kept on the vehicles' clock in lockstep
+# in lockstep the repetition is ours, on a grid of the vehicles' clock that the law's ticks share (every 0.1 s: at
+# 20 and 50 Hz a tick; PX4 needs 2 Hz, its COM_OF_LOSS_T sees ten)
+LOCKSTEP_REPEAT_S = 0.1
 
 
 class SetpointSender:
@@ -51,8 +54,8 @@ class SetpointSender:
         self._pending = p.expect(self.v.sysid, "setpoint", op_key("setpoint", *self._latest[:3]))
 
     async def run(self) -> None:
-        """Until cancelled: each new setpoint to MAVSDK. In lockstep also the newest one again every REPEAT_S of
-        the vehicles' clock while the vehicle is in OFFBOARD: MAVSDK's own repetition runs on the wall clock, which
+        """Until cancelled: each new setpoint to MAVSDK. In lockstep also the newest one again every LOCKSTEP_REPEAT_S
+        of the vehicles' clock while the vehicle is in OFFBOARD: MAVSDK's own repetition runs on the wall clock, which
         in lockstep at speed 'max' would leave PX4's offboard-loss timeout (vehicle time) unfed."""
         v = self.v
         while True:
@@ -60,7 +63,7 @@ class SetpointSender:
                 await self._new.wait()
             else:
                 try:
-                    async with asyncio.timeout(REPEAT_S):
+                    async with asyncio.timeout(poll_delay(LOCKSTEP_REPEAT_S)):
                         await self._new.wait()
                 except TimeoutError:
                     if self._latest is None or v.latest.flight_mode != OFFBOARD:
