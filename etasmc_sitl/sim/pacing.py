@@ -35,7 +35,9 @@ MAX_CATCHUP_TICKS = 8            # ticks a pass of the loop at speed 'max'
 CATCHUP_SPEEDUP = 2.0            # behind schedule, ticks at most this much faster than the speed asked
 MAX_LAG_S = 0.2
 MAX_LAG_VEHICLE_S = 0.25         # a quarter of PX4's default COM_OF_LOSS_T
-EPS_S = 1e-9
+# a grant this little past a tick's end counts as that tick (the participant's clock is a float on an offset: its
+# times of tick boundaries come out a few ns either side, and must not make the simulator run one tick more)
+GRANT_TOLERANCE_S = 1e-6
 
 
 class RealTime:
@@ -156,7 +158,12 @@ class Lockstep:
             return True
         if not self.ready():
             return False
-        return all(p.grant_s > t_s + EPS_S for p in self.participants.values())
+        return all(p.grant_s > t_s + GRANT_TOLERANCE_S for p in self.participants.values())
+
+    @staticmethod
+    def reached(p: Participant, t_s: float) -> bool:
+        """`p`'s grant is used up at vehicle time t_s."""
+        return p.grant_s <= t_s + GRANT_TOLERANCE_S
 
     def owners(self, ports: set[int]) -> list[Participant]:
         return [p for p in self.participants.values() if p.ports & ports]

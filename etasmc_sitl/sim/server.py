@@ -314,7 +314,7 @@ class Simulator:
         self._unmarked |= sent
         stopped = False
         for p in list(ls.participants.values()):
-            if p.ports & answered or (p.data and p.ports & sent) or p.grant_s <= t + 1e-9:
+            if p.ports & answered or (p.data and p.ports & sent) or ls.reached(p, t):
                 self._notify(p, self._unmarked, now)
                 stopped = True
         return stopped
