@@ -166,6 +166,9 @@ class SimSpec:
     seed: int = 0                       # the simulator's seed: link impairment draws, turbulence
     params: dict[str, float] = field(default_factory=dict)   # every vehicle's PX4 parameters at boot (--param)
     mocap: SimMocapSpec = field(default_factory=SimMocapSpec)
+    # lockstep: a ground station silent this long (wall s) while the simulator waits for it is left behind (the
+    # simulator runs in real time from then on, and PX4's offboard-loss failsafe acts: docs/sim.md)
+    lockstep_silence_s: float = 5.0
 
     def __post_init__(self) -> None:
         from etasmc_sitl.sim.config import VELOCITY_LOOPS    # the simulator's names (fleet imports no plant)
@@ -183,6 +186,7 @@ class SimSpec:
             raise ConfigError(f"loss = {self.loss!r}: expected a probability in [0, 1)")
         positive("latency_ms", self.latency_ms, allow_zero=True)
         positive("jitter_ms", self.jitter_ms, allow_zero=True)
+        in_range("lockstep_silence_s", self.lockstep_silence_s, 0.1, 600.0, lo_open=False, hi_open=False)
 
 
 @dataclass(frozen=True)

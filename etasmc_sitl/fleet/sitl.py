@@ -72,7 +72,7 @@ def sim_args(mission: Mission, out: Path, speed: float, algorithm: str, sysids: 
             repr(speed), "--truth", str(truth_path(out, algorithm)), "--exit-with-parent",
             "--stop-record", str(out / f"sim-{algorithm}.json")]
     if lockstep:
-        args += ["--lockstep", "1"]
+        args += ["--lockstep", "1", "--lockstep-silence-s", repr(float(s.lockstep_silence_s))]
     wind = mission.resolve(s.wind)
     if wind is not None:
         args += ["--wind", str(wind)]
