@@ -1,8 +1,8 @@
 """Mission files of the flight experiment: TOML -> frozen, self-validating dataclasses.
 
 A mission says which vehicles fly (one per follower), the graph and offsets, the law's rate and the
-three algorithms' parameters, the virtual leader's sequence, the simulator's set-up for SITL runs
-(airframe, wind table, spawn points), and the safety limits. Positions are in the paper frame
+parameters of the registry's algorithms (a table each), the virtual leader's sequence, the simulator's
+set-up for SITL runs (airframe, wind table, spawn points), and the safety limits. Positions are in the paper frame
 (x east, y north, z up, metres); `etasmc_sitl.frames` converts at the MAVLink boundary.
 See missions/paper_experiment.toml.
 """
@@ -21,8 +21,6 @@ from etasmc_sitl.validate import array, choice, in_range, integer, positive
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.frames import MocapFrame
 from etasmc_sitl.laws import registry
-from etasmc_sitl.laws.baselines import Alg27Params, Alg37Params
-from etasmc_sitl.laws.proposed import ProposedParams
 from etasmc_sitl.numerics.scenario import CommunicationSpec, GraphSpec
 
 FRAME_MODES = ("home_offsets", "shared_local")
@@ -168,6 +166,9 @@ class SimSpec:
     seed: int = 0                       # the simulator's seed: link impairment draws, turbulence
     params: dict[str, float] = field(default_factory=dict)   # every vehicle's PX4 parameters at boot (--param)
     mocap: SimMocapSpec = field(default_factory=SimMocapSpec)
+    # lockstep: a ground station silent this long (wall s) while the simulator waits for it is left behind (the
+    # simulator runs in real time from then on, and PX4's offboard-loss failsafe acts: docs/sim.md)
+    lockstep_silence_s: float = 5.0
 
     def __post_init__(self) -> None:
         from etasmc_sitl.sim.config import VELOCITY_LOOPS    # the simulator's names (fleet imports no plant)
@@ -185,6 +186,7 @@ class SimSpec:
             raise ConfigError(f"loss = {self.loss!r}: expected a probability in [0, 1)")
         positive("latency_ms", self.latency_ms, allow_zero=True)
         positive("jitter_ms", self.jitter_ms, allow_zero=True)
+        in_range("lockstep_silence_s", self.lockstep_silence_s, 0.1, 600.0, lo_open=False, hi_open=False)
 
 
 @dataclass(frozen=True)
@@ -394,7 +396,11 @@ class MeshSpec:
 
 
 @dataclass(frozen=True)
+@registry.parameter_sections
 class Mission:
+    """A flight. Each law's parameters are a field named by its section (`[proposed]`, `[alg37]`, `[alg27]`:
+    `registry.parameter_sections`), read with `params(algorithm)`."""
+
     graph: GraphSpec
     formation: FormationSpec
     name: str = "mission"
@@ -411,9 +417,6 @@ class Mission:
     communication: CommunicationSpec = field(default_factory=CommunicationSpec)
     mesh: MeshSpec = field(default_factory=MeshSpec)
     fan_zone: list[list[float]] = field(default_factory=list)   # [[xmin, xmax], [ymin, ymax]] paper frame
-    proposed: ProposedParams = field(default_factory=ProposedParams)
-    alg37: Alg37Params = field(default_factory=Alg37Params)
-    alg27: Alg27Params = field(default_factory=Alg27Params)
     source: str = ""                      # the file it came from (set by the loader)
 
     def __post_init__(self) -> None:
@@ -441,10 +444,6 @@ class Mission:
     @property
     def n_followers(self) -> int:
         return self.graph.graph.n_followers
-
-    def params(self, algorithm: str):
-        """The parameters of `algorithm` (its section of the file)."""
-        return getattr(self, registry.check(algorithm))
 
     def resolve(self, relative: str) -> Path | None:
         if not relative:

@@ -14,6 +14,7 @@ import contextlib
 import dataclasses
 import json
 import logging
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,8 +23,12 @@ import pandas as pd
 from etasmc_sitl.errors import ConfigError, EtasmcError, LinkError
 from etasmc_sitl.fleet.interrupts import Interrupts, Stopper, StopRequested
 from etasmc_sitl.fleet.mission import Mission
-from etasmc_sitl.fleet.runner import FlightOutcome, FlightRun, fly_mission
-from etasmc_sitl.fleet.simproc import Simulator, SimulatorExited, free_udp_pair
+from etasmc_sitl.fleet.flight import fly_mission
+from etasmc_sitl.fleet.lockstep import run as run_loop
+from etasmc_sitl.fleet.outcome import Ending, FlightOutcome, FlightRun, Phase, conclude
+from etasmc_sitl.fleet.simproc import Simulator, SimulatorExited
+from etasmc_sitl.ports import free_pair
+from etasmc_sitl.runlog import windmap
 from etasmc_sitl.runlog.flight import (FlightRecorder, add_followers_to_truth, flight_summary, read_records,
                                       truth_path, write_summary)
 
@@ -61,13 +66,24 @@ def write_spawn(mission: Mission, path: Path, sysids: list[int] | None = None) -
 
 
 def sim_args(mission: Mission, out: Path, speed: float, algorithm: str, sysids: list[int] | None = None,
-             mocap_port: int = 0) -> list[str]:
+             mocap_port: int = 0, lockstep: bool = False) -> list[str]:
     s = mission.sim
-    args = ["--aircraft", s.aircraft, "--velocity-loop", s.velocity_loop, "--speed", repr(speed),
-            "--truth", str(truth_path(out, algorithm)), "--exit-with-parent"]
+    args = ["--aircraft", s.aircraft, "--velocity-loop", s.velocity_loop, "--speed", "max" if math.isinf(speed) else
+            repr(speed), "--truth", str(truth_path(out, algorithm)), "--exit-with-parent",
+            "--stop-record", str(out / f"sim-{algorithm}.json")]
+    if lockstep:
+        args += ["--lockstep", "1", "--lockstep-silence-s", repr(float(s.lockstep_silence_s))]
     wind = mission.resolve(s.wind)
     if wind is not None:
         args += ["--wind", str(wind)]
+        # the wind over the flight's area at the leader's height, for the reports (runlog.windmap): the slots along
+        # the leader's path, the spawn points and the fan zone
+        sq = mission.sequence
+        area = [(p[0] - d[0], p[1] - d[1]) for p in (sq.leader_start, sq.leader_end) for d in mission.formation.delta]
+        zone = mission.fan_zone
+        area += [tuple(p) for p in s.spawn] + ([(x, y) for x in zone[0] for y in zone[1]] if zone else [])
+        grid = windmap.grid_around(area, (sq.leader_start[2], sq.leader_end[2]))
+        args += ["--wind-map", str(windmap.wind_map_path(out, algorithm)), *grid.flags()]
     if s.spawn:
         args += ["--spawn", str(write_spawn(mission, out / "spawn.toml", sysids))]
     if s.loss or s.latency_ms or s.jitter_ms:
@@ -114,11 +130,18 @@ def fly_all(mission: Mission, algorithms: list[str], out: Path, *, speed: float 
             connect: list[str] | None = None, sysids: list[int] | None = None, dry_run: bool = False,
             base_port: int | None = None, progress: bool = True, interrupts: Interrupts | None = None,
             logs: bool = True, logs_timeout_s: float = 60.0, tlog: bool = True,
-            decentralized: bool = False) -> FlyResult:
+            decentralized: bool = False, lockstep: bool | None = None) -> FlyResult:
     """Fly each algorithm in turn (stopping at the first that does not complete). Signals are caught for
     the whole call (main thread only), unless the caller passes its own `interrupts`. `logs`: download every
     vehicle's ULog after each flight (`logs/ALG-sysidN.ulg`); `tlog`: write `ground-ALG.tlog`. `decentralized`:
-    one process per follower on the middleware (decentral.py), the ground station starting and watching them."""
+    one process per follower on the middleware (decentral.py), the ground station starting and watching them.
+
+    `lockstep` (default: in SITL yes, with --connect never): the simulator's vehicle time waits for the ground
+    station (`clock_of` says which clock a flight gets, and why); `speed` may then be math.inf ('max')."""
+    lockstep = clock_of(mission, connect, decentralized, lockstep) == "lockstep"
+    if math.isinf(speed) and not lockstep:
+        raise ConfigError("--speed max needs lockstep (in real time the ground station could not keep up): drop "
+                          "--realtime, or give a number")
     if not connect:
         check_sitl(mission, sysids)
     elif mission.positions.source == "mocap" and not mission.positions.mocap.hostname:
@@ -135,10 +158,13 @@ def fly_all(mission: Mission, algorithms: list[str], out: Path, *, speed: float 
                 for alg in algorithms:
                     if intr.requested:
                         break
-                    outcome = _fly_one(mission, alg, out, recorder, speed=speed, connect=connect, sysids=sysids,
+                    flown = list(result.outcomes)
+                    run = FlightRun(FlightOutcome(alg, False, "not started"),
+                                    on_change=lambda o, flown=flown: _write_outcomes(out, [*flown, o]))
+                    outcome = _fly_one(mission, alg, out, recorder, run, speed=speed, connect=connect, sysids=sysids,
                                        dry_run=dry_run, base_port=base_port, progress=progress, interrupts=intr,
                                        logs=dict(logs=logs, logs_timeout_s=logs_timeout_s, tlog=tlog),
-                                       decentralized=decentralized)
+                                       decentralized=decentralized, lockstep=lockstep)
                     result.outcomes.append(outcome)
                     messages |= {(alg, f): n for f, n in outcome.setpoint_messages.items()}
                     _write_outcomes(out, result.outcomes)
@@ -172,15 +198,39 @@ def _truth_followers(out: Path, alg: str, order: list[int]) -> None:
         log.warning("truth-%s.csv kept without its follower column: %s", alg, exc)
 
 
-def _fly_one(mission: Mission, alg: str, out: Path, recorder: FlightRecorder, *, speed, connect, sysids, dry_run,
-             base_port, progress, interrupts: Interrupts, logs: dict, decentralized: bool = False) -> FlightOutcome:
+def _failed(alg: str, ending: Ending, detail: str, phase: Phase, **kw) -> FlightOutcome:
+    o = FlightOutcome(alg, False, "", phase=phase, **kw)
+    conclude(o, ending, detail)
+    return o
+
+
+def clock_of(mission: Mission, connect: list[str] | None, decentralized: bool, asked: bool | None) -> str:
+    """Which clock a flight gets: "realtime" with --connect (real vehicles have no other), for a decentralized
+    flight and with motion capture (their lockstep is not built yet: said in the log), or when asked; else
+    "lockstep"."""
+    if connect:
+        return "realtime"
+    if asked is False:
+        return "realtime"
+    why = ("a decentralized flight" if decentralized else
+           "motion capture" if mission.positions.source == "mocap" else "")
+    if why:
+        if asked:
+            raise ConfigError(f"lockstep is not built for {why} yet: fly it with --realtime")
+        log.info("%s flies in real time (its lockstep is not built yet)", why)
+        return "realtime"
+    return "lockstep"
+
+
+def _fly_one(mission: Mission, alg: str, out: Path, recorder: FlightRecorder, run: FlightRun, *, speed, connect,
+             sysids, dry_run, base_port, progress, interrupts: Interrupts, logs: dict,
+             decentralized: bool = False, lockstep: bool = False) -> FlightOutcome:
     if connect and decentralized:
         from etasmc_sitl.fleet.decentral import fly_decentralized
 
         async def decentral() -> FlightOutcome:
             stopper = Stopper(interrupts)
             try:
-                run = FlightRun(FlightOutcome(alg, False, "not started"))
                 return await fly_decentralized(mission, alg, list(connect), out, speed=1.0, stopper=stopper, run=run,
                                                logs=logs, sysids=sysids, connected=True)
             finally:
@@ -190,28 +240,31 @@ def _fly_one(mission: Mission, alg: str, out: Path, recorder: FlightRecorder, *,
     if connect:
         try:
             return asyncio.run(fly_mission(mission, alg, list(connect), recorder, speed=1.0, sysids=sysids,
-                                           dry_run=dry_run, progress=progress, interrupts=interrupts, **logs))
+                                           dry_run=dry_run, progress=progress, interrupts=interrupts, run=run, **logs))
         except EtasmcError as exc:
-            return FlightOutcome(alg, False, str(exc), refused=isinstance(exc, ConfigError))
-    return asyncio.run(_fly_sitl(mission, alg, out, recorder, speed=speed, sysids=sysids, dry_run=dry_run,
-                                 base_port=base_port, progress=progress, interrupts=interrupts, logs=logs,
-                                 decentralized=decentralized))
+            return _failed(alg, Ending.REFUSED if isinstance(exc, ConfigError) else Ending.ERROR, str(exc),
+                           Phase.CONNECT)
+    return run_loop(_fly_sitl(mission, alg, out, recorder, run, speed=speed, sysids=sysids, dry_run=dry_run,
+                              base_port=base_port, progress=progress, interrupts=interrupts, logs=logs,
+                              decentralized=decentralized, lockstep=lockstep), lockstep_on=lockstep)
 
 
-async def _fly_sitl(mission: Mission, alg: str, out: Path, recorder: FlightRecorder, *, speed, sysids, dry_run,
-                    base_port, progress, interrupts: Interrupts, logs: dict, decentralized: bool = False) -> FlightOutcome:
+async def _fly_sitl(mission: Mission, alg: str, out: Path, recorder: FlightRecorder, run: FlightRun, *, speed, sysids,
+                    dry_run, base_port, progress, interrupts: Interrupts, logs: dict,
+                    decentralized: bool = False, lockstep: bool = False) -> FlightOutcome:
     """One SITL flight: the simulator is a child process and `watch()` of it a task of the flight's TaskGroup,
-    so its death ends the flight at once (with the outcome so far and the reason)."""
+    so its death ends the flight at once (with the outcome so far and the reason); the flight knows its vehicles
+    are gone then, and asks nothing more of them."""
     stopper = Stopper(interrupts)
-    run = FlightRun(FlightOutcome(alg, False, "the simulator did not start", phase="simulator start-up"))
+    run.outcome = _failed(alg, Ending.SIMULATOR_EXITED, "the simulator did not start", Phase.SIMULATOR)
     mocap_port = 0
     if mission.positions.source == "mocap":
         try:
-            mocap_port = free_udp_pair()
+            mocap_port = free_pair()
         except LinkError as exc:
-            return FlightOutcome(alg, False, str(exc), phase="simulator start-up")
+            return _failed(alg, Ending.ERROR, str(exc), Phase.SIMULATOR)
         mission = sitl_mocap(mission, mocap_port)
-    sim = Simulator(sim_args(mission, out, speed, alg, sysids, mocap_port), mission.n_followers,
+    sim = Simulator(sim_args(mission, out, speed, alg, sysids, mocap_port, lockstep), mission.n_followers,
                     out / f"sim-{alg}.log", base_port=base_port, stopper=stopper)
     try:
         async with sim:
@@ -224,22 +277,24 @@ async def _fly_sitl(mission: Mission, alg: str, out: Path, recorder: FlightRecor
                         await fly_decentralized(mission, alg, sim.urls, out, speed=speed, stopper=stopper, run=run,
                                                 logs=logs, sysids=sysids)
                     else:
+                        side = ("127.0.0.1", sim.ready["lockstep_port"]) if lockstep else None
                         await fly_mission(mission, alg, sim.urls, recorder, speed=speed, sysids=sysids,
-                                          dry_run=dry_run, progress=progress, stopper=stopper, run=run, **logs)
+                                          dry_run=dry_run, progress=progress, stopper=stopper, run=run,
+                                          simulated=True, gone=lambda: not sim.alive(), lockstep=side, **logs)
                     watch.cancel()
             except* SimulatorExited as eg:
-                run.outcome.completed = False
-                run.outcome.reason = f"{eg.exceptions[0]}: {run.outcome.reason}"
+                o = run.outcome
+                o.completed, o.ending = False, Ending.SIMULATOR_EXITED
+                o.reason = f"{eg.exceptions[0]}: {o.reason}"
     except StopRequested as exc:
-        return FlightOutcome(alg, False, str(exc), interrupted=exc.signame, phase=exc.phase)
+        return _failed(alg, Ending.INTERRUPTED, str(exc), exc.phase, interrupted=exc.signame)
     except EtasmcError as exc:           # the simulator did not start
-        return FlightOutcome(alg, False, str(exc), phase="simulator start-up")
+        return _failed(alg, Ending.SIMULATOR_EXITED, str(exc), Phase.SIMULATOR)
     finally:
         stopper.close()
         _truth_followers(out, alg, sysids or list(range(1, mission.n_followers + 1)))
     outcome = run.outcome
-    if sim.stopped:
-        (out / f"sim-{alg}.json").write_text(json.dumps(sim.stopped, indent=2))
+    if sim.stopped:                       # the simulator wrote sim-ALG.json itself (--stop-record)
         # the setpoint messages that reached each vehicle, counted by the vehicle (the client's count
         # is an estimate: MAVSDK repeats setpoints on its own clock)
         measured = {v["sysid"]: v["setpoints"] for v in sim.stopped.get("per_vehicle", [])}
