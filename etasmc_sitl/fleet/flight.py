@@ -64,7 +64,7 @@ from etasmc_sitl.laws import registry
 
 log = logging.getLogger(__name__)
 
-JOIN_SETTLE_S = 2.0      # wall, before joining lockstep: MAVSDK hands over the values it holds
+JOIN_SETTLE_S = 2.0      # wall, at most, before joining lockstep: MAVSDK hands over the values it holds
 
 
 class Coordinator(Protocol):
@@ -319,13 +319,14 @@ class Flight:
 
     async def _join_lockstep(self) -> None:
         """Join the simulator's lockstep, once MAVSDK has handed over what it already holds of each vehicle (it
-        does so on its own time after a subscription: before the join that is no vehicle time at all)."""
+        does so on its own time after a subscription: before the join that is no vehicle time at all). Standing
+        still at its start the simulator sends heartbeats and answers, no position: a mode and a health report
+        are all there is to hold."""
         if self.lockstep is None:
             return
         with contextlib.suppress(LinkError):
             await wait_until(lambda: all(v.latest.flight_mode != UNKNOWN and v.latest.health_detail != NO_HEALTH_REPORT
-                                         and v.latest.time_s is not None for v in self.fleet), JOIN_SETTLE_S,
-                             "every vehicle's first mode, health and position")
+                                         for v in self.fleet), JOIN_SETTLE_S, "every vehicle's first mode and health")
         loop = asyncio.get_running_loop()
         loop.start(*self.lockstep, [parse_url(u).port for u in self.urls], self.name)
         self.run.outcome.clock = "lockstep"
