@@ -23,6 +23,10 @@ simulator -> participant
       MAVSDK has handed you that marker, everything before it is in your telemetry (MAVSDK delivers a link's
       messages in order). `received` lists what the simulator got from you since (see `op_key`), so you know
       a command or setpoint you handed to MAVSDK has reached its vehicle at T.
+  {"op": "end", "t_s": T, "reason": R}
+      lockstep is over at vehicle time T (a participant fell silent or left): the simulator runs in real time
+      from now on and waits for nobody. Sent to every participant when it happens, and again in answer to any
+      later grant (a participant that was stalled hears it when it wakes).
 
 Rules the simulator keeps: it stops at the participant's grant, and at the end of any tick in which it sent the
 participant an answer (or anything, if the grant asked for data); received datagrams are handed to the vehicles at the vehicle time they arrive (plus the

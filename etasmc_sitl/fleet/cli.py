@@ -61,6 +61,16 @@ def sysid_list(text: str) -> list[int]:
     return ids
 
 
+def _gcs_port(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        v = -1
+    if not 1024 <= v <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a UDP port in 1024..65535, got {text!r}")
+    return v
+
+
 def _port(text: str) -> int:
     try:
         v = int(text)
@@ -97,6 +107,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--dry-run", action="store_true",
                    help="connect and run every pre-arm check, print the table, arm nothing")
     p.add_argument("--base-port", type=_port, default=None, help="SITL: first MAVLink port (default: a free block)")
+    p.add_argument("--gcs-port", type=_gcs_port, default=None, metavar="PORT",
+                   help="SITL: where the simulator sends its GCS link, for QGroundControl or MAVProxy to watch the "
+                        "flight (overrides [sim] gcs_port; default base + 10 with --base-port, else base + 90); a "
+                        "ground station already listening there is what it is for")
     p.add_argument("--aircraft", default=None, help="SITL: override the mission's airframe (qav250, F450, kinematic)")
     p.add_argument("--velocity-loop", default=None, metavar="PROFILE",
                    help="SITL: override the mission's [sim] velocity_loop (px4_default: stock PX4; stiff: for SITL "
@@ -164,6 +178,8 @@ def run(args: argparse.Namespace) -> int:
     mission = load_mission(find_mission_file(args.mission))
     if args.aircraft:
         mission = dataclasses.replace(mission, sim=dataclasses.replace(mission.sim, aircraft=args.aircraft))
+    if args.gcs_port is not None:
+        mission = dataclasses.replace(mission, sim=dataclasses.replace(mission.sim, gcs_port=args.gcs_port))
     if args.velocity_loop:
         # SimSpec checks the name (ConfigError naming the profiles)
         mission = dataclasses.replace(mission, sim=dataclasses.replace(mission.sim, velocity_loop=args.velocity_loop))
@@ -187,9 +203,11 @@ def run(args: argparse.Namespace) -> int:
     if args.connect:
         for url in args.connect:
             parse_url(url)
-        if args.base_port is not None or args.aircraft or args.velocity_loop or args.lockstep:
-            raise ConfigError("--base-port, --aircraft, --velocity-loop and --lockstep are for SITL; with --connect "
-                              "nothing is started (a real vehicle flies its own PX4 parameters, in real time)")
+        if (args.base_port is not None or args.gcs_port is not None or args.aircraft or args.velocity_loop
+                or args.lockstep):
+            raise ConfigError("--base-port, --gcs-port, --aircraft, --velocity-loop and --lockstep are for SITL; with "
+                              "--connect nothing is started (a real vehicle flies its own PX4 parameters, in real "
+                              "time)")
         if args.speed != 1.0:
             raise ConfigError(f"--speed {args.speed:g}: real vehicles fly at speed 1")
     elif args.lockstep is False and args.speed > MAX_REALTIME_SPEED:

@@ -114,6 +114,7 @@ class Flight:
         self.logs, self.logs_timeout_s = logs, logs_timeout_s
         self.simulated, self.gone = simulated, gone
         self.lockstep, self.name = lockstep, name
+        self.participant = None            # our side of the lockstep, once joined
         self.state = FlightState(fleet.followers)
         self.leader = VirtualLeader(mission.sequence)
         self.telemetry_rate_hz = central.telemetry_rate_hz
@@ -328,7 +329,7 @@ class Flight:
             await wait_until(lambda: all(v.latest.flight_mode != UNKNOWN and v.latest.health_detail != NO_HEALTH_REPORT
                                          for v in self.fleet), JOIN_SETTLE_S, "every vehicle's first mode and health")
         loop = asyncio.get_running_loop()
-        loop.start(*self.lockstep, [parse_url(u).port for u in self.urls], self.name)
+        self.participant = loop.start(*self.lockstep, [parse_url(u).port for u in self.urls], self.name)
         self.run.outcome.clock = "lockstep"
 
     def _forwarding(self, tg: asyncio.TaskGroup) -> list[asyncio.Task]:
@@ -343,6 +344,9 @@ class Flight:
     def _record(self, outcome: FlightOutcome, t_start: float) -> None:
         state = self.state
         outcome.wall_s = time.monotonic() - t_start
+        ended = self.participant.ended if self.participant is not None else None
+        if ended is not None:
+            outcome.clock = f"lockstep, then realtime from {ended['t_s']:.3f} s ({ended['reason']})"
         outcome.events = {i + 1: n for i, n in state.events.items()}
         outcome.telemetry_rate_hz = self.telemetry_rate_hz
         outcome.ticks = {i + 1: s.counts() for i, s in sorted(state.schedules.items())}

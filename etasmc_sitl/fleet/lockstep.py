@@ -76,6 +76,7 @@ class Participant:
         self.sock.setblocking(False)
         self.joined = False
         self.left = False
+        self.ended: dict | None = None         # the simulator ended lockstep: {"t_s", "reason"}
         self.t_s = 0.0                         # the vehicles' time at the last "at"
         self.expected: dict[int, int] = {}     # sysid -> the marker of the last stop
         self.seen: dict[int, int] = {}         # sysid -> the newest marker MAVSDK handed over
@@ -152,8 +153,13 @@ class Participant:
             self.seen.update(missing)
 
     def handle(self, msg: dict) -> bool:
-        """A message from the simulator; True for an "at". Only an "at" that stops (`stop`: the simulator ran on the
-        grant, or answers a join) counts as a stop: an update while it stands still does not end a grant's wait."""
+        """A message from the simulator; True for an "at" (or the end of lockstep). Only an "at" that stops (`stop`:
+        the simulator ran on the grant, or answers a join) counts as a stop: an update while it stands still does
+        not end a grant's wait."""
+        if msg.get("op") == "end":
+            if self.ended is None:
+                self.ended = {"t_s": float(msg.get("t_s", self.t_s)), "reason": str(msg.get("reason", "?"))}
+            return True
         if msg.get("op") != "at":
             return False
         self.t_s = float(msg["t_s"])
@@ -253,6 +259,9 @@ class _LockstepSelector(selectors.BaseSelector):
         if p is None or not p.joined or p.left:
             return self._select(timeout)
         p.read()
+        if p.ended is not None:
+            self._loop.lockstep_ended()
+            return self._select(0)
         ready = self._select(0)
         if ready or (timeout is not None and timeout <= DUE_S):
             return ready                     # a timer due now (to the clock's rounding): the loop runs it
@@ -261,11 +270,14 @@ class _LockstepSelector(selectors.BaseSelector):
         until = None if timeout is None else p.t_s + timeout
         p.grant(until)
         before = p.stops
-        while p.stops == before:
+        while p.stops == before and p.ended is None:
             r, _, _ = _wait_readable(p.sock, POLL_WALL_S)
             if r:
                 p.read()
-        p.wait_markers()
+        if p.ended is not None:
+            self._loop.lockstep_ended()
+        else:
+            p.wait_markers()
         return []
 
 
@@ -336,6 +348,19 @@ class LockstepLoop(asyncio.SelectorEventLoop):
             self._left_wall = time.monotonic()
             p.leave()
             self._selector.unwatch(p.sock)
+
+    def lockstep_ended(self) -> None:
+        """The simulator ended lockstep (`Participant.ended`): the loop's clock runs on the wall from where it is,
+        as the vehicles' time does."""
+        p = self.participant
+        if p is None or p.left:
+            return
+        self._left_base = self._base_wall + (p.t_s - self._t_join)
+        self._left_wall = time.monotonic()
+        p.left = True
+        self._selector.unwatch(p.sock)
+        log.warning("lockstep: the simulator ended it at vehicle time %.3f s (%s): this flight goes on in real "
+                    "time and will not repeat exactly", p.ended["t_s"], p.ended["reason"])
 
     def close(self) -> None:
         if self.participant is not None:

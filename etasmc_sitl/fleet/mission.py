@@ -169,6 +169,9 @@ class SimSpec:
     # lockstep: a ground station silent this long (wall s) while the simulator waits for it is left behind (the
     # simulator runs in real time from then on, and PX4's offboard-loss failsafe acts: docs/sim.md)
     lockstep_silence_s: float = 5.0
+    # where the simulator sends the GCS link (QGroundControl, MAVProxy); 0: base + 10 with --base-port, else
+    # base + 90. It need not be free: a ground station listening there is what it is for
+    gcs_port: int = 0
 
     def __post_init__(self) -> None:
         from etasmc_sitl.sim.config import VELOCITY_LOOPS    # the simulator's names (fleet imports no plant)
@@ -186,6 +189,9 @@ class SimSpec:
             raise ConfigError(f"loss = {self.loss!r}: expected a probability in [0, 1)")
         positive("latency_ms", self.latency_ms, allow_zero=True)
         positive("jitter_ms", self.jitter_ms, allow_zero=True)
+        if integer("gcs_port", self.gcs_port, lo=0, hi=65535) and self.gcs_port < 1024:
+            raise ConfigError(f"gcs_port = {self.gcs_port}: expected 0 (the default: base + 10 or + 90) or a UDP "
+                              "port in [1024, 65535]")
         in_range("lockstep_silence_s", self.lockstep_silence_s, 0.1, 600.0, lo_open=False, hi_open=False)
 
 

@@ -33,12 +33,15 @@ STOP_DEADLINE_S = 10.0
 POLL_S = 0.2
 
 
-def free_port_block(n: int, preferred: int | None = None) -> tuple[int, int]:
-    """(base_port, gcs_port) with base..base+n-1 (where MAVSDK listens), base+40..base+40+n-1 (the vehicles'
-    own ports) and the GCS port all free: base + 10 for a base asked for, base + 90 for one found."""
-    gcs = 10 if preferred is not None else 90
-    base = free_block([*range(n), *range(40, 40 + n), gcs], preferred=preferred)
-    return base, base + gcs
+def free_port_block(n: int, preferred: int | None = None, gcs_port: int | None = None) -> tuple[int, int]:
+    """(base_port, gcs_port) with base..base+n-1 (where MAVSDK listens) and base+40..base+40+n-1 (the vehicles'
+    own ports) free. The GCS port (`gcs_port`, else base + 10 for a base asked for, base + 90 for one found) is
+    where the simulator sends the GCS link: it need not be free (a QGroundControl or MAVProxy listening there
+    is the watching ground station the port is for)."""
+    base = free_block([*range(n), *range(40, 40 + n)], preferred=preferred)
+    if gcs_port is not None:
+        return base, gcs_port
+    return base, base + (10 if preferred is not None else 90)
 
 
 @dataclass
@@ -126,9 +129,9 @@ class Simulator:
     if it ends before `close()`."""
 
     def __init__(self, args: list[str], n_vehicles: int, log_path: Path, *, base_port: int | None = None,
-                 stopper: Stopper | None = None) -> None:
+                 gcs_port: int | None = None, stopper: Stopper | None = None) -> None:
         self.args, self.n_vehicles, self.log_path = args, n_vehicles, log_path
-        self.base_port, self.stopper = base_port, stopper
+        self.base_port, self.gcs_port, self.stopper = base_port, gcs_port, stopper
         self.proc: asyncio.subprocess.Process | None = None
         self.ready: dict[str, Any] = {}
         self.stopped: dict[str, Any] | None = None
@@ -142,7 +145,7 @@ class Simulator:
         return self.proc is not None and self.proc.returncode is None
 
     async def __aenter__(self) -> "Simulator":
-        base, gcs = free_port_block(self.n_vehicles, self.base_port)
+        base, gcs = free_port_block(self.n_vehicles, self.base_port, self.gcs_port)
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         with self.log_path.open("w") as err:
             self.proc = await asyncio.create_subprocess_exec(

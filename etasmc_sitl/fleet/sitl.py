@@ -265,7 +265,8 @@ async def _fly_sitl(mission: Mission, alg: str, out: Path, recorder: FlightRecor
             return _failed(alg, Ending.ERROR, str(exc), Phase.SIMULATOR)
         mission = sitl_mocap(mission, mocap_port)
     sim = Simulator(sim_args(mission, out, speed, alg, sysids, mocap_port, lockstep), mission.n_followers,
-                    out / f"sim-{alg}.log", base_port=base_port, stopper=stopper)
+                    out / f"sim-{alg}.log", base_port=base_port, gcs_port=mission.sim.gcs_port or None,
+                    stopper=stopper)
     try:
         async with sim:
             try:

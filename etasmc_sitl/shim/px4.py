@@ -397,6 +397,8 @@ class Px4Shim(Frames):
         for event in self.commander.drain_events():
             if isinstance(event, Notice):
                 self.statustext(_SEVERITY[event.severity], event.text)
+                if event.severity is not Severity.INFO:      # PX4's console shows these too
+                    _log.warning("vehicle %d: %s", self.sysid, event.text)
             elif isinstance(event, StateReport):
                 self.queue(heartbeat(event.mode, event.state), heartbeat=True)
 

@@ -136,6 +136,8 @@ class Lockstep:
                 _log.info("lockstep: %s left at vehicle time %.3f s", name, t_s)
                 if not self.participants:
                     self.leave(t_s, f"{name} left")
+            elif op == "grant" and name in self.participants and not self.active:
+                self._send_end(self.participants[name])      # it was stalled: it hears only now
             elif op == "grant" and name in self.participants:
                 p = self.participants[name]
                 until = msg.get("until_s")
@@ -200,6 +202,15 @@ class Lockstep:
             self.left = {"vehicle_time_s": round(t_s, 6), "reason": why}
             _log.warning("lockstep ends at vehicle time %.3f s (%s): the simulator runs in real time from now on",
                          t_s, why)
+            for p in self.participants.values():
+                self._send_end(p)
+
+    def _send_end(self, p: Participant) -> None:
+        msg = {"op": "end", "t_s": self.left["vehicle_time_s"], "reason": self.left["reason"]}
+        try:
+            self.sock.sendto(lockstep.encode(msg), p.addr)
+        except OSError:
+            pass
 
     def record(self) -> dict:
         return {"port": self.port, "participants": sorted(self.participants), "joined": self.joined_ever,

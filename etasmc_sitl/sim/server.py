@@ -215,9 +215,12 @@ class Simulator:
                 else:
                     tr.awaiting_since = None
                 in_lockstep = ls.active
-                if not in_lockstep:
+                if not in_lockstep and tr.lockstep:
+                    # lockstep is over: real time at speed 1 from here (its participants' clocks are the wall's
+                    # now, whatever the speed was: a ceiling in lockstep)
                     tr.lockstep = tr.hold_setpoints = False
                     tr.held.clear()
+                    pace = RealTime(o.tick_s, 1.0, now)
             if tr.impaired:
                 tr.deliver_due(now, link_now)
             if in_lockstep:
@@ -264,8 +267,6 @@ class Simulator:
                     elif not ls.ready() and now - t_start > JOIN_WAIT_S:
                         ls.leave(self.vehicle_time_s, f"{ls.joined_ever} of {ls.expect} participants joined "
                                                       f"within {JOIN_WAIT_S:g} s")
-                    if not ls.active:
-                        pace.restart(now)
                 wake = now if moving and math.isinf(o.speed) else (pace.settle(now) if moving else now + 0.05)
             else:
                 wake = pace.settle(now)
