@@ -23,6 +23,9 @@ simulator -> participant
       MAVSDK has handed you that marker, everything before it is in your telemetry (MAVSDK delivers a link's
       messages in order). `received` lists what the simulator got from you since (see `op_key`), so you know
       a command or setpoint you handed to MAVSDK has reached its vehicle at T.
+  {"op": "alive", "t_s": T}
+      every ALIVE_WALL_S of wall time, running or standing still: a participant that hears nothing from the
+      simulator for SIM_SILENT_WALL_S takes it for dead (or stuck) and flies on in real time
   {"op": "end", "t_s": T, "reason": R}
       lockstep is over at vehicle time T (a participant fell silent or left): the simulator runs in real time
       from now on and waits for nobody. Sent to every participant when it happens, and again in answer to any
@@ -45,6 +48,8 @@ from typing import Any
 MARKER_NAME = "LOCKSTEP"           # NAMED_VALUE_INT.name of the end-of-step marker
 DEFAULT_SILENCE_S = 5.0            # wall: a participant silent this long while waited for is left behind
 JOIN_WAIT_S = 60.0                 # wall: how long the simulator waits for its participants to join at first
+ALIVE_WALL_S = 0.5                 # wall: the simulator says it is alive this often
+SIM_SILENT_WALL_S = 5.0            # wall: a simulator silent this long is taken for dead by its participants
 MAX_DATAGRAM = 65000
 
 # the messages a participant's operations put on the wire, by MAVLink message id: what `op_key` reports

@@ -314,3 +314,16 @@ def test_the_name_checker_reads_every_package():
 def test_no_module_outside_the_laws_dispatches_on_an_algorithm_name():
     found = names_outside_the_registry()
     assert not found, "\n".join(f"{f}:{line}: {what}" for f, hits in found.items() for line, what in hits)
+
+
+def test_every_package_of_the_source_is_in_the_wheel():
+    """A folder of modules the wheel leaves out installs without complaint and fails at the first import
+    (`fleet/link/` once did): every one under etasmc_sitl/ and analysis/ has its __init__.py and is listed."""
+    import tomllib
+
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    folders = {p.parent for top in ("etasmc_sitl", "analysis") for p in (ROOT / top).rglob("*.py")}
+    for folder in sorted(folders):
+        name = ".".join(folder.relative_to(ROOT).parts)
+        assert (folder / "__init__.py").is_file(), f"{name} has no __init__.py"
+        assert name in listed, f"{name} is not in pyproject.toml's [tool.setuptools] packages"

@@ -210,6 +210,9 @@ def run(args: argparse.Namespace) -> int:
                               "time)")
         if args.speed != 1.0:
             raise ConfigError(f"--speed {args.speed:g}: real vehicles fly at speed 1")
+    elif args.lockstep is False and math.isinf(args.speed):
+        raise ConfigError("--speed max needs lockstep (in real time the ground station could not keep up): drop "
+                          "--realtime, or give a number")
     elif args.lockstep is False and args.speed > MAX_REALTIME_SPEED:
         raise ConfigError(f"--speed {args.speed:g} with --realtime: at most {MAX_REALTIME_SPEED:g} (MAVSDK repeats "
                           "offboard setpoints at 20 Hz of wall time; faster, PX4's 1 s COM_OF_LOSS_T of vehicle time "

@@ -52,6 +52,7 @@ class Op:
     confirmed: bool = False            # the simulator got it
     delivered: bool = False            # ... and handed it to its vehicle, which answers at once
     done: bool = False                 # its MAVSDK call returned
+    handed: bool = False               # its MAVSDK call is under way (in MAVSDK's thread: the loop need not run)
 
     @property
     def settled(self) -> bool:
@@ -61,7 +62,7 @@ class Op:
         if self.kind in ("command", "param"):
             return self.done or (self.confirmed and not self.delivered)
         if self.kind == "setpoint":
-            return self.done or self.confirmed     # sent: the grant names it, the simulator waits for it
+            return self.handed or self.done or self.confirmed   # the grant names it, the simulator waits for it
         return self.confirmed
 
 
@@ -77,6 +78,7 @@ class Participant:
         self.joined = False
         self.left = False
         self.ended: dict | None = None         # the simulator ended lockstep: {"t_s", "reason"}
+        self.heard_wall = time.monotonic()     # when the simulator last said anything
         self.t_s = 0.0                         # the vehicles' time at the last "at"
         self.expected: dict[int, int] = {}     # sysid -> the marker of the last stop
         self.seen: dict[int, int] = {}         # sysid -> the newest marker MAVSDK handed over
@@ -187,6 +189,7 @@ class Participant:
                 return got
             msg = lockstep.decode(data)
             if msg is not None:
+                self.heard_wall = time.monotonic()
                 got |= self.handle(msg)
 
     def settled(self) -> bool:
@@ -274,6 +277,9 @@ class _LockstepSelector(selectors.BaseSelector):
             r, _, _ = _wait_readable(p.sock, POLL_WALL_S)
             if r:
                 p.read()
+            elif time.monotonic() - p.heard_wall > lockstep.SIM_SILENT_WALL_S:
+                p.ended = {"t_s": p.t_s, "reason": f"the simulator silent for more than {lockstep.SIM_SILENT_WALL_S:g} "
+                                                   "s of wall time"}
         if p.ended is not None:
             self._loop.lockstep_ended()
         else:

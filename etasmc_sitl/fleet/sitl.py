@@ -206,18 +206,21 @@ def _failed(alg: str, ending: Ending, detail: str, phase: Phase, **kw) -> Flight
 
 def clock_of(mission: Mission, connect: list[str] | None, decentralized: bool, asked: bool | None) -> str:
     """Which clock a flight gets: "realtime" with --connect (real vehicles have no other), for a decentralized
-    flight and with motion capture (their lockstep is not built yet: said in the log), or when asked; else
+    flight, with motion capture and over an impaired link (their lockstep is not built yet: said in the log; on
+    an impaired link MAVSDK's retries and the answers' latency run on different clocks), or when asked; else
     "lockstep"."""
     if connect:
         return "realtime"
     if asked is False:
         return "realtime"
+    s = mission.sim
     why = ("a decentralized flight" if decentralized else
-           "motion capture" if mission.positions.source == "mocap" else "")
+           "motion capture" if mission.positions.source == "mocap" else
+           "an impaired link ([sim] loss, latency_ms, jitter_ms)" if s.loss or s.latency_ms or s.jitter_ms else "")
     if why:
         if asked:
             raise ConfigError(f"lockstep is not built for {why} yet: fly it with --realtime")
-        log.info("%s flies in real time (its lockstep is not built yet)", why)
+        log.warning("%s flies in real time (its lockstep is not built yet)", why)
         return "realtime"
     return "lockstep"
 

@@ -102,6 +102,7 @@ class Lockstep:
         self.stops = 0
         self.started_wall: float | None = None
         self.waits_s = 0.0                # wall time stood still waiting for grants
+        self._alive_wall = -math.inf
 
     @property
     def port(self) -> int:
@@ -204,6 +205,18 @@ class Lockstep:
                          t_s, why)
             for p in self.participants.values():
                 self._send_end(p)
+
+    def alive(self, t_s: float, now_wall: float) -> None:
+        """Every ALIVE_WALL_S of wall time, to every participant: the simulator runs (`lockstep.SIM_SILENT_WALL_S`)."""
+        if now_wall - self._alive_wall < lockstep.ALIVE_WALL_S:
+            return
+        self._alive_wall = now_wall
+        data = lockstep.encode({"op": "alive", "t_s": t_s})
+        for p in self.participants.values():
+            try:
+                self.sock.sendto(data, p.addr)
+            except OSError:
+                pass
 
     def _send_end(self, p: Participant) -> None:
         msg = {"op": "end", "t_s": self.left["vehicle_time_s"], "reason": self.left["reason"]}

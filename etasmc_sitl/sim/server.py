@@ -101,7 +101,7 @@ class Simulator:
         for sv in self.vehicles:
             self.transport.bind(sv, o.local_port_base + sv.instance)
             sv.shim.update(now)
-            self.transport.flush(sv, now, None)
+            self.transport.flush(sv, now, 0.0 if o.lockstep else now)   # the link's clock: vehicle time in lockstep
         if o.mocap is not None:
             self.mocap = MocapServer(o.mocap, [sv.sysid for sv in self.vehicles], seed=o.seed, clock=self.clock)
             self.mocap.open()
@@ -225,6 +225,7 @@ class Simulator:
                 tr.deliver_due(now, link_now)
             if in_lockstep:
                 self._answered(now)           # what the vehicles answered while standing still
+                ls.alive(self.vehicle_time_s, now)
             n = 0
             while True:
                 if in_lockstep:
@@ -282,6 +283,8 @@ class Simulator:
             r = tr.next_release_s() if tr.impaired and not in_lockstep else None
             if r is not None and r < wake:
                 wake = r
+            if tr.outgoing:
+                tr.send_held()
             timeout = wake - clock()
             ready = self._selector.select(timeout if timeout > 0.0 else 0.0)
         stats.wall_s = clock() - t_start
@@ -300,7 +303,7 @@ class Simulator:
                 sv.failed = str(exc)
                 _log.error("vehicle %d (sysid %d) stopped: %s", sv.instance, sv.sysid, exc)
                 continue
-            tr.flush(sv, now, (self._ticks_done + 1) * dt if in_lockstep else None)
+            tr.flush(sv, now, (self._ticks_done + 1) * dt if in_lockstep else now)
         self._ticks_done += 1
         if self.mocap is not None:
             self.mocap.tick(self._ticks_done * dt, now, self.world.body_truths)
@@ -338,7 +341,7 @@ class Simulator:
         seq = ls.seq + 1
         for sv in self.vehicles:
             if sv.api_addr[1] in p.ports & sent:
-                tr.sendto(sv, marker_datagram(sv.sysid, t, seq), sv.api_addr)
+                tr.send_held(sv, marker_datagram(sv.sysid, t, seq))
                 markers[sv.sysid] = seq
         self._unmarked -= p.ports
         tr.take_sent()                    # the markers themselves are no news

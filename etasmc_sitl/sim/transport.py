@@ -13,7 +13,10 @@ datagram's content and its vehicle time (`lockstep.seed_of`), so that a run repe
 For lockstep (`pacing.Lockstep`) the transport tells which API ports it sent to (`sent_to`), what tracked
 operations it got from them (`received`), and holds a participant's setpoints while the simulator stands still
 (`hold_setpoints`): only the one the participant declared in its grant reaches the vehicle, so MAVSDK's own
-repetition (20 Hz of wall time) of an older setpoint cannot overtake the newer one.
+repetition (20 Hz of wall time) of an older setpoint cannot overtake the newer one. In lockstep without
+impairment what the vehicles send while the simulator runs is held until it stops (`send_held`), one datagram
+per link and stop with the stop's marker at its end: nobody can act on it earlier (a participant's clock stands
+until the stop), and it saves the receiving ground station a wake-up per tick and vehicle.
 """
 
 from __future__ import annotations
@@ -53,6 +56,7 @@ class Transport:
         self.awaiting: dict[int, list] = {}  # sysid -> a declared setpoint not arrived yet (time waits for it)
         self.awaiting_since: float | None = None
         self.dropped_setpoints = 0           # lockstep: MAVSDK's repetitions of a superseded setpoint
+        self.outgoing: dict[tuple[int, tuple[str, int]], tuple[SimVehicle, list[bytes]]] = {}   # held until a stop
         self._parser = mavlink.MAVLink(None)
         self._parser.robust_parsing = True
 
@@ -91,7 +95,7 @@ class Transport:
                 if release is not None:
                     self.inbound.push(release, (sv, data, addr))
             else:
-                self.deliver_in(sv, data, addr, now)
+                self.deliver_in(sv, data, addr, now, link_now)
 
     def _from_participant(self, sv: SimVehicle, data: bytes) -> bool:
         """What came from the API port: its tracked operations noted (lockstep); a setpoint held or dropped as
@@ -157,11 +161,15 @@ class Transport:
                 if release is not None:
                     self.inbound.push(release, (sv, data, sv.api_addr))
             else:
-                self.deliver_in(sv, data, sv.api_addr, now)
+                self.deliver_in(sv, data, sv.api_addr, now, link_now)
 
-    def deliver_in(self, sv: SimVehicle, data: bytes, addr: tuple[str, int], now: float) -> None:
-        if self.lockstep and addr == sv.api_addr:
-            # handed to the vehicle now: it answers now (a participant waits for the answer, not for time)
+    def deliver_in(self, sv: SimVehicle, data: bytes, addr: tuple[str, int], now: float, link_now: float) -> None:
+        """One datagram to its vehicle at wall time `now`, link time `link_now` (the vehicles' in lockstep): what
+        the vehicle answers leaves at once, its impairment drawn on the link's clock."""
+        if self.lockstep and addr == sv.api_addr and not self.impaired:
+            # handed to the vehicle now: it answers now (a participant waits for the answer, not for time); over an
+            # impaired link the answer needs vehicle time (its latency) or never comes: the participant must not
+            # wait for it before it lets time run
             self.received += [(sv.sysid, kind, key, "delivered") for kind, key in self._ops(data)
                               if kind in ("command", "param")]
         before = sv.shim.counters.rx_messages
@@ -170,11 +178,11 @@ class Transport:
         sv.shim.receive(data, now)
         if sv.shim.counters.rx_messages > before and addr != sv.api_addr:
             sv.peers[addr] = now
-        self.flush(sv, now, None)
+        self.flush(sv, now, link_now)
 
     def deliver_due(self, now: float, link_now: float) -> None:
         for sv, data, addr in self.inbound.pop_due(link_now):
-            self.deliver_in(sv, data, addr, now)
+            self.deliver_in(sv, data, addr, now, link_now)
         for sv, data, addr in self.outbound.pop_due(link_now):
             self.sendto(sv, data, addr)
 
@@ -183,10 +191,11 @@ class Transport:
         return min(times) if times else None
 
     # ------------------------------------------------------------------ out
-    def flush(self, sv: SimVehicle, now: float, link_now: float | None, marker: bytes = b"") -> None:
-        """Everything the shim has to send, to its API port, its peers, and (heartbeats) the GCS port."""
+    def flush(self, sv: SimVehicle, now: float, link_now: float) -> None:
+        """Everything the shim has to send, to its API port, its peers, and (heartbeats) the GCS port; `now` is the
+        wall clock, `link_now` the link's (the impairment's: the vehicles' time in lockstep, else the wall's)."""
         out = sv.shim.drain()
-        if not out and not marker:
+        if not out:
             return
         if out and sv.tlog is not None:
             sv.tlog.write_datagram(b"".join(b for b, _ in out), time.time())   # one record per message
@@ -199,12 +208,10 @@ class Transport:
                     del peers[addr]
         for addr in (sv.api_addr, *peers):
             for chunk in every:
-                self._send(sv, chunk, addr, link_now if link_now is not None else now)
-        if marker:
-            self.sendto(sv, marker, sv.api_addr)
+                self._send(sv, chunk, addr, link_now)
         if heartbeats and sv.gcs_addr not in peers and sv.gcs_addr != sv.api_addr:
             for chunk in chunks(heartbeats):
-                self._send(sv, chunk, sv.gcs_addr, link_now if link_now is not None else now)
+                self._send(sv, chunk, sv.gcs_addr, link_now)
 
     def _send(self, sv: SimVehicle, data: bytes, addr: tuple[str, int], link_now: float) -> None:
         if self.impaired:
@@ -212,14 +219,37 @@ class Transport:
             if release is not None:
                 self.outbound.push(release, (sv, data, addr))
             return
+        if self.lockstep:
+            self.outgoing.setdefault((sv.instance, addr), (sv, []))[1].append(data)
+            self._note_sent(sv, data, addr)
+            return
         self.sendto(sv, data, addr)
 
-    def sendto(self, sv: SimVehicle, data: bytes, addr: tuple[str, int]) -> None:
+    def send_held(self, sv: SimVehicle | None = None, marker: bytes = b"") -> None:
+        """Send what lockstep held (`sv`'s only, with `marker` at the end of its API link's datagram; or all)."""
+        for key in [k for k, (v, _) in self.outgoing.items() if sv is None or v is sv]:
+            v, parts = self.outgoing.pop(key)
+            if marker and key[1] == v.api_addr:
+                parts.append(marker)
+                marker = b""
+            for chunk in chunks(parts):
+                self._sendto(v, chunk, key[1])
+        if marker:
+            self._sendto(sv, marker, sv.api_addr)
+
+    def _sendto(self, sv: SimVehicle, data: bytes, addr: tuple[str, int]) -> bool:
         try:
             sv.sock.sendto(data, addr)
         except OSError:
             sv.send_errors += 1
-            return
+            return False
+        return True
+
+    def sendto(self, sv: SimVehicle, data: bytes, addr: tuple[str, int]) -> None:
+        if self._sendto(sv, data, addr):
+            self._note_sent(sv, data, addr)
+
+    def _note_sent(self, sv: SimVehicle, data: bytes, addr: tuple[str, int]) -> None:
         if addr == sv.api_addr:
             self.sent_to.add(addr[1])
             if self.lockstep and addr[1] not in self.answered and any(

@@ -50,7 +50,8 @@ def test_a_stalled_ground_station_catches_up_every_tick_in_order(tmp_path, monke
         return tick(self, *args, **kwargs)
 
     monkeypatch.setattr(fleet_law.FollowerLaw, "tick", stalling_tick)
-    result = fly_all(mission, ["alg37"], tmp_path / "run", speed=SPEED, progress=False, logs=False, tlog=False)
+    result = fly_all(mission, ["alg37"], tmp_path / "run", speed=SPEED, progress=False, logs=False, tlog=False,
+                     lockstep=False)      # a stall in real time: what lockstep does away with
     (o,) = result.outcomes
     assert o.completed, o.reason
     assert calls["stalled_at"] is not None

@@ -1,24 +1,14 @@
 """End to end: `fly` on the paper's experiment through real MAVSDK against the real simulator (JSBSim
-QAV250s behind the PX4 shim, started by `fly` itself), both algorithms, at speed factor 2.
+QAV250s behind the PX4 shim, started by `fly` itself), both algorithms, in lockstep at speed max.
 
-One flight per mission per module (about 20 s of wall time each); the tests read its run folder. Speed 2,
-not 5: PX4's offboard loss timeout COM_OF_LOSS_T (1 s of vehicle time) is then 0.5 s of wall time, which
-a ground station on a 2-core machine loaded by other jobs keeps; at speed 5 (0.2 s) it sometimes did not
-(the simulator's stop records showed a 0.2 s wall gap in the setpoints of all three vehicles at once). Not
-3: ODOMETRY at twice the law's rate is then 900 samples per wall second, more than the ground station's
-budget (fleet/links.py: MAVSDK dropped callbacks once in CI and the ticks starved), and at the law's rate a
-third of the ticks are skipped.
-
-The missions fly the stock PX4 velocity loop (`[sim] velocity_loop = "px4_default"`); faster than real time the
-ground station's wall-clock latency grows in vehicle time, and on the stock loop the proposed law's design has no
-margin for it (README "The velocity loop"). These tests are about the flight path, so they fly the `stiff`
-profile at speed 2, as `fly --velocity-loop stiff` does; the profile itself is tested in
-tests/sim/test_sim_velocity_loop.py and tests/fleet/test_mission_velocity_loop.py.
+One flight pair per mission per module; the tests read its run folder. Lockstep makes the flights independent of
+the machine's load (docs/sim.md "Lockstep"): the missions fly as shipped (the stock PX4 velocity loop), no tick is
+skipped, and the same flight at another speed gives the same result to the last bit
+(`test_the_paper_flight_repeats_at_another_speed`).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from pathlib import Path
 
@@ -27,7 +17,6 @@ import pandas as pd
 import pytest
 
 from etasmc_sitl.fleet.mission import load_mission
-from etasmc_sitl.fleet.links import telemetry_rate_hz
 from etasmc_sitl.fleet.sitl import fly_all
 from etasmc_sitl.plant import VELOCITY_LOOPS
 from etasmc_sitl.runlog import dictionary
@@ -35,20 +24,24 @@ from etasmc_sitl.runlog.flight import SUMMARY_COLUMNS, read_records
 from fly_helpers import stop_record
 
 MISSIONS = Path(__file__).resolve().parents[2] / "missions"
-SPEED = 2.0
+SPEED = math.inf          # lockstep at speed max
 
 
-def _fly(tmp_path_factory, name: str):
+def _fly(tmp_path_factory, name: str, speed: float = SPEED):
     mission = load_mission(MISSIONS / f"{name}.toml")
-    mission = dataclasses.replace(mission, sim=dataclasses.replace(mission.sim, velocity_loop="stiff"))
     out = tmp_path_factory.mktemp(name) / "run"
-    result = fly_all(mission, ["proposed", "alg37"], out, speed=SPEED, progress=False)
+    result = fly_all(mission, ["proposed", "alg37"], out, speed=speed, progress=False, logs=False)
     return mission, out, result
 
 
 @pytest.fixture(scope="module")
 def fan(tmp_path_factory):
     return _fly(tmp_path_factory, "paper_experiment")
+
+
+@pytest.fixture(scope="module")
+def fan_at_2(tmp_path_factory):
+    return _fly(tmp_path_factory, "paper_experiment", speed=2.0)
 
 
 @pytest.fixture(scope="module")
@@ -109,31 +102,40 @@ def test_record_is_complete(fan):
 @pytest.mark.timeout(240)
 def test_the_law_ticks_on_time(fan):
     """Issue 11, item 6: each follower's law ticks at t0 + k / rate_hz of its vehicle's clock, vehicle_time_s
-    the time a tick is for and t_s = k / rate_hz; every interval is a whole number of periods, the median
-    one; a tick is skipped only when the ground station fell a whole period behind its vehicle, and the
-    outcome counts the same ticks as the records. ODOMETRY runs at the rate links.telemetry_rate_hz gives.
-    How many ticks a machine skips depends on its load (on an oversubscribed one, a third): that is measured
-    by benchmarks/ticks.py, not bounded here; the rule that decides a skip is test_ticks.py's."""
+    the time a tick is for and t_s = k / rate_hz, and the outcome counts the same ticks as the records. In
+    lockstep the vehicles' time waits for the ground station: no tick is skipped or extrapolated, on any machine
+    (in real time a loaded one skips some: benchmarks/ticks.py; the rule is test_ticks.py's). ODOMETRY runs at
+    the law's rate (each tick has its own sample)."""
     mission, out, result = fan
     period = 1.0 / mission.law.rate_hz
     expected = math.floor(mission.sequence.law_duration_s * mission.law.rate_hz + 1e-9) + 1
     by_alg = {o.algorithm: o for o in result.outcomes}
     for (alg, f), g in read_records(out).groupby(["algorithm", "follower"]):
         o = by_alg[alg]
-        # twice the law's rate where the ground station's budget allows (not at speed 3: links.py)
-        assert o.telemetry_rate_hz == telemetry_rate_hz(["udpin://0.0.0.0:14540"] * mission.n_followers,
-                                                        mission.n_followers, mission.law.rate_hz, speed=SPEED)
+        assert o.clock == "lockstep"
+        assert o.telemetry_rate_hz == mission.law.rate_hz
         n = (g["vehicle_time_s"].to_numpy() - g["vehicle_time_s"].iloc[0]) / period
         k = np.round(n)
         np.testing.assert_allclose(n, k, atol=1e-6, err_msg=f"{alg} follower {f}: a tick off the schedule")
         np.testing.assert_allclose(g["t_s"], k * period, atol=1e-9)
-        steps = np.diff(k)
-        assert steps.min() >= 1 and np.median(steps) == 1, f"{alg} follower {f}: {np.unique(steps)}"
-        skipped = int((steps - 1).sum())
-        assert o.ticks[f]["served"] == len(g) and o.ticks[f]["skipped"] == skipped, (o.ticks[f], len(g), skipped)
-        assert o.ticks[f]["extrapolated"] <= len(g)
+        assert (np.diff(k) == 1).all(), f"{alg} follower {f}: {np.unique(np.diff(k))}"
+        assert o.ticks[f]["served"] == len(g) and o.ticks[f]["skipped"] == 0, (o.ticks[f], len(g))
+        assert o.ticks[f]["extrapolated"] == 0, o.ticks[f]
         # the law phase ran to its end: its last tick within two periods of it (the end need not fall on a tick)
         assert k[-1] >= expected - 3, f"{alg} follower {f}: the last tick is {k[-1]:g} of {expected}"
+
+
+@pytest.mark.timeout(300)
+def test_the_paper_flight_repeats_at_another_speed(fan, fan_at_2):
+    """Issue 22's determinism: the paper flight, both laws, in lockstep at speed max and at speed 2 gives every
+    follower the same event count and the same mean consensus error (to 1e-6 m; in fact to the last bit)."""
+    (_, out_max, _), (_, out_2, _) = fan, fan_at_2
+    a = pd.read_csv(out_max / "summary.csv").set_index(["algorithm", "follower"]).sort_index()
+    b = pd.read_csv(out_2 / "summary.csv").set_index(["algorithm", "follower"]).sort_index()
+    assert list(a.index) == list(b.index) and len(a) == 6
+    assert (a["events"] == b["events"]).all(), pd.concat([a["events"], b["events"]], axis=1)
+    np.testing.assert_allclose(a["mean_consensus_error_m"], b["mean_consensus_error_m"], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(a["max_consensus_error_m"], b["max_consensus_error_m"], rtol=0, atol=1e-6)
 
 
 @pytest.mark.timeout(240)

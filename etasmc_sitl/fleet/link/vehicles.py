@@ -58,6 +58,8 @@ class VehicleLink:
     # lockstep each is noted first (fleet.lockstep.expect: the vehicles' clock waits until it reached its vehicle)
     async def _op(self, kind: str, values: tuple, aw, op=None):
         op = op if op is not None else expect(self.sysid, kind, *values)
+        if op is not None:
+            op.handed = True       # awaiting `aw` hands the call to MAVSDK's thread before anything else runs
         try:
             return await aw
         finally:
