@@ -108,11 +108,13 @@ class Transport:
             return True
         self.received += [(sv.sysid, kind, key, "got") for kind, key in ops]
         setpoint = next((key for kind, key in ops if kind == "setpoint"), None)
-        if setpoint is None or len(frames) > 1:
+        if setpoint is None:
             return True
         if self.awaiting.get(sv.sysid) == setpoint:
             del self.awaiting[sv.sysid]          # the one its grant waits for: to the vehicle now
             self.declared[sv.sysid] = setpoint
+            return True
+        if len(frames) > 1:                      # it shares its datagram: delivered as it came
             return True
         if self.hold_setpoints:
             self.held.setdefault(sv.sysid, []).append(data)

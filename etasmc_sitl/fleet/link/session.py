@@ -9,6 +9,7 @@ vehicle answers, or the mocap system is silent: nothing has armed then.
 from __future__ import annotations
 
 import asyncio
+import concurrent.futures
 import contextlib
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
@@ -24,6 +25,7 @@ from etasmc_sitl.fleet.mission import Mission
 from etasmc_sitl.fleet.outcome import Phase
 
 STRANGER_WAIT_S = 1.2      # every other vehicle on these links gets one heartbeat period (1 s) to show itself
+CALL_THREADS_PER_VEHICLE = 4   # a command, a parameter, a setpoint and a log request of each vehicle at once
 
 
 class NotConnected(EtasmcError):
@@ -52,6 +54,11 @@ async def connected(mission: Mission, urls: list[str], sysids: list[int], follow
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 
     vh.route_mavsdk_logs()
+    # MAVSDK's asyncio API runs every call in the loop's default executor: Python's default (cores + 4 threads)
+    # lets a fleet's calls that wait for an answer (commands, parameters) queue its setpoints behind them, late
+    # in real time and, in lockstep, never sent while time waits for them
+    asyncio.get_running_loop().set_default_executor(concurrent.futures.ThreadPoolExecutor(
+        max_workers=CALL_THREADS_PER_VEHICLE * len(sysids) + 4, thread_name_prefix="mavsdk-call"))
     cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
     async with contextlib.AsyncExitStack() as links:
         capture = None
