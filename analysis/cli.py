@@ -22,6 +22,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from analysis.compare import BASELINE, comparison, verdicts, write_report
 
+    from etasmc_sitl.errors import ConfigError
+
+    for r in args.runs:
+        if not r.is_dir():
+            raise ConfigError(f"{r}: {'a file' if r.exists() else 'no such folder'}; expected the run folder "
+                              "(--out) of `etasmc-sitl fly`")
     out = args.out or (args.runs[0] / "compare")
     path = write_report(args.runs, out, figures=not args.no_figures, fmt=args.fmt)
     df = comparison(args.runs)

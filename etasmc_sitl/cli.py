@@ -10,6 +10,7 @@ import argparse
 import importlib
 import logging
 import sys
+from pathlib import Path
 
 from etasmc_sitl.errors import EtasmcError
 
@@ -51,6 +52,10 @@ def main(argv: list[str] | None = None) -> int:
     if func is None:
         parser.error(f"command {args.command!r} is not available in this build")
     try:
+        if isinstance(getattr(args, "out", None), Path):      # every command's --out is its run folder
+            from etasmc_sitl.runlog.folders import check_out_dir
+
+            check_out_dir(args.out)
         return int(func(args) or 0)
     except EtasmcError as exc:
         print(f"etasmc-sitl {args.command}: error: {exc}", file=sys.stderr)

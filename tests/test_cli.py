@@ -157,3 +157,36 @@ def test_table1_for_each_observer_variant(tmp_path):
         assert f"== observer = '{o}'" in text and (tmp_path / "run" / f"observer-{o}" / "table1.csv").is_file()
         assert f"observer ({o}" in text
     assert "G_floor = 2" in text
+
+
+def _bad_inputs(tmp: Path) -> list[tuple[list[str], str]]:
+    binary = tmp / "binary.toml"
+    binary.write_bytes(bytes(range(128, 256)))
+    a_file = tmp / "a_file"
+    a_file.write_text("x")
+    mission = str(MISSION.parent / "paper_experiment.toml")
+    return [
+        (["fly", str(tmp)], "a folder; expected a TOML file"),
+        (["sweep", str(tmp)], "a folder; expected a TOML file"),
+        (["table1", "--scenario", str(tmp)], "a folder; expected a TOML file"),
+        (["fly", str(binary)], "not a text file (byte 0 is not UTF-8); expected a TOML file"),
+        (["sweep", str(binary)], "not a text file"),
+        (["table1", "--scenario", str(binary)], "not a text file"),
+        (["table1", "--out", "/proc/etasmc-x"], "--out /proc/etasmc-x: no folder can be made in /proc"),
+        (["table1", "--out", str(a_file)], "a file is there; expected a folder (new or existing)"),
+        (["fly", mission, "--dry-run", "--out", str(a_file / "run")], "is a file, so no folder can be made under it"),
+        (["compare", str(a_file)], "a file; expected the run folder (--out) of `etasmc-sitl fly`"),
+        (["compare", str(tmp / "nothere")], "no such folder; expected the run folder"),
+    ]
+
+
+@pytest.mark.parametrize("case", range(11))
+def test_unreadable_inputs_and_unwritable_out_folders_are_one_line_errors(tmp_path, capsys, case):
+    """Folders, binary files and impossible --out folders: `etasmc-sitl CMD: error: ...`, exit 2, no traceback,
+    and nothing written."""
+    argv, match = _bad_inputs(tmp_path)[case]
+    before = sorted(p.name for p in tmp_path.iterdir())
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert f"etasmc-sitl {argv[0]}: error:" in err and match in err and "Traceback" not in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
