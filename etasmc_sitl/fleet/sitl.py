@@ -17,6 +17,7 @@ import logging
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pandas as pd
 
@@ -31,6 +32,9 @@ from etasmc_sitl.ports import free_pair
 from etasmc_sitl.runlog import windmap
 from etasmc_sitl.runlog.flight import (FlightRecorder, add_followers_to_truth, flight_summary, read_records,
                                       truth_path, write_summary)
+
+if TYPE_CHECKING:
+    from etasmc_sitl.sim.config import SimOptions
 
 log = logging.getLogger(__name__)
 
@@ -65,38 +69,46 @@ def write_spawn(mission: Mission, path: Path, sysids: list[int] | None = None) -
     return path
 
 
+def sim_options(mission: Mission, out: Path, speed: float, algorithm: str, *, spawn: Path | None = None,
+                mocap_port: int = 0, lockstep: bool = False) -> SimOptions:
+    """The simulator's settings for one flight of the mission (`sim.config.SimOptions`, validated as the
+    simulator validates them, so what it would refuse is refused here before it starts); `spawn`: the spawn file
+    `write_spawn` wrote. Its ports are the starter's to pick (fleet/simproc.py)."""
+    from etasmc_sitl.sim.config import MocapOptions, SimOptions, initial_params, parse_dropout
+
+    s = mission.sim
+    mocap = None
+    if mission.positions.source == "mocap" and mocap_port:
+        mc, sm = mission.positions.mocap, s.mocap
+        dropouts = tuple(parse_dropout(f"{body}:{start}:{float(duration)!r}") for body, start, duration in sm.dropouts)
+        mocap = MocapOptions(port=mocap_port, interface=SIM_MOCAP_INTERFACE, rate_hz=float(sm.rate_hz),
+                             noise_m=float(sm.noise_m), latency_ms=float(sm.latency_ms), dropouts=dropouts,
+                             origin_m=tuple(float(v) for v in mc.origin_m), yaw_deg=float(mc.yaw_deg))
+    return SimOptions(
+        vehicles=mission.n_followers, aircraft=s.aircraft, wind=mission.resolve(s.wind), spawn=spawn, speed=speed,
+        loss=float(s.loss), latency_ms=float(s.latency_ms), jitter_ms=float(s.jitter_ms), seed=s.seed,
+        truth=truth_path(out, algorithm), mocap=mocap,
+        params=initial_params(s.aircraft, s.velocity_loop, tuple((k, float(v)) for k, v in sorted(s.params.items()))),
+        lockstep=lockstep, lockstep_silence_s=float(s.lockstep_silence_s))
+
+
 def sim_args(mission: Mission, out: Path, speed: float, algorithm: str, sysids: list[int] | None = None,
              mocap_port: int = 0, lockstep: bool = False) -> list[str]:
-    s = mission.sim
-    args = ["--aircraft", s.aircraft, "--velocity-loop", s.velocity_loop, "--speed", "max" if math.isinf(speed) else
-            repr(speed), "--truth", str(truth_path(out, algorithm)), "--exit-with-parent",
-            "--stop-record", str(out / f"sim-{algorithm}.json")]
-    if lockstep:
-        args += ["--lockstep", "1", "--lockstep-silence-s", repr(float(s.lockstep_silence_s))]
-    wind = mission.resolve(s.wind)
-    if wind is not None:
-        args += ["--wind", str(wind)]
+    """`etasmc-sitl sim`'s command line for one flight (without --vehicles and the ports: simproc adds them):
+    `sim_options` as flags, and what belongs to the process: its stop record in the run folder, its exit with
+    fly's, the wind map of the flight's area."""
+    spawn = write_spawn(mission, out / "spawn.toml", sysids) if mission.sim.spawn else None
+    options = sim_options(mission, out, speed, algorithm, spawn=spawn, mocap_port=mocap_port, lockstep=lockstep)
+    args = [*options.to_argv(ports=False), "--exit-with-parent", "--stop-record", str(out / f"sim-{algorithm}.json")]
+    if options.wind is not None:
         # the wind over the flight's area at the leader's height, for the reports (runlog.windmap): the slots along
         # the leader's path, the spawn points and the fan zone
         sq = mission.sequence
         area = [(p[0] - d[0], p[1] - d[1]) for p in (sq.leader_start, sq.leader_end) for d in mission.formation.delta]
         zone = mission.fan_zone
-        area += [tuple(p) for p in s.spawn] + ([(x, y) for x in zone[0] for y in zone[1]] if zone else [])
+        area += [tuple(p) for p in mission.sim.spawn] + ([(x, y) for x in zone[0] for y in zone[1]] if zone else [])
         grid = windmap.grid_around(area, (sq.leader_start[2], sq.leader_end[2]))
         args += ["--wind-map", str(windmap.wind_map_path(out, algorithm)), *grid.flags()]
-    if s.spawn:
-        args += ["--spawn", str(write_spawn(mission, out / "spawn.toml", sysids))]
-    if s.loss or s.latency_ms or s.jitter_ms:
-        args += ["--loss", repr(s.loss), "--latency-ms", repr(s.latency_ms), "--jitter-ms", repr(s.jitter_ms)]
-    if s.seed:
-        args += ["--seed", str(s.seed)]
-    for name, value in sorted(s.params.items()):
-        args += ["--param", f"{name}={value!r}"]
-    if mission.positions.source == "mocap" and mocap_port:
-        mc = mission.positions.mocap
-        args += ["--mocap-port", str(mocap_port), "--mocap-interface", SIM_MOCAP_INTERFACE,
-                 "--mocap-origin", ",".join(repr(float(v)) for v in mc.origin_m), "--mocap-yaw-deg",
-                 repr(float(mc.yaw_deg)), *s.mocap.flags()]
     return args
 
 
@@ -111,8 +123,11 @@ def sitl_mocap(mission: Mission, port: int) -> Mission:
 
 def check_sitl(mission: Mission, sysids: list[int] | None) -> None:
     """What the simulator would refuse, refused before it starts (its error would only reach its log)."""
-    from etasmc_sitl.sim.config import AIRCRAFT
+    from etasmc_sitl.sim.config import AIRCRAFT, MAX_VEHICLES
 
+    if mission.n_followers > MAX_VEHICLES:
+        raise ConfigError(f"the mission has {mission.n_followers} followers: the simulator flies at most {MAX_VEHICLES} "
+                          "vehicles (one UDP port block each); fly fewer, or --connect to vehicles of your own")
     if mission.sim.aircraft not in AIRCRAFT:
         raise ConfigError(f"aircraft {mission.sim.aircraft!r} is not known; accepted: {', '.join(AIRCRAFT)}")
     wind = mission.resolve(mission.sim.wind)
@@ -120,6 +135,7 @@ def check_sitl(mission: Mission, sysids: list[int] | None) -> None:
         raise ConfigError(f"[sim] wind = {mission.sim.wind!r}: no such file {wind}")
     if wind is not None and mission.sim.aircraft == "kinematic":
         raise ConfigError("the kinematic stand-in has no drag: a wind table needs aircraft qav250 or F450")
+    sim_options(mission, Path("."), 1.0, "check", mocap_port=20000 if mission.positions.source == "mocap" else 0)
     n = mission.n_followers
     if sysids and sorted(sysids) != list(range(1, n + 1)):
         raise ConfigError(f"--sysids {','.join(map(str, sysids))}: in SITL the simulator's vehicles have system ids "

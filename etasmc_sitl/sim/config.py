@@ -230,6 +230,26 @@ class MocapOptions:
     def frame(self) -> MocapFrame:
         return MocapFrame(origin_m=tuple(float(v) for v in self.origin_m), yaw_deg=float(self.yaw_deg))
 
+    def to_argv(self) -> list[str]:
+        """The `etasmc-sitl sim` flags of this server (the defaults left out); `SimOptions.to_argv` uses it."""
+        out = ["--mocap-port", str(self.port)]
+        default = MocapOptions(port=self.port)
+        for flag, key in _MOCAP_ARGV:
+            value = getattr(self, key)
+            if value != getattr(default, key):
+                out += [flag, value if isinstance(value, str) else repr(value)]
+        for d in self.dropouts:
+            start = f"takeoff+{d.start_s!r}" if d.after_takeoff else repr(d.start_s)
+            out += ["--mocap-dropout", f"{d.sysid}:{start}:{d.duration_s!r}"]
+        if self.origin_m != default.origin_m:
+            out += ["--mocap-origin", ",".join(repr(float(v)) for v in self.origin_m)]
+        return out
+
+
+_MOCAP_ARGV = (("--mocap-data-port", "data_port"), ("--mocap-group", "group"), ("--mocap-interface", "interface"),
+               ("--mocap-rate-hz", "rate_hz"), ("--mocap-noise-m", "noise_m"), ("--mocap-latency-ms", "latency_ms"),
+               ("--mocap-dropout-rate", "dropout_rate"), ("--mocap-yaw-deg", "yaw_deg"))
+
 
 @dataclass(frozen=True, slots=True)
 class SimOptions:
@@ -318,6 +338,38 @@ class SimOptions:
                     raise ConfigError(f"--mocap-dropout {d.body}: no such body with {n} vehicle(s); "
                                       f"accepted {MOCAP_BODY_PREFIX}1..{MOCAP_BODY_PREFIX}{n}")
 
+    def to_argv(self, *, ports: bool = True) -> list[str]:
+        """The `etasmc-sitl sim` flags that give exactly these options (the defaults left out): the one bridge
+        from a program that starts the simulator (`fly`) to its command line; `sim.cli.options_from_args` reads
+        them back to an equal SimOptions (tests/sim/test_sim_cli.py). `ports=False` leaves out --vehicles,
+        --base-port and --gcs-port, for a starter that picks its free block of ports when it starts the process
+        (fleet/simproc.py). Options without a flag (tick_s, truth_rate_hz) must keep their defaults."""
+        default = SimOptions(vehicles=self.vehicles)
+        for key in ("tick_s", "truth_rate_hz"):
+            if getattr(self, key) != getattr(default, key):
+                raise ConfigError(f"{key} = {getattr(self, key)!r}: the simulator's command line has no flag for it")
+        out = ["--vehicles", str(self.vehicles), "--base-port", str(self.base_port),
+               "--gcs-port", str(self.gcs_port)] if ports else []
+        for flag, key in _SIM_ARGV:
+            value = getattr(self, key)
+            if value is None or value == getattr(default, key):
+                continue
+            out += [flag, "max" if value == math.inf else value if isinstance(value, str) else
+                    str(value) if isinstance(value, (int, Path)) else repr(value)]
+        if self.home is not None:
+            out += ["--home", f"{self.home.lat_deg!r},{self.home.lon_deg!r},{self.home.alt_amsl_m!r}"]
+        for name, value in self.params:
+            out += ["--param", f"{name}={float(value)!r}"]
+        if self.lockstep:
+            out += ["--lockstep", str(self.lockstep_participants)]
+            if self.lockstep_port:
+                out += ["--lockstep-port", str(self.lockstep_port)]
+            if self.lockstep_silence_s != default.lockstep_silence_s:
+                out += ["--lockstep-silence-s", repr(float(self.lockstep_silence_s))]
+        if self.mocap is not None:
+            out += self.mocap.to_argv()
+        return out
+
     @property
     def local_port_base(self) -> int:
         return self.vehicle_port_base if self.vehicle_port_base is not None else self.base_port + 40
@@ -332,3 +384,11 @@ class SimOptions:
         if self.home is not None:
             sf = SpawnFile(vehicle=sf.vehicle, reference=self.home)
         return sf
+
+
+# SimOptions fields with a flag of their own that takes the value as it is
+_SIM_ARGV = (("--aircraft", "aircraft"), ("--wind", "wind"), ("--spawn", "spawn"), ("--speed", "speed"),
+             ("--loss", "loss"), ("--latency-ms", "latency_ms"), ("--jitter-ms", "jitter_ms"),
+             ("--vehicle-port-base", "vehicle_port_base"), ("--host", "host"), ("--seed", "seed"),
+             ("--duration", "duration_s"), ("--truth", "truth"), ("--tlog-dir", "tlog_dir"), ("--log-dir", "log_dir"))
+

@@ -85,3 +85,22 @@ def test_url_parsing_and_link_budget():
     assert link_budgets(["serial:///dev/null:57600"], 1, 5.0)[0].ok
     assert all(b.ok for b in link_budgets(["udpin://0.0.0.0:1", "udpin://0.0.0.0:2"], 2, 50.0))
     assert not link_budgets(["udpin://0.0.0.0:1"], 3, 50.0, capacity_override_bytes_s=20_000)[0].ok
+
+
+def _many_followers(data: dict, n: int = 300) -> None:
+    """`n` followers in a line behind the leader, each hearing the one ahead (the first the leader), at their slots."""
+    adjacency = [[0] * n for _ in range(n)]
+    for k in range(1, n):
+        adjacency[k][k - 1] = 1
+    x0, y0 = data["sequence"]["leader_start"][:2]
+    data["graph"] = {"adjacency": adjacency, "leader": [1] + [0] * (n - 1)}
+    data["formation"] = {"delta": [[0.5 * (k + 1), 0.0, 0.0] for k in range(n)]}
+    data["sim"]["spawn"] = [[x0 - 0.5 * (k + 1), y0] for k in range(n)]
+
+
+def test_a_fleet_larger_than_the_simulator_takes_is_refused_before_it_starts(tmp_path, capsys):
+    mission = edited_mission(tmp_path, _many_followers)
+    assert main(["fly", str(mission), "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert "etasmc-sitl fly: error: the mission has 300 followers: the simulator flies at most 200" in err, err
+    assert not (tmp_path / "run").exists()

@@ -158,6 +158,11 @@ def test_the_simulator_does_not_outlive_a_killed_fly(tmp_path):
     finally:
         fly.kill()
     wait_for(lambda: not alive(sim), 30, f"the orphaned simulator (pid {sim}) to stop")
+    # what was recorded stays readable: the outcome as it stood, the records, the simulator's own stop record
+    (o,) = outcomes(out)
+    assert o["phase"] == "law" and not o["completed"]
+    assert set(read_records(out).follower) == {1, 2, 3}
+    assert stop_record(out)["per_vehicle"], stop_record(out)
 
 
 @pytest.mark.timeout(180)

@@ -62,9 +62,7 @@ def _simulator_params(mission, tmp_path: Path) -> dict[str, float]:
 @pytest.mark.parametrize("profile", sorted(VELOCITY_LOOPS))
 def test_the_simulator_gets_the_profile_and_sim_params_override_one(tmp_path, profile):
     m = load_mission(_mission(tmp_path, velocity_loop=profile, params={"MPC_XY_VEL_I_ACC": 0.6}))
-    args = sim_args(m, tmp_path, 5.0, "proposed")
-    assert args[args.index("--velocity-loop") + 1] == profile
-    p = _simulator_params(m, tmp_path)
+    p = _simulator_params(m, tmp_path)                 # the profile's values as parameters, the mission's on top
     assert p == dict(VELOCITY_LOOPS[profile]) | {"MPC_XY_VEL_I_ACC": 0.6}
 
 

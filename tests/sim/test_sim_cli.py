@@ -186,3 +186,47 @@ def test_fly_asks_for_the_wind_map_over_the_flight_when_the_mission_has_wind(tmp
     assert grid.y_m == pytest.approx((-2.5 - mg, 3.0 + mg))          # spawn y down to -2.3, fan zone y to -2.5
     calm = load_mission(REPO / "missions" / "paper_experiment_nowind.toml")
     assert "--wind-map" not in sim_args(calm, tmp_path, 1.0, "alg37")
+
+
+def _parsed(argv: list[str]):
+    import argparse
+
+    from etasmc_sitl.sim import cli as sim_cli
+
+    ap = argparse.ArgumentParser()
+    sim_cli.register(ap.add_subparsers())
+    return sim_cli.options_from_args(ap.parse_args(["sim", *argv]))
+
+
+@pytest.mark.parametrize("case", ["defaults", "everything", "fly's"])
+def test_the_settings_go_to_the_command_line_and_back_unchanged(tmp_path, case):
+    """SimOptions is the one settings type of the simulator: what a starter (fly) builds goes to `etasmc-sitl sim`
+    as flags and comes back equal, every field included."""
+    import dataclasses
+    import math
+
+    from etasmc_sitl.fleet.mission import load_mission
+    from etasmc_sitl.fleet.sitl import sim_options
+    from etasmc_sitl.shim.geo import GeoReference
+    from etasmc_sitl.sim.config import Dropout, MocapOptions, SimOptions
+
+    if case == "defaults":
+        o = SimOptions(vehicles=1)
+    elif case == "everything":
+        o = SimOptions(vehicles=4, aircraft="F450", wind=tmp_path / "w.toml", spawn=tmp_path / "s.toml",
+                       speed=math.inf, loss=0.1, latency_ms=12.5, jitter_ms=3.0, base_port=20000, gcs_port=20100,
+                       vehicle_port_base=21000, host="127.0.0.1", seed=7, duration_s=30.0, truth=tmp_path / "t.csv",
+                       home=GeoReference(40.0, -3.5, 650.0), params=(("MPC_XY_VEL_P_ACC", 1.8), ("COM_OF_LOSS_T", 2.0)),
+                       tlog_dir=tmp_path / "tl", log_dir=tmp_path / "logs", lockstep=True, lockstep_participants=3,
+                       lockstep_port=22000, lockstep_silence_s=9.0,
+                       mocap=MocapOptions(port=23000, data_port=23005, group="239.1.2.3", rate_hz=120.0, noise_m=0.001,
+                                          latency_ms=4.0, dropout_rate=0.01, origin_m=(1.0, -2.0, 0.0), yaw_deg=30.0,
+                                          dropouts=(Dropout(2, 3.0, 1.5), Dropout(1, 5.0, 30.0, after_takeoff=True))))
+    else:
+        o = sim_options(load_mission(REPO / "missions" / "paper_experiment_mocap.toml"), tmp_path, 3.0, "proposed",
+                        mocap_port=23000, lockstep=True)
+        assert o.mocap is not None and o.params
+    assert _parsed(o.to_argv()) == o
+    bare = o.to_argv(ports=False)                      # fly's starter adds --vehicles and its ports
+    assert not {"--vehicles", "--base-port", "--gcs-port"} & set(bare)
+    assert _parsed(["--vehicles", str(o.vehicles), *bare]) == dataclasses.replace(o, base_port=14540, gcs_port=14550)
