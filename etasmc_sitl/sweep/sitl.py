@@ -18,6 +18,7 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
+import math
 import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -56,7 +57,8 @@ class SitlStudy:
     scenarios: int | None = None                   # random: how many; grid: optional check (cells x repeats)
     repeats: int = 1                               # grid: every cell this many times
     seed: int = 0
-    speed: float = 5.0                             # simulator speed factor, the same for every flight
+    speed: float | str = 5.0                       # simulator speed factor, the same for every flight; "max": in
+                                                   # lockstep (the default clock), as fast as the machine allows
     attempts: int = 3                              # a simulator that cannot bind its ports: retry on a new block
     # true: each algorithm of a scenario flown by its own fly_all into flights/<chunk>/<algorithm>/ (a failed
     # flight does not leave the algorithms after it unflown); false: one fly_all of them all, in turn
@@ -78,7 +80,12 @@ class SitlStudy:
             raise ConfigError(f"independent_flights = {self.independent_flights!r}: accepted: true or false")
         if not isinstance(self.fan_table, str):
             raise ConfigError(f"fan_table = {self.fan_table!r}: expected the path of a wind table with a [fan]")
-        object.__setattr__(self, "speed", in_range("speed", self.speed, 0, 50, lo_open=True, hi_open=False))
+        if self.speed == "max":
+            object.__setattr__(self, "speed", math.inf)
+        elif isinstance(self.speed, str):
+            raise ConfigError(f"speed = {self.speed!r}: accepted: a number in (0, 50], or \"max\" (lockstep)")
+        else:
+            object.__setattr__(self, "speed", in_range("speed", self.speed, 0, 50, lo_open=True, hi_open=False))
         if not isinstance(self.set, dict):
             raise ConfigError(f"set = {self.set!r}: expected a table of mission keys, e.g. [set.sequence]")
         for key in ("mission", "source"):

@@ -35,11 +35,10 @@ extra_edges = {{min = 0, max = 3}}
 distance_m = {{min = 0.3, max = 1.5}}
 """
 
-# two short windless flights of both algorithms (about 9 s of wall time each at speed 3). Two flights side by
-# side on 2 cores: at speed 5, PX4's offboard loss timeout (1 s) is 0.2 s of wall time, and on a machine that
-# other jobs load too, a starved ground station misses it (the vehicles fail over to Hold); speed 3 gives 0.33 s
+# two short windless flights of both algorithms, in lockstep at speed max (the sweep's flights fly through
+# fly_all, whose SITL default is lockstep): what they record does not depend on the machine's load
 def _short_nowind(name: str, top: str, vary: str) -> str:
-    """A SITL study of the short windless mission (2 s form-up, 1 s hover) at speed 3, with `top` keys after
+    """A SITL study of the short windless mission (2 s form-up, 1 s hover) at speed max, with `top` keys after
     the common ones and a [vary] table."""
     return f"""
 mode = "sitl"
@@ -48,7 +47,7 @@ mission = "{MISSIONS / 'paper_experiment_nowind.toml'}"
 algorithms = ["proposed", "alg37"]
 design = "grid"
 seed = 3
-speed = 3.0
+speed = "max"
 {top}
 [set.sequence]
 form_up_s = 2.0
