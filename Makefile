@@ -18,14 +18,14 @@ $(STAMP): pyproject.toml constraints.txt
 
 # The main job: the paper's flight experiment in SITL, proposed law and Alg 37, and their comparison.
 demo: $(STAMP)
-	$(BIN)/etasmc-sitl fly missions/paper_experiment.toml --speed 1
+	$(BIN)/etasmc-sitl fly missions/paper_experiment.toml --speed max
 
 table1: $(STAMP)
 	$(BIN)/etasmc-sitl table1
 
 # The default suite (slow end-to-end runs excluded; `make test-all` runs them too).
 test: $(STAMP)
-	$(BIN)/python -m pytest -m "not slow"
+	$(BIN)/python -m pytest -m "not slow" -n 2 --dist loadfile
 
 test-all: $(STAMP)
 	$(BIN)/python -m pytest

@@ -15,6 +15,22 @@ from collections.abc import Iterable
 from etasmc_sitl.errors import LinkError
 
 SEARCH_RANGE = (20000, 59000, 100)     # where `free_block` looks for a base port, in steps
+RANGE_ENV = "ETASMC_PORT_RANGE"        # LO-HI: look there instead (processes that must not meet: parallel tests)
+
+
+def search_range() -> tuple[int, int, int]:
+    """SEARCH_RANGE, or the range ETASMC_PORT_RANGE=LO-HI names (a malformed value is a LinkError saying so)."""
+    text = os.environ.get(RANGE_ENV, "").strip()
+    if not text:
+        return SEARCH_RANGE
+    try:
+        lo, hi = (int(v) for v in text.split("-"))
+        if not 1024 <= lo < hi <= 65535 or hi - lo < SEARCH_RANGE[2]:
+            raise ValueError
+    except ValueError:
+        raise LinkError(f"{RANGE_ENV}={text!r}: expected LO-HI, two ports in 1024..65535 at least "
+                        f"{SEARCH_RANGE[2]} apart, e.g. 20000-39000") from None
+    return lo, hi, SEARCH_RANGE[2]
 
 
 def _type(kind: str) -> int:
@@ -62,7 +78,7 @@ def free_block(offsets: Iterable[int], *, preferred: int | None = None, kind: st
             return preferred
         raise LinkError(f"{kind.upper()} ports {preferred}+{offs} for {what} are not all free")
     rng = random.Random(os.getpid() ^ time.monotonic_ns())
-    lo, hi, step = SEARCH_RANGE
+    lo, hi, step = search_range()
     for _ in range(200):
         base = rng.randrange(lo, hi, step)
         if ok(base):

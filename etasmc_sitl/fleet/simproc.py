@@ -14,6 +14,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import logging
 import selectors
 import signal
 import subprocess
@@ -30,7 +31,10 @@ from etasmc_sitl.fleet.interrupts import Stopper, StopRequested
 
 READY_DEADLINE_S = 60.0
 STOP_DEADLINE_S = 10.0
+log = logging.getLogger(__name__)
+
 POLL_S = 0.2
+BIND_ATTEMPTS = 3          # blocks of ports tried when the one found free was taken before the simulator bound it
 
 
 def free_port_block(n: int, preferred: int | None = None, gcs_port: int | None = None) -> tuple[int, int]:
@@ -145,19 +149,29 @@ class Simulator:
         return self.proc is not None and self.proc.returncode is None
 
     async def __aenter__(self) -> "Simulator":
-        base, gcs = free_port_block(self.n_vehicles, self.base_port, self.gcs_port)
-        self.log_path.parent.mkdir(parents=True, exist_ok=True)
-        with self.log_path.open("w") as err:
-            self.proc = await asyncio.create_subprocess_exec(
-                *sim_command(self.args, self.n_vehicles, base, gcs), stdout=asyncio.subprocess.PIPE, stderr=err,
-                start_new_session=True)
-        try:
-            read = self._read_ready()
-            self.ready = await (self.stopper.run(read, "simulator start-up") if self.stopper else read)
-        except BaseException:
-            await self.close()
-            raise
-        return self
+        # a block found free can be taken by another process before the simulator binds it (two flights started
+        # at once): the simulator then says it cannot bind, and a new block is tried, unless the ports were asked
+        for attempt in range(1, BIND_ATTEMPTS + 1):
+            base, gcs = free_port_block(self.n_vehicles, self.base_port, self.gcs_port)
+            self.log_path.parent.mkdir(parents=True, exist_ok=True)
+            with self.log_path.open("w") as err:
+                self.proc = await asyncio.create_subprocess_exec(
+                    *sim_command(self.args, self.n_vehicles, base, gcs), stdout=asyncio.subprocess.PIPE, stderr=err,
+                    start_new_session=True)
+            try:
+                read = self._read_ready()
+                self.ready = await (self.stopper.run(read, "simulator start-up") if self.stopper else read)
+                return self
+            except LinkError as exc:
+                await self.close()
+                if self.base_port is not None or attempt == BIND_ATTEMPTS or "cannot bind" not in str(exc):
+                    raise
+                self._closing = False
+                log.info("the simulator could not bind ports %d+: another process took them; a new block", base)
+            except BaseException:
+                await self.close()
+                raise
+        raise AssertionError("unreachable")
 
     async def _read_ready(self) -> dict[str, Any]:
         try:

@@ -3,9 +3,11 @@ the unmodified `motioncapture` library, the law on mocap positions, every pose f
 through MAVSDK's Mocap plugin, PX4's external vision (GPS off) in the shim, and the indoor take-off and
 landing as offboard setpoints. Real MAVSDK, real UDP on loopback, the simulator as a child process.
 
-At speed 2: on a loaded CI run at speed 4 the ground station stalled 0.9 s of wall time just after OFFBOARD on
-the ground (nothing reached its tlog, no setpoint reached a vehicle), 3.6 s of vehicle time, and PX4's 1 s
-COM_OF_LOSS_T took every vehicle out of OFFBOARD before it armed."""
+In real time (motion capture is not in lockstep yet), at speed 1: on a loaded CI run at speed 4 the ground
+station stalled 0.9 s of wall time just after OFFBOARD on the ground (nothing reached its tlog, no setpoint
+reached a vehicle), 3.6 s of vehicle time, and PX4's 1 s COM_OF_LOSS_T took every vehicle out of OFFBOARD before
+it armed; at speed 2, with two test workers and other jobs on two cores, a follower's wall-clock latency grew
+until the divergence watchdog stopped a flight (its command at the speed limit for 5 s)."""
 
 from __future__ import annotations
 
@@ -31,7 +33,7 @@ def test_the_indoor_mission_flies_on_mocap_without_gps(tmp_path):
     position, and the records say where the positions came from."""
     mission = load_mission(edited_mission(tmp_path, _quick, base="paper_experiment_mocap"))
     out = tmp_path / "run"
-    result = fly_all(mission, ["proposed"], out, speed=2.0, progress=False)
+    result = fly_all(mission, ["proposed"], out, speed=1.0, progress=False)
     (o,) = outcomes(out)
     assert o["completed"], o["reason"]
     assert o["phase"] == "landing" and all(o["landed"].values())
@@ -70,7 +72,7 @@ def test_a_body_lost_longer_than_px4s_timeout_fails_over_and_the_others_land(tmp
 
     mission = load_mission(edited_mission(tmp_path, edit, base="paper_experiment_mocap"))
     out = tmp_path / "run"
-    fly_all(mission, ["proposed"], out, speed=2.0, progress=False)
+    fly_all(mission, ["proposed"], out, speed=1.0, progress=False)
     (o,) = outcomes(out)
     assert not o["completed"]
     assert o["taken_over"] == [2], o["reason"]

@@ -1,6 +1,8 @@
 """SITL scenarios: the grid's cells in order, per-scenario draws from the seed (spawn points, ranges), the
 base mission changed only where the study says."""
 
+import math
+
 import numpy as np
 from sweep_helpers import FAN, FAN_TWO, MISSIONS, TWO, write_study
 
@@ -52,7 +54,7 @@ def test_random_design_and_set_overrides(tmp_path):
     assert {x.params["rate_hz"] for x in f} <= {20.0, 50.0}
     assert all(x.mission.law.rate_hz == x.params["rate_hz"] for x in f)
     assert all(x.mission.sequence.form_up_s == 2.0 and x.mission.sequence.hover_s == 1.0 for x in f)
-    assert all(x.params["cell"] == -1 and x.params["speed"] == 3.0 for x in f)
+    assert all(x.params["cell"] == -1 and x.params["speed"] == math.inf for x in f)
     assert {x.params["wind"] for x in f} <= {"calm", "fan"}
 
 
