@@ -137,14 +137,6 @@ class SimMocapSpec:
                 raise ConfigError(f"dropouts row {row!r}: expected [body name, start_s >= 0 or \"takeoff+S\", "
                                   "duration_s > 0], e.g. [\"uav2\", 12.0, 1.5] or [\"uav2\", \"takeoff+5\", 30]")
 
-    def flags(self) -> list[str]:
-        out = ["--mocap-rate-hz", repr(float(self.rate_hz)), "--mocap-noise-m", repr(float(self.noise_m)),
-               "--mocap-latency-ms", repr(float(self.latency_ms))]
-        for body, start, duration in self.dropouts:
-            at = start if isinstance(start, str) else repr(float(start))
-            out += ["--mocap-dropout", f"{body}:{at}:{float(duration)!r}"]
-        return out
-
 
 @dataclass(frozen=True)
 class SimSpec:
