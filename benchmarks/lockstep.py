@@ -20,6 +20,8 @@ is faster).
 
 Run: .venv/bin/python benchmarks/lockstep.py [--fleets paper,8,25] [--repeat 3] [--no-load] [--algorithm proposed]
                                               [--realtime-speed 5] [--out benchmarks/results]
+(the fleets flown are updated in an existing lockstep.json, the others kept: `--fleets 25 --repeat 1` adds the
+slow one to a file of the others' medians of 3)
 """
 
 from __future__ import annotations
@@ -159,6 +161,10 @@ def main() -> int:
                   f"faster by the whole call, x{s['lockstep_max_faster_by_flight']:.2f} by the flight (< 1: slower)")
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / "lockstep.json"
+    if path.is_file():          # the fleets not flown this time keep their figures (each series has its own runs)
+        old = json.loads(path.read_text())
+        results["lockstep_max"] = old.get("lockstep_max", {}) | results["lockstep_max"]
+        results = old | results
     path.write_text(json.dumps(results, indent=2))
     print(f"written: {path}")
     return 0

@@ -37,15 +37,33 @@ POLL_S = 0.2
 BIND_ATTEMPTS = 3          # blocks of ports tried when the one found free was taken before the simulator bound it
 
 
+PX4_VEHICLE_OFFSET = 40        # PX4 SITL: instance i listens on 14580 + i, MAVSDK on 14540 + i
+
+
+def vehicle_offset(n: int) -> int:
+    """Where the vehicles' own ports start, from the base port: PX4 SITL's + 40 for up to 40 vehicles, right after
+    the API ports for more."""
+    return max(PX4_VEHICLE_OFFSET, n)
+
+
+def gcs_offset(n: int, preferred: bool) -> int:
+    """The GCS port's default offset from the base: PX4's + 10 for a base asked for (14550 from 14540) when the API
+    ports leave it free, else past the vehicles' ports (+ 90 for up to 40 vehicles)."""
+    if preferred and n <= 10:
+        return 10
+    return vehicle_offset(n) + max(50, n + 10)
+
+
 def free_port_block(n: int, preferred: int | None = None, gcs_port: int | None = None) -> tuple[int, int]:
-    """(base_port, gcs_port) with base..base+n-1 (where MAVSDK listens) and base+40..base+40+n-1 (the vehicles'
-    own ports) free. The GCS port (`gcs_port`, else base + 10 for a base asked for, base + 90 for one found) is
-    where the simulator sends the GCS link: it need not be free (a QGroundControl or MAVProxy listening there
-    is the watching ground station the port is for)."""
-    base = free_block([*range(n), *range(40, 40 + n)], preferred=preferred)
+    """(base_port, gcs_port) with base..base+n-1 (where MAVSDK listens) and the vehicles' own ports
+    (`vehicle_offset`: base+40.. as PX4 SITL, for up to 40 vehicles) free. The GCS port (`gcs_port`, else
+    `gcs_offset` from the base) is where the simulator sends the GCS link: it need not be free (a QGroundControl or
+    MAVProxy listening there is the watching ground station the port is for)."""
+    v = vehicle_offset(n)
+    base = free_block([*range(n), *range(v, v + n)], preferred=preferred)
     if gcs_port is not None:
         return base, gcs_port
-    return base, base + (10 if preferred is not None else 90)
+    return base, base + gcs_offset(n, preferred is not None)
 
 
 @dataclass
@@ -114,8 +132,10 @@ class SimulatorExited(LinkError):
 
 
 def sim_command(args: list[str], n_vehicles: int, base: int, gcs: int) -> list[str]:
-    return [sys.executable, "-m", "etasmc_sitl.cli", "sim", "--vehicles", str(n_vehicles),
-            "--base-port", str(base), "--gcs-port", str(gcs), *args]
+    ports = ["--base-port", str(base), "--gcs-port", str(gcs)]
+    if vehicle_offset(n_vehicles) != PX4_VEHICLE_OFFSET:
+        ports += ["--vehicle-port-base", str(base + vehicle_offset(n_vehicles))]
+    return [sys.executable, "-m", "etasmc_sitl.cli", "sim", "--vehicles", str(n_vehicles), *ports, *args]
 
 
 def _record(line: str, event: str) -> dict[str, Any] | None:

@@ -73,7 +73,9 @@ def sim_options(mission: Mission, out: Path, speed: float, algorithm: str, *, sp
                 mocap_port: int = 0, lockstep: bool = False) -> SimOptions:
     """The simulator's settings for one flight of the mission (`sim.config.SimOptions`, validated as the
     simulator validates them, so what it would refuse is refused here before it starts); `spawn`: the spawn file
-    `write_spawn` wrote. Its ports are the starter's to pick (fleet/simproc.py)."""
+    `write_spawn` wrote. Its ports are the starter's to pick (fleet/simproc.py): here a block of the layout it
+    picks, so that the check holds for any block it finds."""
+    from etasmc_sitl.fleet.simproc import gcs_offset, vehicle_offset
     from etasmc_sitl.sim.config import MocapOptions, SimOptions, initial_params, parse_dropout
 
     s = mission.sim
@@ -84,8 +86,10 @@ def sim_options(mission: Mission, out: Path, speed: float, algorithm: str, *, sp
         mocap = MocapOptions(port=mocap_port, interface=SIM_MOCAP_INTERFACE, rate_hz=float(sm.rate_hz),
                              noise_m=float(sm.noise_m), latency_ms=float(sm.latency_ms), dropouts=dropouts,
                              origin_m=tuple(float(v) for v in mc.origin_m), yaw_deg=float(mc.yaw_deg))
+    n, base = mission.n_followers, 20000
     return SimOptions(
-        vehicles=mission.n_followers, aircraft=s.aircraft, wind=mission.resolve(s.wind), spawn=spawn, speed=speed,
+        vehicles=n, base_port=base, gcs_port=base + gcs_offset(n, False), vehicle_port_base=base + vehicle_offset(n),
+        aircraft=s.aircraft, wind=mission.resolve(s.wind), spawn=spawn, speed=speed,
         loss=float(s.loss), latency_ms=float(s.latency_ms), jitter_ms=float(s.jitter_ms), seed=s.seed,
         truth=truth_path(out, algorithm), mocap=mocap,
         params=initial_params(s.aircraft, s.velocity_loop, tuple((k, float(v)) for k, v in sorted(s.params.items()))),
@@ -135,7 +139,7 @@ def check_sitl(mission: Mission, sysids: list[int] | None) -> None:
         raise ConfigError(f"[sim] wind = {mission.sim.wind!r}: no such file {wind}")
     if wind is not None and mission.sim.aircraft == "kinematic":
         raise ConfigError("the kinematic stand-in has no drag: a wind table needs aircraft qav250 or F450")
-    sim_options(mission, Path("."), 1.0, "check", mocap_port=20000 if mission.positions.source == "mocap" else 0)
+    sim_options(mission, Path("."), 1.0, "check", mocap_port=10000 if mission.positions.source == "mocap" else 0)
     n = mission.n_followers
     if sysids and sorted(sysids) != list(range(1, n + 1)):
         raise ConfigError(f"--sysids {','.join(map(str, sysids))}: in SITL the simulator's vehicles have system ids "

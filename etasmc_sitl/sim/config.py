@@ -20,6 +20,7 @@ It must list at least as many vehicles as `--vehicles`; the first N are used.
 
 from __future__ import annotations
 
+import dataclasses
 import ipaddress
 import math
 from dataclasses import dataclass, field
@@ -233,7 +234,7 @@ class MocapOptions:
     def to_argv(self) -> list[str]:
         """The `etasmc-sitl sim` flags of this server (the defaults left out); `SimOptions.to_argv` uses it."""
         out = ["--mocap-port", str(self.port)]
-        default = MocapOptions(port=self.port)
+        default = _Defaults(MocapOptions)
         for flag, key in _MOCAP_ARGV:
             value = getattr(self, key)
             if value != getattr(default, key):
@@ -342,9 +343,9 @@ class SimOptions:
         """The `etasmc-sitl sim` flags that give exactly these options (the defaults left out): the one bridge
         from a program that starts the simulator (`fly`) to its command line; `sim.cli.options_from_args` reads
         them back to an equal SimOptions (tests/sim/test_sim_cli.py). `ports=False` leaves out --vehicles,
-        --base-port and --gcs-port, for a starter that picks its free block of ports when it starts the process
-        (fleet/simproc.py). Options without a flag (tick_s, truth_rate_hz) must keep their defaults."""
-        default = SimOptions(vehicles=self.vehicles)
+        --base-port, --gcs-port and --vehicle-port-base, for a starter that picks its free block of ports when it
+        starts the process (fleet/simproc.py). Options without a flag (tick_s, truth_rate_hz) must keep their defaults."""
+        default = _Defaults(SimOptions)      # not an instance: the defaults need not make a valid fleet of this size
         for key in ("tick_s", "truth_rate_hz"):
             if getattr(self, key) != getattr(default, key):
                 raise ConfigError(f"{key} = {getattr(self, key)!r}: the simulator's command line has no flag for it")
@@ -352,7 +353,7 @@ class SimOptions:
                "--gcs-port", str(self.gcs_port)] if ports else []
         for flag, key in _SIM_ARGV:
             value = getattr(self, key)
-            if value is None or value == getattr(default, key):
+            if value is None or value == getattr(default, key) or (key == "vehicle_port_base" and not ports):
                 continue
             out += [flag, "max" if value == math.inf else value if isinstance(value, str) else
                     str(value) if isinstance(value, (int, Path)) else repr(value)]
@@ -391,4 +392,13 @@ _SIM_ARGV = (("--aircraft", "aircraft"), ("--wind", "wind"), ("--spawn", "spawn"
              ("--loss", "loss"), ("--latency-ms", "latency_ms"), ("--jitter-ms", "jitter_ms"),
              ("--vehicle-port-base", "vehicle_port_base"), ("--host", "host"), ("--seed", "seed"),
              ("--duration", "duration_s"), ("--truth", "truth"), ("--tlog-dir", "tlog_dir"), ("--log-dir", "log_dir"))
+
+
+class _Defaults:
+    """A dataclass's field defaults as attributes (`to_argv` leaves out what equals them)."""
+
+    def __init__(self, cls: type) -> None:
+        for f in dataclasses.fields(cls):
+            if f.default is not dataclasses.MISSING:
+                setattr(self, f.name, f.default)
 

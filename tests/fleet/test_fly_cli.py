@@ -104,3 +104,27 @@ def test_a_fleet_larger_than_the_simulator_takes_is_refused_before_it_starts(tmp
     err = capsys.readouterr().err
     assert "etasmc-sitl fly: error: the mission has 300 followers: the simulator flies at most 200" in err, err
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("n", [3, 25, 41, 200])
+def test_a_fleet_of_any_size_the_simulator_takes_gets_ports_that_do_not_collide(tmp_path, n):
+    """PX4 SITL's layout (API 14540 + i, vehicles 14580 + i, GCS + 90) up to 40 vehicles; more: the vehicles' ports
+    right after the API ports, the GCS port after those; the simulator's own check accepts the command fly builds."""
+    from etasmc_sitl.fleet import simproc
+    from etasmc_sitl.fleet.mission import load_mission
+    from etasmc_sitl.fleet.sitl import check_sitl, sim_args
+    from etasmc_sitl.sim import cli as sim_cli
+
+    import argparse
+
+    mission = load_mission(edited_mission(tmp_path, lambda d: _many_followers(d, n)))
+    check_sitl(mission, None)                            # what the simulator would refuse, refused here
+    base, gcs = simproc.free_port_block(n)
+    cmd = simproc.sim_command(sim_args(mission, tmp_path, 1.0, "proposed"), n, base, gcs)
+    ap = argparse.ArgumentParser()
+    sim_cli.register(ap.add_subparsers())
+    o = sim_cli.options_from_args(ap.parse_args(cmd[cmd.index("sim"):]))
+    api = set(range(o.base_port, o.base_port + n))
+    own = set(range(o.local_port_base, o.local_port_base + n))
+    assert o.vehicles == n and not api & own and o.gcs_port not in api | own
+    assert (o.local_port_base - o.base_port, o.gcs_port - o.base_port) == ((40, 90) if n <= 40 else (n, 2 * n + 10))

@@ -228,5 +228,6 @@ def test_the_settings_go_to_the_command_line_and_back_unchanged(tmp_path, case):
         assert o.mocap is not None and o.params
     assert _parsed(o.to_argv()) == o
     bare = o.to_argv(ports=False)                      # fly's starter adds --vehicles and its ports
-    assert not {"--vehicles", "--base-port", "--gcs-port"} & set(bare)
-    assert _parsed(["--vehicles", str(o.vehicles), *bare]) == dataclasses.replace(o, base_port=14540, gcs_port=14550)
+    assert not {"--vehicles", "--base-port", "--gcs-port", "--vehicle-port-base"} & set(bare)
+    assert _parsed(["--vehicles", str(o.vehicles), *bare]) == dataclasses.replace(o, base_port=14540, gcs_port=14550,
+                                                                                  vehicle_port_base=None)
