@@ -28,6 +28,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import math
 import time
 from collections.abc import Callable
 from typing import Protocol
@@ -191,10 +192,13 @@ class Flight:
         if not self.progress:
             return
         first = self.fleet.followers[0]
-        latest = self.fleet[first].latest
 
         def mission_time() -> float | None:
-            return None if latest.time_s is None else latest.time_s - self.state.t0_vehicle[first]
+            # on the clock the law ticks on (the mocap system's indoors, not PX4's: the two never share an epoch)
+            if first not in self.state.schedules:
+                return None
+            t = self.inputs.newest(first)[0]
+            return None if t is None or not math.isfinite(t) else t - self.state.t0_vehicle[first]
 
         await show_progress(self.algorithm, self.leader.duration_s, mission_time,
                             lambda t: f"{self.leader.phase(t)} events {sum(self.state.events.values())}")
@@ -212,7 +216,7 @@ class Flight:
                                          "OFFBOARD)", self.m.safety.vehicle_timeout_s)
 
     # ------------------------------------------------------------------ the landing
-    async def land_everyone(self) -> str:
+    async def land_everyone(self, completed: bool = False) -> str:
         """Stop offboard and land every vehicle we still command (all but the taken-over ones); wait until each
         reports landed and disarmed, and for any taken-over vehicle PX4 is landing on its own. "" when every one
         of ours came down, else what was left undone."""
@@ -222,8 +226,9 @@ class Flight:
             if piloted(self.fleet[i].latest.flight_mode):
                 state.take_over(i, self.fleet[i].latest.flight_mode, self.fleet[i].sysid, sm.takeover_policy)
         mine = state.ours()
-        log.warning("%s flight ends in phase %s: landing every vehicle still under our command (system ids %s)",
-                    self.algorithm, state.phase_before_landing, [self.fleet[i].sysid for i in mine])
+        log.log(logging.INFO if completed else logging.WARNING,           # the mission's end is no warning
+                "%s flight ends in phase %s: landing every vehicle still under our command (system ids %s)",
+                self.algorithm, state.phase_before_landing, [self.fleet[i].sysid for i in mine])
         plan = LandingPlan(self.m.sequence.descent_m_s if self.m.sequence.landing == "offboard" else None,
                            sm.vehicle_timeout_s / self.pace.speed + 1.0)
 
@@ -298,7 +303,7 @@ class Flight:
                         outcome.preflight_table = pf.format_table(self.sequence.checks) if self.sequence.checks else ""
                         if self.state.armed_any:
                             t_land = now()
-                            landing_note = await shielded(self.land_everyone())
+                            landing_note = await shielded(self.land_everyone(ending == Ending.COMPLETED))
                             outcome.time_to_land_s = now() - t_land
                             # the vehicles are down: their logs, while telemetry (and mocap forwarding) still run
                             if not cancelled:

@@ -19,7 +19,7 @@ async def show_progress(algorithm: str, total_s: float, mission_time: Callable[[
         from tqdm import tqdm
 
         bar = tqdm(total=round(total_s, 1), desc=f"{algorithm:>8}", unit="s", file=sys.stderr, leave=True,
-                   bar_format="{desc} {bar} {n:.1f}/{total:.1f} s {postfix}", dynamic_ncols=True)
+                   bar_format="{desc} {bar} {n:.1f}/{total:.1f} s{postfix}", dynamic_ncols=True)
     next_line = 0.0
     try:
         while True:

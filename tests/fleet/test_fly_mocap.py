@@ -27,15 +27,23 @@ def _quick(d: dict) -> None:
 
 
 @pytest.mark.timeout(240)
-def test_the_indoor_mission_flies_on_mocap_without_gps(tmp_path):
+def test_the_indoor_mission_flies_on_mocap_without_gps(tmp_path, capsys, caplog):
     """GPS off, external vision on: each vehicle arms in OFFBOARD on the forwarded poses, climbs, flies the
     law on mocap positions, descends and is disarmed by its land detector; nothing needed a global
-    position, and the records say where the positions came from."""
+    position, and the records say where the positions came from. The progress (plain lines: stderr is no
+    terminal here) runs on the mocap clock the law ticks on, and a normal start-up and end log no warning."""
     mission = load_mission(edited_mission(tmp_path, _quick, base="paper_experiment_mocap"))
     out = tmp_path / "run"
-    result = fly_all(mission, ["proposed"], out, speed=1.0, progress=False)
+    with caplog.at_level("INFO"):
+        result = fly_all(mission, ["proposed"], out, speed=1.0, progress=True)
     (o,) = outcomes(out)
     assert o["completed"], o["reason"]
+    total = mission.sequence.form_up_s + mission.sequence.hover_s      # the leader's trajectory, at least
+    shown = [float(line.split()[1].split("/")[0]) for line in capsys.readouterr().err.splitlines()
+             if line.startswith("proposed: ") and "/" in line]
+    assert len(set(shown)) >= 3 and max(shown) > 0.5 * total, shown
+    warned = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    assert not [w for w in warned if "seen: forwarded" in w or "flight ends in phase law" in w], warned
     assert o["phase"] == "landing" and all(o["landed"].values())
     assert all(f["mode"] != "AUTO_TAKEOFF" for f in o["final"].values())
 

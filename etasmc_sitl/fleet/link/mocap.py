@@ -220,7 +220,11 @@ async def forward(source: MocapSource, body: str, mocap_plugin: Any, kind: str, 
             lost = not fresh
             if lost:
                 sample.lost += 1
-            log.warning("motion capture: body %s %s", body, "lost: not forwarded" if lost else "seen: forwarded")
+            if lost:
+                log.warning("motion capture: body %s lost: not forwarded", body)
+            else:                                    # the first sighting at start-up, or seen again after a loss
+                log.log(logging.WARNING if sample.lost else logging.INFO, "motion capture: body %s seen: forwarded",
+                        body)
             if on_lost is not None:
                 on_lost(body, lost)
         if fresh:
