@@ -33,12 +33,27 @@ from etasmc_sitl.errors import ConfigError
 
 
 class ChargeState(enum.Enum):
-    """PX4's battery warning, as MAV_BATTERY_CHARGE_STATE."""
+    """PX4's battery warning, as MAV_BATTERY_CHARGE_STATE (MAVLink's numbers: OK is 1)."""
 
     OK = mavlink.MAV_BATTERY_CHARGE_STATE_OK
     LOW = mavlink.MAV_BATTERY_CHARGE_STATE_LOW
     CRITICAL = mavlink.MAV_BATTERY_CHARGE_STATE_CRITICAL
     EMERGENCY = mavlink.MAV_BATTERY_CHARGE_STATE_EMERGENCY
+
+
+class BatteryWarning(enum.IntEnum):
+    """The same warning in PX4's own numbers, uORB battery_status.warning (PX4-Autopilot
+    msg/versioned/BatteryStatus.msg: WARNING_NONE 0, BATTERY_WARNING_LOW 1, _CRITICAL 2, _EMERGENCY 3):
+    what a ULog holds. MAVLink's charge state is this plus one (PX4's mavlink BATTERY_STATUS stream adds it)."""
+
+    NONE = 0
+    LOW = 1
+    CRITICAL = 2
+    EMERGENCY = 3
+
+
+PX4_WARNING = {ChargeState.OK: BatteryWarning.NONE, ChargeState.LOW: BatteryWarning.LOW,
+               ChargeState.CRITICAL: BatteryWarning.CRITICAL, ChargeState.EMERGENCY: BatteryWarning.EMERGENCY}
 
 
 @dataclass(frozen=True, slots=True)
@@ -108,6 +123,11 @@ class SimulatedBattery:
         if r < p.low_fraction:
             return ChargeState.LOW
         return ChargeState.OK
+
+    @property
+    def px4_warning(self) -> BatteryWarning:
+        """The warning as uORB battery_status.warning has it (0 none, 1 low, 2 critical, 3 emergency)."""
+        return PX4_WARNING[self.charge_state]
 
     @property
     def warning(self) -> bool:

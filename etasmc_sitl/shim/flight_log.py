@@ -21,7 +21,8 @@ Topics (PX4's msg/*.msg names, field names and types; the fields this simulation
                                    while in Offboard with a setpoint
     actuator_outputs          10   noutputs 4, output[0..3] = the plant's collective thrust fraction 0..1
                                    (the plant reports no per-motor command; 0 disarmed), output[4..15] 0
-    battery_status             5   voltage_v, remaining, cell_count, voltage_cell_v[14], warning...
+    battery_status             5   voltage_v, remaining, cell_count, voltage_cell_v[14], warning (PX4's
+                                   BatteryStatus.msg numbers: 0 none, 1 low, 2 critical, 3 emergency)...
 
 plus the parameters at arming ('P', and a 'P' for every change while logging), the info PX4 writes
 (sys_name, ver_hw, ver_sw, ver_sw_release, sys_os_name, time_ref_utc, and `time_boot_utc_us`: the UTC
@@ -158,7 +159,7 @@ def sample_battery(shim: ShimContext, st: VehicleState, t_us: int) -> dict[str, 
             "remaining": bat.remaining_fraction, "scale": 1.0, "time_remaining_s": math.nan,
             "temperature": math.nan, "cell_count": n, "id": 1,
             "voltage_cell_v": (bat.cell_voltage_v,) * n + (0.0,) * (MAX_CELLS - n),
-            "warning": bat.charge_state.value}
+            "warning": int(bat.px4_warning)}
 
 
 SAMPLERS: dict[str, Callable[[ShimContext, VehicleState, int], dict[str, Any] | None]] = {

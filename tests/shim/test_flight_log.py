@@ -120,6 +120,46 @@ def test_one_ulog_per_flight_with_every_px4_topic(flown) -> None:
     assert len(b.shim.flight_log.logs()) == 2
 
 
+def test_battery_warning_has_px4s_numbers_none_at_full_charge(flown) -> None:
+    """battery_status.warning is uORB's (BatteryStatus.msg: WARNING_NONE 0), not MAVLink's charge state (OK 1)."""
+    b, ulog = flown
+    bat = ulog.get_dataset("battery_status").data
+    assert (bat["remaining"] >= 0.5).all()           # SIM_BAT_MIN_PCT 50 %: never below any threshold
+    assert list(np.unique(bat["warning"])) == [0]
+
+
+def test_battery_warning_follows_the_charge_through_px4s_thresholds(tmp_path: Path) -> None:
+    """Drained to empty on the ground, armed: the ULog's warning steps 0, 1, 2, 3 at BAT_LOW_THR 0.15,
+    BAT_CRIT_THR 0.07, BAT_EMERGEN_THR 0.05; the MAVLink BATTERY_STATUS sent at the same vehicle times says
+    the same warning in MAVLink's numbers (charge_state = warning + 1)."""
+    b = Bench(tmp_path / "logs")
+    try:
+        b.shim.set_param("SIM_BAT_MIN_PCT", 0.0)
+        b.shim.set_param("SIM_BAT_DRAIN", 20.0)             # full to empty in 20 s armed
+        b.shim.set_param("COM_DISARM_PRFLT", -1.0)          # no auto-disarm on the ground
+        b.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        b.step(2200)
+        b.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+        b.step(2)
+        (log,) = b.shim.flight_log.logs()
+        bat = ULog(str(log.path)).get_dataset("battery_status").data
+    finally:
+        b.shim.close()
+    armed = bat["remaining"] < 1.0                            # the samples while draining (the last is disarmed)
+    r, w = bat["remaining"][armed], bat["warning"][armed]
+    want = np.select([r < 0.05, r < 0.07, r < 0.15], [3, 2, 1], 0)
+    np.testing.assert_array_equal(w, want)
+    assert set(w) == {0, 1, 2, 3}
+    assert list(np.flatnonzero(np.diff(w.astype(int)) < 0)) == []     # it only rises while draining
+    states = [(m.battery_remaining, m.charge_state) for m in b.sent if m.get_type() == "BATTERY_STATUS"]
+    assert len(states) > 10 and {c for _, c in states} >= {1, 4}
+    for remaining_pct, charge in states:
+        if remaining_pct in (5, 7, 15):
+            continue                                          # rounding to whole percent at a threshold
+        frac = remaining_pct / 100.0
+        assert charge == 1 + (3 if frac < 0.05 else 2 if frac < 0.07 else 1 if frac < 0.15 else 0), states
+
+
 def test_timestamps_are_microseconds_since_boot_and_rates_are_px4s(flown) -> None:
     b, ulog = flown
     end_us = b.shim.time_since_boot_s() * 1e6
