@@ -23,7 +23,9 @@ from etasmc_sitl.rotations import ned_to_body
 from etasmc_sitl.shim.commander import Sensor
 from etasmc_sitl.shim.context import ShimContext
 from etasmc_sitl.shim import messages as msgs
+from etasmc_sitl.shim.estimator import POS_ACCURACY_M, TEST_RATIO, solution_status_flags
 from etasmc_sitl.shim.ftp import GENERAL_METADATA_CRC, GENERAL_METADATA_URI
+from etasmc_sitl.shim.gnss import FIX_3D, gnss_fix
 from etasmc_sitl.shim.messages import MAVLINK_MSG_ID_PROTOCOL_VERSION, protocol_version_message
 from etasmc_sitl.shim.modes import FlightMode
 from etasmc_sitl.shim.plan import MissionType
@@ -165,17 +167,16 @@ def _global_position_int(shim: ShimContext, st: VehicleState) -> Any:
 
 
 def _gps_raw_int(shim: ShimContext, st: VehicleState) -> Any:
-    if not shim.has_global_position():     # the mocap room has no GPS receiver: PX4 sends none
+    # the receiver's fix (shim.gnss, the flight log's vehicle_gps_position too); none in the mocap room
+    fix = gnss_fix(shim, st)
+    if fix is None:
         return None
-    lat, lon, alt = shim.global_position(st)
-    v = st.vel_ned_m_s
-    gps_ok = Sensor.GPS not in shim.commander.failed
-    speed = int(min(math.hypot(v[0], v[1]) * 100.0, 65534))
-    cog = int(round(math.degrees(math.atan2(v[1], v[0])) * 100.0)) % 36000
+    speed = int(min(fix.ground_speed_m_s * 100.0, 65534))
+    cog = int(round(math.degrees(fix.cog_rad) * 100.0)) % 36000
     return _M.gps_raw_int_encode(
-        _usec(shim, st), mavlink.GPS_FIX_TYPE_3D_FIX if gps_ok else mavlink.GPS_FIX_TYPE_NO_FIX,
-        int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000.0)),
-        70 if gps_ok else 9999, 100 if gps_ok else 9999, speed, cog, 12 if gps_ok else 0)
+        _usec(shim, st), mavlink.GPS_FIX_TYPE_3D_FIX if fix.fix_type == FIX_3D else mavlink.GPS_FIX_TYPE_NO_FIX,
+        int(round(fix.lat_deg * 1e7)), int(round(fix.lon_deg * 1e7)), int(round(fix.alt_msl_m * 1000.0)),
+        int(round(fix.hdop * 100.0)), int(round(fix.vdop * 100.0)), speed, cog, fix.satellites_used)
 
 
 def _home_position(shim: ShimContext, st: VehicleState) -> Any:
@@ -261,15 +262,10 @@ def _position_target_local_ned(shim: ShimContext, st: VehicleState) -> Any:
 
 
 def _estimator_status(shim: ShimContext, st: VehicleState) -> Any:
-    # EKF2's solution flags for what this vehicle's estimate provides (the truth with GNSS; vision mode: no
-    # absolute horizontal position); the test ratios are those of a healthy filter
-    e = mavlink
-    flags = e.ESTIMATOR_ATTITUDE | e.ESTIMATOR_VELOCITY_HORIZ | e.ESTIMATOR_VELOCITY_VERT | e.ESTIMATOR_POS_VERT_ABS
-    if shim.local_position_valid():
-        flags |= e.ESTIMATOR_POS_HORIZ_REL | e.ESTIMATOR_PRED_POS_HORIZ_REL
-    if shim.has_global_position() and Sensor.GPS not in shim.commander.failed:
-        flags |= e.ESTIMATOR_POS_HORIZ_ABS | e.ESTIMATOR_PRED_POS_HORIZ_ABS
-    return _M.estimator_status_encode(_usec(shim, st), flags, 0.1, 0.1, 0.1, 0.1, 0.0, 0.0, 0.5, 0.5)
+    # EKF2's solution flags for what this vehicle's estimate provides (shim.estimator: the flight log's
+    # estimator_status too); the test ratios and accuracies are those of a healthy filter
+    r, acc = TEST_RATIO, POS_ACCURACY_M
+    return _M.estimator_status_encode(_usec(shim, st), solution_status_flags(shim), r, r, r, r, 0.0, 0.0, acc, acc)
 
 
 def _vibration(shim: ShimContext, st: VehicleState) -> Any:
