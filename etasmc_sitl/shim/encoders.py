@@ -58,6 +58,11 @@ def _i16(x: float) -> int:
     return int(max(-32767, min(32767, round(x))))
 
 
+def _i32(x: float) -> int:
+    """A millimetre or 1e-7 degree field: saturated at int32's range (a home set 2000 km up overflows it)."""
+    return int(max(-2_147_483_647, min(2_147_483_647, round(x))))
+
+
 def _boot_ms(shim: ShimContext, st: VehicleState) -> int:
     return int(shim.time_since_boot_s(st) * 1000.0) & 0xFFFFFFFF
 
@@ -161,8 +166,8 @@ def _global_position_int(shim: ShimContext, st: VehicleState) -> Any:
     v = st.vel_ned_m_s
     hdg = int(round(math.degrees(st.yaw_rad) * 100.0)) % 36000
     return _M.global_position_int_encode(
-        _boot_ms(shim, st), int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000.0)),
-        int(round(shim.commander.height_m(st) * 1000.0)), _i16(v[0] * 100.0), _i16(v[1] * 100.0),
+        _boot_ms(shim, st), int(round(lat * 1e7)), int(round(lon * 1e7)), _i32(alt * 1000.0),
+        _i32(shim.commander.height_m(st) * 1000.0), _i16(v[0] * 100.0), _i16(v[1] * 100.0),
         _i16(v[2] * 100.0), hdg)
 
 
@@ -175,7 +180,7 @@ def _gps_raw_int(shim: ShimContext, st: VehicleState) -> Any:
     cog = int(round(math.degrees(fix.cog_rad) * 100.0)) % 36000
     return _M.gps_raw_int_encode(
         _usec(shim, st), mavlink.GPS_FIX_TYPE_3D_FIX if fix.fix_type == FIX_3D else mavlink.GPS_FIX_TYPE_NO_FIX,
-        int(round(fix.lat_deg * 1e7)), int(round(fix.lon_deg * 1e7)), int(round(fix.alt_msl_m * 1000.0)),
+        int(round(fix.lat_deg * 1e7)), int(round(fix.lon_deg * 1e7)), _i32(fix.alt_msl_m * 1000.0),
         int(round(fix.hdop * 100.0)), int(round(fix.vdop * 100.0)), speed, cog, fix.satellites_used)
 
 
@@ -184,7 +189,7 @@ def _home_position(shim: ShimContext, st: VehicleState) -> Any:
         return None
     lat, lon, alt = shim.home_global()
     return _M.home_position_encode(
-        int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000.0)),
+        int(round(lat * 1e7)), int(round(lon * 1e7)), _i32(alt * 1000.0),
         0.0, 0.0, 0.0, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, _usec(shim, st))
 
 
@@ -192,7 +197,7 @@ def _gps_global_origin(shim: ShimContext, st: VehicleState) -> Any:
     if not shim.has_global_position():     # no EKF origin without GNSS (or SET_GPS_GLOBAL_ORIGIN)
         return None
     lat, lon, alt = shim.origin_global()
-    return _M.gps_global_origin_encode(int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000.0)),
+    return _M.gps_global_origin_encode(int(round(lat * 1e7)), int(round(lon * 1e7)), _i32(alt * 1000.0),
                                        _usec(shim, st))
 
 
