@@ -25,7 +25,7 @@ from __future__ import annotations
 import enum
 import math
 import struct
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 from etasmc_sitl.errors import ConfigError
@@ -87,6 +87,7 @@ class Format:
     fields: tuple[Field, ...]
     _struct: struct.Struct = field(init=False, repr=False, compare=False)
     _index: dict[str, Field] = field(init=False, repr=False, compare=False)
+    _fast: object = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not self.name.isidentifier():
@@ -100,6 +101,7 @@ class Format:
                              if f.length else TYPES[f.type] for f in self.fields)
         object.__setattr__(self, "_struct", struct.Struct(code))
         object.__setattr__(self, "_index", {f.name: f for f in self.fields})
+        object.__setattr__(self, "_fast", None if any(f.type == "char" for f in self.fields) else _fast_packer(self))
 
     @classmethod
     def parse(cls, text: str) -> "Format":
@@ -132,7 +134,18 @@ class Format:
 
     def pack(self, values: Mapping[str, object]) -> bytes:
         """The fields of one sample, in format order; a field not given is zero (an empty string, all
-        zeros for an array)."""
+        zeros for an array). A value that does not fit is a ConfigError naming the field (`pack_checked`);
+        values that fit take a fast path (struct's own checks), as the logger packs thousands a second."""
+        fast = self._fast
+        if fast is not None and self._index.keys() >= values.keys():
+            try:
+                return fast(values.get)                                   # type: ignore[operator]
+            except (struct.error, TypeError):
+                pass                          # a value that does not fit: the checked path says which
+        return self.pack_checked(values)
+
+    def pack_checked(self, values: Mapping[str, object]) -> bytes:
+        """`pack`, every value checked against its field first (a ConfigError names the field)."""
         unknown = set(values) - set(self._index)
         if unknown:
             raise ConfigError(f"ULog topic {self.name!r}: unknown field(s) {sorted(unknown)}; "
@@ -158,6 +171,19 @@ class Format:
             else:
                 flat.append(_check(self.name, f, code, 0 if v is None else v))
         return self._struct.pack(*flat)
+
+
+def _fast_packer(fmt: Format):
+    """`get -> bytes` for a format without char fields: one struct.pack call with every field in order, a missing
+    one zero (an array: zeros); struct raises for a value that does not fit (a wrong array length included).
+    Generated once per format, as dataclasses and namedtuple generate theirs: the logger packs thousands of
+    samples a second and a loop over the fields per sample would cost it more than all the rest."""
+    args = []
+    for i, f in enumerate(fmt.fields):
+        args.append(f"*_get({f.name!r}, _z{f.length})" if f.length else f"_get({f.name!r}, 0)")
+    zeros = {f"_z{f.length}": (0,) * f.length for f in fmt.fields if f.length}
+    src = f"lambda _get: _pack({', '.join(args)})"
+    return eval(src, {"_pack": fmt._struct.pack, **zeros})              # noqa: S307 - our own field names only
 
 
 def _check(topic: str, f: Field, code: str, v: object) -> object:
@@ -291,6 +317,21 @@ class UlogEncoder:
         except KeyError:
             raise ConfigError(f"ULog: topic {topic!r} instance {multi_id} written before subscribe()") from None
         return data(msg_id, self.formats[topic].pack(values))
+
+    def writer(self, topic: str, multi_id: int = 0) -> Callable[[Mapping[str, object]], bytes]:
+        """`data` for one subscribed topic instance as a function of the values: its message header made once
+        (a format's payload has a fixed size), for a caller that writes the topic thousands of times."""
+        try:
+            msg_id = self._msg_ids[(topic, multi_id)]
+        except KeyError:
+            raise ConfigError(f"ULog: topic {topic!r} instance {multi_id} written before subscribe()") from None
+        fmt = self.formats[topic]
+        size = fmt.size + 2
+        if size > MAX_MESSAGE_BYTES:
+            raise ConfigError(f"ULog message b'D': {size} bytes, at most {MAX_MESSAGE_BYTES}")
+        prefix = struct.pack("<HBH", size, ord("D"), msg_id)
+        pack = fmt.pack
+        return lambda values: prefix + pack(values)
 
     @staticmethod
     def log(level: LogLevel, timestamp_us: int, text: str) -> bytes:

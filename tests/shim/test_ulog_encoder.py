@@ -119,3 +119,26 @@ def test_bad_definitions_are_refused() -> None:
         enc.subscribe("battery_status")
     with pytest.raises(ConfigError, match="written before subscribe"):
         enc.data("vehicle_attitude", {"timestamp": 0})
+
+
+def test_the_fast_path_packs_what_the_checked_path_packs() -> None:
+    """`Format.pack` (one generated struct call) against `pack_checked` (every value checked first) on every topic
+    the vehicles log, every field given (ints, whole floats for int fields, NaN, bools) and none given; `writer`
+    against `data`."""
+    from etasmc_sitl.shim.flight_log import TOPICS
+
+    def value(f: Field, k: int):
+        if f.type == "bool":
+            return k % 2 == 0
+        if f.type in ("float", "double"):
+            return float("nan") if k % 3 == 0 else 0.25 * k - 1.0
+        return float(k % 100) if k % 2 else k % 100          # a whole float in an int field: the checked path
+    enc = UlogEncoder(TOPICS)
+    enc.begin(0)
+    for fmt in TOPICS:
+        values = {f.name: tuple(value(f, i + j) for j in range(f.length)) if f.length else value(f, i)
+                  for i, f in enumerate(fmt.fields)}
+        for v in (values, {}, {"timestamp": 7}):
+            assert fmt.pack(v) == fmt.pack_checked(v), fmt.name
+        enc.subscribe(fmt.name)
+        assert enc.writer(fmt.name)(values) == enc.data(fmt.name, values)
