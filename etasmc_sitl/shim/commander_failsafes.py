@@ -92,6 +92,11 @@ class Failsafes:
             return
         self._failsafe(action if action is not FailsafeAction.NONE else FailsafeAction.HOLD, "Manual control lost")
 
+    @property
+    def geofence_breached(self) -> bool:
+        """The vehicle was outside the geofence at the last check (failsafe_flags.geofence_breached)."""
+        return self._fence_breached
+
     def _check_geofence(self) -> None:
         reasons = self._geofence(self.state)
         was, self._fence_breached = self._fence_breached, bool(reasons)

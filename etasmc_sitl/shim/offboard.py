@@ -118,6 +118,15 @@ def on_set_position_target_local_ned(shim: ShimContext, msg: Any) -> None:
     shim.counters.setpoints += 1
     shim.note_setpoint_source(msg.get_srcSystem(), msg.get_srcComponent())
     shim.commander.offboard_setpoint(sp, wall_s=shim.wall_s)
+    if shim.flight_log is not None:          # a change is logged as received (trajectory_setpoint instance 1)
+        shim.flight_log.setpoint_received(shim, wire_values(msg), sp)
+
+
+def wire_values(msg: Any) -> tuple:
+    """What a SET_POSITION_TARGET_LOCAL_NED says: its frame, type_mask and the fields that mask uses (the
+    ignored ones may hold anything), as received; two setpoints are the same when these are."""
+    mask = msg.type_mask
+    return (msg.coordinate_frame, mask, *(getattr(msg, name) for bit, name in SETPOINT_FIELDS if not mask & (1 << bit)))
 
 
 # ================================================================== SET_ATTITUDE_TARGET

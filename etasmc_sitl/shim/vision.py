@@ -60,7 +60,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from etasmc_sitl.plant.interface import VehicleState
-from etasmc_sitl.rotations import euler_from_quat, wrap_pi
+from etasmc_sitl.rotations import euler_from_quat, quat_from_euler, wrap_pi
 from etasmc_sitl.shim.badinput import BadInput
 
 Vec3 = tuple[float, float, float]
@@ -74,8 +74,27 @@ TRUTH_HISTORY_LEN = 4096
 
 MAV_FRAME_MOCAP_NED = 14       # deprecated in common.xml (this pymavlink calls it MAV_FRAME_RESERVED_14); MAVSDK sends it
 ODOMETRY_FRAMES = (MAV_FRAME_MOCAP_NED, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_FRD)
+POSE_FRAME_NED, POSE_FRAME_FRD = 1, 2            # VehicleOdometry.msg POSE_FRAME_*
+# ODOMETRY child_frame_id -> VehicleOdometry.msg VELOCITY_FRAME_* (NED 1, FRD 2, BODY_FRD 3; else none: 0)
+ODOMETRY_VELOCITY_FRAME = {mavlink.MAV_FRAME_LOCAL_NED: 1, mavlink.MAV_FRAME_LOCAL_FRD: 2,
+                           mavlink.MAV_FRAME_BODY_FRD: 3}
 FUSED_ESTIMATORS = (mavlink.MAV_ESTIMATOR_TYPE_UNKNOWN, mavlink.MAV_ESTIMATOR_TYPE_NAIVE,
                     mavlink.MAV_ESTIMATOR_TYPE_VISION, mavlink.MAV_ESTIMATOR_TYPE_VIO)
+
+
+@dataclass(frozen=True, slots=True)
+class VisionSample:
+    """One fused sample as PX4's mavlink receiver publishes it on vehicle_visual_odometry (msg/versioned/
+    VehicleOdometry.msg): arrival on the vehicle clock, pose frame (1 NED, 2 FRD), position, attitude (w x y z),
+    velocity frame (1 NED, 2 FRD, 3 body FRD, 0 none) and velocity, body rates; NaN where the message has none."""
+
+    arrival_s: float
+    pose_frame: int
+    position_m: Vec3
+    q_wxyz: tuple[float, float, float, float]
+    velocity_frame: int = 0
+    velocity_m_s: Vec3 = (math.nan, math.nan, math.nan)
+    rates_rad_s: Vec3 = (math.nan, math.nan, math.nan)
 
 
 @dataclass(frozen=True, slots=True)
@@ -132,6 +151,7 @@ class VisionAiding:
         self._now_s = boot_state.time_s
         self.last_fusion_s: float | None = None     # vehicle time of the last sample's arrival
         self.samples = 0
+        self.last_sample: VisionSample | None = None   # the latest fused sample as received (the flight log's)
         self._valid = False
         self._passing_since_s: float | None = None
         self.observe(boot_state)
@@ -168,8 +188,9 @@ class VisionAiding:
             h.popleft()
         self._update_validity(st.time_s)
 
-    def fuse(self, pos_ned_m: Vec3, yaw_rad: float | None, arrival_s: float) -> None:
-        """One vision sample (already checked finite) that arrived at vehicle time `arrival_s`."""
+    def fuse(self, pos_ned_m: Vec3, yaw_rad: float | None, arrival_s: float, sample: VisionSample | None = None) -> None:
+        """One vision sample (already checked finite) that arrived at vehicle time `arrival_s` (`sample`: the
+        message as received, kept as `last_sample`)."""
         sample_s = arrival_s - self._param("EKF2_EV_DELAY") / 1000.0
         truth_pos, truth_yaw = self._truth_at(sample_s)
         yaw_off = wrap_pi(yaw_rad - truth_yaw) if (self.yaw and yaw_rad is not None) else 0.0
@@ -179,6 +200,7 @@ class VisionAiding:
             t[2] = -self._boot_origin[2]
         self._frame = LocalFrame(yaw_off, (t[0], t[1], t[2]))
         self.last_fusion_s = arrival_s
+        self.last_sample = sample
         self.samples += 1
         self._update_validity(max(arrival_s, self._now_s))
 
@@ -242,7 +264,9 @@ def on_vision_position_estimate(shim: Any, msg: Any) -> None:
         shim.refuse(BadInput.VISION, f"VISION_POSITION_ESTIMATE not finite: {', '.join(bad)}")
         return
     shim.counters.vision_samples += 1
-    vision.fuse((float(msg.x), float(msg.y), float(msg.z)), float(msg.yaw), shim.time_s)
+    pos = (float(msg.x), float(msg.y), float(msg.z))
+    q = quat_from_euler(float(msg.roll), float(msg.pitch), float(msg.yaw))
+    vision.fuse(pos, float(msg.yaw), shim.time_s, VisionSample(shim.time_s, POSE_FRAME_NED, pos, q))
 
 
 def on_odometry(shim: Any, msg: Any) -> None:
@@ -274,9 +298,15 @@ def on_odometry(shim: Any, msg: Any) -> None:
     if bad:
         shim.refuse(BadInput.VISION, f"ODOMETRY not finite / malformed: {', '.join(bad)}")
         return
-    yaw = euler_from_quat(tuple(v / norm for v in q))[2]
+    q = tuple(v / norm for v in q)
+    yaw = euler_from_quat(q)[2]
     shim.counters.vision_samples += 1
-    vision.fuse((float(msg.x), float(msg.y), float(msg.z)), float(yaw), shim.time_s)
+    pos = (float(msg.x), float(msg.y), float(msg.z))
+    vel_frame = ODOMETRY_VELOCITY_FRAME.get(msg.child_frame_id, 0)
+    vel = (float(msg.vx), float(msg.vy), float(msg.vz)) if vel_frame else (math.nan,) * 3
+    rates = (float(msg.rollspeed), float(msg.pitchspeed), float(msg.yawspeed))
+    pose_frame = POSE_FRAME_FRD if msg.frame_id == mavlink.MAV_FRAME_LOCAL_FRD else POSE_FRAME_NED
+    vision.fuse(pos, float(yaw), shim.time_s, VisionSample(shim.time_s, pose_frame, pos, q, vel_frame, vel, rates))
 
 
 # Consulted by the shim after the receiver's MESSAGE_HANDLERS, and only in vision mode (with GNSS these

@@ -92,9 +92,15 @@ def flown(bench: Bench) -> tuple[Bench, ULog]:
     return b, ULog(str(log.path))
 
 
+# what PX4 would not publish on this flight: no RC receiver (RCInput.cpp publishes input_rc only on a decoded
+# frame), no stick input, no external vision (GNSS)
+UNPUBLISHED = {"input_rc", "manual_control_setpoint", "vehicle_visual_odometry"}
+
+
 def test_one_ulog_per_flight_with_every_px4_topic(flown) -> None:
     b, ulog = flown
-    assert {d.name for d in ulog.data_list} == {f.name for f in TOPICS}
+    assert {d.name for d in ulog.data_list} == {f.name for f in TOPICS} - UNPUBLISHED
+    assert set(ulog.message_formats) == {f.name for f in TOPICS}          # every format, as PX4's logger writes
     for d in ulog.data_list:
         fmt = next(f for f in TOPICS if f.name == d.name)
         names = {f.name if not f.length else f"{f.name}[0]" for f in fmt.fields}
@@ -165,11 +171,15 @@ def test_timestamps_are_microseconds_since_boot_and_rates_are_px4s(flown) -> Non
     end_us = b.shim.time_since_boot_s() * 1e6
     duration_s = (ulog.last_timestamp - ulog.start_timestamp) / 1e6
     assert 0 < ulog.start_timestamp < ulog.last_timestamp <= end_us + 1
-    for topic in ("vehicle_attitude", "vehicle_local_position", "actuator_outputs", "battery_status"):
-        t = ulog.get_dataset(topic).data["timestamp"]
-        assert (np.diff(t.astype(np.int64)) > 0).all()
-        # one sample per period (10 ms ticks), plus the one at disarming
-        assert abs(len(t) - duration_s * LOG_RATES_HZ[topic]) <= 2, (topic, len(t), duration_s)
+    for topic in {d.name for d in ulog.data_list} - {"vehicle_status", "failsafe_flags"}:
+        t = ulog.get_dataset(topic).data["timestamp"].astype(np.int64)
+        assert (np.diff(t) > 0).all(), topic
+        # one sample per period (10 ms ticks) over the time it is published (the setpoints only while flying),
+        # plus the one at disarming
+        span_s = (t[-1] - t[0]) / 1e6
+        assert abs(len(t) - span_s * LOG_RATES_HZ[topic]) <= 2, (topic, len(t), span_s)
+        if topic not in ("vehicle_local_position_setpoint", "vehicle_attitude_setpoint", "trajectory_setpoint"):
+            assert span_s >= duration_s - 0.02, (topic, span_s, duration_s)       # within a tick or two
 
 
 def test_local_position_agrees_with_the_telemetry_the_vehicle_sent(flown) -> None:

@@ -12,7 +12,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from shim_bench import Bench, of_type
 from shim_bench import parse_ftp_reply as parse
 
-from etasmc_sitl.shim.ftp import GENERAL_METADATA, MAX_DATA, FtpError, FtpOpcode
+from etasmc_sitl.shim.ftp import BURST_CHUNK_BYTES, GENERAL_METADATA, MAX_DATA, FtpError, FtpOpcode
 
 
 class Client:
@@ -96,17 +96,22 @@ def test_burst_read_streams_the_file_paced_by_updates(tmp_path):
     _s, session, op, _size, _r, data = c.one(FtpOpcode.OPEN_FILE_RO, path.encode())
     total = struct.unpack("<I", data)[0]
     assert c(FtpOpcode.BURST_READ_FILE, offset=0, session=session, size=MAX_DATA) == []   # the data come with updates
-    got, last = b"", None
-    for _ in range(200):
+    got, last, bursts = b"", None, 1
+    for _ in range(2000):                         # a flight's log is some 200 kB: well under 20 s of updates
         for m in of_type(b.run(0.01), "FILE_TRANSFER_PROTOCOL"):
             seq, _ss, op, size, req, data = parse(m.payload)
             assert req == FtpOpcode.BURST_READ_FILE
             last = (op, data)
             if op == FtpOpcode.ACK:
                 got += data
+                if m.payload[6]:                  # burst_complete: the client asks for the next burst, as MAVSDK
+                    assert c(FtpOpcode.BURST_READ_FILE, offset=len(got), session=session, size=MAX_DATA) == []
+                    bursts += 1
         if last and last[0] == FtpOpcode.NAK:
             break
     assert last == (FtpOpcode.NAK, bytes([FtpError.EOF])) and len(got) == total
+    assert got == (tmp_path / "logs" / day[1:] / entry[1:].split(chr(9))[0]).read_bytes()
+    assert bursts > 1 and total > BURST_CHUNK_BYTES          # a flight's log takes several bursts
     assert c.one(FtpOpcode.TERMINATE_SESSION, session=session)[2] == FtpOpcode.ACK
 
 

@@ -125,7 +125,7 @@ def test_the_fast_path_packs_what_the_checked_path_packs() -> None:
     """`Format.pack` (one generated struct call) against `pack_checked` (every value checked first) on every topic
     the vehicles log, every field given (ints, whole floats for int fields, NaN, bools) and none given; `writer`
     against `data`."""
-    from etasmc_sitl.shim.flight_log import TOPICS
+    from etasmc_sitl.shim.log_topics import TOPICS
 
     def value(f: Field, k: int):
         if f.type == "bool":
