@@ -131,7 +131,9 @@ def run(args: argparse.Namespace) -> int:
 
         leader = VirtualLeader(mission.sequence).state
 
-    frames, sources = [], []
+    # the law phase's end, for the events: its length plus one tick (a landing in OFFBOARD sends its own setpoint)
+    law_end_s = (mission.sequence.law_duration_s + 1.0 / mission.law.rate_hz) if mission is not None else None
+    frames, sources, events = [], [], []
     for path, u, (alg, sid), f, off in zip(args.logs, logs, ids, followers, offsets):
         t0 = None
         if aligned is not None:
@@ -139,23 +141,32 @@ def run(args: argparse.Namespace) -> int:
             if g.empty:
                 raise ConfigError(f"--align {args.align}: no records of {alg}, sysid {sid} there (it has "
                                   f"{sorted(set(zip(aligned.algorithm, aligned.sysid)))})")
-            t0 = float(g.vehicle_time_s.iloc[0] - g.t_s.iloc[0])
+            if "position_source" in g and (g.position_source == "mocap").any():
+                # the law ticked on the mocap system's clock there, not on the vehicle's: no common time zero
+                log.warning("--align %s: %s sysid %d ticked on the motion-capture clock, not the vehicle's; its "
+                            "t_s = 0 is the vehicle's first OFFBOARD and its events are those in OFFBOARD", args.align,
+                            alg, sid)
+            else:
+                t0 = float(g.vehicle_time_s.iloc[0] - g.t_s.iloc[0])
         delta = np.asarray(mission.formation.delta[f - 1], float) if mission is not None else None
         df = ul.ulog_records(path, follower=f, sysid=sid, algorithm=alg, offset_ned_m=off, t0_s=t0,
-                             whole_flight=args.whole_flight, leader=leader, delta=delta, ulog=u)
+                             whole_flight=args.whole_flight, leader=leader, delta=delta, ulog=u,
+                             law_end_s=law_end_s if t0 is not None else None, events=events)
         frames.append(df)
         sources.append({"log": str(path.resolve()), "algorithm": alg, "sysid": sid, "follower": f,
                         "offset_ned_m": [float(v) for v in off], "frame": rule,
                         "time_zero": ("the aligned run's law start" if t0 is not None else "first OFFBOARD")
                         + f" (vehicle time {df.vehicle_time_s.iloc[0] - df.t_s.iloc[0]:.6f} s)",
-                        "rows": len(df)})
+                        "rows": len(df), "events": len(events[-1]), "event_source": df.attrs["event_source"]})
     import pandas as pd
 
     records = pd.concat(frames, ignore_index=True)
     out = args.out or default_out_dir("ulog")
     ul.write_ulog_run(records, out, mission_toml=mission.to_toml() if mission is not None else None,
-                      sources=sources, fan_zone=(mission.fan_zone or None) if mission is not None else None)
+                      sources=sources, fan_zone=(mission.fan_zone or None) if mission is not None else None,
+                      events=pd.concat(events, ignore_index=True))
     for s in sources:
-        print(f"{s['log']}: {s['algorithm']} follower {s['follower']} (sysid {s['sysid']}), {s['rows']} rows")
+        print(f"{s['log']}: {s['algorithm']} follower {s['follower']} (sysid {s['sysid']}), {s['rows']} rows, "
+              f"{s['events']} events ({s['event_source']})")
     print(f"run folder: {out}")
     return 0

@@ -289,9 +289,9 @@ FILES: dict[str, RunFile] = {f.name: f for f in (
     RunFile(ULOG_RECORDS, "`etasmc-sitl ulog` (runlog.ulog): records.parquet of a run folder made from PX4 ULogs",
             "one row per vehicle_local_position sample while in OFFBOARD; the law's internals are absent",
             _RECORDS_COMMON + _CMD + ("event", "e_norm_m_s")),
-    RunFile(EVENTS, "`etasmc-sitl fly`", "one line per event (a setpoint sent), flushed at once",
-            ("algorithm", "follower", "sysid", "t_s", "vehicle_time_s", *_CMD,
-             "cmd_north_m_s", "cmd_east_m_s", "cmd_down_m_s")),
+    RunFile(EVENTS, "`etasmc-sitl fly`; `etasmc-sitl ulog` (runlog.ulog)", "one line per event: a setpoint sent "
+            "(fly, flushed at once), a setpoint change the vehicle received (ulog)",
+            ("algorithm", "follower", "sysid", "t_s", "vehicle_time_s", *_CMD, "cmd_north_m_s", "cmd_east_m_s", "cmd_down_m_s")),
     RunFile(SUMMARY, "`etasmc-sitl fly` and `etasmc-sitl ulog` (runlog.flight.flight_summary)",
             "Table 1's statistics of a flight, per algorithm and follower",
             ("algorithm", "follower", "sysid", "position_source", "events", "setpoint_messages", "max_inter_event_s",

@@ -7,9 +7,8 @@ dictionary's "records.parquet (ulog)", docs/records.md):
     vehicle) plus the vehicle's frame offset, turned into the paper frame (x east, y north, z up) by
     `etasmc_sitl.frames`;
   - `cmd_x_m_s, cmd_y_m_s, cmd_z_m_s`: the velocity setpoint the vehicle was flying to at that sample (the last
-    trajectory_setpoint at or before it, PX4 >= 1.14 `velocity[0..2]` or older `vx, vy, vz`; else
-    vehicle_local_position_setpoint), paper frame; `event` is true at the first sample after the
-    setpoint changed value (MAVSDK repeats an unchanged one at 20 Hz: a change is one of the law's events);
+    setpoint received at or before it, see "Events"), paper frame; `event` is true at the first sample at or after
+    one or more of the counted setpoint changes;
   - `vehicle_time_s`: the vehicle's clock (the ULog timestamp, microseconds since boot, in seconds);
   - `t_s`: 0 at the vehicle's first sample in OFFBOARD (vehicle_status nav_state 14), unless `t0_s` gives
     the vehicle time of mission time 0 (the ground station's law start, from its records: `time_zero`);
@@ -18,6 +17,17 @@ dictionary's "records.parquet (ulog)", docs/records.md):
     the follower's formation offset `delta` are given (from the mission); otherwise NaN;
   - `algorithm`, `follower`, `sysid`, `position_source = "ulog"`; `e_norm_m_s` NaN (the trigger's error is
     the ground station's, not in the vehicle's log); the law's internals (S, K, rho...) absent.
+
+Events (`setpoint_changes`, `ulog_events`): the setpoint changes the vehicle received, with their times. This
+simulator's vehicles log each one (trajectory_setpoint instance 1, `shim.log_topics`: one sample per setpoint
+received that differs from the one before it, at its arrival; the log's info `trajectory_setpoint_1` says so);
+a log without them (PX4's own) gives only the changes between the samples of its 5 Hz trajectory_setpoint
+(`velocity[0..2]`, older PX4 `vx, vy, vz`; else vehicle_local_position_setpoint): a lower bound, changes closer
+than 0.2 s merging. A change is counted while the vehicle is in OFFBOARD (every change with `whole_flight`), from
+the law's start on when it is known (`t0_s`) and up to `law_end_s` when given (the mission's law phase plus one
+tick: a landing in OFFBOARD sends a setpoint of its own after it). So in a flight the count is the ground
+station's event count (MAVSDK repeats a setpoint, it never changes one), less the events lost on the link and
+the events whose setpoint equals the one before it. `events.csv` of the run folder gets one line per change.
 
 Frame offset (`frame_offset_ned`): each vehicle's local frame starts at its own origin
 (vehicle_local_position ref_lat, ref_lon, ref_alt); placed against the paper frame's origin on the globe
@@ -44,6 +54,7 @@ LOGS_DIR = "logs"
 NAV_STATE_OFFBOARD = 14           # PX4 vehicle_status.nav_state NAVIGATION_STATE_OFFBOARD
 POSITION_SOURCE = "ulog"
 TOPICS = ("vehicle_local_position", "vehicle_status", "trajectory_setpoint", "vehicle_local_position_setpoint")
+CHANGES_INSTANCE, CHANGES_INFO = 1, "trajectory_setpoint_1"   # shim.log_topics.SETPOINT_CHANGES(_INFO)
 _NAME = re.compile(r"^(?P<algorithm>[A-Za-z0-9_]+)-sysid(?P<sysid>\d+)$")
 
 
@@ -76,9 +87,9 @@ def read_ulog(path: Path):
     return ulog
 
 
-def _topic(ulog, name: str) -> dict[str, np.ndarray] | None:
+def _topic(ulog, name: str, instance: int = 0) -> dict[str, np.ndarray] | None:
     for d in ulog.data_list:
-        if d.name == name and d.multi_id == 0:
+        if d.name == name and d.multi_id == instance:
             return d.data
     return None
 
@@ -143,38 +154,59 @@ def _offboard_mask(ulog, t_us: np.ndarray) -> np.ndarray:
     return (idx >= 0) & (nav == NAV_STATE_OFFBOARD)
 
 
-def _setpoints(ulog, t_us: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(velocity setpoint NED held at each sample (N, 3), setpoint changed since the previous sample)."""
-    vel, ts = None, None
+def setpoint_changes(ulog) -> tuple[np.ndarray, np.ndarray, str]:
+    """(vehicle time s of each setpoint change, its velocity setpoint NED (N, 3), where they came from): the
+    changes the vehicle logged as it received them, else the value changes of the sampled setpoint topic (see
+    the module's "Events")."""
+    if CHANGES_INFO in ulog.msg_info_dict:
+        d = _topic(ulog, "trajectory_setpoint", CHANGES_INSTANCE)
+        if d is None:
+            return np.zeros(0), np.zeros((0, 3)), "received changes (trajectory_setpoint instance 1): none"
+        vel = _fields(d, ("velocity[0]", "velocity[1]", "velocity[2]"))
+        return np.asarray(d["timestamp"], np.int64) * 1e-6, vel, "received changes (trajectory_setpoint instance 1)"
     for name in ("trajectory_setpoint", "vehicle_local_position_setpoint"):
         d = _topic(ulog, name)
         if d is None:
             continue
         vel = _fields(d, ("velocity[0]", "velocity[1]", "velocity[2]"), ("vx", "vy", "vz"))
-        if vel is not None:
-            ts = np.asarray(d["timestamp"])
-            break
-    n = len(t_us)
-    if vel is None or not len(ts):
-        return np.full((n, 3), math.nan), np.zeros(n, bool)
-    change = np.ones(len(vel), bool)
-    same = np.all((vel[1:] == vel[:-1]) | (np.isnan(vel[1:]) & np.isnan(vel[:-1])), axis=1)
-    change[1:] = ~same
-    idx = np.searchsorted(ts, t_us, side="right") - 1
-    held = np.where((idx >= 0)[:, None], vel[np.clip(idx, 0, None)], math.nan)
-    # an event at the first sample at or after each change
-    change_idx = np.flatnonzero(change)
-    event = np.zeros(n, bool)
-    at = np.searchsorted(t_us, ts[change_idx], side="left")
-    event[at[at < n]] = True
-    return held, event
+        if vel is None or not len(vel):
+            continue
+        change = np.ones(len(vel), bool)
+        change[1:] = ~np.all((vel[1:] == vel[:-1]) | (np.isnan(vel[1:]) & np.isnan(vel[:-1])), axis=1)
+        t = np.asarray(d["timestamp"], np.int64)[change] * 1e-6
+        return t, vel[change], f"value changes of the sampled {name} (a lower bound)"
+    return np.zeros(0), np.zeros((0, 3)), "no setpoint topic"
+
+
+def _held(t_change_s: np.ndarray, vel: np.ndarray, t_s: np.ndarray) -> np.ndarray:
+    """The setpoint held at each time: the last change at or before it (NaN before the first)."""
+    idx = np.searchsorted(t_change_s, t_s, side="right") - 1
+    return np.where((idx >= 0)[:, None], vel[np.clip(idx, 0, None)], math.nan) if len(vel) else \
+        np.full((len(t_s), 3), math.nan)
+
+
+def counted_changes(ulog, t0_s: float | None = None, whole_flight: bool = False,
+                    law_end_s: float | None = None) -> tuple[np.ndarray, np.ndarray, str]:
+    """The setpoint changes counted as events (see the module's "Events"): (vehicle time s, velocity NED, source)."""
+    t, vel, source = setpoint_changes(ulog)
+    keep = np.ones(len(t), bool)
+    if not whole_flight:
+        keep &= _offboard_mask(ulog, np.round(t * 1e6).astype(np.int64))
+    if t0_s is not None:
+        keep &= t >= t0_s - 1e-6
+        if law_end_s is not None:
+            keep &= t <= t0_s + law_end_s + 1e-6
+    return t[keep], vel[keep], source
 
 
 def ulog_records(path: Path, *, follower: int, sysid: int | None = None, algorithm: str | None = None,
                  offset_ned_m: np.ndarray | None = None, t0_s: float | None = None, whole_flight: bool = False,
                  leader: Callable[[float], tuple[np.ndarray, np.ndarray]] | None = None,
-                 delta: np.ndarray | None = None, ulog: Any = None) -> pd.DataFrame:
-    """One ULog as flight records (see the module's docstring for every column and the time rule)."""
+                 delta: np.ndarray | None = None, ulog: Any = None, law_end_s: float | None = None,
+                 events: list[pd.DataFrame] | None = None) -> pd.DataFrame:
+    """One ULog as flight records (see the module's docstring for every column and the time rule). `events`, when
+    given, gets the counted setpoint changes as rows of events.csv (`law_end_s`: the law phase's length, with a
+    `t0_s` from the ground station's records)."""
     path = Path(path)
     ulog = ulog if ulog is not None else read_ulog(path)
     lp = _topic(ulog, "vehicle_local_position")
@@ -194,6 +226,7 @@ def ulog_records(path: Path, *, follower: int, sysid: int | None = None, algorit
         raise ConfigError(f"{path}: no system id in the log (MAV_SYS_ID) nor in its name (ALG-sysidN.ulg); give "
                           "--sysids")
     algorithm = algorithm or name_alg or "ulog"
+    aligned = t0_s is not None
     if t0_s is None:
         t0_s = first_offboard_s(ulog)
         if t0_s is None:
@@ -205,7 +238,12 @@ def ulog_records(path: Path, *, follower: int, sysid: int | None = None, algorit
     keep = np.ones(len(t_us), bool) if whole_flight else _offboard_mask(ulog, t_us)
     if not keep.any():
         raise ConfigError(f"{path}: no vehicle_local_position sample while in OFFBOARD")
-    cmd_ned, event = _setpoints(ulog, t_us)
+    all_t, all_vel, source = setpoint_changes(ulog)
+    cmd_ned = _held(all_t, all_vel, t_us * 1e-6)
+    ev_t, ev_vel, _ = counted_changes(ulog, t0_s if aligned else None, whole_flight, law_end_s)
+    event = np.zeros(len(t_us), bool)
+    at = np.searchsorted(t_us, np.round(ev_t * 1e6).astype(np.int64), side="left")
+    event[at[at < len(t_us)]] = True
     off = np.zeros(3) if offset_ned_m is None else np.asarray(offset_ned_m, float)
     pos = ned_to_paper(pos_ned + off)[keep]
     vel = ned_to_paper(vel_ned)[keep]
@@ -231,14 +269,24 @@ def ulog_records(path: Path, *, follower: int, sysid: int | None = None, algorit
     df["event"] = event[keep]
     df["e_norm_m_s"] = math.nan
     dictionary.check(dictionary.ULOG_RECORDS, df.columns)
+    df.attrs["event_source"] = source
+    if events is not None:
+        cmd = ned_to_paper(ev_vel) if len(ev_vel) else np.zeros((0, 3))
+        ev = pd.DataFrame({"algorithm": algorithm, "follower": int(follower), "sysid": int(sysid), "t_s": ev_t - t0_s,
+                           "vehicle_time_s": ev_t, "cmd_x_m_s": cmd[:, 0], "cmd_y_m_s": cmd[:, 1],
+                           "cmd_z_m_s": cmd[:, 2], "cmd_north_m_s": ev_vel[:, 0], "cmd_east_m_s": ev_vel[:, 1],
+                           "cmd_down_m_s": ev_vel[:, 2]})
+        dictionary.check(dictionary.EVENTS, ev.columns)
+        events.append(ev)
     return df
 
 
 def write_ulog_run(records: pd.DataFrame, out: Path, *, mission_toml: str | None = None,
                    sources: list[dict[str, Any]] | None = None,
-                   fan_zone: list[list[float]] | None = None) -> Path:
+                   fan_zone: list[list[float]] | None = None, events: pd.DataFrame | None = None) -> Path:
     """A run folder `compare` reads: records.parquet/part-00000.parquet, summary.csv, mission.toml (when the
-    mission is known) and sources.json (which log became which follower, and the time rule used)."""
+    mission is known) and sources.json (which log became which follower, and the time rule used); with `events`
+    (the counted setpoint changes) events.csv, and the summary's event statistics are theirs."""
     import json
 
     import pyarrow as pa
@@ -255,6 +303,16 @@ def write_ulog_run(records: pd.DataFrame, out: Path, *, mission_toml: str | None
     pq.write_table(table, parts / "part-00000.parquet", compression="snappy")
     if mission_toml:
         (out / "mission.toml").write_text(mission_toml)
-    write_summary(flight_summary(records, None, fan_zone or None), out)
+    summary = flight_summary(records, None, fan_zone or None)
+    if events is not None:
+        events = events.sort_values(["algorithm", "follower", "t_s"], kind="stable")
+        events.to_csv(out / dictionary.EVENTS, index=False, columns=list(dictionary.columns(dictionary.EVENTS)))
+        for i, row in summary.iterrows():
+            t = events[(events.algorithm == row.algorithm) & (events.follower == row.follower)].t_s.to_numpy()
+            gaps = np.diff(t)
+            summary.loc[i, ["events", "max_inter_event_s", "min_inter_event_s"]] = \
+                [len(t), gaps.max() if len(gaps) else math.nan, gaps.min() if len(gaps) else math.nan]
+        summary["events"] = summary["events"].astype(int)
+    write_summary(summary, out)
     (out / "sources.json").write_text(json.dumps(sources or [], indent=2))
     return out

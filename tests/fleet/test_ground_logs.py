@@ -105,3 +105,48 @@ def test_the_downloaded_ulogs_agree_with_the_ground_records(flown, tmp_path):
             gap = np.abs(at - inside[col])
             assert np.percentile(gap, 95) < 0.05, f"follower {f} {axis}: 95th percentile {np.percentile(gap, 95):.3f} m"
     assert main(["compare", str(out), str(ingested), "--no-figures", "--out", str(tmp_path / "cmp")]) == 0
+
+
+# ------------------------------------------------------------------ events: the vehicles' logs against the ground's
+@pytest.fixture(scope="module")
+def flown_in_lockstep(tmp_path_factory):
+    """The same short flight in lockstep (--speed max): every setpoint the law sends reaches its vehicle before the
+    vehicles' clock moves on (docs/sim.md "Lockstep"), on a loopback link without impairment."""
+    tmp = tmp_path_factory.mktemp("lockstep-logs")
+    mission = edited_mission(tmp, _quick)
+    out = tmp / "run"
+    proc = subprocess.run([sys.executable, "-m", "etasmc_sitl.cli", "fly", str(mission), "--algorithm", "proposed",
+                           "--speed", "max", "--out", str(out), "--logs-timeout", "60", "--no-progress"], cwd=REPO,
+                          capture_output=True, text=True, timeout=200)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out
+
+
+@pytest.mark.timeout(240)
+@pytest.mark.skipif(not SIM_SERVES_LOGS, reason="the simulator does not serve MAVLink's log protocol yet")
+def test_the_ulogs_count_the_events_the_ground_station_counted(flown_in_lockstep, tmp_path):
+    """`etasmc-sitl ulog` counts the setpoint changes each vehicle received (its log holds each one at its arrival):
+    on an unimpaired loopback link in lockstep that is exactly the ground station's event count, each event
+    arriving at the vehicle time of the tick that sent it or within the vehicle's next 10 ms update (the vehicle
+    may be one update ahead of the sample its tick read), with its value (float32 on the wire)."""
+    from etasmc_sitl.runlog.flight import read_events, read_summary
+
+    out = flown_in_lockstep
+    (o,) = json.loads((out / "outcome.json").read_text())
+    logs = [str(out / lg["path"]) for lg in o["logs"].values()]
+    for args, name in ((["--align", str(out)], "aligned"), ([], "offboard")):
+        ingested = tmp_path / name
+        assert main(["ulog", *logs, *args, "--out", str(ingested)]) == 0
+        ground, vehicles = read_summary(out).set_index("follower"), read_summary(ingested).set_index("follower")
+        assert (ground.events > 20).all(), ground.events
+        # aligned: the law's phase; not aligned: every change in OFFBOARD (the outdoor mission lands with PX4's
+        # Land, so no setpoint of its own follows the law's): the same count either way
+        assert vehicles.events.to_dict() == ground.events.to_dict(), name
+    sent, received = read_events(out), read_events(tmp_path / "aligned")
+    for f in (1, 2, 3):
+        s, r = sent[sent.follower == f], received[received.follower == f]
+        late = r.vehicle_time_s.to_numpy() - s.vehicle_time_s.to_numpy()
+        assert (late > -1e-6).all() and (late < 0.01 + 1e-6).all(), late
+        np.testing.assert_allclose(r.t_s - s.t_s, late, atol=1e-6)
+        cols = ["cmd_north_m_s", "cmd_east_m_s", "cmd_down_m_s"]
+        np.testing.assert_allclose(r[cols].to_numpy(), s[cols].to_numpy(), atol=1e-6)

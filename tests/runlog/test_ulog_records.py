@@ -4,6 +4,7 @@ hand; bad files named; `etasmc-sitl ulog` writes a run folder that `compare` rea
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -12,6 +13,7 @@ import pytest
 
 from etasmc_sitl.cli import main
 from etasmc_sitl.errors import ConfigError
+from etasmc_sitl.runlog import dictionary
 from etasmc_sitl.runlog import ulog as ul
 from etasmc_sitl.runlog.flight import read_records
 from etasmc_sitl.shim.ulog import Field, Format, UlogEncoder
@@ -84,6 +86,81 @@ def test_offsets_from_the_local_origin_and_the_leader(tmp_path):
     assert set(df.algorithm) == {"alg37"} and set(df.sysid) == {2}    # the sysid from vehicle_status
     np.testing.assert_allclose(df.xt_x_m, df.pos_x_m - 1.0 + 0.5)
     assert df.e_norm_m_s.isna().all()            # the trigger's error is the ground station's, not in the log
+
+
+def write_changes_log(path, changes, *, extra_sampled=True):
+    """`write_log`'s flight with this simulator's record of received setpoint changes: trajectory_setpoint
+    instance 1, one sample per (t_us, velocity NED) of `changes`, and the info that says what instance 1 is."""
+    enc = UlogEncoder(FORMATS)
+    out = [enc.begin(0, {"trajectory_setpoint_1": "changes received"})] + [enc.subscribe(f.name) for f in FORMATS]
+    out.append(enc.subscribe("trajectory_setpoint", 1))
+    for t_us, nav in ((0, 4), (2_000_000, 14), (4_500_000, 18)):
+        out.append(enc.data("vehicle_status", {"timestamp": t_us, "nav_state": nav, "system_id": 2}))
+    for t_us in range(0, 5_000_000, 100_000):
+        out.append(enc.data("vehicle_local_position", {"timestamp": t_us, "x": 0.0, "xy_global": True,
+                                                       "ref_lat": REF[0], "ref_lon": REF[1], "ref_alt": REF[2]}))
+    for t_us, v in changes:
+        out.append(enc.data("trajectory_setpoint", {"timestamp": t_us, "position": (math.nan,) * 3, "velocity": v}, 1))
+    if extra_sampled:            # PX4's 5 Hz sampling: it catches only every other change below
+        out.append(enc.data("trajectory_setpoint", {"timestamp": 2_200_000, "position": (math.nan,) * 3,
+                                                    "velocity": changes[0][1]}))
+    path.write_bytes(b"".join(out))
+    return path
+
+
+# received changes: before OFFBOARD (1.0 s), three 20 ms apart (one tick of a 50 Hz law), one in OFFBOARD after
+# 4.5 s (a landing's): OFFBOARD from 2.0 s to 4.5 s
+CHANGES = [(1_000_000, (0.0, 0.0, 0.0)), (2_010_000, (0.5, 0.0, 0.0)), (2_030_000, (0.6, 0.0, 0.0)),
+           (2_050_000, (0.7, 0.1, 0.0)), (3_000_000, (0.0, 0.25, -0.1)), (4_600_000, (0.0, 0.0, 0.5))]
+
+
+def test_events_are_the_setpoint_changes_received_in_offboard(tmp_path):
+    path = write_changes_log(tmp_path / "proposed-sysid2.ulg", CHANGES)
+    events: list = []
+    df = ul.ulog_records(path, follower=1, events=events)
+    (ev,) = events
+    # the four changes in OFFBOARD, each once, at its arrival; three of them between two position samples
+    np.testing.assert_allclose(ev.vehicle_time_s, [2.01, 2.03, 2.05, 3.0])
+    np.testing.assert_allclose(ev.t_s, ev.vehicle_time_s - 2.0)
+    np.testing.assert_allclose(ev[["cmd_north_m_s", "cmd_east_m_s"]].to_numpy()[2], (0.7, 0.1), atol=1e-6)
+    np.testing.assert_allclose(ev[["cmd_x_m_s", "cmd_y_m_s", "cmd_z_m_s"]].to_numpy()[3], (0.25, 0.0, 0.1), atol=1e-6)
+    assert df.attrs["event_source"] == "received changes (trajectory_setpoint instance 1)"
+    # the records: the setpoint held is the latest change; an event flag at the first sample after them
+    at = df.set_index(df.vehicle_time_s.round(1))
+    np.testing.assert_allclose(at.loc[2.1, ["cmd_y_m_s", "cmd_x_m_s"]].to_numpy(float), (0.7, 0.1), atol=1e-6)
+    assert list(df.vehicle_time_s[df.event].round(1)) == [2.1, 3.0]
+    # with the law's start and length known (--align): the changes in [t0, t0 + law_end]
+    events = []
+    ul.ulog_records(path, follower=1, t0_s=2.02, law_end_s=1.0, events=events)
+    np.testing.assert_allclose(events[0].vehicle_time_s, [2.03, 2.05, 3.0])
+    # --whole-flight: every change
+    events = []
+    ul.ulog_records(path, follower=1, whole_flight=True, events=events)
+    assert len(events[0]) == len(CHANGES)
+
+
+def test_a_px4_log_gives_the_changes_its_sampling_caught(tmp_path):
+    """Without the record of received changes (PX4's own logs) the 5 Hz sampled setpoint's value changes are the
+    events: a lower bound, said in the records' attrs."""
+    path = write_log(tmp_path / "px4.ulg")
+    events: list = []
+    df = ul.ulog_records(path, follower=1, events=events)
+    assert len(events[0]) == 2 and "lower bound" in df.attrs["event_source"]
+
+
+def test_the_ulog_command_counts_received_changes_in_its_summary_and_events(tmp_path, capsys):
+    path = write_changes_log(tmp_path / "proposed-sysid2.ulg", CHANGES)
+    out = tmp_path / "ingested"
+    assert main(["ulog", str(path), "--out", str(out)]) == 0
+    assert "4 events (received changes" in capsys.readouterr().out
+    summary = pd.read_csv(out / "summary.csv")
+    assert summary.events.tolist() == [4]
+    assert summary.min_inter_event_s.iloc[0] == pytest.approx(0.02) and \
+        summary.max_inter_event_s.iloc[0] == pytest.approx(0.95)
+    ev = pd.read_csv(out / "events.csv")
+    assert list(ev.columns) == list(dictionary.columns(dictionary.EVENTS)) and len(ev) == 4
+    sources = json.loads((out / "sources.json").read_text())
+    assert sources[0]["events"] == 4 and sources[0]["event_source"].startswith("received changes")
 
 
 def test_time_zero_given_and_whole_flight(tmp_path):
