@@ -43,6 +43,7 @@ PWM_DISARMED, PWM_MIN, PWM_MAX = 900, 1000, 2000     # PX4's PWM_MAIN_DISn, _MIN
 _H = math.sqrt(0.5)
 QUAD_X = mixer_matrix(((_H, _H), (-_H, -_H), (_H, -_H), (-_H, _H)), (1.0, 1.0, -1.0, -1.0), 1.0)
 CONTROL_RATE_HZ = 50.0          # the rate law's evaluations here: vehicle_torque_setpoint's log rate
+_PERIOD_US = int(round(1e6 / CONTROL_RATE_HZ))
 _GAINS = ("MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P", "MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX",
           "MC_ROLLRATE_P", "MC_ROLLRATE_I", "MC_ROLLRATE_D", "MC_PITCHRATE_P", "MC_PITCHRATE_I", "MC_PITCHRATE_D",
           "MC_YAWRATE_P", "MC_YAWRATE_I", "MC_YAWRATE_D")
@@ -54,8 +55,8 @@ def _gain_params(params: Mapping[str, float], names: tuple[str, ...]) -> dict[st
 
 
 class ControlEstimate:
-    """The cascade's unreported outputs at one instant, memoised per timestamp (the rate law's integrators
-    carried from one evaluation to the next). Built per flight from the vehicle's parameters."""
+    """The cascade's unreported outputs, evaluated at CONTROL_RATE_HZ (the rate law's integrators carried from one
+    evaluation to the next). Built per flight from the vehicle's parameters (their values at arming)."""
 
     def __init__(self, params: Mapping[str, float]) -> None:
         p = _gain_params(params, _GAINS)
@@ -72,7 +73,10 @@ class ControlEstimate:
         self.motors: tuple[float, ...] | None = None     # None: stopped
 
     def at(self, shim: ShimContext, st: VehicleState, t_us: int) -> "ControlEstimate":
-        if t_us != self._t_us:
+        """The estimate now: evaluated when CONTROL_RATE_HZ's period has passed since the last evaluation (the rate
+        law's integrators step by that period), else the last one (a 20 Hz topic between two 50 Hz instants)."""
+        last = self._t_us
+        if last is None or t_us - last >= _PERIOD_US - 1 or not st.armed:
             self._t_us = t_us
             self._evaluate(shim, st)
         return self

@@ -340,3 +340,20 @@ def test_pyulogs_tools_read_the_log_and_ulog2kml_draws_its_track(flown, tmp_path
     lon, lat, _alt = map(float, coords[0].split(","))
     assert lat == pytest.approx(47.397742, abs=1e-3) and lon == pytest.approx(8.545594, abs=1e-3)
     assert (tmp_path / f"{path.stem}_trajectory_setpoint_1.csv").is_file()
+
+
+def test_the_rate_law_is_re_run_every_20_ms_whoever_asks(monkeypatch):
+    """The torque's integrators step by the rate law's 20 ms: a 20 Hz topic asking between two 50 Hz instants gets
+    the last evaluation, not a new one (which would integrate 20 ms over 10)."""
+    from etasmc_sitl.shim.log_control import ControlEstimate
+
+    from types import SimpleNamespace
+
+    c = ControlEstimate({})
+    calls = []
+    monkeypatch.setattr(c, "_evaluate", lambda shim, st: calls.append(st.time_s))
+    for t_us in (0, 10_000, 20_000, 30_000, 40_000, 50_000, 60_000):
+        c.at(None, SimpleNamespace(armed=True, time_s=t_us), t_us)
+    assert calls == [0, 20_000, 40_000, 60_000]
+    c.at(None, SimpleNamespace(armed=False, time_s=70_000), 70_000)     # disarmed: at once (the log's last sample)
+    assert calls[-1] == 70_000
