@@ -38,7 +38,6 @@ from etasmc_sitl.shim.plan import MissionType
 
 GRAVITY_M_S2 = 9.80665
 NAN3 = (math.nan,) * 3
-DRV_GPS_DEVTYPE_SIM = 0x8F00 | 0x04        # a simulated device on the simulation bus (PX4's device id layout)
 # IGRF-13 (2020) first-order Gauss coefficients, nT
 IGRF_G10, IGRF_G11, IGRF_H11 = -29404.8, -1450.9, 4652.5
 
@@ -110,7 +109,7 @@ def sample_gps(shim: ShimContext, st: VehicleState, t_us: int, mem: LogMemory) -
     if fix is None:
         return None
     vn, ve, vd = fix.vel_ned_m_s
-    return {"timestamp": t_us, "timestamp_sample": t_us, "device_id": DRV_GPS_DEVTYPE_SIM << 16,
+    return {"timestamp": t_us, "timestamp_sample": t_us, "device_id": 0,           # no receiver's device id
             "latitude_deg": fix.lat_deg, "longitude_deg": fix.lon_deg, "altitude_msl_m": fix.alt_msl_m,
             "altitude_ellipsoid_m": fix.alt_msl_m, "s_variance_m_s": fix.s_variance_m_s,
             "c_variance_rad": fix.c_variance_rad, "fix_type": fix.fix_type, "eph": fix.eph_m, "epv": fix.epv_m,
@@ -170,7 +169,7 @@ def sample_magnetometer(shim: ShimContext, st: VehicleState, t_us: int, mem: Log
 def sample_imu_status(shim: ShimContext, st: VehicleState, t_us: int, mem: LogMemory) -> dict[str, Any] | None:
     params = shim.params
     return {"timestamp": t_us, "accel_device_id": int(params.get("CAL_ACC0_ID")),
-            "gyro_device_id": int(params.get("CAL_GYRO0_ID")), "accel_rate_hz": 50.0, "gyro_rate_hz": 50.0,
+            "gyro_device_id": int(params.get("CAL_GYRO0_ID")), "accel_rate_hz": 100.0, "gyro_rate_hz": 100.0,
             "accel_vibration_metric": 0.0, "gyro_vibration_metric": 0.0, "mean_accel": mem.mean[0],
             "mean_gyro": mem.mean[1]}
 
