@@ -40,8 +40,8 @@ def fan(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def fan_at_2(tmp_path_factory):
-    return _fly(tmp_path_factory, "paper_experiment", speed=2.0)
+def fan_at_3(tmp_path_factory):
+    return _fly(tmp_path_factory, "paper_experiment", speed=3.0)
 
 
 @pytest.fixture(scope="module")
@@ -126,12 +126,12 @@ def test_the_law_ticks_on_time(fan):
 
 
 @pytest.mark.timeout(300)
-def test_the_paper_flight_repeats_at_another_speed(fan, fan_at_2):
-    """Issue 22's determinism: the paper flight, both laws, in lockstep at speed max and at speed 2 gives every
+def test_the_paper_flight_repeats_at_another_speed(fan, fan_at_3):
+    """Issue 22's determinism: the paper flight, both laws, in lockstep at speed max and at speed 3 gives every
     follower the same event count and the same mean consensus error (to 1e-6 m; in fact to the last bit)."""
-    (_, out_max, _), (_, out_2, _) = fan, fan_at_2
+    (_, out_max, _), (_, out_3, _) = fan, fan_at_3
     a = pd.read_csv(out_max / "summary.csv").set_index(["algorithm", "follower"]).sort_index()
-    b = pd.read_csv(out_2 / "summary.csv").set_index(["algorithm", "follower"]).sort_index()
+    b = pd.read_csv(out_3 / "summary.csv").set_index(["algorithm", "follower"]).sort_index()
     assert list(a.index) == list(b.index) and len(a) == 6
     assert (a["events"] == b["events"]).all(), pd.concat([a["events"], b["events"]], axis=1)
     np.testing.assert_allclose(a["mean_consensus_error_m"], b["mean_consensus_error_m"], rtol=0, atol=1e-6)
