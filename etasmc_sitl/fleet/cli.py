@@ -122,6 +122,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="wall seconds allowed for each vehicle's ULog download (default 60); a slower one is "
                         "abandoned and its reason written to outcome.json")
     p.add_argument("--no-tlog", action="store_true", help="do not write the ground station's ground-ALG.tlog")
+    p.add_argument("--vehicle-tlogs", action="store_true",
+                   help="SITL: keep each vehicle's own tlog, every MAVLink packet it sent and got (after the link's "
+                        "impairment), in vehicle-tlogs-ALG/vehicle-SYSID.tlog")
     p.add_argument("--decentralized", action="store_true",
                    help="one process per follower (its on-board computer), each with its own vehicle link, the "
                         "states exchanged over Zenoh as [communication] says; the ground station starts, monitors, "
@@ -204,8 +207,9 @@ def run(args: argparse.Namespace) -> int:
         for url in args.connect:
             parse_url(url)
         if (args.base_port is not None or args.gcs_port is not None or args.aircraft or args.velocity_loop
-                or args.lockstep):
-            raise ConfigError("--base-port, --gcs-port, --aircraft, --velocity-loop and --lockstep are for SITL; with "
+                or args.lockstep or args.vehicle_tlogs):
+            raise ConfigError("--base-port, --gcs-port, --aircraft, --velocity-loop, --lockstep and --vehicle-tlogs are "
+                              "for SITL; with "
                               "--connect nothing is started (a real vehicle flies its own PX4 parameters, in real "
                               "time)")
         if args.speed != 1.0:
@@ -221,7 +225,7 @@ def run(args: argparse.Namespace) -> int:
     result = fly_all(mission, algorithms, out, speed=args.speed, connect=args.connect, sysids=args.sysids,
                      dry_run=args.dry_run, base_port=args.base_port, progress=not args.no_progress,
                      logs=not args.no_logs, logs_timeout_s=args.logs_timeout, tlog=not args.no_tlog,
-                     decentralized=args.decentralized, lockstep=args.lockstep)
+                     decentralized=args.decentralized, lockstep=args.lockstep, vehicle_tlogs=args.vehicle_tlogs)
     if result.summary is not None and not args.dry_run:
         print(result.summary.to_string(index=False, float_format=lambda v: f"{v:.4f}"))
     for o in result.outcomes:

@@ -150,11 +150,12 @@ def fly_all(mission: Mission, algorithms: list[str], out: Path, *, speed: float 
             connect: list[str] | None = None, sysids: list[int] | None = None, dry_run: bool = False,
             base_port: int | None = None, progress: bool = True, interrupts: Interrupts | None = None,
             logs: bool = True, logs_timeout_s: float = 60.0, tlog: bool = True,
-            decentralized: bool = False, lockstep: bool | None = None) -> FlyResult:
+            decentralized: bool = False, lockstep: bool | None = None, vehicle_tlogs: bool = False) -> FlyResult:
     """Fly each algorithm in turn (stopping at the first that does not complete). Signals are caught for
     the whole call (main thread only), unless the caller passes its own `interrupts`. `logs`: download every
     vehicle's ULog after each flight (`logs/ALG-sysidN.ulg`); `tlog`: write `ground-ALG.tlog`. `decentralized`:
     one process per follower on the middleware (decentral.py), the ground station starting and watching them.
+    `vehicle_tlogs` (SITL): each vehicle's own tlog in `vehicle-tlogs-ALG/vehicle-SYSID.tlog`.
 
     `lockstep` (default: in SITL yes, with --connect never): the simulator's vehicle time waits for the ground
     station (`clock_of` says which clock a flight gets, and why); `speed` may then be math.inf ('max')."""
@@ -184,7 +185,7 @@ def fly_all(mission: Mission, algorithms: list[str], out: Path, *, speed: float 
                     outcome = _fly_one(mission, alg, out, recorder, run, speed=speed, connect=connect, sysids=sysids,
                                        dry_run=dry_run, base_port=base_port, progress=progress, interrupts=intr,
                                        logs=dict(logs=logs, logs_timeout_s=logs_timeout_s, tlog=tlog),
-                                       decentralized=decentralized, lockstep=lockstep)
+                                       decentralized=decentralized, lockstep=lockstep, vehicle_tlogs=vehicle_tlogs)
                     result.outcomes.append(outcome)
                     messages |= {(alg, f): n for f, n in outcome.setpoint_messages.items()}
                     _write_outcomes(out, result.outcomes)
@@ -247,7 +248,7 @@ def clock_of(mission: Mission, connect: list[str] | None, decentralized: bool, a
 
 def _fly_one(mission: Mission, alg: str, out: Path, recorder: FlightRecorder, run: FlightRun, *, speed, connect,
              sysids, dry_run, base_port, progress, interrupts: Interrupts, logs: dict,
-             decentralized: bool = False, lockstep: bool = False) -> FlightOutcome:
+             decentralized: bool = False, lockstep: bool = False, vehicle_tlogs: bool = False) -> FlightOutcome:
     if connect and decentralized:
         from etasmc_sitl.fleet.decentral import fly_decentralized
 
@@ -269,12 +270,13 @@ def _fly_one(mission: Mission, alg: str, out: Path, recorder: FlightRecorder, ru
                            Phase.CONNECT)
     return run_loop(_fly_sitl(mission, alg, out, recorder, run, speed=speed, sysids=sysids, dry_run=dry_run,
                               base_port=base_port, progress=progress, interrupts=interrupts, logs=logs,
-                              decentralized=decentralized, lockstep=lockstep), lockstep_on=lockstep)
+                              decentralized=decentralized, lockstep=lockstep, vehicle_tlogs=vehicle_tlogs),
+                    lockstep_on=lockstep)
 
 
 async def _fly_sitl(mission: Mission, alg: str, out: Path, recorder: FlightRecorder, run: FlightRun, *, speed, sysids,
                     dry_run, base_port, progress, interrupts: Interrupts, logs: dict,
-                    decentralized: bool = False, lockstep: bool = False) -> FlightOutcome:
+                    decentralized: bool = False, lockstep: bool = False, vehicle_tlogs: bool = False) -> FlightOutcome:
     """One SITL flight: the simulator is a child process and `watch()` of it a task of the flight's TaskGroup,
     so its death ends the flight at once (with the outcome so far and the reason); the flight knows its vehicles
     are gone then, and asks nothing more of them."""
@@ -287,7 +289,10 @@ async def _fly_sitl(mission: Mission, alg: str, out: Path, recorder: FlightRecor
         except LinkError as exc:
             return _failed(alg, Ending.ERROR, str(exc), Phase.SIMULATOR)
         mission = sitl_mocap(mission, mocap_port)
-    sim = Simulator(sim_args(mission, out, speed, alg, sysids, mocap_port, lockstep), mission.n_followers,
+    args = sim_args(mission, out, speed, alg, sysids, mocap_port, lockstep)
+    if vehicle_tlogs:
+        args += ["--tlog-dir", str(out / f"vehicle-tlogs-{alg}")]
+    sim = Simulator(args, mission.n_followers,
                     out / f"sim-{alg}.log", base_port=base_port, gcs_port=mission.sim.gcs_port or None,
                     stopper=stopper)
     try:

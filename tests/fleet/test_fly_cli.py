@@ -37,7 +37,8 @@ NOWIND = str(MISSIONS / "paper_experiment_nowind.toml")
     (["--aircraft", "cessna"], "aircraft 'cessna' is not known; accepted: qav250, F450, kinematic"),
     (["--algorithm", "alg99"], "--algorithm 'alg99': accepted are proposed, alg37, alg27"),
     (["--velocity-loop", "bogus"], "velocity_loop = 'bogus': accepted values are 'px4_default', 'stiff'"),
-    (["--connect", "udpin://0.0.0.0:14540", "--base-port", "30000"], "--base-port, --gcs-port, --aircraft, --velocity-loop and --lockstep are for SITL"),
+    (["--connect", "udpin://0.0.0.0:14540", "--base-port", "30000"], "--base-port, --gcs-port, --aircraft, --velocity-loop, --lockstep and --vehicle-tlogs are for SITL"),
+    (["--connect", "udpin://0.0.0.0:14540", "--vehicle-tlogs"], "--vehicle-tlogs are for SITL"),
     (["--connect", "udpin://0.0.0.0:14540", "--velocity-loop", "stiff"], "are for SITL; with --connect nothing"),
 ])
 def test_bad_flags_exit_2_with_the_reason(tmp_path, capsys, args, match):

@@ -36,7 +36,7 @@ def flown(tmp_path_factory):
     mission = edited_mission(tmp, _quick)
     out = tmp / "run"
     proc = subprocess.run([sys.executable, "-m", "etasmc_sitl.cli", "fly", str(mission), "--algorithm", "proposed",
-                           "--speed", "3", "--out", str(out), "--logs-timeout", "60"], cwd=REPO,
+                           "--speed", "3", "--out", str(out), "--logs-timeout", "60", "--vehicle-tlogs"], cwd=REPO,
                           capture_output=True, text=True, timeout=200)
     return out, proc
 
@@ -150,3 +150,22 @@ def test_the_ulogs_count_the_events_the_ground_station_counted(flown_in_lockstep
         np.testing.assert_allclose(r.t_s - s.t_s, late, atol=1e-6)
         cols = ["cmd_north_m_s", "cmd_east_m_s", "cmd_down_m_s"]
         np.testing.assert_allclose(r[cols].to_numpy(), s[cols].to_numpy(), atol=1e-6)
+
+
+@pytest.mark.timeout(240)
+def test_fly_keeps_each_vehicles_own_tlog_when_asked(flown):
+    """--vehicle-tlogs: the simulator's tlog of each vehicle (what it sent and got) in the run folder, read by
+    pymavlink: its heartbeats, and the COMMAND_ACK it sent for every command of the flight."""
+    out, proc = flown
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    for sysid in (1, 2, 3):
+        conn = mavutil.mavlink_connection(str(out / "vehicle-tlogs-proposed" / f"vehicle-{sysid}.tlog"),
+                                          dialect="common")
+        seen = collections.Counter()
+        try:
+            while (msg := conn.recv_match()) is not None:
+                seen[(msg.get_srcSystem(), msg.get_type())] += 1
+        finally:
+            conn.close()
+        assert seen[(sysid, "HEARTBEAT")] > 5 and seen[(sysid, "COMMAND_ACK")] >= 2, sysid
+        assert seen[(sysid, "ODOMETRY")] > 100, sysid
