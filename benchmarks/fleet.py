@@ -35,7 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 MISSION = ROOT / "missions" / "paper_experiment.toml"
 
 
-def fly_once(speed: float, velocity_loop: str | None = None) -> tuple[float, pd.DataFrame, bool]:
+def fly_once(speed: float, velocity_loop: str | None = None, realtime: bool = False) -> tuple[float, pd.DataFrame, bool]:
     mission = load_mission(MISSION)
     if velocity_loop:
         mission = dataclasses.replace(mission, sim=dataclasses.replace(mission.sim, velocity_loop=velocity_loop))
@@ -43,7 +43,8 @@ def fly_once(speed: float, velocity_loop: str | None = None) -> tuple[float, pd.
     # (fly_all stops at the first failed flight)
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
-        results = [fly_all(mission, [alg], Path(d) / f"run-{alg}", speed=speed, progress=False)
+        results = [fly_all(mission, [alg], Path(d) / f"run-{alg}", speed=speed, progress=False,
+                           lockstep=False if realtime else None)
                    for alg in mission.algorithms]
         wall = time.perf_counter() - t0
         ok = all(o.completed for r in results for o in r.outcomes)
@@ -98,6 +99,9 @@ def main() -> int:
     ap.add_argument("--velocity-loop", default=None,
                     help="override the mission's [sim] velocity_loop (the README's table: stiff; the mission's own: "
                          "px4_default, to be flown at speed 1)")
+    ap.add_argument("--realtime", action="store_true",
+                    help="fly in real time (as before lockstep): how far the speed factor moves the summaries; in "
+                         "lockstep, fly's default, every speed gives the same flight")
     args = ap.parse_args()
     speeds = [float(s) for s in args.speeds.split(",")]
     costs = tick_cost(max(args.repeat, 3))
@@ -108,7 +112,7 @@ def main() -> int:
     for speed in speeds:
         walls, devs, oks = [], [], []
         for _ in range(args.repeat):
-            wall, summary, ok = fly_once(speed, args.velocity_loop)
+            wall, summary, ok = fly_once(speed, args.velocity_loop, args.realtime)
             walls.append(wall)
             oks.append(ok)
             if reference is None:

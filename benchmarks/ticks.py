@@ -1,5 +1,6 @@
 """Ticks on time (issue 11, item 6): does the law tick at its rate on the vehicle clock? Prints its figures and
-writes benchmarks/results/ticks.json.
+writes benchmarks/results/ticks.json. Flown in real time (`fly --realtime`): in lockstep, fly's default, every tick is
+on its time by construction.
 
 Flies `missions/paper_experiment.toml` (simulator started by `fly_all`, no ULog download, no ground tlog) at
 each speed factor, --repeat flights at speed 1 and --repeat-fast at the others, both algorithms (or
@@ -103,7 +104,8 @@ def fly_once(speed: float, algorithms: list[str], seed: int, tmp: Path, velocity
 def _fly_alone(mission, algorithm: str, speed: float, seed: int, out: Path) -> list[dict]:
     load_before = os.getloadavg()[0]
     t0 = time.perf_counter()
-    result = fly_all(mission, [algorithm], out, speed=speed, progress=False, logs=False, tlog=False)
+    # ticks on time is a question of real time: in lockstep every tick is on its time by construction
+    result = fly_all(mission, [algorithm], out, speed=speed, progress=False, logs=False, tlog=False, lockstep=False)
     wall = time.perf_counter() - t0
     load_after = os.getloadavg()[0]
     records = read_records(out)

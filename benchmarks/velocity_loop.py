@@ -70,7 +70,7 @@ def identify_profiles(profiles: list[str], axes: list[str], speed_m_s: float, du
 
 
 def fly_repeats(mission_path: Path, profiles: list[str], repeats: int, runs_dir: Path,
-                speed: float) -> list[tuple[float, Path]]:
+                speed: float, realtime: bool = False) -> list[tuple[float, Path]]:
     """Fly the mission `repeats` times per profile (interleaved), each into runs_dir/PROFILE_rK; the run folders."""
     from etasmc_sitl.fleet.mission import load_mission
 
@@ -86,7 +86,8 @@ def fly_repeats(mission_path: Path, profiles: list[str], repeats: int, runs_dir:
             t0 = time.monotonic()
             with open(runs_dir / f"{name}_r{k}.log", "w") as log:
                 rc = subprocess.run([sys.executable, "-m", "etasmc_sitl.cli", "fly", str(copy), "--speed", repr(speed),
-                                     "--out", str(out)], stdout=log, stderr=subprocess.STDOUT, cwd=ROOT).returncode
+                                     "--out", str(out), *(["--realtime"] if realtime else [])], stdout=log,
+                                    stderr=subprocess.STDOUT, cwd=ROOT).returncode
             print(f"flew {out.name}: exit {rc}, {time.monotonic() - t0:.0f} s wall", flush=True)
             folders.append((speed, out))
     return folders
@@ -202,6 +203,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="the mission --fly flies (default missions/paper_experiment.toml)")
     ap.add_argument("--speed-factor", type=float, default=5.0, metavar="S", help="simulator speed of --fly (default 5)")
     ap.add_argument("--runs-dir", type=Path, default=ROOT / "runs" / "velocity_loop", help="run folders of --fly")
+    ap.add_argument("--realtime", action="store_true",
+                    help="--fly in real time (fly --realtime; the README's table was flown so, before lockstep)")
     ap.add_argument("--summarise", nargs="*", default=[], metavar="[SPEED@]RUN",
                     help="run folders flown before, summarised with those of --fly; SPEED@ names the speed factor "
                          "a folder was flown at (run folders do not record it)")
@@ -224,7 +227,7 @@ def main(argv: list[str] | None = None) -> int:
     runs = [(float(a.partition("@")[0]), Path(a.partition("@")[2])) if "@" in a else (None, Path(a))
             for a in args.summarise]
     if args.fly:
-        runs += fly_repeats(args.mission, profiles, args.fly, args.runs_dir, args.speed_factor)
+        runs += fly_repeats(args.mission, profiles, args.fly, args.runs_dir, args.speed_factor, args.realtime)
     if runs:
         rows = [row for speed, run in runs for row in summarise_run(run, speed)]
         result["flights"] = {
