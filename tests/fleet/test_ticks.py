@@ -235,6 +235,10 @@ def test_schedule_properties_under_any_jitter(delays, lost, speed, catch_up_peri
     for stamp, wall in arrivals:                      # the law sees the newest stamp: older ones change nothing
         newest = max(newest, stamp)
         kept.append((newest, wall))
+    # the law starts on the newest sample when it first runs (ticker.run: inputs.newest), i.e. after the first
+    # burst of arrivals at one wall time (hypothesis found a start where a later sample tied the first one's arrival)
+    first = next(n for n, (_, wall) in enumerate(kept) if n + 1 == len(kept) or kept[n + 1][1] != wall)
+    kept = kept[first:]
     sched = TickSchedule(kept[0][0], PERIOD, SAMPLE, catch_up_s=catch_up_periods * PERIOD)
     ticks = serve(sched, kept, speed)
     ks = [t["k"] for t in ticks]
