@@ -112,14 +112,20 @@ def on_set_position_target_local_ned(shim: ShimContext, msg: Any) -> None:
         shim.refuse(BadInput.SETPOINT, f"type_mask {msg.type_mask:#06x}, not finite: {', '.join(bad)}")
         return
     sp = setpoint_from(msg, shim.commander.state, shim.local_frame())
+    if _accept(shim, msg, sp) and shim.flight_log is not None:
+        shim.flight_log.setpoint_received(shim, wire_values(msg), sp)    # a change: trajectory_setpoint instance 1
+
+
+def _accept(shim: ShimContext, msg: Any, sp: Setpoint | None) -> bool:
+    """A decoded offboard setpoint: ignored (counted) when it controls nothing, else counted, its sender noted,
+    and handed to the commander. True when handed over."""
     if sp is None:
         shim.counters.rx_ignored += 1
-        return
+        return False
     shim.counters.setpoints += 1
     shim.note_setpoint_source(msg.get_srcSystem(), msg.get_srcComponent())
     shim.commander.offboard_setpoint(sp, wall_s=shim.wall_s)
-    if shim.flight_log is not None:          # a change is logged as received (trajectory_setpoint instance 1)
-        shim.flight_log.setpoint_received(shim, wire_values(msg), sp)
+    return True
 
 
 def wire_values(msg: Any) -> tuple:
@@ -181,9 +187,4 @@ def on_set_attitude_target(shim: ShimContext, msg: Any) -> None:
     except ValueError as exc:
         shim.refuse(BadInput.SETPOINT, f"SET_ATTITUDE_TARGET type_mask {msg.type_mask:#04x}: {exc}")
         return
-    if sp is None:
-        shim.counters.rx_ignored += 1
-        return
-    shim.counters.setpoints += 1
-    shim.note_setpoint_source(msg.get_srcSystem(), msg.get_srcComponent())
-    shim.commander.offboard_setpoint(sp, wall_s=shim.wall_s)
+    _accept(shim, msg, sp)
