@@ -23,14 +23,21 @@ is part of the answer. `two_point_fit` is the classical cross-check (Smith's met
 
 from __future__ import annotations
 
+import hashlib
+import json
+import logging
 import math
+import os
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.plant.interface import Guidance, Setpoint
+
+_log = logging.getLogger(__name__)
 
 AXES = {"north": 0, "east": 1, "up": 2}
 _GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
@@ -331,16 +338,81 @@ def fly_wind_step_response(aircraft: str = "qav250", *, velocity_loop: str, axis
 
 
 _WIND_RESPONSES: dict[tuple, WindResponse] = {}
+CACHE_ENV = "ETASMC_CACHE_DIR"    # where flown wind responses are kept (default: $XDG_CACHE_HOME/etasmc_sitl)
+
+
+def cache_dir() -> Path:
+    """The folder of the wind responses flown before: $ETASMC_CACHE_DIR, else $XDG_CACHE_HOME/etasmc_sitl (else
+    ~/.cache/etasmc_sitl)."""
+    if os.environ.get(CACHE_ENV):
+        return Path(os.environ[CACHE_ENV])
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "etasmc_sitl"
+
+
+def _fingerprint(aircraft: str) -> str:
+    """What a flown wind response depends on besides its key: the plant's code (every module of this package),
+    the airframe's files and JSBSim's version. A change to any of them flies the response anew."""
+    import jsbsim
+
+    from etasmc_sitl.resources import data_dir
+
+    h = hashlib.sha256(str(getattr(jsbsim, "__version__", "")).encode())
+    files = sorted(Path(__file__).parent.glob("*.py"))
+    folder = data_dir("aircraft") / aircraft
+    if folder.is_dir():
+        files += sorted(p for p in folder.rglob("*") if p.is_file())
+    for f in files:
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def _cached(key: tuple) -> tuple[Path | None, WindResponse | None]:
+    """(its file in cache_dir(), the response kept there or None). No usable cache folder: (None, None)."""
+    aircraft, velocity_loop, over = key
+    digest = hashlib.sha256(json.dumps([aircraft, velocity_loop, over, WIND_SAMPLE_S, WIND_RESPONSE_S,
+                                        _fingerprint(aircraft)]).encode()).hexdigest()[:32]
+    path = cache_dir() / f"wind_response-{digest}.json"
+    try:
+        d = json.loads(path.read_text())
+        return path, WindResponse(aircraft, velocity_loop, over, float(d["sample_s"]), tuple(map(float, d["north"])),
+                                  tuple(map(float, d["east"])))
+    except FileNotFoundError:
+        return path, None
+    except (OSError, ValueError, KeyError, TypeError):
+        return path, None          # unreadable or from another version: flown anew and written over
+
+
+def _keep(path: Path, response: WindResponse) -> None:
+    """Write `response` to `path` whole or not at all (a concurrent reader never sees half a file); a cache that
+    cannot be written only costs the next process the flight."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(json.dumps({"sample_s": response.sample_s, "north": list(response.north),
+                                   "east": list(response.east)}))
+        os.replace(tmp, path)
+    except OSError as exc:
+        _log.debug("wind response not cached at %s: %s", path, exc)
 
 
 def wind_response(aircraft: str, velocity_loop: str, params: Mapping[str, float] | None = None) -> WindResponse:
     """The `WindResponse` of the airframe on the profile with `params` (PX4 names the plant knows) over it:
-    1 m/s steps north and east, flown once per process and key (deterministic; about a second of wall time)."""
+    1 m/s steps north and east, flown once per key (deterministic; about a second of wall time) and kept in
+    `cache_dir()`, keyed also by the plant's code, the airframe's files and JSBSim's version (`_fingerprint`), so
+    later processes read it instead of flying it."""
     over = tuple(sorted((str(k), float(v)) for k, v in (params or {}).items()))
     key = (aircraft, velocity_loop, over)
     if key not in _WIND_RESPONSES:
-        kw = {"params": dict(over)} if over else {}
-        n, e = (fly_wind_step_response(aircraft, velocity_loop=velocity_loop, axis=a, **kw) for a in ("north", "east"))
-        _WIND_RESPONSES[key] = WindResponse(aircraft, velocity_loop, over, WIND_SAMPLE_S,
-                                            tuple(n.normalised.tolist()), tuple(e.normalised.tolist()))
+        path, response = _cached(key)
+        if response is None:
+            kw = {"params": dict(over)} if over else {}
+            n, e = (fly_wind_step_response(aircraft, velocity_loop=velocity_loop, axis=a, **kw)
+                    for a in ("north", "east"))
+            response = WindResponse(aircraft, velocity_loop, over, WIND_SAMPLE_S,
+                                    tuple(n.normalised.tolist()), tuple(e.normalised.tolist()))
+            if path is not None:
+                _keep(path, response)
+        _WIND_RESPONSES[key] = response
     return _WIND_RESPONSES[key]

@@ -147,11 +147,16 @@ def test_the_stiff_step_is_the_plant_acceptance_figure(identified):
 
 
 # ------------------------------------------------------------------ the loop's answer to the wind
-def test_a_wind_step_pushes_the_vehicle_and_the_velocity_integrator_takes_it_back():
+def test_a_wind_step_pushes_the_vehicle_and_the_velocity_integrator_takes_it_back(tmp_path, monkeypatch):
     """The JSBSim QAV250 hovering on a zero-velocity setpoint in a 1 m/s wind step: it starts at rest, is
     pushed downwind (the rotor drag), and PX4's velocity integrator takes the push back; the stock loop
-    lets more through, for longer, than the stiff one; north and east alike (a symmetric airframe)."""
+    lets more through, for longer, than the stiff one; north and east alike (a symmetric airframe). Flown
+    here, not read from the cache of earlier runs."""
+    from etasmc_sitl.plant import identify
     from etasmc_sitl.plant.identify import fly_wind_step_response, wind_response
+
+    monkeypatch.setenv(identify.CACHE_ENV, str(tmp_path))
+    monkeypatch.setattr(identify, "_WIND_RESPONSES", {})
 
     stock = wind_response("qav250", "px4_default")
     stiff = wind_response("qav250", "stiff")
