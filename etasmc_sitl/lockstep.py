@@ -54,6 +54,7 @@ MAX_DATAGRAM = 65000
 
 # the messages a participant's operations put on the wire, by MAVLink message id: what `op_key` reports
 COMMAND_INT, COMMAND_LONG = 75, 76
+COMMAND_ACK = 77
 PARAM_REQUEST_READ, PARAM_SET = 20, 23
 SET_POSITION_TARGET_LOCAL_NED = 84
 SET_ATTITUDE_TARGET = 82
@@ -72,6 +73,7 @@ ANSWERS = frozenset({
     148, 300,                             # AUTOPILOT_VERSION, PROTOCOL_VERSION
     253,                                  # STATUSTEXT (a refusal's reason)
 })
+ANSWER_OPS = frozenset({77, 22})  # COMMAND_ACK, PARAM_VALUE: the answers an operation of a participant's waits for
 TRACKED = {COMMAND_INT, COMMAND_LONG, PARAM_REQUEST_READ, PARAM_SET, SET_POSITION_TARGET_LOCAL_NED,
            SET_ATTITUDE_TARGET, VISION_POSITION_ESTIMATE, ODOMETRY, SET_MODE}
 

@@ -335,6 +335,10 @@ class Flight:
                                          for v in self.fleet), JOIN_SETTLE_S, "every vehicle's first mode and health")
         loop = asyncio.get_running_loop()
         self.participant = loop.start(*self.lockstep, [parse_url(u).port for u in self.urls], self.name)
+        s = self.m.sim
+        # over an impaired link a sample reaches the law after its latency, and the law ticks when it comes:
+        # the simulator must stop at every tick that sent anything, not only at our timers and answers
+        self.participant.wake_on_data = bool(s.loss or s.latency_ms or s.jitter_ms)
         self.run.outcome.clock = "lockstep"
 
     def _forwarding(self, tg: asyncio.TaskGroup) -> list[asyncio.Task]:

@@ -53,14 +53,15 @@ class Op:
     delivered: bool = False            # ... and handed it to its vehicle, which answers at once
     done: bool = False                 # its MAVSDK call returned
     handed: bool = False               # its MAVSDK call is under way (in MAVSDK's thread: the loop need not run)
+    answered: bool = False             # the simulator sent its answer (over an impaired link, after its delay)
 
     @property
     def settled(self) -> bool:
         """Nothing more to wait for before the vehicles' time may move. A setpoint or a pose (its call returns at
         once): the simulator got it. A command or a parameter: its answer came (the call returned), or the
-        simulator got it but holds it for the link's latency (the answer needs vehicle time)."""
+        simulator got it but holds it or its answer for the link's latency (the answer needs vehicle time)."""
         if self.kind in ("command", "param"):
-            return self.done or (self.confirmed and not self.delivered)
+            return self.done or (self.confirmed and not self.delivered and not self.answered)
         if self.kind == "setpoint":
             return self.handed or self.done or self.confirmed   # the grant names it, the simulator waits for it
         return self.confirmed
@@ -86,6 +87,7 @@ class Participant:
         self.setpoints: dict[int, list] = {}   # sysid -> the last setpoint sent (declared with every grant)
         self.fresh: set[int] = set()           # sysids sent a setpoint since the last grant
         self.waiting_since: float | None = None
+        self.wake_on_data = False              # grants ask to be woken by anything sent (else answers only)
         self.stops = 0
         self.given_up = 0
         self._seen_cv = threading.Condition()
@@ -111,8 +113,9 @@ class Participant:
 
     def grant(self, until_s: float | None) -> None:
         """Time up to `until_s` (the loop's next timer): its telemetry meanwhile is not asked for (every wait of the
-        flight has a timer; a law tick's is its sample's time), only answers to what it asked."""
-        self._send({"op": "grant", "name": self.name, "until_s": until_s, "data": False,
+        flight has a timer; a law tick's is its sample's time), only answers to what it asked; over an impaired
+        link (`wake_on_data`) it is: a sample then comes after its latency, and the law ticks when it comes."""
+        self._send({"op": "grant", "name": self.name, "until_s": until_s, "data": self.wake_on_data,
                     "setpoints": {str(k): v for k, v in self.setpoints.items()}, "await": sorted(self.fresh)})
         self.fresh.clear()
 
@@ -169,6 +172,9 @@ class Participant:
         for k, v in (msg.get("markers") or {}).items():
             self.expected[int(k)] = int(v)
         for sysid, kind, key, stage in msg.get("received") or []:
+            if stage in ("answered", "lost"):
+                self._answer(sysid, kind, key, stage)
+                continue
             for op in self.ops:
                 if op.sysid == sysid and op.kind == kind and op.key == key and not (
                         op.delivered if stage == "delivered" else op.confirmed):
@@ -176,6 +182,20 @@ class Participant:
                     op.delivered |= stage == "delivered"
                     break
         return True
+
+    def _answer(self, sysid: int, kind: str, key: list, stage: str) -> None:
+        """The simulator sent the answer to one of our commands or parameters ("answered": time waits until its
+        MAVSDK call returns) or the link lost it ("lost": time waits, standing still, for MAVSDK's retry). An
+        acknowledgement names only its command id."""
+        for op in self.ops:
+            if op.sysid != sysid or op.kind != kind or op.done or not op.confirmed or op.answered:
+                continue
+            if op.key == key or (kind == "command" and len(key) == 1 and op.key[:1] == key):
+                if stage == "answered":
+                    op.answered = True
+                else:
+                    op.confirmed = False
+                return
 
     def read(self) -> bool:
         """Every side-channel message waiting; True if one was an "at"."""
@@ -195,10 +215,12 @@ class Participant:
     def settled(self) -> bool:
         """Every operation handed to MAVSDK has got where it must, and every marker of an answer the simulator
         sent while standing still is in (`Op.settled`)."""
-        self.ops = [op for op in self.ops if not op.settled]
+        # a command or parameter stays until its call returns (its answer may be on its way: `_answer`)
+        self.ops = [op for op in self.ops if not (op.done or (op.settled and op.kind not in ("command", "param")))]
+        waiting = [op for op in self.ops if not op.settled]
         with self._seen_cv:
             markers_in = self._markers_in()
-        if markers_in and not self.ops:
+        if markers_in and not waiting:
             self.waiting_since = None
             return True
         now = time.monotonic()
@@ -210,9 +232,9 @@ class Participant:
                 self.seen.update(missing)
             log.warning("lockstep: gave up waiting after %.1f s (wall) for markers %s and operations %s at vehicle "
                         "time %.3f s: this run may not repeat exactly", STUCK_WALL_S, missing,
-                        [(o.sysid, o.kind, o.key) for o in self.ops], self.t_s)
+                        [(o.sysid, o.kind, o.key) for o in waiting], self.t_s)
             self.given_up += 1
-            self.ops = []
+            self.ops = [op for op in self.ops if op.settled]
             self.waiting_since = None
             return True
         return False
@@ -310,7 +332,9 @@ class LockstepLoop(asyncio.SelectorEventLoop):
         super().__init__(_LockstepSelector(self))
         # timers this close are due: asyncio's default (the monotonic clock's 1 ns) is below the float resolution of
         # the lockstep clock (CLOCK_BASE_S + the vehicles' time), and a due timer would never fire
-        self._clock_resolution = DUE_S
+        # ... and twice DUE_S: a timer the selector takes for due (at most DUE_S ahead, to the clock's rounding)
+        # must be one the loop then runs, else the loop spins without granting
+        self._clock_resolution = 2 * DUE_S
 
     def loop_time(self, vehicle_s: float) -> float:
         """The loop's clock at the vehicles' time `vehicle_s` (in lockstep)."""

@@ -227,9 +227,8 @@ def _failed(alg: str, ending: Ending, detail: str, phase: Phase, **kw) -> Flight
 
 def clock_of(mission: Mission, connect: list[str] | None, decentralized: bool, asked: bool | None) -> str:
     """Which clock a flight gets: "realtime" with --connect (real vehicles have no other), for a decentralized
-    flight, with motion capture and over an impaired link (their lockstep is not built yet: said in the log; on
-    an impaired link MAVSDK's retries and the answers' latency run on different clocks), or when asked; else
-    "lockstep"."""
+    flight, with motion capture and over a link with loss or jitter (their lockstep is not built yet, or does not
+    repeat yet: said in the log), or when asked; else "lockstep" (a link's fixed latency included)."""
     if connect:
         return "realtime"
     if asked is False:
@@ -237,7 +236,7 @@ def clock_of(mission: Mission, connect: list[str] | None, decentralized: bool, a
     s = mission.sim
     why = ("a decentralized flight" if decentralized else
            "motion capture" if mission.positions.source == "mocap" else
-           "an impaired link ([sim] loss, latency_ms, jitter_ms)" if s.loss or s.latency_ms or s.jitter_ms else "")
+           "a lossy or jittery link ([sim] loss, jitter_ms)" if s.loss or s.jitter_ms else "")
     if why:
         if asked:
             raise ConfigError(f"lockstep is not built for {why} yet: fly it with --realtime")

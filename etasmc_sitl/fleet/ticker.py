@@ -55,7 +55,7 @@ from etasmc_sitl.fleet.inputs import LawInputs
 from etasmc_sitl.fleet.law import FollowerLaw, Tick
 from etasmc_sitl.fleet.link.commands import command
 from etasmc_sitl.fleet.link.port import VehiclePort
-from etasmc_sitl.fleet.lockstep import participant
+from etasmc_sitl.fleet.lockstep import DUE_S, participant
 from etasmc_sitl.fleet.mission import Mission
 from etasmc_sitl.fleet.safety import SafetyStop, Verdict
 from etasmc_sitl.fleet.state import FlightState
@@ -113,15 +113,17 @@ class FollowerTicker:
                 return False
             t = now()
             wake = sched.wake_wall_s(newest_s, newest_wall, inputs.clock_rate(i)) if newest_s is not None else None
-            if wake is not None and t >= wake:
+            if wake is not None and t >= wake - DUE_S:       # (to the lockstep clock's rounding)
                 return True
-            if t >= deadline:
+            if t >= deadline - DUE_S:
                 raise LinkError(inputs.silence(i, timeout_s, sched.target_s()))
             until = min(deadline, deadline if wake is None else wake)
-            if at_tick > t:
+            if at_tick > t + DUE_S:          # (not a tick time reached to the lockstep clock's rounding: a spin)
                 until = min(until, at_tick)
             try:
-                async with asyncio.timeout(until - t):
+                # (never less than the lockstep clock's rounding: a timer that close would neither run nor let
+                # the clock move, and the loop would spin)
+                async with asyncio.timeout(max(until - t, 2 * DUE_S)):
                     event.clear()
                     await event.wait()
             except TimeoutError:

@@ -220,6 +220,7 @@ class Simulator:
                     # now, whatever the speed was: a ceiling in lockstep)
                     tr.lockstep = tr.hold_setpoints = False
                     tr.held.clear()
+                    tr.offers.clear()
                     pace = RealTime(o.tick_s, 1.0, now)
             if tr.impaired:
                 tr.deliver_due(now, link_now)

@@ -35,6 +35,8 @@ from etasmc_sitl.sim.config import SimOptions
 from etasmc_sitl.sim.world import SimVehicle
 
 MAX_DATAGRAM_BYTES = 1400
+SETPOINT_REPEAT_S = 0.05     # lockstep over an impaired link: MAVSDK's offboard setpoint repetition (20 Hz), in
+                             # vehicle time
 PEER_TIMEOUT_S = 30.0
 RECV_BYTES = 65535
 
@@ -56,6 +58,12 @@ class Transport:
         self.awaiting: dict[int, list] = {}  # sysid -> a declared setpoint not arrived yet (time waits for it)
         self.awaiting_since: float | None = None
         self.dropped_setpoints = 0           # lockstep: MAVSDK's repetitions of a superseded setpoint
+        # lockstep over an impaired link: each participant's setpoint repeated in vehicle time ([vehicle, datagram,
+        # next offer's vehicle time] by sysid), the draws' occurrence counts and the streams' release floors
+        self.offers: dict[int, list] = {}
+        self._occurrences: dict[tuple, int] = {}
+        self._occurrences_t_us = 0
+        self._floors: dict[tuple, float] = {}
         self.outgoing: dict[tuple[int, tuple[str, int]], tuple[SimVehicle, list[bytes]]] = {}   # held until a stop
         self._parser = mavlink.MAVLink(None)
         self._parser.robust_parsing = True
@@ -87,6 +95,9 @@ class Transport:
             except (BlockingIOError, InterruptedError):
                 return
             except OSError:          # e.g. ICMP port unreachable surfacing as ECONNREFUSED
+                continue
+            if self.lockstep and self.impaired and addr == sv.api_addr:
+                self._from_participant_impaired(sv, data, link_now)
                 continue
             if addr == sv.api_addr and not self._from_participant(sv, data):
                 continue
@@ -124,6 +135,52 @@ class Transport:
             return False
         return True
 
+    def _from_participant_impaired(self, sv: SimVehicle, data: bytes, link_now: float) -> None:
+        """Lockstep over an impaired link, what came from the API port. A setpoint the participant declared (or
+        sent before it declared any) is MAVSDK's new setpoint: from now on the simulator offers it to the link
+        every SETPOINT_REPEAT_S of vehicle time, as MAVSDK's 20 Hz repetition would (`offer_due`), each offer
+        drawn on its own; MAVSDK's own repetitions (wall time) and superseded setpoints are dropped. Anything else
+        is drawn now: a command or parameter lost is not reported (the participant waits, standing still, for
+        MAVSDK's retry, which is drawn anew), one that passes is reported got and reaches the vehicle after its
+        delay."""
+        frames = lockstep.frame_ids(data)
+        ops = self._ops(data, frames)
+        setpoint = next((key for kind, key in ops if kind == "setpoint"), None)
+        if setpoint is not None and len(frames) == 1:
+            self.received.append((sv.sysid, "setpoint", setpoint, "got"))
+            if self.awaiting.get(sv.sysid) == setpoint:
+                del self.awaiting[sv.sysid]         # the one its grant waits for
+                self._offer(sv, data, link_now)
+            elif self.hold_setpoints:
+                self.held.setdefault(sv.sysid, []).append(data)
+            elif sv.sysid not in self.declared:     # before its first grant declared any
+                self._offer(sv, data, link_now)
+            else:
+                self.dropped_setpoints += 1
+            return
+        release = self._release(sv.rx_link, "rx", sv, data, link_now)
+        if release is None:
+            return
+        self.received += [(sv.sysid, kind, key, "got") for kind, key in ops]
+        self.inbound.push(release, (sv, data, sv.api_addr))
+
+    def _offer(self, sv: SimVehicle, data: bytes, link_now: float) -> None:
+        """`data` (a setpoint) is the one MAVSDK repeats from now on (`offer_due`); its first offer is now."""
+        self.offers[sv.sysid] = [sv, data, link_now]
+        self.offer_due(link_now)
+
+    def offer_due(self, link_now: float) -> None:
+        """Lockstep over an impaired link: every setpoint offer due by `link_now` is drawn (keyed by its vehicle
+        time) and, if it passes, queued for its vehicle."""
+        for entry in self.offers.values():
+            sv, data, due = entry
+            while due <= link_now + 1e-9:
+                release = self._release(sv.rx_link, "rx", sv, data, due)
+                if release is not None:
+                    self.inbound.push(release, (sv, data, sv.api_addr))
+                due = round(due + SETPOINT_REPEAT_S, 9)
+            entry[2] = due
+
     def _ops(self, data: bytes, frames=None) -> list[tuple[str, list]]:
         """The tracked operations in a datagram (lockstep.message_op)."""
         frames = lockstep.frame_ids(data) if frames is None else frames
@@ -155,13 +212,15 @@ class Transport:
             self.dropped_setpoints += len(datas) - bool(match)
             if not match:
                 continue
-            if self.awaiting.get(sysid) == want[1]:
+            fresh = self.awaiting.get(sysid) == want[1]
+            if fresh:
                 del self.awaiting[sysid]
             sv, data = mine[sysid], match[-1]
             if self.impaired:
-                release = self._release(sv.rx_link, "rx", sv, data, link_now)
-                if release is not None:
-                    self.inbound.push(release, (sv, data, sv.api_addr))
+                if fresh or sysid not in self.offers:
+                    self._offer(sv, data, link_now)    # MAVSDK's new setpoint, repeated in vehicle time
+                else:
+                    self.dropped_setpoints += 1        # a repetition: the offers repeat it
             else:
                 self.deliver_in(sv, data, sv.api_addr, now, link_now)
 
@@ -183,10 +242,22 @@ class Transport:
         self.flush(sv, now, link_now)
 
     def deliver_due(self, now: float, link_now: float) -> None:
+        if self.lockstep:
+            self.offer_due(link_now)
         for sv, data, addr in self.inbound.pop_due(link_now):
             self.deliver_in(sv, data, addr, now, link_now)
-        for sv, data, addr in self.outbound.pop_due(link_now):
-            self.sendto(sv, data, addr)
+        groups: dict[tuple[int, tuple[str, int]], tuple[SimVehicle, list[bytes]]] = {}
+        for item in self.outbound.pop_due(link_now):
+            sv, data, addr = item[:3]
+            if len(item) == 3:
+                self.sendto(sv, data, addr)
+                continue
+            groups.setdefault((sv.instance, addr), (sv, []))[1].append(data)   # released messages (lockstep)
+            if item[3] is not None:
+                self.received.append((sv.sysid, *item[3], "answered"))
+        for (_, addr), (sv, msgs) in groups.items():
+            for chunk in chunks(msgs):
+                self.sendto(sv, chunk, addr)
 
     def next_release_s(self) -> float | None:
         times = [r for r in (self.inbound.next_release_s(), self.outbound.next_release_s()) if r is not None]
@@ -216,6 +287,9 @@ class Transport:
                 self._send(sv, chunk, sv.gcs_addr, link_now)
 
     def _send(self, sv: SimVehicle, data: bytes, addr: tuple[str, int], link_now: float) -> None:
+        if self.impaired and self.lockstep:
+            self._send_keyed(sv, data, addr, link_now)
+            return
         if self.impaired:
             release = self._release(sv.tx_link, "tx", sv, data, link_now)
             if release is not None:
@@ -226,6 +300,39 @@ class Transport:
             self._note_sent(sv, data, addr)
             return
         self.sendto(sv, data, addr)
+
+    def _send_keyed(self, sv: SimVehicle, data: bytes, addr: tuple[str, int], link_now: float) -> None:
+        """Lockstep over an impaired link: each message drawn on its own, keyed by its content and vehicle time
+        (what else the tick sent, e.g. an answer to one of MAVSDK's wall-clock requests, does not change its
+        draw), never released before the last message of its kind to that address (no reordering within a
+        stream). An answer to the participant's command or parameter that is lost is reported ("lost": it waits
+        for MAVSDK's retry) and stops the simulator at this tick as a sent answer would."""
+        role = "api" if addr == sv.api_addr else "gcs" if addr == sv.gcs_addr else "peer"
+        for off, size, mid in lockstep.frame_ids(data):
+            msg = data[off:off + size]
+            release = self._draw(sv.tx_link, "tx", sv, lockstep.content_key(msg), link_now,
+                                 None if mid in lockstep.ANSWERS or mid == 0 else (role, mid))
+            answer = self._answer_op(msg) if role == "api" and mid in lockstep.ANSWER_OPS else None
+            if release is None:
+                if answer is not None:
+                    self.received.append((sv.sysid, *answer, "lost"))
+                if role == "api" and mid in lockstep.ANSWERS:
+                    self.answered.add(addr[1])
+                continue
+            self.outbound.push(release, (sv, msg, addr, answer))
+
+    def _answer_op(self, msg: bytes) -> tuple[str, list] | None:
+        """(kind, key) of the operation a COMMAND_ACK or PARAM_VALUE answers (the ack's key is its command id)."""
+        try:
+            (m,) = self._parser.parse_buffer(msg) or [None]
+        except (mavlink.MAVError, ValueError):
+            return None
+        if m is None:
+            return None
+        if m.get_msgId() == lockstep.COMMAND_ACK:
+            return "command", [int(m.command)]
+        pid = m.param_id
+        return "param", lockstep.op_key("param", pid.decode(errors="replace") if isinstance(pid, bytes) else pid)
 
     def send_held(self, sv: SimVehicle | None = None, marker: bytes = b"") -> None:
         """Send what lockstep held (`sv`'s only, with `marker` at the end of its API link's datagram; or all)."""
@@ -267,9 +374,40 @@ class Transport:
     def _release(self, link, direction: str, sv: SimVehicle, data: bytes, link_now: float) -> float | None:
         """The impairment's release time of one datagram; in lockstep its draws keyed by what it is and when."""
         if self.lockstep:
-            link._rng = random.Random(lockstep.seed_of(self.options.seed, direction, sv.instance,
-                                                       round(link_now * 1e6), lockstep.content_key(data)))
+            frames = lockstep.frame_ids(data)
+            # only the setpoint offers are a stream (in order); a command or an answer of MAVSDK's own (its wall
+            # clock) must not hold back one of the participant's
+            mid = frames[0][2] if frames else -1
+            return self._draw(link, direction, sv, lockstep.content_key(data), link_now,
+                              "setpoint" if mid == lockstep.SET_POSITION_TARGET_LOCAL_NED else None)
         return link.release_time(link_now)
+
+    def _draw(self, link, direction: str, sv: SimVehicle, content: bytes, link_now: float, stream) -> float | None:
+        """Lockstep: one draw of `link`'s impairment (loss, then latency + jitter) from a seed of the simulator's
+        seed, the direction, the vehicle, the vehicle time, the content and how many times that content was drawn
+        at that time before (a retry of a lost command is drawn anew); never released before the last release
+        of its `stream` (the same kind of message to the same address; None: not a stream, e.g. an answer or a
+        heartbeat, which the wall clock may time), so a stream is never reordered."""
+        t_us = round(link_now * 1e6)
+        if t_us > self._occurrences_t_us + 1_000_000:
+            self._occurrences = {k: n for k, n in self._occurrences.items() if k[2] >= t_us - 1_000_000}
+            self._occurrences_t_us = t_us
+        key = (direction, sv.instance, t_us, content)
+        n = self._occurrences.get(key, 0)
+        self._occurrences[key] = n + 1
+        rng = random.Random(lockstep.seed_of(self.options.seed, direction, sv.instance, t_us, content, n))
+        if link.loss > 0.0 and rng.random() < link.loss:
+            link.dropped += 1
+            return None
+        link.passed += 1
+        delay = link.latency_s + (rng.uniform(-link.jitter_s, link.jitter_s) if link.jitter_s > 0.0 else 0.0)
+        release = link_now + max(delay, 0.0)
+        if stream is None:
+            return release
+        floor_key = (direction, sv.instance, stream)
+        release = max(release, self._floors.get(floor_key, 0.0))
+        self._floors[floor_key] = release
+        return release
 
 
 def marker_datagram(sysid: int, t_s: float, seq: int) -> bytes:

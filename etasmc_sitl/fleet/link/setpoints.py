@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 from typing import Any
 
 from etasmc_sitl.errors import LinkError
@@ -37,6 +38,7 @@ class SetpointSender:
         self._latest: tuple[float, float, float, float] | None = None
         self._new = asyncio.Event()
         self._pending = None                 # lockstep: the noted operation of the setpoint not yet handed over
+        self._noted_s: float | None = None   # lockstep: the vehicles' time it was noted at
         self.failures = 0
 
     def send(self, north_m_s: float, east_m_s: float, down_m_s: float, yaw_deg: float = 0.0) -> None:
@@ -52,6 +54,19 @@ class SetpointSender:
         if self._pending is not None:
             p.forget(self._pending)
         self._pending = p.expect(self.v.sysid, "setpoint", op_key("setpoint", *self._latest[:3]))
+        self._noted_s = p.t_s
+
+    def _repeat_in(self, p) -> float:
+        """Lockstep: how long until the repetition, at the first multiple of LOCKSTEP_REPEAT_S of the vehicles' clock
+        after the last setpoint was noted (not after MAVSDK's call returned: when this process sees that depends
+        on the wall clock, and a repetition at another time makes another stop, at which a late sample is seen
+        at another tick)."""
+        if self._noted_s is not None:
+            k = math.floor(self._noted_s / LOCKSTEP_REPEAT_S + 1e-6)
+            left = (k + 1) * LOCKSTEP_REPEAT_S - p.t_s
+            if left > 1e-6:
+                return left
+        return poll_delay(LOCKSTEP_REPEAT_S)         # that time has passed (nothing to repeat then): the next
 
     async def run(self) -> None:
         """Until cancelled: each new setpoint to MAVSDK. In lockstep also the newest one again every LOCKSTEP_REPEAT_S
@@ -59,11 +74,12 @@ class SetpointSender:
         in lockstep at speed 'max' would leave PX4's offboard-loss timeout (vehicle time) unfed."""
         v = self.v
         while True:
-            if participant() is None:
+            p = participant()
+            if p is None:
                 await self._new.wait()
             else:
                 try:
-                    async with asyncio.timeout(poll_delay(LOCKSTEP_REPEAT_S)):
+                    async with asyncio.timeout(self._repeat_in(p)):
                         await self._new.wait()
                 except TimeoutError:
                     if self._latest is None or v.latest.flight_mode != OFFBOARD:
