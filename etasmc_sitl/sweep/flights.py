@@ -9,12 +9,28 @@ mission is drawn.
     tau = {min = 0.03, max = 0.08}             # the proposed law's event threshold
     loss = [0.0, 0.05]                         # datagram loss per direction (sim.loss)
     latency_ms = [0.0, 20.0]                   # one-way link latency (sim.latency_ms)
+    proposed_beta = [0.5, 1.0]                 # the proposed law's tanh slope (proposed.beta)
+    alg37_rho_b_fraction = [0.2, 0.5, 0.8]     # Alg 37's trigger: rho_b = fraction x (K1 - D) (alg37.rho_b_fraction)
+    alg37_k1_factor = [1.5, 2.0]               # Alg 37's gain: K1 = factor x D (alg37.k1_factor)
+    alg37_beta = [5.0, 10.0]                   # Alg 37's tanh slope (alg37.beta)
     spawn_distance_m = {min = 0.3, max = 1.0}  # each follower spawns this far from its slot (per follower,
                                                # random direction in x-y, seeded per scenario)
 
 `design = "grid"`: scenario i flies grid cell `i % cells` (repeat `i // cells`) of the list-valued dimensions;
-ranges and `spawn_distance_m` are drawn per scenario from its seed. `design = "random"` draws every dimension
-per scenario. Scenario i's seed is `scenario_seed(study seed, i)`.
+ranges and `spawn_distance_m` are drawn per scenario from its seed. `design = "paired"`: the same, but the
+list-valued dimensions (all of one length) are read side by side instead of crossed: cell k takes each list's
+k-th value (so one law's k-th setting flies beside the other's, e.g. an equal-events front: tau for the
+proposed law and rho_b_fraction for Alg 37 in one scenario). `design = "random"` draws every dimension per
+scenario. Scenario i's seed is `scenario_seed(study seed, i)`.
+
+`sim_seed = "scenario"` (a study key; default "mission") sets each scenario's simulator seed (`sim.seed`: JSBSim's
+turbulence, the link's impairment draws) from the scenario's seed, so that repeats of a cell differ in those
+draws as well as in their spawn points; "mission" keeps the base mission's seed for every scenario.
+
+`[turbulence]` (a study table: model, windspeed_at_20ft_m_s, severity, as a wind table's) adds JSBSim's
+turbulence to every flight's wind (the base mission's table, a scaled fan's, or calm air): the flight then flies
+a table `<wind>_turbulence.toml` that `Flight.prepare` writes into its folder. JSBSim's random stream is seeded
+from the simulator's seed, so with `sim_seed = "scenario"` every repeat meets its own turbulence.
 
 A scenario with a scaled fan table carries the table's text (`Flight.wind_table`); its mission names the file
 (`fan_12ms_1m.toml`) but only `Flight.prepare(folder)` writes it, into the flight's folder, and returns the
@@ -33,14 +49,18 @@ from typing import Any
 
 import numpy as np
 
-from etasmc_sitl.config import build
+import tomllib
+
+from etasmc_sitl.config import build, dump_toml
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.fleet.mission import Mission
+from etasmc_sitl.plant.wind import TurbulenceSection, WindTable
 from etasmc_sitl.sweep.fanjet import BaseFan, scaled_table_text, table_name
 from etasmc_sitl.sweep.protocol import scenario_seed
 from etasmc_sitl.sweep.values import Choice, Dimension, dimension
 
-DESIGNS = ("grid", "random")
+DESIGNS = ("grid", "paired", "random")
+SIM_SEEDS = ("mission", "scenario")   # where each scenario's sim.seed comes from
 # numeric dimensions: key -> (mission path, lower bound, lower bound open, upper bound, upper bound open)
 NUMERIC_DIMENSIONS: dict[str, tuple[tuple[str, str], float, bool, float, bool]] = {
     "alg37_D": (("alg37", "disturbance_bound"), 0.0, True, math.inf, False),
@@ -48,6 +68,11 @@ NUMERIC_DIMENSIONS: dict[str, tuple[tuple[str, str], float, bool, float, bool]] 
     "tau": (("proposed", "tau"), 0.0, True, math.inf, False),
     "loss": (("sim", "loss"), 0.0, False, 1.0, True),
     "latency_ms": (("sim", "latency_ms"), 0.0, False, math.inf, False),
+    # appended after the first five so that the studies written before them draw exactly as they did
+    "proposed_beta": (("proposed", "beta"), 0.0, True, math.inf, False),
+    "alg37_rho_b_fraction": (("alg37", "rho_b_fraction"), 0.0, True, 1.0, True),
+    "alg37_k1_factor": (("alg37", "k1_factor"), 1.0, True, math.inf, False),
+    "alg37_beta": (("alg37", "beta"), 0.0, True, math.inf, False),
 }
 # the fan's outlet (sweep.fanjet): key -> (lower bound, lower bound open); the diameter's upper bound is the
 # base fan's (2 x its outlet height), checked by SitlStudy once the base table is read
@@ -79,6 +104,10 @@ class SitlVary:
     tau: Any = None
     loss: Any = None
     latency_ms: Any = None
+    proposed_beta: Any = None
+    alg37_rho_b_fraction: Any = None
+    alg37_k1_factor: Any = None
+    alg37_beta: Any = None
     spawn_distance_m: Any = None
 
     def __post_init__(self) -> None:
@@ -156,11 +185,26 @@ class FlightSpace:
     name: str
     speed: float
     fan: BaseFan | None = None
+    sim_seed: str = "mission"    # "scenario": each scenario's sim.seed from its own seed (SIM_SEEDS)
+    turbulence: TurbulenceSection | None = None   # added to every flight's wind table (None: the tables as they are)
+
+    def __post_init__(self) -> None:
+        if self.design == "paired":
+            lengths = {name: len(values) for name, values in self.grid_axes().items()}
+            if len(set(lengths.values())) > 1:
+                given = ", ".join(f"{k} ({n})" for k, n in lengths.items())
+                raise ConfigError(f"design = \"paired\": the list-valued dimensions must have one length (cell k "
+                                  f"takes each list's k-th value); given: {given}")
+
+    @property
+    def has_cells(self) -> bool:
+        """True for the designs whose scenarios fly cells in turn (grid, paired)."""
+        return self.design in ("grid", "paired")
 
     def grid_axes(self) -> dict[str, tuple]:
-        """The list-valued dimensions with several values (grid design), in draw order; spawn distances and
-        ranges are drawn per scenario instead."""
-        if self.design != "grid":
+        """The list-valued dimensions with several values (grid and paired designs), in draw order; spawn
+        distances and ranges are drawn per scenario instead."""
+        if not self.has_cells:
             return {}
         out = {}
         for name, d in self.vary.dimensions().items():
@@ -171,19 +215,55 @@ class FlightSpace:
         return out
 
     def cells(self) -> list[dict[str, Any]]:
+        """The cells in order: every combination of the axes (grid), or the axes read side by side (paired)."""
         axes = self.grid_axes()
+        if self.design == "paired":
+            return [dict(zip(axes, combo)) for combo in zip(*axes.values())] or [{}]
         return [dict(zip(axes, combo)) for combo in itertools.product(*axes.values())] or [{}]
+
+    def _with_turbulence(self, data: dict[str, Any], wind_table: tuple[str, str] | None) -> tuple[str, str]:
+        """The flight's wind table (a scaled fan's, the mission's file, or calm air) with the study's turbulence
+        added, as (file name, TOML text); `data`'s sim.wind is set to the name."""
+        sim = data.setdefault("sim", {})
+        wind = sim.get("wind", "")
+        if wind_table is not None:
+            name, text = wind_table
+            table = tomllib.loads(text)
+        elif wind:
+            path = Path(wind) if Path(wind).is_absolute() else Path(self.base_path).parent / wind
+            name = path.name
+            try:
+                table = tomllib.loads(path.read_text())
+            except (OSError, tomllib.TOMLDecodeError) as exc:
+                raise ConfigError(f"sim.wind {wind!r}: the table that [turbulence] adds to does not load: {exc}") \
+                    from None
+        else:
+            name, table = "calm.toml", {"description": "calm air", "frame": "ned"}
+        if "turbulence" in table:
+            raise ConfigError(f"[turbulence]: the wind table {name!r} has its own [turbulence]; give one or the "
+                              "other")
+        t = self.turbulence
+        table["turbulence"] = {"model": t.model, "windspeed_at_20ft_m_s": t.windspeed_at_20ft_m_s,
+                               "severity": t.severity}
+        name = f"{Path(name).stem}_turbulence.toml"
+        build(WindTable, table, f"wind table {name}").to_field(name)
+        sim["wind"] = name
+        return name, dump_toml(table, header=(
+            f"wind table generated by etasmc-sitl sweep: {wind or 'calm air'} with the study's [turbulence] "
+            f"(JSBSim {t.model}, {t.windspeed_at_20ft_m_s:g} m/s at 20 ft, severity {t.severity}; seeded by "
+            "sim.seed)"))
 
     def draw(self, index: int) -> Flight:
         """Scenario `index`: the base mission changed by the scenario's grid cell and draws.
         Draw order (fixed): wind, fan_outlet_speed_m_s, fan_outlet_diameter_m, alg37_D, rate_hz, tau, loss,
-        latency_ms, then per follower the spawn distance and direction. A grid axis or a fixed value consumes no
+        latency_ms, proposed_beta, alg37_rho_b_fraction, alg37_k1_factor, alg37_beta, then per follower the spawn
+        distance and direction. A grid axis or a fixed value consumes no
         randomness."""
         seed = scenario_seed(self.seed, index)
         rng = np.random.default_rng(seed)
         cells = self.cells()
-        cell_i = index % len(cells) if self.design == "grid" else -1
-        cell = cells[cell_i] if self.design == "grid" else {}
+        cell_i = index % len(cells) if self.has_cells else -1
+        cell = cells[cell_i] if self.has_cells else {}
         data = copy.deepcopy(self.base_raw)
         base = self.base
         v = self.vary
@@ -209,6 +289,8 @@ class FlightSpace:
                 name = table_name(fan, speed_m_s, diameter_m) + ".toml"
                 wind_table = (name, scaled_table_text(fan, speed_m_s, diameter_m))
                 data.setdefault("sim", {})["wind"] = name
+        if self.turbulence is not None:
+            wind_table = self._with_turbulence(data, wind_table)
         for key, (path, *_bounds) in NUMERIC_DIMENSIONS.items():
             dim = getattr(v, key)
             if dim is None:
@@ -223,6 +305,8 @@ class FlightSpace:
             ang = rng.uniform(0.0, 2 * math.pi, n)
             spawn = slots + dist[:, None] * np.stack((np.cos(ang), np.sin(ang)), axis=-1)
             data.setdefault("sim", {})["spawn"] = [[float(a), float(b)] for a, b in spawn]
+        if self.sim_seed == "scenario":
+            data.setdefault("sim", {})["seed"] = seed & 0x7FFFFFFF      # sim.seed accepts [0, 2**31 - 1]
         data["name"] = f"{self.name}-s{index:05d}"
         mission = build_mission(data, self.base_path)
         spawn_now = np.asarray(mission.sim.spawn, float) if mission.sim.spawn else None
@@ -241,5 +325,9 @@ class FlightSpace:
             "tau": float(mission.proposed.tau), "loss": float(mission.sim.loss),
             "latency_ms": float(mission.sim.latency_ms), "speed": float(self.speed),
             "aircraft": mission.sim.aircraft,
+            # not columns of the rows (runlog.dictionary.SITL_PARAMS): analysis.sitl_fronts re-draws them
+            "proposed_beta": float(mission.proposed.beta), "alg37_rho_b_fraction": float(mission.alg37.rho_b_fraction),
+            "alg37_k1_factor": float(mission.alg37.k1_factor), "alg37_beta": float(mission.alg37.beta),
+            "alg37_rho_b": float(mission.alg37.rho_b), "sim_seed": int(mission.sim.seed),
         }
         return Flight(index, seed, mission, params, wind_table)

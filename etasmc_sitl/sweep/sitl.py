@@ -27,12 +27,13 @@ from typing import Any, ClassVar
 
 import pandas as pd
 
-from etasmc_sitl.config import read_toml
+from etasmc_sitl.config import build, read_toml
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.fleet.mission import Mission
+from etasmc_sitl.plant.wind import TurbulenceSection
 from etasmc_sitl.runlog.sweep import BASE_MISSION
 from etasmc_sitl.sweep.fanjet import BaseFan, check_outlet, load_base_fan
-from etasmc_sitl.sweep.flights import DESIGNS, Flight, FlightSpace, SitlVary, build_mission
+from etasmc_sitl.sweep.flights import DESIGNS, SIM_SEEDS, Flight, FlightSpace, SitlVary, build_mission
 from etasmc_sitl.sweep.fly import fly_scenario
 from etasmc_sitl.sweep.protocol import Chunk
 from etasmc_sitl.sweep.values import algorithm_list
@@ -55,8 +56,9 @@ class SitlStudy:
     algorithms: list[str] | None = None            # default: the mission's own
     design: str = "grid"
     scenarios: int | None = None                   # random: how many; grid: optional check (cells x repeats)
-    repeats: int = 1                               # grid: every cell this many times
+    repeats: int = 1                               # grid, paired: every cell this many times
     seed: int = 0
+    sim_seed: str = "mission"                      # "scenario": each scenario's sim.seed from its seed (flights)
     speed: float | str = 5.0                       # simulator speed factor, the same for every flight; "max": in
                                                    # lockstep (the default clock), as fast as the machine allows
     attempts: int = 3                              # a simulator that cannot bind its ports: retry on a new block
@@ -66,6 +68,8 @@ class SitlStudy:
     fan_table: str = ""                            # the base fan that [vary] fan_outlet_* scale (relative to the
                                                    # study file); "": the base mission's wind table
     set: dict[str, Any] = field(default_factory=dict)   # fixed changes to the base mission (any mission key)
+    # JSBSim turbulence added to every flight's wind table (sweep.flights): model, windspeed_at_20ft_m_s, severity
+    turbulence: dict[str, Any] = field(default_factory=dict)
     vary: SitlVary = field(default_factory=SitlVary)
     base_dir: str = field(default=".", repr=False, compare=False)   # set by the loader, not by the file
 
@@ -73,6 +77,7 @@ class SitlStudy:
         if not isinstance(self.mission, str) or not self.mission:
             raise ConfigError(f"mission = {self.mission!r}: expected the path of a mission file")
         choice("design", self.design, DESIGNS)
+        choice("sim_seed", self.sim_seed, SIM_SEEDS)
         integer("repeats", self.repeats, 1)
         integer("seed", self.seed, 0)
         integer("attempts", self.attempts, 1)
@@ -99,6 +104,12 @@ class SitlStudy:
         if "source" in base_raw:
             raise ConfigError(f"mission = {self.mission!r}: the base mission does not load: 'source' is set by the "
                               "loader, not in the file")
+        turbulence = None
+        if not isinstance(self.turbulence, dict):
+            raise ConfigError(f"turbulence = {self.turbulence!r}: expected a table: model = \"milspec\" | "
+                              "\"tustin\", windspeed_at_20ft_m_s, severity")
+        if self.turbulence:
+            turbulence = build(TurbulenceSection, self.turbulence, "study", "turbulence")
         merged = _merge(base_raw, self.set)
         object.__setattr__(self, "_base_text", base_path.read_text())
         try:
@@ -108,9 +119,10 @@ class SitlStudy:
         algs = self.algorithms if self.algorithms is not None else list(base.algorithms)
         object.__setattr__(self, "algorithms", algorithm_list(algs))
         space = FlightSpace(merged, str(base_path), base, self.vary, self._resolve_winds(), self.design,
-                            self.seed, self.name, self.speed, self._base_fan(base))
+                            self.seed, self.name, self.speed, self._base_fan(base), self.sim_seed,
+                            turbulence)
         object.__setattr__(self, "_space", space)
-        if self.design == "grid":
+        if space.has_cells:
             n_cells = len(space.cells())
             total = n_cells * self.repeats
             if self.scenarios is not None and self.scenarios != total:
@@ -119,7 +131,8 @@ class SitlStudy:
             object.__setattr__(self, "scenarios", total)
         else:
             if self.repeats != 1:
-                raise ConfigError("repeats is for design = \"grid\"; with design = \"random\" set scenarios")
+                raise ConfigError("repeats is for design = \"grid\" or \"paired\"; with design = \"random\" set "
+                                  "scenarios")
             s = self.scenarios if self.scenarios is not None else 8
             object.__setattr__(self, "scenarios", integer("scenarios", s, 1))
         # every scenario must make a mission the fleet accepts (cheap next to one flight)

@@ -4,8 +4,11 @@ base mission changed only where the study says."""
 import math
 
 import numpy as np
+import pytest
 from sweep_helpers import FAN, FAN_TWO, MISSIONS, TWO, write_study
 
+from etasmc_sitl.errors import ConfigError
+from etasmc_sitl.plant.wind import load_wind
 from etasmc_sitl.sweep.flights import wind_label
 from etasmc_sitl.sweep.study import load_study
 
@@ -100,3 +103,64 @@ def test_fan_ranges_are_drawn_per_scenario(tmp_path):
     study, _ = load_study(write_study(tmp_path, text))
     labels = [study.draw(i).params["wind"] for i in range(4)]
     assert len(set(labels)) == 4 and all(w.startswith("fan_") and w.endswith("ms_1m") for w in labels)
+
+
+PAIRED = TWO.replace('design = "grid"', 'design = "paired"\nrepeats = 2\nsim_seed = "scenario"').replace(
+    "alg37_D = [0.3, 0.6]\n",
+    "tau = [0.05, 0.1, 0.2]\nproposed_beta = 1.5\nalg37_k1_factor = [1.5, 2.0, 3.0]\n"
+    "alg37_rho_b_fraction = [0.2, 0.5, 0.8]\nalg37_beta = 5.0\n")
+
+
+def test_a_paired_design_reads_its_lists_side_by_side_and_repeats_them(tmp_path):
+    study, _ = load_study(write_study(tmp_path, PAIRED))
+    assert study.scenarios == 6                               # 3 cells (not 27) x 2 repeats
+    f = [study.draw(i) for i in range(6)]
+    got = [(x.params["cell"], x.params["repeat"], x.mission.proposed.tau, x.mission.alg37.k1_factor,
+            x.mission.alg37.rho_b_fraction) for x in f]
+    assert got == [(0, 0, 0.05, 1.5, 0.2), (1, 0, 0.1, 2.0, 0.5), (2, 0, 0.2, 3.0, 0.8),
+                   (0, 1, 0.05, 1.5, 0.2), (1, 1, 0.1, 2.0, 0.5), (2, 1, 0.2, 3.0, 0.8)]
+    assert all(x.mission.proposed.beta == 1.5 and x.mission.alg37.beta == 5.0 for x in f)
+    D = study.base_mission.alg37.disturbance_bound
+    np.testing.assert_allclose([x.params["alg37_rho_b"] for x in f[:3]],
+                               [0.2 * 0.5 * D, 0.5 * 1.0 * D, 0.8 * 2.0 * D])
+    assert [x.params["alg37_rho_b"] for x in f[:3]] == [x.mission.alg37.rho_b for x in f[:3]]
+
+
+def test_sim_seed_scenario_gives_every_repeat_its_own_simulator_seed(tmp_path):
+    study, _ = load_study(write_study(tmp_path, PAIRED))
+    seeds = [study.draw(i).mission.sim.seed for i in range(study.scenarios)]
+    assert len(set(seeds)) == study.scenarios
+    assert seeds == [study.draw(i).seed & 0x7FFFFFFF for i in range(study.scenarios)]
+    kept, _ = load_study(write_study(tmp_path, PAIRED.replace('sim_seed = "scenario"', ""), name="kept.toml"))
+    assert {kept.draw(i).mission.sim.seed for i in range(kept.scenarios)} == {kept.base_mission.sim.seed}
+
+
+def test_a_paired_design_refuses_lists_of_different_lengths_and_unknown_seed_sources(tmp_path):
+    bad = PAIRED.replace("alg37_k1_factor = [1.5, 2.0, 3.0]", "alg37_k1_factor = [1.5, 2.0]")
+    with pytest.raises(ConfigError, match=r"paired.*one length.*tau \(3\).*alg37_k1_factor \(2\)"):
+        load_study(write_study(tmp_path, bad))
+    with pytest.raises(ConfigError, match="sim_seed"):
+        load_study(write_study(tmp_path, PAIRED.replace('"scenario"', '"per-flight"'), name="b.toml"))
+    with pytest.raises(ConfigError, match="alg37_rho_b_fraction.*accepted"):
+        load_study(write_study(tmp_path, PAIRED.replace("[0.2, 0.5, 0.8]", "[0.2, 0.5, 1.0]"), name="c.toml"))
+    with pytest.raises(ConfigError, match="alg37_k1_factor.*accepted"):
+        load_study(write_study(tmp_path, PAIRED.replace("[1.5, 2.0, 3.0]", "[1.0, 2.0, 3.0]"), name="d.toml"))
+
+
+def test_study_turbulence_is_added_to_each_flights_wind_table_which_prepare_writes(tmp_path):
+    text = PAIRED.replace("[set.sequence]", '[turbulence]\nmodel = "milspec"\nwindspeed_at_20ft_m_s = 2.0\n'
+                          "severity = 3\n\n[set.sequence]") + f'wind = "{FAN}"\n'
+    study, _ = load_study(write_study(tmp_path, text))
+    f = study.draw(0)
+    name, table = f.wind_table
+    assert name == "fan_turbulence.toml" == f.mission.sim.wind and f.params["wind"] == "fan_turbulence"
+    assert "[turbulence]" in table and "[fan]" in table
+    field = load_wind(f.prepare(tmp_path / "s0").sim.wind)
+    assert field.turbulence.windspeed_at_20ft_m_s == 2.0 and field.turbulence.severity == 3
+    assert field.fan is not None
+    calm, _ = load_study(write_study(tmp_path, text.replace(f'wind = "{FAN}"\n', 'wind = ""\n'), name="calm.toml"))
+    assert calm.draw(0).wind_table[0] == "calm_turbulence.toml"
+    with pytest.raises(ConfigError, match=r"turbulence.*severity"):
+        load_study(write_study(tmp_path, text.replace("severity = 3", "severity = 9"), name="bad.toml"))
+    with pytest.raises(ConfigError, match=r"turbulence.*unknown key 'gust'"):
+        load_study(write_study(tmp_path, text.replace("severity = 3", "severity = 3\ngust = 1"), name="bad2.toml"))

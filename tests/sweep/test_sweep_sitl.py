@@ -141,7 +141,7 @@ NOWIND = f'"{MISSIONS / "paper_experiment_nowind.toml"}"'
     (('design = "grid"', 'design = "grid"\nscenarios = 3'), r"the grid has 2 cells x 1 repeats = 2 scenarios"),
     (('design = "grid"', 'design = "random"\nrepeats = 2'), r"repeats is for design = \"grid\""),
     (('design = "grid"', 'design = "random"\nscenarios = 0'), r"scenarios = 0: expected an integer >= 1"),
-    (('design = "grid"', 'design = "lattice"'), r"design = 'lattice': accepted values are 'grid', 'random'"),
+    (('design = "grid"', 'design = "lattice"'), r"design = 'lattice': accepted values are 'grid', 'paired', 'random'"),
     (('speed = "max"', "speed = 0"), r"speed = 0: expected a number in \(0, 50\]"),
     (('speed = "max"', "speed = 51"), r"speed = 51: expected a number in \(0, 50\]"),
     (('speed = "max"', 'speed = "fast"'), r"speed = 'fast': accepted: a number in \(0, 50\], or \"max\" \(lockstep\)"),
