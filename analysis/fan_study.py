@@ -310,5 +310,20 @@ def fan_report(rows: pd.DataFrame, algorithms: list[str], out: Path, *, plots: b
                   + "; ".join(f"{registry.label(a)} median {100 * share.median()[a]:.1f} %, max "
                               f"{100 * share.max()[a]:.1f} %" for a in algorithms if a in share.groups) + ".", ""]
     if plots:
-        lines += ["![fan study](fan_study.png)", ""]
+        lines += ["![fan study](fan_study.png)", "", fan_caption(flights, algorithms), ""]
     return lines
+
+
+def fan_caption(flights: pd.DataFrame, algorithms: list[str]) -> str:
+    """The caption of fan_study.png, with the numbers it shows named by their files."""
+    diameters = sorted(flights["fan_outlet_diameter_m"].dropna().unique())
+    styles = {"-": "solid", "--": "dashed", ":": "dotted", "-.": "dash-dotted"}
+    lines_for = ", ".join(f"{styles.get(DIAMETER_STYLES[k % len(DIAMETER_STYLES)], '?')} the {d:g} m outlet"
+                          for k, d in enumerate(diameters))
+    laws = ", ".join(f"{registry.label(a)} {registry.colour(a).removeprefix('tab:')}" for a in algorithms)
+    return (f"*Figure 1 (fan_study.png): against the fan's outlet speed (0 = calm air), left the fan-zone mean "
+            f"consensus error (log scale), middle the mean consensus error (log scale), right the events per "
+            f"follower; each law one colour ({laws}), {lines_for}; lines: medians over the completed repeats, dots: "
+            f"single flights, x: flights that did not complete. Dotted: the {FAN_ABSOLUTE_LIMIT_M:g} m limit "
+            f"(black) and {FAN_RELATIVE_LIMIT:g} x each law's calm-air fan-zone error (its colour). The medians "
+            "are fan_summary.csv, the onsets fan_onsets.csv, every dot a row of fan_flights.csv.*")
