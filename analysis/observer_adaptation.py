@@ -61,6 +61,8 @@ def run_one(scenario: Scenario, label: str, kind: str, observer: str, G_floor: f
     resid = np.linalg.norm(rec.disturbance[:, None, :] - rec.dh, axis=-1)
     G = rec.G[after]
     floor = p.gain_floor
+    d_after = rec.disturbance[after][:, None, :]                      # (T', 1, 3), the same for every follower
+    above = np.abs(d_after - rec.dh[after]) > np.abs(d_after)         # (T', N, 3)
     return {
         "variant": label, "kind": kind, "observer": observer, "G_floor": floor, "alpha_g": alpha_g,
         "G_init": G_init, "total_events": int(rec.event.sum()),
@@ -69,6 +71,8 @@ def run_one(scenario: Scenario, label: str, kind: str, observer: str, G_floor: f
         "mean_abs_d_after_2s_m_s": float(np.linalg.norm(rec.disturbance[after], axis=-1).mean()),
         "G_min": float(G.min()), "G_mean": float(G.mean()), "G_max": float(G.max()),
         "G_max_from_0s": float(rec.G.max()),
+        # per axis, the share of samples after 2 s (every follower) where the estimate's error exceeds the signal
+        **{f"share_error_above_signal_{ax}_after_2s": float(np.mean(above[..., k])) for k, ax in enumerate("xyz")},
         # per follower, to compare runs follower by follower
         "events_by_follower": "/".join(str(int(k)) for k in rec.event.sum(axis=0)),
         "mean_error_by_follower_m": "/".join(f"{v:.6f}" for v in err.mean(axis=0)),
