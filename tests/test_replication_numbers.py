@@ -1,0 +1,159 @@
+"""docs/replication.md's numbers against their committed files (issue 23, item 6): each check renders a phrase of
+the doc from the file behind it, and the phrase must stand in the doc (whitespace and line breaks aside). A number
+changed in the doc, or a file regenerated with other numbers, fails here with the phrase expected and its file.
+No flying, no simulation: only committed summaries are read."""
+
+import json
+import re
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+DOC = ROOT / "docs" / "replication.md"
+EX = ROOT / "analysis" / "examples"
+SENS = EX / "sensitivity" / "event_budget.csv"
+OBS = EX / "observer_adaptation" / "observer_adaptation.csv"
+FAN = EX / "fan_study" / "fan_summary.csv"
+LOOP = ROOT / "benchmarks" / "results" / "velocity_loop.json"
+FRONTS = EX / "fronts" / "fronts_budget.csv"
+
+
+def doc_text(path: Path = DOC) -> str:
+    return re.sub(r"\s+", " ", path.read_text())
+
+
+def missing_phrases(name: str, path: Path = DOC) -> list[str]:
+    """The phrases of check `name` that the doc at `path` does not contain."""
+    text = doc_text(path)
+    return [p for p in CHECKS[name]() if re.sub(r"\s+", " ", p) not in text]
+
+
+def _budgets(measure: str) -> pd.DataFrame:
+    b = pd.read_csv(SENS)
+    b = b[(b["measure"] == measure) & b["proposed_over_alg37"].notna()]
+    return b
+
+
+def _list(values) -> str:
+    v = [f"{x:g}" for x in values]
+    return ", ".join(v[:-1]) + " and " + v[-1] if len(v) > 1 else v[0]
+
+
+def sensitivity_table1_measure() -> list[str]:
+    b = _budgets("mean_consensus_error_m")
+    r = b["proposed_over_alg37"]
+    lower = b[r < 1]["event_budget"]
+    return [f"{100 * (r.min() - 1):+.0f} % to {100 * (r.max() - 1):+.0f} % of Alg 37",
+            f"lower at {len(lower)} of {len(b)} budgets: {_list(lower)} events"]
+
+
+def sensitivity_after_5s() -> list[str]:
+    b = _budgets("mean_consensus_error_after_5s_m")
+    r = b["proposed_over_alg37"]
+    low = b[r < 1]
+    by = 100 * (1 - r[r < 1])
+    return [f"lower at {len(low)} of {len(b)} budgets (by {by.min():.0f}-{by.max():.0f} %, "
+            f"{low['event_budget'].min():g}-{low['event_budget'].max():g} events)"]
+
+
+def _obs() -> pd.DataFrame:
+    return pd.read_csv(OBS).set_index("variant")
+
+
+def observer_range() -> list[str]:
+    p = _obs().loc["paper (as printed)"]
+    return [f"holds G between {p['G_min']:.2f} and {p['G_max']:.2f} after the 2 s transient"]
+
+
+def observer_floor_fixed() -> list[str]:
+    f = _obs().loc["floor 2 (ours)"]
+    return [f"under the floor G never exceeds {f['G_max_from_0s']:.3f} (from t = 0; {f['G_max']:.3f} after 2 s)"]
+
+
+def observer_constant_beats_adaptive() -> list[str]:
+    t = _obs()
+    p = t.loc["paper (as printed)"]
+    m = t[t.index.str.startswith("paper (as printed): G held at its mean")].iloc[0]
+    return [f"(the paper's: {m['mean_consensus_error_after_5s_m']:.4f} against "
+            f"{p['mean_consensus_error_after_5s_m']:.4f} m, {m['mean_abs_d_minus_dh_after_2s_m_s']:.3f} against "
+            f"{p['mean_abs_d_minus_dh_after_2s_m_s']:.3f} m/s)"]
+
+
+def observer_table() -> list[str]:
+    t = _obs()
+    p, f = t.loc["paper (as printed)"], t.loc["floor 2 (ours)"]
+    return [f"| `paper` (as printed) | {p['total_events']} / {p['mean_consensus_error_m']:.4f} | "
+            f"{p['mean_abs_d_minus_dh_after_2s_m_s']:.3f} /",
+            f"| `floor` (gains from max(G, 2); ours) | {f['total_events']} / {f['mean_consensus_error_m']:.4f} | "
+            f"{f['mean_abs_d_minus_dh_after_2s_m_s']:.3f} /"]
+
+
+def observer_error_above_signal() -> list[str]:
+    p = _obs().loc["paper (as printed)"]
+    s = {ax: round(100 * p[f"share_error_above_signal_{ax}_after_2s"]) for ax in "xyz"}
+    return [f"exceeds the signal itself at {s['z']} % of the samples on z ({s['y']} % on y, {s['x']} % on x;"]
+
+
+def _loop(profile: str) -> dict:
+    return json.loads(LOOP.read_text())["flights"]["medians"][f"paper_experiment/{profile}/speed 1"]
+
+
+def flight_loop_table() -> list[str]:
+    out = []
+    for profile in ("px4_default", "stiff"):
+        m = _loop(profile)
+        cells = [f"{m[a]['mean_consensus_error_m']:.3f} / {m[a]['fan_zone_mean_error_m']:.3f}, {m[a]['events']}"
+                 for a in ("proposed", "alg37")]
+        out.append(f"| {cells[0]} | {cells[1]} |")
+    return out
+
+
+def flight_alg37_fan_zone() -> list[str]:
+    return [f"its fan-zone error {_loop('px4_default')['alg37']['fan_zone_mean_error_m']:.3f} m on the stock loop"]
+
+
+def fan_study() -> list[str]:
+    f = pd.read_csv(FAN)
+    calm = f[f["fan_outlet_speed_m_s"] == 0].set_index("algorithm")["fan_zone_mean_error_m_median"]
+
+    def at(speed, diameter, alg):
+        r = f[(f["fan_outlet_speed_m_s"] == speed) & (f["fan_outlet_diameter_m"] == diameter) & (f["algorithm"] == alg)]
+        return float(r["fan_zone_mean_error_m_median"].iloc[0])
+
+    a12, a15, p15 = at(12, 1, "alg37"), at(15, 1, "alg37"), at(15, 1, "proposed")
+    return [f"({a12:.3f} m at 12 m/s, {a15:.3f} m = {a15 / calm['alg37']:.1f} x calm at 15 m/s)",
+            f"({p15:.3f} m, {p15 / calm['proposed']:.1f} x calm)",
+            f"({at(15, 0.5, 'alg37'):.3f} / {at(15, 0.5, 'proposed'):.3f} m)"]
+
+
+CHECKS = {
+    "sensitivity, Table 1's measure (event_budget.csv)": sensitivity_table1_measure,
+    "sensitivity, error after 5 s (event_budget.csv)": sensitivity_after_5s,
+    "the printed observer's G (observer_adaptation.csv)": observer_range,
+    "the floor observer is fixed-gain (observer_adaptation.csv)": observer_floor_fixed,
+    "a constant G beats the adaptive one (observer_adaptation.csv)": observer_constant_beats_adaptive,
+    "the observer table (observer_adaptation.csv)": observer_table,
+    "the estimate's error above the signal (observer_adaptation.csv)": observer_error_above_signal,
+    "the flight table (benchmarks/results/velocity_loop.json)": flight_loop_table,
+    "section 5's Alg 37 fan-zone error (velocity_loop.json)": flight_alg37_fan_zone,
+    "the fan study (analysis/examples/fan_study/fan_summary.csv)": fan_study,
+}
+
+
+@pytest.mark.parametrize("name", list(CHECKS))
+def test_the_docs_numbers_match_their_committed_file(name):
+    missing = missing_phrases(name)
+    assert not missing, f"docs/replication.md no longer says what its file says ({name}); expected: {missing}"
+
+
+def test_a_changed_number_is_caught(tmp_path):
+    """The check can fail: the doc with one number changed no longer passes."""
+    name = "the floor observer is fixed-gain (observer_adaptation.csv)"
+    phrase = CHECKS[name]()[0]
+    text = doc_text()
+    assert phrase in text and "0.263" in phrase
+    changed = tmp_path / "replication.md"
+    changed.write_text(text.replace(phrase, phrase.replace("0.263", "0.264")))
+    assert missing_phrases(name, changed) == [phrase]
