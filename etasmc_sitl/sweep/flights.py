@@ -25,7 +25,12 @@ scenario. Scenario i's seed is `scenario_seed(study seed, i)`.
 
 `sim_seed = "scenario"` (a study key; default "mission") sets each scenario's simulator seed (`sim.seed`: JSBSim's
 turbulence, the link's impairment draws) from the scenario's seed, so that repeats of a cell differ in those
-draws as well as in their spawn points; "mission" keeps the base mission's seed for every scenario.
+draws as well as in their spawn points; "mission" keeps the base mission's seed for every scenario; "repeat" (grid
+and paired designs) gives every cell of one repeat the same seed, that repeat's (`repeat_seed`).
+`spawn_per = "repeat"` (default "scenario") draws the spawn points from the repeat's generator instead of the
+scenario's: with `sim_seed = "repeat"` every cell of a repeat flies from the same spawn points in the same
+turbulence, so two cells differ only in their dimensions (e.g. a fan's flight and its calm twin, the fan at
+outlet speed 0: the wind-induced increase is then a difference of two flights that differ in the wind alone).
 
 `[turbulence]` (a study table: model, windspeed_at_20ft_m_s, severity, as a wind table's) adds JSBSim's
 turbulence to every flight's wind (the base mission's table, a scaled fan's, or calm air): the flight then flies
@@ -60,7 +65,9 @@ from etasmc_sitl.sweep.protocol import scenario_seed
 from etasmc_sitl.sweep.values import Choice, Dimension, dimension
 
 DESIGNS = ("grid", "paired", "random")
-SIM_SEEDS = ("mission", "scenario")   # where each scenario's sim.seed comes from
+SIM_SEEDS = ("mission", "scenario", "repeat")   # where each scenario's sim.seed comes from
+SPAWN_DRAWS = ("scenario", "repeat")            # whose generator draws each scenario's spawn points
+REPEAT_SEED_OFFSET = 1 << 40                    # repeat r's seed is scenario_seed(study seed, offset + r): no scenario's
 # numeric dimensions: key -> (mission path, lower bound, lower bound open, upper bound, upper bound open)
 NUMERIC_DIMENSIONS: dict[str, tuple[tuple[str, str], float, bool, float, bool]] = {
     "alg37_D": (("alg37", "disturbance_bound"), 0.0, True, math.inf, False),
@@ -186,9 +193,13 @@ class FlightSpace:
     speed: float
     fan: BaseFan | None = None
     sim_seed: str = "mission"    # "scenario": each scenario's sim.seed from its own seed (SIM_SEEDS)
+    spawn_per: str = "scenario"  # "repeat": spawn points drawn per repeat, the same in every cell (SPAWN_DRAWS)
     turbulence: TurbulenceSection | None = None   # added to every flight's wind table (None: the tables as they are)
 
     def __post_init__(self) -> None:
+        if not self.has_cells and "repeat" in (self.sim_seed, self.spawn_per):
+            raise ConfigError(f"sim_seed = {self.sim_seed!r}, spawn_per = {self.spawn_per!r}: \"repeat\" needs "
+                              "design = \"grid\" or \"paired\" (a random design has no repeats)")
         if self.design == "paired":
             lengths = {name: len(values) for name, values in self.grid_axes().items()}
             if len(set(lengths.values())) > 1:
@@ -253,6 +264,10 @@ class FlightSpace:
             f"(JSBSim {t.model}, {t.windspeed_at_20ft_m_s:g} m/s at 20 ft, severity {t.severity}; seeded by "
             "sim.seed)"))
 
+    def repeat_seed(self, repeat: int) -> int:
+        """The seed shared by every cell of repeat `repeat` (sim_seed / spawn_per = "repeat"): not any scenario's."""
+        return scenario_seed(self.seed, REPEAT_SEED_OFFSET + int(repeat))
+
     def draw(self, index: int) -> Flight:
         """Scenario `index`: the base mission changed by the scenario's grid cell and draws.
         Draw order (fixed): wind, fan_outlet_speed_m_s, fan_outlet_diameter_m, alg37_D, rate_hz, tau, loss,
@@ -300,13 +315,16 @@ class FlightSpace:
         n = base.n_followers
         x0 = np.asarray(base.sequence.leader_start, float)
         slots = x0[None, :2] - np.asarray(base.formation.delta, float)[:, :2]
+        repeat = index // len(cells) if cell_i >= 0 else 0
         if v.spawn_distance_m is not None:
-            dist = v.spawn_distance_m.sample_many(rng, n)
-            ang = rng.uniform(0.0, 2 * math.pi, n)
+            spawn_rng = rng if self.spawn_per == "scenario" else np.random.default_rng(self.repeat_seed(repeat))
+            dist = v.spawn_distance_m.sample_many(spawn_rng, n)
+            ang = spawn_rng.uniform(0.0, 2 * math.pi, n)
             spawn = slots + dist[:, None] * np.stack((np.cos(ang), np.sin(ang)), axis=-1)
             data.setdefault("sim", {})["spawn"] = [[float(a), float(b)] for a, b in spawn]
-        if self.sim_seed == "scenario":
-            data.setdefault("sim", {})["seed"] = seed & 0x7FFFFFFF      # sim.seed accepts [0, 2**31 - 1]
+        if self.sim_seed != "mission":
+            own = seed if self.sim_seed == "scenario" else self.repeat_seed(repeat)
+            data.setdefault("sim", {})["seed"] = own & 0x7FFFFFFF       # sim.seed accepts [0, 2**31 - 1]
         data["name"] = f"{self.name}-s{index:05d}"
         mission = build_mission(data, self.base_path)
         spawn_now = np.asarray(mission.sim.spawn, float) if mission.sim.spawn else None
@@ -317,7 +335,7 @@ class FlightSpace:
         if wind_path is not None and wind_table is None and not wind_path.is_file():
             raise ConfigError(f"sim.wind {mission.sim.wind!r}: no such file ({wind_path})")
         params = {
-            "scenario": index, "seed": seed, "cell": cell_i, "repeat": index // len(cells) if cell_i >= 0 else 0,
+            "scenario": index, "seed": seed, "cell": cell_i, "repeat": repeat,
             "n_followers": n, "wind": wind_label(mission.sim.wind),
             "spawn_distance_m": (float(np.mean(np.linalg.norm(spawn_now - slots, axis=-1)))
                                  if spawn_now is not None else math.nan),

@@ -33,7 +33,7 @@ from etasmc_sitl.fleet.mission import Mission
 from etasmc_sitl.plant.wind import TurbulenceSection
 from etasmc_sitl.runlog.sweep import BASE_MISSION
 from etasmc_sitl.sweep.fanjet import BaseFan, check_outlet, load_base_fan
-from etasmc_sitl.sweep.flights import DESIGNS, SIM_SEEDS, Flight, FlightSpace, SitlVary, build_mission
+from etasmc_sitl.sweep.flights import DESIGNS, SIM_SEEDS, SPAWN_DRAWS, Flight, FlightSpace, SitlVary, build_mission
 from etasmc_sitl.sweep.fly import fly_scenario
 from etasmc_sitl.sweep.protocol import Chunk
 from etasmc_sitl.sweep.values import algorithm_list
@@ -58,7 +58,9 @@ class SitlStudy:
     scenarios: int | None = None                   # random: how many; grid: optional check (cells x repeats)
     repeats: int = 1                               # grid, paired: every cell this many times
     seed: int = 0
-    sim_seed: str = "mission"                      # "scenario": each scenario's sim.seed from its seed (flights)
+    sim_seed: str = "mission"                      # "scenario": each scenario's sim.seed from its seed; "repeat":
+                                                   # one per repeat, shared by its cells (sweep.flights)
+    spawn_per: str = "scenario"                    # "repeat": spawn points drawn per repeat (sweep.flights)
     speed: float | str = 5.0                       # simulator speed factor, the same for every flight; "max": in
                                                    # lockstep (the default clock), as fast as the machine allows
     attempts: int = 3                              # a simulator that cannot bind its ports: retry on a new block
@@ -78,6 +80,7 @@ class SitlStudy:
             raise ConfigError(f"mission = {self.mission!r}: expected the path of a mission file")
         choice("design", self.design, DESIGNS)
         choice("sim_seed", self.sim_seed, SIM_SEEDS)
+        choice("spawn_per", self.spawn_per, SPAWN_DRAWS)
         integer("repeats", self.repeats, 1)
         integer("seed", self.seed, 0)
         integer("attempts", self.attempts, 1)
@@ -119,8 +122,8 @@ class SitlStudy:
         algs = self.algorithms if self.algorithms is not None else list(base.algorithms)
         object.__setattr__(self, "algorithms", algorithm_list(algs))
         space = FlightSpace(merged, str(base_path), base, self.vary, self._resolve_winds(), self.design,
-                            self.seed, self.name, self.speed, self._base_fan(base), self.sim_seed,
-                            turbulence)
+                            self.seed, self.name, self.speed, self._base_fan(base),
+                            sim_seed=self.sim_seed, spawn_per=self.spawn_per, turbulence=turbulence)
         object.__setattr__(self, "_space", space)
         if space.has_cells:
             n_cells = len(space.cells())

@@ -164,3 +164,23 @@ def test_study_turbulence_is_added_to_each_flights_wind_table_which_prepare_writ
         load_study(write_study(tmp_path, text.replace("severity = 3", "severity = 9"), name="bad.toml"))
     with pytest.raises(ConfigError, match=r"turbulence.*unknown key 'gust'"):
         load_study(write_study(tmp_path, text.replace("severity = 3", "severity = 3\ngust = 1"), name="bad2.toml"))
+
+
+def test_repeat_draws_give_every_cell_of_a_repeat_the_same_spawn_points_and_simulator_seed(tmp_path):
+    text = PAIRED.replace('sim_seed = "scenario"', 'sim_seed = "repeat"\nspawn_per = "repeat"')
+    study, _ = load_study(write_study(tmp_path, text))
+    f = [study.draw(i) for i in range(study.scenarios)]       # 3 cells x 2 repeats
+    for rep in (0, 1):
+        same = [x for x in f if x.params["repeat"] == rep]
+        assert len({x.mission.sim.seed for x in same}) == 1
+        assert all(x.mission.sim.spawn == same[0].mission.sim.spawn for x in same)
+        assert len({x.mission.proposed.tau for x in same}) == 3
+    assert f[0].mission.sim.seed != f[3].mission.sim.seed and f[0].mission.sim.spawn != f[3].mission.sim.spawn
+    assert f[0].mission.sim.seed not in {x.seed & 0x7FFFFFFF for x in f}     # not any scenario's own seed
+    per_scenario, _ = load_study(write_study(tmp_path, PAIRED, name="own.toml"))
+    assert per_scenario.draw(0).mission.sim.spawn != per_scenario.draw(1).mission.sim.spawn
+    with pytest.raises(ConfigError, match="needs design"):
+        load_study(write_study(tmp_path, text.replace('design = "paired"', 'design = "random"\nscenarios = 2')
+                               .replace("repeats = 2\n", ""), name="random.toml"))
+    with pytest.raises(ConfigError, match="spawn_per"):
+        load_study(write_study(tmp_path, text.replace('spawn_per = "repeat"', 'spawn_per = "cell"'), name="b.toml"))
