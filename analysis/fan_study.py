@@ -43,7 +43,9 @@ def is_fan_study(manifest: dict) -> bool:
 
 def fan_outlet(wind: str) -> tuple[float, float]:
     """The (outlet speed m/s, outlet diameter m) a row's `wind` label names: `calm` -> (0, nan) (no fan, any
-    outlet), `fan_12ms_1m` -> (12, 1); anything else -> (nan, nan)."""
+    outlet), `fan_12ms_1m` -> (12, 1); anything else -> (nan, nan). A study's turbulence (`sweep.flights`) adds
+    `_turbulence` to the label: `calm_turbulence` and `fan_12ms_1m_turbulence` read as calm and (12, 1)."""
+    wind = wind.removesuffix("_turbulence")
     if wind == "calm":
         return 0.0, math.nan
     m = FAN_LABEL.match(wind)
