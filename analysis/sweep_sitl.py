@@ -45,12 +45,28 @@ def sitl_summary(rows: pd.DataFrame, axes: list[str] | None = None) -> pd.DataFr
     return out
 
 
+# [vary] dimensions that are not row columns (runlog.dictionary.SITL_PARAMS): the trigger knobs of a fronts study
+FRONT_KNOBS = ("proposed_beta", "alg37_rho_b_fraction", "alg37_k1_factor", "alg37_beta")
+
+
+def summary_axes(rows: pd.DataFrame) -> list[str]:
+    """The varied row columns, with the study's `cell` first when they do not tell its cells apart (a paired
+    design's knobs that are not row columns, or a value shared by several cells)."""
+    axes = sitl_varied_columns(rows)
+    if "cell" in rows and (rows["cell"] >= 0).all() and rows["cell"].nunique() > 1:
+        per = rows.groupby(axes)["cell"].nunique() if axes else pd.Series([rows["cell"].nunique()])
+        if per.max() > 1:
+            axes = ["cell", *axes]
+    return axes
+
+
 def write_sitl_report(rows: pd.DataFrame, manifest: dict, out: Path, *, plots: bool = True,
                       run_dir: Path | None = None) -> Path:
     """summary.csv and report.md of a SITL sweep's rows (per cell of the varied parameters); for a fan study
     also its medians, onsets, verdict and figure (`fan_report`; with `run_dir`, each flight's share of skipped
-    ticks from its outcome.json)."""
-    table = sitl_summary(rows)
+    ticks from its outcome.json); for a study of the laws' trigger knobs (FRONT_KNOBS), with `run_dir`, its
+    equal-events fronts (`analysis.sitl_fronts`, into out/fronts)."""
+    table = sitl_summary(rows, summary_axes(rows))
     out.mkdir(parents=True, exist_ok=True)
     table.to_csv(out / "summary.csv", index=False, float_format="%.5g")
     failed = rows[~rows["completed"]].drop_duplicates(["scenario", "algorithm", "reason"])
@@ -66,6 +82,13 @@ def write_sitl_report(rows: pd.DataFrame, manifest: dict, out: Path, *, plots: b
     if is_fan_study(manifest):
         lines += [""] + fan_report(rows, [a for a in manifest.get("algorithms", []) if a in set(rows["algorithm"])],
                                    out, plots=plots, run_dir=run_dir)
+    if run_dir is not None and any(k in manifest.get("varied", ()) for k in FRONT_KNOBS):
+        from analysis.sitl_fronts import write_fronts
+
+        write_fronts(run_dir, out / "fronts", plots=plots)
+        lines += ["", "## Equal-events fronts", "",
+                  "The trigger knobs the rows do not carry are read from each flight's mission: "
+                  "[fronts/report.md](fronts/report.md) (`analysis.sitl_fronts`)."]
     if len(failed):
         lines += ["", "## Failed flights", ""]
         lines += [f"- scenario {r.scenario} ({r.flight_dir}), {r.algorithm}, follower {r.follower}: {r.reason}"
