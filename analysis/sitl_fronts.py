@@ -15,7 +15,8 @@ A setting is read from the flight's own mission (`flights/<flight_dir>/mission.t
 since the sweep's rows carry only tau and alg37_D among the trigger knobs.
 
 Writes into DIR: fronts_flights.csv (one row per flight), fronts_settings.csv (per setting: repeats, means,
-ranges), fronts_budget.csv (per measure and budget), fronts.json (the verdicts and counts), fronts.png and
+ranges), fronts_budget.csv (per measure and budget), fronts_equal_error.csv (each law's best error and the fewest
+events at which the other law reaches it), fronts.json (the verdicts and counts), fronts.png and
 report.md.
 """
 
@@ -132,6 +133,28 @@ def budget_table(settings: pd.DataFrame, budgets=BUDGETS) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def equal_error(settings: pd.DataFrame) -> pd.DataFrame:
+    """Per measure and law: its best repeat-mean error over all its settings (and that setting's events), and the
+    fewest events per follower at which the other law's setting reaches that error or lower (NaN: none does)."""
+    ok = settings[settings["complete"]]
+    rows = []
+    for measure in MEASURES:
+        for law, other in (("alg37", "proposed"), ("proposed", "alg37")):
+            mine = ok[ok["algorithm"] == law]
+            if mine.empty:
+                continue
+            best = mine.loc[mine[measure].idxmin()]
+            theirs = ok[(ok["algorithm"] == other) & (ok[measure] <= best[measure])]
+            match = theirs.loc[theirs["events_per_follower"].idxmin()] if len(theirs) else None
+            rows.append({"measure": measure, "law": law, "best_error_m": best[measure], "setting": best["label"],
+                         "events_per_follower": best["events_per_follower"], "other_law": other,
+                         "other_fewest_events_per_follower": match["events_per_follower"] if match is not None
+                         else np.nan,
+                         "other_setting": match["label"] if match is not None else "",
+                         "other_error_m": match[measure] if match is not None else np.nan})
+    return pd.DataFrame(rows)
+
+
 def verdicts(budget: pd.DataFrame) -> dict:
     """Per measure: the budgets with both laws, and how many of them say what. The claim "fewer events at equal
     error" holds on a measure when the proposed law is lower by more than the spread at every such budget."""
@@ -211,6 +234,12 @@ def report(flights: pd.DataFrame, settings: pd.DataFrame, budget: pd.DataFrame, 
                   f"{v['alg37_lower']}, and the difference is within the spread at {v['within_spread']}: "
                   f"\"fewer events at equal error\" {'holds' if v['claim_holds'] else 'does not hold'} on this "
                   "measure by the study's rule."]
+    eq = equal_error(settings)
+    lines += ["", "## At equal error", "",
+              "Each law's best error over all its settings, and the fewest events per follower at which the other "
+              "law's setting (repeat means) reaches it (`fronts_equal_error.csv`):", ""]
+    lines += _md(eq, ["measure", "law", "best_error_m", "setting", "events_per_follower", "other_law",
+                      "other_fewest_events_per_follower", "other_setting", "other_error_m"])
     lines += ["", "![fronts](fronts.png)", "",
               "*fronts.png: each law's flights on the events-error plane (left: mean consensus error; right: the "
               "fan-zone error), one small dot per flight, the setting's repeat mean with its range as a bar, and "
@@ -226,9 +255,10 @@ def write_fronts(run_dir: str | Path, out: str | Path, *, plots: bool = True) ->
     budget = budget_table(settings)
     verdict = verdicts(budget)
     out.mkdir(parents=True, exist_ok=True)
-    flights.to_csv(out / "fronts_flights.csv", index=False, float_format="%.6g")
+    flights.to_csv(out / "fronts_flights.csv", index=False, float_format="%.10g")   # the others follow from it
     settings.to_csv(out / "fronts_settings.csv", index=False, float_format="%.6g")
     budget.to_csv(out / "fronts_budget.csv", index=False, float_format="%.6g")
+    equal_error(settings).to_csv(out / "fronts_equal_error.csv", index=False, float_format="%.6g")
     (out / "fronts.json").write_text(json.dumps(
         {"study": manifest.get("name"), "flights": len(flights), "completed": int(flights["completed"].sum()),
          "budgets_per_follower": list(BUDGETS), "verdict": verdict}, indent=2) + "\n")

@@ -9,7 +9,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis.sitl_fronts import (BUDGETS, budget_table, flight_table, setting_table, verdicts, write_fronts)
+from analysis.sitl_fronts import (BUDGETS, budget_table, equal_error, flight_table, setting_table, verdicts,
+                                  write_fronts)
 from etasmc_sitl.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -106,6 +107,16 @@ def test_a_difference_inside_the_spread_is_no_difference_and_incomplete_settings
     assert verdicts(b)["mean_consensus_error_m"]["claim_holds"] is False
 
 
+def test_at_equal_error_the_other_laws_fewest_events(tmp_path):
+    eq = equal_error(setting_table(flight_table(fake_run(tmp_path)))).set_index(["measure", "law"])
+    a = eq.loc[("mean_consensus_error_m", "alg37")]
+    # Alg 37's best: 0.215 m at 325 events; the proposed law reaches it (0.205 m) at 105 events
+    np.testing.assert_allclose([a["best_error_m"], a["events_per_follower"], a["other_fewest_events_per_follower"]],
+                               [0.215, 325, 105])
+    p = eq.loc[("mean_consensus_error_m", "proposed")]
+    assert np.isnan(p["other_fewest_events_per_follower"]) and p["other_setting"] == ""
+
+
 def test_a_run_folder_that_is_not_a_sitl_sweep_is_refused(tmp_path):
     run = fake_run(tmp_path)
     (run / "manifest.json").write_text(json.dumps({"mode": "numerical", "algorithms": ["proposed"]}))
@@ -117,7 +128,7 @@ def test_the_report_writes_its_files(tmp_path):
     path = write_fronts(fake_run(tmp_path), tmp_path / "out", plots=False)
     out = path.parent
     assert {p.name for p in out.iterdir()} == {"report.md", "fronts_flights.csv", "fronts_settings.csv",
-                                               "fronts_budget.csv", "fronts.json"}
+                                               "fronts_budget.csv", "fronts_equal_error.csv", "fronts.json"}
     assert "holds" in path.read_text()
 
 
