@@ -128,7 +128,44 @@ def fan_study() -> list[str]:
             f"({at(15, 0.5, 'alg37'):.3f} / {at(15, 0.5, 'proposed'):.3f} m)"]
 
 
+def _fronts(measure: str) -> pd.DataFrame:
+    b = pd.read_csv(FRONTS)
+    return b[(b["measure"] == measure) & (b["verdict"] != "one law has no setting")]
+
+
+def fronts_mean_error() -> list[str]:
+    b = _fronts("mean_consensus_error_m")
+    lower = b[b["verdict"] == "proposed lower"]
+    assert len(lower) == len(b), "the doc says: lower at every budget"
+    d, sp, e = -lower["difference_m"], lower["spread_m"], lower["event_budget_per_follower"]
+    return [f"lower at all {len(b)} budgets where both laws have a setting ({e.min()}-{e.max()} events per "
+            f"follower), by {d.min():.3f}-{d.max():.3f} m against a spread between repeats of {sp.min():.3f}-"
+            f"{sp.max():.3f} m"]
+
+
+def fronts_fan_zone() -> list[str]:
+    b = _fronts("fan_zone_mean_error_m")
+    lower, within = b[b["verdict"] == "proposed lower"], b[b["verdict"] == "within spread"]
+    d = -lower["difference_m"]
+    out = [f"it is lower at {len(lower)} of the {len(b)} by {d.min():.3f}-{d.max():.3f} m"]
+    for r in within.itertuples():
+        out.append(f"at {r.event_budget_per_follower} events per follower the difference ({r.proposed_best_error_m:.3f}"
+                   f" against {r.alg37_best_error_m:.3f} m) is within the spread ({r.spread_m:.3f} m)")
+    return out
+
+
+def fronts_equal_error() -> list[str]:
+    q = pd.read_csv(EX / "fronts" / "fronts_equal_error.csv").set_index(["measure", "law"])
+    a = q.loc[("mean_consensus_error_m", "alg37")]
+    return [f"Alg 37's best mean error over all its settings, {a['best_error_m']:.3f} m, needs "
+            f"{a['events_per_follower']:.0f} events per follower; the proposed law reaches {a['other_error_m']:.3f} "
+            f"m at {a['other_fewest_events_per_follower']:.0f}"]
+
+
 CHECKS = {
+    "the fronts in flight, mean error (fronts_budget.csv)": fronts_mean_error,
+    "the fronts in flight, fan-zone error (fronts_budget.csv)": fronts_fan_zone,
+    "the fronts in flight, at equal error (fronts_equal_error.csv)": fronts_equal_error,
     "sensitivity, Table 1's measure (event_budget.csv)": sensitivity_table1_measure,
     "sensitivity, error after 5 s (event_budget.csv)": sensitivity_after_5s,
     "the printed observer's G (observer_adaptation.csv)": observer_range,
