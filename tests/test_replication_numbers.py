@@ -162,7 +162,31 @@ def fronts_equal_error() -> list[str]:
             f"m at {a['other_fewest_events_per_follower']:.0f}"]
 
 
+def fan_fair() -> list[str]:
+    d = EX / "fan_fair"
+    c = pd.read_csv(d / "fan_fair_cells.csv")
+    f = pd.read_csv(d / "fan_fair_flights.csv")
+    verdict = json.loads((d / "fan_fair.json").read_text())
+
+    def cell(alg, speed, diameter=1.0):
+        return c[(c["algorithm"] == alg) & (c["fan_outlet_speed_m_s"] == speed)
+                 & (c["fan_outlet_diameter_m"] == diameter)].iloc[0]
+
+    calm = f[f["fan_outlet_speed_m_s"] == 0].groupby("algorithm")["fan_zone_mean_error_m"]
+    a12, a15, p12, p15 = cell("alg37", 12), cell("alg37", 15), cell("proposed", 12), cell("proposed", 15)
+    assert verdict["verdict"] == "Alg 37 degrades first" and verdict["onset_speed_m_s"] == {"proposed": None,
+                                                                                            "alg37": 12.0}
+    return [f"its fan-zone error is already {calm.min()['alg37']:.3f}-{calm.max()['alg37']:.3f} m against the "
+            f"proposed law's {calm.min()['proposed']:.3f}-{calm.max()['proposed']:.3f} m",
+            f"at 12 m/s (increase {a12['increase_m_median']:.3f} m, just over the limit; range over repeats "
+            f"{a12['increase_m_range']:.3f} m) and clearly at 15 m/s ({a15['increase_m_median']:.3f} m, "
+            f"{a15['ratio_median']:.2f} x calm)",
+            f"({p12['increase_m_median']:.3f} m at 12 m/s, {p15['increase_m_median']:.3f} m = "
+            f"{p15['ratio_median']:.2f} x calm at 15 m/s)"]
+
+
 CHECKS = {
+    "the fair fan study (analysis/examples/fan_fair/)": fan_fair,
     "the fronts in flight, mean error (fronts_budget.csv)": fronts_mean_error,
     "the fronts in flight, fan-zone error (fronts_budget.csv)": fronts_fan_zone,
     "the fronts in flight, at equal error (fronts_equal_error.csv)": fronts_equal_error,
