@@ -185,7 +185,24 @@ def fan_fair() -> list[str]:
             f"{p15['ratio_median']:.2f} x calm at 15 m/s)"]
 
 
+def committed_flight() -> list[str]:
+    d = EX / "flight"
+    t = pd.read_csv(d / "observer_tracking.csv").set_index("follower")
+    c = pd.read_csv(d / "comparison.csv")
+    jet, graze = t.loc[3], t.loc[[1, 2]]
+    err = c.groupby("algorithm")["mean_consensus_error_m"].mean()
+    ev = c.groupby("algorithm")["events"].sum()
+    return [f"gives {jet['corr_d_dh_y']:.2f}, RMS residual {jet['rms_d_minus_dh_y_m_s']:.3f} against "
+            f"{jet['rms_d_y_m_s']:.3f} m/s for the follower in the jet and {graze['corr_d_dh_y'].min():.2f}-"
+            f"{graze['corr_d_dh_y'].max():.2f} ({graze['rms_d_minus_dh_y_m_s'].min():.3f}-"
+            f"{graze['rms_d_minus_dh_y_m_s'].max():.3f} against {graze['rms_d_y_m_s'].min():.3f}-"
+            f"{graze['rms_d_y_m_s'].max():.3f} m/s)",
+            f"its formation errors {err['proposed']:.3f} m (proposed, {ev['proposed']} events) and "
+            f"{err['alg37']:.3f} m (Alg 37, {ev['alg37']} events)"]
+
+
 CHECKS = {
+    "the committed lockstep flight (analysis/examples/flight/)": committed_flight,
     "the fair fan study (analysis/examples/fan_fair/)": fan_fair,
     "the fronts in flight, mean error (fronts_budget.csv)": fronts_mean_error,
     "the fronts in flight, fan-zone error (fronts_budget.csv)": fronts_fan_zone,
