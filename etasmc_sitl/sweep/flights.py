@@ -13,6 +13,7 @@ mission is drawn.
     alg37_rho_b_fraction = [0.2, 0.5, 0.8]     # Alg 37's trigger: rho_b = fraction x (K1 - D) (alg37.rho_b_fraction)
     alg37_k1_factor = [1.5, 2.0]               # Alg 37's gain: K1 = factor x D (alg37.k1_factor)
     alg37_beta = [5.0, 10.0]                   # Alg 37's tanh slope (alg37.beta)
+    jitter_ms = [0.0, 20.0]                    # link jitter: each datagram's latency +- U(jitter) (sim.jitter_ms)
     spawn_distance_m = {min = 0.3, max = 1.0}  # each follower spawns this far from its slot (per follower,
                                                # random direction in x-y, seeded per scenario)
 
@@ -80,6 +81,7 @@ NUMERIC_DIMENSIONS: dict[str, tuple[tuple[str, str], float, bool, float, bool]] 
     "alg37_rho_b_fraction": (("alg37", "rho_b_fraction"), 0.0, True, 1.0, True),
     "alg37_k1_factor": (("alg37", "k1_factor"), 1.0, True, math.inf, False),
     "alg37_beta": (("alg37", "beta"), 0.0, True, math.inf, False),
+    "jitter_ms": (("sim", "jitter_ms"), 0.0, False, math.inf, False),
 }
 # the fan's outlet (sweep.fanjet): key -> (lower bound, lower bound open); the diameter's upper bound is the
 # base fan's (2 x its outlet height), checked by SitlStudy once the base table is read
@@ -115,6 +117,7 @@ class SitlVary:
     alg37_rho_b_fraction: Any = None
     alg37_k1_factor: Any = None
     alg37_beta: Any = None
+    jitter_ms: Any = None
     spawn_distance_m: Any = None
 
     def __post_init__(self) -> None:
@@ -271,8 +274,8 @@ class FlightSpace:
     def draw(self, index: int) -> Flight:
         """Scenario `index`: the base mission changed by the scenario's grid cell and draws.
         Draw order (fixed): wind, fan_outlet_speed_m_s, fan_outlet_diameter_m, alg37_D, rate_hz, tau, loss,
-        latency_ms, proposed_beta, alg37_rho_b_fraction, alg37_k1_factor, alg37_beta, then per follower the spawn
-        distance and direction. A grid axis or a fixed value consumes no
+        latency_ms, proposed_beta, alg37_rho_b_fraction, alg37_k1_factor, alg37_beta, jitter_ms, then per follower
+        the spawn distance and direction (or from the repeat's generator: spawn_per = "repeat"). A grid axis or a fixed value consumes no
         randomness."""
         seed = scenario_seed(self.seed, index)
         rng = np.random.default_rng(seed)
@@ -347,5 +350,6 @@ class FlightSpace:
             "proposed_beta": float(mission.proposed.beta), "alg37_rho_b_fraction": float(mission.alg37.rho_b_fraction),
             "alg37_k1_factor": float(mission.alg37.k1_factor), "alg37_beta": float(mission.alg37.beta),
             "alg37_rho_b": float(mission.alg37.rho_b), "sim_seed": int(mission.sim.seed),
+            "jitter_ms": float(mission.sim.jitter_ms),
         }
         return Flight(index, seed, mission, params, wind_table)

@@ -166,6 +166,16 @@ def test_study_turbulence_is_added_to_each_flights_wind_table_which_prepare_writ
         load_study(write_study(tmp_path, text.replace("severity = 3", "severity = 3\ngust = 1"), name="bad2.toml"))
 
 
+def test_jitter_is_a_dimension_of_the_link(tmp_path):
+    text = PAIRED.replace("tau = [0.05, 0.1, 0.2]", "tau = [0.05, 0.1, 0.2]\nlatency_ms = [0.0, 50.0, 100.0]\n"
+                          "jitter_ms = [0.0, 10.0, 20.0]")
+    study, _ = load_study(write_study(tmp_path, text))
+    f = study.draw(2)
+    assert (f.mission.sim.latency_ms, f.mission.sim.jitter_ms, f.params["jitter_ms"]) == (100.0, 20.0, 20.0)
+    with pytest.raises(ConfigError, match="jitter_ms.*accepted"):
+        load_study(write_study(tmp_path, text.replace("[0.0, 10.0, 20.0]", "[0.0, -1.0, 20.0]"), name="b.toml"))
+
+
 def test_repeat_draws_give_every_cell_of_a_repeat_the_same_spawn_points_and_simulator_seed(tmp_path):
     text = PAIRED.replace('sim_seed = "scenario"', 'sim_seed = "repeat"\nspawn_per = "repeat"')
     study, _ = load_study(write_study(tmp_path, text))
