@@ -201,7 +201,25 @@ def committed_flight() -> list[str]:
             f"{err['alg37']:.3f} m (Alg 37, {ev['alg37']} events)"]
 
 
+def latency_margin() -> list[str]:
+    d = EX / "latency"
+    m = json.loads((d / "latency.json").read_text())
+    c = pd.read_csv(d / "latency_cells.csv").set_index(["algorithm", "latency_ms"])
+    p, a = m["margins"]["proposed"], m["margins"]["alg37"]
+    assert not m["design_meets_target"] and not p["holds_at_target"] and a["holds_at_target"]
+
+    def cell(v):
+        return f"{v[0]:g} ms +- {v[1]:g} ms with {100 * v[2]:g} % loss"
+
+    return [f"the proposed law holds up to {cell(p['holds_up_to'])}** (error "
+            f"{c.loc[('proposed', p['holds_up_to'][0]), 'error_ratio_max']:.2f} x its twin's at most)",
+            f"Alg 37 holds up to the target ({c.loc[('alg37', 100.0), 'error_ratio_max']:.2f} x) and not at 150 ms "
+            f"({c.loc[('alg37', 150.0), 'error_ratio_max']:.2f} x)",
+            f"at most {100 * c['skipped_tick_share_max'].max():.1f} % at 200 ms"]
+
+
 CHECKS = {
+    "the latency margin (analysis/examples/latency/)": latency_margin,
     "the committed lockstep flight (analysis/examples/flight/)": committed_flight,
     "the fair fan study (analysis/examples/fan_fair/)": fan_fair,
     "the fronts in flight, mean error (fronts_budget.csv)": fronts_mean_error,
