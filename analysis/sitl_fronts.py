@@ -43,18 +43,13 @@ MEASURES = {"mean_consensus_error_m": "mean consensus error", "fan_zone_mean_err
 
 
 def _setting(algorithm: str, mission: dict) -> dict:
-    """The trigger knobs of `algorithm` in a flight's mission mapping, and a label."""
-    if algorithm == "proposed":
-        p = mission["proposed"]
-        tau, beta = float(p["tau"]), float(p.get("beta", 1.0))
-        return {"tau": tau, "beta": beta, "label": f"tau {tau:g}, beta {beta:g}"}
-    a = mission["alg37"]
-    D, k1f, frac = float(a["disturbance_bound"]), float(a["k1_factor"]), float(a["rho_b_fraction"])
-    K1 = k1f * D
-    rho_b = frac * (K1 - D)
-    return {"alg37_D": D, "alg37_k1_factor": k1f, "alg37_rho_b_fraction": frac, "alg37_K1": K1,
-            "alg37_rho_b": rho_b, "alg37_beta": float(a.get("beta", 10.0)),
-            "label": f"K1 {K1:.3g}, rho_b {rho_b:.3g}"}
+    """The trigger knobs of `algorithm` in a flight's mission mapping, and a label (the registry's
+    `Law.trigger_knobs`, read from the law's own section)."""
+    law = registry.law(algorithm)
+    if law.trigger_knobs is None:
+        raise ConfigError(f"{algorithm}: the registry names no trigger knobs for it; a fronts report compares "
+                          f"{', '.join(LAWS)}")
+    return law.trigger_knobs(mission[law.section])
 
 
 def flight_table(run_dir: str | Path) -> pd.DataFrame:

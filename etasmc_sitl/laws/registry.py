@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -104,6 +104,9 @@ class Law:
     has_surface: bool = True                        # an integral sliding surface S (8)
     needs_disturbance_bound: bool = False           # its design derives its gains from a stated bound D on |d|
     threshold_follows_state: bool = False           # its threshold is a function of q (else one number per follower)
+    # its trigger's knobs read from its section of a flight's mission (a mapping), with a "label": how a study of
+    # its trigger names a setting (analysis/sitl_fronts.py); None: no flight study of its trigger
+    trigger_knobs: Callable[[Mapping[str, Any]], dict] | None = None
 
     def __post_init__(self) -> None:
         if not self.section:
@@ -127,6 +130,25 @@ class Law:
         return params
 
 
+def _proposed_knobs(section: Mapping[str, Any]) -> dict:
+    """The proposed law's trigger in a mission's [proposed]: its threshold tau (14)-(16) and the slope beta of
+    tanh(beta S) (item 7 of the transcription; 1 when the section leaves it out)."""
+    tau, beta = float(section["tau"]), float(section.get("beta", 1.0))
+    return {"tau": tau, "beta": beta, "label": f"tau {tau:g}, beta {beta:g}"}
+
+
+def _alg37_knobs(section: Mapping[str, Any]) -> dict:
+    """Alg 37's design in a mission's [alg37]: the stated bound D, K1 = k1_factor x D and rho_b = rho_b_fraction
+    x (K1 - D) (the paper's rule lambda_min(K1) > D, rho_b < lambda_min(K1) - D), and its tanh slope (10 when
+    the section leaves it out)."""
+    D, k1f, frac = float(section["disturbance_bound"]), float(section["k1_factor"]), float(section["rho_b_fraction"])
+    K1 = k1f * D
+    rho_b = frac * (K1 - D)
+    return {"alg37_D": D, "alg37_k1_factor": k1f, "alg37_rho_b_fraction": frac, "alg37_K1": K1,
+            "alg37_rho_b": rho_b, "alg37_beta": float(section.get("beta", 10.0)),
+            "label": f"K1 {K1:.3g}, rho_b {rho_b:.3g}"}
+
+
 _PROPOSED_LAYOUT = ("tau", "lambda_x", "lambda_y", "lambda_z", "eta", "alpha_0", "alpha_1", "alpha_2", "K0_init",
                     "K1_init", "K2_init", "c1", "c2", "c3", "c4", "alpha_g", "G_init", "tanh", "beta",
                     "observer_eps", "observer_on", "G_gain_floor")
@@ -135,11 +157,11 @@ LAWS: dict[str, Law] = {law.name: law for law in (
     Law("proposed", "proposed ET-ASMC", "proposed", "tab:red", "o", proposed.ProposedParams, proposed.init_memory,
         proposed.decide, proposed.advance, proposed.threshold, "tau", role=Role.PROPOSED,
         kernel=Kernel(KernelCode.ADAPTIVE_SMC, _PROPOSED_LAYOUT), paper=InPaper(0, 0, flown=True),
-        internals=proposed.internals),
+        internals=proposed.internals, trigger_knobs=_proposed_knobs),
     Law("alg37", "Alg 37 (Nair et al.)", "Alg 37", "tab:blue", "s", baselines.Alg37Params, baselines.alg37_init,
         baselines.alg37_decide, baselines.alg37_advance, baselines.alg37_threshold, "rho_b",
         kernel=Kernel(KernelCode.FIXED_SMC, ("eta", "K1", "K2", "rho_b", "tanh", "beta")),
-        paper=InPaper(2, 1, flown=True), needs_disturbance_bound=True),
+        paper=InPaper(2, 1, flown=True), needs_disturbance_bound=True, trigger_knobs=_alg37_knobs),
     Law("alg27", "Alg 27 (Zhu et al.)", "Alg 27", "tab:green", "^", baselines.Alg27Params, baselines.alg27_init,
         baselines.alg27_decide, baselines.alg27_advance, baselines.alg27_threshold, "eps |q|^alpha",
         kernel=Kernel(KernelCode.HELD_POWER, ("alpha", "gamma", "threshold_factor", "beta")),
