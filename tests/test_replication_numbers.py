@@ -192,7 +192,8 @@ def committed_flight() -> list[str]:
     jet, graze = t.loc[3], t.loc[[1, 2]]
     err = c.groupby("algorithm")["mean_consensus_error_m"].mean()
     ev = c.groupby("algorithm")["events"].sum()
-    return [f"gives {jet['corr_d_dh_y']:.2f}, RMS residual {jet['rms_d_minus_dh_y_m_s']:.3f} against "
+    return [f"gives a correlation of {jet['corr_d_dh_y']:.2f} on the jet's axis, RMS residual "
+            f"{jet['rms_d_minus_dh_y_m_s']:.3f} against "
             f"{jet['rms_d_y_m_s']:.3f} m/s for the follower in the jet and {graze['corr_d_dh_y'].min():.2f}-"
             f"{graze['corr_d_dh_y'].max():.2f} ({graze['rms_d_minus_dh_y_m_s'].min():.3f}-"
             f"{graze['rms_d_minus_dh_y_m_s'].max():.3f} against {graze['rms_d_y_m_s'].min():.3f}-"
@@ -218,7 +219,17 @@ def latency_margin() -> list[str]:
             f"at most {100 * c['skipped_tick_share_max'].max():.1f} % at 200 ms"]
 
 
+def latency30() -> list[str]:
+    s = pd.read_csv(EX / "latency30" / "summary.csv")
+    t = pd.read_csv(EX / "latency30" / "observer_tracking.csv")
+    e = {a: g["mean_consensus_error_m"] for a, g in s.groupby("algorithm")}
+    corr = " / ".join(f"{c:.2f}" for c in t.sort_values("follower")["corr_d_dh_y"])
+    return [f"the formation holds ({e['proposed'].min():.2f}-{e['proposed'].max():.2f} m per follower, Alg 37 "
+            f"{e['alg37'].min():.2f}-{e['alg37'].max():.2f} m) and the tracking is {corr}"]
+
+
 CHECKS = {
+    "30 ms more latency, lockstep (analysis/examples/latency30/)": latency30,
     "the latency margin (analysis/examples/latency/)": latency_margin,
     "the committed lockstep flight (analysis/examples/flight/)": committed_flight,
     "the fair fan study (analysis/examples/fan_fair/)": fan_fair,
