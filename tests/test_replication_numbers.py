@@ -228,7 +228,18 @@ def latency30() -> list[str]:
             f"{e['alg37'].min():.2f}-{e['alg37'].max():.2f} m) and the tracking is {corr}"]
 
 
+def latency_beta() -> list[str]:
+    f = pd.read_csv(EX / "latency_beta" / "flights.csv").set_index(["latency_ms", "beta"])
+    held, base, stock = f.loc[(100.0, 0.3)], f.loc[(0.0, 0.3)], f.loc[(0.0, 1.0)]
+    assert not f.loc[(100.0, 1.0)]["completed"] and f.loc[(100.0, 1.0)]["ending"] == "divergence"
+    assert held["completed"]
+    return [f"a mean error of {held['mean_consensus_error_m']:.3f} m against {base['mean_consensus_error_m']:.3f} m "
+            f"without latency ({held['mean_consensus_error_m'] / base['mean_consensus_error_m']:.2f} x",
+            f"({base['mean_consensus_error_m']:.3f} m against beta = 1's {stock['mean_consensus_error_m']:.3f} m)"]
+
+
 CHECKS = {
+    "why the margin stops, lockstep (analysis/examples/latency_beta/)": latency_beta,
     "30 ms more latency, lockstep (analysis/examples/latency30/)": latency30,
     "the latency margin (analysis/examples/latency/)": latency_margin,
     "the committed lockstep flight (analysis/examples/flight/)": committed_flight,
