@@ -8,7 +8,11 @@ share a datagram (PX4 does the same), at most `MAX_DATAGRAM_BYTES` long.
 
 The impairment (loss, latency, jitter; `etasmc_sitl.impairment`) runs on the link's clock (`link_now`): the wall
 clock in real time (it is the network's), the vehicles' clock in lockstep, where every draw is keyed by the
-datagram's content and its vehicle time (`lockstep.seed_of`), so that a run repeats whatever else MAVSDK sends.
+content, the vehicle time and how often that content was drawn then (`_draw`, `lockstep.seed_of`), so that a run
+repeats whatever else MAVSDK sends: each outgoing message is drawn on its own (`_send_keyed`), and MAVSDK's 20 Hz
+setpoint repetition is modelled in vehicle time (`offer_due`: its own, on the wall clock, is dropped). A
+command's answer is reported when it leaves ("answered") or is lost ("lost"), so the participant knows whether
+to wait for its MAVSDK call or for MAVSDK's retry (docs/sim.md, "Latency and loss in lockstep").
 
 For lockstep (`pacing.Lockstep`) the transport tells which API ports it sent to (`sent_to`), what tracked
 operations it got from them (`received`), and holds a participant's setpoints while the simulator stands still
