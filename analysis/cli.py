@@ -21,7 +21,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from analysis.compare import BASELINE, comparison, verdicts, write_report
-
     from etasmc_sitl.errors import ConfigError
 
     for r in args.runs:
@@ -39,4 +38,20 @@ def run(args: argparse.Namespace) -> int:
         print()
         print(v.to_string(index=False, float_format=lambda x: f"{x:.4f}"))
     print(f"report: {path}")
+    return 0
+
+
+def print_report(write) -> int:
+    """The end of a report module's `main`: `write()` (returns the report's path) and print the report, or on bad
+    input the one-line error and exit code 2 (nothing half-written is printed)."""
+    import sys
+
+    from etasmc_sitl.errors import EtasmcError
+
+    try:
+        path = write()
+    except EtasmcError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(path.read_text())
     return 0

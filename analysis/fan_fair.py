@@ -26,8 +26,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from analysis.cli import print_report
 from analysis.fan_study import fan_outlet
-from etasmc_sitl.errors import ConfigError, EtasmcError
+from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.laws import registry
 from etasmc_sitl.runlog.sweep import read_manifest, read_rows
 
@@ -183,13 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("run_dir", type=Path)
     parser.add_argument("--out", type=Path, default=None, help="report folder (default: RUN_DIR/fan_fair)")
     args = parser.parse_args(argv)
-    try:
-        path = write_fan_fair(args.run_dir, args.out or args.run_dir / "fan_fair")
-    except EtasmcError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    print(path.read_text())
-    return 0
+    return print_report(lambda: write_fan_fair(args.run_dir, args.out or args.run_dir / "fan_fair"))
 
 
 if __name__ == "__main__":

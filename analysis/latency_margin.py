@@ -24,9 +24,10 @@ from pathlib import Path
 
 import pandas as pd
 
+from analysis.cli import print_report
 from analysis.fan_study import skipped_tick_share
 from etasmc_sitl.config import read_toml
-from etasmc_sitl.errors import ConfigError, EtasmcError
+from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.laws import registry
 from etasmc_sitl.runlog.sweep import read_manifest, read_rows
 
@@ -141,13 +142,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("run_dir", type=Path)
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args(argv)
-    try:
-        path = write_latency(args.run_dir, args.out or args.run_dir / "latency")
-    except EtasmcError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    print(path.read_text())
-    return 0
+    return print_report(lambda: write_latency(args.run_dir, args.out or args.run_dir / "latency"))
 
 
 if __name__ == "__main__":

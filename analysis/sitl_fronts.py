@@ -31,8 +31,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from analysis.cli import print_report
 from etasmc_sitl.config import read_toml
-from etasmc_sitl.errors import ConfigError, EtasmcError
+from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.laws import registry
 from etasmc_sitl.runlog.sweep import FLIGHTS, read_manifest, read_rows
 
@@ -270,13 +271,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-plots", action="store_true")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    try:
-        path = write_fronts(args.run_dir, args.out or args.run_dir / "fronts", plots=not args.no_plots)
-    except EtasmcError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    print(path.read_text())
-    return 0
+    out = args.out or args.run_dir / "fronts"
+    return print_report(lambda: write_fronts(args.run_dir, out, plots=not args.no_plots))
 
 
 if __name__ == "__main__":
