@@ -152,6 +152,35 @@ def test_the_ulogs_count_the_events_the_ground_station_counted(flown_in_lockstep
         np.testing.assert_allclose(r[cols].to_numpy(), s[cols].to_numpy(), atol=1e-6)
 
 
+def _count(path) -> collections.Counter:
+    conn = mavutil.mavlink_connection(str(path), dialect="common")
+    seen = collections.Counter()
+    try:
+        while (msg := conn.recv_match()) is not None:
+            target = getattr(msg, "target_system", None)
+            seen[(msg.get_srcSystem(), target, msg.get_type())] += 1
+    finally:
+        conn.close()
+    return seen
+
+
+@pytest.mark.timeout(240)
+def test_the_ground_tlog_holds_every_ack_and_command_counted_against_the_vehicles_own_tlogs(flown):
+    """The answers addressed to the ground station (COMMAND_ACK) and the ground station's own commands are in
+    its tlog, as many as each vehicle's own tlog says it sent and received (a loss-free link)."""
+    out, proc = flown
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    ground = _count(out / "ground-proposed.tlog")
+    for sysid in (1, 2, 3):
+        own = _count(out / "vehicle-tlogs-proposed" / f"vehicle-{sysid}.tlog")
+        acks = own[(sysid, GCS_SYSID, "COMMAND_ACK")]
+        commands = own[(GCS_SYSID, sysid, "COMMAND_LONG")]
+        assert acks >= 2 and commands >= 2, sorted(own.items())
+        assert ground[(sysid, GCS_SYSID, "COMMAND_ACK")] == acks, sysid
+        assert ground[(GCS_SYSID, sysid, "COMMAND_LONG")] == commands, sysid
+        assert ground[(GCS_SYSID, sysid, "SET_POSITION_TARGET_LOCAL_NED")] > 20, sysid
+
+
 @pytest.mark.timeout(240)
 def test_fly_keeps_each_vehicles_own_tlog_when_asked(flown):
     """--vehicle-tlogs: the simulator's tlog of each vehicle (what it sent and got) in the run folder, read by

@@ -62,13 +62,19 @@ async def connected(mission: Mission, urls: list[str], sysids: list[int], follow
     cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
     async with contextlib.AsyncExitStack() as links:
         capture = None
-        if tlog_path is not None:     # closed last (entered first): after the MAVSDK instances stop forwarding
-            capture = links.enter_context(TlogCapture(tlog_path))
+        if tlog_path is not None:     # closed last (entered first): after the MAVSDK instances stop; counted closed
+            capture = TlogCapture(tlog_path)
             links.callback(lambda: on_tlog({"path": capture.path.name, "packets": capture.writer.packets}))
+            links.enter_context(capture)
         mavsdks = [await links.enter_async_context(Mavsdk(cfg)) for _ in urls]   # one per link: vh.connect
         try:
-            found = await stopper.run(vh.connect(mavsdks, urls, sysids, mission.safety.connect_timeout_s,
-                                                 forward_to=capture.url if capture else None), Phase.CONNECT)
+            via = [capture.tap(u) for u in urls] if capture else list(urls)    # a udpin link through the tlog's relay
+            forward = {v: capture.forward_url for u, v in zip(urls, via) if u in capture.fell_back} if capture else {}
+            found = await stopper.run(vh.connect(mavsdks, via, sysids, mission.safety.connect_timeout_s,
+                                                 forward_to=forward), Phase.CONNECT)
+            shown = dict(zip(via, urls))
+            for v in found.values():
+                v.url = shown[v.url]           # the link as the user named it, not the relay's loopback port
             await stopper.run(asyncio.sleep(STRANGER_WAIT_S), Phase.CONNECT)
             extra = sorted(set(await vh.count_systems(mavsdks)) - set(sysids))
         except LinkError as exc:

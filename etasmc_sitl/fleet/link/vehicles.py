@@ -134,10 +134,11 @@ def route_mavsdk_logs() -> None:
 
 
 async def connect(mavsdks: list[Any], urls: list[str], sysids: list[int], timeout_s: float,
-                  forward_to: str | None = None) -> dict[int, VehicleLink]:
+                  forward_to: dict[str, str] | None = None) -> dict[int, VehicleLink]:
     """Add URL k to MAVSDK instance k and wait until a system with each wanted sysid has an autopilot.
-    With `forward_to` (a `udpout://` URL: the ground tlog, `capture.py`), every instance also gets that
-    connection, both with MAVSDK's forwarding on: what arrives on the link is copied there.
+    With `forward_to` (URL -> a `udpout://` URL: the ground tlog's fallback, `capture.py`), the instance of
+    such a URL also gets that connection, both with MAVSDK's forwarding on: what arrives on the link is
+    copied there.
 
     One MAVSDK instance per link, not one for all: MAVSDK sends a message without a target system
     (VISION_POSITION_ESTIMATE, ODOMETRY: the forwarded mocap poses) on every connection it has, so with
@@ -150,11 +151,13 @@ async def connect(mavsdks: list[Any], urls: list[str], sysids: list[int], timeou
     from mavsdk.asyncio.plugins.param import ParamAsync
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
-    forwarding = ForwardingOption.ON if forward_to else ForwardingOption.OFF
+    forward_to = forward_to or {}
     for mavsdk, url in zip(mavsdks, urls, strict=True):
-        await mavsdk.add_any_connection(url, forwarding)
-        if forward_to:
-            await mavsdk.add_any_connection(forward_to, ForwardingOption.ON)
+        if url in forward_to:
+            await mavsdk.add_any_connection(url, ForwardingOption.ON)
+            await mavsdk.add_any_connection(forward_to[url], ForwardingOption.ON)
+        else:
+            await mavsdk.add_any_connection(url, ForwardingOption.OFF)
     found: dict[int, VehicleLink] = {}
     try:
         async with asyncio.timeout(timeout_s):
