@@ -294,6 +294,7 @@ class StatusSender:
         period = 1.0 / (self.m.mesh.status_hz * self.pace.speed)
         while True:
             self.publish()
+            self.inputs.mesh.note_peers()
             await asyncio.sleep(period)
 
 
@@ -364,7 +365,8 @@ async def _fly(mission: Mission, args: argparse.Namespace, rec, intr: Interrupts
                             task.cancel()
                 statuses.publish(Phase.DONE)
                 outcome.broadcasts = {me + 1: inputs.broadcasts}
-                outcome.mesh = {me + 1: mesh.counts() | {"peers": mesh.peers()}}
+                # the most direct peers it had while it flew (after landing the others may be gone)
+                outcome.mesh = {me + 1: mesh.counts() | {"peers": max(mesh.note_peers(), mesh.most_peers)}}
                 return outcome
     except NotConnected as exc:
         outcome.phase = exc.phase

@@ -70,6 +70,7 @@ class Mesh:
         self.received: dict[str, Counter] = defaultdict(Counter)
         self.dropped: dict[str, int] = defaultdict(int)
         self.latency_s: list[float] = []          # states: sender's send -> this handler (one machine only)
+        self.most_peers = 0                       # the most direct peers seen (note_peers)
         self._links: dict[str, Impairment] = {}
         self._line = DelayLine()                  # delayed messages, released in order (ties in arrival order)
         self._timer: asyncio.TimerHandle | None = None
@@ -200,6 +201,13 @@ class Mesh:
 
     def peers(self) -> int:
         return len(self.peer_ids())
+
+    def note_peers(self) -> int:
+        """The direct peers now, kept as `most_peers` if more than before: at a flight's end the others may have
+        closed their sessions already, so the flight reports the most it had."""
+        n = self.peers()
+        self.most_peers = max(self.most_peers, n)
+        return n
 
     def counts(self) -> dict:
         """Messages and payload bytes per kind sent, received and dropped; state latency median and p95 (ms)."""
