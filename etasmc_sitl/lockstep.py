@@ -146,13 +146,28 @@ def frame_ids(data: bytes) -> list[tuple[int, int, int]]:
     return out
 
 
+# the leading payload bytes of messages whose first field is a clock that runs on the sender's wall time (MAVSDK
+# stamps its offboard setpoints with its own time since start; SYSTEM_TIME carries the UNIX time; PING and TIMESYNC
+# their senders' clocks): left out of a message's content key, or a setpoint's draw would change from run to run
+WALL_CLOCK_PREFIX_B = {2: 8,             # SYSTEM_TIME.time_unix_usec
+                       4: 8,             # PING.time_usec
+                       84: 4,            # SET_POSITION_TARGET_LOCAL_NED.time_boot_ms
+                       82: 4,            # SET_ATTITUDE_TARGET.time_boot_ms
+                       111: 16}          # TIMESYNC.tc1, ts1
+
+
 def content_key(data: bytes) -> bytes:
-    """A datagram's content without the MAVLink sequence numbers (which depend on everything sent before): the
-    key of its impairment draw in lockstep, the same in every run that sends the same messages."""
+    """A datagram's content without the MAVLink sequence numbers (which depend on everything sent before) and
+    without the wall-clock stamps of WALL_CLOCK_PREFIX_B: the key of its impairment draw in lockstep, the same in
+    every run that sends the same messages at the same vehicle times."""
     frames = frame_ids(data)
     if not frames:
         return data
-    return b"".join(data[o + 5:o + 10 + data[o + 1]] for o, _, _ in frames)
+    parts = []
+    for o, _, mid in frames:
+        header, payload = data[o + 5:o + 10], data[o + 10:o + 10 + data[o + 1]]
+        parts.append(header + payload[WALL_CLOCK_PREFIX_B.get(mid, 0):])
+    return b"".join(parts)
 
 
 def seed_of(*parts) -> int:

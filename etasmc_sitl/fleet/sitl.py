@@ -227,16 +227,14 @@ def _failed(alg: str, ending: Ending, detail: str, phase: Phase, **kw) -> Flight
 
 def clock_of(mission: Mission, connect: list[str] | None, decentralized: bool, asked: bool | None) -> str:
     """Which clock a flight gets: "realtime" with --connect (real vehicles have no other), for a decentralized
-    flight, with motion capture and over a link with loss or jitter (their lockstep is not built yet, or does not
-    repeat yet: said in the log), or when asked; else "lockstep" (a link's fixed latency included)."""
+    flight and with motion capture (their lockstep is not built yet: said in the log), or when asked; else
+    "lockstep" (a link's latency, jitter and loss included: drawn in vehicle time)."""
     if connect:
         return "realtime"
     if asked is False:
         return "realtime"
-    s = mission.sim
     why = ("a decentralized flight" if decentralized else
-           "motion capture" if mission.positions.source == "mocap" else
-           "a lossy or jittery link ([sim] loss, jitter_ms)" if s.loss or s.jitter_ms else "")
+           "motion capture" if mission.positions.source == "mocap" else "")
     if why:
         if asked:
             raise ConfigError(f"lockstep is not built for {why} yet: fly it with --realtime")

@@ -34,12 +34,15 @@ def test_latency_and_loss_do_not_stop_the_sequence(tmp_path):
 
 
 @pytest.mark.timeout(240)
-def test_a_links_latency_in_lockstep_is_vehicle_time_and_the_flight_repeats_at_another_speed(tmp_path):
-    """Issue 22, item 2: over a link with a fixed latency the flight flies lockstep (the latency drawn in vehicle
-    time, MAVSDK's setpoint repetition modelled in vehicle time), and at speed max and at speed 3 it gives every
-    follower the same events and errors to the last bit; the simulator never left lockstep for real time."""
+def test_a_lossy_jittery_links_impairment_in_lockstep_is_vehicle_time_and_the_flight_repeats_at_another_speed(
+        tmp_path):
+    """Issue 22, item 2: over a link with latency, jitter and loss the flight flies lockstep (each message's draw
+    keyed by the seed, its content without wall-clock stamps and its vehicle time; MAVSDK's setpoint repetition
+    modelled in vehicle time, the ground station's own repetition on a timer of the vehicles' clock), and at speed
+    max and at speed 3 it gives every follower the same events and errors to the last bit; the simulator never left
+    lockstep for real time, and the link did lose messages."""
     mission = load_mission(edited_mission(tmp_path, lambda d: (
-        d["sim"].update(latency_ms=80.0),
+        d["sim"].update(latency_ms=50.0, jitter_ms=10.0, loss=0.05),
         d["sequence"].update(form_up_s=3.0, hover_s=2.0))))
     outs = []
     for speed in (float("inf"), 3.0):
@@ -49,21 +52,21 @@ def test_a_links_latency_in_lockstep_is_vehicle_time_and_the_flight_repeats_at_a
         assert o.clock == "lockstep"
         stop = json.loads((out / "sim-proposed.json").read_text())
         assert stop["lockstep"]["left"]["reason"] == "ground left"          # never fell back to real time
+        assert stop["dropped"] > 100, stop["dropped"]                        # 5 % of the link's messages
         outs.append(pd.read_csv(out / "summary.csv").set_index("follower").sort_index())
     a, b = outs
     assert (a["events"] == b["events"]).all(), pd.concat([a["events"], b["events"]], axis=1)
     np.testing.assert_array_equal(a["mean_consensus_error_m"], b["mean_consensus_error_m"])
 
 
-def test_a_lossy_or_jittery_link_flies_in_real_time_and_lockstep_is_refused_for_it(tmp_path):
+def test_an_impaired_link_flies_lockstep_and_real_vehicles_real_time(tmp_path):
     from etasmc_sitl.errors import ConfigError
     from etasmc_sitl.fleet.sitl import clock_of
 
-    for change in ({"loss": 0.05}, {"jitter_ms": 10.0}):
+    for change in ({"loss": 0.05}, {"jitter_ms": 10.0}, {}):
         mission = load_mission(edited_mission(tmp_path, lambda d, c=change: d["sim"].update(latency_ms=50.0, **c)))
-        assert clock_of(mission, None, False, None) == "realtime"
-        with pytest.raises(ConfigError, match="lossy or jittery link"):
-            clock_of(mission, None, False, True)
-    mission = load_mission(edited_mission(tmp_path, lambda d: d["sim"].update(latency_ms=50.0)))
-    assert clock_of(mission, None, False, None) == "lockstep"
-    assert clock_of(mission, ["udpin://0.0.0.0:14540"], False, None) == "realtime"
+        assert clock_of(mission, None, False, None) == "lockstep"
+        assert clock_of(mission, None, False, False) == "realtime"          # --realtime
+        assert clock_of(mission, ["udpin://0.0.0.0:14540"], False, None) == "realtime"
+    with pytest.raises(ConfigError, match="a decentralized flight"):
+        clock_of(mission, None, True, True)

@@ -10,7 +10,6 @@ from typing import Any
 from etasmc_sitl.errors import LinkError
 from etasmc_sitl.fleet.link.commands import bounded
 from etasmc_sitl.fleet.lockstep import participant
-from etasmc_sitl.fleet.timebase import poll_delay
 from etasmc_sitl.lockstep import op_key
 from etasmc_sitl.fleet.modes import OFFBOARD
 
@@ -38,7 +37,7 @@ class SetpointSender:
         self._latest: tuple[float, float, float, float] | None = None
         self._new = asyncio.Event()
         self._pending = None                 # lockstep: the noted operation of the setpoint not yet handed over
-        self._noted_s: float | None = None   # lockstep: the vehicles' time it was noted at
+        self._repeat_at: asyncio.TimerHandle | None = None   # lockstep: the next repetition, on the vehicles' clock
         self.failures = 0
 
     def send(self, north_m_s: float, east_m_s: float, down_m_s: float, yaw_deg: float = 0.0) -> None:
@@ -54,42 +53,55 @@ class SetpointSender:
         if self._pending is not None:
             p.forget(self._pending)
         self._pending = p.expect(self.v.sysid, "setpoint", op_key("setpoint", *self._latest[:3]))
-        self._noted_s = p.t_s
+        self._arm_repeat(p.t_s)
 
-    def _repeat_in(self, p) -> float:
-        """Lockstep: how long until the repetition, at the first multiple of LOCKSTEP_REPEAT_S of the vehicles' clock
-        after the last setpoint was noted (not after MAVSDK's call returned: when this process sees that depends
-        on the wall clock, and a repetition at another time makes another stop, at which a late sample is seen
-        at another tick)."""
-        if self._noted_s is not None:
-            k = math.floor(self._noted_s / LOCKSTEP_REPEAT_S + 1e-6)
-            left = (k + 1) * LOCKSTEP_REPEAT_S - p.t_s
-            if left > 1e-6:
-                return left
-        return poll_delay(LOCKSTEP_REPEAT_S)         # that time has passed (nothing to repeat then): the next
+    def _arm_repeat(self, noted_s: float) -> None:
+        """Lockstep: the repetition at the first multiple of LOCKSTEP_REPEAT_S of the vehicles' clock after
+        `noted_s`, as a timer of the event loop, armed now: the loop's grant never lets vehicle time pass it, so
+        it comes at that time in every run (a deadline taken only after MAVSDK's call returned would depend on
+        the wall clock: it may have passed meanwhile, and a repetition at another time is another setpoint
+        offer over an impaired link and another stop)."""
+        if self._repeat_at is not None:
+            self._repeat_at.cancel()
+        loop = asyncio.get_running_loop()
+        k = math.floor(noted_s / LOCKSTEP_REPEAT_S + 1e-6)
+        self._repeat_at = loop.call_at(loop.loop_time((k + 1) * LOCKSTEP_REPEAT_S), self._repeat)
+
+    def _repeat(self) -> None:
+        """Lockstep, at a repetition's time: the newest setpoint again (noted as one of its own) while the vehicle
+        is in OFFBOARD; else only the next repetition's timer."""
+        self._repeat_at = None
+        p = participant()
+        if p is None:
+            return
+        if self._latest is None or self.v.latest.flight_mode != OFFBOARD:
+            self._arm_repeat(p.t_s)
+            return
+        self._note()
+        self._new.set()
+
+    def close(self) -> None:
+        """Cancel the repetition's timer (the flight's end)."""
+        if self._repeat_at is not None:
+            self._repeat_at.cancel()
+            self._repeat_at = None
 
     async def run(self) -> None:
         """Until cancelled: each new setpoint to MAVSDK. In lockstep also the newest one again every LOCKSTEP_REPEAT_S
-        of the vehicles' clock while the vehicle is in OFFBOARD: MAVSDK's own repetition runs on the wall clock, which
-        in lockstep at speed 'max' would leave PX4's offboard-loss timeout (vehicle time) unfed."""
+        of the vehicles' clock while the vehicle is in OFFBOARD (`_repeat`, a timer of the loop): MAVSDK's own
+        repetition runs on the wall clock, which in lockstep at speed 'max' would leave PX4's offboard-loss timeout
+        (vehicle time) unfed."""
         v = self.v
-        while True:
-            p = participant()
-            if p is None:
+        try:
+            while True:
                 await self._new.wait()
-            else:
+                self._new.clear()
+                op, self._pending = self._pending, None
                 try:
-                    async with asyncio.timeout(self._repeat_in(p)):
-                        await self._new.wait()
-                except TimeoutError:
-                    if self._latest is None or v.latest.flight_mode != OFFBOARD:
-                        continue
-                    self._note()                 # the repetition, noted as a setpoint of its own
-            self._new.clear()
-            op, self._pending = self._pending, None
-            try:
-                await bounded(v.set_velocity_ned(*self._latest, op=op), SETPOINT_TIMEOUT_S,
-                              f"vehicle {v.sysid}: velocity setpoint")
-            except LinkError as exc:     # counted; the vehicle's own failsafe handles a dead link
-                self.failures += 1
-                log.warning("%s", exc)
+                    await bounded(v.set_velocity_ned(*self._latest, op=op), SETPOINT_TIMEOUT_S,
+                                  f"vehicle {v.sysid}: velocity setpoint")
+                except LinkError as exc:     # counted; the vehicle's own failsafe handles a dead link
+                    self.failures += 1
+                    log.warning("%s", exc)
+        finally:
+            self.close()
