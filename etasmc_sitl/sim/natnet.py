@@ -8,8 +8,8 @@ no padding:
     packet               uint16 message id, uint16 payload bytes, payload
     NAT_SERVERINFO       char name[256] (NUL padded), uint8 app version[4], uint8 NatNet version[4],
                          uint64 high-resolution clock ticks per second, uint16 data port,
-                         uint8 is-multicast (must be 1: the client refuses unicast servers),
-                         uint8 multicast group address[4]                          (279 bytes)
+                         uint8 is-multicast (1: frames go to the group, 0: to each client only;
+                         libmotioncapture refuses 0), uint8 multicast group address[4]   (279 bytes)
     NAT_MODELDEF         int32 n datasets, then per rigid body (no per-dataset byte count in 3.x):
                          int32 type = 1, name\\0, int32 id, int32 parent id (-1: none),
                          float32 offset x, y, z (0: the client adds them to every position),
@@ -122,15 +122,19 @@ def packet(message: NatMessage | int, payload: bytes = b"") -> bytes:
     return _HEADER.pack(int(message), len(payload)) + payload
 
 
-def parse_header(datagram: bytes) -> tuple[int, bytes] | None:
-    """(message id, payload) of one datagram, or None when it is not exactly one packet: shorter than a
-    header, or its size field disagrees with the bytes that follow it."""
+def parse_header(datagram: bytes, *, trailing_ok: bool = False) -> tuple[int, bytes] | None:
+    """(message id, payload) of one datagram, or None when it is not one packet: shorter than a header, or
+    its size field claims more than the bytes that follow it, or (unless `trailing_ok`) fewer. OptiTrack's
+    Python client (NatNet SDK 4.1) ends every request with one NUL more than its size field counts (a
+    NAT_KEEPALIVE is 5 bytes that say 0): a server reads such a request with `trailing_ok`, the declared
+    payload only."""
     if len(datagram) < _HEADER.size:
         return None
     message, size = _HEADER.unpack_from(datagram)
-    if size != len(datagram) - _HEADER.size:
+    have = len(datagram) - _HEADER.size
+    if size > have or (size < have and not trailing_ok):
         return None
-    return message, bytes(datagram[_HEADER.size:])
+    return message, bytes(datagram[_HEADER.size:_HEADER.size + size])
 
 
 def _name(text: str) -> bytes:
@@ -148,10 +152,11 @@ def _ipv4(address: str) -> tuple[int, int, int, int]:
 
 
 def server_info(app_name: str, app_version: tuple[int, int, int, int], data_port: int, clock_ticks_per_s: int,
-                multicast_group: str) -> bytes:
-    """NAT_SERVERINFO, the answer to NAT_CONNECT: frames go to `multicast_group:data_port`."""
-    payload = _SERVER_INFO.pack(_name(app_name), *app_version, *NATNET_VERSION, clock_ticks_per_s, data_port, 1,
-                                *_ipv4(multicast_group))
+                multicast_group: str, *, multicast: bool = True) -> bytes:
+    """NAT_SERVERINFO, the answer to NAT_CONNECT: with `multicast` frames go to `multicast_group:data_port`
+    (Motive's transmission type Multicast), without it only to each client (Unicast)."""
+    payload = _SERVER_INFO.pack(_name(app_name), *app_version, *NATNET_VERSION, clock_ticks_per_s, data_port,
+                                1 if multicast else 0, *_ipv4(multicast_group))
     return packet(NatMessage.SERVERINFO, payload)
 
 

@@ -22,10 +22,13 @@ def test_server_info_layout_is_what_libmotioncapture_reads():
     assert tuple(p[260:264]) == (3, 1, 0, 0)
     assert struct.unpack_from("<Q", p, 264) == (1_000_000,)
     assert struct.unpack_from("<H", p, 272) == (1511,)
-    assert p[274] == 1                                        # is-multicast: the client refuses 0
+    assert p[274] == 1                                        # is-multicast: libmotioncapture refuses 0
     assert tuple(p[275:279]) == (239, 255, 42, 99)
     info = natnet.decode_server_info(pkt)
     assert info == natnet.ServerInfo("sim", (1, 2, 3, 4), (3, 1, 0, 0), 1_000_000, 1511, True, "239.255.42.99")
+    unicast = natnet.server_info("sim", (1, 2, 3, 4), 1511, 1_000_000, "239.255.42.99", multicast=False)
+    assert unicast == pkt[:4 + 274] + b"\x00" + pkt[4 + 275:]              # the one byte that differs
+    assert natnet.decode_server_info(unicast).multicast is False
 
 
 def test_model_definitions_hand_checked_and_round_trip():
@@ -67,6 +70,11 @@ def test_parse_header_wants_exactly_one_packet():
     assert natnet.parse_header(b"\x00\x00\x00") is None
     assert natnet.parse_header(struct.pack("<HH", 0, 5) + b"abc") is None         # claims more than it has
     assert natnet.parse_header(struct.pack("<HH", 0, 0) + b"junk") is None        # trailing bytes
+    # OptiTrack's Python client (NatNet SDK 4.1) sends a NAT_KEEPALIVE as 5 bytes whose size field says 0, a
+    # NAT_CONNECT as 275 bytes that say 271: a server reads the declared payload and ignores the rest
+    assert natnet.parse_header(struct.pack("<HH", 10, 0) + b"\x00", trailing_ok=True) == (10, b"")
+    assert natnet.parse_header(struct.pack("<HH", 0, 3) + b"abc\x00", trailing_ok=True) == (0, b"abc")
+    assert natnet.parse_header(struct.pack("<HH", 0, 5) + b"abc", trailing_ok=True) is None    # still too short
     assert natnet.unrecognized_request() == struct.pack("<HH", NatMessage.UNRECOGNIZED_REQUEST, 0)
 
 
