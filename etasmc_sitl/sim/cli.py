@@ -23,8 +23,8 @@ from pathlib import Path
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.runlog import windmap
 from etasmc_sitl.shim.geo import GeoReference
-from etasmc_sitl.sim.config import (AIRCRAFT, DEFAULT_MOCAP_GROUP, DEFAULT_VELOCITY_LOOP, VELOCITY_LOOPS, MocapOptions,
-                                    SimOptions, initial_params, parse_dropout)
+from etasmc_sitl.sim.config import (AIRCRAFT, DEFAULT_MOCAP_GROUP, DEFAULT_VELOCITY_LOOP, TRANSMISSIONS, VELOCITY_LOOPS,
+                                    MocapOptions, SimOptions, initial_params, parse_dropout)
 
 PARENT_CHECK_S = 0.25
 
@@ -133,12 +133,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="the room frame's origin in the paper frame, metres (default 0,0,0)")
     m.add_argument("--mocap-yaw-deg", type=float, default=None, metavar="DEG",
                    help="the room frame's x axis from the paper frame's x, counter-clockwise (default 0)")
+    m.add_argument("--mocap-transmission", default=None, metavar="MODE",
+                   help=f"where frames go, one of {', '.join(TRANSMISSIONS)}: multicast and unicast are Motive's "
+                        "two transmission types; both (the default) multicasts and also unicasts to every client "
+                        "that sends NAT_KEEPALIVE, as NatNet clients in unicast mode do (docs/mocap.md)")
     p.set_defaults(func=run)
 
 
 _MOCAP_FLAGS = {"mocap_data_port": "data_port", "mocap_group": "group", "mocap_interface": "interface",
                 "mocap_rate_hz": "rate_hz", "mocap_noise_m": "noise_m", "mocap_latency_ms": "latency_ms",
-                "mocap_dropout_rate": "dropout_rate", "mocap_yaw_deg": "yaw_deg"}
+                "mocap_dropout_rate": "dropout_rate", "mocap_yaw_deg": "yaw_deg",
+                "mocap_transmission": "transmission"}
 
 
 def _triple(flag: str, text: str) -> tuple[float, float, float]:

@@ -21,6 +21,7 @@ It must list at least as many vehicles as `--vehicles`; the first N are used.
 from __future__ import annotations
 
 import dataclasses
+import enum
 import ipaddress
 import math
 from dataclasses import dataclass, field
@@ -41,6 +42,21 @@ DEFAULT_SPACING_M = 2.0          # default spawn: a row along the paper frame's 
 MAX_VEHICLES = 200
 DEFAULT_MOCAP_GROUP = "239.255.42.99"      # Motive's default multicast group
 MOCAP_BODY_PREFIX = "uav"                  # rigid body of sysid i: "uav{i}"
+
+
+class Transmission(enum.Enum):
+    """Where the NatNet server sends frames (`etasmc_sitl.sim.mocap` states the rule).
+
+    MULTICAST and UNICAST are Motive's two transmission types (a server setting that its NAT_SERVERINFO
+    reports; a client must be set to match). BOTH, the simulator's default, reports multicast and also
+    unicasts to every client that sends NAT_KEEPALIVE, which is what a NatNet client in unicast mode does."""
+
+    BOTH = "both"
+    MULTICAST = "multicast"
+    UNICAST = "unicast"
+
+
+TRANSMISSIONS = tuple(t.value for t in Transmission)
 
 
 @dataclass(frozen=True, slots=True)
@@ -187,10 +203,11 @@ def _ipv4(name: str, value: str) -> ipaddress.IPv4Address:
 @dataclass(frozen=True, slots=True)
 class MocapOptions:
     """The simulator's motion-capture server (`etasmc_sitl.sim.mocap`): NatNet commands on `port`, frames to
-    the multicast `group` on `data_port` (default port + 1), sent from `interface`; one rigid body per
-    vehicle. `origin_m`/`yaw_deg` place the room frame in the paper frame (frames.MocapFrame). Impairments
-    are in vehicle time: Gaussian position noise, a latency between exposure and sending, scheduled dropouts
-    and a per-frame probability that a body goes untracked."""
+    the multicast `group` on `data_port` (default port + 1), sent from `interface`, and/or to each unicast
+    client (`transmission`, a `Transmission` value); one rigid body per vehicle. `origin_m`/`yaw_deg` place
+    the room frame in the paper frame (frames.MocapFrame). Impairments are in vehicle time: Gaussian
+    position noise, a latency between exposure and sending, scheduled dropouts and a per-frame probability
+    that a body goes untracked."""
 
     port: int
     data_port: int | None = None
@@ -203,8 +220,10 @@ class MocapOptions:
     dropout_rate: float = 0.0          # probability that a body is untracked in one frame
     origin_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     yaw_deg: float = 0.0
+    transmission: str = Transmission.BOTH.value
 
     def __post_init__(self) -> None:
+        validate.choice("--mocap-transmission", self.transmission, TRANSMISSIONS)
         _port("--mocap-port", self.port)
         _port("--mocap-data-port", self.data_port_resolved)
         if self.data_port_resolved == self.port:
@@ -249,7 +268,8 @@ class MocapOptions:
 
 _MOCAP_ARGV = (("--mocap-data-port", "data_port"), ("--mocap-group", "group"), ("--mocap-interface", "interface"),
                ("--mocap-rate-hz", "rate_hz"), ("--mocap-noise-m", "noise_m"), ("--mocap-latency-ms", "latency_ms"),
-               ("--mocap-dropout-rate", "dropout_rate"), ("--mocap-yaw-deg", "yaw_deg"))
+               ("--mocap-dropout-rate", "dropout_rate"), ("--mocap-yaw-deg", "yaw_deg"),
+               ("--mocap-transmission", "transmission"))
 
 
 @dataclass(frozen=True, slots=True)

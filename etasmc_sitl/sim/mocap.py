@@ -3,11 +3,30 @@
 One rigid body per vehicle, named `uav{sysid}` with id = sysid, posed in the room frame (z up; placed in
 the paper frame by `MocapOptions.origin_m` / `yaw_deg`, frames.MocapFrame) with the body axes FLU. A
 client (libmotioncapture's `optitrack` backend, `motioncapture.connect("optitrack", {"hostname": ...,
-"port_command": ..., "interface_ip": ...})`) sends NAT_CONNECT to the command port and gets NAT_SERVERINFO
-(NatNet 3.1, multicast group and data port, a 1 MHz clock), sends NAT_REQUEST_MODELDEF and gets NAT_MODELDEF;
-any other well-formed request gets NAT_UNRECOGNIZED_REQUEST, a malformed datagram nothing (it is counted).
-Frames (NAT_FRAMEOFDATA) go to the multicast group (IP_MULTICAST_IF = the interface, loopback on), whether
-anyone listens or not, as Motive's do.
+"port_command": ..., "interface_ip": ...})`; OptiTrack's NatNet SDK client; the `natnet` package) sends
+NAT_CONNECT to the command port and gets NAT_SERVERINFO (NatNet 3.1, whether the server multicasts, the
+group and data port, a 1 MHz clock), sends NAT_REQUEST_MODELDEF and gets NAT_MODELDEF; NAT_KEEPALIVE and
+NAT_DISCONNECT get no answer (a client in unicast mode sends a keep-alive after every datagram it receives:
+an answer would start an endless exchange); any other well-formed request gets NAT_UNRECOGNIZED_REQUEST, a
+malformed datagram nothing (it is counted). Bytes past a request's declared size are ignored (OptiTrack's
+Python client sends one).
+
+Where frames go (`MocapOptions.transmission`). Motive's transmission type is a server setting, Multicast or
+Unicast, that NAT_SERVERINFO reports in its is-multicast byte; a client is set to the same mode, and its
+NAT_CONNECT does not say which it is in (OptiTrack's PacketClient and Python client, NatNet SDK 4.1, send
+their name, zero versions and the connection options subscribedDataOnly and BitstreamVersion). On the
+wire a unicast client differs in one way: it sends NAT_KEEPALIVE to the command port, and reads frames on
+the socket it sends from (it states no data port). So:
+- multicast: frames to the group (IP_MULTICAST_IF = the interface, loopback on, TTL 1), whether anyone
+  listens or not, as Motive's; NAT_SERVERINFO says multicast.
+- unicast: NAT_SERVERINFO says unicast (libmotioncapture refuses such a server); every client is served
+  from its NAT_CONNECT, at the address that request came from, from the command socket; none to the group.
+- both (the default): NAT_SERVERINFO says multicast, frames go to the group, and a client that connected
+  and then sends NAT_KEEPALIVE is served as in unicast as well, from its first keep-alive.
+A client is forgotten (no longer served; to be served again it sends NAT_CONNECT) when nothing came from
+it for `UNICAST_SILENCE_S` of wall time, or at once on NAT_DISCONNECT. Motive's own limit is not documented;
+OptiTrack's clients send a keep-alive at least every 2 s (their command socket's receive timeout) and
+after every datagram received, so 5 s misses none of them.
 
 Time. Frame k (k = 1, 2, ...) is exposed at vehicle time k / rate_hz: the cameras run on the simulator's
 clock, so with --speed S there are rate_hz frames per vehicle second (S * rate_hz per wall second). The
@@ -51,7 +70,7 @@ import numpy as np
 from etasmc_sitl.errors import LinkError
 from etasmc_sitl.frames import frd_ned_to_flu_paper, ned_to_paper
 from etasmc_sitl.sim import natnet
-from etasmc_sitl.sim.config import MOCAP_BODY_PREFIX, MocapOptions
+from etasmc_sitl.sim.config import MOCAP_BODY_PREFIX, MocapOptions, Transmission
 from etasmc_sitl.sim.natnet import FrameStamps, NatMessage, RigidBodyPose
 
 _log = logging.getLogger(__name__)
@@ -61,7 +80,8 @@ APP_VERSION = (1, 0, 0, 0)
 CLOCK_TICKS_PER_S = 1_000_000         # the uint64 stamps are microseconds of time.monotonic()
 RECV_BYTES = 65535
 EPS_S = 1e-9
-MAX_CLIENTS_KEPT = 256                # distinct NAT_CONNECT senders remembered (the count goes on)
+MAX_CLIENTS_KEPT = 256                # clients known at once; a NAT_CONNECT beyond gets its answer, no frames
+UNICAST_SILENCE_S = 5.0               # wall s without a datagram from a client: it is forgotten
 _IDENTITY_XYZW = (0.0, 0.0, 0.0, 1.0)
 
 
@@ -101,6 +121,11 @@ class MocapCounters:
     bad_datagrams: int = 0            # command datagrams that were not one NatNet packet
     send_errors: int = 0
     requests: dict[str, int] = field(default_factory=dict)   # command requests by message name
+    clients: int = 0                  # clients registered (NAT_CONNECT from an address not known at the time)
+    unicast_clients: int = 0          # of them, served by unicast
+    unicast_dropped: int = 0          # unicast clients forgotten after UNICAST_SILENCE_S without a datagram
+    unicast_datagrams: int = 0        # frames sent to a unicast client (one per client per frame)
+    keepalives_unknown: int = 0       # NAT_KEEPALIVE from an address with no NAT_CONNECT (ignored)
 
 
 class MocapCamera:
@@ -197,6 +222,16 @@ class MocapCamera:
         return tuple(out)
 
 
+@dataclass(slots=True)
+class MocapClient:
+    """A client the server knows: where its datagrams come from (where unicast frames go), when it was
+    last heard from (wall s), and whether frames are unicast to it."""
+
+    addr: tuple[str, int]
+    last_heard_wall_s: float
+    unicast: bool = False
+
+
 class MocapServer:
     """`with MocapServer(options, sysids, seed=...) as server:` the NatNet server; sockets open in `open()`.
 
@@ -211,10 +246,13 @@ class MocapServer:
         self.command_socket: socket.socket | None = None
         self._data_socket: socket.socket | None = None
         self._data_addr = (options.group, options.data_port_resolved)
+        self.transmission = Transmission(options.transmission)
         self._server_info = natnet.server_info(APP_NAME, APP_VERSION, options.data_port_resolved,
-                                               CLOCK_TICKS_PER_S, options.group)
+                                               CLOCK_TICKS_PER_S, options.group,
+                                               multicast=self.transmission is not Transmission.UNICAST)
         self._model_defs = natnet.model_definitions([(s, body_name(s)) for s in self.camera.sysids])
-        self.clients: dict[tuple[str, int], float] = {}     # who sent NAT_CONNECT -> last wall s
+        self.clients: dict[tuple[str, int], MocapClient] = {}     # by address
+        self._table_full_logged = False
 
     @property
     def counters(self) -> MocapCounters:
@@ -278,9 +316,10 @@ class MocapServer:
                     self.counters.send_errors += 1
 
     def answer(self, datagram: bytes, addr: tuple[str, int], wall_s: float) -> bytes | None:
-        """The reply to one command datagram (None: malformed, counted in `bad_datagrams`)."""
+        """The reply to one command datagram from `addr` at wall time `wall_s`, which also keeps that client
+        known (None: no reply, to a keep-alive or a disconnect, or malformed, counted in `bad_datagrams`)."""
         c = self.counters
-        parsed = natnet.parse_header(datagram)
+        parsed = natnet.parse_header(datagram, trailing_ok=True)
         if parsed is None:
             c.bad_datagrams += 1
             return None
@@ -290,14 +329,67 @@ class MocapServer:
         except ValueError:
             name = f"id {message}"
         c.requests[name] = c.requests.get(name, 0) + 1
+        client = self.clients.get(addr)
+        if client is not None:
+            client.last_heard_wall_s = wall_s
         if message == NatMessage.CONNECT:
-            if addr not in self.clients and len(self.clients) < MAX_CLIENTS_KEPT:
-                _log.info("mocap: NatNet client %s:%d connected", *addr)
-                self.clients[addr] = wall_s
+            if client is None:
+                self._register(addr, wall_s)
             return self._server_info
+        if message == NatMessage.KEEPALIVE:
+            if client is None:
+                c.keepalives_unknown += 1
+                _log.debug("mocap: NAT_KEEPALIVE from %s:%d, which has not connected: ignored", *addr)
+            elif self.transmission is Transmission.BOTH and not client.unicast:
+                self._serve_unicast(client, "it sends NAT_KEEPALIVE")
+            return None
+        if message == NatMessage.DISCONNECT:
+            if client is not None:
+                self._forget(client, "it sent NAT_DISCONNECT")
+            return None
         if message == NatMessage.REQUEST_MODELDEF:
             return self._model_defs
         return natnet.unrecognized_request()
+
+    def _register(self, addr: tuple[str, int], wall_s: float) -> None:
+        if len(self.clients) >= MAX_CLIENTS_KEPT:
+            if not self._table_full_logged:
+                _log.warning("mocap: %d NatNet clients known already: %s:%d and later ones get no unicast frames",
+                             MAX_CLIENTS_KEPT, *addr)
+                self._table_full_logged = True
+            return
+        client = MocapClient(addr, wall_s)
+        self.clients[addr] = client
+        self.counters.clients += 1
+        _log.info("mocap: NatNet client %s:%d connected", *addr)
+        if self.transmission is Transmission.UNICAST:
+            self._serve_unicast(client, "the server is in unicast")
+
+    def _serve_unicast(self, client: MocapClient, why: str) -> None:
+        client.unicast = True
+        self.counters.unicast_clients += 1
+        _log.info("mocap: NatNet client %s:%d served by unicast (%s)", *client.addr, why)
+
+    def _forget(self, client: MocapClient, why: str) -> None:
+        del self.clients[client.addr]
+        if client.unicast:
+            _log.info("mocap: NatNet client %s:%d no longer served: %s", *client.addr, why)
+        else:
+            _log.debug("mocap: NatNet client %s:%d forgotten: %s", *client.addr, why)
+
+    def expire(self, wall_s: float) -> None:
+        """Forget every client not heard from for UNICAST_SILENCE_S by wall time `wall_s`."""
+        for client in [cl for cl in self.clients.values() if wall_s - cl.last_heard_wall_s > UNICAST_SILENCE_S]:
+            if client.unicast:
+                self.counters.unicast_dropped += 1
+            self._forget(client, f"nothing from it for {wall_s - client.last_heard_wall_s:.1f} s "
+                                 f"(limit {UNICAST_SILENCE_S} s)")
+
+    def destinations(self) -> list[tuple[str, int]]:
+        """Where a frame goes now: the group (unless in unicast), then every unicast client, oldest first
+        (`expire` first forgets the silent ones)."""
+        out = [] if self.transmission is Transmission.UNICAST else [self._data_addr]
+        return out + [cl.addr for cl in self.clients.values() if cl.unicast]
 
     # ------------------------------------------------------------------ frames
     def tick(self, t_s: float, wall_s: float, truth: Callable[[], Sequence[BodyTruth]]) -> None:
@@ -314,19 +406,29 @@ class MocapServer:
         return self.camera.next_send_s()
 
     def _send(self, f: ExposedFrame) -> None:
-        sock = self._data_socket
-        if sock is None:
+        data, cmd = self._data_socket, self.command_socket
+        if data is None or cmd is None:
             return
-        transmit = int(self.clock() * CLOCK_TICKS_PER_S)
+        now = self.clock()
+        transmit = int(now * CLOCK_TICKS_PER_S)
         mid = int(f.mid_exposure_wall_s * CLOCK_TICKS_PER_S)
         stamps = FrameStamps(timestamp_s=f.exposure_s, mid_exposure_ticks=mid, data_received_ticks=transmit,
                              transmit_ticks=transmit)
-        try:
-            sock.sendto(natnet.frame_of_data(f.frame_number, f.bodies, stamps), self._data_addr)
-        except OSError:
-            self.counters.send_errors += 1
-            return
-        self.counters.frames_sent += 1
+        pkt = natnet.frame_of_data(f.frame_number, f.bodies, stamps)
+        sent = False
+        self.expire(now)
+        for addr in self.destinations():
+            group = addr == self._data_addr
+            try:      # the group from the data socket; a unicast client from the socket its requests reach
+                (data if group else cmd).sendto(pkt, addr)
+            except OSError:
+                self.counters.send_errors += 1
+                continue
+            sent = True
+            if not group:
+                self.counters.unicast_datagrams += 1
+        if sent:
+            self.counters.frames_sent += 1
 
     # ------------------------------------------------------------------ records
     def ready_record(self) -> dict[str, Any]:
@@ -338,6 +440,7 @@ class MocapServer:
             "dropouts": [{"body": d.body, "start_s": d.start_s, "duration_s": d.duration_s,
                           "after_takeoff": d.after_takeoff} for d in o.dropouts],
             "origin_m": list(o.origin_m), "yaw_deg": o.yaw_deg,
+            "transmission": self.transmission.value, "unicast_silence_s": UNICAST_SILENCE_S,
             "bodies": [{"name": body_name(s), "id": s} for s in self.camera.sysids],
         }
 
@@ -347,5 +450,7 @@ class MocapServer:
             "frames_exposed": c.frames_exposed, "frames_sent": c.frames_sent,
             "untracked_scheduled": c.untracked_scheduled, "untracked_random": c.untracked_random,
             "untracked_invalid": c.untracked_invalid, "bad_datagrams": c.bad_datagrams,
-            "send_errors": c.send_errors, "requests": dict(sorted(c.requests.items())), "clients": len(self.clients),
+            "send_errors": c.send_errors, "requests": dict(sorted(c.requests.items())), "clients": c.clients,
+            "unicast_clients": c.unicast_clients, "unicast_dropped": c.unicast_dropped,
+            "unicast_datagrams": c.unicast_datagrams, "keepalives_unknown": c.keepalives_unknown,
         }

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import random
+import select
 import selectors
 import socket
 import struct
@@ -175,14 +176,111 @@ def test_command_answers_and_malformed_datagrams_counted():
         == ((3, 1, 0, 0), 30005, True, "239.1.2.3", 1_000_000)
     defs = server.answer(natnet.packet(NatMessage.REQUEST_MODELDEF), addr, 0.0)
     assert natnet.decode_model_definitions(defs) == [(1, "uav1"), (2, "uav2"), (3, "uav3")]
-    for other in (NatMessage.KEEPALIVE, NatMessage.REQUEST, 999):
+    # as OptiTrack's Python client sends it: one NUL more than the size field says
+    assert server.answer(struct.pack("<HH", NatMessage.REQUEST_MODELDEF, 0) + b"\x00", addr, 0.0) == defs
+    for other in (NatMessage.REQUEST, 999):
         assert server.answer(natnet.packet(other, b"x"), addr, 0.0) == natnet.unrecognized_request()
-    for junk in (b"", b"\x00", b"\x00\x00\x00", b"\x00\x00\x09\x00abc", b"\x04\x00\x00\x00extra"):
+    # no answer to a keep-alive: a unicast client sends one after every datagram it receives
+    assert server.answer(natnet.packet(NatMessage.KEEPALIVE), addr, 0.0) is None
+    for junk in (b"", b"\x00", b"\x00\x00\x00", b"\x00\x00\x09\x00abc"):
         assert server.answer(junk, addr, 0.0) is None
-    assert server.counters.bad_datagrams == 5
-    assert server.counters.requests == {"CONNECT": 1, "REQUEST_MODELDEF": 1, "KEEPALIVE": 1, "REQUEST": 1,
+    assert server.counters.bad_datagrams == 4
+    assert server.counters.requests == {"CONNECT": 1, "REQUEST_MODELDEF": 2, "KEEPALIVE": 1, "REQUEST": 1,
                                         "id 999": 1}
     assert server.stopped_record()["clients"] == 1
+
+
+def _connect(server: MocapServer, addr, wall_s: float, *, keepalive: bool = False) -> natnet.ServerInfo:
+    info = natnet.decode_server_info(server.answer(natnet.packet(NatMessage.CONNECT), addr, wall_s))
+    if keepalive:
+        assert server.answer(struct.pack("<HH", NatMessage.KEEPALIVE, 0) + b"\x00", addr, wall_s) is None
+    return info
+
+
+def test_both_multicasts_and_unicasts_to_the_clients_that_send_keepalives():
+    server = MocapServer(MocapOptions(port=30000, group="239.1.2.3"), [1], seed=0)
+    group, mc, uc, stranger = ("239.1.2.3", 30001), ("127.0.0.1", 5001), ("127.0.0.1", 5002), ("127.0.0.1", 5003)
+    assert server.destinations() == [group]                       # nobody connected: the group all the same
+    assert _connect(server, mc, 0.0).multicast                    # libmotioncapture: connects, never keeps alive
+    assert _connect(server, uc, 0.0, keepalive=True).multicast    # a unicast client: connects, then keeps alive
+    assert server.answer(natnet.packet(NatMessage.KEEPALIVE), stranger, 0.0) is None   # never connected
+    server.expire(0.0)
+    assert server.destinations() == [group, uc]
+    for t in (2.0, 4.0, 6.0, 8.0):                                # a keep-alive every 2 s keeps it served
+        server.answer(natnet.packet(NatMessage.KEEPALIVE), uc, t)
+        server.expire(t + 1.99)
+        assert server.destinations() == [group, uc]
+    server.expire(8.0 + 5.0)                                      # silent for exactly the limit: still served
+    assert server.destinations() == [group, uc]
+    server.expire(8.0 + 5.01)
+    assert server.destinations() == [group] and server.clients == {}   # the multicast client is forgotten too
+    server.answer(natnet.packet(NatMessage.KEEPALIVE), uc, 13.5)  # keep-alives after that: it must reconnect
+    assert server.destinations() == [group]
+    _connect(server, uc, 14.0, keepalive=True)
+    assert server.destinations() == [group, uc]
+    assert server.answer(natnet.packet(NatMessage.DISCONNECT), uc, 15.0) is None
+    assert server.destinations() == [group]
+    rec = server.stopped_record()
+    assert (rec["clients"], rec["unicast_clients"], rec["unicast_dropped"], rec["keepalives_unknown"]) == (3, 2, 1, 2)
+
+
+def test_multicast_and_unicast_are_motives_two_transmission_types():
+    group, a, b = ("239.255.42.99", 30001), ("127.0.0.1", 5001), ("127.0.0.1", 5002)
+    multicast = MocapServer(MocapOptions(port=30000, transmission="multicast"), [1], seed=0)
+    assert _connect(multicast, a, 0.0, keepalive=True).multicast
+    assert multicast.destinations() == [group] and multicast.stopped_record()["unicast_clients"] == 0
+    unicast = MocapServer(MocapOptions(port=30000, transmission="unicast"), [1], seed=0)
+    assert unicast.destinations() == []
+    assert not _connect(unicast, a, 0.0).multicast                 # served from its connect, no keep-alive yet
+    assert unicast.destinations() == [a]
+    _connect(unicast, b, 1.0, keepalive=True)
+    assert unicast.destinations() == [a, b]
+    unicast.expire(5.5)                                           # a silent since 0.0, b heard at 1.0
+    assert unicast.destinations() == [b]
+    assert unicast.ready_record()["transmission"] == "unicast"
+    rec = unicast.stopped_record()
+    assert (rec["clients"], rec["unicast_clients"], rec["unicast_dropped"]) == (2, 2, 1)
+
+
+def test_unicast_frames_leave_from_the_command_port_to_the_client_and_multicast_to_the_group():
+    port = free_mocap_port()
+    clock = [100.0]
+    server = MocapServer(MocapOptions(port=port, group=GROUP), [1, 2], seed=0, clock=lambda: clock[0])
+    rx = _listener(port + 1)
+    clients = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
+    truth = _still((1.0, 2.0, -3.0), (0.0, 0.0, 0.0))
+    try:
+        for c in clients:
+            c.bind(("127.0.0.1", 0))
+            c.settimeout(DEADLINE_S)
+        with server:
+            for i, c in enumerate(clients):                       # the second one only connects (multicast)
+                c.sendto(natnet.packet(NatMessage.CONNECT), ("127.0.0.1", port))
+                if i == 0:
+                    c.sendto(natnet.packet(NatMessage.KEEPALIVE), ("127.0.0.1", port))
+            deadline = time.monotonic() + DEADLINE_S
+            while len(server.clients) < 2 or not server.clients[clients[0].getsockname()].unicast:
+                assert time.monotonic() < deadline, "timed out waiting for the server to read the requests"
+                select.select([server.command_socket], [], [], 0.5)
+                server.receive(clock[0])
+            assert [natnet.decode_server_info(c.recv(65535)).multicast for c in clients] == [True, True]
+            server.tick(0.01, clock[0], lambda: truth(0.01))      # frame 1 leaves
+            data, src = clients[0].recvfrom(65535)
+            rx.settimeout(DEADLINE_S)
+            group_copy = rx.recv(65535)
+        assert src == ("127.0.0.1", port) and data == group_copy   # the same frame by both paths, from loopback
+        frame = natnet.decode_frame_of_data(data)
+        assert frame.frame_number == 1
+        np.testing.assert_allclose(frame.bodies[0].position_m, (2.0, 1.0, 3.0))
+        clients[1].setblocking(False)
+        with pytest.raises(BlockingIOError):                      # the multicast client got no unicast copy
+            clients[1].recv(65535)
+        rec = server.stopped_record()
+        assert (rec["frames_sent"], rec["unicast_datagrams"], rec["unicast_clients"]) == (1, 1, 1)
+    finally:
+        rx.close()
+        for c in clients:
+            c.close()
 
 
 # ------------------------------------------------------------------------------------------- the flags
@@ -204,6 +302,9 @@ def test_command_answers_and_malformed_datagrams_counted():
     (["--mocap-port", "30000", "--mocap-dropout", "uav3:1:1"], "no such body with 1 vehicle(s); accepted uav1..uav1"),
     (["--mocap-port", "30000", "--mocap-origin", "1,2"], "--mocap-origin = '1,2': expected X,Y,Z"),
     (["--mocap-port", "30000", "--mocap-yaw-deg", "inf"], "--mocap-yaw-deg = inf: expected a finite number"),
+    (["--mocap-port", "30000", "--mocap-transmission", "broadcast"],
+     "--mocap-transmission = 'broadcast': accepted values are 'both', 'multicast', 'unicast'"),
+    (["--mocap-transmission", "unicast"], "--mocap-transmission needs --mocap-port"),
     (["--mocap-port", "14540"], "--mocap-port 14540 collides with a vehicle port"),
     (["--mocap-port", "14579"], "--mocap-data-port 14580 collides with a vehicle port"),
     (["--param", "MPC_XY_VEL_MAX"], "--param = 'MPC_XY_VEL_MAX': expected NAME=VALUE"),
@@ -394,19 +495,19 @@ def test_motioncapture_client_reads_the_bodies_and_sees_a_dropout(tmp_path):
 
 def test_garbage_on_the_command_port_is_counted_and_the_server_answers_on(tmp_path):
     port = free_mocap_port()
-    junk = [b"", b"\x00", b"\x00\x00\x00", struct.pack("<HH", 0, 100) + b"ab", struct.pack("<HH", 4, 0) + b"tail",
+    junk = [b"", b"\x00", b"\x00\x00\x00", struct.pack("<HH", 0, 100) + b"ab", struct.pack("<HH", 4, 9) + b"tail",
             bytes(random.Random(1).getrandbits(8) for _ in range(700)), b"\xff" * 65000]
-    assert all(natnet.parse_header(j) is None for j in junk)
+    assert all(natnet.parse_header(j, trailing_ok=True) is None for j in junk)
     with running_sim(1, "--mocap-port", str(port)) as sim:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.settimeout(DEADLINE_S)
             for j in junk:
                 s.sendto(j, ("127.0.0.1", port))
             # datagrams are handled in order: these answers mean every piece of junk was read before them
-            s.sendto(natnet.packet(NatMessage.KEEPALIVE), ("127.0.0.1", port))
+            s.sendto(natnet.packet(NatMessage.REQUEST, b"FrameRate\x00"), ("127.0.0.1", port))
             assert natnet.parse_header(s.recv(65535)) == (NatMessage.UNRECOGNIZED_REQUEST, b"")
             s.sendto(natnet.packet(NatMessage.CONNECT), ("127.0.0.1", port))
             assert natnet.decode_server_info(s.recv(65535)).data_port == port + 1
     m = sim.stopped["mocap"]
-    assert m["bad_datagrams"] == len(junk) and m["requests"] == {"CONNECT": 1, "KEEPALIVE": 1}
+    assert m["bad_datagrams"] == len(junk) and m["requests"] == {"CONNECT": 1, "REQUEST": 1}
     assert sim.stopped["failed_vehicles"] == {}

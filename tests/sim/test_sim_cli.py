@@ -221,7 +221,7 @@ def test_the_settings_go_to_the_command_line_and_back_unchanged(tmp_path, case):
                        lockstep_port=22000, lockstep_silence_s=9.0,
                        mocap=MocapOptions(port=23000, data_port=23005, group="239.1.2.3", rate_hz=120.0, noise_m=0.001,
                                           latency_ms=4.0, dropout_rate=0.01, origin_m=(1.0, -2.0, 0.0), yaw_deg=30.0,
-                                          dropouts=(Dropout(2, 3.0, 1.5), Dropout(1, 5.0, 30.0, after_takeoff=True))))
+                                          transmission="unicast", dropouts=(Dropout(2, 3.0, 1.5), Dropout(1, 5.0, 30.0, after_takeoff=True))))
     else:
         o = sim_options(load_mission(REPO / "missions" / "paper_experiment_mocap.toml"), tmp_path, 3.0, "proposed",
                         mocap_port=23000, lockstep=True)
