@@ -19,14 +19,17 @@ wire a unicast client differs in one way: it sends NAT_KEEPALIVE to the command 
 the socket it sends from (it states no data port). So:
 - multicast: frames to the group (IP_MULTICAST_IF = the interface, loopback on, TTL 1), whether anyone
   listens or not, as Motive's; NAT_SERVERINFO says multicast.
-- unicast: NAT_SERVERINFO says unicast (libmotioncapture refuses such a server); every client is served
-  from its NAT_CONNECT, at the address that request came from, from the command socket; none to the group.
+- unicast: NAT_SERVERINFO says unicast; every client is served from its NAT_CONNECT, at the address that
+  request came from, from the command socket; nothing to the group.
 - both (the default): NAT_SERVERINFO says multicast, frames go to the group, and a client that connected
   and then sends NAT_KEEPALIVE is served as in unicast as well, from its first keep-alive.
-A client is forgotten (no longer served; to be served again it sends NAT_CONNECT) when nothing came from
-it for `UNICAST_SILENCE_S` of wall time, or at once on NAT_DISCONNECT. Motive's own limit is not documented;
-OptiTrack's clients send a keep-alive at least every 2 s (their command socket's receive timeout) and
-after every datagram received, so 5 s misses none of them.
+A unicast client is dropped (no frames; to be served again it sends NAT_CONNECT) when no NAT_KEEPALIVE
+came from it for `UNICAST_SILENCE_S` (10 s of wall time) since the last one, or since its NAT_CONNECT: it
+gets NAT_DISCONNECTBYTIMEOUT; on NAT_DISCONNECT it is dropped at once. That is Motive's behaviour as users
+of Motive 3.1 report it (libmotioncapture forks that talk to Motive in unicast): frames to the NAT_CONNECT's
+source address, the session ended after about 10 s without a keep-alive, a repeated NAT_CONNECT not
+counting as one. OptiTrack's clients send a keep-alive after every datagram they receive and at least
+every 2 s (their command socket's receive timeout).
 
 Time. Frame k (k = 1, 2, ...) is exposed at vehicle time k / rate_hz: the cameras run on the simulator's
 clock, so with --speed S there are rate_hz frames per vehicle second (S * rate_hz per wall second). The
@@ -81,7 +84,7 @@ CLOCK_TICKS_PER_S = 1_000_000         # the uint64 stamps are microseconds of ti
 RECV_BYTES = 65535
 EPS_S = 1e-9
 MAX_CLIENTS_KEPT = 256                # clients known at once; a NAT_CONNECT beyond gets its answer, no frames
-UNICAST_SILENCE_S = 5.0               # wall s without a datagram from a client: it is forgotten
+UNICAST_SILENCE_S = 10.0              # wall s without NAT_KEEPALIVE from a unicast client: it is dropped
 _IDENTITY_XYZW = (0.0, 0.0, 0.0, 1.0)
 
 
@@ -123,8 +126,9 @@ class MocapCounters:
     requests: dict[str, int] = field(default_factory=dict)   # command requests by message name
     clients: int = 0                  # clients registered (NAT_CONNECT from an address not known at the time)
     unicast_clients: int = 0          # of them, served by unicast
-    unicast_dropped: int = 0          # unicast clients forgotten after UNICAST_SILENCE_S without a datagram
+    unicast_dropped: int = 0          # unicast clients dropped after UNICAST_SILENCE_S without a keep-alive
     unicast_datagrams: int = 0        # frames sent to a unicast client (one per client per frame)
+    multicast_datagrams: int = 0      # frames sent to the group
     keepalives_unknown: int = 0       # NAT_KEEPALIVE from an address with no NAT_CONNECT (ignored)
 
 
@@ -224,11 +228,11 @@ class MocapCamera:
 
 @dataclass(slots=True)
 class MocapClient:
-    """A client the server knows: where its datagrams come from (where unicast frames go), when it was
-    last heard from (wall s), and whether frames are unicast to it."""
+    """A client the server knows: where its datagrams come from (where unicast frames go), when its
+    NAT_CONNECT or its latest NAT_KEEPALIVE came (wall s), and whether frames are unicast to it."""
 
     addr: tuple[str, int]
-    last_heard_wall_s: float
+    alive_wall_s: float
     unicast: bool = False
 
 
@@ -316,8 +320,8 @@ class MocapServer:
                     self.counters.send_errors += 1
 
     def answer(self, datagram: bytes, addr: tuple[str, int], wall_s: float) -> bytes | None:
-        """The reply to one command datagram from `addr` at wall time `wall_s`, which also keeps that client
-        known (None: no reply, to a keep-alive or a disconnect, or malformed, counted in `bad_datagrams`)."""
+        """The reply to one command datagram from `addr` at wall time `wall_s` (None: no reply, to a
+        keep-alive or a disconnect, or malformed, counted in `bad_datagrams`)."""
         c = self.counters
         parsed = natnet.parse_header(datagram, trailing_ok=True)
         if parsed is None:
@@ -330,8 +334,6 @@ class MocapServer:
             name = f"id {message}"
         c.requests[name] = c.requests.get(name, 0) + 1
         client = self.clients.get(addr)
-        if client is not None:
-            client.last_heard_wall_s = wall_s
         if message == NatMessage.CONNECT:
             if client is None:
                 self._register(addr, wall_s)
@@ -340,8 +342,10 @@ class MocapServer:
             if client is None:
                 c.keepalives_unknown += 1
                 _log.debug("mocap: NAT_KEEPALIVE from %s:%d, which has not connected: ignored", *addr)
-            elif self.transmission is Transmission.BOTH and not client.unicast:
-                self._serve_unicast(client, "it sends NAT_KEEPALIVE")
+            else:
+                client.alive_wall_s = wall_s
+                if self.transmission is Transmission.BOTH and not client.unicast:
+                    self._serve_unicast(client, "it sends NAT_KEEPALIVE")
             return None
         if message == NatMessage.DISCONNECT:
             if client is not None:
@@ -377,13 +381,17 @@ class MocapServer:
         else:
             _log.debug("mocap: NatNet client %s:%d forgotten: %s", *client.addr, why)
 
-    def expire(self, wall_s: float) -> None:
-        """Forget every client not heard from for UNICAST_SILENCE_S by wall time `wall_s`."""
-        for client in [cl for cl in self.clients.values() if wall_s - cl.last_heard_wall_s > UNICAST_SILENCE_S]:
+    def expire(self, wall_s: float) -> list[tuple[str, int]]:
+        """Forget every client with no NAT_CONNECT or NAT_KEEPALIVE for UNICAST_SILENCE_S by wall time
+        `wall_s`; the addresses of the unicast ones among them (to be told NAT_DISCONNECTBYTIMEOUT)."""
+        dropped = []
+        for client in [cl for cl in self.clients.values() if wall_s - cl.alive_wall_s > UNICAST_SILENCE_S]:
             if client.unicast:
                 self.counters.unicast_dropped += 1
-            self._forget(client, f"nothing from it for {wall_s - client.last_heard_wall_s:.1f} s "
+                dropped.append(client.addr)
+            self._forget(client, f"no keep-alive for {wall_s - client.alive_wall_s:.1f} s "
                                  f"(limit {UNICAST_SILENCE_S} s)")
+        return dropped
 
     def destinations(self) -> list[tuple[str, int]]:
         """Where a frame goes now: the group (unless in unicast), then every unicast client, oldest first
@@ -415,20 +423,27 @@ class MocapServer:
         stamps = FrameStamps(timestamp_s=f.exposure_s, mid_exposure_ticks=mid, data_received_ticks=transmit,
                              transmit_ticks=transmit)
         pkt = natnet.frame_of_data(f.frame_number, f.bodies, stamps)
+        c = self.counters
+        for addr in self.expire(now):
+            try:
+                cmd.sendto(natnet.packet(NatMessage.DISCONNECTBYTIMEOUT), addr)
+            except OSError:
+                c.send_errors += 1
         sent = False
-        self.expire(now)
         for addr in self.destinations():
             group = addr == self._data_addr
             try:      # the group from the data socket; a unicast client from the socket its requests reach
                 (data if group else cmd).sendto(pkt, addr)
             except OSError:
-                self.counters.send_errors += 1
+                c.send_errors += 1
                 continue
             sent = True
-            if not group:
-                self.counters.unicast_datagrams += 1
+            if group:
+                c.multicast_datagrams += 1
+            else:
+                c.unicast_datagrams += 1
         if sent:
-            self.counters.frames_sent += 1
+            c.frames_sent += 1
 
     # ------------------------------------------------------------------ records
     def ready_record(self) -> dict[str, Any]:
@@ -452,5 +467,6 @@ class MocapServer:
             "untracked_invalid": c.untracked_invalid, "bad_datagrams": c.bad_datagrams,
             "send_errors": c.send_errors, "requests": dict(sorted(c.requests.items())), "clients": c.clients,
             "unicast_clients": c.unicast_clients, "unicast_dropped": c.unicast_dropped,
-            "unicast_datagrams": c.unicast_datagrams, "keepalives_unknown": c.keepalives_unknown,
+            "unicast_datagrams": c.unicast_datagrams, "multicast_datagrams": c.multicast_datagrams,
+            "keepalives_unknown": c.keepalives_unknown,
         }

@@ -8,8 +8,8 @@ no padding:
     packet               uint16 message id, uint16 payload bytes, payload
     NAT_SERVERINFO       char name[256] (NUL padded), uint8 app version[4], uint8 NatNet version[4],
                          uint64 high-resolution clock ticks per second, uint16 data port,
-                         uint8 is-multicast (1: frames go to the group, 0: to each client only;
-                         libmotioncapture refuses 0), uint8 multicast group address[4]   (279 bytes)
+                         uint8 is-multicast (1: frames go to the group, 0: to each client only),
+                         uint8 multicast group address[4]                          (279 bytes)
     NAT_MODELDEF         int32 n datasets, then per rigid body (no per-dataset byte count in 3.x):
                          int32 type = 1, name\\0, int32 id, int32 parent id (-1: none),
                          float32 offset x, y, z (0: the client adds them to every position),
@@ -68,6 +68,10 @@ class NatMessage(enum.IntEnum):
     MESSAGESTRING = 8
     DISCONNECT = 9
     KEEPALIVE = 10
+    DISCONNECTBYTIMEOUT = 11
+    ECHOREQUEST = 12
+    ECHORESPONSE = 13
+    DISCOVERY = 14
     UNRECOGNIZED_REQUEST = 100
 
 

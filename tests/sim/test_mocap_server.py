@@ -1,12 +1,18 @@
 """The simulator's NatNet motion-capture server: the cameras' schedule, poses and impairments (pure, fake
-clocks), the command port's answers, the flags, the simulator in-process against a raw multicast listener,
-and end to end: the simulator process read by the unmodified `motioncapture` client (libmotioncapture).
+clocks), the command port's answers, who gets frames by multicast and by unicast, the flags, the simulator
+in-process against a raw multicast listener, and end to end: the simulator process read by outside NatNet
+clients, unmodified: `motioncapture` (libmotioncapture, multicast), OptiTrack's own Python client
+(`natnetsdk`, NatNet SDK 4.1: unicast; its multicast socket cannot receive on Linux) and the `natnet`
+package (both modes).
 
-The client runs in a child process of the test: its `connect` and `waitForNextFrame` block without a timeout
-and hold the GIL, so in the test process a lost frame would hang the test beyond any deadline."""
+The motioncapture client runs in a child process of the test: its `connect` and `waitForNextFrame` block
+without a timeout and hold the GIL, so in the test process a lost frame would hang the test beyond any
+deadline. So does the SDK client: its shutdown() cannot stop its data thread on Linux (closing a socket does
+not wake a thread blocked in recvfrom on it), so its process is ended instead."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import random
@@ -16,9 +22,12 @@ import socket
 import struct
 import subprocess
 import sys
+import tempfile
+import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from typing import IO
 
 import numpy as np
 import pytest
@@ -204,22 +213,21 @@ def test_both_multicasts_and_unicasts_to_the_clients_that_send_keepalives():
     assert _connect(server, mc, 0.0).multicast                    # libmotioncapture: connects, never keeps alive
     assert _connect(server, uc, 0.0, keepalive=True).multicast    # a unicast client: connects, then keeps alive
     assert server.answer(natnet.packet(NatMessage.KEEPALIVE), stranger, 0.0) is None   # never connected
-    server.expire(0.0)
-    assert server.destinations() == [group, uc]
+    assert server.expire(0.0) == [] and server.destinations() == [group, uc]
     for t in (2.0, 4.0, 6.0, 8.0):                                # a keep-alive every 2 s keeps it served
         server.answer(natnet.packet(NatMessage.KEEPALIVE), uc, t)
-        server.expire(t + 1.99)
-        assert server.destinations() == [group, uc]
-    server.expire(8.0 + 5.0)                                      # silent for exactly the limit: still served
-    assert server.destinations() == [group, uc]
-    server.expire(8.0 + 5.01)
+        assert server.expire(t + 1.99) == [] and server.destinations() == [group, uc]
+    server.answer(natnet.packet(NatMessage.CONNECT), uc, 17.0)    # not a keep-alive (Motive's rule)
+    server.answer(natnet.packet(NatMessage.REQUEST_MODELDEF), uc, 17.5)
+    assert server.expire(8.0 + 10.0) == [] and server.destinations() == [group, uc]   # exactly the limit
+    assert server.expire(8.0 + 10.01) == [uc]                     # it is told NAT_DISCONNECTBYTIMEOUT
     assert server.destinations() == [group] and server.clients == {}   # the multicast client is forgotten too
-    server.answer(natnet.packet(NatMessage.KEEPALIVE), uc, 13.5)  # keep-alives after that: it must reconnect
+    server.answer(natnet.packet(NatMessage.KEEPALIVE), uc, 18.5)  # keep-alives after that: it must reconnect
     assert server.destinations() == [group]
-    _connect(server, uc, 14.0, keepalive=True)
+    _connect(server, uc, 19.0, keepalive=True)
     assert server.destinations() == [group, uc]
-    assert server.answer(natnet.packet(NatMessage.DISCONNECT), uc, 15.0) is None
-    assert server.destinations() == [group]
+    assert server.answer(natnet.packet(NatMessage.DISCONNECT), uc, 20.0) is None
+    assert server.destinations() == [group] and server.expire(100.0) == []
     rec = server.stopped_record()
     assert (rec["clients"], rec["unicast_clients"], rec["unicast_dropped"], rec["keepalives_unknown"]) == (3, 2, 1, 2)
 
@@ -235,14 +243,13 @@ def test_multicast_and_unicast_are_motives_two_transmission_types():
     assert unicast.destinations() == [a]
     _connect(unicast, b, 1.0, keepalive=True)
     assert unicast.destinations() == [a, b]
-    unicast.expire(5.5)                                           # a silent since 0.0, b heard at 1.0
-    assert unicast.destinations() == [b]
+    assert unicast.expire(10.5) == [a] and unicast.destinations() == [b]   # a never kept alive, b at 1.0
     assert unicast.ready_record()["transmission"] == "unicast"
     rec = unicast.stopped_record()
     assert (rec["clients"], rec["unicast_clients"], rec["unicast_dropped"]) == (2, 2, 1)
 
 
-def test_unicast_frames_leave_from_the_command_port_to_the_client_and_multicast_to_the_group():
+def test_unicast_frames_leave_from_the_command_port_until_the_keepalives_stop():
     port = free_mocap_port()
     clock = [100.0]
     server = MocapServer(MocapOptions(port=port, group=GROUP), [1, 2], seed=0, clock=lambda: clock[0])
@@ -268,15 +275,23 @@ def test_unicast_frames_leave_from_the_command_port_to_the_client_and_multicast_
             data, src = clients[0].recvfrom(65535)
             rx.settimeout(DEADLINE_S)
             group_copy = rx.recv(65535)
-        assert src == ("127.0.0.1", port) and data == group_copy   # the same frame by both paths, from loopback
-        frame = natnet.decode_frame_of_data(data)
-        assert frame.frame_number == 1
-        np.testing.assert_allclose(frame.bodies[0].position_m, (2.0, 1.0, 3.0))
-        clients[1].setblocking(False)
-        with pytest.raises(BlockingIOError):                      # the multicast client got no unicast copy
-            clients[1].recv(65535)
+            assert src == ("127.0.0.1", port) and data == group_copy   # one frame by both paths, on loopback
+            frame = natnet.decode_frame_of_data(data)
+            assert frame.frame_number == 1
+            np.testing.assert_allclose(frame.bodies[0].position_m, (2.0, 1.0, 3.0))
+            clients[1].setblocking(False)
+            with pytest.raises(BlockingIOError):                  # the multicast client got no unicast copy
+                clients[1].recv(65535)
+            clock[0] += 10.01                                     # no keep-alive for longer than the limit
+            server.tick(0.02, clock[0], lambda: truth(0.02))
+            assert natnet.parse_header(clients[0].recv(65535)) == (NatMessage.DISCONNECTBYTIMEOUT, b"")
+            assert natnet.decode_frame_of_data(rx.recv(65535)).frame_number == 2
+            clients[0].setblocking(False)
+            with pytest.raises(BlockingIOError):                  # frame 2 went to the group only
+                clients[0].recv(65535)
         rec = server.stopped_record()
-        assert (rec["frames_sent"], rec["unicast_datagrams"], rec["unicast_clients"]) == (1, 1, 1)
+        assert (rec["frames_sent"], rec["multicast_datagrams"], rec["unicast_datagrams"]) == (2, 2, 1)
+        assert (rec["unicast_clients"], rec["unicast_dropped"]) == (1, 1)
     finally:
         rx.close()
         for c in clients:
@@ -406,10 +421,12 @@ while True:
 
 
 class Client:
-    """The motioncapture client in a child process: one JSON line per frame (name -> x y z w qx qy qz)."""
+    """A NatNet client in a child process that prints one JSON line per record (per frame, for the
+    motioncapture client: name -> x y z w qx qy qz)."""
 
-    def __init__(self, proc: subprocess.Popen) -> None:
+    def __init__(self, proc: subprocess.Popen, stderr: IO[str]) -> None:
         self.proc = proc
+        self.stderr = stderr
         self.sel = selectors.DefaultSelector()
         self.sel.register(proc.stdout, selectors.EVENT_READ)
 
@@ -422,8 +439,9 @@ class Client:
             if self.sel.select(min(left, 0.5)):
                 line = self.proc.stdout.readline()
                 if not line:
-                    raise AssertionError(f"the motioncapture client exited ({self.proc.wait()}) while waiting for "
-                                         f"{what}: {self.proc.stderr.read()}")
+                    self.stderr.seek(0)
+                    raise AssertionError(f"the client exited ({self.proc.wait()}) while waiting for {what}: "
+                                         f"{self.stderr.read()}")
                 yield json.loads(line)
 
     def wait_for(self, predicate, timeout_s: float, what: str) -> dict:
@@ -434,16 +452,21 @@ class Client:
 
 
 @contextmanager
-def motioncapture_client(port: int) -> Iterator[Client]:
-    proc = subprocess.Popen([sys.executable, "-c", CLIENT, str(port)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    try:
-        yield Client(proc)
-    finally:
-        proc.kill()
-        proc.wait()
-        proc.stdout.close()
-        proc.stderr.close()
+def child_client(script: str, *args: str) -> Iterator[Client]:
+    """`script` run by this Python with `args`, killed on the way out (its threads end with it)."""
+    with tempfile.TemporaryFile("w+") as stderr:
+        proc = subprocess.Popen([sys.executable, "-c", script, *args], stdout=subprocess.PIPE, stderr=stderr,
+                                text=True)
+        try:
+            yield Client(proc, stderr)
+        finally:
+            proc.kill()
+            proc.wait()
+            proc.stdout.close()
+
+
+def motioncapture_client(port: int) -> contextlib.AbstractContextManager[Client]:
+    return child_client(CLIENT, str(port))
 
 
 def test_motioncapture_client_reads_the_bodies_and_sees_a_dropout(tmp_path):
@@ -511,3 +534,4 @@ def test_garbage_on_the_command_port_is_counted_and_the_server_answers_on(tmp_pa
     m = sim.stopped["mocap"]
     assert m["bad_datagrams"] == len(junk) and m["requests"] == {"CONNECT": 1, "REQUEST": 1}
     assert sim.stopped["failed_vehicles"] == {}
+

@@ -22,7 +22,7 @@ def test_server_info_layout_is_what_libmotioncapture_reads():
     assert tuple(p[260:264]) == (3, 1, 0, 0)
     assert struct.unpack_from("<Q", p, 264) == (1_000_000,)
     assert struct.unpack_from("<H", p, 272) == (1511,)
-    assert p[274] == 1                                        # is-multicast: libmotioncapture refuses 0
+    assert p[274] == 1                                        # is-multicast: frames go to the group
     assert tuple(p[275:279]) == (239, 255, 42, 99)
     info = natnet.decode_server_info(pkt)
     assert info == natnet.ServerInfo("sim", (1, 2, 3, 4), (3, 1, 0, 0), 1_000_000, 1511, True, "239.255.42.99")
