@@ -535,3 +535,150 @@ def test_garbage_on_the_command_port_is_counted_and_the_server_answers_on(tmp_pa
     assert m["bad_datagrams"] == len(junk) and m["requests"] == {"CONNECT": 1, "REQUEST": 1}
     assert sim.stopped["failed_vehicles"] == {}
 
+
+# ------------------------------------------------------------------- outside NatNet clients, both modes
+SDK_CLIENT = r"""
+import json, os, sys, threading
+out = os.fdopen(os.dup(1), "w")          # the SDK prints every frame: its prints go nowhere, the records here
+sys.stdout = open(os.devnull, "w")
+from natnetsdk.NatNetClient import NatNetClient
+client = NatNetClient()
+client.set_server_address("127.0.0.1")
+client.set_client_address("127.0.0.1")
+client.command_port, client.data_port = int(sys.argv[1]), int(sys.argv[1]) + 1
+client.set_use_multicast(sys.argv[2] == "multicast")
+bodies = {}
+client.rigid_body_listener = lambda body_id, pos, rot: bodies.__setitem__(f"uav{body_id}", [*pos, *rot])
+def frame(info):
+    out.write(json.dumps({"frame": info["frame_number"], "bodies": bodies}) + "\n")
+    out.flush()
+    bodies.clear()
+client.new_frame_listener = frame
+out.write(json.dumps({"running": client.run()}) + "\n")
+out.flush()
+threading.Event().wait()      # until killed: on Linux its shutdown() cannot stop its data thread
+"""
+
+SPAWN = "[[vehicle]]\nx_m = 0.0\ny_m = 0.0\n\n[[vehicle]]\nx_m = 3.0\ny_m = 1.0\nheading_deg = 90\n"
+ROOM = MocapFrame((1.0, 2.0, 0.0), 30.0)
+WANT_POS = {"uav1": ROOM.from_paper((0.0, 0.0, 0.0)), "uav2": ROOM.from_paper((3.0, 1.0, 0.0))}
+# FLU in the paper frame: heading 0 (north) = yaw 90 deg, 90 = 0; the room's 30 deg taken off
+WANT_WXYZ = {name: (math.cos(math.radians(deg) / 2), 0.0, 0.0, math.sin(math.radians(deg) / 2))
+             for name, deg in (("uav1", 60.0), ("uav2", -30.0))}
+
+
+def _room_args(tmp_path, port: int, *extra: str) -> list[str]:
+    spawn = tmp_path / "spawn.toml"
+    spawn.write_text(SPAWN)
+    return ["--spawn", str(spawn), "--mocap-port", str(port), "--mocap-origin", "1,2,0", "--mocap-yaw-deg", "30",
+            *extra]
+
+
+def _assert_poses(poses: dict[str, list[float]], order: str) -> None:
+    """Positions and attitudes of both bodies as the simulator placed them; `order` "xyzw" or "wxyz"."""
+    assert set(poses) == set(WANT_POS), poses
+    for name, v in poses.items():
+        np.testing.assert_allclose(v[:3], WANT_POS[name], atol=1e-5, err_msg=name)
+        q = v[3:] if order == "wxyz" else [v[6], *v[3:6]]
+        assert _same_rotation(q, WANT_WXYZ[name], atol=1e-5), (name, q)
+
+
+def test_default_server_serves_the_sdk_client_by_unicast_and_motioncapture_by_multicast_at_once(tmp_path):
+    """OptiTrack's own Python client (NatNet SDK 4.1, `natnetsdk`) in unicast mode and libmotioncapture
+    (multicast only) read the same server at the same time: each gets the bodies where the simulator put
+    them, and only the SDK client is served by unicast (it is the one that sends keep-alives)."""
+    port = free_mocap_port()
+    with running_sim(2, *_room_args(tmp_path, port)) as sim:
+        assert sim.ready["mocap"]["transmission"] == "both"
+        with child_client(SDK_CLIENT, str(port), "unicast") as sdk, motioncapture_client(port) as mc:
+            assert sdk.wait_for(lambda r: "running" in r, DEADLINE_S, "the SDK client to start")["running"]
+            rec = sdk.wait_for(lambda r: len(r.get("bodies", ())) == 2, DEADLINE_S, "an SDK frame with both bodies")
+            _assert_poses(rec["bodies"], "xyzw")
+            mc.wait_for(lambda r: r.get("connected"), DEADLINE_S, "the motioncapture client to connect")
+            _assert_poses(mc.wait_for(lambda r: len(r) == 2, DEADLINE_S, "a motioncapture frame"), "wxyz")
+            later = sdk.wait_for(lambda r: r.get("frame", 0) > rec["frame"] + 100, DEADLINE_S,
+                                 "the SDK client 100 frames on")          # still served: its keep-alives work
+            _assert_poses(later["bodies"], "xyzw")
+    m = sim.stopped["mocap"]
+    assert (m["clients"], m["unicast_clients"], m["unicast_dropped"], m["bad_datagrams"]) == (2, 1, 0, 0)
+    assert m["unicast_datagrams"] > 100 and m["requests"]["KEEPALIVE"] > 100 and m["send_errors"] == 0
+    assert m["multicast_datagrams"] == m["frames_sent"] > 0        # every frame also went to the group
+
+
+def test_the_sdk_client_in_multicast_mode_gets_nothing_on_linux_by_design():
+    """The SDK client binds its multicast data socket to its own address (127.0.0.1 here), and Linux
+    delivers a datagram sent to a group only to sockets bound to the group or to any address: a socket
+    joined as libmotioncapture's is gets the frame, the SDK's own socket nothing, from the same datagram."""
+    from natnetsdk.NatNetClient import NatNetClient
+
+    port = free_mocap_port()
+    sdk = NatNetClient()
+    sdk.set_use_multicast(True)
+    with contextlib.redirect_stdout(None):
+        sdk_socket = sdk._NatNetClient__create_data_socket(port + 1)      # exactly the socket its run() makes
+    rx = _listener(port + 1)
+    try:
+        assert sdk_socket.getsockname() == ("127.0.0.1", port + 1)
+        with MocapServer(MocapOptions(port=port), [1], seed=0) as server:
+            server.tick(0.01, time.monotonic(), lambda: _still((0.0, 0.0, 0.0))(0.01))
+        rx.settimeout(DEADLINE_S)
+        assert natnet.decode_frame_of_data(rx.recv(65535)).frame_number == 1
+        sdk_socket.setblocking(False)     # one delivery fills every matching socket: nothing more will come
+        with pytest.raises(BlockingIOError):
+            sdk_socket.recv(65535)
+    finally:
+        rx.close()
+        sdk_socket.close()
+
+
+@pytest.mark.parametrize("mode", ["unicast", "multicast"])
+def test_natnet_package_client_reads_the_bodies_in_either_mode(tmp_path, mode):
+    """The `natnet` package (a maintained NatNet client) in each of its two modes against the default
+    server: the bodies where the simulator put them; unicast only for the unicast client; its threads
+    stopped when it shuts down."""
+    from natnet import NatNetClient
+
+    port = free_mocap_port()
+    frames: list = []
+    got = threading.Event()
+
+    def on_frame(frame) -> None:
+        if len(frame.rigid_bodies) == 2 and all(b.tracking_valid for b in frame.rigid_bodies):
+            frames.append(frame)
+            got.set()
+
+    with running_sim(2, *_room_args(tmp_path, port)) as sim:
+        client = NatNetClient(server_ip_address="127.0.0.1", local_ip_address="127.0.0.1", command_port=port,
+                              data_port=port + 1, use_multicast=mode == "multicast")
+        client.on_data_frame_received_event.handlers.append(on_frame)
+        threads_before = set(threading.enumerate())
+        client.connect(timeout=DEADLINE_S)             # waits for NAT_SERVERINFO
+        try:
+            assert client.server_info.nat_net_protocol_version.major == 3
+            client.run_async()                         # two threads, each on a 0.1 s receive timeout
+            assert got.wait(DEADLINE_S), f"no frame with both bodies in {DEADLINE_S} s ({mode})"
+        finally:
+            client.shutdown()                          # joins them
+        assert not client.running_asynchronously and set(threading.enumerate()) == threads_before
+    _assert_poses({f"uav{b.id_num}": [*b.pos, *b.rot] for b in frames[0].rigid_bodies}, "xyzw")
+    m = sim.stopped["mocap"]
+    assert m["unicast_clients"] == (1 if mode == "unicast" else 0) and m["bad_datagrams"] == 0
+    assert (m["unicast_datagrams"] > 0) == (mode == "unicast")
+
+
+def test_unicast_server_sends_to_its_clients_only(tmp_path):
+    """`--mocap-transmission unicast` is Motive's Unicast: NAT_SERVERINFO says so, the SDK client in unicast
+    mode gets the bodies, and nothing goes to the group."""
+    port = free_mocap_port()
+    with running_sim(2, *_room_args(tmp_path, port, "--mocap-transmission", "unicast")) as sim:
+        assert sim.ready["mocap"]["transmission"] == "unicast"
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.settimeout(DEADLINE_S)
+            s.sendto(natnet.packet(NatMessage.CONNECT), ("127.0.0.1", port))
+            assert natnet.decode_server_info(s.recv(65535)).multicast is False
+        with child_client(SDK_CLIENT, str(port), "unicast") as sdk:
+            rec = sdk.wait_for(lambda r: len(r.get("bodies", ())) == 2, DEADLINE_S, "an SDK frame with both bodies")
+            _assert_poses(rec["bodies"], "xyzw")
+    m = sim.stopped["mocap"]
+    assert (m["clients"], m["unicast_clients"], m["bad_datagrams"], m["multicast_datagrams"]) == (2, 2, 0, 0)
+    assert m["unicast_datagrams"] > 0
