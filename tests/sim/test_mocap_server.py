@@ -1,23 +1,33 @@
 """The simulator's NatNet motion-capture server: the cameras' schedule, poses and impairments (pure, fake
-clocks), the command port's answers, the flags, the simulator in-process against a raw multicast listener,
-and end to end: the simulator process read by the unmodified `motioncapture` client (libmotioncapture).
+clocks), the command port's answers, who gets frames by multicast and by unicast, the flags, the simulator
+in-process against a raw multicast listener, and end to end: the simulator process read by outside NatNet
+clients, unmodified: `motioncapture` (libmotioncapture, multicast), OptiTrack's own Python client
+(`natnetsdk`, NatNet SDK 4.1: unicast; its multicast socket cannot receive on Linux) and the `natnet`
+package (both modes).
 
-The client runs in a child process of the test: its `connect` and `waitForNextFrame` block without a timeout
-and hold the GIL, so in the test process a lost frame would hang the test beyond any deadline."""
+The motioncapture client runs in a child process of the test: its `connect` and `waitForNextFrame` block
+without a timeout and hold the GIL, so in the test process a lost frame would hang the test beyond any
+deadline. So does the SDK client: its shutdown() cannot stop its data thread on Linux (closing a socket does
+not wake a thread blocked in recvfrom on it), so its process is ended instead."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import random
+import select
 import selectors
 import socket
 import struct
 import subprocess
 import sys
+import tempfile
+import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from typing import IO
 
 import numpy as np
 import pytest
@@ -175,14 +185,117 @@ def test_command_answers_and_malformed_datagrams_counted():
         == ((3, 1, 0, 0), 30005, True, "239.1.2.3", 1_000_000)
     defs = server.answer(natnet.packet(NatMessage.REQUEST_MODELDEF), addr, 0.0)
     assert natnet.decode_model_definitions(defs) == [(1, "uav1"), (2, "uav2"), (3, "uav3")]
-    for other in (NatMessage.KEEPALIVE, NatMessage.REQUEST, 999):
+    # as OptiTrack's Python client sends it: one NUL more than the size field says
+    assert server.answer(struct.pack("<HH", NatMessage.REQUEST_MODELDEF, 0) + b"\x00", addr, 0.0) == defs
+    for other in (NatMessage.REQUEST, 999):
         assert server.answer(natnet.packet(other, b"x"), addr, 0.0) == natnet.unrecognized_request()
-    for junk in (b"", b"\x00", b"\x00\x00\x00", b"\x00\x00\x09\x00abc", b"\x04\x00\x00\x00extra"):
+    # no answer to a keep-alive: a unicast client sends one after every datagram it receives
+    assert server.answer(natnet.packet(NatMessage.KEEPALIVE), addr, 0.0) is None
+    for junk in (b"", b"\x00", b"\x00\x00\x00", b"\x00\x00\x09\x00abc"):
         assert server.answer(junk, addr, 0.0) is None
-    assert server.counters.bad_datagrams == 5
-    assert server.counters.requests == {"CONNECT": 1, "REQUEST_MODELDEF": 1, "KEEPALIVE": 1, "REQUEST": 1,
+    assert server.counters.bad_datagrams == 4
+    assert server.counters.requests == {"CONNECT": 1, "REQUEST_MODELDEF": 2, "KEEPALIVE": 1, "REQUEST": 1,
                                         "id 999": 1}
     assert server.stopped_record()["clients"] == 1
+
+
+def _connect(server: MocapServer, addr, wall_s: float, *, keepalive: bool = False) -> natnet.ServerInfo:
+    info = natnet.decode_server_info(server.answer(natnet.packet(NatMessage.CONNECT), addr, wall_s))
+    if keepalive:
+        assert server.answer(struct.pack("<HH", NatMessage.KEEPALIVE, 0) + b"\x00", addr, wall_s) is None
+    return info
+
+
+def test_both_multicasts_and_unicasts_to_the_clients_that_send_keepalives():
+    server = MocapServer(MocapOptions(port=30000, group="239.1.2.3"), [1], seed=0)
+    group, mc, uc, stranger = ("239.1.2.3", 30001), ("127.0.0.1", 5001), ("127.0.0.1", 5002), ("127.0.0.1", 5003)
+    assert server.destinations() == [group]                       # nobody connected: the group all the same
+    assert _connect(server, mc, 0.0).multicast                    # libmotioncapture: connects, never keeps alive
+    assert _connect(server, uc, 0.0, keepalive=True).multicast    # a unicast client: connects, then keeps alive
+    assert server.answer(natnet.packet(NatMessage.KEEPALIVE), stranger, 0.0) is None   # never connected
+    assert server.expire(0.0) == [] and server.destinations() == [group, uc]
+    for t in (2.0, 4.0, 6.0, 8.0):                                # a keep-alive every 2 s keeps it served
+        server.answer(natnet.packet(NatMessage.KEEPALIVE), uc, t)
+        assert server.expire(t + 1.99) == [] and server.destinations() == [group, uc]
+    server.answer(natnet.packet(NatMessage.CONNECT), uc, 17.0)    # not a keep-alive (Motive's rule)
+    server.answer(natnet.packet(NatMessage.REQUEST_MODELDEF), uc, 17.5)
+    assert server.expire(8.0 + 10.0) == [] and server.destinations() == [group, uc]   # exactly the limit
+    assert server.expire(8.0 + 10.01) == [uc]                     # it is told NAT_DISCONNECTBYTIMEOUT
+    assert server.destinations() == [group] and server.clients == {}   # the multicast client is forgotten too
+    server.answer(natnet.packet(NatMessage.KEEPALIVE), uc, 18.5)  # keep-alives after that: it must reconnect
+    assert server.destinations() == [group]
+    _connect(server, uc, 19.0, keepalive=True)
+    assert server.destinations() == [group, uc]
+    assert server.answer(natnet.packet(NatMessage.DISCONNECT), uc, 20.0) is None
+    assert server.destinations() == [group] and server.expire(100.0) == []
+    rec = server.stopped_record()
+    assert (rec["clients"], rec["unicast_clients"], rec["unicast_dropped"], rec["keepalives_unknown"]) == (3, 2, 1, 2)
+
+
+def test_multicast_and_unicast_are_motives_two_transmission_types():
+    group, a, b = ("239.255.42.99", 30001), ("127.0.0.1", 5001), ("127.0.0.1", 5002)
+    multicast = MocapServer(MocapOptions(port=30000, transmission="multicast"), [1], seed=0)
+    assert _connect(multicast, a, 0.0, keepalive=True).multicast
+    assert multicast.destinations() == [group] and multicast.stopped_record()["unicast_clients"] == 0
+    unicast = MocapServer(MocapOptions(port=30000, transmission="unicast"), [1], seed=0)
+    assert unicast.destinations() == []
+    assert not _connect(unicast, a, 0.0).multicast                 # served from its connect, no keep-alive yet
+    assert unicast.destinations() == [a]
+    _connect(unicast, b, 1.0, keepalive=True)
+    assert unicast.destinations() == [a, b]
+    assert unicast.expire(10.5) == [a] and unicast.destinations() == [b]   # a never kept alive, b at 1.0
+    assert unicast.ready_record()["transmission"] == "unicast"
+    rec = unicast.stopped_record()
+    assert (rec["clients"], rec["unicast_clients"], rec["unicast_dropped"]) == (2, 2, 1)
+
+
+def test_unicast_frames_leave_from_the_command_port_until_the_keepalives_stop():
+    port = free_mocap_port()
+    clock = [100.0]
+    server = MocapServer(MocapOptions(port=port, group=GROUP), [1, 2], seed=0, clock=lambda: clock[0])
+    rx = _listener(port + 1)
+    clients = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
+    truth = _still((1.0, 2.0, -3.0), (0.0, 0.0, 0.0))
+    try:
+        for c in clients:
+            c.bind(("127.0.0.1", 0))
+            c.settimeout(DEADLINE_S)
+        with server:
+            for i, c in enumerate(clients):                       # the second one only connects (multicast)
+                c.sendto(natnet.packet(NatMessage.CONNECT), ("127.0.0.1", port))
+                if i == 0:
+                    c.sendto(natnet.packet(NatMessage.KEEPALIVE), ("127.0.0.1", port))
+            deadline = time.monotonic() + DEADLINE_S
+            while len(server.clients) < 2 or not server.clients[clients[0].getsockname()].unicast:
+                assert time.monotonic() < deadline, "timed out waiting for the server to read the requests"
+                select.select([server.command_socket], [], [], 0.5)
+                server.receive(clock[0])
+            assert [natnet.decode_server_info(c.recv(65535)).multicast for c in clients] == [True, True]
+            server.tick(0.01, clock[0], lambda: truth(0.01))      # frame 1 leaves
+            data, src = clients[0].recvfrom(65535)
+            rx.settimeout(DEADLINE_S)
+            group_copy = rx.recv(65535)
+            assert src == ("127.0.0.1", port) and data == group_copy   # one frame by both paths, on loopback
+            frame = natnet.decode_frame_of_data(data)
+            assert frame.frame_number == 1
+            np.testing.assert_allclose(frame.bodies[0].position_m, (2.0, 1.0, 3.0))
+            clients[1].setblocking(False)
+            with pytest.raises(BlockingIOError):                  # the multicast client got no unicast copy
+                clients[1].recv(65535)
+            clock[0] += 10.01                                     # no keep-alive for longer than the limit
+            server.tick(0.02, clock[0], lambda: truth(0.02))
+            assert natnet.parse_header(clients[0].recv(65535)) == (NatMessage.DISCONNECTBYTIMEOUT, b"")
+            assert natnet.decode_frame_of_data(rx.recv(65535)).frame_number == 2
+            clients[0].setblocking(False)
+            with pytest.raises(BlockingIOError):                  # frame 2 went to the group only
+                clients[0].recv(65535)
+        rec = server.stopped_record()
+        assert (rec["frames_sent"], rec["multicast_datagrams"], rec["unicast_datagrams"]) == (2, 2, 1)
+        assert (rec["unicast_clients"], rec["unicast_dropped"]) == (1, 1)
+    finally:
+        rx.close()
+        for c in clients:
+            c.close()
 
 
 # ------------------------------------------------------------------------------------------- the flags
@@ -204,6 +317,9 @@ def test_command_answers_and_malformed_datagrams_counted():
     (["--mocap-port", "30000", "--mocap-dropout", "uav3:1:1"], "no such body with 1 vehicle(s); accepted uav1..uav1"),
     (["--mocap-port", "30000", "--mocap-origin", "1,2"], "--mocap-origin = '1,2': expected X,Y,Z"),
     (["--mocap-port", "30000", "--mocap-yaw-deg", "inf"], "--mocap-yaw-deg = inf: expected a finite number"),
+    (["--mocap-port", "30000", "--mocap-transmission", "broadcast"],
+     "--mocap-transmission = 'broadcast': accepted values are 'both', 'multicast', 'unicast'"),
+    (["--mocap-transmission", "unicast"], "--mocap-transmission needs --mocap-port"),
     (["--mocap-port", "14540"], "--mocap-port 14540 collides with a vehicle port"),
     (["--mocap-port", "14579"], "--mocap-data-port 14580 collides with a vehicle port"),
     (["--param", "MPC_XY_VEL_MAX"], "--param = 'MPC_XY_VEL_MAX': expected NAME=VALUE"),
@@ -305,10 +421,12 @@ while True:
 
 
 class Client:
-    """The motioncapture client in a child process: one JSON line per frame (name -> x y z w qx qy qz)."""
+    """A NatNet client in a child process that prints one JSON line per record (per frame, for the
+    motioncapture client: name -> x y z w qx qy qz)."""
 
-    def __init__(self, proc: subprocess.Popen) -> None:
+    def __init__(self, proc: subprocess.Popen, stderr: IO[str]) -> None:
         self.proc = proc
+        self.stderr = stderr
         self.sel = selectors.DefaultSelector()
         self.sel.register(proc.stdout, selectors.EVENT_READ)
 
@@ -321,8 +439,9 @@ class Client:
             if self.sel.select(min(left, 0.5)):
                 line = self.proc.stdout.readline()
                 if not line:
-                    raise AssertionError(f"the motioncapture client exited ({self.proc.wait()}) while waiting for "
-                                         f"{what}: {self.proc.stderr.read()}")
+                    self.stderr.seek(0)
+                    raise AssertionError(f"the client exited ({self.proc.wait()}) while waiting for {what}: "
+                                         f"{self.stderr.read()}")
                 yield json.loads(line)
 
     def wait_for(self, predicate, timeout_s: float, what: str) -> dict:
@@ -333,16 +452,21 @@ class Client:
 
 
 @contextmanager
-def motioncapture_client(port: int) -> Iterator[Client]:
-    proc = subprocess.Popen([sys.executable, "-c", CLIENT, str(port)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    try:
-        yield Client(proc)
-    finally:
-        proc.kill()
-        proc.wait()
-        proc.stdout.close()
-        proc.stderr.close()
+def child_client(script: str, *args: str) -> Iterator[Client]:
+    """`script` run by this Python with `args`, killed on the way out (its threads end with it)."""
+    with tempfile.TemporaryFile("w+") as stderr:
+        proc = subprocess.Popen([sys.executable, "-c", script, *args], stdout=subprocess.PIPE, stderr=stderr,
+                                text=True)
+        try:
+            yield Client(proc, stderr)
+        finally:
+            proc.kill()
+            proc.wait()
+            proc.stdout.close()
+
+
+def motioncapture_client(port: int) -> contextlib.AbstractContextManager[Client]:
+    return child_client(CLIENT, str(port))
 
 
 def test_motioncapture_client_reads_the_bodies_and_sees_a_dropout(tmp_path):
@@ -394,19 +518,167 @@ def test_motioncapture_client_reads_the_bodies_and_sees_a_dropout(tmp_path):
 
 def test_garbage_on_the_command_port_is_counted_and_the_server_answers_on(tmp_path):
     port = free_mocap_port()
-    junk = [b"", b"\x00", b"\x00\x00\x00", struct.pack("<HH", 0, 100) + b"ab", struct.pack("<HH", 4, 0) + b"tail",
+    junk = [b"", b"\x00", b"\x00\x00\x00", struct.pack("<HH", 0, 100) + b"ab", struct.pack("<HH", 4, 9) + b"tail",
             bytes(random.Random(1).getrandbits(8) for _ in range(700)), b"\xff" * 65000]
-    assert all(natnet.parse_header(j) is None for j in junk)
+    assert all(natnet.parse_header(j, trailing_ok=True) is None for j in junk)
     with running_sim(1, "--mocap-port", str(port)) as sim:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.settimeout(DEADLINE_S)
             for j in junk:
                 s.sendto(j, ("127.0.0.1", port))
             # datagrams are handled in order: these answers mean every piece of junk was read before them
-            s.sendto(natnet.packet(NatMessage.KEEPALIVE), ("127.0.0.1", port))
+            s.sendto(natnet.packet(NatMessage.REQUEST, b"FrameRate\x00"), ("127.0.0.1", port))
             assert natnet.parse_header(s.recv(65535)) == (NatMessage.UNRECOGNIZED_REQUEST, b"")
             s.sendto(natnet.packet(NatMessage.CONNECT), ("127.0.0.1", port))
             assert natnet.decode_server_info(s.recv(65535)).data_port == port + 1
     m = sim.stopped["mocap"]
-    assert m["bad_datagrams"] == len(junk) and m["requests"] == {"CONNECT": 1, "KEEPALIVE": 1}
+    assert m["bad_datagrams"] == len(junk) and m["requests"] == {"CONNECT": 1, "REQUEST": 1}
     assert sim.stopped["failed_vehicles"] == {}
+
+
+# ------------------------------------------------------------------- outside NatNet clients, both modes
+SDK_CLIENT = r"""
+import json, os, sys, threading
+out = os.fdopen(os.dup(1), "w")          # the SDK prints every frame: its prints go nowhere, the records here
+sys.stdout = open(os.devnull, "w")
+from natnetsdk.NatNetClient import NatNetClient
+client = NatNetClient()
+client.set_server_address("127.0.0.1")
+client.set_client_address("127.0.0.1")
+client.command_port, client.data_port = int(sys.argv[1]), int(sys.argv[1]) + 1
+client.set_use_multicast(sys.argv[2] == "multicast")
+bodies = {}
+client.rigid_body_listener = lambda body_id, pos, rot: bodies.__setitem__(f"uav{body_id}", [*pos, *rot])
+def frame(info):
+    out.write(json.dumps({"frame": info["frame_number"], "bodies": bodies}) + "\n")
+    out.flush()
+    bodies.clear()
+client.new_frame_listener = frame
+out.write(json.dumps({"running": client.run()}) + "\n")
+out.flush()
+threading.Event().wait()      # until killed: on Linux its shutdown() cannot stop its data thread
+"""
+
+SPAWN = "[[vehicle]]\nx_m = 0.0\ny_m = 0.0\n\n[[vehicle]]\nx_m = 3.0\ny_m = 1.0\nheading_deg = 90\n"
+ROOM = MocapFrame((1.0, 2.0, 0.0), 30.0)
+WANT_POS = {"uav1": ROOM.from_paper((0.0, 0.0, 0.0)), "uav2": ROOM.from_paper((3.0, 1.0, 0.0))}
+# FLU in the paper frame: heading 0 (north) = yaw 90 deg, 90 = 0; the room's 30 deg taken off
+WANT_WXYZ = {name: (math.cos(math.radians(deg) / 2), 0.0, 0.0, math.sin(math.radians(deg) / 2))
+             for name, deg in (("uav1", 60.0), ("uav2", -30.0))}
+
+
+def _room_args(tmp_path, port: int, *extra: str) -> list[str]:
+    spawn = tmp_path / "spawn.toml"
+    spawn.write_text(SPAWN)
+    return ["--spawn", str(spawn), "--mocap-port", str(port), "--mocap-origin", "1,2,0", "--mocap-yaw-deg", "30",
+            *extra]
+
+
+def _assert_poses(poses: dict[str, list[float]], order: str) -> None:
+    """Positions and attitudes of both bodies as the simulator placed them; `order` "xyzw" or "wxyz"."""
+    assert set(poses) == set(WANT_POS), poses
+    for name, v in poses.items():
+        np.testing.assert_allclose(v[:3], WANT_POS[name], atol=1e-5, err_msg=name)
+        q = v[3:] if order == "wxyz" else [v[6], *v[3:6]]
+        assert _same_rotation(q, WANT_WXYZ[name], atol=1e-5), (name, q)
+
+
+def test_default_server_serves_the_sdk_client_by_unicast_and_motioncapture_by_multicast_at_once(tmp_path):
+    """OptiTrack's own Python client (NatNet SDK 4.1, `natnetsdk`) in unicast mode and libmotioncapture
+    (multicast only) read the same server at the same time: each gets the bodies where the simulator put
+    them, and only the SDK client is served by unicast (it is the one that sends keep-alives)."""
+    port = free_mocap_port()
+    with running_sim(2, *_room_args(tmp_path, port)) as sim:
+        assert sim.ready["mocap"]["transmission"] == "both"
+        with child_client(SDK_CLIENT, str(port), "unicast") as sdk, motioncapture_client(port) as mc:
+            assert sdk.wait_for(lambda r: "running" in r, DEADLINE_S, "the SDK client to start")["running"]
+            rec = sdk.wait_for(lambda r: len(r.get("bodies", ())) == 2, DEADLINE_S, "an SDK frame with both bodies")
+            _assert_poses(rec["bodies"], "xyzw")
+            mc.wait_for(lambda r: r.get("connected"), DEADLINE_S, "the motioncapture client to connect")
+            _assert_poses(mc.wait_for(lambda r: len(r) == 2, DEADLINE_S, "a motioncapture frame"), "wxyz")
+            later = sdk.wait_for(lambda r: r.get("frame", 0) > rec["frame"] + 100, DEADLINE_S,
+                                 "the SDK client 100 frames on")          # still served: its keep-alives work
+            _assert_poses(later["bodies"], "xyzw")
+    m = sim.stopped["mocap"]
+    assert (m["clients"], m["unicast_clients"], m["unicast_dropped"], m["bad_datagrams"]) == (2, 1, 0, 0)
+    assert m["unicast_datagrams"] > 100 and m["requests"]["KEEPALIVE"] > 100 and m["send_errors"] == 0
+    assert m["multicast_datagrams"] == m["frames_sent"] > 0        # every frame also went to the group
+
+
+def test_the_sdk_client_in_multicast_mode_gets_nothing_on_linux_by_design():
+    """The SDK client binds its multicast data socket to its own address (127.0.0.1 here), and Linux
+    delivers a datagram sent to a group only to sockets bound to the group or to any address: a socket
+    joined as libmotioncapture's is gets the frame, the SDK's own socket nothing, from the same datagram."""
+    from natnetsdk.NatNetClient import NatNetClient
+
+    port = free_mocap_port()
+    sdk = NatNetClient()
+    sdk.set_use_multicast(True)
+    with contextlib.redirect_stdout(None):
+        sdk_socket = sdk._NatNetClient__create_data_socket(port + 1)      # exactly the socket its run() makes
+    rx = _listener(port + 1)
+    try:
+        assert sdk_socket.getsockname() == ("127.0.0.1", port + 1)
+        with MocapServer(MocapOptions(port=port), [1], seed=0) as server:
+            server.tick(0.01, time.monotonic(), lambda: _still((0.0, 0.0, 0.0))(0.01))
+        rx.settimeout(DEADLINE_S)
+        assert natnet.decode_frame_of_data(rx.recv(65535)).frame_number == 1
+        sdk_socket.setblocking(False)     # one delivery fills every matching socket: nothing more will come
+        with pytest.raises(BlockingIOError):
+            sdk_socket.recv(65535)
+    finally:
+        rx.close()
+        sdk_socket.close()
+
+
+@pytest.mark.parametrize("mode", ["unicast", "multicast"])
+def test_natnet_package_client_reads_the_bodies_in_either_mode(tmp_path, mode):
+    """The `natnet` package (a maintained NatNet client) in each of its two modes against the default
+    server: the bodies where the simulator put them; unicast only for the unicast client; its threads
+    stopped when it shuts down."""
+    from natnet import NatNetClient
+
+    port = free_mocap_port()
+    frames: list = []
+    got = threading.Event()
+
+    def on_frame(frame) -> None:
+        if len(frame.rigid_bodies) == 2 and all(b.tracking_valid for b in frame.rigid_bodies):
+            frames.append(frame)
+            got.set()
+
+    with running_sim(2, *_room_args(tmp_path, port)) as sim:
+        client = NatNetClient(server_ip_address="127.0.0.1", local_ip_address="127.0.0.1", command_port=port,
+                              data_port=port + 1, use_multicast=mode == "multicast")
+        client.on_data_frame_received_event.handlers.append(on_frame)
+        threads_before = set(threading.enumerate())
+        client.connect(timeout=DEADLINE_S)             # waits for NAT_SERVERINFO
+        try:
+            assert client.server_info.nat_net_protocol_version.major == 3
+            client.run_async()                         # two threads, each on a 0.1 s receive timeout
+            assert got.wait(DEADLINE_S), f"no frame with both bodies in {DEADLINE_S} s ({mode})"
+        finally:
+            client.shutdown()                          # joins them
+        assert not client.running_asynchronously and set(threading.enumerate()) == threads_before
+    _assert_poses({f"uav{b.id_num}": [*b.pos, *b.rot] for b in frames[0].rigid_bodies}, "xyzw")
+    m = sim.stopped["mocap"]
+    assert m["unicast_clients"] == (1 if mode == "unicast" else 0) and m["bad_datagrams"] == 0
+    assert (m["unicast_datagrams"] > 0) == (mode == "unicast")
+
+
+def test_unicast_server_sends_to_its_clients_only(tmp_path):
+    """`--mocap-transmission unicast` is Motive's Unicast: NAT_SERVERINFO says so, the SDK client in unicast
+    mode gets the bodies, and nothing goes to the group."""
+    port = free_mocap_port()
+    with running_sim(2, *_room_args(tmp_path, port, "--mocap-transmission", "unicast")) as sim:
+        assert sim.ready["mocap"]["transmission"] == "unicast"
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.settimeout(DEADLINE_S)
+            s.sendto(natnet.packet(NatMessage.CONNECT), ("127.0.0.1", port))
+            assert natnet.decode_server_info(s.recv(65535)).multicast is False
+        with child_client(SDK_CLIENT, str(port), "unicast") as sdk:
+            rec = sdk.wait_for(lambda r: len(r.get("bodies", ())) == 2, DEADLINE_S, "an SDK frame with both bodies")
+            _assert_poses(rec["bodies"], "xyzw")
+    m = sim.stopped["mocap"]
+    assert (m["clients"], m["unicast_clients"], m["bad_datagrams"], m["multicast_datagrams"]) == (2, 2, 0, 0)
+    assert m["unicast_datagrams"] > 0
