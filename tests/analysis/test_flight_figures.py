@@ -10,68 +10,20 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-import tomli_w
 
 from analysis import compare, flight_figures as ff, flight_views
 from analysis.plotting import styled
 from etasmc_sitl.errors import ConfigError
-from etasmc_sitl.plant.wind import load_wind, sample_paper_grid
 from etasmc_sitl.runlog import windmap
 
-ROOT = Path(__file__).resolve().parents[2]
-FAN = ROOT / "aircraft" / "wind" / "fan.toml"
-DELTA = np.array([[0.0, 1.75, 0.0], [0.0, -0.75, 0.0], [1.0, 0.5, 0.0]])
-THRESHOLD = {"proposed": 0.05, "alg37": 0.075}      # tau; rho_b = 0.5 (1.5 - 1) 0.3
-
-
-def _records(alg: str, scale: float, n: int = 400, dt: float = 0.05) -> pd.DataFrame:
-    """A leader that waits 5 s, moves 4 m along x in 4 s, hovers; followers offset by a decaying error."""
-    t = np.arange(n) * dt
-    s = np.clip((t - 5.0) / 4.0, 0.0, 1.0)
-    lead = np.stack((-2.5 + 4.0 * s, 0 * t, 0.5 + 0 * t), axis=1)
-    lead_v = np.stack((np.where((t > 5.0) & (t < 9.0), 1.0, 0.0), 0 * t, 0 * t), axis=1)
-    rows = []
-    for i in range(3):
-        xt = scale * np.exp(-t / 3.0)[:, None] * np.array([0.5, -0.5, 0.02]) * (i + 1)
-        pos = xt + lead - DELTA[i]
-        cmd = lead_v + 0.3 * np.cos(t + i)[:, None]
-        vel = cmd + 0.1                                     # v != u: Fig. 19 must plot u
-        event = (np.arange(n) % (5 + i)) == 0
-        frame = {"algorithm": alg, "follower": i + 1, "sysid": i + 1, "t_s": t, "vehicle_time_s": t + 12.0,
-                 "position_source": "px4", "event": event, "e_norm_m_s": np.where(event, 0.0, 0.04) + 0.9 * (t == 0),
-                 "rho_m_s": 0.5 + 0.1 * t, "K0_m_s": 1 + 0.01 * t, "K1_1_s": 0.1 + 0 * t, "K2_1_m_s": 0.1 + 0 * t,
-                 "threshold_m_s": THRESHOLD[alg] + 0 * t}
-        for k, c in enumerate("xyz"):
-            frame |= {f"pos_{c}_m": pos[:, k], f"vel_{c}_m_s": vel[:, k], f"leader_pos_{c}_m": lead[:, k],
-                      f"leader_vel_{c}_m_s": lead_v[:, k], f"xt_{c}_m": xt[:, k], f"cmd_{c}_m_s": cmd[:, k],
-                      f"dh_{c}_m_s": 0.01 * t}
-        rows.append(pd.DataFrame(frame))
-    return pd.concat(rows, ignore_index=True)
-
-
-def _run(tmp: Path, name: str, mission: str, wind: str, scales: dict[str, float]) -> Path:
-    d = tmp / name
-    (d / "records.parquet").mkdir(parents=True)
-    recs = pd.concat([_records(a, s) for a, s in scales.items()], ignore_index=True)
-    recs.to_parquet(d / "records.parquet" / "part-00000.parquet")
-    m = {"name": mission, "description": f"synthetic {mission}", "fan_zone": [[-1.0, 1.0], [-2.5, 3.0]],
-         "graph": {"adjacency": [[0, 0, 1], [1, 0, 1], [0, 0, 0]], "leader": [1, 1, 1]},
-         "sim": {"wind": wind}, "proposed": {"tau": 0.05},
-         "alg37": {"disturbance_bound": 0.3, "k1_factor": 1.5, "rho_b_fraction": 0.5}}
-    (d / "mission.toml").write_bytes(tomli_w.dumps(m).encode())
-    if wind:        # what the simulator writes when it opens (sim.server with --wind-map)
-        grid = windmap.WindMapGrid((-4.5, 2.5), (-3.5, 4.0), (0.5,), step_m=0.25)
-        for alg in scales:
-            windmap.write_wind_map(windmap.wind_map_path(d, alg), grid.points(),
-                                   sample_paper_grid(load_wind(wind), grid.points()).tolist())
-    return d
+from flight_folders import FAN, THRESHOLD, make_flight_run
 
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("flights")
-    on = _run(tmp, "fan_on", "fan", str(FAN), {"proposed": 1.0, "alg37": 1.5})
-    off = _run(tmp, "fan_off", "calm", "", {"proposed": 0.5, "alg37": 0.6})
+    on = make_flight_run(tmp, "fan_on", "fan", str(FAN), {"proposed": 1.0, "alg37": 1.5}, truth=True)
+    off = make_flight_run(tmp, "fan_off", "calm", "", {"proposed": 0.5, "alg37": 0.6})
     return on, off
 
 
@@ -200,3 +152,4 @@ def test_cli_format_option(runs, tmp_path):
     bad = subprocess.run([str(exe), "compare", str(runs[0]), "--out", str(tmp_path), "--format", "jpg"],
                          capture_output=True, text=True)
     assert bad.returncode == 2 and "png" in bad.stderr and "svg" in bad.stderr
+
