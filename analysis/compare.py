@@ -288,11 +288,12 @@ def design_lines(records: pd.DataFrame, mission: dict) -> list[str]:
             continue
         g = records[records["algorithm"] == alg]
         D = (mission.get(law.section) or {}).get("disturbance_bound")
+        stated = f"designed for D = {D} m/s" if D is not None else "(the run's mission states no D)"
         gains = []
         for name, col in (("K1", "rho_m_s"), ("rho_b", "threshold_m_s")):
             v = g[col] if col in g else pd.Series(dtype=float)
             gains.append(f"{name} = {float(v.median()):.3g}" if v.notna().any() else f"{name} not recorded")
-        out += [f"{law.label} designed for D = {D} m/s: {', '.join(gains)} (as flown).", ""]
+        out += [f"{law.label} {stated}: {', '.join(gains)} (as flown).", ""]
     return out
 
 

@@ -176,11 +176,10 @@ def observer_tracking_figure(g: pd.DataFrame, d_wind: pd.DataFrame):
         t = h[COLUMNS["t"]].to_numpy()
         for k, ax in zip((0, 1), row):
             dh = h[COLUMNS["dh"][k]].to_numpy(float)
-            ok = np.isfinite(dw[:, k]).all() and np.std(dw[:, k]) > 0 and np.std(dh) > 0
-            corr = float(np.corrcoef(dw[:, k], dh)[0, 1]) if ok else float("nan")
             ax.plot(t, dw[:, k], color="k", ls="--", lw=0.9, label="d_wind (simulator)")
             ax.plot(t, dh, color=follower_color(int(f)), lw=1.1, label="dh (observer)")
-            ax.set_title(y=1.0, loc="left", label=f"{uav(f)}, {'xy'[k]}: corr {corr:.2f}", fontsize=8)
+            ax.set_title(y=1.0, loc="left", label=f"{uav(f)}, {'xy'[k]}: {correlation_text(dw[:, k], dh)}",
+                         fontsize=8)
             ax.grid(alpha=0.3)
         row[0].set_ylabel("m/s")
     axes[0, 0].legend(fontsize=6.5, loc="upper left")
@@ -188,6 +187,22 @@ def observer_tracking_figure(g: pd.DataFrame, d_wind: pd.DataFrame):
         ax.set_xlabel("mission time (s)")
     fig.suptitle("The observer against the wind-induced disturbance, proposed law")
     return fig
+
+
+def correlation_text(d_wind: np.ndarray, dh: np.ndarray) -> str:
+    """"corr 0.78" of the applied wind-induced disturbance and the observer's estimate on one axis, or why there is
+    no correlation: no wind record, no wind on the axis (or a constant one), dh constant or not recorded. The
+    condition is runlog.observer.observer_tracking's (a standard deviation of 0), so the figure and
+    observer_tracking.csv agree."""
+    if d_wind.size == 0 or not np.isfinite(d_wind).all():
+        return "no wind record of this UAV"
+    if not np.std(d_wind) > 0:
+        return "no wind on this axis" if not np.any(d_wind) else "the wind is constant on this axis"
+    if not np.isfinite(dh).all():
+        return "no dh recorded"
+    if not np.std(dh) > 0:
+        return "dh constant"
+    return f"corr {float(np.corrcoef(d_wind, dh)[0, 1]):.2f}"
 
 
 def disturbance(g: pd.DataFrame, truth: pd.DataFrame | None = None, follower: int = 1,

@@ -55,7 +55,8 @@ def _wind_source(sl) -> tuple[float, float] | None:
 def _draw_wind(ax, sl):
     """The wind speed as a filled contour, arrows of its direction, its strongest point; the contour set (None
     in air calmer than WIND_FLOOR_M_S everywhere)."""
-    peak = float(np.nanmax(sl.speed_m_s))
+    speed = sl.speed_m_s[np.isfinite(sl.speed_m_s)]
+    peak = float(speed.max()) if speed.size else 0.0
     if peak < WIND_FLOOR_M_S:
         return None
     top = max(1.0, float(np.ceil(peak)))
@@ -222,7 +223,9 @@ def overlay(prop: pd.DataFrame, base: pd.DataFrame, mission: Mapping):
                 continue
             e = norm(h, "xt")
             ax.plot(h[COLUMNS["t"]], e, color=registry.colour(alg, "k"), lw=0.9, label=registry.title(alg))
-            parts.append(f"{registry.title(alg)} mean {e.mean():.3f} m")
+            known = e[np.isfinite(e)]
+            parts.append(f"{registry.title(alg)} mean {known.mean():.3f} m" if known.size else
+                         f"{registry.title(alg)}: no error recorded")
         ax.set_ylabel(f"|xt_{int(f)}| (m)")
         ax.set_title(y=1.0, loc="left", label=f"{uav(f)}: " + ", ".join(parts))
         ax.grid(alpha=0.3)

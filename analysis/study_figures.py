@@ -237,9 +237,9 @@ def _observer(rec, i: int) -> Figure:
     axes[3].grid(alpha=0.3)
     err = np.abs(rec.dh[:, i] - rec.disturbance)
     late = rec.t_s > TRANSIENT_S
-    worst = float(err[late].max()) if late.any() else float("nan")
-    fig.suptitle(f"Fig. 5. Disturbance observer of follower {i + 1}; "
-                 f"max |dh - d| per axis after {TRANSIENT_S:g} s: {worst:.3f} m/s")
+    worst = (f"max |dh - d| per axis after {TRANSIENT_S:g} s: {float(err[late].max()):.3f} m/s" if late.any() else
+             f"the run ends within the {TRANSIENT_S:g} s transient")
+    fig.suptitle(f"Fig. 5. Disturbance observer of follower {i + 1}; {worst}")
     return fig
 
 

@@ -168,3 +168,9 @@ def test_topology_draws_one_arrow_per_link():
 def test_topology_refuses_a_graph_of_the_wrong_shape():
     with pytest.raises(ConfigError, match=r"adjacency of shape \(2, 3\).*expected an \(N, N\)"):
         plotting.topology([[0, 1, 0], [1, 0, 0]], [1, 1], title="t")
+
+
+def test_fig5_of_a_run_within_the_transient_says_so_instead_of_nan():
+    sc = dataclasses.replace(load_scenario(MISSION), time=TimeSpec(dt_s=0.001, duration_s=1.5))
+    title = figures._observer(simulate(sc, "proposed"), 0).get_suptitle()
+    assert title.endswith("the run ends within the 2 s transient") and "nan" not in title

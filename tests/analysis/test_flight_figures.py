@@ -3,6 +3,7 @@ folders (fan on, with the simulator's wind map, and fan off)."""
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -153,3 +154,59 @@ def test_cli_format_option(runs, tmp_path):
                          capture_output=True, text=True)
     assert bad.returncode == 2 and "png" in bad.stderr and "svg" in bad.stderr
 
+
+NAN_WORD = re.compile(r"(?i:\bnan\b)|\bNone\b")
+
+
+def test_a_mission_without_the_bound_says_so(runs):
+    records = compare.load_run(runs[0])[0]
+    lines = compare.design_lines(records, {"alg37": {}})
+    assert lines[0].startswith("Alg 37 (the run's mission states no D): K1 = ") and "None" not in lines[0]
+
+
+def test_observer_panels_say_why_there_is_no_correlation(runs):
+    """On an axis without wind the panel says so instead of "corr nan"; elsewhere it gives the correlation of
+    the applied wind-induced disturbance (runlog.observer) with dh, as observer_tracking.csv does."""
+    from etasmc_sitl.runlog.observer import d_wind_at_ticks
+
+    records, _, mission = compare.load_run(runs[0])
+    tracking, d_wind, why = compare.observer_diagnostics(runs[0], records, mission)
+    assert not why
+    g = records[records["algorithm"] == "proposed"]
+    with styled():
+        fig = ff.observer_tracking_figure(g, d_wind)
+    titles = [ax.get_title(loc="left") for ax in fig.axes]
+    for f in (1, 2, 3):
+        h = g[g["follower"] == f]
+        dw = d_wind_at_ticks(h, d_wind)
+        assert np.ptp(dw[:, 0]) == 0 and np.ptp(dw[:, 1]) > 0          # the fan blows along y
+        want = np.corrcoef(dw[:, 1], h["dh_y_m_s"])[0, 1]
+        assert f"UAV{f}, x: no wind on this axis" in titles
+        assert f"UAV{f}, y: corr {want:.2f}" in titles
+        assert f"{want:.2f}" == f"{tracking.set_index('follower').loc[f, 'corr_d_dh_y']:.2f}"
+    assert not any(NAN_WORD.search(t) for t in titles)
+
+
+@pytest.mark.parametrize("d_wind, dh, says", [
+    (np.zeros(5), np.arange(5.0), "no wind on this axis"),
+    (np.full(5, 0.4), np.arange(5.0), "the wind is constant on this axis"),
+    (np.array([0.0, 1.0, np.nan, 1.0, 0.0]), np.arange(5.0), "no wind record of this UAV"),
+    (np.arange(5.0), np.full(5, 0.2), "dh constant"),
+    (np.arange(5.0), np.full(5, np.nan), "no dh recorded"),
+    (np.arange(5.0), 2 * np.arange(5.0), "corr 1.00"),
+    (np.arange(5.0), -np.arange(5.0), "corr -1.00"),
+])
+def test_correlation_text(d_wind, dh, says):
+    assert ff.correlation_text(d_wind, dh) == says
+
+
+def test_the_overlay_title_of_a_uav_without_an_error_recorded(runs):
+    records = compare.load_run(runs[1])[0].copy()
+    lost = (records["algorithm"] == "alg37") & (records["follower"] == 2)
+    records.loc[lost, ["xt_x_m", "xt_y_m", "xt_z_m"]] = np.nan
+    by_alg = {a: records[records["algorithm"] == a] for a in ("proposed", "alg37")}
+    with styled():
+        fig = flight_views.overlay(by_alg["proposed"], by_alg["alg37"], {})
+    title = fig.axes[1].get_title(loc="left")
+    assert title.startswith("UAV2: proposed ET-ASMC mean ")
+    assert title.endswith("Alg 37 (Nair et al.): no error recorded")
