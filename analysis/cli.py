@@ -1,4 +1,7 @@
-"""`etasmc-sitl compare RUN_DIR... [--out DIR] [--format png|svg|pdf]`: compare flight runs against Algorithm 37."""
+"""`etasmc-sitl compare RUN_DIR...`: compare flight runs against Algorithm 37, or report a run of one law alone.
+
+`etasmc-sitl compare RUN_DIR... [--out DIR] [--no-figures] [--format png|svg|pdf]`; the first line above is the
+command's description in `--help`."""
 
 from __future__ import annotations
 
@@ -9,8 +12,8 @@ FORMATS = ("png", "svg", "pdf")   # analysis.plotting.FORMATS (not imported here
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("compare", help="compare flight runs (proposed vs Alg 37): table, report, figures",
-                       description=__doc__.splitlines()[0])
+    p = sub.add_parser("compare", help="compare flight runs (proposed vs Alg 37), or report a single law's "
+                       "flight: table, report, figures", description=__doc__.splitlines()[0])
     p.add_argument("runs", nargs="+", type=Path, metavar="RUN_DIR", help="run folders written by `etasmc-sitl fly`")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: <first run>/compare)")
     p.add_argument("--no-figures", action="store_true")
@@ -31,8 +34,10 @@ def run(args: argparse.Namespace) -> int:
     path = write_report(args.runs, out, figures=not args.no_figures, fmt=args.fmt)
     df = comparison(args.runs)
     cols = ["run", "mission", "algorithm", "follower", "events", "setpoint_messages", "mean_consensus_error_m",
-            "max_consensus_error_m", "fan_zone_mean_error_m", f"error_vs_{BASELINE}"]
-    print(df[cols].to_string(index=False, float_format=lambda v: f"{v:.4f}"))
+            "max_consensus_error_m", "fan_zone_mean_error_m"]
+    if df[f"error_vs_{BASELINE}"].notna().any():       # some run flew both laws
+        cols.append(f"error_vs_{BASELINE}")
+    print(df[cols].to_string(index=False, float_format=lambda v: f"{v:.4f}", na_rep=""))
     v = verdicts(df)
     if not v.empty:
         print()

@@ -1,7 +1,8 @@
 """Compare flight runs (SITL or real): the Table 1 statistics per algorithm and follower, messages
 sent, error in the fan zone, a Markdown report and the paper's experiment figures (Figs. 15-20,
 `analysis.flight_figures`); the proposed law against the baseline the paper flew (the registry's
-`flight_baseline`, Alg 37).
+`flight_baseline`, Alg 37). A run that flew one law alone gets that law's own report: its figures and a written
+summary of its events, errors, fan-zone error and observer, with nothing compared.
 
 Reads run folders only (records.parquet/, mission.toml, summary.csv, events.csv; truth-ALG.csv, sim-ALG.json
 and wind-ALG.csv of SITL runs for the observer's diagnostics and the wind).
@@ -180,6 +181,79 @@ def verdict_text(df: pd.DataFrame) -> list[str]:
     return lines
 
 
+def single_law_text(df: pd.DataFrame, tracking: pd.DataFrame, fan_zones: dict[str, bool]) -> list[str]:
+    """The written summary of each law a mission's runs flew without the other law of the comparison (the
+    proposed law without Alg 37, or one of them alone), from the numbers: events and gaps, mean and largest
+    consensus error, the fan-zone error (`fan_zones`: mission -> has it a fan zone) and, for a law with an
+    observer, how it followed the wind-induced disturbance (`tracking`: observer_tracking rows with `run`)."""
+    lines = []
+    for mission, g in df.groupby("mission", sort=False):
+        flown = registry.in_registry_order(sorted(set(g["algorithm"])))
+        if PROPOSED in flown and BASELINE in flown:
+            continue            # the verdict compares them
+        for alg in flown:
+            a = g[g["algorithm"] == alg]
+            runs, followers = a["run"].nunique(), a["follower"].nunique()
+            per_run = a.groupby("run")["events"].sum()
+            events = (f"{int(per_run.iloc[0])} events" if runs == 1 else
+                      f"{per_run.mean():.0f} events per run on average")
+            text = (f"- **{mission}** ({runs} run{'s' if runs > 1 else ''}, {followers} followers), only "
+                    f"{registry.title(alg)} flown: {events} ({_span(a['events'], '{:.0f}')} per follower"
+                    f"{' and run' if runs > 1 else ''}), gaps between events from "
+                    f"{_span(a['min_inter_event_s'], '{:.3g}', lowest=True)} to "
+                    f"{_span(a['max_inter_event_s'], '{:.3g}', highest=True)} s; mean consensus error "
+                    f"{_mean(a['mean_consensus_error_m'])} ({_span(a['mean_consensus_error_m'], '{:.3f}')} m per "
+                    f"follower), the largest {_span(a['max_consensus_error_m'], '{:.3f}', highest=True)} m.")
+            zone = a["fan_zone_mean_error_m"].dropna()
+            if not fan_zones.get(mission):
+                text += " The mission has no fan zone."
+            elif zone.empty:
+                text += " No follower entered the fan zone."
+            else:
+                text += (f" In the fan zone the mean error is {zone.mean():.3f} m ({_span(zone, '{:.3f}')} m; "
+                         f"{zone.size} of {len(a)} followers{' and runs' if runs > 1 else ''} entered it).")
+            if len(tracking):
+                rows = tracking[tracking["run"].isin(a["run"]) & (tracking["algorithm"] == alg)]
+                text += " " + _observer_summary(rows) if len(rows) else ""
+            lines.append(text)
+    return lines
+
+
+def _observer_summary(rows: pd.DataFrame) -> str:
+    """One sentence on observer_tracking rows: the correlation on each axis with wind, the axes without."""
+    parts, calm = [], []
+    for c in "xyz":
+        corr = rows[f"corr_d_dh_{c}"].dropna()
+        if not corr.empty:
+            parts.append(f"corr {_span(corr, '{:.2f}')} on {c}")
+        elif (rows[f"rms_d_{c}_m_s"] == 0).all():
+            calm.append(c)
+        else:
+            parts.append(f"no correlation on {c} (dh constant)")
+    if calm:
+        parts.append(f"no wind on {', '.join(calm)}")
+    return (f"Its observer against the wind-induced disturbance the simulator applied: {'; '.join(parts)}; mean "
+            f"|d - dh| {_mean(rows['mean_abs_d_minus_dh_m_s'], unit='m/s')} against mean |d| "
+            f"{_mean(rows['mean_abs_d_m_s'], unit='m/s')}.")
+
+
+def _span(values: pd.Series, fmt: str, *, lowest: bool = False, highest: bool = False) -> str:
+    """The range of the finite values, "a to b" (one value if they agree; only the lowest or the highest if
+    asked), "n/a" if there is none."""
+    v = values.dropna().astype(float)
+    if v.empty:
+        return "n/a"
+    lo, hi = fmt.format(v.min()), fmt.format(v.max())
+    if lowest or highest:
+        return lo if lowest else hi
+    return lo if lo == hi else f"{lo} to {hi}"
+
+
+def _mean(values: pd.Series, unit: str = "m") -> str:
+    v = values.dropna()
+    return f"{v.mean():.3f} {unit}" if len(v) else "n/a"
+
+
 def _pct(a: float, b: float) -> str:
     if not (np.isfinite(a) and np.isfinite(b)) or b == 0:
         return "n/a"
@@ -188,7 +262,8 @@ def _pct(a: float, b: float) -> str:
 
 def write_report(run_dirs: list[Path], out: Path, *, figures: bool = True, fmt: str = "png") -> Path:
     """comparison.csv, verdicts.csv, by_mission.csv, mission_differences.csv (with several missions), the
-    figures (as `fmt`: png, svg or pdf) and report.md with numbered, captioned figures and a written verdict."""
+    figures (as `fmt`: png, svg or pdf) and report.md with numbered, captioned figures and a written verdict
+    (the proposed law against Alg 37 where a mission flew both; a summary of each law a mission flew alone)."""
     if figures:
         from analysis.plotting import check_format
 
@@ -204,7 +279,14 @@ def write_report(run_dirs: list[Path], out: Path, *, figures: bool = True, fmt: 
     diff = mission_differences(df)
     if not diff.empty:
         diff.to_csv(out / "mission_differences.csv", index=False)
-    lines = [f"# Flight comparison: {registry.title(PROPOSED)} vs {registry.title(BASELINE)}", ""]
+    flown = registry.in_registry_order(sorted(set(df["algorithm"])))
+    if v.empty:     # no run flew both laws: a report of each law flown, nothing to compare
+        lines = [f"# Flight report: {', '.join(registry.title(a) for a in flown)}", "",
+                 f"No run here flew both {registry.title(PROPOSED)} and {registry.title(BASELINE)}: the report "
+                 f"gives each law's own statistics, events, errors{' and observer' if PROPOSED in flown else ''}, "
+                 "and compares nothing.", ""]
+    else:
+        lines = [f"# Flight comparison: {registry.title(PROPOSED)} vs {registry.title(BASELINE)}", ""]
     number = 0
 
     def figure_lines(fig) -> list[str]:
@@ -215,17 +297,21 @@ def write_report(run_dirs: list[Path], out: Path, *, figures: bool = True, fmt: 
 
     missions = list(dict.fromkeys(df["mission"]))
     tracked: list[pd.DataFrame] = []
+    fan_zones: dict[str, bool] = {}          # mission -> has it a fan zone
     for mission in missions:
         dirs = [d for d in run_dirs if df.loc[df["run"] == Path(d).name, "mission"].eq(mission).any()]
         lines += [f"## Mission {mission} ({len(dirs)} run{'s' if len(dirs) > 1 else ''})", ""]
         for d in dirs:
             records, _, m = load_run(d)
+            fan_zones[mission] = fan_zones.get(mission, False) or bool(m.get("fan_zone"))
             lines += [f"### {Path(d).name}", "", m.get("description", ""), ""]
             wind = (m.get("sim") or {}).get("wind") or ""
             lines += [f"Wind: {Path(wind).name if wind else 'none (calm air)'}; fan zone (x, y box, m): "
                       f"{m.get('fan_zone') or 'none'}.", ""]
             lines += design_lines(records, m)
             sub = df[df["run"] == Path(d).name][SUMMARY_COLUMNS + [f"error_vs_{BASELINE}"]]
+            if not sub[f"error_vs_{BASELINE}"].notna().any():      # the run has not flown both laws
+                sub = sub.drop(columns=[f"error_vs_{BASELINE}"])
             lines += [markdown_table(sub), ""]
             d_wind = pd.DataFrame()
             truth = {alg: read_truth(f) for alg in records["algorithm"].unique()
@@ -240,7 +326,8 @@ def write_report(run_dirs: list[Path], out: Path, *, figures: bool = True, fmt: 
                     lines += [f"The proposed law's observer (`{p.get('observer', 'paper')}`) against the wind-induced "
                               "disturbance the simulator applied (the ground velocity the wind put on each vehicle "
                               "through its velocity loop, from the identified wind-step response; runlog.observer): "
-                              "correlation and RMS residual per paper-frame axis over the law phase; "
+                              "correlation and RMS residual per paper-frame axis over the law phase (no "
+                              "correlation where the axis has no wind, rms_d 0, or dh is constant); "
                               "`observer_tracking.csv`:", "",
                               markdown_table(tracking.drop(columns=["run"])), ""]
                 elif why:
@@ -252,10 +339,11 @@ def write_report(run_dirs: list[Path], out: Path, *, figures: bool = True, fmt: 
                                                     run_dir=Path(d), fmt=fmt,
                                                     d_wind=d_wind if not d_wind.empty else None):
                     lines += figure_lines(fig)
+    tracked_all = pd.concat(tracked, ignore_index=True) if tracked else pd.DataFrame()
     if tracked:
         from etasmc_sitl.runlog.observer import write_observer_tracking
 
-        write_observer_tracking(pd.concat(tracked, ignore_index=True), out / "observer_tracking.csv")
+        write_observer_tracking(tracked_all, out / "observer_tracking.csv")
     lines += ["## By mission", "", "Means over the runs of each mission.", "", markdown_table(bm), ""]
     if not diff.empty:
         lines += [f"## Missions compared (each against {missions[0]})", "", markdown_table(diff), ""]
@@ -266,11 +354,16 @@ def write_report(run_dirs: list[Path], out: Path, *, figures: bool = True, fmt: 
         name = f"events_vs_error.{fmt}"
         with styled():
             save_figure(events_vs_error(df), out / name)
+        zone = df["fan_zone_mean_error_m"].notna().any()
         lines += figure_lines(Figure_(
-            name, "", "Events against mean consensus error (a) over the law phase and (b) inside the fan zone, "
-            "one point per UAV of every run; marker: algorithm, colour: mission."))
-    lines += ["## Verdicts", "", markdown_table(v) if not v.empty else "(no run with both algorithms)", "",
-              "## Verdict", ""] + verdict_text(df) + [""]
+            name, "", "Events against mean consensus error (a) over the law phase"
+            + (" and (b) inside the fan zone" if zone else "") + ", one point per UAV of every run; marker: "
+            f"algorithm ({', '.join(registry.title(a) for a in flown)}), colour: mission."))
+    if not v.empty:
+        lines += ["## Verdicts", "", markdown_table(v), ""]
+    verdict = verdict_text(df) if not v.empty else []
+    lines += ["## Verdict" if verdict else "## Summary", ""] + verdict
+    lines += single_law_text(df, tracked_all, fan_zones) + [""]
     path = out / "report.md"
     path.write_text("\n".join(lines))
     return path

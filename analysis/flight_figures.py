@@ -59,14 +59,18 @@ def write_all(records: pd.DataFrame, out: Path, prefix: str, *, mission: Mapping
                           title="Fig. 13. Communication network in the experiment (0 = UAV0, the virtual leader)"),
                  "fig13_graph", "Fig. 13", "Communication network in the experiment: an arrow from the agent heard "
                  "to the UAV that hears it; UAV0 is the virtual leader.")
-        save(topdown(by_alg, mission, maps), "topdown", "", "Top-down view of each flight: paths, the leader, the "
-             "formation at the phase changes and the wind at the flight height (the simulator's wind map, "
-             "wind-ALG.csv)" + ("" if maps else "; this run folder has no wind map (calm air, a real flight or an "
-                                "older run): drawn without the wind") + ".")
+        flights = ("Top-down view of each flight" if len(by_alg) > 1 else
+                   f"Top-down view of the flight of {registry.title(next(iter(by_alg)))}")
+        save(topdown(by_alg, mission, maps), "topdown", "", f"{flights}: paths, the leader, the formation at the "
+             "phase changes" + (", the fan zone (dashed)" if mission.get("fan_zone") else "")
+             + (" and the wind at the flight height (the simulator's wind map, wind-ALG.csv)" if maps else
+                "; this run folder has no wind map (calm air, a real flight or an older run): drawn without the "
+                "wind") + ".")
+        same_scale = "; the same error scale for every algorithm" if len(by_alg) > 1 else ""
         for alg, g in by_alg.items():
             save(tracking(g, alg, err_max), f"{tracking_stem(alg)}_tracking_{alg}", paper_figure(alg, "tracking"),
                  f"{registry.title(alg)}: (a)-(c) X, Y, Z position (solid) and slot x0 - delta_i (dashed), (d) "
-                 "consensus error |xt_i| (m); the same error scale for every algorithm.")
+                 f"consensus error |xt_i| (m){same_scale}.")
         if proposed in by_alg:
             g = by_alg[proposed]
             save(gains(g), f"fig16_gains_{proposed}", "Fig. 16", "Adaptive switching gain rho_i (10) and the gains "
@@ -80,7 +84,8 @@ def write_all(records: pd.DataFrame, out: Path, prefix: str, *, mission: Mapping
             if d_wind is not None:
                 save(observer_tracking_figure(g, d_wind), f"observer_tracking_{proposed}", "", "The observer's "
                      "estimate dh (solid) of every UAV against the wind-induced disturbance the simulator applied "
-                     "(dashed) on the fan's axis (paper y) and along the path (x), with the correlation.")
+                     "(dashed) on the paper x and y axes, each panel titled with their correlation, or with why "
+                     "there is none (no wind on that axis).")
         for alg, g in by_alg.items():
             save(measurement_error(g, alg), f"fig18_measurement_error_{alg}", paper_figure(alg, "measurement_error"),
                  f"{registry.title(alg)}: measurement error |e_i| of the trigger for each UAV against its threshold "
@@ -90,8 +95,11 @@ def write_all(records: pd.DataFrame, out: Path, prefix: str, *, mission: Mapping
             save(control_input(g, alg), f"fig19_control_input_{alg}", paper_figure(alg, "control_input"),
                  f"{registry.title(alg)}: norm of the control input |u_i| (the commanded velocity sent, held "
                  "between events) of each UAV, and UAV0's speed.")
-        save(event_raster(by_alg, mission), "event_raster", "", "Events of every UAV under every algorithm, the "
-             "phases shaded, the time each UAV spends in the fan zone marked under its row.")
+        under = ("under each algorithm (" + ", ".join(registry.title(a) for a in by_alg) + ")" if len(by_alg) > 1
+                 else f"under {registry.title(next(iter(by_alg)))}")
+        save(event_raster(by_alg, mission), "event_raster", "", f"Events of every UAV {under}, the phases shaded"
+             + (", the time each UAV spends in the fan zone marked under its row" if mission.get("fan_zone") else
+                "; the mission has no fan zone") + ".")
         if proposed in by_alg and baseline in by_alg:
             save(overlay(by_alg[proposed], by_alg[baseline], mission), "consensus_overlay", "",
                  f"Consensus error |xt_i| of each UAV, proposed law against {registry.label(baseline)} on one axis; "

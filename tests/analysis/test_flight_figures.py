@@ -158,6 +158,85 @@ def test_cli_format_option(runs, tmp_path):
 NAN_WORD = re.compile(r"(?i:\bnan\b)|\bNone\b")
 
 
+def _summary_line(text: str, mission: str) -> str:
+    return next(line for line in text.splitlines() if line.startswith(f"- **{mission}**"))
+
+
+def _captions(text: str) -> list[str]:
+    return [line for line in text.splitlines() if line.startswith("*Figure")]
+
+
+def test_a_run_of_the_proposed_law_alone_gets_its_own_report(tmp_path):
+    """One law flown: its figures (none comparing two laws) and a summary of its own numbers, the runlog's,
+    instead of "nothing to compare"; captions name the law and claim no second one; no nan anywhere."""
+    run = make_flight_run(tmp_path, "alone", "fan", str(FAN), {"proposed": 1.0}, truth=True)
+    text = compare.write_report([run], tmp_path / "report").read_text()
+    _, summary, _ = compare.load_run(run)
+    assert text.startswith("# Flight report: proposed ET-ASMC\n")
+    assert "nothing to compare" not in text and "## Verdict" not in text and "error_vs_alg37" not in text
+    assert "## Summary" in text and not NAN_WORD.search(text)
+    line = _summary_line(text, "fan")
+    events = summary["events"]
+    assert (f"only proposed ET-ASMC flown: {events.sum()} events ({events.min()} to {events.max()} per follower)"
+            in line)
+    assert f"mean consensus error {summary['mean_consensus_error_m'].mean():.3f} m" in line
+    assert f"the largest {summary['max_consensus_error_m'].max():.3f} m" in line
+    zone = summary["fan_zone_mean_error_m"]
+    assert f"In the fan zone the mean error is {zone.mean():.3f} m" in line and f"{zone.count()} of 3 followers" in line
+    # the observer: the fan blows along paper y, so x (and z) have no wind; y's correlation is observer_tracking's
+    tracking = pd.read_csv(tmp_path / "report" / "observer_tracking.csv")
+    assert (tracking["rms_d_x_m_s"] == 0).all() and (tracking["rms_d_y_m_s"] > 0).all()
+    corr = tracking["corr_d_dh_y"]
+    assert f"corr {corr.min():.2f} to {corr.max():.2f} on y; no wind on x, z" in line
+    written = {p.name for p in (tmp_path / "report").iterdir()}
+    assert {"alone_topdown.png", "alone_fig15_tracking_proposed.png", "alone_fig16_gains_proposed.png",
+            "alone_fig17_disturbance_uav1_proposed.png", "alone_observer_tracking_proposed.png",
+            "alone_fig18_measurement_error_proposed.png", "alone_fig19_control_input_proposed.png",
+            "alone_event_raster.png", "events_vs_error.png"} <= written
+    assert not any("alg37" in name or "consensus_overlay" in name for name in written)
+    captions = _captions(text)
+    assert not any(w in c for c in captions for w in ("both", "every algorithm", "each flight", "same error scale"))
+    assert any(c.startswith("*Figure") and "Events of every UAV under proposed ET-ASMC" in c for c in captions)
+    assert any("Top-down view of the flight of proposed ET-ASMC" in c for c in captions)
+
+
+def test_a_run_of_alg37_alone_in_calm_air(tmp_path):
+    run = make_flight_run(tmp_path, "alone37", "calm", "", {"alg37": 1.0}, fan_zone=False)
+    text = compare.write_report([run], tmp_path / "report").read_text()
+    assert text.startswith("# Flight report: Alg 37 (Nair et al.)\n") and not NAN_WORD.search(text)
+    line = _summary_line(text, "calm")
+    assert "only Alg 37 (Nair et al.) flown" in line and "The mission has no fan zone." in line
+    assert "observer" not in line                        # Alg 37 has none
+    assert "Observer diagnostics: none (no proposed-law flight)." in text
+    assert "Alg 37 designed for D = 0.3 m/s: K1 = " in text
+    raster = next(c for c in _captions(text) if "Events of every UAV" in c)
+    assert "under Alg 37 (Nair et al.)" in raster and "the mission has no fan zone" in raster
+    top = next(c for c in _captions(text) if "Top-down" in c)
+    assert "fan zone" not in top and "no wind map" in top
+    events = next(c for c in _captions(text) if "Events against mean consensus error" in c)
+    assert "inside the fan zone" not in events
+
+
+def test_a_comparison_with_a_mission_flown_by_one_law(runs, tmp_path):
+    """A mission of both laws gets its verdict, one of a single law its summary, in one Verdict section."""
+    alone = make_flight_run(tmp_path, "alone", "solo", str(FAN), {"proposed": 1.0})
+    text = compare.write_report([runs[0], alone], tmp_path / "report", figures=False).read_text()
+    assert text.startswith("# Flight comparison: proposed ET-ASMC vs Alg 37 (Nair et al.)\n")
+    verdict = text[text.index("## Verdict\n"):]
+    assert "- **fan** (1 run): the proposed law's mean consensus error is lower" in verdict
+    assert "- **solo** (1 run, 3 followers), only proposed ET-ASMC flown" in verdict
+    assert "nothing to compare" not in text and not NAN_WORD.search(text)
+
+
+def test_the_compare_command_on_one_law_prints_no_ratio(tmp_path, capsys):
+    from etasmc_sitl.cli import main
+
+    run = make_flight_run(tmp_path, "alone", "calm", "", {"proposed": 1.0})
+    assert main(["compare", str(run), "--no-figures", "--out", str(tmp_path / "report")]) == 0
+    out = capsys.readouterr().out
+    assert "error_vs_alg37" not in out and "NaN" not in out and "report:" in out
+
+
 def test_a_mission_without_the_bound_says_so(runs):
     records = compare.load_run(runs[0])[0]
     lines = compare.design_lines(records, {"alg37": {}})
