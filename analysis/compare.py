@@ -395,17 +395,14 @@ def events_vs_error(df: pd.DataFrame):
     per algorithm, colour per mission; the right panel the same against the fan-zone mean error."""
     from matplotlib import colormaps
 
-    from analysis.plotting import new_figure
+    from analysis.plotting import new_figure, suptitle_within
 
     missions = list(dict.fromkeys(df["mission"]))
     cmap = colormaps["Dark2"]
     has_zone = "fan_zone_mean_error_m" in df and df["fan_zone_mean_error_m"].notna().any()
     rows = (df.groupby(["mission", "algorithm"]).ngroups + 1) // 2
-    height = 3.2 + 0.16 * rows
-    fig = new_figure(7.5 if has_zone else 4.6, height)
+    fig = new_figure(7.5 if has_zone else 4.6, 3.2 + 0.16 * rows, layout="constrained")  # labels kept on it
     axes = np.atleast_1d(fig.subplots(1, 2 if has_zone else 1, sharex=True, sharey=True))
-    fig.subplots_adjust(left=0.1, right=0.98, top=1 - 0.45 / height, bottom=(0.55 + 0.16 * rows) / height,
-                        wspace=0.08)
     cols = ["mean_consensus_error_m"] + (["fan_zone_mean_error_m"] if has_zone else [])
     titles = {"mean_consensus_error_m": "(a) whole law phase", "fan_zone_mean_error_m": "(b) inside the fan zone"}
     for ax, col in zip(axes, cols):
@@ -420,6 +417,6 @@ def events_vs_error(df: pd.DataFrame):
     axes[0].set_ylabel("mean |xt_i| (m)")
     axes[0].set_ylim(0, None)
     handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=6.5, frameon=False)
-    fig.suptitle("Events against consensus error, every UAV of every run")
+    fig.legend(handles, labels, loc="outside lower center", ncol=2, fontsize=6.5, frameon=False)
+    suptitle_within(fig, "Events against consensus error, every UAV of every run")
     return fig

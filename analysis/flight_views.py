@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 
 from analysis.flight_records import COLUMNS, norm, phase_handles, phases, shade_phases, uav
-from analysis.plotting import follower_color, new_figure
+from analysis.plotting import follower_color, new_figure, suptitle_within
 from etasmc_sitl.laws import registry
 from etasmc_sitl.runlog.windmap import at_height
 
@@ -97,9 +97,9 @@ def topdown(by_alg: Mapping[str, pd.DataFrame], mission: Mapping, wind_maps: Map
         if box is not None:
             x0, x1 = min(x0, box[0] - 0.4), max(x1, box[1] + 0.4)
             y0, y1 = min(y0, box[2] - 0.4), max(y1, box[3] + 0.4)
-    fig = new_figure(3.9 * len(algs) + 0.9, 4.8)
+    width_in = 3.9 * len(algs) + 0.9
+    fig = new_figure(width_in, 4.8, layout="constrained")     # the labels, legend and colour bar kept on it
     axes = np.atleast_1d(fig.subplots(1, len(algs), sharex=True, sharey=True))
-    fig.subplots_adjust(left=0.07, right=0.88 if slices else 0.98, top=0.88, bottom=0.2, wspace=0.08)
     cs = None
     for ax, alg in zip(axes, algs):
         g = by_alg[alg]
@@ -150,16 +150,17 @@ def topdown(by_alg: Mapping[str, pd.DataFrame], mission: Mapping, wind_maps: Map
         ax.grid(alpha=0.25)
     axes[0].set_ylabel("y (m)")
     handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=7, frameon=False)
+    fig.legend(handles, labels, loc="outside lower center", ncol=min(len(labels), max(1, int(width_in / 0.95))),
+               fontsize=7, frameon=False)
     if cs is not None:
-        cax = fig.add_axes([0.9, 0.2, 0.015, 0.68])
         z = next(iter(slices.values())).z_m
-        fig.colorbar(cs, cax=cax, format="%g", label=f"wind speed at z = {z:.2f} m (m/s; the simulator's wind map)")
+        fig.colorbar(cs, ax=list(axes), format="%g", fraction=0.04, pad=0.02,
+                     label=f"wind speed at z = {z:.2f} m (m/s; the simulator's wind map)")
     if slices:
         title = "Top-down view: paths, the formation at the phase changes (joined dots, * leader) and the wind"
     else:
         title = "Top-down view: paths and the formation at the phase changes (no wind map in the run folder)"
-    fig.suptitle(title)
+    suptitle_within(fig, title)
     return fig
 
 
@@ -174,9 +175,8 @@ def event_raster(by_alg: Mapping[str, pd.DataFrame], mission: Mapping):
             rows.append((alg, int(f), h))
     n = len(rows)
     height = 0.3 * n + 1.3
-    fig = new_figure(7.5, height)
+    fig = new_figure(7.5, height, layout="constrained")      # room for the row labels, however long
     ax = fig.subplots()
-    fig.subplots_adjust(left=0.16, right=0.8, top=1 - 0.55 / height, bottom=0.45 / height)
     spans = phases(next(iter(by_alg.values())))
     shade_phases(ax, spans, label=True)
     labels = []

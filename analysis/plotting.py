@@ -57,6 +57,30 @@ def new_figure(width_in: float, height_in: float, layout: str | None = None) -> 
     return fig
 
 
+def suptitle_within(fig: Figure, text: str, **kwargs):
+    """`fig.suptitle(text, **kwargs)`, broken at spaces into the fewest lines that each fit in the figure's width
+    (a title as long as a wide figure's would run off both edges of a narrow one); returns the title."""
+    title = fig.suptitle(text, **kwargs)
+    renderer = fig.canvas.get_renderer()
+    room = 0.96 * fig.bbox.width
+
+    def fits(line: str) -> bool:
+        title.set_text(line)
+        return title.get_window_extent(renderer).width <= room
+
+    if fits(text):
+        return title
+    lines, line = [], ""
+    for word in text.split(" "):
+        if line and not fits(f"{line} {word}"):
+            lines.append(line)
+            line = word
+        else:
+            line = f"{line} {word}".strip()
+    title.set_text("\n".join(lines + [line]))
+    return title
+
+
 def save_figure(fig: Figure, path: Path) -> None:
     """Save in the format of the path's suffix (png, svg, pdf) at DPI, PNGs with light compression. Axes left on
     matplotlib's automatic tick locator get at most ~5 ticks: building and drawing tick artists is most of the

@@ -59,7 +59,7 @@ def sensitivity_figures(result: SensitivityRun, out: Path) -> list[Path]:
     sc = result.scenario
     # (a) beta x tau
     df = _as_printed(result)
-    fig = new_figure(10.0, 4.0)
+    fig = new_figure(10.0, 4.0, layout="constrained")
     ax_ev, ax_err = fig.subplots(1, 2)
     taus = sorted(df["tau"].unique())
     cmap = __import__("matplotlib").colormaps["viridis"]
@@ -74,14 +74,13 @@ def sensitivity_figures(result: SensitivityRun, out: Path) -> list[Path]:
     ax_ev.legend(fontsize=6.5, ncol=2, title="tau (m/s)", title_fontsize=7)
     fig.suptitle(f"(a) Proposed law: events and error against beta and tau ({sc.time.duration_s:g} s, "
                  f"{sc.n_followers} followers; dotted: the scenario's beta)", fontsize=10)
-    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.13, top=0.88, wspace=0.28)
     paths.append(out / "sensitivity_beta_tau.png")
     save_png(fig, paths[-1])
 
     # (a') Alg 37's knobs at the stated D: one panel per k1_factor, lines per rho_b_fraction
     df = result.alg37_knobs
     k1s = sorted(df["alg37_k1_factor"].unique())
-    fig = new_figure(3.0 * len(k1s) + 1.0, 5.6)
+    fig = new_figure(3.0 * len(k1s) + 1.0, 5.6, layout="constrained")
     axes = np.atleast_2d(fig.subplots(2, len(k1s), sharex=True, sharey="row"))
     if axes.shape[0] != 2:
         axes = axes.T
@@ -109,14 +108,13 @@ def sensitivity_figures(result: SensitivityRun, out: Path) -> list[Path]:
                        bbox_to_anchor=(1.02, 1.0))
     fig.suptitle(f"(a') Alg 37 over its knobs at the stated D = {sc.alg37.disturbance_bound:.3f} m/s "
                  f"(dotted: the scenario's beta = {sc.alg37.beta:g})", fontsize=10)
-    fig.subplots_adjust(left=0.07, right=0.88, bottom=0.1, top=0.88, wspace=0.1, hspace=0.15)
     paths.append(out / "sensitivity_alg37_knobs.png")
     save_png(fig, paths[-1])
 
     # (b) Alg 37 vs D
     df = result.alg37_D
     base = sc.alg37
-    fig = new_figure(10.0, 4.0)
+    fig = new_figure(10.0, 4.0, layout="constrained")
     ax_err, ax_ev = fig.subplots(1, 2)
     for k1, part in df[np.isclose(df["alg37_rho_b_fraction"], base.rho_b_fraction)].groupby("alg37_k1_factor"):
         part = part.sort_values("alg37_D")
@@ -133,13 +131,12 @@ def sensitivity_figures(result: SensitivityRun, out: Path) -> list[Path]:
     ax_err.legend(fontsize=7, title=f"rho_b = {base.rho_b_fraction:g} (K1 - D)", title_fontsize=7)
     fig.suptitle(f"(b) Alg 37 against its assumed bound D (dashed: true max |d| = {result.max_abs_d:.3f} m/s; "
                  f"dotted: stated bound {sc.disturbance.bound:.3f})", fontsize=10)
-    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.13, top=0.88, wspace=0.28)
     paths.append(out / "sensitivity_alg37_D.png")
     save_png(fig, paths[-1])
 
     # (c) every honest run; each law's front; two error measures
     par = result.pareto
-    fig = new_figure(11.0, 4.8)
+    fig = new_figure(11.0, 4.8, layout="constrained")
     axes = fig.subplots(1, 2, sharex=True, sharey=True)
     for ax, measure, title in ((axes[0], "mean_consensus_error_m", "Table 1's measure: mean over all samples"),
                                (axes[1], "mean_consensus_error_after_5s_m", "mean from t = 5 s on")):
@@ -160,7 +157,6 @@ def sensitivity_figures(result: SensitivityRun, out: Path) -> list[Path]:
     axes[1].legend(fontsize=7, loc="lower left")
     fig.suptitle("(c) Events against error over each law's whole knob set (dots: runs; lines: each law's front; "
                  "hollow large markers: the paper's Table 1)", fontsize=9.5)
-    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.11, top=0.88, wspace=0.08)
     paths.append(out / "pareto.png")
     save_png(fig, paths[-1])
 
@@ -178,7 +174,7 @@ def _sign_window_figure(result: SensitivityRun):
     from analysis.plotting import held_steps, new_figure
 
     sc = result.scenario
-    fig = new_figure(10.0, 5.0)
+    fig = new_figure(10.0, 5.0, layout="constrained")
     axes = fig.subplots(2, 2, sharex="col")
     for col, sw in enumerate(("tanh", "sign")):
         win = result.sign_window[result.sign_window["switching"] == sw]
@@ -200,7 +196,6 @@ def _sign_window_figure(result: SensitivityRun):
     axes[1, 0].legend(fontsize=7, loc="upper right")
     fig.suptitle(f"Proposed law, tanh(beta S) with beta = {sc.proposed.beta:g} against sign(S) (ticks: events)",
                  fontsize=10)
-    fig.subplots_adjust(left=0.09, right=0.98, bottom=0.11, top=0.88, wspace=0.2, hspace=0.25)
     return fig
 
 
