@@ -147,8 +147,9 @@ def mission_differences(df: pd.DataFrame) -> pd.DataFrame:
 
 
 def verdict_text(df: pd.DataFrame) -> list[str]:
-    """The written verdict, from the numbers: per mission, the proposed law against Alg 37 (followers where it
-    is lower, mean and fan-zone errors, events) and, with several missions, what the difference of mission does."""
+    """The written verdict, from the numbers: per mission that flew both laws, the proposed law against Alg 37
+    (followers where it is lower, mean and fan-zone errors, events) and, with several missions, what the
+    difference of mission does to each law; no line for a mission of one law (`single_law_text`)."""
     lines = []
     base = registry.label(BASELINE)
     m = by_mission(df)
@@ -176,8 +177,6 @@ def verdict_text(df: pd.DataFrame) -> list[str]:
             lines.append(f"- **{other} against {ref}**, {registry.label(alg)}: mean error changes by "
                          f"{g['mean_error_change_m'].mean():+.3f} m on average over the followers, the fan-zone "
                          f"error by {z.mean():+.3f} m, events by {g['events_change'].sum():+.0f}.")
-    if not lines:
-        lines.append(f"- No run has both the proposed law and {base}: nothing to compare.")
     return lines
 
 
@@ -280,11 +279,13 @@ def write_report(run_dirs: list[Path], out: Path, *, figures: bool = True, fmt: 
     if not diff.empty:
         diff.to_csv(out / "mission_differences.csv", index=False)
     flown = registry.in_registry_order(sorted(set(df["algorithm"])))
-    if v.empty:     # no run flew both laws: a report of each law flown, nothing to compare
+    both = bm.groupby("mission")["algorithm"].agg(lambda a: {PROPOSED, BASELINE} <= set(a))
+    compared = bool(both.any())
+    if not compared:     # no mission flew both laws: a report of each law flown, nothing to compare
         lines = [f"# Flight report: {', '.join(registry.title(a) for a in flown)}", "",
-                 f"No run here flew both {registry.title(PROPOSED)} and {registry.title(BASELINE)}: the report "
-                 f"gives each law's own statistics, events, errors{' and observer' if PROPOSED in flown else ''}, "
-                 "and compares nothing.", ""]
+                 f"No mission here was flown with both {registry.title(PROPOSED)} and {registry.title(BASELINE)}: "
+                 f"the report gives each law's own statistics, events, errors"
+                 f"{' and observer' if PROPOSED in flown else ''}, and compares no two laws.", ""]
     else:
         lines = [f"# Flight comparison: {registry.title(PROPOSED)} vs {registry.title(BASELINE)}", ""]
     number = 0
@@ -361,9 +362,9 @@ def write_report(run_dirs: list[Path], out: Path, *, figures: bool = True, fmt: 
             f"algorithm ({', '.join(registry.title(a) for a in flown)}), colour: mission."))
     if not v.empty:
         lines += ["## Verdicts", "", markdown_table(v), ""]
-    verdict = verdict_text(df) if not v.empty else []
-    lines += ["## Verdict" if verdict else "## Summary", ""] + verdict
-    lines += single_law_text(df, tracked_all, fan_zones) + [""]
+    written = verdict_text(df) + single_law_text(df, tracked_all, fan_zones)
+    lines += ["## Verdict" if compared else "## Summary", ""]
+    lines += (written or ["- No follower's statistics in these runs."]) + [""]
     path = out / "report.md"
     path.write_text("\n".join(lines))
     return path

@@ -228,6 +228,17 @@ def test_a_comparison_with_a_mission_flown_by_one_law(runs, tmp_path):
     assert "nothing to compare" not in text and not NAN_WORD.search(text)
 
 
+def test_two_runs_of_one_mission_each_of_one_law_are_compared_by_mission(tmp_path):
+    """No run flew both laws, but the mission was flown with both: its verdict compares them (over the runs)."""
+    a = make_flight_run(tmp_path, "a", "fan", str(FAN), {"proposed": 1.0})
+    b = make_flight_run(tmp_path, "b", "fan", str(FAN), {"alg37": 1.5})
+    text = compare.write_report([a, b], tmp_path / "report", figures=False).read_text()
+    assert text.startswith("# Flight comparison: ") and "## Verdicts" not in text
+    verdict = text[text.index("## Verdict\n"):]
+    assert "- **fan** (1 run): the proposed law's mean consensus error is lower than Alg 37's for 3 of 3" in verdict
+    assert "only" not in verdict
+
+
 def test_the_compare_command_on_one_law_prints_no_ratio(tmp_path, capsys):
     from etasmc_sitl.cli import main
 
