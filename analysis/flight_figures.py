@@ -95,9 +95,9 @@ def write_all(records: pd.DataFrame, out: Path, prefix: str, *, mission: Mapping
             save(control_input(g, alg), f"fig19_control_input_{alg}", paper_figure(alg, "control_input"),
                  f"{registry.title(alg)}: norm of the control input |u_i| (the commanded velocity sent, held "
                  "between events) of each UAV, and UAV0's speed.")
-        under = ("under each algorithm (" + ", ".join(registry.title(a) for a in by_alg) + ")" if len(by_alg) > 1
-                 else f"under {registry.title(next(iter(by_alg)))}")
-        save(event_raster(by_alg, mission), "event_raster", "", f"Events of every UAV {under}, the phases shaded"
+        titles = [registry.title(a) for a in by_alg]
+        under = " and ".join([", ".join(titles[:-1]), titles[-1]] if len(titles) > 1 else titles)
+        save(event_raster(by_alg, mission), "event_raster", "", f"Events of every UAV under {under}, the phases shaded"
              + (", the time each UAV spends in the fan zone marked under its row" if mission.get("fan_zone") else
                 "; the mission has no fan zone") + ".")
         if proposed in by_alg and baseline in by_alg:

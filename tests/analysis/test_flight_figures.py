@@ -136,6 +136,8 @@ def test_compare_groups_by_mission_and_writes_a_verdict(runs, tmp_path):
     fan, calm = text.index("### fan_on"), text.index("### fan_off")
     top = [line for line in text.splitlines() if line.startswith("*Figure") and "Top-down view" in line]
     assert len(top) == 2 and ("no wind map" in top[0]) == (fan > calm) and ("no wind map" in top[1]) == (fan < calm)
+    raster = [line for line in text.splitlines() if line.startswith("*Figure") and "Events of every UAV" in line]
+    assert len(raster) == 2 and all("under proposed ET-ASMC and Alg 37 (Nair et al.)," in c for c in raster)
     assert (tmp_path / "cmp" / "events_vs_error.svg").is_file()
     d = pd.read_csv(tmp_path / "cmp" / "mission_differences.csv")
     assert set(d["mission"]) == {"calm"} and set(d["against"]) == {"fan"}
