@@ -59,14 +59,18 @@ def write_all(records: pd.DataFrame, out: Path, prefix: str, *, mission: Mapping
                           title="Fig. 13. Communication network in the experiment (0 = UAV0, the virtual leader)"),
                  "fig13_graph", "Fig. 13", "Communication network in the experiment: an arrow from the agent heard "
                  "to the UAV that hears it; UAV0 is the virtual leader.")
-        save(topdown(by_alg, mission, maps), "topdown", "", "Top-down view of each flight: paths, the leader, the "
-             "formation at the phase changes and the wind at the flight height (the simulator's wind map, "
-             "wind-ALG.csv)" + ("" if maps else "; this run folder has no wind map (calm air, a real flight or an "
-                                "older run): drawn without the wind") + ".")
+        flights = ("Top-down view of each flight" if len(by_alg) > 1 else
+                   f"Top-down view of the flight of {registry.title(next(iter(by_alg)))}")
+        save(topdown(by_alg, mission, maps), "topdown", "", f"{flights}: paths, the leader, the formation at the "
+             "phase changes" + (", the fan zone (dashed)" if mission.get("fan_zone") else "")
+             + (" and the wind at the flight height (the simulator's wind map, wind-ALG.csv)" if maps else
+                "; this run folder has no wind map (calm air, a real flight or an older run): drawn without the "
+                "wind") + ".")
+        same_scale = "; the same error scale for every algorithm" if len(by_alg) > 1 else ""
         for alg, g in by_alg.items():
             save(tracking(g, alg, err_max), f"{tracking_stem(alg)}_tracking_{alg}", paper_figure(alg, "tracking"),
                  f"{registry.title(alg)}: (a)-(c) X, Y, Z position (solid) and slot x0 - delta_i (dashed), (d) "
-                 "consensus error |xt_i| (m); the same error scale for every algorithm.")
+                 f"consensus error |xt_i| (m){same_scale}.")
         if proposed in by_alg:
             g = by_alg[proposed]
             save(gains(g), f"fig16_gains_{proposed}", "Fig. 16", "Adaptive switching gain rho_i (10) and the gains "
@@ -80,7 +84,8 @@ def write_all(records: pd.DataFrame, out: Path, prefix: str, *, mission: Mapping
             if d_wind is not None:
                 save(observer_tracking_figure(g, d_wind), f"observer_tracking_{proposed}", "", "The observer's "
                      "estimate dh (solid) of every UAV against the wind-induced disturbance the simulator applied "
-                     "(dashed) on the fan's axis (paper y) and along the path (x), with the correlation.")
+                     "(dashed) on the paper x and y axes, each panel titled with their correlation, or with why "
+                     "there is none (no wind on that axis).")
         for alg, g in by_alg.items():
             save(measurement_error(g, alg), f"fig18_measurement_error_{alg}", paper_figure(alg, "measurement_error"),
                  f"{registry.title(alg)}: measurement error |e_i| of the trigger for each UAV against its threshold "
@@ -90,8 +95,11 @@ def write_all(records: pd.DataFrame, out: Path, prefix: str, *, mission: Mapping
             save(control_input(g, alg), f"fig19_control_input_{alg}", paper_figure(alg, "control_input"),
                  f"{registry.title(alg)}: norm of the control input |u_i| (the commanded velocity sent, held "
                  "between events) of each UAV, and UAV0's speed.")
-        save(event_raster(by_alg, mission), "event_raster", "", "Events of every UAV under every algorithm, the "
-             "phases shaded, the time each UAV spends in the fan zone marked under its row.")
+        titles = [registry.title(a) for a in by_alg]
+        under = " and ".join([", ".join(titles[:-1]), titles[-1]] if len(titles) > 1 else titles)
+        save(event_raster(by_alg, mission), "event_raster", "", f"Events of every UAV under {under}, the phases shaded"
+             + (", the time each UAV spends in the fan zone marked under its row" if mission.get("fan_zone") else
+                "; the mission has no fan zone") + ".")
         if proposed in by_alg and baseline in by_alg:
             save(overlay(by_alg[proposed], by_alg[baseline], mission), "consensus_overlay", "",
                  f"Consensus error |xt_i| of each UAV, proposed law against {registry.label(baseline)} on one axis; "
@@ -176,11 +184,10 @@ def observer_tracking_figure(g: pd.DataFrame, d_wind: pd.DataFrame):
         t = h[COLUMNS["t"]].to_numpy()
         for k, ax in zip((0, 1), row):
             dh = h[COLUMNS["dh"][k]].to_numpy(float)
-            ok = np.isfinite(dw[:, k]).all() and np.std(dw[:, k]) > 0 and np.std(dh) > 0
-            corr = float(np.corrcoef(dw[:, k], dh)[0, 1]) if ok else float("nan")
             ax.plot(t, dw[:, k], color="k", ls="--", lw=0.9, label="d_wind (simulator)")
             ax.plot(t, dh, color=follower_color(int(f)), lw=1.1, label="dh (observer)")
-            ax.set_title(y=1.0, loc="left", label=f"{uav(f)}, {'xy'[k]}: corr {corr:.2f}", fontsize=8)
+            ax.set_title(y=1.0, loc="left", label=f"{uav(f)}, {'xy'[k]}: {correlation_text(dw[:, k], dh)}",
+                         fontsize=8)
             ax.grid(alpha=0.3)
         row[0].set_ylabel("m/s")
     axes[0, 0].legend(fontsize=6.5, loc="upper left")
@@ -188,6 +195,22 @@ def observer_tracking_figure(g: pd.DataFrame, d_wind: pd.DataFrame):
         ax.set_xlabel("mission time (s)")
     fig.suptitle("The observer against the wind-induced disturbance, proposed law")
     return fig
+
+
+def correlation_text(d_wind: np.ndarray, dh: np.ndarray) -> str:
+    """"corr 0.78" of the applied wind-induced disturbance and the observer's estimate on one axis, or why there is
+    no correlation: no wind record, no wind on the axis (or a constant one), dh constant or not recorded. The
+    condition is runlog.observer.observer_tracking's (a standard deviation of 0), so the figure and
+    observer_tracking.csv agree."""
+    if d_wind.size == 0 or not np.isfinite(d_wind).all():
+        return "no wind record of this UAV"
+    if not np.std(d_wind) > 0:
+        return "no wind on this axis" if not np.any(d_wind) else "the wind is constant on this axis"
+    if not np.isfinite(dh).all():
+        return "no dh recorded"
+    if not np.std(dh) > 0:
+        return "dh constant"
+    return f"corr {float(np.corrcoef(d_wind, dh)[0, 1]):.2f}"
 
 
 def disturbance(g: pd.DataFrame, truth: pd.DataFrame | None = None, follower: int = 1,

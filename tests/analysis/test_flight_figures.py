@@ -3,6 +3,7 @@ folders (fan on, with the simulator's wind map, and fan off)."""
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -10,68 +11,20 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-import tomli_w
 
 from analysis import compare, flight_figures as ff, flight_views
 from analysis.plotting import styled
 from etasmc_sitl.errors import ConfigError
-from etasmc_sitl.plant.wind import load_wind, sample_paper_grid
 from etasmc_sitl.runlog import windmap
 
-ROOT = Path(__file__).resolve().parents[2]
-FAN = ROOT / "aircraft" / "wind" / "fan.toml"
-DELTA = np.array([[0.0, 1.75, 0.0], [0.0, -0.75, 0.0], [1.0, 0.5, 0.0]])
-THRESHOLD = {"proposed": 0.05, "alg37": 0.075}      # tau; rho_b = 0.5 (1.5 - 1) 0.3
-
-
-def _records(alg: str, scale: float, n: int = 400, dt: float = 0.05) -> pd.DataFrame:
-    """A leader that waits 5 s, moves 4 m along x in 4 s, hovers; followers offset by a decaying error."""
-    t = np.arange(n) * dt
-    s = np.clip((t - 5.0) / 4.0, 0.0, 1.0)
-    lead = np.stack((-2.5 + 4.0 * s, 0 * t, 0.5 + 0 * t), axis=1)
-    lead_v = np.stack((np.where((t > 5.0) & (t < 9.0), 1.0, 0.0), 0 * t, 0 * t), axis=1)
-    rows = []
-    for i in range(3):
-        xt = scale * np.exp(-t / 3.0)[:, None] * np.array([0.5, -0.5, 0.02]) * (i + 1)
-        pos = xt + lead - DELTA[i]
-        cmd = lead_v + 0.3 * np.cos(t + i)[:, None]
-        vel = cmd + 0.1                                     # v != u: Fig. 19 must plot u
-        event = (np.arange(n) % (5 + i)) == 0
-        frame = {"algorithm": alg, "follower": i + 1, "sysid": i + 1, "t_s": t, "vehicle_time_s": t + 12.0,
-                 "position_source": "px4", "event": event, "e_norm_m_s": np.where(event, 0.0, 0.04) + 0.9 * (t == 0),
-                 "rho_m_s": 0.5 + 0.1 * t, "K0_m_s": 1 + 0.01 * t, "K1_1_s": 0.1 + 0 * t, "K2_1_m_s": 0.1 + 0 * t,
-                 "threshold_m_s": THRESHOLD[alg] + 0 * t}
-        for k, c in enumerate("xyz"):
-            frame |= {f"pos_{c}_m": pos[:, k], f"vel_{c}_m_s": vel[:, k], f"leader_pos_{c}_m": lead[:, k],
-                      f"leader_vel_{c}_m_s": lead_v[:, k], f"xt_{c}_m": xt[:, k], f"cmd_{c}_m_s": cmd[:, k],
-                      f"dh_{c}_m_s": 0.01 * t}
-        rows.append(pd.DataFrame(frame))
-    return pd.concat(rows, ignore_index=True)
-
-
-def _run(tmp: Path, name: str, mission: str, wind: str, scales: dict[str, float]) -> Path:
-    d = tmp / name
-    (d / "records.parquet").mkdir(parents=True)
-    recs = pd.concat([_records(a, s) for a, s in scales.items()], ignore_index=True)
-    recs.to_parquet(d / "records.parquet" / "part-00000.parquet")
-    m = {"name": mission, "description": f"synthetic {mission}", "fan_zone": [[-1.0, 1.0], [-2.5, 3.0]],
-         "graph": {"adjacency": [[0, 0, 1], [1, 0, 1], [0, 0, 0]], "leader": [1, 1, 1]},
-         "sim": {"wind": wind}, "proposed": {"tau": 0.05},
-         "alg37": {"disturbance_bound": 0.3, "k1_factor": 1.5, "rho_b_fraction": 0.5}}
-    (d / "mission.toml").write_bytes(tomli_w.dumps(m).encode())
-    if wind:        # what the simulator writes when it opens (sim.server with --wind-map)
-        grid = windmap.WindMapGrid((-4.5, 2.5), (-3.5, 4.0), (0.5,), step_m=0.25)
-        for alg in scales:
-            windmap.write_wind_map(windmap.wind_map_path(d, alg), grid.points(),
-                                   sample_paper_grid(load_wind(wind), grid.points()).tolist())
-    return d
+from flight_folders import FAN, THRESHOLD, make_flight_run
 
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("flights")
-    on = _run(tmp, "fan_on", "fan", str(FAN), {"proposed": 1.0, "alg37": 1.5})
-    off = _run(tmp, "fan_off", "calm", "", {"proposed": 0.5, "alg37": 0.6})
+    on = make_flight_run(tmp, "fan_on", "fan", str(FAN), {"proposed": 1.0, "alg37": 1.5}, truth=True)
+    off = make_flight_run(tmp, "fan_off", "calm", "", {"proposed": 0.5, "alg37": 0.6})
     return on, off
 
 
@@ -183,6 +136,8 @@ def test_compare_groups_by_mission_and_writes_a_verdict(runs, tmp_path):
     fan, calm = text.index("### fan_on"), text.index("### fan_off")
     top = [line for line in text.splitlines() if line.startswith("*Figure") and "Top-down view" in line]
     assert len(top) == 2 and ("no wind map" in top[0]) == (fan > calm) and ("no wind map" in top[1]) == (fan < calm)
+    raster = [line for line in text.splitlines() if line.startswith("*Figure") and "Events of every UAV" in line]
+    assert len(raster) == 2 and all("under proposed ET-ASMC and Alg 37 (Nair et al.)," in c for c in raster)
     assert (tmp_path / "cmp" / "events_vs_error.svg").is_file()
     d = pd.read_csv(tmp_path / "cmp" / "mission_differences.csv")
     assert set(d["mission"]) == {"calm"} and set(d["against"]) == {"fan"}
@@ -200,3 +155,150 @@ def test_cli_format_option(runs, tmp_path):
     bad = subprocess.run([str(exe), "compare", str(runs[0]), "--out", str(tmp_path), "--format", "jpg"],
                          capture_output=True, text=True)
     assert bad.returncode == 2 and "png" in bad.stderr and "svg" in bad.stderr
+
+
+NAN_WORD = re.compile(r"(?i:\bnan\b)|\bNone\b")
+
+
+def _summary_line(text: str, mission: str) -> str:
+    return next(line for line in text.splitlines() if line.startswith(f"- **{mission}**"))
+
+
+def _captions(text: str) -> list[str]:
+    return [line for line in text.splitlines() if line.startswith("*Figure")]
+
+
+def test_a_run_of_the_proposed_law_alone_gets_its_own_report(tmp_path):
+    """One law flown: its figures (none comparing two laws) and a summary of its own numbers, the runlog's,
+    instead of "nothing to compare"; captions name the law and claim no second one; no nan anywhere."""
+    run = make_flight_run(tmp_path, "alone", "fan", str(FAN), {"proposed": 1.0}, truth=True)
+    text = compare.write_report([run], tmp_path / "report").read_text()
+    _, summary, _ = compare.load_run(run)
+    assert text.startswith("# Flight report: proposed ET-ASMC\n")
+    assert "nothing to compare" not in text and "## Verdict" not in text and "error_vs_alg37" not in text
+    assert "## Summary" in text and not NAN_WORD.search(text)
+    line = _summary_line(text, "fan")
+    events = summary["events"]
+    assert (f"only proposed ET-ASMC flown: {events.sum()} events ({events.min()} to {events.max()} per follower)"
+            in line)
+    assert f"mean consensus error {summary['mean_consensus_error_m'].mean():.3f} m" in line
+    assert f"the largest {summary['max_consensus_error_m'].max():.3f} m" in line
+    zone = summary["fan_zone_mean_error_m"]
+    assert f"In the fan zone the mean error is {zone.mean():.3f} m" in line and f"{zone.count()} of 3 followers" in line
+    # the observer: the fan blows along paper y, so x (and z) have no wind; y's correlation is observer_tracking's
+    tracking = pd.read_csv(tmp_path / "report" / "observer_tracking.csv")
+    assert (tracking["rms_d_x_m_s"] == 0).all() and (tracking["rms_d_y_m_s"] > 0).all()
+    corr = tracking["corr_d_dh_y"]
+    assert f"corr {corr.min():.2f} to {corr.max():.2f} on y; no wind on x, z" in line
+    written = {p.name for p in (tmp_path / "report").iterdir()}
+    assert {"alone_topdown.png", "alone_fig15_tracking_proposed.png", "alone_fig16_gains_proposed.png",
+            "alone_fig17_disturbance_uav1_proposed.png", "alone_observer_tracking_proposed.png",
+            "alone_fig18_measurement_error_proposed.png", "alone_fig19_control_input_proposed.png",
+            "alone_event_raster.png", "events_vs_error.png"} <= written
+    assert not any("alg37" in name or "consensus_overlay" in name for name in written)
+    captions = _captions(text)
+    assert not any(w in c for c in captions for w in ("both", "every algorithm", "each flight", "same error scale"))
+    assert any(c.startswith("*Figure") and "Events of every UAV under proposed ET-ASMC" in c for c in captions)
+    assert any("Top-down view of the flight of proposed ET-ASMC" in c for c in captions)
+
+
+def test_a_run_of_alg37_alone_in_calm_air(tmp_path):
+    run = make_flight_run(tmp_path, "alone37", "calm", "", {"alg37": 1.0}, fan_zone=False)
+    text = compare.write_report([run], tmp_path / "report").read_text()
+    assert text.startswith("# Flight report: Alg 37 (Nair et al.)\n") and not NAN_WORD.search(text)
+    line = _summary_line(text, "calm")
+    assert "only Alg 37 (Nair et al.) flown" in line and "The mission has no fan zone." in line
+    assert "observer" not in line                        # Alg 37 has none
+    assert "Observer diagnostics: none (no proposed-law flight)." in text
+    assert "Alg 37 designed for D = 0.3 m/s: K1 = " in text
+    raster = next(c for c in _captions(text) if "Events of every UAV" in c)
+    assert "under Alg 37 (Nair et al.)" in raster and "the mission has no fan zone" in raster
+    top = next(c for c in _captions(text) if "Top-down" in c)
+    assert "fan zone" not in top and "no wind map" in top
+    events = next(c for c in _captions(text) if "Events against mean consensus error" in c)
+    assert "inside the fan zone" not in events
+
+
+def test_a_comparison_with_a_mission_flown_by_one_law(runs, tmp_path):
+    """A mission of both laws gets its verdict, one of a single law its summary, in one Verdict section."""
+    alone = make_flight_run(tmp_path, "alone", "solo", str(FAN), {"proposed": 1.0})
+    text = compare.write_report([runs[0], alone], tmp_path / "report", figures=False).read_text()
+    assert text.startswith("# Flight comparison: proposed ET-ASMC vs Alg 37 (Nair et al.)\n")
+    verdict = text[text.index("## Verdict\n"):]
+    assert "- **fan** (1 run): the proposed law's mean consensus error is lower" in verdict
+    assert "- **solo** (1 run, 3 followers), only proposed ET-ASMC flown" in verdict
+    assert "nothing to compare" not in text and not NAN_WORD.search(text)
+
+
+def test_two_runs_of_one_mission_each_of_one_law_are_compared_by_mission(tmp_path):
+    """No run flew both laws, but the mission was flown with both: its verdict compares them (over the runs)."""
+    a = make_flight_run(tmp_path, "a", "fan", str(FAN), {"proposed": 1.0})
+    b = make_flight_run(tmp_path, "b", "fan", str(FAN), {"alg37": 1.5})
+    text = compare.write_report([a, b], tmp_path / "report", figures=False).read_text()
+    assert text.startswith("# Flight comparison: ") and "## Verdicts" not in text
+    verdict = text[text.index("## Verdict\n"):]
+    assert "- **fan** (1 run): the proposed law's mean consensus error is lower than Alg 37's for 3 of 3" in verdict
+    assert "only" not in verdict
+
+
+def test_the_compare_command_on_one_law_prints_no_ratio(tmp_path, capsys):
+    from etasmc_sitl.cli import main
+
+    run = make_flight_run(tmp_path, "alone", "calm", "", {"proposed": 1.0})
+    assert main(["compare", str(run), "--no-figures", "--out", str(tmp_path / "report")]) == 0
+    out = capsys.readouterr().out
+    assert "error_vs_alg37" not in out and "NaN" not in out and "report:" in out
+
+
+def test_a_mission_without_the_bound_says_so(runs):
+    records = compare.load_run(runs[0])[0]
+    lines = compare.design_lines(records, {"alg37": {}})
+    assert lines[0].startswith("Alg 37 (the run's mission states no D): K1 = ") and "None" not in lines[0]
+
+
+def test_observer_panels_say_why_there_is_no_correlation(runs):
+    """On an axis without wind the panel says so instead of "corr nan"; elsewhere it gives the correlation of
+    the applied wind-induced disturbance (runlog.observer) with dh, as observer_tracking.csv does."""
+    from etasmc_sitl.runlog.observer import d_wind_at_ticks
+
+    records, _, mission = compare.load_run(runs[0])
+    tracking, d_wind, why = compare.observer_diagnostics(runs[0], records, mission)
+    assert not why
+    g = records[records["algorithm"] == "proposed"]
+    with styled():
+        fig = ff.observer_tracking_figure(g, d_wind)
+    titles = [ax.get_title(loc="left") for ax in fig.axes]
+    for f in (1, 2, 3):
+        h = g[g["follower"] == f]
+        dw = d_wind_at_ticks(h, d_wind)
+        assert np.ptp(dw[:, 0]) == 0 and np.ptp(dw[:, 1]) > 0          # the fan blows along y
+        want = np.corrcoef(dw[:, 1], h["dh_y_m_s"])[0, 1]
+        assert f"UAV{f}, x: no wind on this axis" in titles
+        assert f"UAV{f}, y: corr {want:.2f}" in titles
+        assert f"{want:.2f}" == f"{tracking.set_index('follower').loc[f, 'corr_d_dh_y']:.2f}"
+    assert not any(NAN_WORD.search(t) for t in titles)
+
+
+@pytest.mark.parametrize("d_wind, dh, says", [
+    (np.zeros(5), np.arange(5.0), "no wind on this axis"),
+    (np.full(5, 0.4), np.arange(5.0), "the wind is constant on this axis"),
+    (np.array([0.0, 1.0, np.nan, 1.0, 0.0]), np.arange(5.0), "no wind record of this UAV"),
+    (np.arange(5.0), np.full(5, 0.2), "dh constant"),
+    (np.arange(5.0), np.full(5, np.nan), "no dh recorded"),
+    (np.arange(5.0), 2 * np.arange(5.0), "corr 1.00"),
+    (np.arange(5.0), -np.arange(5.0), "corr -1.00"),
+])
+def test_correlation_text(d_wind, dh, says):
+    assert ff.correlation_text(d_wind, dh) == says
+
+
+def test_the_overlay_title_of_a_uav_without_an_error_recorded(runs):
+    records = compare.load_run(runs[1])[0].copy()
+    lost = (records["algorithm"] == "alg37") & (records["follower"] == 2)
+    records.loc[lost, ["xt_x_m", "xt_y_m", "xt_z_m"]] = np.nan
+    by_alg = {a: records[records["algorithm"] == a] for a in ("proposed", "alg37")}
+    with styled():
+        fig = flight_views.overlay(by_alg["proposed"], by_alg["alg37"], {})
+    title = fig.axes[1].get_title(loc="left")
+    assert title.startswith("UAV2: proposed ET-ASMC mean ")
+    assert title.endswith("Alg 37 (Nair et al.): no error recorded")
