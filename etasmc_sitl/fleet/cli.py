@@ -131,8 +131,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "records and lands (docs/decentralized.md)")
     p.add_argument("--communication", choices=("continuous", "event"), default=None,
                    help="with --decentralized: override the mission's [communication] mode")
-    p.add_argument("--no-compare", action="store_true", help="skip the comparison report (written by default "
-                   "when two or more algorithms flew)")
+    p.add_argument("--no-compare", action="store_true", help="skip the report (written by default: the "
+                   "comparison when both algorithms flew, a single-law report with its figures when one did)")
     p.add_argument("--format", choices=("png", "svg", "pdf"), default="png", dest="fmt",
                    help="file format of the comparison's figures (150 dpi)")
     p.set_defaults(func=run)
@@ -234,8 +234,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"{o.algorithm}: {o.reason} ({o.wall_s:.1f} s wall, {o.clock}, ended in {o.phase or 'start-up'})")
         for f, lg in sorted(o.logs.items()):
             print(f"  follower {f} (sysid {lg['sysid']}) ULog: {lg['path'] or lg['reason']}")
-    if (result.summary is not None and result.summary["algorithm"].nunique() > 1 and not args.no_compare
-            and not result.interrupted):
+    if result.summary is not None and not result.summary.empty and not args.no_compare and not result.interrupted:
+        # both laws: the comparison; one: its own report (figures and a single-law summary)
         from analysis.compare import comparison, verdicts, write_report
 
         report = write_report([out], out / "compare", fmt=args.fmt)
@@ -244,7 +244,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"proposed vs alg37: lower mean consensus error for {r.proposed_better_for} of {r.followers} "
                   f"followers ({r.proposed_mean_error_m:.3f} vs {r.alg37_mean_error_m:.3f} m on average); "
                   f"events {r.proposed_events} vs {r.alg37_events}")
-        print(f"comparison: {report}")
+        print(f"{'comparison' if result.summary['algorithm'].nunique() > 1 else 'report'}: {report}")
     print(f"run folder: {out}")
     if result.interrupted:
         print(f"etasmc-sitl fly: interrupted by {result.interrupted}", file=sys.stderr)

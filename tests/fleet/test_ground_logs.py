@@ -182,6 +182,18 @@ def test_the_ground_tlog_holds_every_ack_and_command_counted_against_the_vehicle
 
 
 @pytest.mark.timeout(240)
+def test_a_flight_of_one_law_writes_its_own_report_and_figures(flown):
+    """Issue 25 item 5: `fly --algorithm proposed` writes compare/report.md as a single-law report, with figures."""
+    out, proc = flown
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    report = (out / "compare" / "report.md").read_text()
+    assert report.startswith("# Flight report: proposed"), report[:200]
+    assert "nothing to compare" not in report
+    assert list((out / "compare").glob("*.png")), sorted(p.name for p in (out / "compare").iterdir())
+    assert f"report: {out / 'compare'}" in proc.stdout
+
+
+@pytest.mark.timeout(240)
 def test_fly_keeps_each_vehicles_own_tlog_when_asked(flown):
     """--vehicle-tlogs: the simulator's tlog of each vehicle (what it sent and got) in the run folder, read by
     pymavlink: its heartbeats, and the COMMAND_ACK it sent for every command of the flight."""
