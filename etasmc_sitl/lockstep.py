@@ -132,15 +132,21 @@ def message_op(msg) -> tuple[str, list] | None:
 
 
 def frame_ids(data: bytes) -> list[tuple[int, int, int]]:
-    """Every MAVLink 2 frame in a datagram: (offset, length, message id); a datagram that does not parse as
-    MAVLink 2 frames gives what parsed before the first bad byte."""
+    """Every MAVLink frame in a datagram, MAVLink 2 or 1: (offset, length, message id); a datagram that does not
+    parse as MAVLink frames gives what parsed before the first bad byte. (MAVSDK speaks MAVLink 1 on some of its
+    links: with 25 instances in one process, measured, the link of the 20th sent every message as MAVLink 1.)"""
     out, i, n = [], 0, len(data)
-    while i + 12 <= n and data[i] == 0xFD:
-        length, incompat = data[i + 1], data[i + 2]
-        size = 12 + length + (13 if incompat & 0x01 else 0)
+    while i + 8 <= n:
+        stx, length = data[i], data[i + 1]
+        if stx == 0xFD and i + 12 <= n:
+            size = 12 + length + (13 if data[i + 2] & 0x01 else 0)
+            mid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
+        elif stx == 0xFE:
+            size, mid = 8 + length, data[i + 5]
+        else:
+            break
         if i + size > n:
             break
-        mid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
         out.append((i, size, mid))
         i += size
     return out
@@ -165,7 +171,10 @@ def content_key(data: bytes) -> bytes:
         return data
     parts = []
     for o, _, mid in frames:
-        header, payload = data[o + 5:o + 10], data[o + 10:o + 10 + data[o + 1]]
+        if data[o] == 0xFD:      # sysid, compid, msgid (3 bytes); payload
+            header, payload = data[o + 5:o + 10], data[o + 10:o + 10 + data[o + 1]]
+        else:                    # MAVLink 1: sysid, compid, msgid (1 byte); payload
+            header, payload = data[o + 3:o + 6], data[o + 6:o + 6 + data[o + 1]]
         parts.append(header + payload[WALL_CLOCK_PREFIX_B.get(mid, 0):])
     return b"".join(parts)
 
