@@ -24,6 +24,9 @@ from etasmc_sitl.fleet.lockstep import LockstepLoop
 from etasmc_sitl.fleet.mission import Mission
 from etasmc_sitl.fleet.outcome import Phase
 
+# MAVSDK 4.1 instances in one process: measured, with 20 the 20th spoke MAVLink 1 on its link and the process
+# aborted at exit (free(): invalid pointer); 15 flew clean. A fleet with more links shares instances.
+MAX_INSTANCES = 16
 STRANGER_WAIT_S = 1.2      # every other vehicle on these links gets one heartbeat period (1 s) to show itself
 CALL_THREADS_PER_VEHICLE = 4   # a command, a parameter, a setpoint and a log request of each vehicle at once
 
@@ -34,6 +37,20 @@ class NotConnected(EtasmcError):
     def __init__(self, message: str, phase: Phase, refused: bool = False) -> None:
         super().__init__(message)
         self.phase, self.refused = phase, refused
+
+
+def instances_for(n_links: int, mocap: bool) -> list[int]:
+    """Which MAVSDK instance serves each of `n_links` links: its own (k) up to MAX_INSTANCES links; beyond, the
+    links share MAX_INSTANCES instances round-robin. NotConnected (refused) for a mocap flight with more links:
+    an instance sends the forwarded poses on every link it has."""
+    if n_links <= MAX_INSTANCES:
+        return list(range(n_links))
+    if mocap:
+        raise NotConnected(f"{n_links} links with motion capture: each needs a MAVSDK instance of its own (the poses "
+                           f"are forwarded on every link of an instance), and MAVSDK 4.1 takes at most {MAX_INSTANCES} "
+                           "in one process: fly at most that many followers, or put several vehicles on one link "
+                           "(a radio) with positions from their own telemetry", Phase.CONNECT, refused=True)
+    return [k % MAX_INSTANCES for k in range(n_links)]
 
 
 @dataclass
@@ -66,15 +83,20 @@ async def connected(mission: Mission, urls: list[str], sysids: list[int], follow
             capture = TlogCapture(tlog_path)
             links.callback(lambda: on_tlog({"path": capture.path.name, "packets": capture.writer.packets}))
             links.enter_context(capture)
-        mavsdks = [await links.enter_async_context(Mavsdk(cfg)) for _ in urls]   # one per link: vh.connect
+        serving = instances_for(len(urls), mission.positions.source == "mocap")
+        instances = [await links.enter_async_context(Mavsdk(cfg)) for _ in range(max(serving, default=-1) + 1)]
+        mavsdks = [instances[k] for k in serving]            # one per link where it can be: vh.connect
         try:
             via = [capture.tap(u) for u in urls] if capture else list(urls)    # a udpin link through the tlog's relay
-            forward = {v: capture.forward_url for u, v in zip(urls, via) if u in capture.fell_back} if capture else {}
+            shared = {k for k in serving if serving.count(k) > 1}
+            # (no forwarding fallback on a shared instance: it would forward one vehicle's link to the other's)
+            forward = {v: capture.forward_url for u, v, k in zip(urls, via, serving)
+                       if u in capture.fell_back and k not in shared} if capture else {}
             found = await stopper.run(vh.connect(mavsdks, via, sysids, mission.safety.connect_timeout_s,
                                                  forward_to=forward), Phase.CONNECT)
             shown = dict(zip(via, urls))
-            for v in found.values():
-                v.url = shown[v.url]           # the link as the user named it, not the relay's loopback port
+            for v in found.values():           # the link as the user named it, not the relay's loopback port
+                v.url = ", ".join(shown[u] for u in v.url.split(", "))
             await stopper.run(asyncio.sleep(STRANGER_WAIT_S), Phase.CONNECT)
             extra = sorted(set(await vh.count_systems(mavsdks)) - set(sysids))
         except LinkError as exc:

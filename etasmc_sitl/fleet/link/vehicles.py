@@ -135,14 +135,16 @@ def route_mavsdk_logs() -> None:
 
 async def connect(mavsdks: list[Any], urls: list[str], sysids: list[int], timeout_s: float,
                   forward_to: dict[str, str] | None = None) -> dict[int, VehicleLink]:
-    """Add URL k to MAVSDK instance k and wait until a system with each wanted sysid has an autopilot.
-    With `forward_to` (URL -> a `udpout://` URL: the ground tlog's fallback, `capture.py`), the instance of
-    such a URL also gets that connection, both with MAVSDK's forwarding on: what arrives on the link is
-    copied there.
+    """Add URL k to MAVSDK instance `mavsdks[k]` and wait until a system with each wanted sysid has an
+    autopilot. With `forward_to` (URL -> a `udpout://` URL: the ground tlog's fallback, `capture.py`), the
+    instance of such a URL also gets that connection, both with MAVSDK's forwarding on: what arrives on the
+    link is copied there.
 
-    One MAVSDK instance per link, not one for all: MAVSDK sends a message without a target system
-    (VISION_POSITION_ESTIMATE, ODOMETRY: the forwarded mocap poses) on every connection it has, so with
-    one instance every vehicle would receive every body's pose and take it for its own."""
+    One MAVSDK instance per link where it can be (`session.instances_for`), not one for all: MAVSDK sends a
+    message without a target system (VISION_POSITION_ESTIMATE, ODOMETRY: the forwarded mocap poses) on every
+    connection it has, so with one instance every vehicle would receive every body's pose and take it for its
+    own. An instance serving several links (a fleet larger than MAX_INSTANCES) names all of them as the
+    vehicle's `url`: which of them carried it is not known."""
     from mavsdk.asyncio.enums import ForwardingOption
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.log_files import LogFilesAsync
@@ -158,11 +160,15 @@ async def connect(mavsdks: list[Any], urls: list[str], sysids: list[int], timeou
             await mavsdk.add_any_connection(forward_to[url], ForwardingOption.ON)
         else:
             await mavsdk.add_any_connection(url, ForwardingOption.OFF)
+    served: dict[int, tuple[Any, list[str]]] = {}          # id(instance) -> (instance, its URLs)
+    for mavsdk, url in zip(mavsdks, urls):
+        served.setdefault(id(mavsdk), (mavsdk, []))[1].append(url)
     found: dict[int, VehicleLink] = {}
     try:
         async with asyncio.timeout(timeout_s):
             while len(found) < len(sysids):
-                for mavsdk, url in zip(mavsdks, urls):
+                for mavsdk, its_urls in served.values():
+                    url = ", ".join(its_urls)
                     for system in await mavsdk.get_systems():
                         sid = await system.get_system_id()
                         if sid in sysids and sid not in found and await system.has_autopilot():
@@ -179,7 +185,8 @@ async def connect(mavsdks: list[Any], urls: list[str], sysids: list[int], timeou
 
 async def count_systems(mavsdks: list[Any]) -> list[int]:
     """Every system id seen on any link."""
-    return sorted({await s.get_system_id() for mavsdk in mavsdks for s in await mavsdk.get_systems()})
+    unique = {id(m): m for m in mavsdks}.values()
+    return sorted({await s.get_system_id() for mavsdk in unique for s in await mavsdk.get_systems()})
 
 
 async def pump(v: "VehicleLink", which: str) -> None:
