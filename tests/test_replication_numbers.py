@@ -219,6 +219,19 @@ def latency_margin() -> list[str]:
             f"at most {100 * c['skipped_tick_share_max'].max():.1f} % at 200 ms"]
 
 
+def latency_lockstep() -> list[str]:
+    d = EX / "latency_lockstep"
+    m = json.loads((d / "latency.json").read_text())
+    c = pd.read_csv(d / "latency_cells.csv").set_index(["algorithm", "latency_ms"])
+    p, a = m["margins"]["proposed"], m["margins"]["alg37"]
+    assert not m["design_meets_target"] and not p["holds_at_target"] and a["holds_at_target"]
+    assert p["holds_up_to"] == [50.0, 10.0, 0.02] and a["holds_up_to"] == [100.0, 20.0, 0.05]   # as in real time
+    return [f"holds up to 50 ms +- 10 ms with 2 % loss ({c.loc[('proposed', 50.0), 'error_ratio_max']:.2f} x its "
+            "twin's at most)",
+            f"Alg 37 holds up to the target ({c.loc[('alg37', 100.0), 'error_ratio_max']:.2f} x) and not at 150 ms\n"
+            f"({c.loc[('alg37', 150.0), 'error_ratio_max']:.2f} x)"]
+
+
 def latency30() -> list[str]:
     s = pd.read_csv(EX / "latency30" / "summary.csv")
     t = pd.read_csv(EX / "latency30" / "observer_tracking.csv")
@@ -242,6 +255,7 @@ CHECKS = {
     "why the margin stops, lockstep (analysis/examples/latency_beta/)": latency_beta,
     "30 ms more latency, lockstep (analysis/examples/latency30/)": latency30,
     "the latency margin (analysis/examples/latency/)": latency_margin,
+    "the latency margin in lockstep (analysis/examples/latency_lockstep/)": latency_lockstep,
     "the committed lockstep flight (analysis/examples/flight/)": committed_flight,
     "the fair fan study (analysis/examples/fan_fair/)": fan_fair,
     "the fronts in flight, mean error (fronts_budget.csv)": fronts_mean_error,

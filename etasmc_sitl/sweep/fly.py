@@ -53,22 +53,25 @@ def _install_reaper() -> None:
 
 
 def fly_scenario(flight: Flight, algorithms: Sequence[str], run_dir: Path, key: str, *, speed: float,
-                 attempts: int, independent: bool = False, fly: Callable | None = None) -> pd.DataFrame:
+                 attempts: int, independent: bool = False, fly: Callable | None = None,
+                 realtime: bool = False) -> pd.DataFrame:
     """Rows of one scenario: fly `flight.mission` with every algorithm into `run_dir/flights/<key>/` and turn its
     summary into rows. Never raises for a failed flight: its rows say completed = False and why.
     `independent`: each algorithm flown by its own fly_all into `flights/<key>/<algorithm>/`, so that a failed
-    flight does not leave the algorithms after it unflown. `fly`: stands in for fleet.sitl.fly_all (tests)."""
+    flight does not leave the algorithms after it unflown. `fly`: stands in for fleet.sitl.fly_all (tests).
+    `realtime`: every flight on the wall clock (fly --realtime); else fly_all's default clock (lockstep)."""
     fly = fly or fly_all
     _install_reaper()
     rel = Path(FLIGHTS) / key
     groups = [([a], rel / a) for a in algorithms] if independent else [(list(algorithms), rel)]
-    frames = [_fly_group(flight, algs, Path(run_dir), folder, key, speed=speed, attempts=attempts, fly=fly)
-              for algs, folder in groups]
+    clock = {"lockstep": False} if realtime else {}
+    frames = [_fly_group(flight, algs, Path(run_dir), folder, key, speed=speed, attempts=attempts, fly=fly,
+                         clock=clock) for algs, folder in groups]
     return SITL_ROWS.tidy(pd.concat(frames, ignore_index=True))
 
 
 def _fly_group(flight: Flight, algorithms: list[str], run_dir: Path, rel: Path, key: str, *, speed: float,
-               attempts: int, fly: Callable) -> pd.DataFrame:
+               attempts: int, fly: Callable, clock: dict | None = None) -> pd.DataFrame:
     """One fly_all of `algorithms` into `run_dir/rel` (retried on a new block of ports up to `attempts` times
     when the simulator cannot have its ports), as rows."""
     out = run_dir / rel
@@ -84,7 +87,8 @@ def _fly_group(flight: Flight, algorithms: list[str], run_dir: Path, rel: Path, 
         try:
             mission = flight.prepare(out)          # a scaled fan table is written into the flight's folder
             with reserve_port_block(flight.mission.n_followers) as base:
-                result = fly(mission, list(algorithms), out, speed=float(speed), base_port=base, progress=False)
+                result = fly(mission, list(algorithms), out, speed=float(speed), base_port=base, progress=False,
+                             **(clock or {}))
             outcomes = [dataclasses.asdict(o) for o in result.outcomes]
             summary = result.summary
             break

@@ -43,6 +43,9 @@ MISSION_KEYS = ("name, algorithms, graph, formation, law, sequence, sim, frame, 
                 "alg27, description")
 
 
+CLOCKS = ("lockstep", "realtime")           # a study's clock: fly_all's default (lockstep) or --realtime
+
+
 @dataclass(frozen=True)
 class SitlStudy:
     """A SITL study (implements `sweep.protocol.Study`)."""
@@ -63,6 +66,8 @@ class SitlStudy:
     spawn_per: str = "scenario"                    # "repeat": spawn points drawn per repeat (sweep.flights)
     speed: float | str = 5.0                       # simulator speed factor, the same for every flight; "max": in
                                                    # lockstep (the default clock), as fast as the machine allows
+    clock: str = "lockstep"                        # "realtime": every flight on the wall clock x speed (fly
+                                                   # --realtime: to rehearse real-time conditions)
     attempts: int = 3                              # a simulator that cannot bind its ports: retry on a new block
     # true: each algorithm of a scenario flown by its own fly_all into flights/<chunk>/<algorithm>/ (a failed
     # flight does not leave the algorithms after it unflown); false: one fly_all of them all, in turn
@@ -81,6 +86,7 @@ class SitlStudy:
         choice("design", self.design, DESIGNS)
         choice("sim_seed", self.sim_seed, SIM_SEEDS)
         choice("spawn_per", self.spawn_per, SPAWN_DRAWS)
+        choice("clock", self.clock, CLOCKS)
         integer("repeats", self.repeats, 1)
         integer("seed", self.seed, 0)
         integer("attempts", self.attempts, 1)
@@ -94,6 +100,9 @@ class SitlStudy:
             raise ConfigError(f"speed = {self.speed!r}: accepted: a number in (0, 50], or \"max\" (lockstep)")
         else:
             object.__setattr__(self, "speed", in_range("speed", self.speed, 0, 50, lo_open=True, hi_open=False))
+        if self.clock == "realtime" and self.speed == math.inf:
+            raise ConfigError('speed = "max" with clock = "realtime": accepted: a speed factor in (0, 50] in real '
+                              'time ("max" is lockstep\'s)')
         if not isinstance(self.set, dict):
             raise ConfigError(f"set = {self.set!r}: expected a table of mission keys, e.g. [set.sequence]")
         for key in ("mission", "source"):
@@ -231,7 +240,8 @@ class SitlStudy:
             raise ConfigError(f"chunk {chunk.key}: a SITL chunk needs its run folder (its flights are written there)")
         (index,) = chunk.indices
         return fly_scenario(self.draw(index), self.algorithms, run_dir, chunk.key, speed=self.speed,
-                            attempts=self.attempts, independent=self.independent_flights, fly=fly)
+                            attempts=self.attempts, independent=self.independent_flights, fly=fly,
+                            realtime=self.clock == "realtime")
 
     def default_workers(self) -> int:
         """A simulator and its ground station keep about two cores busy at speed 5: one flight per two cores."""

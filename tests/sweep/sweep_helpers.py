@@ -90,11 +90,12 @@ class FakeFly:
     def __init__(self, fail=()):
         self.calls, self.fail = [], list(fail)
 
-    def __call__(self, mission, algorithms, out, *, speed, base_port, progress):
+    def __call__(self, mission, algorithms, out, *, speed, base_port, progress, **clock):
         from etasmc_sitl.fleet.outcome import FlightOutcome
         from etasmc_sitl.fleet.sitl import FlyResult
 
         self.calls.append((mission.name, base_port, mission.alg37.disturbance_bound))
+        self.clocks = getattr(self, "clocks", []) + [(speed, clock)]
         out.mkdir(parents=True, exist_ok=True)
         (out / "mission.toml").write_text(mission.to_toml())
         if self.fail:

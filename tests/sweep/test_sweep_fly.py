@@ -23,6 +23,22 @@ def test_rows_of_a_completed_scenario(two_flights, tmp_path):
     assert fly.calls[0][0] == "two-s00001" and (tmp_path / "run" / "flights" / "s00001" / "mission.toml").is_file()
 
 
+def test_a_study_flies_lockstep_unless_its_clock_says_realtime(tmp_path):
+    """fly_all's default clock (lockstep) for every flight, or `clock = "realtime"` (fly --realtime) at its speed;
+    "max" is lockstep's only."""
+    lockstep, _ = load_study(write_study(tmp_path, TWO, "two.toml"))
+    fly = FakeFly()
+    lockstep.run(lockstep.plan()[0], tmp_path / "a", fly=fly)
+    assert fly.clocks == [(float("inf"), {})]
+    realtime, _ = load_study(write_study(tmp_path, TWO.replace('speed = "max"', 'speed = 2.0\nclock = "realtime"'),
+                                         "rt.toml"))
+    fly = FakeFly()
+    realtime.run(realtime.plan()[0], tmp_path / "b", fly=fly)
+    assert fly.clocks == [(2.0, {"lockstep": False})]
+    with pytest.raises(ConfigError, match='speed = "max" with clock = "realtime"'):
+        load_study(write_study(tmp_path, TWO.replace('speed = "max"', 'speed = "max"\nclock = "realtime"'), "x.toml"))
+
+
 def test_a_sitl_chunk_needs_its_run_folder(two_flights):
     study, _ = two_flights
     with pytest.raises(ConfigError, match="a SITL chunk needs its run folder"):

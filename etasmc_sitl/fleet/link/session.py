@@ -9,8 +9,10 @@ vehicle answers, or the mocap system is silent: nothing has armed then.
 from __future__ import annotations
 
 import asyncio
+import collections
 import concurrent.futures
 import contextlib
+import threading
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
 
@@ -37,6 +39,60 @@ class NotConnected(EtasmcError):
     def __init__(self, message: str, phase: Phase, refused: bool = False) -> None:
         super().__init__(message)
         self.phase, self.refused = phase, refused
+
+
+class CallThreads(concurrent.futures.ThreadPoolExecutor):
+    """The event loop's executor for MAVSDK's calls: each call in a daemon thread of its own, at most `max_calls`
+    at once (the others queue), and `shutdown` never waits. MAVSDK's blocking calls have no deadline of their own
+    (ours is the awaiting side's): over a lossy link `LogFiles.get_entries` was seen never to return, and a
+    ThreadPoolExecutor's shutdown, which asyncio's runner awaits when the flight's loop closes (and Python again
+    at exit), then waited for it forever. An abandoned call's thread is left to the process's end."""
+
+    def __init__(self, max_calls: int) -> None:
+        # (a ThreadPoolExecutor only because asyncio's set_default_executor takes nothing else; its own pool of
+        # threads, which Python joins at exit, is never used: submit and shutdown are these)
+        super().__init__(max_workers=1, thread_name_prefix="unused")
+        self._slots = threading.BoundedSemaphore(max_calls)
+        self._queue: collections.deque = collections.deque()
+        self._lock = threading.Lock()
+        self._closed = False
+
+    def submit(self, fn, /, *args, **kwargs) -> concurrent.futures.Future:
+        if self._closed:
+            raise RuntimeError("cannot schedule a MAVSDK call after the flight's executor shut down")
+        future: concurrent.futures.Future = concurrent.futures.Future()
+        with self._lock:
+            self._queue.append((future, fn, args, kwargs))
+        self._start()
+        return future
+
+    def _start(self) -> None:
+        while self._slots.acquire(blocking=False):
+            with self._lock:
+                job = self._queue.popleft() if self._queue else None
+            if job is None:
+                self._slots.release()
+                return
+            threading.Thread(target=self._run, args=job, name="mavsdk-call", daemon=True).start()
+
+    def _run(self, future: concurrent.futures.Future, fn, args, kwargs) -> None:
+        try:
+            if future.set_running_or_notify_cancel():
+                try:
+                    future.set_result(fn(*args, **kwargs))
+                except BaseException as exc:  # noqa: BLE001 - handed to the awaiting side
+                    future.set_exception(exc)
+        finally:
+            self._slots.release()
+            self._start()
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        self._closed = True
+        if cancel_futures:
+            with self._lock:
+                jobs, self._queue = list(self._queue), collections.deque()
+            for future, *_ in jobs:
+                future.cancel()
 
 
 def instances_for(n_links: int, mocap: bool) -> list[int]:
@@ -74,8 +130,7 @@ async def connected(mission: Mission, urls: list[str], sysids: list[int], follow
     # MAVSDK's asyncio API runs every call in the loop's default executor: Python's default (cores + 4 threads)
     # lets a fleet's calls that wait for an answer (commands, parameters) queue its setpoints behind them, late
     # in real time and, in lockstep, never sent while time waits for them
-    asyncio.get_running_loop().set_default_executor(concurrent.futures.ThreadPoolExecutor(
-        max_workers=CALL_THREADS_PER_VEHICLE * len(sysids) + 4, thread_name_prefix="mavsdk-call"))
+    asyncio.get_running_loop().set_default_executor(CallThreads(CALL_THREADS_PER_VEHICLE * len(sysids) + 4))
     cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
     async with contextlib.AsyncExitStack() as links:
         capture = None
