@@ -18,13 +18,15 @@ from etasmc_sitl.runlog.flight import read_records
 
 
 @pytest.mark.timeout(240)
-def test_latency_and_loss_do_not_stop_the_sequence(tmp_path):
+def test_latency_and_loss_do_not_stop_the_sequence_in_real_time(tmp_path):
+    """The rehearsal of a bad link (fly --realtime): the impairment on the wall clock, as the network's."""
     mission = load_mission(edited_mission(tmp_path, lambda d: (
         d["sim"].update(latency_ms=100.0, loss=0.05),
         d["sequence"].update(form_up_s=3.0, hover_s=2.0))))
-    result = fly_all(mission, ["proposed"], tmp_path / "run", speed=1.0, progress=False)
+    result = fly_all(mission, ["proposed"], tmp_path / "run", speed=1.0, progress=False, lockstep=False)
     (o,) = result.outcomes
     assert o.completed, o.reason
+    assert o.clock == "realtime"
     assert all(o.landed.values()), o.final
     rec = read_records(tmp_path / "run")
     assert rec.groupby("follower")["t_s"].max().min() >= mission.sequence.law_duration_s - 0.1
