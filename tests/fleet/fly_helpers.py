@@ -136,9 +136,14 @@ def int_wire(value: int) -> float:
 
 
 def children(pid: int) -> list[int]:
+    """The child processes of `pid`, from every thread's /proc entry; a thread that ended between the listing and
+    the read (the ground station runs each MAVSDK call in a short-lived thread) had none to report."""
     out = []
     for task in Path(f"/proc/{pid}/task").iterdir():
-        out += [int(c) for c in (task / "children").read_text().split()]
+        try:
+            out += [int(c) for c in (task / "children").read_text().split()]
+        except (FileNotFoundError, ProcessLookupError):
+            continue
     return out
 
 
