@@ -9,9 +9,9 @@ vehicle answers, or the mocap system is silent: nothing has armed then.
 from __future__ import annotations
 
 import asyncio
-import collections
 import concurrent.futures
 import contextlib
+import queue
 import threading
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
@@ -42,19 +42,21 @@ class NotConnected(EtasmcError):
 
 
 class CallThreads(concurrent.futures.ThreadPoolExecutor):
-    """The event loop's executor for MAVSDK's calls: each call in a daemon thread of its own, at most `max_calls`
-    at once (the others queue), and `shutdown` never waits. MAVSDK's blocking calls have no deadline of their own
-    (ours is the awaiting side's): over a lossy link `LogFiles.get_entries` was seen never to return, and a
-    ThreadPoolExecutor's shutdown, which asyncio's runner awaits when the flight's loop closes (and Python again
-    at exit), then waited for it forever. An abandoned call's thread is left to the process's end."""
+    """The event loop's executor for MAVSDK's calls: a pool of daemon threads, at most `max_calls` (a call waits
+    for a free one), and `shutdown` never waits. MAVSDK's blocking calls have no deadline of their own (ours is the
+    awaiting side's): over a lossy link `LogFiles.get_entries` was seen never to return, and a ThreadPoolExecutor's
+    shutdown, which asyncio's runner awaits when the flight's loop closes (and Python again at exit), then waited
+    for it forever. A thread stuck in such a call is left to the process's end."""
 
     def __init__(self, max_calls: int) -> None:
         # (a ThreadPoolExecutor only because asyncio's set_default_executor takes nothing else; its own pool of
         # threads, which Python joins at exit, is never used: submit and shutdown are these)
         super().__init__(max_workers=1, thread_name_prefix="unused")
-        self._slots = threading.BoundedSemaphore(max_calls)
-        self._queue: collections.deque = collections.deque()
+        self._max = max_calls
+        self._jobs: queue.SimpleQueue = queue.SimpleQueue()
         self._lock = threading.Lock()
+        self._workers = 0
+        self._idle = 0
         self._closed = False
 
     def submit(self, fn, /, *args, **kwargs) -> concurrent.futures.Future:
@@ -62,37 +64,43 @@ class CallThreads(concurrent.futures.ThreadPoolExecutor):
             raise RuntimeError("cannot schedule a MAVSDK call after the flight's executor shut down")
         future: concurrent.futures.Future = concurrent.futures.Future()
         with self._lock:
-            self._queue.append((future, fn, args, kwargs))
-        self._start()
+            self._jobs.put((future, fn, args, kwargs))
+            if self._jobs.qsize() > self._idle and self._workers < self._max:
+                self._workers += 1
+                threading.Thread(target=self._work, name=f"mavsdk-call-{self._workers}", daemon=True).start()
         return future
 
-    def _start(self) -> None:
-        while self._slots.acquire(blocking=False):
+    def _work(self) -> None:
+        while True:
             with self._lock:
-                job = self._queue.popleft() if self._queue else None
+                self._idle += 1
+            job = self._jobs.get()
+            with self._lock:
+                self._idle -= 1
             if job is None:
-                self._slots.release()
                 return
-            threading.Thread(target=self._run, args=job, name="mavsdk-call", daemon=True).start()
-
-    def _run(self, future: concurrent.futures.Future, fn, args, kwargs) -> None:
-        try:
-            if future.set_running_or_notify_cancel():
-                try:
-                    future.set_result(fn(*args, **kwargs))
-                except BaseException as exc:  # noqa: BLE001 - handed to the awaiting side
-                    future.set_exception(exc)
-        finally:
-            self._slots.release()
-            self._start()
+            future, fn, args, kwargs = job
+            if not future.set_running_or_notify_cancel():
+                continue
+            try:
+                future.set_result(fn(*args, **kwargs))
+            except BaseException as exc:  # noqa: BLE001 - handed to the awaiting side
+                future.set_exception(exc)
 
     def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
-        self._closed = True
-        if cancel_futures:
-            with self._lock:
-                jobs, self._queue = list(self._queue), collections.deque()
-            for future, *_ in jobs:
-                future.cancel()
+        """Idle threads end; a busy one ends after its call, a stuck one never (it is a daemon): nothing waits."""
+        with self._lock:
+            self._closed = True
+            if cancel_futures:
+                while True:
+                    try:
+                        job = self._jobs.get_nowait()
+                    except queue.Empty:
+                        break
+                    if job is not None:
+                        job[0].cancel()
+            for _ in range(self._workers):
+                self._jobs.put(None)
 
 
 def instances_for(n_links: int, mocap: bool) -> list[int]:
