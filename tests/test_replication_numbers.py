@@ -202,12 +202,18 @@ def committed_flight() -> list[str]:
             f"{err['alg37']:.3f} m (Alg 37, {ev['alg37']} events)"]
 
 
-def latency_margin() -> list[str]:
-    d = EX / "latency"
+def _latency_study(folder: str) -> tuple[pd.DataFrame, dict, dict]:
+    """A committed latency study's cells and its two laws' margins; the design misses the target, Alg 37 meets it."""
+    d = EX / folder
     m = json.loads((d / "latency.json").read_text())
     c = pd.read_csv(d / "latency_cells.csv").set_index(["algorithm", "latency_ms"])
     p, a = m["margins"]["proposed"], m["margins"]["alg37"]
     assert not m["design_meets_target"] and not p["holds_at_target"] and a["holds_at_target"]
+    return c, p, a
+
+
+def latency_margin() -> list[str]:
+    c, p, a = _latency_study("latency")
 
     def cell(v):
         return f"{v[0]:g} ms +- {v[1]:g} ms with {100 * v[2]:g} % loss"
@@ -220,12 +226,9 @@ def latency_margin() -> list[str]:
 
 
 def latency_lockstep() -> list[str]:
-    d = EX / "latency_lockstep"
-    m = json.loads((d / "latency.json").read_text())
-    c = pd.read_csv(d / "latency_cells.csv").set_index(["algorithm", "latency_ms"])
-    p, a = m["margins"]["proposed"], m["margins"]["alg37"]
-    assert not m["design_meets_target"] and not p["holds_at_target"] and a["holds_at_target"]
-    assert p["holds_up_to"] == [50.0, 10.0, 0.02] and a["holds_up_to"] == [100.0, 20.0, 0.05]   # as in real time
+    c, p, a = _latency_study("latency_lockstep")
+    _, p_rt, a_rt = _latency_study("latency")
+    assert p["holds_up_to"] == p_rt["holds_up_to"] and a["holds_up_to"] == a_rt["holds_up_to"]   # as in real time
     return [f"holds up to 50 ms +- 10 ms with 2 % loss ({c.loc[('proposed', 50.0), 'error_ratio_max']:.2f} x its "
             "twin's at most)",
             f"Alg 37 holds up to the target ({c.loc[('alg37', 100.0), 'error_ratio_max']:.2f} x) and not at 150 ms\n"
