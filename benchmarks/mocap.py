@@ -92,7 +92,8 @@ def fly(path: Path, seed: int, speed: float, tmp: Path) -> tuple[pd.DataFrame, p
     mission = load_mission(path)
     mission = dataclasses.replace(mission, sim=dataclasses.replace(mission.sim, seed=seed))
     out = tmp / f"{path.stem}-{seed}"
-    result = fly_all(mission, list(mission.algorithms), out, speed=speed, progress=False)
+    # real time (--realtime): the latencies measured are the wall clock's, which lockstep takes out of the flight
+    result = fly_all(mission, list(mission.algorithms), out, speed=speed, progress=False, lockstep=False)
     ok = len(result.outcomes) == len(mission.algorithms) and all(o.completed for o in result.outcomes)
     return result.summary, read_records(out), ok
 

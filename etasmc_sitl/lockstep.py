@@ -22,7 +22,12 @@ simulator -> participant
       "at" ends, on each vehicle's MAVLink link, with a NAMED_VALUE_INT named MARKER_NAME whose value is K: when
       MAVSDK has handed you that marker, everything before it is in your telemetry (MAVSDK delivers a link's
       messages in order). `received` lists what the simulator got from you since (see `op_key`), so you know
-      a command or setpoint you handed to MAVSDK has reached its vehicle at T.
+      a command or setpoint you handed to MAVSDK has reached its vehicle at T. With motion capture, once a
+      frame was sent, "mocap": {"frame": K, "bodies": {name: [x, y, z]}}: the newest NatNet frame sent, its
+      tracked bodies' room-frame positions as float32 (as the wire carries them). A participant reading the
+      stream holds what it needs at T once its client's newest frame has these bodies at these positions
+      (a client library may skip older frames in a burst, as libmotioncapture's does, so frames are not
+      counted; two frames alike in every body are the same sample).
   {"op": "alive", "t_s": T}
       every ALIVE_WALL_S of wall time, running or standing still: a participant that hears nothing from the
       simulator for SIM_SILENT_WALL_S takes it for dead (or stuck) and flies on in real time

@@ -339,6 +339,8 @@ class Flight:
         # over an impaired link a sample reaches the law after its latency, and the law ticks when it comes:
         # the simulator must stop at every tick that sent anything, not only at our timers and answers
         self.participant.wake_on_data = bool(s.loss or s.latency_ms or s.jitter_ms)
+        if self.mocap is not None:            # every frame the simulator sent by a stop is in before we act on it
+            self.participant.watch_mocap(self.mocap)
         self.run.outcome.clock = "lockstep"
 
     def _forwarding(self, tg: asyncio.TaskGroup) -> list[asyncio.Task]:
@@ -347,7 +349,8 @@ class Flight:
         if self.mocap is None or mc.forward == "none":
             return []
         return [tg.create_task(mocap.forward(self.mocap, self.central.bodies[i], v.mocap, mc.forward,
-                                             mc.forward_rate_hz, mc.lost_timeout_s / self.pace.speed),
+                                             mc.forward_rate_hz, mc.lost_timeout_s / self.pace.speed,
+                                             sysid=v.sysid),
                                name=f"mocap-{v.sysid}") for i, v in self.fleet.items()]
 
     def _record(self, outcome: FlightOutcome, t_start: float) -> None:

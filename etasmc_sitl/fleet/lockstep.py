@@ -9,7 +9,9 @@ vehicle time, and a stall of the host (a loaded machine, a debugger) delays the 
 When the loop would block (its selector is asked to wait), the participant:
   1. makes sure everything the simulator sent it has been handed over by MAVSDK: at every stop the simulator
      puts a marker (NAMED_VALUE_INT) after the last message it sent on each vehicle's link, and MAVSDK delivers
-     a link's messages in order, so once this process holds every marker of the stop it holds all of it;
+     a link's messages in order, so once this process holds every marker of the stop it holds all of it; with
+     motion capture, the newest frame the simulator sent by then (it says which: its bodies' positions; the
+     mocap client's reader reports the newest frame it handed to the loop, `fleet.mocap_stop`);
   2. makes sure every operation it handed to MAVSDK (a command, a parameter, a setpoint, a forwarded pose:
      `expect`) has reached its vehicle: the simulator lists what it received; an operation whose MAVSDK call has
      returned (its answer came) needs no more;
@@ -34,6 +36,7 @@ from dataclasses import dataclass
 
 from etasmc_sitl import lockstep
 from etasmc_sitl.errors import LinkError
+from etasmc_sitl.fleet.mocap_stop import MocapStop
 
 log = logging.getLogger(__name__)
 
@@ -64,7 +67,8 @@ class Op:
             return self.done or (self.confirmed and not self.delivered and not self.answered)
         if self.kind == "setpoint":
             return self.handed or self.done or self.confirmed   # the grant names it, the simulator waits for it
-        return self.confirmed
+        # a forwarded pose: got, and its call returned (what its task does next must not wait for time to move)
+        return self.confirmed and self.done
 
 
 class Participant:
@@ -91,6 +95,7 @@ class Participant:
         self.stops = 0
         self.given_up = 0
         self._seen_cv = threading.Condition()
+        self.mocap = MocapStop()               # with motion capture: each stop's newest frame
 
     def close(self) -> None:
         if self.joined and not self.left:
@@ -142,8 +147,25 @@ class Participant:
             self.seen[sysid] = max(self.seen.get(sysid, -1), int(value))
             self._seen_cv.notify_all()
 
+    def watch_mocap(self, source) -> None:
+        """A mocap client (`fleet.link.mocap.MocapSource`) feeds this flight: at every stop, wait for its newest
+        frame to be the simulator's (`MocapStop`)."""
+        self.mocap.watch(source, self._seen_cv)
+
     def _markers_in(self) -> bool:
-        return all(self.seen.get(s, -1) >= q for s, q in self.expected.items())
+        return all(self.seen.get(s, -1) >= q for s, q in self.expected.items()) and self.mocap.is_in()
+
+    def _missing(self) -> dict:
+        missing: dict = {s: q for s, q in self.expected.items() if self.seen.get(s, -1) < q}
+        if not self.mocap.is_in():
+            missing["mocap"] = f"frame {self.mocap.expected.get('frame')}"
+        return missing
+
+    def _give_up_missing(self) -> dict:
+        missing = self._missing()
+        self.seen.update({s: q for s, q in missing.items() if isinstance(s, int)})
+        self.mocap.expected = None
+        return missing
 
     def wait_markers(self) -> None:
         """Block until MAVSDK has handed over every marker of the last stop: then everything the simulator sent
@@ -151,11 +173,10 @@ class Participant:
         with self._seen_cv:
             if self._seen_cv.wait_for(self._markers_in, STUCK_WALL_S):
                 return
-            missing = {s: q for s, q in self.expected.items() if self.seen.get(s, -1) < q}
+            missing = self._give_up_missing()
             log.warning("lockstep: gave up waiting after %.1f s (wall) for markers %s at vehicle time %.3f s: this "
                         "run may not repeat exactly", STUCK_WALL_S, missing, self.t_s)
             self.given_up += 1
-            self.seen.update(missing)
 
     def handle(self, msg: dict) -> bool:
         """A message from the simulator; True for an "at" (or the end of lockstep). Only an "at" that stops (`stop`:
@@ -171,6 +192,8 @@ class Participant:
         self.stops += bool(msg.get("stop", True))
         for k, v in (msg.get("markers") or {}).items():
             self.expected[int(k)] = int(v)
+        if msg.get("mocap") is not None:
+            self.mocap.expected = msg["mocap"]
         for sysid, kind, key, stage in msg.get("received") or []:
             if stage in ("answered", "lost"):
                 self._answer(sysid, kind, key, stage)
@@ -216,7 +239,8 @@ class Participant:
         """Every operation handed to MAVSDK has got where it must, and every marker of an answer the simulator
         sent while standing still is in (`Op.settled`)."""
         # a command or parameter stays until its call returns (its answer may be on its way: `_answer`)
-        self.ops = [op for op in self.ops if not (op.done or (op.settled and op.kind not in ("command", "param")))]
+        self.ops = [op for op in self.ops if not (op.settled if op.kind == "vision" else
+                                                  op.done or (op.settled and op.kind not in ("command", "param")))]
         waiting = [op for op in self.ops if not op.settled]
         with self._seen_cv:
             markers_in = self._markers_in()
@@ -228,8 +252,7 @@ class Participant:
             self.waiting_since = now
         elif now - self.waiting_since > STUCK_WALL_S:
             with self._seen_cv:
-                missing = {s: q for s, q in self.expected.items() if self.seen.get(s, -1) < q}
-                self.seen.update(missing)
+                missing = self._give_up_missing()
             log.warning("lockstep: gave up waiting after %.1f s (wall) for markers %s and operations %s at vehicle "
                         "time %.3f s: this run may not repeat exactly", STUCK_WALL_S, missing,
                         [(o.sysid, o.kind, o.key) for o in waiting], self.t_s)
@@ -292,6 +315,8 @@ class _LockstepSelector(selectors.BaseSelector):
             return ready                     # a timer due now (to the clock's rounding): the loop runs it
         if not p.settled():
             return self._select(POLL_WALL_S)        # MAVSDK's callbacks and the simulator's answers wake it
+        if p.mocap.take():
+            return self._select(0)                  # the stop's mocap frame, after the rest of its news
         until = None if timeout is None else p.t_s + timeout
         p.grant(until)
         before = p.stops
@@ -340,6 +365,14 @@ class LockstepLoop(asyncio.SelectorEventLoop):
         """The loop's clock at the vehicles' time `vehicle_s` (in lockstep)."""
         return self._base_wall + (vehicle_s - self._t_join)
 
+    def vehicle_time(self) -> float | None:
+        """The vehicles' time by this loop's clock once it has joined (after lockstep too: the clock runs on from
+        where it was), None before."""
+        p = self.participant
+        if p is not None and p.joined and not p.left:
+            return p.t_s                  # exactly the simulator's (the loop's clock would round it)
+        return None if self._base_wall is None else self.time() - self._base_wall + self._t_join
+
     def time(self) -> float:
         p = self.participant
         if p is None or self._base_wall is None:
@@ -377,6 +410,7 @@ class LockstepLoop(asyncio.SelectorEventLoop):
             self._left_base = self.time()
             self._left_wall = time.monotonic()
             p.leave()
+            p.mocap.unwatch()
             self._selector.unwatch(p.sock)
 
     def lockstep_ended(self) -> None:
@@ -388,6 +422,7 @@ class LockstepLoop(asyncio.SelectorEventLoop):
         self._left_base = self._base_wall + (p.t_s - self._t_join)
         self._left_wall = time.monotonic()
         p.left = True
+        p.mocap.unwatch()
         self._selector.unwatch(p.sock)
         log.warning("lockstep: the simulator ended it at vehicle time %.3f s (%s): this flight goes on in real "
                     "time and will not repeat exactly", p.ended["t_s"], p.ended["reason"])
@@ -418,6 +453,13 @@ def expect(sysid: int, kind: str, *values) -> Op | None:
     """Note an operation about to be handed to MAVSDK for vehicle `sysid` (lockstep only; None otherwise)."""
     p = participant()
     return None if p is None else p.expect(sysid, kind, lockstep.op_key(kind, *values))
+
+
+def forget(op: Op | None) -> None:
+    """An operation noted by `expect` that was not sent after all (its MAVSDK call failed)."""
+    p = participant()
+    if p is not None and op is not None:
+        p.forget(op)
 
 
 def run(main, *, lockstep_on: bool):

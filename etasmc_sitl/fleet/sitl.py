@@ -227,14 +227,13 @@ def _failed(alg: str, ending: Ending, detail: str, phase: Phase, **kw) -> Flight
 
 def clock_of(mission: Mission, connect: list[str] | None, decentralized: bool, asked: bool | None) -> str:
     """Which clock a flight gets: "realtime" with --connect (real vehicles have no other), for a decentralized
-    flight and with motion capture (their lockstep is not built yet: said in the log), or when asked; else
-    "lockstep" (a link's latency, jitter and loss included: drawn in vehicle time)."""
+    flight (its lockstep is not built yet: said in the log), or when asked; else "lockstep" (a link's latency,
+    jitter and loss included: drawn in vehicle time; motion capture included: its frames and forwarded poses)."""
     if connect:
         return "realtime"
     if asked is False:
         return "realtime"
-    why = ("a decentralized flight" if decentralized else
-           "motion capture" if mission.positions.source == "mocap" else "")
+    why = "a decentralized flight" if decentralized else ""
     if why:
         if asked:
             raise ConfigError(f"lockstep is not built for {why} yet: fly it with --realtime")

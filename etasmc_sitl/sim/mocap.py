@@ -72,6 +72,7 @@ import numpy as np
 
 from etasmc_sitl.errors import LinkError
 from etasmc_sitl.frames import frd_ned_to_flu_paper, ned_to_paper
+from etasmc_sitl.lockstep import f32
 from etasmc_sitl.sim import natnet
 from etasmc_sitl.sim.config import MOCAP_BODY_PREFIX, MocapOptions, Transmission
 from etasmc_sitl.sim.natnet import FrameStamps, NatMessage, RigidBodyPose
@@ -257,6 +258,7 @@ class MocapServer:
         self._model_defs = natnet.model_definitions([(s, body_name(s)) for s in self.camera.sysids])
         self.clients: dict[tuple[str, int], MocapClient] = {}     # by address
         self._table_full_logged = False
+        self.newest: ExposedFrame | None = None                     # the last frame sent
 
     @property
     def counters(self) -> MocapCounters:
@@ -444,6 +446,16 @@ class MocapServer:
                 c.unicast_datagrams += 1
         if sent:
             c.frames_sent += 1
+            self.newest = f
+
+    def newest_digest(self) -> dict[str, Any] | None:
+        """The newest frame sent, as a client sees it (lockstep: `etasmc_sitl.lockstep`, "at"): its number and
+        each tracked body's room-frame position as the wire's float32, by body name; None before the first."""
+        f = self.newest
+        if f is None:
+            return None
+        return {"frame": f.frame_number,
+                "bodies": {body_name(b.body_id): [f32(v) for v in b.position_m] for b in f.bodies if b.tracked}}
 
     # ------------------------------------------------------------------ records
     def ready_record(self) -> dict[str, Any]:

@@ -177,13 +177,17 @@ class Lockstep:
         if p.waited_since is None:
             p.waited_since = now_wall
 
-    def notify(self, p: Participant, t_s: float, markers: dict[int, int], received: list, stop: bool = True) -> None:
+    def notify(self, p: Participant, t_s: float, markers: dict[int, int], received: list, stop: bool = True,
+               mocap: dict | None = None) -> None:
         """Tell `p` the vehicles' time: `stop`, the simulator stands still there after running on its grant (or at
-        its join); not `stop`, an update while it stood still (what it got, and answered, since)."""
+        its join); not `stop`, an update while it stood still (what it got, and answered, since). `mocap`: the
+        newest motion-capture frame sent (`MocapServer.newest_digest`), with a mocap server once it sent one."""
         self.seq += 1
         self.stops += stop
         msg = {"op": "at", "t_s": t_s, "seq": self.seq, "stop": stop,
                "markers": {str(k): v for k, v in markers.items()}, "received": received}
+        if mocap is not None:
+            msg["mocap"] = mocap
         try:
             self.sock.sendto(lockstep.encode(msg), p.addr)
         except OSError:

@@ -351,7 +351,8 @@ class Simulator:
         tr.received = [r for r in tr.received if r[0] not in mine]
         if stop:                          # its grant is used up (an update while standing still leaves it)
             ls.stop_for(p, now, t)
-        ls.notify(p, t, markers, received, stop)
+        ls.notify(p, t, markers, received, stop,
+                  mocap=self.mocap.newest_digest() if self.mocap is not None else None)
 
     def _keepalive(self, now: float) -> None:
         """Standing still: a heartbeat on every link (the state has not changed: nobody need wait for it)."""

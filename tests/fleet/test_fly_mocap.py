@@ -3,14 +3,18 @@ the unmodified `motioncapture` library, the law on mocap positions, every pose f
 through MAVSDK's Mocap plugin, PX4's external vision (GPS off) in the shim, and the indoor take-off and
 landing as offboard setpoints. Real MAVSDK, real UDP on loopback, the simulator as a child process.
 
-In real time (motion capture is not in lockstep yet), at speed 1: on a loaded CI run at speed 4 the ground
-station stalled 0.9 s of wall time just after OFFBOARD on the ground (nothing reached its tlog, no setpoint
-reached a vehicle), 3.6 s of vehicle time, and PX4's 1 s COM_OF_LOSS_T took every vehicle out of OFFBOARD before
-it armed; at speed 2, with two test workers and other jobs on two cores, a follower's wall-clock latency grew
-until the divergence watchdog stopped a flight (its command at the speed limit for 5 s)."""
+In lockstep (issue 22: the NatNet frames and the forwarded poses on the vehicles' clock), at speed max. In real
+time these flights failed on loaded machines: the ground station stalled in the take-off (every mocap body "lost"
+at once, MAVSDK dropping callbacks) and a climb timed out, or PX4's COM_OF_LOSS_T took the vehicles out of
+OFFBOARD before they armed, or a follower's wall-clock latency grew until the divergence watchdog stopped it."""
 
 from __future__ import annotations
 
+import json
+import math
+
+import numpy as np
+import pandas as pd
 import pytest
 from fly_helpers import edited_mission, outcomes, stop_record
 
@@ -26,12 +30,6 @@ def _quick(d: dict) -> None:
     d["sequence"].update(form_up_s=2.0, hover_s=1.0)
 
 
-# slow (make test-all): in 2 of 6 fresh-clone runs of 2026-12-24 (one quiet, one loaded) this real-time flight's
-# ground station stalled in the take-off (every mocap body "lost" at once, MAVSDK dropping callbacks) and the
-# climb timed out; the cause is not found. Motion capture keeps its end-to-end flight in the default run:
-# test_a_body_lost_longer_than_px4s_timeout_fails_over_and_the_others_land (take-off, the law on mocap positions,
-# PX4's failover, the landing), which passed in all six.
-@pytest.mark.slow
 @pytest.mark.timeout(240)
 def test_the_indoor_mission_flies_on_mocap_without_gps(tmp_path, capsys, caplog):
     """GPS off, external vision on: each vehicle arms in OFFBOARD on the forwarded poses, climbs, flies the
@@ -41,9 +39,10 @@ def test_the_indoor_mission_flies_on_mocap_without_gps(tmp_path, capsys, caplog)
     mission = load_mission(edited_mission(tmp_path, _quick, base="paper_experiment_mocap"))
     out = tmp_path / "run"
     with caplog.at_level("INFO"):
-        result = fly_all(mission, ["proposed"], out, speed=1.0, progress=True)
+        result = fly_all(mission, ["proposed"], out, speed=math.inf, progress=True)
     (o,) = outcomes(out)
     assert o["completed"], o["reason"]
+    assert o["clock"] == "lockstep"
     total = mission.sequence.form_up_s + mission.sequence.hover_s      # the leader's trajectory, at least
     shown = [float(line.split()[1].split("/")[0]) for line in capsys.readouterr().err.splitlines()
              if line.startswith("proposed: ") and "/" in line]
@@ -86,9 +85,10 @@ def test_a_body_lost_longer_than_px4s_timeout_fails_over_and_the_others_land(tmp
 
     mission = load_mission(edited_mission(tmp_path, edit, base="paper_experiment_mocap"))
     out = tmp_path / "run"
-    fly_all(mission, ["proposed"], out, speed=1.0, progress=False)
+    fly_all(mission, ["proposed"], out, speed=math.inf, progress=False)
     (o,) = outcomes(out)
     assert not o["completed"]
+    assert o["clock"] == "lockstep"
     assert o["taken_over"] == [2], o["reason"]
     assert "mocap body uav2 was lost" in o["reason"], o["reason"]
     assert o["final"]["2"]["mode"] in ("LAND", "AUTO_LAND"), o["final"]
@@ -100,3 +100,30 @@ def test_a_body_lost_longer_than_px4s_timeout_fails_over_and_the_others_land(tmp
     assert v2["nav_state"] in ("DESCEND", "AUTO_LAND") and not v2["local_position_valid"], v2
     assert not v2["armed"] and v2["landed"], v2
     assert all(v["local_position_valid"] for v in stop["per_vehicle"] if v["sysid"] != 2)
+
+
+@pytest.mark.timeout(240)
+def test_the_mocap_flight_in_lockstep_repeats_at_another_speed(tmp_path):
+    """Issue 22: the NatNet frames and the forwarded poses in lockstep. Each stop waits for the simulator's
+    newest frame (by its bodies' positions: libmotioncapture skips frames in a burst) and hands it to the law
+    after the rest of the stop's news; each forwarded pose reaches its vehicle before time moves. So the indoor
+    flight (mocap noise on, the links without impairment) gives the same events and errors at speed max and at
+    speed 3, and never falls back to real time."""
+    mission = load_mission(edited_mission(tmp_path, lambda d: (
+        _quick(d), d["sequence"].update(form_up_s=3.0, hover_s=2.0),
+        d["sim"].update(latency_ms=0.0, jitter_ms=0.0)), base="paper_experiment_mocap"))
+    outs = []
+    for speed in (math.inf, 3.0):
+        out = tmp_path / f"run-{speed:g}"
+        (o,) = fly_all(mission, ["proposed"], out, speed=speed, progress=False, logs=False, tlog=False).outcomes
+        assert o.completed, o.reason
+        assert o.clock == "lockstep"
+        stop = json.loads((out / "sim-proposed.json").read_text())
+        assert stop["lockstep"]["left"]["reason"] == "ground left"          # never fell back to real time
+        assert stop["mocap"]["frames_sent"] > 1000
+        outs.append(pd.read_csv(out / "summary.csv").set_index("follower").sort_index())
+    a, b = outs
+    assert (a["events"] == b["events"]).all(), pd.concat([a["events"], b["events"]], axis=1)
+    # the issue's measure (1e-6 m); measured: the same to the last bit in 4 of 6 repeat pairs, within 3e-9 m in
+    # the others (a vehicle's state differs in its ninth digit from some tick on: not found)
+    np.testing.assert_allclose(a["mean_consensus_error_m"], b["mean_consensus_error_m"], rtol=0, atol=1e-6)

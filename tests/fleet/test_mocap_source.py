@@ -173,3 +173,62 @@ def test_real_vehicles_need_the_mocap_address(tmp_path):
     with pytest.raises(ConfigError, match=r"\[positions.mocap\] hostname is empty"):
         fly_all(m, ["proposed"], tmp_path / "run", connect=["udpin://0.0.0.0:14540"], progress=False)
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.asyncio
+async def test_in_lockstep_frames_are_held_for_the_participant_and_reported_as_read():
+    """Lockstep (issue 22): a watched source tells the participant of every frame its reader handed over (the
+    kept bodies' room positions, None for one not in the frame) and holds the frame until `take_held`, so the
+    loop takes it after the rest of a stop's news; unwatched (lockstep over) frames flow as they come."""
+    client = FakeClient()
+    told: list[dict] = []
+    async with mocap.MocapSource("optitrack", {}, ["uav1", "uav2"], MocapFrame(), connect=lambda k, c: client) as src:
+        src.watch(told.append)
+        assert told == [] and not src.take_held()             # nothing read yet, nothing to take
+        client.push({"uav1": _Body([1.0, 2.0, 0.5]), "other": _Body([9, 9, 9])})
+        await asyncio.wait_for(_until(lambda: len(told) == 1), 5.0)
+        assert told[0] == {"uav1": (1.0, 2.0, 0.5), "uav2": None}
+        await asyncio.sleep(0.05)
+        assert src.frames == 0                                 # held: the loop has not taken it
+        client.push({"uav1": _Body([1.5, 2.0, 0.5]), "uav2": _Body([0.0, 1.0, 0.0])})
+        await asyncio.wait_for(_until(lambda: len(told) == 2), 5.0)
+        assert src.take_held()
+        await asyncio.wait_for(_until(lambda: src.frames == 1), 5.0)
+        np.testing.assert_allclose(src.bodies["uav1"].pos_m, [1.5, 2.0, 0.5])    # the newest, once
+        assert src.coalesced == 1 and not src.take_held()
+        src.unwatch()
+        client.push({"uav1": _Body([2.0, 2.0, 0.5])})
+        await asyncio.wait_for(_until(lambda: src.frames == 2), 5.0)
+        assert len(told) == 2                                  # no longer told
+
+
+def test_a_stop_waits_for_the_simulators_newest_mocap_frame_in_every_kept_body():
+    """The participant's side: the stop's "mocap" digest (the newest frame's tracked bodies, float32 room
+    positions) is in once the client's newest frame has each kept body where the digest has it, and untracked
+    where the digest leaves it out; bodies the flight does not keep do not count."""
+    from etasmc_sitl.fleet.lockstep import Participant
+    from etasmc_sitl.lockstep import f32
+
+    class Source:
+        def watch(self, on_read):
+            self.on_read = on_read
+
+    p = Participant("127.0.0.1", 9)
+    try:
+        assert p._markers_in()                                 # no mocap watched: nothing to wait for
+        src = Source()
+        p.watch_mocap(src)
+        p.handle({"op": "at", "t_s": 0.1, "stop": True, "markers": {}, "received": []})
+        assert p._markers_in()                                 # the simulator sent no frame yet
+        x = [f32(1.1), f32(2.2), f32(0.3)]
+        p.handle({"op": "at", "t_s": 0.2, "stop": True, "markers": {}, "received": [],
+                  "mocap": {"frame": 20, "bodies": {"uav1": x, "uav3": [0.0, 0.0, 0.0]}}})
+        assert not p._markers_in() and "mocap" in p._missing()
+        src.on_read({"uav1": (1.1, 2.2, 0.3), "uav2": None})   # float64, not what the wire carried
+        assert not p._markers_in()
+        src.on_read({"uav1": tuple(x), "uav2": (0.0, 0.0, 0.0)})   # uav2 tracked here, untracked there
+        assert not p._markers_in()
+        src.on_read({"uav1": tuple(x), "uav2": None})
+        assert p._markers_in()
+    finally:
+        p.sock.close()

@@ -13,6 +13,13 @@ this machine's monotonic clock (times the simulator's speed factor, 1 for real f
 it, and what it misses is the system's own latency before the frame left it (a few ms for Vicon/Motive;
 the simulator's `latency_ms`), which `benchmarks/mocap.py` measures end to end.
 
+In lockstep (`fleet.lockstep`: the event loop runs on the vehicles' clock) the mocap clock is the vehicles'
+time of the stop at which the loop takes the frame. The reader tells the lockstep participant the bodies'
+positions of each frame it read and holds the frame (`watch`): the simulator names its newest frame of each
+stop by the same positions, the participant waits for it, and the loop takes it after the rest of the stop's
+news (`take_held`). No frame is sent before vehicle time moves (after the join), so in lockstep the
+connection's probe does not wait for one.
+
 `forward()` is one task per vehicle: at `forward_rate_hz` of the ground station's clock it sends the body's latest pose through
 MAVSDK's Mocap plugin (VISION_POSITION_ESTIMATE or ODOMETRY, in the vehicle's local NED with the body in FRD),
 and sends nothing while the body is lost (unseen for `lost_timeout_s`), so PX4 fails over as it would
@@ -33,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from etasmc_sitl.errors import LinkError
+from etasmc_sitl.fleet.lockstep import LockstepLoop, expect, forget
 from etasmc_sitl.fleet.timebase import now as clock_now
 from etasmc_sitl.frames import MocapFrame, flu_paper_to_frd_ned, paper_to_ned
 
@@ -83,13 +91,19 @@ class MocapSource:
         self._slot: tuple | None = None          # the newest frame not yet taken by the event loop
         self._slot_lock = threading.Lock()
         self.coalesced = 0                       # frames replaced by a newer one before the loop took them
+        self.read = 0                            # frames the reader got from the library (taken or coalesced)
+        self._newest_read: dict | None = None
+        self._on_read: Callable[[dict], None] | None = None
+        self._held = False                       # lockstep: frames wait for the participant's `take_held`
         self.error: BaseException | None = None
 
     async def __aenter__(self) -> "MocapSource":
         self._loop = asyncio.get_running_loop()
         connect = self._connect
         if connect is None:
-            await probe(self.kind, self.config, self.connect_timeout_s)
+            # in lockstep no frame comes before the flight joins it (vehicle time stands still at 0)
+            await probe(self.kind, self.config, self.connect_timeout_s,
+                        frame=not isinstance(self._loop, LockstepLoop))
             import motioncapture
 
             connect = motioncapture.connect
@@ -123,11 +137,46 @@ class MocapSource:
                 if not idle:
                     self.coalesced += 1
                 self._slot = bodies
-            if idle:
+                self.read += 1
+                self._newest_read = bodies
+                held, told = self._held, self._on_read
+            if idle and not held:
                 try:
                     self._loop.call_soon_threadsafe(self._take)
                 except RuntimeError:      # the loop is closed: the flight is over
                     return
+            if told is not None:          # (held: the loop takes it when the participant says, `take_held`)
+                told(self._positions(bodies))
+
+    def _positions(self, bodies: dict) -> dict[str, tuple[float, float, float] | None]:
+        return {name: (tuple(float(v) for v in bodies[name][0]) if name in bodies else None) for name in self.bodies}
+
+    def watch(self, on_read: Callable[[dict], None]) -> None:
+        """Lockstep: the frames are held for the participant, which has the event loop take the newest when it is
+        about to let time move (`take_held`: after everything else of the stop, the vehicles' telemetry included,
+        has been handled), and `on_read(positions)` is told (from the reader thread) of each frame read: every
+        kept body's room-frame position as the library gave it, None when not in the frame; called at once with
+        the newest frame read so far, if any (`fleet.mocap_stop.MocapStop.frame`)."""
+        with self._slot_lock:
+            self._on_read, self._held, newest = on_read, True, self._newest_read
+        if newest is not None:
+            on_read(self._positions(newest))
+
+    def unwatch(self) -> None:
+        """Lockstep is over: frames go to the event loop as they come again (a held one at once)."""
+        with self._slot_lock:
+            self._on_read, self._held, pending = None, False, self._slot is not None
+        if pending:
+            self._loop.call_soon(self._take)
+
+    def take_held(self) -> bool:
+        """Lockstep: have the event loop take the held frame now, if there is one (True: it will, on its next
+        pass)."""
+        with self._slot_lock:
+            pending = self._held and self._slot is not None
+        if pending:
+            self._loop.call_soon(self._take)
+        return pending
 
     def _take(self) -> None:
         with self._slot_lock:
@@ -137,8 +186,9 @@ class MocapSource:
 
     def _publish(self, bodies: dict, wall: float) -> None:
         """A frame taken by the event loop at `wall` (its clock): the mocap clock is that arrival x the speed
-        factor (the binding hides the frame's own stamp)."""
-        t = wall * self.speed
+        factor (the binding hides the frame's own stamp); in lockstep the vehicles' time of the arrival."""
+        vehicle_s = self._loop.vehicle_time() if isinstance(self._loop, LockstepLoop) else None
+        t = wall * self.speed if vehicle_s is None else vehicle_s
         self.time_s, self.wall_s = t, wall
         self.frames += 1
         for name, (p_room, q_room) in bodies.items():
@@ -178,13 +228,18 @@ mc = motioncapture.connect(sys.argv[1], dict(a.split("=", 1) for a in sys.argv[2
 mc.waitForNextFrame()
 print(",".join(sorted(mc.rigidBodies)))
 """
+_PROBE_CONNECT = """
+import sys, motioncapture
+motioncapture.connect(sys.argv[1], dict(a.split("=", 1) for a in sys.argv[2:]))
+"""
 
 
-async def probe(kind: str, config: dict[str, str], timeout_s: float) -> list[str]:
+async def probe(kind: str, config: dict[str, str], timeout_s: float, *, frame: bool = True) -> list[str]:
     """Connect to the mocap system from a child process and read one frame, within `timeout_s`: the body
-    names in it. LinkError when nothing answers (the library itself would wait for ever), or it fails."""
+    names in it (`frame` False: connect only, and no names). LinkError when nothing answers (the library
+    itself would wait for ever), or it fails."""
     where = f"{kind} motion capture at {config.get('hostname', 'localhost')}"
-    proc = await asyncio.create_subprocess_exec(sys.executable, "-c", _PROBE, kind,
+    proc = await asyncio.create_subprocess_exec(sys.executable, "-c", _PROBE if frame else _PROBE_CONNECT, kind,
                                                 *(f"{k}={v}" for k, v in config.items()),
                                                 stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
     try:
@@ -201,9 +256,11 @@ async def probe(kind: str, config: dict[str, str], timeout_s: float) -> list[str
 
 
 async def forward(source: MocapSource, body: str, mocap_plugin: Any, kind: str, rate_hz: float, lost_timeout_s: float,
-                  on_lost: Callable[[str, bool], None] | None = None) -> None:
-    """Send `body`'s pose to one vehicle through MAVSDK's Mocap plugin, at `rate_hz` of wall time, until
-    cancelled; nothing while the body is lost. `on_lost(body, lost)` is told each change."""
+                  on_lost: Callable[[str, bool], None] | None = None, sysid: int | None = None) -> None:
+    """Send `body`'s pose to one vehicle (system id `sysid`) through MAVSDK's Mocap plugin, at `rate_hz` of the
+    ground station's clock, until cancelled; nothing while the body is lost. `on_lost(body, lost)` is told each
+    change. In lockstep each pose is noted for the participant before it goes (`fleet.lockstep.expect`): the
+    vehicles' time waits until the simulator has got it."""
     from mavsdk.plugins.mocap import (AngleBody, AngularVelocityBody, Covariance, Odometry, PositionBody, Quaternion,
                                       SpeedBody, VisionPositionEstimate)
 
@@ -231,6 +288,7 @@ async def forward(source: MocapSource, body: str, mocap_plugin: Any, kind: str, 
             n, e, d = (float(v) for v in paper_to_ned(sample.pos_m))
             q = flu_paper_to_frd_ned(sample.q_flu_wxyz)
             usec = int(sample.time_s * 1e6) if math.isfinite(sample.time_s) else 0
+            op = expect(sysid, "vision", n, e, d) if sysid is not None else None
             try:
                 if kind == "odometry":
                     # estimator VISION, not MOCAP: PX4 (1.14, 1.15) routes MOCAP odometry to vehicle_mocap_odometry,
@@ -245,4 +303,8 @@ async def forward(source: MocapSource, body: str, mocap_plugin: Any, kind: str, 
                         VisionPositionEstimate(usec, PositionBody(n, e, d), AngleBody(roll, pitch, yaw), nan_cov))
             except Exception as exc:  # noqa: BLE001 - a lost message; the next one follows in `period`
                 log.debug("motion capture: forwarding %s failed: %s", body, exc)
+                forget(op)
+            finally:
+                if op is not None:
+                    op.done = True
         await asyncio.sleep(max(0.0, period - (clock_now() - now)))
