@@ -169,7 +169,8 @@ class Flight:
 
     async def _law_phase(self, laws: dict[int, FollowerLaw]) -> None:
         ctx = TickContext(self.m, self.algorithm, self.state, self.rec, self.pace, self.m.positions.source,
-                          self.leader.duration_s)
+                          self.leader.duration_s,
+                          compute_delay_s=self.m.sim.compute_delay_ms / 1000.0 if self.simulated else 0.0)
         try:
             # every vehicle heard from since offboard began, or its neighbours would take it for silent
             fresh_after = now()

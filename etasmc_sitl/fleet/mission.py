@@ -164,6 +164,10 @@ class SimSpec:
     # where the simulator sends the GCS link (QGroundControl, MAVProxy); 0: base + 10 with --base-port, else
     # base + 90. It need not be free: a ground station listening there is what it is for
     gcs_port: int = 0
+    # the ground station's compute latency, a model: each law event's setpoint is handed to MAVSDK this long after
+    # its tick's sample (ms of the ground station's clock: vehicle time in lockstep, where the ground station's own
+    # latency is zero; in real time on top of it). Not applied with --connect
+    compute_delay_ms: float = 0.0
 
     def __post_init__(self) -> None:
         from etasmc_sitl.sim.config import VELOCITY_LOOPS    # the simulator's names (fleet imports no plant)
@@ -185,6 +189,7 @@ class SimSpec:
             raise ConfigError(f"gcs_port = {self.gcs_port}: expected 0 (the default: base + 10 or + 90) or a UDP "
                               "port in [1024, 65535]")
         in_range("lockstep_silence_s", self.lockstep_silence_s, 0.1, 600.0, lo_open=False, hi_open=False)
+        in_range("compute_delay_ms", self.compute_delay_ms, 0.0, 1000.0, lo_open=False, hi_open=False)
 
 
 @dataclass(frozen=True)

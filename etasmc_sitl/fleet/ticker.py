@@ -87,6 +87,10 @@ class TickContext:
     pace: Pace
     source: str                            # the records' position_source
     duration_s: float                      # the law phase's length (mission time)
+    # the ground station's compute latency as SITL models it ([sim] compute_delay_ms): each event's setpoint is
+    # handed to MAVSDK this long after its tick (a timer of the ground station's clock: vehicle time in lockstep,
+    # on top of the ground station's own latency in real time); 0 with real vehicles
+    compute_delay_s: float = 0.0
 
 
 class FollowerTicker:
@@ -96,6 +100,22 @@ class FollowerTicker:
         self.i, self.law, self.inputs, self.v, self.ctx = i, law, inputs, vehicle, ctx
         self.period_s = 1.0 / ctx.mission.law.rate_hz
         self.watch = safety.DivergenceWatch.of(ctx.mission.safety)
+        self._delayed: list[asyncio.TimerHandle] = []      # setpoints waiting out compute_delay_s
+
+    def _send(self, cmd_ned, yaw_deg: float) -> None:
+        """An event's setpoint to the vehicle: now, or `compute_delay_s` after the tick."""
+        delay = self.ctx.compute_delay_s
+        if delay <= 0.0:
+            self.v.sender.send(*cmd_ned, yaw_deg)
+            return
+        self._delayed = [h for h in self._delayed if not h.cancelled() and h.when() > now()]
+        self._delayed.append(asyncio.get_running_loop().call_later(delay, self.v.sender.send, *cmd_ned, yaw_deg))
+
+    def _drop_delayed(self) -> None:
+        """The law is done with this vehicle (the end, a hold, a takeover): no late setpoint after it."""
+        for h in self._delayed:
+            h.cancel()
+        self._delayed.clear()
 
     async def _wait(self, sched: TickSchedule, timeout_s: float) -> bool:
         """Until the next tick is to be served: its own sample is in (False), or it did not come in time and the
@@ -133,6 +153,7 @@ class FollowerTicker:
         """This follower alone holds where it is: in OFFBOARD at zero velocity indoors (PX4's Hold needs a global
         position), else PX4's Hold."""
         v, ctx = self.v, self.ctx
+        self._drop_delayed()
         if ctx.mission.sequence.takeoff == "offboard":
             v.sender.send(0.0, 0.0, 0.0, ctx.state.yaw_deg[self.i])
         else:
@@ -140,6 +161,12 @@ class FollowerTicker:
         ctx.state.held.add(self.i)
 
     async def run(self) -> TickEnd:
+        try:
+            return await self._run()
+        finally:
+            self._drop_delayed()
+
+    async def _run(self) -> TickEnd:
         i, v, ctx, inputs = self.i, self.v, self.ctx, self.inputs
         m, sm, state, period = ctx.mission, ctx.mission.safety, ctx.state, self.period_s
         t0, _ = inputs.newest(i)
@@ -197,7 +224,7 @@ class FollowerTicker:
             cmd = tick.cmd
             cmd_ned = paper_to_ned(cmd)
             if tick.event:
-                v.sender.send(*cmd_ned, state.yaw_deg[i])
+                self._send(cmd_ned, state.yaw_deg[i])
                 state.events[i] += 1
                 ctx.recorder.event({"algorithm": ctx.algorithm, "follower": i + 1, "sysid": v.sysid, "t_s": t_m,
                                     "vehicle_time_s": now_v, "cmd_x_m_s": cmd[0], "cmd_y_m_s": cmd[1],

@@ -204,3 +204,45 @@ def test_the_indoor_sequence_arms_in_offboard_and_lands_in_offboard(tmp_path):
     names = [c for _, c in f.fakes[0].commands if not c.startswith("get ")]
     assert names == ["set_takeoff_altitude", "offboard_start", "arm"], names   # no Takeoff, Land or offboard stop
     assert _landed(f)
+
+
+def _event_to_setpoint_s(flown) -> dict[tuple[int, float], float | None]:
+    """For every law event (follower, mission time), the time from its tick to the vehicle's set_velocity_ned call
+    with its command (the fake's clock, which stamps the samples the ticks run on; it moves in 5 ms steps), None
+    when the command never went out."""
+    import pandas as pd
+
+    out = {}
+    for e in pd.read_csv(flown.out / "events.csv").itertuples():
+        sent = [t - e.vehicle_time_s for t, sp in flown.fakes[e.follower - 1].setpoints
+                if np.allclose(sp[:3], (e.cmd_north_m_s, e.cmd_east_m_s, e.cmd_down_m_s), atol=1e-12)
+                and t >= e.vehicle_time_s - 1e-9]
+        out[(e.follower, e.t_s)] = min(sent) if sent else None
+    return out
+
+
+def test_the_ground_stations_compute_delay_holds_each_events_setpoint_that_long(tmp_path):
+    """Issue 22, item 2: `[sim] compute_delay_ms` is the ground station's compute latency as a model: every law
+    event's setpoint reaches MAVSDK that long after its tick (30 ms, to the fake's 5 ms step; without it, at the
+    tick), none is lost before the last 30 ms (then the landing's setpoints take over), the flight completes;
+    with real vehicles it is not applied."""
+    m0 = logic_mission(tmp_path)
+    m30 = logic_mission(tmp_path, lambda d: d["sim"].update(compute_delay_ms=30.0))
+    base = _event_to_setpoint_s(fly(m0, fakes_for(m0), tmp_path / "run0"))
+    delayed_flight = fly(m30, fakes_for(m30), tmp_path / "run30")
+    delayed = _event_to_setpoint_s(delayed_flight)
+    assert delayed_flight.outcome.completed, delayed_flight.outcome.reason
+    assert len(base) > 20 and len(delayed) > 20
+    assert all(d is not None and abs(d) < 1e-9 for d in base.values()), base
+    end_s = m30.sequence.law_duration_s
+    late = {k: d for k, d in delayed.items() if k[1] <= end_s - 0.030}
+    assert all(d is not None and 0.025 - 1e-9 <= d <= 0.030 + 1e-9 for d in late.values()), late
+    real = fly(m30, fakes_for(m30), tmp_path / "real", simulated=False)
+    assert all(d is not None and abs(d) < 1e-9 for d in _event_to_setpoint_s(real).values())
+
+
+def test_a_compute_delay_out_of_range_is_refused(tmp_path):
+    from etasmc_sitl.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"compute_delay_ms = -1.0: expected a number in \[0.0, 1000.0\]"):
+        logic_mission(tmp_path, lambda d: d["sim"].update(compute_delay_ms=-1.0))
