@@ -54,6 +54,8 @@ class FlightState:
         """The sequence moves on to `phase` (NEXT_PHASES says which moves there are)."""
         if phase not in NEXT_PHASES[self.phase]:
             raise RuntimeError(f"the flight cannot go from {self.phase} to {phase}")
+        if phase == Phase.LANDING:       # the sequence's own landing (indoors, in OFFBOARD): where it came from
+            self.phase_before_landing = self.phase
         self.phase = phase
         self.history.append(phase)
 

@@ -204,6 +204,7 @@ def test_the_indoor_sequence_arms_in_offboard_and_lands_in_offboard(tmp_path):
     names = [c for _, c in f.fakes[0].commands if not c.startswith("get ")]
     assert names == ["set_takeoff_altitude", "offboard_start", "arm"], names   # no Takeoff, Land or offboard stop
     assert _landed(f)
+    assert f.flight.state.phase_before_landing == Phase.LAW      # the log's "ends in phase law", not "None"
 
 
 def _event_to_setpoint_s(flown) -> dict[tuple[int, float], float | None]:
