@@ -30,6 +30,10 @@ from etasmc_sitl.fleet.safety import OK, Judgement, link_loss
 from etasmc_sitl.fleet.timebase import now
 from etasmc_sitl.frames import ned_to_paper, paper_to_ned
 
+# a mocap pose taken at the tick's own time (in lockstep, to the clocks' float rounding) is used as it is: moving it
+# by 1e-15 s of the measured velocity would only make the tick depend on which ODOMETRY sample is the newest
+SAME_TIME_S = 1e-9
+
 
 class Fleet:
     """The vehicles a flight commands, by follower index (0-based): every follower's (the centralized ground
@@ -233,7 +237,8 @@ class CentralInputs:
             pos = self.mocap.positions(self.bodies)
             for j in moved:
                 body_age = t_s - self.mocap.bodies[self.bodies[j]].time_s
-                pos[j] = extrapolate(pos[j], ned_to_paper(self.fleet[j].latest.vel_ned_m_s), body_age, horizon_s)
+                if abs(body_age) > SAME_TIME_S:    # a pose of the tick's own time (lockstep) is not moved
+                    pos[j] = extrapolate(pos[j], ned_to_paper(self.fleet[j].latest.vel_ned_m_s), body_age, horizon_s)
             return pos
         ned = self.ned_positions()
         for j in moved:                       # in the vehicles' NED (offsets are translations): one conversion

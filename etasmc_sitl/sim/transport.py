@@ -134,7 +134,11 @@ class Transport:
         if self.hold_setpoints:
             self.held.setdefault(sv.sysid, []).append(data)
             return False
-        if sv.sysid in self.declared and setpoint != self.declared[sv.sysid]:
+        if sv.sysid in self.declared:
+            # MAVSDK's own repetition (its 20 Hz runs on the wall clock; in lockstep the participant repeats its
+            # setpoint itself): dropped, the newest one too. Delivered, it would reach the vehicle at a vehicle time
+            # the wall clock chose, and a vehicle on external vision maps each setpoint it receives through its
+            # newest vision fit (a repetition so changed a mocap flight's plant in the ninth digit)
             self.dropped_setpoints += 1
             return False
         return True
@@ -225,8 +229,10 @@ class Transport:
                     self._offer(sv, data, link_now)    # MAVSDK's new setpoint, repeated in vehicle time
                 else:
                     self.dropped_setpoints += 1        # a repetition: the offers repeat it
-            else:
+            elif fresh:
                 self.deliver_in(sv, data, sv.api_addr, now, link_now)
+            else:
+                self.dropped_setpoints += 1            # MAVSDK's repetition, held while standing still
 
     def deliver_in(self, sv: SimVehicle, data: bytes, addr: tuple[str, int], now: float, link_now: float) -> None:
         """One datagram to its vehicle at wall time `now`, link time `link_now` (the vehicles' in lockstep): what

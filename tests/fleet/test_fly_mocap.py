@@ -103,12 +103,14 @@ def test_a_body_lost_longer_than_px4s_timeout_fails_over_and_the_others_land(tmp
 
 
 @pytest.mark.timeout(240)
-def test_the_mocap_flight_in_lockstep_repeats_at_another_speed(tmp_path):
+def test_the_mocap_flight_in_lockstep_repeats_to_the_last_bit_at_another_speed(tmp_path):
     """Issue 22: the NatNet frames and the forwarded poses in lockstep. Each stop waits for the simulator's
     newest frame (by its bodies' positions: libmotioncapture skips frames in a burst) and hands it to the law
     after the rest of the stop's news; each forwarded pose reaches its vehicle before time moves. So the indoor
-    flight (mocap noise on, the links without impairment) gives the same events and errors at speed max and at
-    speed 3, and never falls back to real time."""
+    flight (mocap noise on, the links without impairment) gives the same events and errors to the last bit at
+    speed max and at speed 3, and never falls back to real time. (Before MAVSDK's wall-clock repetitions of the
+    current setpoint were dropped too, 2 of 6 repeat pairs differed by 1e-9 m: a vehicle on external vision maps
+    each setpoint it receives through its newest vision fit.)"""
     mission = load_mission(edited_mission(tmp_path, lambda d: (
         _quick(d), d["sequence"].update(form_up_s=3.0, hover_s=2.0),
         d["sim"].update(latency_ms=0.0, jitter_ms=0.0)), base="paper_experiment_mocap"))
@@ -124,6 +126,4 @@ def test_the_mocap_flight_in_lockstep_repeats_at_another_speed(tmp_path):
         outs.append(pd.read_csv(out / "summary.csv").set_index("follower").sort_index())
     a, b = outs
     assert (a["events"] == b["events"]).all(), pd.concat([a["events"], b["events"]], axis=1)
-    # the issue's measure (1e-6 m); measured: the same to the last bit in 4 of 6 repeat pairs, within 3e-9 m in
-    # the others (a vehicle's state differs in its ninth digit from some tick on: not found)
-    np.testing.assert_allclose(a["mean_consensus_error_m"], b["mean_consensus_error_m"], rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(a["mean_consensus_error_m"], b["mean_consensus_error_m"])
