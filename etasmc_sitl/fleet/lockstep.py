@@ -315,8 +315,6 @@ class _LockstepSelector(selectors.BaseSelector):
             return ready                     # a timer due now (to the clock's rounding): the loop runs it
         if not p.settled():
             return self._select(POLL_WALL_S)        # MAVSDK's callbacks and the simulator's answers wake it
-        if p.mocap.take():
-            return self._select(0)                  # the stop's mocap frame, after the rest of its news
         until = None if timeout is None else p.t_s + timeout
         p.grant(until)
         before = p.stops
@@ -331,6 +329,9 @@ class _LockstepSelector(selectors.BaseSelector):
             self._loop.lockstep_ended()
         else:
             p.wait_markers()
+            # the stop's mocap frame goes to the loop behind MAVSDK's callbacks of the stop (queued before their
+            # markers came) and ahead of the timers now due: every task of the stop sees it and that telemetry
+            p.mocap.take()
         return []
 
 

@@ -4,8 +4,10 @@ The simulator names the newest NatNet frame it sent by each stop (`etasmc_sitl.l
 bodies' room-frame positions as float32); the ground station's client (`fleet.link.mocap.MocapSource`) reports
 the bodies of each frame it read and holds it. A stop's news is all in once the client's newest frame has every
 body the flight keeps where the simulator's has it (and untracked where it is left out): frames are not counted,
-since a client library may skip frames of a burst (libmotioncapture does). The held frame goes to the event
-loop last, when the loop has nothing else to do (`take`), so a law tick it wakes reads the stop's telemetry too.
+since a client library may skip frames of a burst (libmotioncapture does). The held frame then goes to the
+event loop (`take`) behind MAVSDK's callbacks of the stop and ahead of the timers due at it: a forwarding task
+or a law tick of that time reads that frame and the stop's telemetry, whatever the threads' timing and however
+many other stops there were (an answer to one of MAVSDK's own wall-clock requests makes one).
 """
 
 from __future__ import annotations
@@ -47,8 +49,7 @@ class MocapStop:
         return all((None if bodies.get(name) is None else tuple(bodies[name])) == p for name, p in seen.items())
 
     def take(self) -> bool:
-        """About to let time move: the held frame goes to the event loop first (True: it is taken on the loop's
-        next pass, and the loop is asked again)."""
+        """At a stop, once its news is in: the held frame goes to the event loop (True: there was one)."""
         return self.source is not None and self.source.take_held()
 
     def unwatch(self) -> None:

@@ -91,6 +91,12 @@ async def wait_vehicle_time(v: Any, t_s: float, timeout_s: float) -> None:
     lt = v.latest
     try:
         async with asyncio.timeout(timeout_s):
+            if participant() is not None:
+                # lockstep: noticed on the polls' grid of vehicle time, not at whichever stop brought the sample
+                # (an answer to one of MAVSDK's own wall-clock requests makes a stop at a time the wall clock chose)
+                while lt.pos_time_s is None or lt.pos_time_s < t_s:
+                    await asyncio.sleep(poll_delay(POLL_S))
+                return
             while lt.pos_time_s is None or lt.pos_time_s < t_s:
                 lt.clock.clear()
                 await lt.clock.wait()

@@ -152,9 +152,8 @@ class MocapSource:
         return {name: (tuple(float(v) for v in bodies[name][0]) if name in bodies else None) for name in self.bodies}
 
     def watch(self, on_read: Callable[[dict], None]) -> None:
-        """Lockstep: the frames are held for the participant, which has the event loop take the newest when it is
-        about to let time move (`take_held`: after everything else of the stop, the vehicles' telemetry included,
-        has been handled), and `on_read(positions)` is told (from the reader thread) of each frame read: every
+        """Lockstep: the frames are held for the participant, which has the event loop take the newest at each stop
+        once the stop's news is in (`take_held`), and `on_read(positions)` is told (from the reader thread) of each frame read: every
         kept body's room-frame position as the library gave it, None when not in the frame; called at once with
         the newest frame read so far, if any (`fleet.mocap_stop.MocapStop.frame`)."""
         with self._slot_lock:
@@ -170,8 +169,7 @@ class MocapSource:
             self._loop.call_soon(self._take)
 
     def take_held(self) -> bool:
-        """Lockstep: have the event loop take the held frame now, if there is one (True: it will, on its next
-        pass)."""
+        """Lockstep: have the event loop take the held frame, if there is one (True: it will, on its next pass)."""
         with self._slot_lock:
             pending = self._held and self._slot is not None
         if pending:
