@@ -61,7 +61,7 @@ def test_the_indoor_mission_flies_on_mocap_without_gps(tmp_path, capsys, caplog)
 
     stop = stop_record(out)
     assert stop["mocap"]["frames_sent"] > 100
-    for v in stop["per_vehicle"]:       # each vehicle flew on the poses it was sent (about 50 Hz of wall time)
+    for v in stop["per_vehicle"]:       # each vehicle flew on the poses it was sent (50 Hz of vehicle time)
         assert v["external_vision"] and v["vision_samples"] > 100 and v["local_position_valid"], v
 
     # no Takeoff, Land or Return mode flown: every vehicle off the ground was in OFFBOARD (on the ground,
@@ -105,8 +105,9 @@ def test_a_body_lost_longer_than_px4s_timeout_fails_over_and_the_others_land(tmp
 @pytest.mark.timeout(240)
 def test_the_mocap_flight_in_lockstep_repeats_to_the_last_bit_at_another_speed(tmp_path):
     """Issue 22: the NatNet frames and the forwarded poses in lockstep. Each stop waits for the simulator's
-    newest frame (by its bodies' positions: libmotioncapture skips frames in a burst) and hands it to the law
-    after the rest of the stop's news; each forwarded pose reaches its vehicle before time moves. So the indoor
+    newest frame (by its bodies' positions: libmotioncapture skips frames in a burst) and hands it to the loop
+    behind MAVSDK's callbacks of the stop, ahead of its timers; each forwarded pose reaches its vehicle before
+    time moves. So the indoor
     flight (mocap noise on, the links without impairment) gives the same events and errors to the last bit at
     speed max and at speed 3, and never falls back to real time. (Before MAVSDK's wall-clock repetitions of the
     current setpoint were dropped too, 2 of 6 repeat pairs differed by 1e-9 m: a vehicle on external vision maps
