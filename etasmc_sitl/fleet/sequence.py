@@ -47,8 +47,11 @@ MAVSDK_SETPOINT_RATE_HZ = 20.0   # MAVSDK repeats the last offboard setpoint at 
 OFFBOARD_PRESTREAM_S = 1.0
 PRESTREAM_PERIOD_S = 1.0 / MAVSDK_SETPOINT_RATE_HZ
 # offboard start is repeated while PX4 refuses it for now (MAVSDK reads TEMPORARILY_REJECTED as
-# UNKNOWN or COMMAND_DENIED) or its answer was lost
-OFFBOARD_RETRY = frozenset({"TIMEOUT", "BUSY", "COMMAND_DENIED", "UNKNOWN"})
+# UNKNOWN or COMMAND_DENIED), its answer was lost, or MAVSDK forgot the pre-stream's setpoint: any heartbeat
+# without OFFBOARD resets MAVSDK's offboard state (OffboardImpl::process_heartbeat -> stop_sending_setpoints), so
+# one arriving between a set_velocity_ned and start() makes start() answer NO_SETPOINT_SET until the stream's next
+# setpoint (seen in lockstep on a loaded machine: the simulator's keep-alive heartbeat while standing still)
+OFFBOARD_RETRY = frozenset({"TIMEOUT", "BUSY", "COMMAND_DENIED", "UNKNOWN", "NO_SETPOINT_SET"})
 OFFBOARD_ATTEMPTS = 8
 HEALTH_WAIT_S = 5.0              # for every vehicle to report armable before the gate judges it
 

@@ -65,10 +65,12 @@ def test_offboard_start_refused_for_now_is_asked_again(tmp_path):
     m = logic_mission(tmp_path)
     fakes = fakes_for(m)
     fakes[1].refuse["offboard_start"] = ["UNKNOWN", "COMMAND_DENIED"]     # PX4's TEMPORARILY_REJECTED, as MAVSDK reads it
+    fakes[0].refuse["offboard_start"] = ["NO_SETPOINT_SET"]               # MAVSDK forgot it at a heartbeat
     fakes[2].refuse["takeoff"] = ["TIMEOUT"]                              # a lost answer
     f = fly(m, fakes, tmp_path / "run")
     assert f.outcome.completed, f.outcome.reason
     assert [c for _, c in fakes[1].commands].count("offboard_start") == 3
+    assert [c for _, c in fakes[0].commands].count("offboard_start") == 2
     assert [c for _, c in fakes[2].commands].count("takeoff") == 2
 
 
