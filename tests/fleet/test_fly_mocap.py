@@ -102,6 +102,13 @@ def test_a_body_lost_longer_than_px4s_timeout_fails_over_and_the_others_land(tmp
     assert all(v["local_position_valid"] for v in stop["per_vehicle"] if v["sysid"] != 2)
 
 
+# slow (make test-all): on a quiet machine 8 of 8 repeat pairs agreed to the last bit; with two CPU-bound jobs on
+# both cores 2 of 3 fresh-clone runs and 1 of 4 pairs flown by hand did not: the indoor sequence reached its gate at
+# another stop (7.92 against 8.08 s), its wait for every vehicle's health (MAVSDK's is_armable and local position
+# flags) having ended at another poll; the health updates MAVSDK hands over are the suspect (it drops subscription
+# callbacks of a subscriber that does not keep up), not proven. The paper flight's repeat at two speeds stays in
+# the default run (test_fly_sitl.py), and so do the two mocap flights above, in lockstep.
+@pytest.mark.slow
 @pytest.mark.timeout(240)
 def test_the_mocap_flight_in_lockstep_repeats_to_the_last_bit_at_another_speed(tmp_path):
     """Issue 22: the NatNet frames and the forwarded poses in lockstep. Each stop waits for the simulator's
