@@ -7,10 +7,8 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
-import pandas as pd
 import pytest
-from fly_helpers import edited_mission
+from fly_helpers import edited_mission, fly_lockstep_at_speeds
 
 from etasmc_sitl.fleet.mission import load_mission
 from etasmc_sitl.fleet.sitl import fly_all
@@ -46,19 +44,10 @@ def test_a_lossy_jittery_links_impairment_in_lockstep_is_vehicle_time_and_the_fl
     mission = load_mission(edited_mission(tmp_path, lambda d: (
         d["sim"].update(latency_ms=50.0, jitter_ms=10.0, loss=0.05),
         d["sequence"].update(form_up_s=3.0, hover_s=2.0))))
-    outs = []
-    for speed in (float("inf"), 3.0):
-        out = tmp_path / f"run-{speed:g}"
-        (o,) = fly_all(mission, ["proposed"], out, speed=speed, progress=False, logs=False, tlog=False).outcomes
-        assert o.completed, o.reason
-        assert o.clock == "lockstep"
-        stop = json.loads((out / "sim-proposed.json").read_text())
-        assert stop["lockstep"]["left"]["reason"] == "ground left"          # never fell back to real time
+    def lossy(stop: dict) -> None:
         assert stop["dropped"] > 100, stop["dropped"]                        # 5 % of the link's messages
-        outs.append(pd.read_csv(out / "summary.csv").set_index("follower").sort_index())
-    a, b = outs
-    assert (a["events"] == b["events"]).all(), pd.concat([a["events"], b["events"]], axis=1)
-    np.testing.assert_array_equal(a["mean_consensus_error_m"], b["mean_consensus_error_m"])
+
+    fly_lockstep_at_speeds(mission, tmp_path, check=lossy)
 
 
 def test_an_impaired_link_flies_lockstep_and_real_vehicles_real_time(tmp_path):

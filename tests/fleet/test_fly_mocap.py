@@ -10,13 +10,10 @@ OFFBOARD before they armed, or a follower's wall-clock latency grew until the di
 
 from __future__ import annotations
 
-import json
 import math
 
-import numpy as np
-import pandas as pd
 import pytest
-from fly_helpers import edited_mission, outcomes, stop_record
+from fly_helpers import edited_mission, fly_lockstep_at_speeds, outcomes, stop_record
 
 from etasmc_sitl.fleet.mission import load_mission
 from etasmc_sitl.fleet.sitl import fly_all
@@ -122,16 +119,7 @@ def test_the_mocap_flight_in_lockstep_repeats_to_the_last_bit_at_another_speed(t
     mission = load_mission(edited_mission(tmp_path, lambda d: (
         _quick(d), d["sequence"].update(form_up_s=3.0, hover_s=2.0),
         d["sim"].update(latency_ms=0.0, jitter_ms=0.0)), base="paper_experiment_mocap"))
-    outs = []
-    for speed in (math.inf, 3.0):
-        out = tmp_path / f"run-{speed:g}"
-        (o,) = fly_all(mission, ["proposed"], out, speed=speed, progress=False, logs=False, tlog=False).outcomes
-        assert o.completed, o.reason
-        assert o.clock == "lockstep"
-        stop = json.loads((out / "sim-proposed.json").read_text())
-        assert stop["lockstep"]["left"]["reason"] == "ground left"          # never fell back to real time
+    def streamed(stop: dict) -> None:
         assert stop["mocap"]["frames_sent"] > 1000
-        outs.append(pd.read_csv(out / "summary.csv").set_index("follower").sort_index())
-    a, b = outs
-    assert (a["events"] == b["events"]).all(), pd.concat([a["events"], b["events"]], axis=1)
-    np.testing.assert_array_equal(a["mean_consensus_error_m"], b["mean_consensus_error_m"])
+
+    fly_lockstep_at_speeds(mission, tmp_path, check=streamed)

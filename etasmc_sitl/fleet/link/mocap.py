@@ -91,7 +91,6 @@ class MocapSource:
         self._slot: tuple | None = None          # the newest frame not yet taken by the event loop
         self._slot_lock = threading.Lock()
         self.coalesced = 0                       # frames replaced by a newer one before the loop took them
-        self.read = 0                            # frames the reader got from the library (taken or coalesced)
         self._newest_read: dict | None = None
         self._on_read: Callable[[dict], None] | None = None
         self._held = False                       # lockstep: frames wait for the participant's `take_held`
@@ -137,7 +136,6 @@ class MocapSource:
                 if not idle:
                     self.coalesced += 1
                 self._slot = bodies
-                self.read += 1
                 self._newest_read = bodies
                 held, told = self._held, self._on_read
             if idle and not held:
