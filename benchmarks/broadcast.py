@@ -14,7 +14,7 @@ the error after 5 s over the followers, and of the broadcasts per follower-secon
 hears); and the state latency on the middleware the followers measured in flight (median over flights of each
 follower's median and p95, wall ms).
 
-Run: .venv/bin/python benchmarks/broadcast.py [--repeat 2] [--speed 1] [--c0-m 0.01,0.02,0.05,0.1]
+Run: .venv/bin/python benchmarks/broadcast.py [--repeat 2] [--speed 1] [--realtime] [--c0-m 0.01,0.02,0.05,0.1]
      [--skip-numerics] [--skip-sitl]
 """
 
@@ -51,7 +51,8 @@ def numerics() -> list[dict]:
     return ans.replace({np.nan: None}).to_dict("records")
 
 
-def sitl(c0s: list[float], repeat: int, speed: float, algorithms: list[str]) -> tuple[list[dict], list[dict]]:
+def sitl(c0s: list[float], repeat: int, speed: float, algorithms: list[str],
+         realtime: bool = False) -> tuple[list[dict], list[dict]]:
     base = load_mission(dc.MISSION)
     rows = []
     with tempfile.TemporaryDirectory(prefix="broadcast-") as tmp:
@@ -60,7 +61,7 @@ def sitl(c0s: list[float], repeat: int, speed: float, algorithms: list[str]) -> 
             for way, c0 in cells:
                 m = dc.way_mission(base, way, c0 if c0 is not None else base.communication.c0_m, seed=r + 1)
                 for alg in algorithms:
-                    got = dc.fly_way(m, way, [alg], Path(tmp) / f"{way}-{c0}-{alg}-{r}", speed)
+                    got = dc.fly_way(m, way, [alg], Path(tmp) / f"{way}-{c0}-{alg}-{r}", speed, realtime)
                     for g in got:
                         g.update(repeat=r, c0_m=c0)
                     rows += got
@@ -101,6 +102,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--speed", type=float, default=1.0)
+    ap.add_argument("--realtime", action="store_true",
+                    help="fly in real time (the committed results were; the default is lockstep)")
     ap.add_argument("--c0-m", default="0.01,0.02,0.05,0.1")
     ap.add_argument("--algorithms", default="proposed,alg37")
     ap.add_argument("--skip-numerics", action="store_true")
@@ -115,8 +118,9 @@ def main(argv: list[str] | None = None) -> int:
         print(pd.DataFrame(result["numerics"]).to_string(index=False))
     if not args.skip_sitl:
         cells, answer = sitl([float(c) for c in args.c0_m.split(",")], args.repeat, args.speed,
-                             args.algorithms.split(","))
-        result["sitl"] = {"repeat": args.repeat, "speed": args.speed, "cells": cells, "answer": answer}
+                             args.algorithms.split(","), args.realtime)
+        result["sitl"] = {"repeat": args.repeat, "speed": args.speed, "clock": "realtime" if args.realtime else
+                          "lockstep", "cells": cells, "answer": answer}
         print(pd.DataFrame(cells).to_string(index=False))
         print(pd.DataFrame(answer).to_string(index=False))
     args.out.parent.mkdir(parents=True, exist_ok=True)

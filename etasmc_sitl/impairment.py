@@ -15,6 +15,8 @@ import random
 from dataclasses import dataclass, field
 from typing import Any
 
+from etasmc_sitl.lockstep import seed_of
+
 
 @dataclass(slots=True)
 class Impairment:
@@ -43,6 +45,21 @@ class Impairment:
         delay = self.latency_s
         if self.jitter_s > 0.0:
             delay += self._rng.uniform(-self.jitter_s, self.jitter_s)
+        release = max(now_s + max(delay, 0.0), self._last_release_s)
+        self._last_release_s = release
+        return release
+
+    def keyed_release(self, now_s: float, *key) -> float | None:
+        """`release_time` with its draws taken from a seed of this link's seed and `key` (e.g. sender and sequence
+        number) instead of the link's running sequence: the same message gets the same fate whatever else was
+        drawn before it (lockstep: the draws are a function of what is sent, not of the order the host delivered
+        it in). A link's messages keep their order (never released before the one handed over ahead of it)."""
+        rng = random.Random(seed_of(self.seed, *key))
+        if self.loss > 0.0 and rng.random() < self.loss:
+            self.dropped += 1
+            return None
+        self.passed += 1
+        delay = self.latency_s + (rng.uniform(-self.jitter_s, self.jitter_s) if self.jitter_s > 0.0 else 0.0)
         release = max(now_s + max(delay, 0.0), self._last_release_s)
         self._last_release_s = release
         return release

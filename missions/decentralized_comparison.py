@@ -15,8 +15,13 @@ left out of the means.
 Output (--out, default analysis/examples/decentralized/): flights.csv (one row per flight and follower),
 comparison.csv (one row per way and algorithm), README.md (the table, the command, the machine's load).
 
-Run: .venv/bin/python missions/decentralized_comparison.py [--repeat 3] [--speed 1] [--c0-m 0.02]
-     [--out analysis/examples/decentralized] [--mission missions/paper_experiment.toml]
+Every way flies in the simulator's lockstep (fly's default; decentralized, every follower process and the ground
+station are participants), so a flight's numbers do not depend on the machine's load and `--speed max` runs as
+fast as the machine allows; `--realtime` flies every way in real time (analysis/examples/decentralized/ was
+written so, before lockstep covered decentralized flights).
+
+Run: .venv/bin/python missions/decentralized_comparison.py [--repeat 3] [--speed 1|max] [--realtime]
+     [--c0-m 0.02] [--out analysis/examples/decentralized] [--mission missions/paper_experiment.toml]
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import sys
 import tempfile
@@ -52,10 +58,12 @@ def way_mission(mission: Mission, way: str, c0_m: float, seed: int) -> Mission:
                                mesh=dataclasses.replace(mission.mesh, seed=seed))
 
 
-def fly_way(mission: Mission, way: str, algorithms: list[str], out: Path, speed: float) -> list[dict]:
-    """The algorithms flown `way` into one run folder, one row per algorithm and follower."""
+def fly_way(mission: Mission, way: str, algorithms: list[str], out: Path, speed: float,
+            realtime: bool = False) -> list[dict]:
+    """The algorithms flown `way` into one run folder, one row per algorithm and follower (lockstep unless
+    `realtime`)."""
     fly_all(mission, algorithms, out, speed=speed, progress=False, logs=False, tlog=False,
-            decentralized=way != "centralized")
+            decentralized=way != "centralized", lockstep=False if realtime else None)
     return flight_rows(out, way, mission)
 
 
@@ -118,7 +126,8 @@ def comparison(flights: pd.DataFrame) -> pd.DataFrame:
 def report(flights: pd.DataFrame, table: pd.DataFrame, args: argparse.Namespace, load: str) -> str:
     failed = flights[~flights["completed"]].drop_duplicates(["way", "algorithm", "repeat"])
     lines = ["# The paper experiment: centralized, decentralized-continuous, decentralized-event", "",
-             f"Written by `missions/decentralized_comparison.py --repeat {args.repeat} --speed {args.speed:g} "
+             f"Written by `missions/decentralized_comparison.py --repeat {args.repeat} --speed "
+             f"{'max' if math.isinf(args.speed) else f'{args.speed:g}'}{' --realtime' if args.realtime else ''} "
              f"--c0-m {args.c0_m:g}` on mission `{Path(args.mission).name}` (load average at the start: {load}).",
              "Means over the flights that completed; errors are the means over the followers, events, setpoint "
              "messages and bytes the sums over them; broadcasts are those of the followers someone hears (1 and "
@@ -136,7 +145,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--mission", type=Path, default=MISSION)
     ap.add_argument("--algorithms", default="proposed,alg37")
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--speed", type=float, default=1.0)
+    ap.add_argument("--speed", type=lambda v: math.inf if v == "max" else float(v), default=1.0,
+                    help="the simulator's speed factor, or max (lockstep only)")
+    ap.add_argument("--realtime", action="store_true", help="fly every way in real time, not in lockstep")
     ap.add_argument("--c0-m", type=float, default=0.02, help="the event mode's broadcast threshold c0 (m)")
     ap.add_argument("--ways", default=",".join(WAYS))
     ap.add_argument("--out", type=Path, default=ROOT / "analysis" / "examples" / "decentralized")
@@ -151,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
             for way in args.ways.split(","):
                 m = way_mission(base, way, args.c0_m, seed=repeat + 1)
                 for alg in algorithms:        # each on its own: fly_all stops at a flight that did not complete
-                    got = fly_way(m, way, [alg], Path(tmp) / f"{way}-{alg}-{repeat}", args.speed)
+                    got = fly_way(m, way, [alg], Path(tmp) / f"{way}-{alg}-{repeat}", args.speed, args.realtime)
                     for r in got:
                         r["repeat"] = repeat
                     rows += got

@@ -150,7 +150,10 @@ def register_follower(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--listen", required=True, metavar="ENDPOINT", help="this computer's Zenoh endpoint (tcp/IP:PORT)")
     p.add_argument("--peer", nargs="+", required=True, metavar="ENDPOINT", help="the ground station's endpoint")
     p.add_argument("--out", type=Path, required=True, help="the run folder (shared with the ground station)")
-    p.add_argument("--speed", type=float, default=1.0, help="the simulator's speed factor (SITL)")
+    p.add_argument("--speed", type=float, default=1.0, help="the simulator's speed factor (SITL, real time)")
+    p.add_argument("--lockstep", metavar="HOST:PORT", default=None,
+                   help="fly in the simulator's lockstep as a participant, its side channel at HOST:PORT (SITL: the "
+                        "ground station passes it; the speed is then 1, the vehicles' own clock)")
     p.add_argument("--no-logs", action="store_true", help="do not download the vehicle's ULog after the flight")
     p.add_argument("--no-tlog", action="store_true", help="do not write onboard-ALG-fN.tlog")
     p.set_defaults(func=run_follower)

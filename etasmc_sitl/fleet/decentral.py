@@ -65,15 +65,20 @@ class Ground:
     """The ground station of one decentralized flight of `algorithm` on the vehicles at `urls`."""
 
     def __init__(self, mission: Mission, algorithm: str, urls: list[str], out: Path, *, speed: float,
-                 stopper: Stopper, logs: dict, sysids: list[int] | None = None, connected: bool = False) -> None:
+                 stopper: Stopper, logs: dict, sysids: list[int] | None = None, connected: bool = False,
+                 lockstep: tuple[str, int] | None = None) -> None:
         """`urls`: the vehicles' links, `sysids` their system ids, follower i flying the vehicle of the i-th
         system id (default 1..N); in SITL (`connected` False) the simulator's instance j has system id j + 1
-        and the j-th URL; with --connect the i-th URL is follower i's."""
+        and the j-th URL; with --connect the i-th URL is follower i's. `lockstep`: the simulator's side channel
+        (host, port): this ground station and every follower process are its participants (speed 1: the
+        clock is the vehicles')."""
         check_decentralized(mission)
         self.m = mission
         self.algorithm = algorithm
         self.out = Path(out)
-        self.speed = speed
+        self.lockstep = lockstep
+        self.speed = 1.0 if lockstep is not None else speed
+        self.participant = None
         self.stopper = stopper
         self.logs = logs
         self.n = mission.n_followers
@@ -112,7 +117,7 @@ class Ground:
     # ------------------------------------------------------------------ the processes
     async def start(self) -> None:
         processes, cores = self.n + 2, os.cpu_count() or 1
-        if self.speed > 1 and processes > cores:
+        if self.lockstep is None and self.speed > 1 and processes > cores:
             log.warning("%d processes (the simulator, this ground station, %d followers) on %d cores at speed %g: a "
                         "follower stalled for COM_OF_LOSS_T / %g of wall time loses OFFBOARD, one silent for "
                         "neighbour_timeout_s / %g is taken for lost; fly decentralized at speed 1 on a small machine",
@@ -124,6 +129,8 @@ class Ground:
                     "--sysid", str(self.sysids[f - 1]), "--run", self.run_id,
                     "--listen", self.endpoints[f], "--peer", self.endpoint, "--out", str(self.out),
                     "--speed", repr(self.speed)]
+            if self.lockstep is not None:
+                args += ["--lockstep", f"{self.lockstep[0]}:{self.lockstep[1]}"]
             if not self.logs.get("logs", True):
                 args.append("--no-logs")
             if not self.logs.get("tlog", True):
@@ -144,6 +151,10 @@ class Ground:
             if p.returncode is not None and f not in self.ended:
                 sig = -p.returncode if p.returncode < 0 else None
                 phase = self.status.get(f, {}).get("phase", Phase.START_UP)
+                if phase != Phase.DONE and self._landed_by_itself(f):
+                    # its last status may not have reached us (in lockstep one published after the process left
+                    # is not delivered), but the outcome it wrote before it ended says its vehicle is down
+                    phase = Phase.DONE
                 self.ended[f] = {"pid": p.pid, "returncode": p.returncode,
                                  "signal": signal.Signals(sig).name if sig else None, "phase": phase,
                                  "log": f"follower-{self.algorithm}-f{f}.log"}
@@ -153,6 +164,15 @@ class Ground:
                                 "setpoints, its offboard-loss failsafe); the ground station lands it", f,
                                 signal.Signals(sig).name if sig else f"exit code {p.returncode}", phase)
                     self.rescues[f] = self._rescuing.create_task(self.land_orphan(f), name=f"orphan-{f}")
+
+    def _landed_by_itself(self, f: int) -> bool:
+        """Follower f's process wrote its outcome, and its vehicle landed."""
+        try:
+            o = json.loads(outcome_path(self.out, self.algorithm, f).read_text())
+        except (OSError, ValueError):
+            return False
+        landed = o.get("landed") or {}
+        return bool(landed) and all(landed.values())
 
     async def land_orphan(self, f: int) -> None:
         """Land follower f's vehicle over a link of the ground station's own, its process gone; what happened goes
@@ -164,6 +184,10 @@ class Ground:
                                                     "error": ""}
         sm = self.m.safety
         pace = Pace(self.speed)
+        def failed(exc: EtasmcError) -> None:
+            result["error"] = str(exc)
+            log.error("follower %d's vehicle (sysid %d) could not be landed by the ground station: %s", f, sysid, exc)
+
         try:
             cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
             async with Mavsdk(cfg) as m:
@@ -172,12 +196,13 @@ class Ground:
                     pumps = [tg.create_task(c) for c in v.telemetry_tasks()]
                     try:
                         await self._land(v, result, pace)
+                    except EtasmcError as exc:   # inside the task group: it would wrap it in an ExceptionGroup
+                        failed(exc)
                     finally:
                         for p in pumps:
                             p.cancel()
         except EtasmcError as exc:
-            result["error"] = str(exc)
-            log.error("follower %d's vehicle (sysid %d) could not be landed by the ground station: %s", f, sysid, exc)
+            failed(exc)
         self.note("ground_landing", follower=f, **result)
 
     async def _land(self, v, result: dict, pace: Pace) -> None:
@@ -234,6 +259,39 @@ class Ground:
                  if s.get("phase") == Phase.LAW and s.get("t_s") is not None and f in walls and now - walls[f] < fresh]
         return max(times) if times else (now - self.go_wall) * self.speed
 
+    def _leader_state(self, seq: int) -> bytes:
+        t = min(self.mission_time(), self.leader.duration_s)
+        x0, u0 = self.leader.state(t)
+        return msg.Leader(seq, msg.now_ns(), t, tuple(map(float, x0)), tuple(map(float, u0))).pack()
+
+    async def leader_steps(self, mesh: Mesh) -> None:
+        """In lockstep: the leader's state at the law's rate of vehicle time, from the event loop (whose clock is
+        the vehicles'): each is published at a vehicle time of the loop's choosing, never of the host's."""
+        period = 1.0 / self.m.law.rate_hz
+        seq = 0
+        while True:
+            mesh.publish("leader", self._leader_state(seq))
+            seq += 1
+            await asyncio.sleep(period)
+
+    async def join_lockstep(self, mesh: Mesh) -> None:
+        """Lockstep: every process met on the middleware (`Mesh.meet`), then this ground station joins as a
+        participant with no vehicle of its own, and its middleware counts from there."""
+        from etasmc_sitl.fleet.onboard import MEET_TIMEOUT_S, participant_names
+
+        await self.stopper.run(mesh.meet(participant_names(self.n), MEET_TIMEOUT_S), Phase.MIDDLEWARE)
+        loop = asyncio.get_running_loop()
+        self.participant = loop.start(*self.lockstep, [], "ground")
+        self.participant.watch_mesh(mesh)
+        self.note("lockstep", joined_at_s=self.participant.t_s)
+
+    def leave_lockstep(self) -> None:
+        """Out of lockstep (once every follower process has ended, or the flight is over): from here on the ground
+        station waits for processes and threads, which only the wall clock times."""
+        loop = asyncio.get_running_loop()
+        if self.participant is not None and hasattr(loop, "leave_lockstep"):
+            loop.leave_lockstep()
+
     def publish_leader(self, mesh: Mesh, stop: threading.Event) -> None:
         """The leader's state at the law's rate, on a thread of its own: the event loop may stall (opening a MAVSDK
         instance to land an orphaned vehicle blocks it for 50 ms on a quiet machine, more on a loaded one), and
@@ -242,10 +300,7 @@ class Ground:
         seq = 0
         next_wall = self.clock()
         while not stop.is_set():
-            t = min(self.mission_time(), self.leader.duration_s)
-            x0, u0 = self.leader.state(t)
-            mesh.publish("leader", msg.Leader(seq, msg.now_ns(), t, tuple(map(float, x0)),
-                                              tuple(map(float, u0))).pack())
+            mesh.publish("leader", self._leader_state(seq))
             seq += 1
             next_wall = max(next_wall + period, self.clock())
             stop.wait(max(0.0, next_wall - self.clock()))
@@ -270,6 +325,10 @@ class Ground:
 
     async def sequence(self, mesh: Mesh) -> None:
         sm = self.m.safety
+        if self.lockstep is not None:
+            self.phase = Phase.MIDDLEWARE
+            await self.join_lockstep(mesh)
+            self._leading = asyncio.get_running_loop().create_task(self.leader_steps(mesh), name="leader")
         self.phase = Phase.GATE
         await self._wait(lambda: all(self.phase_of(f) == Phase.ARMABLE for f in self.procs) or
                          any(self.phase_of(f) in (ENDED, *AFTER_LAW) for f in self.procs), sm.connect_timeout_s + 60.0,
@@ -297,6 +356,7 @@ class Ground:
         await self.command(mesh, "go", lambda: all(self.phase_of(f) in (Phase.LAW, ENDED, *AFTER_LAW)
                                                    for f in self.procs))
         await self._wait(lambda: not self.alive(), None, "every follower process to end")
+        self.leave_lockstep()
         await self.rescued()
 
     async def rescued(self) -> None:
@@ -310,16 +370,21 @@ class Ground:
         self.clock = asyncio.get_running_loop().time
         t_wall = self.clock()
         outcome = run.outcome = FlightOutcome(self.algorithm, False, "not started", phase=Phase.START_UP,
-                                              sysids=dict(zip(range(1, self.n + 1), self.sysids)))
+                                              sysids=dict(zip(range(1, self.n + 1), self.sysids)),
+                                              clock="lockstep" if self.lockstep is not None else "realtime")
         run.changed()
         reason = ""
+        self._leading: asyncio.Task | None = None
         try:
-            async with Mesh(self.run_id, self.endpoint) as mesh, asyncio.TaskGroup() as self._rescuing:
+            async with Mesh(self.run_id, self.endpoint, name="ground", stepped=self.lockstep is not None) as mesh, \
+                    asyncio.TaskGroup() as self._rescuing:
                 mesh.subscribe("status", self._on_status)
                 stop_leader = threading.Event()
+                # real time: on a thread of its own (publish_leader); lockstep: a task of the loop (sequence)
                 leader = threading.Thread(target=self.publish_leader, args=(mesh, stop_leader), name="leader",
                                           daemon=True)
-                leader.start()
+                if self.lockstep is None:
+                    leader.start()
                 try:
                     await self.start()
                     try:
@@ -336,11 +401,17 @@ class Ground:
                         if first == 1:
                             log.warning("%s: second interrupt: not waiting for the followers to land", self.algorithm)
                 finally:
+                    # what is left waits for processes and threads (the wall clock's): out of lockstep first
+                    self.leave_lockstep()
                     stop_leader.set()
-                    await asyncio.to_thread(leader.join)
+                    if self._leading is not None:
+                        self._leading.cancel()
+                    if leader.is_alive():
+                        await asyncio.to_thread(leader.join)
                     await self.terminate()
                     await self.rescued()
         finally:
+            self.leave_lockstep()
             self._journal.close()
         self._assemble(outcome, reason)
         outcome.wall_s = self.clock() - t_wall
@@ -349,6 +420,7 @@ class Ground:
 
     def _assemble(self, outcome: FlightOutcome, reason: str) -> None:
         """The flight's outcome from each follower's (followers/ALG-fN.json) and its process's end."""
+        self._follower_outcomes: dict[int, dict | None] = {}
         reasons, completed, phases = [], True, []
         for f in range(1, self.n + 1):
             path = outcome_path(self.out, self.algorithm, f)
@@ -358,6 +430,7 @@ class Ground:
                 o = json.loads(path.read_text())
             except (OSError, ValueError):
                 o = None
+            self._follower_outcomes[f] = o
             if o is None:
                 completed = False
                 how = ended.get("signal") or f"exit code {ended.get('returncode')}"
@@ -386,11 +459,23 @@ class Ground:
                           Ending.INTERRUPTED if outcome.interrupted else Ending.ERROR)
         outcome.phase = phases[0] if phases and len(set(phases)) == 1 else self.phase
         outcome.taken_over.sort()
+        ended = self.participant.ended if self.participant is not None else None
+        if ended is not None:
+            outcome.clock = f"lockstep, then realtime from {ended['t_s']:.3f} s ({ended['reason']})"
+        gave_up = self.participant.given_up if self.participant is not None else 0
+        for f in range(1, self.n + 1):            # a follower that left lockstep early says so in its own outcome
+            clock = (self._follower_outcomes.get(f) or {}).get("clock", "")
+            if clock.startswith("lockstep, then") and ended is None:
+                outcome.clock = f"follower {f}: {clock}"
+        if gave_up:
+            log.warning("%s: the ground station gave up waiting %d time(s) in lockstep: this run may not repeat "
+                        "exactly", self.algorithm, gave_up)
 
 
 async def fly_decentralized(mission: Mission, algorithm: str, urls: list[str], out: Path, *, speed: float,
                             stopper: Stopper, run: FlightRun, logs: dict, sysids: list[int] | None = None,
-                            connected: bool = False) -> FlightOutcome:
-    """One decentralized flight of `algorithm` on the vehicles at `urls` (`Ground`)."""
+                            connected: bool = False, lockstep: tuple[str, int] | None = None) -> FlightOutcome:
+    """One decentralized flight of `algorithm` on the vehicles at `urls` (`Ground`); with `lockstep` (the
+    simulator's side channel) in the simulator's lockstep, every process a participant."""
     return await Ground(mission, algorithm, urls, out, speed=speed, stopper=stopper, logs=logs, sysids=sysids,
-                        connected=connected).fly(run)
+                        connected=connected, lockstep=lockstep).fly(run)

@@ -104,8 +104,10 @@ class Flight:
                  progress: bool = True, stopper: Stopper | None = None, urls: list[str] | None = None,
                  mocap_source: MocapSource | None = None, logs: bool = True, logs_timeout_s: float = 60.0,
                  simulated: bool = False, gone: Callable[[], bool] = lambda: False,
-                 lockstep: tuple[str, int] | None = None, name: str = "ground") -> None:
+                 lockstep: tuple[str, int] | None = None, name: str = "ground",
+                 on_join: Callable[[object], None] = lambda _participant: None) -> None:
         self.m, self.algorithm, self.fleet, self.rec = mission, algorithm, fleet, recorder
+        self.on_join = on_join
         self.central = central
         self.inputs = inputs or central
         self.coordinator = coordinator or Alone()
@@ -342,6 +344,7 @@ class Flight:
         self.participant.wake_on_data = bool(s.loss or s.latency_ms or s.jitter_ms)
         if self.mocap is not None:            # every frame the simulator sent by a stop is in before we act on it
             self.participant.watch_mocap(self.mocap)
+        self.on_join(self.participant)        # e.g. a decentralized follower's middleware (fleet.mesh_stop)
         self.run.outcome.clock = "lockstep"
 
     def _forwarding(self, tg: asyncio.TaskGroup) -> list[asyncio.Task]:

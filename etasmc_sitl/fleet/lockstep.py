@@ -36,6 +36,7 @@ from dataclasses import dataclass
 
 from etasmc_sitl import lockstep
 from etasmc_sitl.errors import LinkError
+from etasmc_sitl.fleet.mesh_stop import MeshStop
 from etasmc_sitl.fleet.mocap_stop import MocapStop
 
 log = logging.getLogger(__name__)
@@ -96,6 +97,8 @@ class Participant:
         self.given_up = 0
         self._seen_cv = threading.Condition()
         self.mocap = MocapStop()               # with motion capture: each stop's newest frame
+        self.mesh = MeshStop()                 # decentralized: the middleware's messages of each stop
+        self.loop_time = lambda vehicle_s: vehicle_s   # the loop's clock at a vehicle time (LockstepLoop.start)
 
     def close(self) -> None:
         if self.joined and not self.left:
@@ -113,7 +116,7 @@ class Participant:
         self.joined = True
 
     def leave(self) -> None:
-        self._send({"op": "leave", "name": self.name})
+        self._send({"op": "leave", "name": self.name, "published": self.mesh.published()})
         self.left = True
 
     def grant(self, until_s: float | None) -> None:
@@ -121,7 +124,8 @@ class Participant:
         flight has a timer; a law tick's is its sample's time), only answers to what it asked; over an impaired
         link (`wake_on_data`) it is: a sample then comes after its latency, and the law ticks when it comes."""
         self._send({"op": "grant", "name": self.name, "until_s": until_s, "data": self.wake_on_data,
-                    "setpoints": {str(k): v for k, v in self.setpoints.items()}, "await": sorted(self.fresh)})
+                    "setpoints": {str(k): v for k, v in self.setpoints.items()}, "await": sorted(self.fresh),
+                    "published": self.mesh.published()})
         self.fresh.clear()
 
     # ------------------------------------------------------------------ what was sent and got
@@ -151,6 +155,10 @@ class Participant:
         """A mocap client (`fleet.link.mocap.MocapSource`) feeds this flight: at every stop, wait for its newest
         frame to be the simulator's (`MocapStop`)."""
         self.mocap.watch(source, self._seen_cv)
+
+    def watch_mesh(self, mesh) -> None:
+        """A stepped middleware session (`mesh.bus.Mesh`) of this process flies in this lockstep (`MeshStop`)."""
+        self.mesh.watch(mesh, lambda: self.t_s, self.loop_time)
 
     def _markers_in(self) -> bool:
         return all(self.seen.get(s, -1) >= q for s, q in self.expected.items()) and self.mocap.is_in()
@@ -194,6 +202,8 @@ class Participant:
             self.expected[int(k)] = int(v)
         if msg.get("mocap") is not None:
             self.mocap.expected = msg["mocap"]
+        if isinstance(msg.get("mesh"), dict):
+            self.mesh.expected = {str(k): int(n) for k, n in msg["mesh"].items()}
         for sysid, kind, key, stage in msg.get("received") or []:
             if stage in ("answered", "lost"):
                 self._answer(sysid, kind, key, stage)
@@ -332,6 +342,8 @@ class _LockstepSelector(selectors.BaseSelector):
             # the stop's mocap frame goes to the loop behind MAVSDK's callbacks of the stop (queued before their
             # markers came) and ahead of the timers now due: every task of the stop sees it and that telemetry
             p.mocap.take()
+            # and the middleware's messages the others published by the tick before (ahead of the timers too)
+            p.given_up += p.mesh.take(STUCK_WALL_S, p.t_s)
         return []
 
 
@@ -399,6 +411,7 @@ class LockstepLoop(asyncio.SelectorEventLoop):
         # the loop's clock from now on: CLOCK_BASE_S + the vehicles' time, a fixed offset (not the wall clock at the
         # join), so that every time the flight computes rounds the same way in every run
         self._base_wall, self._t_join = clock_base(time.monotonic()), 0.0
+        p.loop_time = self.loop_time
         self.participant = p
         self._selector.watch(p.sock)
         log.info("lockstep: %s joined at vehicle time %.3f s", name, p.t_s)
@@ -412,6 +425,7 @@ class LockstepLoop(asyncio.SelectorEventLoop):
             self._left_wall = time.monotonic()
             p.leave()
             p.mocap.unwatch()
+            p.mesh.end()
             self._selector.unwatch(p.sock)
 
     def lockstep_ended(self) -> None:
@@ -424,6 +438,7 @@ class LockstepLoop(asyncio.SelectorEventLoop):
         self._left_wall = time.monotonic()
         p.left = True
         p.mocap.unwatch()
+        p.mesh.end()
         self._selector.unwatch(p.sock)
         log.warning("lockstep: the simulator ended it at vehicle time %.3f s (%s): this flight goes on in real "
                     "time and will not repeat exactly", p.ended["t_s"], p.ended["reason"])

@@ -57,6 +57,7 @@ from etasmc_sitl.mesh.bus import Mesh
 log = logging.getLogger(__name__)
 
 LEADER_HORIZON_S = 0.5        # vehicle s: the newest leader state is moved at most this far by its velocity
+MEET_TIMEOUT_S = 60.0         # wall: lockstep's start-up, every process met on the middleware (Mesh.meet)
 
 
 def outcome_path(out: Path, algorithm: str, follower: int) -> Path:
@@ -322,8 +323,11 @@ def run(args: argparse.Namespace) -> int:
         tmp.write_text(json.dumps(outcome.as_json(), indent=2))
         tmp.replace(path)
 
+    from etasmc_sitl.fleet.lockstep import run as run_loop
+
+    side = lockstep_address(args.lockstep)
     with Interrupts() as intr, FlightRecorder(out, name=recorder_name(args.algorithm, f)) as rec:
-        outcome = asyncio.run(_fly(mission, args, rec, intr))
+        outcome = run_loop(_fly(mission, args, rec, intr, side), lockstep_on=side is not None)
     write(outcome)
     print(f"follower {f} ({args.algorithm}): {outcome.reason} (ended in {outcome.phase})", file=sys.stderr)
     if intr.requested:
@@ -331,7 +335,28 @@ def run(args: argparse.Namespace) -> int:
     return 2 if outcome.refused else 0 if outcome.completed else 1
 
 
-async def _fly(mission: Mission, args: argparse.Namespace, rec, intr: Interrupts) -> FlightOutcome:
+def lockstep_address(arg: str | None) -> tuple[str, int] | None:
+    """`--lockstep HOST:PORT` as (host, port); None without it."""
+    if arg is None:
+        return None
+    host, _, port = arg.rpartition(":")
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ConfigError(f"--lockstep {arg!r}: expected HOST:PORT, the simulator's lockstep side channel "
+                          "(e.g. 127.0.0.1:20100)")
+    return host, int(port)
+
+
+def participant_names(n_followers: int) -> list[str]:
+    """The lockstep participants of a decentralized flight: its ground station and every follower."""
+    return ["ground", *(participant_name(f) for f in range(1, n_followers + 1))]
+
+
+def participant_name(follower: int) -> str:
+    return f"f{follower}"
+
+
+async def _fly(mission: Mission, args: argparse.Namespace, rec, intr: Interrupts,
+               side: tuple[str, int] | None = None) -> FlightOutcome:
     m = mission.mesh
     impairment = Impairment(m.loss, m.latency_ms / 1e3, m.jitter_ms / 1e3, m.seed + args.follower)
     stopper = Stopper(intr)
@@ -340,20 +365,27 @@ async def _fly(mission: Mission, args: argparse.Namespace, rec, intr: Interrupts
     sysids = flight_sysids([me], [args.sysid or args.follower])
     outcome = FlightOutcome(alg, False, "", phase=Phase.MIDDLEWARE, sysids={me + 1: sysids[0]})
     run = FlightRun(outcome)
-    pace = Pace(args.speed)
+    speed = 1.0 if side is not None else args.speed      # in lockstep the clock is the vehicles'
+    pace = Pace(speed)
     heard = MeshState()
+    name = participant_name(args.follower)
     try:
-        async with Mesh(args.run, args.listen, args.peer, impairment=impairment) as mesh:
+        async with Mesh(args.run, args.listen, args.peer, impairment=impairment, name=name,
+                        stepped=side is not None) as mesh:
+            if side is not None:     # before anything counts, every process's subscriber reaches every other
+                await stopper.run(mesh.meet(participant_names(mission.n_followers), MEET_TIMEOUT_S),
+                                  Phase.MIDDLEWARE)
             outcome.phase = Phase.CONNECT
             tlog = None if args.no_tlog else rec.out / f"onboard-{alg}-f{args.follower}.tlog"
-            async with connected(mission, [args.connect], sysids, [me], tlog, stopper=stopper, speed=args.speed,
-                                 on_tlog=lambda t: setattr(run.outcome, "tlog", t)) as conn:
-                own = central_inputs(mission, conn.fleet, [args.connect], args.speed, None)
+            async with connected(mission, [args.connect], sysids, [me], tlog, stopper=stopper, speed=speed,
+                                 on_tlog=lambda t: setattr(run.outcome, "tlog", t), lockstep=side) as conn:
+                own = central_inputs(mission, conn.fleet, [args.connect], speed, None, lockstep=side is not None)
                 inputs = MeshInputs(mission, me, own, mesh, heard, pace)
                 inputs.subscribe()
                 flight = Flight(mission, alg, conn.fleet, rec, central=own, inputs=inputs,
                                 coordinator=MeshCoordinator(mission, inputs, pace), pace=pace, progress=False,
-                                stopper=stopper, urls=[args.connect], logs=not args.no_logs)
+                                stopper=stopper, urls=[args.connect], logs=not args.no_logs, lockstep=side,
+                                name=name, on_join=lambda p: p.watch_mesh(mesh))
                 statuses = StatusSender(mission, inputs, flight.state, conn.fleet[me], pace)
                 async with asyncio.TaskGroup() as tg:
                     beside = [tg.create_task(statuses.run(), name="status"),

@@ -70,7 +70,7 @@ def write_spawn(mission: Mission, path: Path, sysids: list[int] | None = None) -
 
 
 def sim_options(mission: Mission, out: Path, speed: float, algorithm: str, *, spawn: Path | None = None,
-                mocap_port: int = 0, lockstep: bool = False) -> SimOptions:
+                mocap_port: int = 0, lockstep: bool = False, participants: int = 1) -> SimOptions:
     """The simulator's settings for one flight of the mission (`sim.config.SimOptions`, validated as the
     simulator validates them, so what it would refuse is refused here before it starts); `spawn`: the spawn file
     `write_spawn` wrote. Its ports are the starter's to pick (fleet/simproc.py): here a block of the layout it
@@ -93,16 +93,17 @@ def sim_options(mission: Mission, out: Path, speed: float, algorithm: str, *, sp
         loss=float(s.loss), latency_ms=float(s.latency_ms), jitter_ms=float(s.jitter_ms), seed=s.seed,
         truth=truth_path(out, algorithm), mocap=mocap,
         params=initial_params(s.aircraft, s.velocity_loop, tuple((k, float(v)) for k, v in sorted(s.params.items()))),
-        lockstep=lockstep, lockstep_silence_s=float(s.lockstep_silence_s))
+        lockstep=lockstep, lockstep_participants=participants, lockstep_silence_s=float(s.lockstep_silence_s))
 
 
 def sim_args(mission: Mission, out: Path, speed: float, algorithm: str, sysids: list[int] | None = None,
-             mocap_port: int = 0, lockstep: bool = False) -> list[str]:
+             mocap_port: int = 0, lockstep: bool = False, participants: int = 1) -> list[str]:
     """`etasmc-sitl sim`'s command line for one flight (without --vehicles and the ports: simproc adds them):
     `sim_options` as flags, and what belongs to the process: its stop record in the run folder, its exit with
     fly's, the wind map of the flight's area."""
     spawn = write_spawn(mission, out / "spawn.toml", sysids) if mission.sim.spawn else None
-    options = sim_options(mission, out, speed, algorithm, spawn=spawn, mocap_port=mocap_port, lockstep=lockstep)
+    options = sim_options(mission, out, speed, algorithm, spawn=spawn, mocap_port=mocap_port, lockstep=lockstep,
+                          participants=participants)
     args = [*options.to_argv(ports=False), "--exit-with-parent", "--stop-record", str(out / f"sim-{algorithm}.json")]
     if options.wind is not None:
         # the wind over the flight's area at the leader's height, for the reports (runlog.windmap): the slots along
@@ -226,18 +227,11 @@ def _failed(alg: str, ending: Ending, detail: str, phase: Phase, **kw) -> Flight
 
 
 def clock_of(mission: Mission, connect: list[str] | None, decentralized: bool, asked: bool | None) -> str:
-    """Which clock a flight gets: "realtime" with --connect (real vehicles have no other), for a decentralized
-    flight (its lockstep is not built yet: said in the log), or when asked; else "lockstep" (a link's latency,
-    jitter and loss included: drawn in vehicle time; motion capture included: its frames and forwarded poses)."""
-    if connect:
-        return "realtime"
-    if asked is False:
-        return "realtime"
-    why = "a decentralized flight" if decentralized else ""
-    if why:
-        if asked:
-            raise ConfigError(f"lockstep is not built for {why} yet: fly it with --realtime")
-        log.warning("%s flies in real time (its lockstep is not built yet)", why)
+    """Which clock a flight gets: "realtime" with --connect (real vehicles have no other) or when asked; else
+    "lockstep" (a link's latency, jitter and loss included: drawn in vehicle time; motion capture included: its
+    frames and forwarded poses; a decentralized flight included: every follower process and the ground station
+    are participants, the middleware's messages counted and delivered in vehicle time)."""
+    if connect or asked is False:
         return "realtime"
     return "lockstep"
 
@@ -285,7 +279,9 @@ async def _fly_sitl(mission: Mission, alg: str, out: Path, recorder: FlightRecor
         except LinkError as exc:
             return _failed(alg, Ending.ERROR, str(exc), Phase.SIMULATOR)
         mission = sitl_mocap(mission, mocap_port)
-    args = sim_args(mission, out, speed, alg, sysids, mocap_port, lockstep)
+    # decentralized: the ground station and every follower process are participants
+    args = sim_args(mission, out, speed, alg, sysids, mocap_port, lockstep,
+                    participants=mission.n_followers + 1 if decentralized else 1)
     if vehicle_tlogs:
         args += ["--tlog-dir", str(out / f"vehicle-tlogs-{alg}")]
     sim = Simulator(args, mission.n_followers,
@@ -296,13 +292,13 @@ async def _fly_sitl(mission: Mission, alg: str, out: Path, recorder: FlightRecor
             try:
                 async with asyncio.TaskGroup() as tg:
                     watch = tg.create_task(sim.watch(), name="simulator")
+                    side = ("127.0.0.1", sim.ready["lockstep_port"]) if lockstep else None
                     if decentralized:
                         from etasmc_sitl.fleet.decentral import fly_decentralized
 
                         await fly_decentralized(mission, alg, sim.urls, out, speed=speed, stopper=stopper, run=run,
-                                                logs=logs, sysids=sysids)
+                                                logs=logs, sysids=sysids, lockstep=side)
                     else:
-                        side = ("127.0.0.1", sim.ready["lockstep_port"]) if lockstep else None
                         await fly_mission(mission, alg, sim.urls, recorder, speed=speed, sysids=sysids,
                                           dry_run=dry_run, progress=progress, stopper=stopper, run=run,
                                           simulated=True, gone=lambda: not sim.alive(), lockstep=side, **logs)

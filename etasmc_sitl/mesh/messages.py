@@ -11,6 +11,8 @@ Binary where it is sent at the law's rate, JSON where it is rare:
              neighbour is not a lost one); the ground station watches the flight with it.
   command    the ground station's: "arm" (every follower passed its pre-arm checks), "go" (every follower
              ready: start the law), "land" (end the flight).
+  hello/N    lockstep's start-up only (JSON): process N (ground, f1, ...) and the processes it has heard
+             (`bus.Mesh.meet`).
 Every message carries the sender's CLOCK_MONOTONIC in ns (`sent_ns`): on one machine (SITL) the receiver
 measures the middleware's latency with it; across machines it is not comparable and not used.
 """
@@ -38,7 +40,7 @@ def keys(run: str) -> dict[str, str]:
     """The key expressions of one flight (`run` keeps simultaneous flights on one network apart)."""
     base = f"{ROOT}/{run}"
     return {"state": f"{base}/state", "leader": f"{base}/leader", "status": f"{base}/status",
-            "command": f"{base}/command"}
+            "command": f"{base}/command", "hello": f"{base}/hello"}
 
 
 @dataclass(frozen=True, slots=True)

@@ -82,6 +82,15 @@ class Participant:
     setpoints: dict[int, list] = field(default_factory=dict)
     data: bool = True                    # its grant asks to be woken by any message (else by answers only)
     awaited: list[int] = field(default_factory=list)   # its grant's setpoints sent since the one before
+    published: dict[str, int] = field(default_factory=dict)   # middleware key -> messages it published (grants)
+    told: dict[str, int] = field(default_factory=dict)        # the others' counts it was last told ("mesh")
+
+
+def _counts(value) -> dict[str, int]:
+    """A grant's or leave's `published` ({key: count}); anything else is none."""
+    if not isinstance(value, dict):
+        return {}
+    return {str(k): int(n) for k, n in value.items() if isinstance(n, int) and n >= 0}
 
 
 class Lockstep:
@@ -102,6 +111,8 @@ class Lockstep:
         self.stops = 0
         self.started_wall: float | None = None
         self.waits_s = 0.0                # wall time stood still waiting for grants
+        self.departed: dict[str, int] = {}    # what participants that left had published (the middleware)
+        self.mesh: dict[str, int] = {}        # every participant's publications by the start of the last tick
         self._alive_wall = -math.inf
 
     @property
@@ -133,7 +144,7 @@ class Lockstep:
                 _log.info("lockstep: %s joined at vehicle time %.3f s (ports %s)", name, t_s, sorted(ports))
                 self.notify(p, t_s, {}, [])                   # the answer: the vehicles' time now
             elif op == "leave" and name in self.participants:
-                del self.participants[name]
+                self.departed |= self.participants.pop(name).published | _counts(msg.get("published"))
                 _log.info("lockstep: %s left at vehicle time %.3f s", name, t_s)
                 if not self.participants:
                     self.leave(t_s, f"{name} left")
@@ -146,6 +157,7 @@ class Lockstep:
                 p.setpoints = {int(k): v for k, v in (msg.get("setpoints") or {}).items()}
                 p.data = bool(msg.get("data", True))
                 p.awaited = [int(s) for s in msg.get("await") or []]
+                p.published = _counts(msg.get("published")) or p.published
                 p.waited_since, p.notified = None, False
                 grants.append((p, msg))
 
@@ -168,6 +180,23 @@ class Lockstep:
         """`p`'s grant is used up at vehicle time t_s."""
         return p.grant_s <= t_s + GRANT_TOLERANCE_S
 
+    # ------------------------------------------------------------------ the middleware (decentralized flights)
+    def snap_mesh(self) -> None:
+        """Before a tick: what every participant has published so far. A participant stopped after the tick is told
+        the others' (`mesh_for`), so a message published at vehicle time t reaches the others' handlers at the
+        earliest at the end of the tick after t, whenever the host delivered it."""
+        counts = dict(self.departed)
+        for p in self.participants.values():
+            counts |= p.published
+        self.mesh = counts
+
+    def mesh_for(self, p: Participant) -> dict[str, int]:
+        return {k: n for k, n in self.mesh.items() if k not in p.published}
+
+    def mesh_news(self, p: Participant) -> bool:
+        """Others published something `p` has not been told of: it must stop after this tick to take it."""
+        return bool(self.mesh) and self.mesh_for(p) != p.told
+
     def owners(self, ports: set[int]) -> list[Participant]:
         return [p for p in self.participants.values() if p.ports & ports]
 
@@ -188,6 +217,8 @@ class Lockstep:
                "markers": {str(k): v for k, v in markers.items()}, "received": received}
         if mocap is not None:
             msg["mocap"] = mocap
+        if self.mesh:
+            msg["mesh"] = p.told = self.mesh_for(p)
         try:
             self.sock.sendto(lockstep.encode(msg), p.addr)
         except OSError:

@@ -236,6 +236,8 @@ class Simulator:
                     ok = pace.due(now, n)
                 if not ok:
                     break
+                if in_lockstep:
+                    ls.snap_mesh()
                 self._tick(now)
                 pace.ticked(now)
                 stats.ticks += 1
@@ -319,7 +321,7 @@ class Simulator:
         self._unmarked |= sent
         stopped = False
         for p in list(ls.participants.values()):
-            if p.ports & answered or (p.data and p.ports & sent) or ls.reached(p, t):
+            if p.ports & answered or (p.data and p.ports & sent) or ls.reached(p, t) or ls.mesh_news(p):
                 self._notify(p, self._unmarked, now)
                 stopped = True
         return stopped

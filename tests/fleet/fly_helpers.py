@@ -166,10 +166,10 @@ def stop_record(out: Path, algorithm: str = "proposed") -> dict:
     return json.loads((out / f"sim-{algorithm}.json").read_text())
 
 
-def fly_lockstep_at_speeds(mission, tmp_path: Path, speeds=(float("inf"), 3.0), check=None):
+def fly_lockstep_at_speeds(mission, tmp_path: Path, speeds=(float("inf"), 3.0), check=None, decentralized=False):
     """The proposed law flown once per speed in lockstep (no ULogs, no tlog), each completed and never left for
-    real time (`check(stop_record)` for more); asserts the runs' events equal and their mean errors equal to the
-    last bit, and returns the summaries (by follower)."""
+    real time (`check(stop_record)` for more, or `check(stop_record, outcome_json)` decentralized); asserts the
+    runs' events equal and their mean errors equal to the last bit, and returns the summaries (by follower)."""
     import json
 
     import numpy as np
@@ -180,13 +180,14 @@ def fly_lockstep_at_speeds(mission, tmp_path: Path, speeds=(float("inf"), 3.0), 
     outs = []
     for speed in speeds:
         out = tmp_path / f"run-{speed:g}"
-        (o,) = fly_all(mission, ["proposed"], out, speed=speed, progress=False, logs=False, tlog=False).outcomes
+        (o,) = fly_all(mission, ["proposed"], out, speed=speed, progress=False, logs=False, tlog=False,
+                       decentralized=decentralized).outcomes
         assert o.completed, o.reason
         assert o.clock == "lockstep"
         stop = json.loads((out / "sim-proposed.json").read_text())
         assert stop["lockstep"]["left"]["reason"] == "ground left"          # never fell back to real time
         if check is not None:
-            check(stop)
+            check(stop, *([json.loads((out / "outcome.json").read_text())[0]] if decentralized else []))
         outs.append(pd.read_csv(out / "summary.csv").set_index("follower").sort_index())
     first = outs[0]
     for other in outs[1:]:

@@ -2,20 +2,23 @@
 link to its own vehicle, the states over Zenoh on loopback, the ground station starting, watching and landing.
 Real processes, real MAVSDK, real Zenoh, the simulator as a child process.
 
-At speed 1: a flight here is five processes (the simulator, the ground station, three followers) on a machine that
-may have two cores and other jobs; at speed 4 a follower stalled for 250 ms of wall time misses PX4's COM_OF_LOSS_T
-(1 s of vehicle time) and its neighbours' 1 s timeout, and so it went on a loaded CI run."""
+A flight here is five processes (the simulator, the ground station, three followers). The flights of the law fly
+lockstep (every follower process and the ground station are participants: a stall of the host delays the flight
+without changing it), at speed max. The tests of processes killed fly real time at speed 1: at speed 4 a follower
+stalled for 250 ms of wall time missed PX4's COM_OF_LOSS_T (1 s of vehicle time) and its neighbours' 1 s timeout
+on a loaded CI run."""
 
 from __future__ import annotations
 
 import asyncio
 import json
+import math
 import os
 import signal
 from pathlib import Path
 
 import pytest
-from fly_helpers import FlyProcess, alive, edited_mission, outcomes, stop_record, wait_for
+from fly_helpers import FlyProcess, alive, edited_mission, fly_lockstep_at_speeds, outcomes, stop_record, wait_for
 
 from etasmc_sitl.errors import ConfigError
 from etasmc_sitl.fleet.mission import load_mission
@@ -39,46 +42,47 @@ def journal(out: Path, algorithm: str = "proposed") -> list[dict]:
 
 
 @pytest.mark.timeout(300)
-def test_event_broadcast_over_an_impaired_mesh_flies_and_every_message_is_accounted_for(tmp_path):
+def test_event_broadcast_over_an_impaired_mesh_flies_lockstep_repeats_at_another_speed_and_every_message_is_accounted_for(tmp_path):
     """Event-triggered broadcast, 10 % of the middleware's messages lost and 5 +- 2 ms of latency on every link
-    into a follower: the flight completes and lands; follower 2, whom no one hears (the paper's graph), sends
-    no state; the others send fewer than one a tick; each follower's received plus dropped states are exactly
-    what its neighbours sent; the followers reach each other directly (each has the other two and the ground
-    station as peers); the records and the summary say the same."""
+    into a follower, in lockstep (every follower process and the ground station participants): at speed max and
+    at speed 3 the flight completes, lands, and gives every follower the same events and errors to the last bit,
+    the same messages lost on every link (the draws keyed by sender and number, in vehicle time); follower 2, whom
+    no one hears (the paper's graph), sends no state; the others send fewer than one a tick; each follower's
+    received plus dropped states are exactly what its neighbours sent; the followers reach each other directly
+    (each has the other two and the ground station as peers); the records and the summary say the same."""
     def edit(d: dict) -> None:
         _quick(d)
         d["communication"] = {"mode": "event", "c0_m": 0.02}
         d["mesh"] = {"loss": 0.1, "latency_ms": 5.0, "jitter_ms": 2.0, "seed": 3}
 
     mission = load_mission(edited_mission(tmp_path, edit))
-    out = tmp_path / "run"
-    result = fly_all(mission, ["proposed"], out, speed=1.0, progress=False, logs=False, decentralized=True)
-    (o,) = outcomes(out)
-    assert o["completed"], o["reason"]
-    assert all(o["landed"].values()) and sorted(o["landed"]) == ["1", "2", "3"]
-    assert {f: p["returncode"] for f, p in o["processes"].items()} == {"1": 0, "2": 0, "3": 0}
+    meshes = []
 
+    def accounted(_stop: dict, o: dict) -> None:
+        assert all(o["landed"].values()) and sorted(o["landed"]) == ["1", "2", "3"]
+        assert {f: p["returncode"] for f, p in o["processes"].items()} == {"1": 0, "2": 0, "3": 0}
+        mesh = o["mesh"]
+        states_sent = {f: mesh[f]["sent"].get("state", {"messages": 0})["messages"] for f in mesh}
+        for f in mesh:
+            got = mesh[f]["received"].get("state", {"messages": 0})["messages"] + mesh[f]["dropped"].get("state", 0)
+            # every state reaches every other peer (a follower that does not hear it drops it unread)
+            assert got == sum(states_sent[g] for g in mesh if g != f), (f, got, states_sent)
+            assert mesh[f]["peers"] == 3, mesh[f]
+        assert sum(m["dropped"].get("state", 0) for m in mesh.values()) > 0
+        meshes.append({f: (m["sent"], m["received"], m["dropped"]) for f, m in mesh.items()})
+
+    summaries = fly_lockstep_at_speeds(mission, tmp_path, check=accounted, decentralized=True)
+    assert meshes[0] == meshes[1]                        # the same messages sent, received and lost at both speeds
+
+    out = tmp_path / "run-inf"
+    (o,) = outcomes(out)
     records = read_records(out)
     ticks = records.groupby("follower").size()
     sent = records.groupby("follower")["broadcast"].sum()
     assert sent[2] == 0 and o["broadcasts"]["2"] == 0
     for f in (1, 3):
         assert 0 < sent[f] < ticks[f] and o["broadcasts"][str(f)] == sent[f]
-    summary = result.summary.set_index("follower")
-    assert summary["broadcasts"].to_dict() == {1: sent[1], 2: 0, 3: sent[3]}
-
-    mesh = o["mesh"]
-    states_sent = {f: mesh[f]["sent"].get("state", {"messages": 0})["messages"] for f in mesh}
-    hears = {"1": ["3"], "2": ["1", "3"], "3": []}          # the paper's graph
-    for f, heard in hears.items():
-        got = mesh[f]["received"].get("state", {"messages": 0})["messages"] + mesh[f]["dropped"].get("state", 0)
-        # every state reaches every other peer (a follower that does not hear it drops it unread)
-        assert got == sum(states_sent[g] for g in mesh if g != f), (f, got, states_sent)
-        assert mesh[f]["peers"] == 3, mesh[f]
-    dropped = sum(m["dropped"].get("state", 0) for m in mesh.values())
-    assert dropped > 0
-    assert mesh["2"]["state_latency_ms"]["median"] >= 3.0           # 5 ms +- 2 ms, never less
-
+    assert summaries[0]["broadcasts"].to_dict() == {1: sent[1], 2: 0, 3: sent[3]}
     events = read_events(out)
     assert events.groupby("follower").size().to_dict() == {f: o["events"][str(f)] for f in (1, 2, 3)}
 
@@ -89,7 +93,7 @@ def test_alg37_with_continuous_communication_sends_its_state_every_tick(tmp_path
     its neighbours received every one (no impairment, loopback)."""
     mission = load_mission(edited_mission(tmp_path, _quick))        # [communication] defaults to continuous
     out = tmp_path / "run"
-    fly_all(mission, ["alg37"], out, speed=1.0, progress=False, logs=False, tlog=False, decentralized=True)
+    fly_all(mission, ["alg37"], out, speed=math.inf, progress=False, logs=False, tlog=False, decentralized=True)
     (o,) = outcomes(out)
     assert o["completed"], o["reason"]
     records = read_records(out)
@@ -117,8 +121,9 @@ def test_a_follower_process_killed_mid_flight_fails_over_its_neighbour_holds_and
 
     path = edited_mission(tmp_path, edit)
     out = tmp_path / "run"
-    p = FlyProcess([str(path), "--decentralized", "--algorithm", "proposed", "--speed", "1", "--no-progress",
-                    "--no-logs", "--out", str(out)])
+    # real time: what is tested is PX4's failsafe and the neighbours' timeout on a process gone
+    p = FlyProcess([str(path), "--decentralized", "--realtime", "--algorithm", "proposed", "--speed", "1",
+                    "--no-progress", "--no-logs", "--out", str(out)])
     try:
         def status(f: int, phase: str):
             return next((e for e in journal(out) if e["kind"] == "status" and e["follower"] == f

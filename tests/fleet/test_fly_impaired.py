@@ -51,7 +51,6 @@ def test_a_lossy_jittery_links_impairment_in_lockstep_is_vehicle_time_and_the_fl
 
 
 def test_an_impaired_link_flies_lockstep_and_real_vehicles_real_time(tmp_path):
-    from etasmc_sitl.errors import ConfigError
     from etasmc_sitl.fleet.sitl import clock_of
 
     for change in ({"loss": 0.05}, {"jitter_ms": 10.0}, {}):
@@ -59,5 +58,5 @@ def test_an_impaired_link_flies_lockstep_and_real_vehicles_real_time(tmp_path):
         assert clock_of(mission, None, False, None) == "lockstep"
         assert clock_of(mission, None, False, False) == "realtime"          # --realtime
         assert clock_of(mission, ["udpin://0.0.0.0:14540"], False, None) == "realtime"
-    with pytest.raises(ConfigError, match="a decentralized flight"):
-        clock_of(mission, None, True, True)
+    assert clock_of(mission, None, True, None) == "lockstep"                # decentralized too
+    assert clock_of(mission, None, True, False) == "realtime"
