@@ -13,7 +13,11 @@ participant -> simulator
                                                     time T (null: as far as you like); stop earlier when you send
                                                     me an answer (ANSWERS), or with D true anything at all; the
                                                     setpoints are the ones I sent last (only these count)
-  {"op": "leave", "name": N}                      I am done: do not wait for me any more
+  {"op": "leave", "name": N, "published": {...}}  I am done: do not wait for me any more
+  A grant and a leave may carry "published": {key: count}, the middleware messages (Zenoh) this participant has
+  published so far per key after the flight's base ("state/1", "status/1", "leader", "command"): a
+  decentralized flight's processes are each a participant, and what one publishes the others must take in
+  vehicle time (below).
 
 simulator -> participant
   {"op": "at", "t_s": T, "seq": K, "stop": S, "markers": {sysid: K}, "received": [[sysid, kind, key, stage], ...]}
@@ -28,6 +32,12 @@ simulator -> participant
       stream holds what it needs at T once its client's newest frame has these bodies at these positions
       (a client library may skip older frames in a burst, as libmotioncapture's does, so frames are not
       counted; two frames alike in every body are the same sample).
+      With middleware counts (a decentralized flight), "mesh": {key: count}: what the other participants had
+      published by the start of the tick that ended at T. After every tick the simulator stops each participant
+      whose others' counts changed since it was last told, so a message published at vehicle time t is taken
+      at the end of the tick after t at the earliest: the receiver waits until Zenoh has brought it every
+      message counted, then releases each at its publication's vehicle time plus its latency (keyed draws by
+      sender and number; `mesh.bus.Mesh.take`).
   {"op": "alive", "t_s": T}
       every ALIVE_WALL_S of wall time, running or standing still: a participant that hears nothing from the
       simulator for SIM_SILENT_WALL_S takes it for dead (or stuck) and flies on in real time

@@ -21,6 +21,10 @@ The ground station:
   - records: decentral-ALG.jsonl (every status change, process event and command, line-flushed), each
     follower's log (follower-ALG-fN.log); the followers write their own records, events and outcome into
     the same run folder, and the flight's outcome is assembled from theirs.
+In SITL the flight is in the simulator's lockstep (`lockstep`): every follower process and this ground station
+are participants (it owns no vehicle port); the leader is then published from the event loop at the law's rate
+of vehicle time, the middleware's messages are delivered in vehicle time (docs/sim.md), and the ground station
+leaves lockstep once every follower process has ended.
 """
 
 from __future__ import annotations
@@ -45,7 +49,7 @@ from etasmc_sitl.fleet.leader import VirtualLeader
 from etasmc_sitl.fleet.link import vehicles as vh
 from etasmc_sitl.fleet.mission import Mission
 from etasmc_sitl.fleet.modes import OFFBOARD, UNKNOWN, piloted
-from etasmc_sitl.fleet.onboard import check_decentralized, outcome_path
+from etasmc_sitl.fleet.onboard import MEET_TIMEOUT_S, check_decentralized, outcome_path, participant_names
 from etasmc_sitl.fleet.outcome import Ending, FlightOutcome, FlightRun, Phase
 from etasmc_sitl.fleet.tasks import first_of
 from etasmc_sitl.fleet.timebase import Pace, wait_until
@@ -96,7 +100,7 @@ class Ground:
         self.ended: dict[int, dict] = {}
         self.go_wall = math.nan
         self.rescues: dict[int, asyncio.Task] = {}
-        self._rescuing: asyncio.TaskGroup | None = None     # the orphans' landings: a task group of the flight's
+        self._rescuing: asyncio.TaskGroup | None = None     # the flight's task group: orphans' landings, the leader
         self.clock = time.monotonic                          # the event loop's clock once flying (fly)
         self.phase = Phase.START_UP
         self._journal = (self.out / f"decentral-{algorithm}.jsonl").open("a")
@@ -184,6 +188,7 @@ class Ground:
                                                     "error": ""}
         sm = self.m.safety
         pace = Pace(self.speed)
+
         def failed(exc: EtasmcError) -> None:
             result["error"] = str(exc)
             log.error("follower %d's vehicle (sysid %d) could not be landed by the ground station: %s", f, sysid, exc)
@@ -277,8 +282,6 @@ class Ground:
     async def join_lockstep(self, mesh: Mesh) -> None:
         """Lockstep: every process met on the middleware (`Mesh.meet`), then this ground station joins as a
         participant with no vehicle of its own, and its middleware counts from there."""
-        from etasmc_sitl.fleet.onboard import MEET_TIMEOUT_S, participant_names
-
         await self.stopper.run(mesh.meet(participant_names(self.n), MEET_TIMEOUT_S), Phase.MIDDLEWARE)
         loop = asyncio.get_running_loop()
         self.participant = loop.start(*self.lockstep, [], "ground")
@@ -328,7 +331,7 @@ class Ground:
         if self.lockstep is not None:
             self.phase = Phase.MIDDLEWARE
             await self.join_lockstep(mesh)
-            self._leading = asyncio.get_running_loop().create_task(self.leader_steps(mesh), name="leader")
+            self._leading = self._rescuing.create_task(self.leader_steps(mesh), name="leader")
         self.phase = Phase.GATE
         await self._wait(lambda: all(self.phase_of(f) == Phase.ARMABLE for f in self.procs) or
                          any(self.phase_of(f) in (ENDED, *AFTER_LAW) for f in self.procs), sm.connect_timeout_s + 60.0,

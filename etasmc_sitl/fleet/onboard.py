@@ -23,6 +23,11 @@ Between "offboard" and "law" there is one more phase, "ready": hovering in OFFBO
 state (at the status rate, from the leader's state at mission time 0) so that its neighbours have one before
 their first tick, and waits for "go". Its records and events go into the shared run folder as its own files
 (`FlightRecorder(name=...)`); its outcome to followers/ALG-fN.json.
+
+In SITL the ground station passes `--lockstep HOST:PORT`: this process is then a participant of the simulator's
+lockstep (`f<N>`), its event loop on the vehicles' clock like the centralized ground station's, its middleware
+stepped (`mesh.bus.Mesh`: met before anything counts, publications counted, receptions held to their vehicle
+time; `fleet.mesh_stop`); its speed is 1 (the clock is the vehicles').
 """
 
 from __future__ import annotations
