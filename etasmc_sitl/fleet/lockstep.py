@@ -425,7 +425,7 @@ class LockstepLoop(asyncio.SelectorEventLoop):
             self._left_wall = time.monotonic()
             p.leave()
             p.mocap.unwatch()
-            p.mesh.end()
+            p.mesh.end(deliver=False)
             self._selector.unwatch(p.sock)
 
     def lockstep_ended(self) -> None:
@@ -438,7 +438,7 @@ class LockstepLoop(asyncio.SelectorEventLoop):
         self._left_wall = time.monotonic()
         p.left = True
         p.mocap.unwatch()
-        p.mesh.end()
+        p.mesh.end(deliver=True)
         self._selector.unwatch(p.sock)
         log.warning("lockstep: the simulator ended it at vehicle time %.3f s (%s): this flight goes on in real "
                     "time and will not repeat exactly", p.ended["t_s"], p.ended["reason"])

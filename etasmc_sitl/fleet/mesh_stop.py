@@ -48,8 +48,9 @@ class MeshStop:
                             "%.3f s: this run may not repeat exactly", timeout_s, lost, t_s)
         return given_up
 
-    def end(self) -> None:
-        """Lockstep is over: every mesh delivers as it receives again."""
+    def end(self, deliver: bool) -> None:
+        """Lockstep is over: with `deliver` (the simulator ended it, the flight goes on in real time) every mesh
+        delivers as it receives again; without (this process left, its flight done) nothing more is delivered."""
         for m in self.meshes:
-            m.end_steps()
+            m.end_steps(deliver)
         self.meshes = []

@@ -102,7 +102,8 @@ class Mesh:
         self._publishers: dict[str, object] = {}
         self._subscribers: list = []
         self._loop: asyncio.AbstractEventLoop | None = None
-        # lockstep (stepped): "before", "on" (between begin_steps and end_steps), "after"
+        # lockstep (stepped): "before", "on" (between begin_steps and end_steps), then "after" (real time) or
+        # "over" (this process left: nothing more is delivered)
         self.steps = "before"
         self._to_loop: Callable[[float], float] = lambda t: t
         self._vehicle_time: Callable[[], float] = lambda: 0.0
@@ -115,6 +116,7 @@ class Mesh:
         self._hellos: dict[str, set[str]] = {}       # peer -> the peers it said it heard
         self.held_back = 0                            # not sent: published before the steps began
         self.unstepped = 0                            # received without an attachment while in steps: ignored
+        self.after_steps = 0                          # received after this process left lockstep: dropped unread
 
     async def __aenter__(self) -> Mesh:
         import zenoh
@@ -260,7 +262,9 @@ class Mesh:
         att = sample.attachment
         att = att.to_bytes() if att is not None else b""
         with self._cv:
-            if self.steps == "after":           # real time again: as a mesh out of lockstep receives it
+            if self.steps == "over":            # this process left lockstep, its flight done
+                self.after_steps += 1
+            elif self.steps == "after":         # real time again: as a mesh out of lockstep receives it
                 self._loop.call_soon_threadsafe(self._arrive_now, kind, suffix, payload)
             elif len(att) >= STEP.size:
                 t_pub, sender_seq, n = STEP.unpack_from(att)
@@ -301,16 +305,21 @@ class Mesh:
         self._vehicle_time, self._to_loop = vehicle_time, to_loop
         self.steps = "on"
 
-    def end_steps(self) -> None:
-        """Lockstep is over: what is held goes to its handlers now, in its order, and what comes from now on as it
-        comes (real time)."""
-        if not self.stepped or self.steps == "after":
+    def end_steps(self, deliver: bool = True) -> None:
+        """Lockstep is over. `deliver` (the simulator ended it: the flight goes on in real time): what is held
+        goes to its handlers now, in its order, and what comes from now on as it comes. Not `deliver` (this
+        process left, its flight done): what is held and what comes is dropped unread (`after_steps`), so what
+        the host still delivered at the end changes no count."""
+        if not self.stepped or self.steps in ("after", "over"):
             return
         with self._cv:
-            self.steps = "after"
+            self.steps = "after" if deliver else "over"
             rest = sorted((item for held in self._held.values() for item in held.values()),
                           key=lambda it: (it[0], it[1], it[2]))
             self._held.clear()
+            if not deliver:
+                self.after_steps += len(rest)
+                return
         for _t, _sender, _seq, kind, suffix, payload in rest:
             self._loop.call_soon(self._arrive_now, kind, suffix, payload)
 
