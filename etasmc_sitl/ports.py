@@ -14,7 +14,11 @@ from collections.abc import Iterable
 
 from etasmc_sitl.errors import LinkError
 
-SEARCH_RANGE = (20000, 59000, 100)     # where `free_block` looks for a base port, in steps
+# where `free_block` looks for a base port, in steps: below Linux's ephemeral range (32768-60999), from which the
+# kernel hands out the port of every socket bound to port 0 (the lockstep side channels, MAVSDK's and Zenoh's own
+# sockets): a block found free there could be taken by one of them before the simulator or the tlog relay binds
+# it (a CI run failed so: "ground tlog: cannot open UDP 0.0.0.0:48702")
+SEARCH_RANGE = (20000, 32700, 100)
 RANGE_ENV = "ETASMC_PORT_RANGE"        # LO-HI: look there instead (processes that must not meet: parallel tests)
 
 

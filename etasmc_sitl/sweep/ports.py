@@ -22,6 +22,7 @@ from pathlib import Path
 
 from etasmc_sitl.errors import LinkError
 from etasmc_sitl.fleet.simproc import free_port_block
+from etasmc_sitl.ports import SEARCH_RANGE
 
 
 def lock_dir() -> Path:
@@ -33,10 +34,12 @@ def lock_dir() -> Path:
 @contextlib.contextmanager
 def reserve_port_block(n: int, *, candidates: list[int] | None = None) -> Iterator[int]:
     """The base of a block of UDP ports for `n` vehicles, locked and probed free, held until the block exits.
-    `candidates`: bases to try in this order (default: random bases 20000-58900)."""
+    `candidates`: bases to try in this order (default: random bases of `ports.SEARCH_RANGE`, below the ephemeral
+    ports)."""
     if candidates is None:
         rng = random.Random(os.getpid() ^ time.monotonic_ns())
-        candidates = [rng.randrange(20000, 59000, 100) for _ in range(200)]
+        lo, hi, step = SEARCH_RANGE
+        candidates = [rng.randrange(lo, hi, step) for _ in range(200)]
     d = lock_dir()
     for base in candidates:
         fh = open(d / f"{base}.lock", "w")  # noqa: SIM115 - held across the yield, closed in finally

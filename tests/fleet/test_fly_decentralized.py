@@ -107,11 +107,14 @@ def test_alg37_with_continuous_communication_sends_its_state_every_tick(tmp_path
 
 
 @pytest.mark.timeout(420)
-def test_a_follower_process_killed_mid_flight_fails_over_its_neighbour_holds_and_the_rest_land(tmp_path):
+@pytest.mark.parametrize("clock", ["realtime", pytest.param("lockstep", marks=pytest.mark.slow)])
+def test_a_follower_process_killed_mid_flight_fails_over_its_neighbour_holds_and_the_rest_land(tmp_path, clock):
     """Follower 1's process is killed (SIGKILL) in its law phase. Its vehicle, without setpoints, is taken by PX4's
     offboard-loss failsafe (the simulator records it), then the ground station lands it over a link of its own.
     Follower 2, who hears 1, flies on on 1's last state for [safety] neighbour_timeout_s, then holds and lands;
-    follower 3, who hears only the leader, flies on until the ground station's land command (Ctrl-C)."""
+    follower 3, who hears only the leader, flies on until the ground station's land command (Ctrl-C). In lockstep
+    (slow set) the killed process is a silent participant: after [sim] lockstep_silence_s of wall time the
+    simulator leaves lockstep, and the rest happens in real time, as in the real-time flight."""
     def edit(d: dict) -> None:
         _quick(d)
         d["sequence"]["form_up_s"] = 600.0          # the flight cannot end by itself while the test acts
@@ -121,9 +124,10 @@ def test_a_follower_process_killed_mid_flight_fails_over_its_neighbour_holds_and
 
     path = edited_mission(tmp_path, edit)
     out = tmp_path / "run"
-    # real time: what is tested is PX4's failsafe and the neighbours' timeout on a process gone
-    p = FlyProcess([str(path), "--decentralized", "--realtime", "--algorithm", "proposed", "--speed", "1",
-                    "--no-progress", "--no-logs", "--out", str(out)])
+    # what is tested is PX4's failsafe and the neighbours' timeout on a process gone: real time (in lockstep,
+    # once the simulator has left it for the silent process)
+    p = FlyProcess([str(path), "--decentralized", *(["--realtime"] if clock == "realtime" else []), "--algorithm",
+                    "proposed", "--speed", "1", "--no-progress", "--no-logs", "--out", str(out)])
     try:
         def status(f: int, phase: str):
             return next((e for e in journal(out) if e["kind"] == "status" and e["follower"] == f
@@ -165,6 +169,9 @@ def test_a_follower_process_killed_mid_flight_fails_over_its_neighbour_holds_and
     v1 = next(v for v in stop["per_vehicle"] if v["sysid"] == 1)
     assert v1["offboard_losses"], v1                        # PX4's failsafe took it before the ground station
     assert not v1["armed"] and v1["landed"], v1
+    if clock == "lockstep":
+        assert o["clock"].startswith("lockstep, then realtime from") and "f1 silent" in o["clock"], o["clock"]
+        assert "f1 silent" in stop["lockstep"]["left"]["reason"], stop["lockstep"]
 
     # follower 2 flew on follower 1's last state for the timeout, then stopped ticking (it held)
     rec = read_records(out)

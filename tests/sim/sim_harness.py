@@ -24,7 +24,7 @@ STOP_DEADLINE_S = 10.0
 
 def free_port_block(n: int) -> tuple[int, int]:
     """(base_port, gcs_port) such that base..base+n-1, base+40..base+40+n-1 and gcs are all free
-    (random in 20000-59000, so that parallel runs and other people's simulators never meet)."""
+    (random in etasmc_sitl.ports.SEARCH_RANGE, so that parallel runs and other people's simulators never meet)."""
     return simproc.free_port_block(n)
 
 
