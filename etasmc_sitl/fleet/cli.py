@@ -161,8 +161,8 @@ def register_follower(sub: argparse._SubParsersAction) -> None:
 
 def run_follower(args: argparse.Namespace) -> int:
     """A follower process ends here once its flight is over and its outcome, records and log are written and
-    flushed, without the interpreter's teardown: one follower in about forty aborted (SIGABRT, no message) in that
-    teardown after its flight had completed and its outcome was written, with MAVSDK's and Zenoh's native threads
+    flushed, without the interpreter's teardown: one of about a hundred follower processes aborted (SIGABRT, no
+    message) in that teardown after its flight had completed and its outcome was written, with MAVSDK's and Zenoh's native threads
     still winding down (cause not found), and its ground station then reported the process as killed."""
     import os
 

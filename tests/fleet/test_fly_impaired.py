@@ -21,7 +21,8 @@ def test_latency_and_loss_do_not_stop_the_sequence_in_real_time(tmp_path):
     mission = load_mission(edited_mission(tmp_path, lambda d: (
         d["sim"].update(latency_ms=100.0, loss=0.05),
         d["sequence"].update(form_up_s=3.0, hover_s=2.0))))
-    result = fly_all(mission, ["proposed"], tmp_path / "run", speed=1.0, progress=False, lockstep=False)
+    # no ULogs: their download over this link took 40 % of the test's wall time, and is not what is rehearsed here
+    result = fly_all(mission, ["proposed"], tmp_path / "run", speed=1.0, progress=False, lockstep=False, logs=False)
     (o,) = result.outcomes
     assert o.completed, o.reason
     assert o.clock == "realtime"
