@@ -38,13 +38,16 @@ class Impairment:
 
     def release_time(self, now_s: float) -> float | None:
         """When a datagram handed over at `now_s` arrives, or None when it is lost."""
-        if self.loss > 0.0 and self._rng.random() < self.loss:
+        return self._release(now_s, self._rng)
+
+    def _release(self, now_s: float, rng: random.Random) -> float | None:
+        if self.loss > 0.0 and rng.random() < self.loss:
             self.dropped += 1
             return None
         self.passed += 1
         delay = self.latency_s
         if self.jitter_s > 0.0:
-            delay += self._rng.uniform(-self.jitter_s, self.jitter_s)
+            delay += rng.uniform(-self.jitter_s, self.jitter_s)
         release = max(now_s + max(delay, 0.0), self._last_release_s)
         self._last_release_s = release
         return release
@@ -54,15 +57,7 @@ class Impairment:
         number) instead of the link's running sequence: the same message gets the same fate whatever else was
         drawn before it (lockstep: the draws are a function of what is sent, not of the order the host delivered
         it in). A link's messages keep their order (never released before the one handed over ahead of it)."""
-        rng = random.Random(seed_of(self.seed, *key))
-        if self.loss > 0.0 and rng.random() < self.loss:
-            self.dropped += 1
-            return None
-        self.passed += 1
-        delay = self.latency_s + (rng.uniform(-self.jitter_s, self.jitter_s) if self.jitter_s > 0.0 else 0.0)
-        release = max(now_s + max(delay, 0.0), self._last_release_s)
-        self._last_release_s = release
-        return release
+        return self._release(now_s, random.Random(seed_of(self.seed, *key)))
 
 
 class DelayLine:

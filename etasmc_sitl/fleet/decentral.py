@@ -291,9 +291,8 @@ class Ground:
     def leave_lockstep(self) -> None:
         """Out of lockstep (once every follower process has ended, or the flight is over): from here on the ground
         station waits for processes and threads, which only the wall clock times."""
-        loop = asyncio.get_running_loop()
-        if self.participant is not None and hasattr(loop, "leave_lockstep"):
-            loop.leave_lockstep()
+        if self.participant is not None:          # joined: the loop is a fleet.lockstep.LockstepLoop
+            asyncio.get_running_loop().leave_lockstep()
 
     def publish_leader(self, mesh: Mesh, stop: threading.Event) -> None:
         """The leader's state at the law's rate, on a thread of its own: the event loop may stall (opening a MAVSDK

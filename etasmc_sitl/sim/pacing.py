@@ -113,6 +113,7 @@ class Lockstep:
         self.waits_s = 0.0                # wall time stood still waiting for grants
         self.departed: dict[str, int] = {}    # what participants that left had published (the middleware)
         self.mesh: dict[str, int] = {}        # every participant's publications by the start of the last tick
+        self._mesh_moved = False              # a grant or leave changed the counts since the last snapshot
         self._alive_wall = -math.inf
 
     @property
@@ -145,6 +146,7 @@ class Lockstep:
                 self.notify(p, t_s, {}, [])                   # the answer: the vehicles' time now
             elif op == "leave" and name in self.participants:
                 self.departed |= self.participants.pop(name).published | _counts(msg.get("published"))
+                self._mesh_moved = True
                 _log.info("lockstep: %s left at vehicle time %.3f s", name, t_s)
                 if not self.participants:
                     self.leave(t_s, f"{name} left")
@@ -157,7 +159,9 @@ class Lockstep:
                 p.setpoints = {int(k): v for k, v in (msg.get("setpoints") or {}).items()}
                 p.data = bool(msg.get("data", True))
                 p.awaited = [int(s) for s in msg.get("await") or []]
-                p.published = _counts(msg.get("published")) or p.published
+                published = _counts(msg.get("published")) or p.published
+                self._mesh_moved |= published != p.published
+                p.published = published
                 p.waited_since, p.notified = None, False
                 grants.append((p, msg))
 
@@ -185,10 +189,12 @@ class Lockstep:
         """Before a tick: what every participant has published so far. A participant stopped after the tick is told
         the others' (`mesh_for`), so a message published at vehicle time t reaches the others' handlers at the
         earliest at the end of the tick after t, whenever the host delivered it."""
+        if not self._mesh_moved:             # every tick of a flight: only a grant or a leave changes them
+            return
         counts = dict(self.departed)
         for p in self.participants.values():
             counts |= p.published
-        self.mesh = counts
+        self.mesh, self._mesh_moved = counts, False
 
     def mesh_for(self, p: Participant) -> dict[str, int]:
         return {k: n for k, n in self.mesh.items() if k not in p.published}
